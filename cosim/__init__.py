@@ -1,0 +1,1 @@
+"""Co-simulation master: components, system, master loop, recorder, scenarios, reports."""

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``cosim`` CLI (see ``cosim.cli``)."""

@@ -1,0 +1,1 @@
+"""Our FMUs: plant definitions (``fmus.plants``), the LTI-to-FMU generator and the build."""
