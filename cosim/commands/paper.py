@@ -1,0 +1,28 @@
+"""``cosim paper [--out DIR] [--workers N]``: reproduce Section IV and write the report."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="report", metavar="DIR",
+                        help="runs go to DIR/runs/<name>/, the report to DIR (default: report)")
+    parser.add_argument("--workers", type=int, default=2, metavar="N",
+                        help="worker processes running scenarios in parallel (default: 2)")
+    parser.add_argument("--all", action="store_true",
+                        help="also run the worked third-party plant example (thirdparty_plant)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from cosim.paper import EXTRA_SCENARIOS, PAPER_SCENARIOS, run_paper  # noqa: PLC0415
+    from cosim.report import format_headline, read_headline  # noqa: PLC0415
+
+    names = PAPER_SCENARIOS + (EXTRA_SCENARIOS if args.all else ())
+    runs, html = run_paper(args.out, workers=args.workers, names=names)
+    print(format_headline(read_headline(args.out, {r.name: r.status for r in runs})))
+    for r in runs:
+        if r.status != "ok":
+            print(f"{r.name}: {r.status}: {r.message}")
+    print(f"report: {html}")
+    return 0 if all(r.status == "ok" for r in runs) else 1

@@ -1,0 +1,203 @@
+"""The report's figures (matplotlib, Agg backend: no display needed).
+
+One job: turn loaded runs (``cosim.report.Run``) into PNG files.  Every
+function returns the figures it wrote, so a run without, say, controller
+signals simply contributes no adaptation panel.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # before pyplot: reports are written in worker processes without a display
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+#: Marker name -> (line style, colour, label) on time plots.
+MARKER_STYLE = {
+    "control_on": ("--", "tab:green", "control on"),
+    "freeze": (":", "tab:purple", "parameters frozen"),
+    "change": ("-.", "tab:red", "new sinusoids"),
+}
+#: Plots never need more points than this; a min/max envelope per bin keeps every peak visible.
+MAX_PLOT_POINTS = 8000
+
+
+@dataclass(frozen=True)
+class Figure:
+    """A written figure: its file and a one-sentence caption."""
+
+    path: Path
+    caption: str
+
+
+def envelope(
+    t: np.ndarray, x: np.ndarray, max_points: int = MAX_PLOT_POINTS
+) -> tuple[np.ndarray, np.ndarray]:
+    """Decimate for plotting by keeping each bin's min and max, so peaks survive."""
+    n = t.size
+    if n <= max_points:
+        return t, x
+    bins = max_points // 2
+    m = n // bins
+    tb = t[: bins * m].reshape(bins, m)
+    xb = x[: bins * m].reshape(bins, m)
+    lo, hi = xb.argmin(axis=1), xb.argmax(axis=1)
+    first = np.minimum(lo, hi)
+    second = np.maximum(lo, hi)
+    rows = np.arange(bins)
+    tt = np.column_stack([tb[rows, first], tb[rows, second]]).ravel()
+    xx = np.column_stack([xb[rows, first], xb[rows, second]]).ravel()
+    return tt, xx
+
+
+def _mark(ax, markers: dict[str, float], labels: bool) -> None:
+    for name, tm in sorted(markers.items(), key=lambda kv: kv[1]):
+        ls, color, label = MARKER_STYLE.get(name, ("--", "0.4", name))
+        ax.axvline(tm, ls=ls, color=color, lw=1.0, label=label if labels else None)
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def plot_output(run, path: Path) -> Figure:
+    """y(t) of one run with control onset, freeze and the 20 s change marked (as Figs 3-5)."""
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    t, y = envelope(run.t, run.col("y"))
+    ax.plot(t, y, lw=0.5, color="tab:blue", label="y")
+    _mark(ax, run.markers, labels=True)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("y")
+    ax.set_title(f"{run.name}: measured output y = G[u] + d, eq. (1)")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    marks = ", ".join(f"{MARKER_STYLE.get(k, ('', '', k))[2]} at {v:g} s" for k, v in run.markers.items())
+    return Figure(path, f"{run.name}: output y against time" + (f" ({marks})." if marks else "."))
+
+
+def plot_outputs_together(runs, path: Path) -> Figure:
+    """All runs' y(t) stacked, shared axes: the comparison at a glance."""
+    fig, axes = plt.subplots(len(runs), 1, figsize=(9, 1.9 * len(runs) + 0.6), sharex=True, squeeze=False)
+    ymax = max(float(np.max(np.abs(r.col("y")))) for r in runs)
+    for ax, run in zip(axes[:, 0], runs, strict=True):
+        t, y = envelope(run.t, run.col("y"))
+        ax.plot(t, y, lw=0.5, color="tab:blue")
+        _mark(ax, run.markers, labels=False)
+        ax.set_ylim(-1.05 * ymax, 1.05 * ymax)
+        ax.set_ylabel(run.name, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Figure(path, "Output y of every run on the same scale (dashed: control on, dotted: freeze, "
+                  "dash-dot: new sinusoids).")
+
+
+def plot_adaptation(runs, path: Path) -> Figure | None:
+    """|theta| and lambda_min(P) of the adaptive law, eqs. (16)-(18), for runs that record them."""
+    runs = [r for r in runs if r.has("theta_norm") or r.has("lambda_min_P")]
+    if not runs:
+        return None
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    for run in runs:
+        if run.has("theta_norm"):
+            a1.plot(*envelope(run.t, run.col("theta_norm")), lw=0.8, label=run.name)
+        if run.has("lambda_min_P"):
+            t, lam = envelope(run.t, run.col("lambda_min_P"))
+            a2.semilogy(t, np.where(lam > 0, lam, np.nan), lw=0.8, label=run.name)
+    a1.set_ylabel(r"$|\hat\theta|$")
+    a2.set_ylabel(r"$\lambda_{min}(P)$")
+    a2.set_xlabel("time (s)")
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Figure(path, "Norm of the parameter estimate and smallest eigenvalue of the covariance P "
+                  "(the covariance monitoring of Sec. III-B keeps it above a floor).")
+
+
+def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided amplitude spectrum with a Hann window, scaled so a sinusoid of amplitude a reads a.
+
+    Returns frequencies in rad/s (to compare with the paper's omega_i) and amplitudes.
+    """
+    n = x.size
+    dt = float(np.median(np.diff(t)))
+    win = np.hanning(n)
+    spec = np.fft.rfft((x - x.mean()) * win)
+    amp = 2.0 * np.abs(spec) / win.sum()
+    return 2 * math.pi * np.fft.rfftfreq(n, dt), amp
+
+
+def plot_spectra(runs, path: Path) -> Figure | None:
+    """Spectrum of y per run in each window: before control, steady state, after the change."""
+    shown = ("before", "steady", "after")
+    runs = [r for r in runs if r.has("y") and any(w in r.windows for w in shown)]
+    if not runs:
+        return None
+    fig, axes = plt.subplots(len(runs), 1, figsize=(9, 2.3 * len(runs) + 0.6), sharex=True, squeeze=False)
+    for ax, run in zip(axes[:, 0], runs, strict=True):
+        for w in shown:
+            if w not in run.windows:
+                continue
+            a, b = run.windows[w]
+            sel = (run.t >= a) & (run.t < b)
+            if sel.sum() < 16:
+                continue
+            f, amp = amplitude_spectrum(run.t[sel], run.col("y")[sel])
+            keep = (f >= 5.0) & (f <= 5000.0)
+            ax.loglog(f[keep], np.maximum(amp[keep], 1e-7), lw=0.6, label=f"{w} [{a:g}, {b:g}) s")
+        for w in run.frequencies:
+            ax.axvline(w, color="0.6", lw=0.6, ls=":")
+        ax.set_ylabel(f"|Y| ({run.name})", fontsize=8)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, loc="lower left")
+    axes[-1, 0].set_xlabel("frequency (rad/s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Figure(path, "Amplitude spectrum of y (Hann window) before control, in steady state and after "
+                  "the change; dotted lines: the disturbance frequencies.")
+
+
+def plot_bode(path: Path) -> Figure | None:
+    """The Bode plot of Fig. 2 (G and G0), drawn by the FMU package's ``fmus.bode.plot_fig2``."""
+    try:
+        from fmus.bode import plot_fig2  # noqa: PLC0415 - owned by the FMU package
+    except ImportError:
+        return None
+    plot_fig2(path)
+    plt.close("all")
+    return Figure(path, "Fig. 2: Bode plot of the full-order model G(s) and the nominal model G0(s), "
+                  "eq. (20).")
+
+
+def make_figures(runs, fig_dir: Path) -> list[Figure]:
+    """Write every figure of the report into ``fig_dir``; return them in report order."""
+    fig_dir = Path(fig_dir)
+    out: list[Figure] = []
+    with_y = [r for r in runs if r.has("y") and len(r.signals)]
+    for run in with_y:
+        out.append(plot_output(run, fig_dir / f"y_{_safe(run.name)}.png"))
+    if len(with_y) > 1:
+        out.append(plot_outputs_together(with_y, fig_dir / "y_all.png"))
+    for fig in (
+        plot_adaptation(with_y, fig_dir / "adaptation.png"),
+        plot_spectra(with_y, fig_dir / "spectra.png"),
+        plot_bode(fig_dir / "bode_fig2.png"),
+    ):
+        if fig is not None:
+            out.append(fig)
+    return out

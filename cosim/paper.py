@@ -1,0 +1,119 @@
+"""Reproduce the paper's Section IV: run its scenarios in worker processes, then write the report.
+
+``run_paper(out_dir)`` runs every scenario of :data:`PAPER_SCENARIOS` into
+``out_dir/runs/<name>/`` (``concurrent.futures.ProcessPoolExecutor``, each
+run a separate process: the runs are independent and CPU-bound) and writes
+the report comparing them into ``out_dir``.  One failed run (a simulation
+failure, a crashed worker, bad input) is recorded as failed; the others
+still complete and are reported.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+
+#: The folder of the shipped scenario files.
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+#: Scenario files of the paper, in report order (Figs 3-5, then the comparisons of Sec. III-A and Thm 2).
+PAPER_SCENARIOS = (
+    "paper_fig3",
+    "paper_fig4",
+    "paper_fig5",
+    "nonadaptive_known",
+    "nominal_plant",
+)
+#: Extra scenarios `cosim paper --all` adds (the worked example of a swapped-in vendor plant).
+EXTRA_SCENARIOS = ("thirdparty_plant",)
+
+
+@dataclass(frozen=True)
+class PaperRun:
+    """Outcome of one scenario: where it went and how it ended."""
+
+    name: str
+    status: str          # "ok", "failed", "interrupted"
+    out_dir: Path
+    message: str
+    wall_time: float
+
+
+def scenario_path(name: str) -> Path:
+    """Path of a shipped scenario file by name (``paper_fig5`` -> scenarios/paper_fig5.toml)."""
+    return SCENARIO_DIR / f"{name}.toml"
+
+
+def _run_one(name: str, path: str, out_dir: str) -> PaperRun:
+    """Worker: load and run one scenario; never raises (a failure is an outcome)."""
+    t0 = time.perf_counter()
+    try:
+        from cosim.run import run_scenario  # noqa: PLC0415 - imported in the worker process
+        from cosim.scenario import load_scenario  # noqa: PLC0415
+
+        result = run_scenario(load_scenario(path), out_dir=out_dir, progress=False)
+        return PaperRun(name, str(result.status), Path(result.out_dir), str(result.message or ""),
+                        float(result.wall_time))
+    except Exception as exc:  # bad input or a bug: report it, keep the other runs going
+        last = traceback.format_exception_only(type(exc), exc)[-1].strip()
+        return PaperRun(name, "failed", Path(out_dir), last, time.perf_counter() - t0)
+
+
+def run_paper(
+    out_dir: str | Path,
+    workers: int = 2,
+    names: tuple[str, ...] | list[str] = PAPER_SCENARIOS,
+    scenario_dir: str | Path | None = None,
+) -> tuple[list[PaperRun], Path]:
+    """Run the paper's scenarios in parallel and write the report into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Runs go to ``out_dir/runs/<name>/``; the report (metrics.csv,
+        summary.md, report.html, figures/) to ``out_dir``.
+    workers : int
+        Worker processes (>= 1).  The machine's cores bound the useful number.
+    names : sequence of str
+        Scenario names (files ``<scenario_dir>/<name>.toml``).
+    scenario_dir : path, optional
+        Where the scenario files are; default: the shipped ``scenarios/``.
+
+    Returns
+    -------
+    runs : list of PaperRun, in the order of ``names``
+    report : Path of report.html
+    """
+    from cosim.errors import UserError  # noqa: PLC0415
+    from cosim.report import write_report  # noqa: PLC0415
+
+    if workers < 1:
+        raise UserError(f"--workers must be at least 1 (got {workers})")
+    out = Path(out_dir)
+    sdir = Path(scenario_dir) if scenario_dir is not None else SCENARIO_DIR
+    missing = [n for n in names if not (sdir / f"{n}.toml").is_file()]
+    if missing:
+        raise UserError(f"{sdir}: no scenario file for {', '.join(missing)} (expected <name>.toml)")
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    results: dict[str, PaperRun] = {}
+    with ProcessPoolExecutor(max_workers=min(workers, len(names)) or 1) as pool:
+        futures = {
+            pool.submit(_run_one, n, str(sdir / f"{n}.toml"), str(out / "runs" / n)): n for n in names
+        }
+        for fut in as_completed(futures):
+            n = futures[fut]
+            try:
+                results[n] = fut.result()
+            except BrokenProcessPool as exc:  # the worker died (segfault in an FMU, killed)
+                results[n] = PaperRun(n, "failed", out / "runs" / n, f"worker process died: {exc}", 0.0)
+            except Exception as exc:
+                results[n] = PaperRun(n, "failed", out / "runs" / n, str(exc), 0.0)
+    runs = [results[n] for n in names]
+    readable = [r.out_dir for r in runs if (r.out_dir / "signals.parquet").is_file()]
+    failures = {r.name: r.message for r in runs if not (r.out_dir / "signals.parquet").is_file()}
+    report = write_report(readable, out, failures=failures)
+    return runs, report
