@@ -1,0 +1,72 @@
+"""``cosim sweep SWEEP [--workers N] [--scheduler ADDRESS] [--out DIR]``: a parameter study on Dask.
+
+Runs every point of the sweep file (see ``cosim.sweep``) in Dask worker
+processes, each scenario in its own subprocess, and writes ``results.parquet``,
+``results.csv``, ``report.html`` and ``figures/`` into the output folder.
+Re-running skips the runs already finished.  Exit 0 when the study finished
+(runs that failed are listed, with their messages, in the table), 1 with
+``--strict`` when any run failed, 2 on a bad sweep file.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from cosim.errors import UserError
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("sweep", help="sweep file (TOML): base scenario plus axes")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes of the local Dask cluster (default: one per core)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="address of a running Dask scheduler, e.g. tcp://10.0.0.5:8786 "
+        "(the workers must share the output folder's file system)",
+    )
+    parser.add_argument(
+        "--out", default=None, metavar="DIR", help="output folder (default: the sweep's output)"
+    )
+    parser.add_argument("--no-report", action="store_true", help="write the table only, no figures or HTML")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--strict", action="store_true", help="exit 1 when any run failed")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from cosim.sweep import load_sweep, run_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers must be at least 1 (got {args.workers})")
+    sweep = load_sweep(args.sweep)
+    out = Path(args.out) if args.out else sweep.output
+    table = run_sweep(
+        sweep,
+        out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        progress=not args.no_progress,
+        report=not args.no_report,
+    )
+    counts = table["status"].value_counts()
+    n_ok, n_failed = int(counts.get("ok", 0)), int(counts.get("failed", 0))
+    n_other = len(table) - n_ok - n_failed
+    print(
+        f"{sweep.name}: {len(table)} runs, {n_ok} ok, {n_failed} failed"
+        + (f", {n_other} interrupted" if n_other else "")
+        + f"; ran {table.attrs.get('executed', 0)}, reused {table.attrs.get('reused', 0)}"
+        + f"; table {out / 'results.parquet'}"
+        + ("" if args.no_report else f", report {out / 'report.html'}")
+    )
+    for _, row in table[table["status"] != "ok"].iterrows():
+        print(f"  run {row['run']} {row['status']}: {row['message']}")
+    if n_other:
+        return 130
+    return 1 if (args.strict and n_failed) else 0

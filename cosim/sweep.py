@@ -1,0 +1,879 @@
+"""Parameter studies: a sweep file, its runs, and their execution on Dask.
+
+The paper asks "under what conditions jitter suppression can be achieved and
+what parameters contribute to the performance" (Sec. I).  A sweep answers that
+with many runs of one base scenario, each with some parameters changed: the
+filter order ``N`` and pole ``lam`` of eq. (5), ``delta0`` of eq. (17), ``P0``,
+``theta_max`` and ``u_max`` of eq. (18), the noise bound ``v0`` of eq. (9), the
+disturbance, or the plant itself.
+
+Sweep file (TOML)
+-----------------
+::
+
+    base = "paper_fig5.toml"      # the scenario every run starts from (relative to this file)
+    name = "my_study"             # optional, default: the file's stem
+    output = "runs/my_study"      # optional, relative to the current directory; --out overrides
+    timeout = 600.0               # optional, seconds per run (a run over it fails)
+
+    [fixed]                       # set in every run, before the axes
+    "run.stop" = 10.0
+
+    [grid]                        # one axis per key; all [grid] axes form a cartesian product
+    "ctrl.N" = [10, 25, 50, 100]
+    "ctrl.lam" = [300.0, 600.0]
+
+    [[zip]]                       # one axis: equal-length lists stepped together
+    "dist.omega_1" = [37.3, 41.0, 45.0]
+    "dist.a_1" = [1.0, 0.8, 0.6]
+
+    [[random]]                    # one axis: `samples` points drawn with numpy's PCG64(seed)
+    samples = 8
+    seed = 1
+    "ctrl.delta0" = { log_uniform = [1e-3, 1e-1] }
+    "dist.v0" = { uniform = [0.0, 0.1] }
+    "ctrl.N" = { choice = [10, 25, 50] }
+
+    [seeds]                       # repetitions: one axis over a seed parameter
+    key = "dist.seed"
+    values = [1, 2, 3]            # or: repetitions = 3 (and optional first = 1)
+
+    [report]                      # optional: what the sweep's figures show
+    metrics = ["rms_y@steady", "convergence_time@transient", "peak_u@steady"]
+
+The runs are the cartesian product of all axes, in file order ([grid] keys
+first, then each [[zip]], each [[random]], then [seeds]); the first axis
+varies slowest.  Keys are scenario addresses as ``Scenario.set`` takes them:
+``"component.parameter"`` or ``"run.stop"``.
+
+Plant variants: a value of a ``"<component>.fmu"`` key is a built-in FMU name
+(``"BeamPlant19"``, ``"NominalPlant3"``), a path to a ``.fmu``, or a built-in
+plant with keyword arguments of its section function in ``fmus.plants.PLANTS``
+after an ``@``: ``"BeamPlant19@mode_scale=0.8"`` (the 19th-order plant with
+every structural mode moved to 0.8 times its frequency), several separated by
+commas.  Such a variant is built once with ``fmus.lti.build_lti_fmu`` into
+``<out>/fmus/`` and reused.
+
+Execution
+---------
+Each run executes inside a Dask worker process, and there in a fresh Python
+subprocess: native FMU code that crashes (a segfault) fails that run only, with
+the signal and the end of its log as message.  A run's folder is
+``<out>/runs/<key>/`` as the master writes it, plus ``sweep_result.json`` (the
+completion marker: status, message, metrics) written last, atomically.
+
+Resumability: the key is a hash of the resolved scenario (without its name
+and output folder) and of the sha256 of every FMU file it loads.  Re-running
+a sweep skips runs whose marker holds a finished status (``ok`` or
+``failed``) and reads their results back; interrupted or missing runs are run
+again.  With a remote scheduler, ``<out>`` must be on a file system the
+workers share, and the workers must be able to import this package.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from cosim.errors import UserError
+
+#: Top-level keys of a sweep file.
+SWEEP_KEYS = ("base", "name", "output", "timeout", "fixed", "grid", "zip", "random", "seeds", "report")
+#: Distributions of a [[random]] axis.
+DISTRIBUTIONS = ("uniform", "log_uniform", "int_uniform", "choice")
+#: Statuses of a run that is done for good (not re-run on resume).
+FINISHED = ("ok", "failed")
+#: The completion marker in each run folder.
+MARKER = "sweep_result.json"
+#: Columns of the result table besides parameters and metrics.
+RUN_COLUMNS = ("status", "message", "wall_time", "steps", "key", "run_dir")
+#: Signals that mean "stopped from outside", not "this run is broken".
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL, signal.SIGHUP)
+
+Scalar = bool | int | float | str
+
+
+# --- the sweep file -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One dimension of a sweep: ``points[j]`` sets ``keys`` to those values together.
+
+    ``table`` names where it came from in the sweep file (for messages).
+    """
+
+    keys: tuple[str, ...]
+    points: tuple[tuple[Scalar, ...], ...]
+    table: str
+
+
+@dataclass
+class Sweep:
+    """A parsed, validated sweep file (see the module docstring)."""
+
+    base: Path
+    name: str
+    output: Path
+    axes: list[Axis]
+    fixed: dict[str, Scalar] = field(default_factory=dict)
+    timeout: float | None = None
+    report: dict[str, Any] = field(default_factory=dict)
+    source: str = "<dict>"
+
+    @property
+    def parameters(self) -> list[str]:
+        """The swept keys in axis order (the table's parameter columns)."""
+        seen: dict[str, None] = {}
+        for axis in self.axes:
+            for k in axis.keys:
+                seen.setdefault(k, None)
+        return list(seen)
+
+    def points(self) -> list[dict[str, Scalar]]:
+        """The runs' parameter values, cartesian product of the axes, first axis slowest."""
+        out = []
+        for combo in itertools.product(*(a.points for a in self.axes)):
+            values: dict[str, Scalar] = {}
+            for axis, point in zip(self.axes, combo, strict=True):
+                values.update(zip(axis.keys, point, strict=True))
+            out.append(values)
+        return out
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "<dict>", root: Path | None = None) -> Sweep:
+        """Validate a sweep given as a dict (as ``tomllib`` returns it).
+
+        ``root`` is the folder ``base`` is relative to (the sweep file's); the
+        current directory if None.
+        """
+        return _parse(d, source, Path(root) if root is not None else Path.cwd())
+
+
+def load_sweep(path: str | os.PathLike) -> Sweep:
+    """Read and validate a sweep file; errors name the file, table and key."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: sweep file not found")
+    try:
+        d = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{path}: not valid TOML: {exc}") from None
+    return Sweep.from_dict(d, source=str(path), root=path.resolve().parent)
+
+
+def _closest(name: str, choices: Sequence[str]) -> str:
+    import difflib
+
+    near = difflib.get_close_matches(name, list(choices), n=1)
+    return f" (did you mean {near[0]!r}?)" if near else f" (valid: {', '.join(choices)})"
+
+
+def _is_scalar(v: Any) -> bool:
+    return isinstance(v, bool | int | float | str)
+
+
+def _check_key(src: str, table: str, key: Any) -> str:
+    if not isinstance(key, str) or "." not in key or key.startswith(".") or key.endswith("."):
+        raise UserError(
+            f'{src}: [{table}] key {key!r}: address a parameter as "component.parameter" or "run.stop"'
+        )
+    return key
+
+
+def _check_list(src: str, table: str, key: str, v: Any) -> list[Scalar]:
+    if not isinstance(v, list) or not v:
+        raise UserError(f"{src}: [{table}] {key!r}: need a non-empty list of values, got {v!r}")
+    bad = [x for x in v if not _is_scalar(x)]
+    if bad:
+        raise UserError(
+            f"{src}: [{table}] {key!r}: values must be numbers, strings or booleans, got {bad[0]!r}"
+        )
+    return v
+
+
+def _parse(d: dict[str, Any], src: str, root: Path) -> Sweep:
+    if not isinstance(d, dict):
+        raise UserError(f"{src}: a sweep is a TOML table")
+    for k in d:
+        if k not in SWEEP_KEYS:
+            raise UserError(f"{src}: unknown top-level key {k!r}{_closest(k, SWEEP_KEYS)}")
+    if "base" not in d or not isinstance(d["base"], str):
+        raise UserError(
+            f'{src}: missing key "base": the scenario file the runs start from, e.g. base = "x.toml"'
+        )
+    base = Path(d["base"])
+    if not base.is_absolute():
+        base = root / base
+    if not base.is_file():
+        raise UserError(f"{src}: key 'base': scenario file {base} not found")
+    name = d.get("name", Path(src).stem if src != "<dict>" else "sweep")
+    if not isinstance(name, str) or not name:
+        raise UserError(f"{src}: key 'name' must be a non-empty string")
+    output = d.get("output", f"runs/{name}")
+    if not isinstance(output, str):
+        raise UserError(f"{src}: key 'output' must be a string (a folder)")
+    timeout = d.get("timeout")
+    if timeout is not None and (
+        isinstance(timeout, bool) or not isinstance(timeout, int | float) or timeout <= 0
+    ):
+        raise UserError(f"{src}: key 'timeout' must be a positive number of seconds")
+
+    fixed = d.get("fixed", {})
+    if not isinstance(fixed, dict):
+        raise UserError(f"{src}: [fixed] must be a table of key = value")
+    for k, v in fixed.items():
+        _check_key(src, "fixed", k)
+        if not _is_scalar(v) and not isinstance(v, list):
+            raise UserError(f"{src}: [fixed] {k!r}: need a value, got a table")
+
+    axes: list[Axis] = []
+    grid = d.get("grid", {})
+    if not isinstance(grid, dict):
+        raise UserError(f'{src}: [grid] must be a table of "component.parameter" = [values]')
+    for k, v in grid.items():
+        _check_key(src, "grid", k)
+        axes.append(Axis((k,), tuple((x,) for x in _check_list(src, "grid", k, v)), "grid"))
+
+    zips = d.get("zip", [])
+    if isinstance(zips, dict):
+        zips = [zips]
+    if not isinstance(zips, list):
+        raise UserError(f"{src}: [[zip]] must be an array of tables")
+    for i, z in enumerate(zips, 1):
+        table = f"zip #{i}"
+        if not isinstance(z, dict) or not z:
+            raise UserError(f"{src}: [[zip]] #{i} must be a non-empty table of equal-length lists")
+        cols = {_check_key(src, table, k): _check_list(src, table, k, v) for k, v in z.items()}
+        lengths = {k: len(v) for k, v in cols.items()}
+        if len(set(lengths.values())) != 1:
+            raise UserError(f"{src}: [{table}]: lists must have equal lengths, got {lengths}")
+        axes.append(Axis(tuple(cols), tuple(zip(*cols.values(), strict=True)), table))
+
+    randoms = d.get("random", [])
+    if isinstance(randoms, dict):
+        randoms = [randoms]
+    if not isinstance(randoms, list):
+        raise UserError(f"{src}: [[random]] must be an array of tables")
+    for i, r in enumerate(randoms, 1):
+        axes.append(_random_axis(src, f"random #{i}", r))
+
+    seeds = d.get("seeds")
+    if seeds is not None:
+        axes.append(_seeds_axis(src, seeds))
+
+    seen: dict[str, str] = {}
+    for axis in axes:
+        for k in axis.keys:
+            if k in seen:
+                raise UserError(f"{src}: {k!r} is swept twice, in [{seen[k]}] and [{axis.table}]")
+            seen[k] = axis.table
+    report = d.get("report", {})
+    if not isinstance(report, dict):
+        raise UserError(f"{src}: [report] must be a table")
+    for k in report:
+        if k not in ("metrics",):
+            raise UserError(f"{src}: [report] unknown key {k!r}{_closest(k, ['metrics'])}")
+    if "metrics" in report and (
+        not isinstance(report["metrics"], list) or not all(isinstance(m, str) for m in report["metrics"])
+    ):
+        raise UserError(f'{src}: [report] metrics: need a list of "metric@window" names')
+    return Sweep(base, name, Path(output), axes, dict(fixed), timeout, dict(report), src)
+
+
+def _random_axis(src: str, table: str, r: Any) -> Axis:
+    """Seeded random samples: each key drawn independently, sample by sample, in file order."""
+    if not isinstance(r, dict):
+        raise UserError(f"{src}: [[random]] entries must be tables")
+    samples, seed = r.get("samples"), r.get("seed")
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise UserError(f"{src}: [{table}] 'samples' must be a positive integer")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise UserError(
+            f"{src}: [{table}] 'seed' must be a non-negative integer (it makes the draw repeatable)"
+        )
+    dists = {k: v for k, v in r.items() if k not in ("samples", "seed")}
+    if not dists:
+        raise UserError(
+            f'{src}: [{table}] has no parameters: add e.g. "ctrl.delta0" = {{ uniform = [a, b] }}'
+        )
+    for k, v in dists.items():
+        _check_key(src, table, k)
+        if not isinstance(v, dict) or len(v) != 1:
+            raise UserError(
+                f"{src}: [{table}] {k!r}: need one distribution, e.g. {{ uniform = [a, b] }}; "
+                f"one of {', '.join(DISTRIBUTIONS)}"
+            )
+        ((kind, arg),) = v.items()
+        if kind not in DISTRIBUTIONS:
+            raise UserError(
+                f"{src}: [{table}] {k!r}: unknown distribution {kind!r}{_closest(kind, DISTRIBUTIONS)}"
+            )
+        if kind == "choice":
+            _check_list(src, table, k, arg)
+            continue
+        ok = (
+            isinstance(arg, list)
+            and len(arg) == 2
+            and all(isinstance(x, int | float) and not isinstance(x, bool) for x in arg)
+        )
+        if not ok or not arg[0] <= arg[1]:
+            raise UserError(f"{src}: [{table}] {k!r}: {kind} needs [low, high] with low <= high, got {arg!r}")
+        if kind == "log_uniform" and arg[0] <= 0:
+            raise UserError(f"{src}: [{table}] {k!r}: log_uniform needs 0 < low, got {arg!r}")
+        if kind == "int_uniform" and not all(isinstance(x, int) for x in arg):
+            raise UserError(f"{src}: [{table}] {k!r}: int_uniform needs integer bounds, got {arg!r}")
+    rng = np.random.Generator(np.random.PCG64(seed))
+    points = []
+    for _ in range(samples):
+        point: list[Scalar] = []
+        for v in dists.values():
+            ((kind, arg),) = v.items()
+            point.append(_draw(rng, kind, arg))
+        points.append(tuple(point))
+    return Axis(tuple(dists), tuple(points), table)
+
+
+def _draw(rng: np.random.Generator, kind: str, arg: list) -> Scalar:
+    u = float(rng.random())
+    if kind == "uniform":
+        return arg[0] + (arg[1] - arg[0]) * u
+    if kind == "log_uniform":
+        return math.exp(math.log(arg[0]) + (math.log(arg[1]) - math.log(arg[0])) * u)
+    if kind == "int_uniform":  # inclusive bounds
+        return min(int(arg[0] + math.floor(u * (arg[1] - arg[0] + 1))), arg[1])
+    return arg[min(int(u * len(arg)), len(arg) - 1)]  # choice
+
+
+def _seeds_axis(src: str, s: Any) -> Axis:
+    if not isinstance(s, dict):
+        raise UserError(
+            f'{src}: [seeds] must be a table: key = "dist.seed" and values = [...] or repetitions = n'
+        )
+    for k in s:
+        if k not in ("key", "values", "repetitions", "first"):
+            raise UserError(
+                f"{src}: [seeds] unknown key {k!r}{_closest(k, ['key', 'values', 'repetitions', 'first'])}"
+            )
+    key = _check_key(src, "seeds", s.get("key"))
+    if ("values" in s) == ("repetitions" in s):
+        raise UserError(f"{src}: [seeds] give either 'values' (a list of seeds) or 'repetitions' (a count)")
+    if "values" in s:
+        values = _check_list(src, "seeds", "values", s["values"])
+        if not all(isinstance(x, int) and not isinstance(x, bool) for x in values):
+            raise UserError(f"{src}: [seeds] values must be integers")
+    else:
+        n, first = s["repetitions"], s.get("first", 1)
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise UserError(f"{src}: [seeds] repetitions must be a positive integer")
+        if isinstance(first, bool) or not isinstance(first, int):
+            raise UserError(f"{src}: [seeds] first must be an integer")
+        values = list(range(first, first + n))
+    if len(set(values)) != len(values):
+        raise UserError(f"{src}: [seeds] values repeat: repeated runs with one seed are identical")
+    return Axis((key,), tuple((v,) for v in values), "seeds")
+
+
+# --- from points to runs ----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: its position, its parameters, its resolved scenario and key."""
+
+    index: int
+    params: dict[str, Scalar]
+    scenario: dict[str, Any]
+    source: str
+    key: str
+    fmu_hashes: dict[str, str]
+
+    def run_dir(self, out: Path) -> Path:
+        return out / "runs" / self.key
+
+
+_HASHES: dict[tuple[Path, int, int], str] = {}
+
+
+def _sha256(path: Path) -> str:
+    """sha256 of a file, cached per process by (path, size, mtime)."""
+    path = path.resolve()
+    stat = path.stat()
+    cache_key = (path, stat.st_size, stat.st_mtime_ns)
+    if cache_key not in _HASHES:
+        h = hashlib.sha256()
+        with path.open("rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+        _HASHES[cache_key] = h.hexdigest()
+    return _HASHES[cache_key]
+
+
+def _parse_variant(src: str, key: str, value: str) -> tuple[str, dict[str, float]]:
+    """``"BeamPlant19@mode_scale=0.8,delay=5e-5"`` -> ("BeamPlant19", {...})."""
+    from fmus import plants
+
+    name, _, args = value.partition("@")
+    if name not in plants.PLANTS:
+        raise UserError(
+            f"{src}: {key!r} = {value!r}: unknown plant {name!r}{_closest(name, list(plants.PLANTS))}"
+        )
+    kwargs: dict[str, float] = {}
+    for part in filter(None, (p.strip() for p in args.split(","))):
+        k, eq, v = part.partition("=")
+        try:
+            kwargs[k.strip()] = float(v)
+        except ValueError:
+            eq = ""
+        if not eq:
+            raise UserError(f"{src}: {key!r} = {value!r}: write variants as Name@arg=number[,arg=number]")
+    return name, kwargs
+
+
+def _variant_fmu(src: str, key: str, value: str, fmi_version: int, out: Path) -> Path:
+    """Build (once) the FMU of a plant variant such as ``BeamPlant19@mode_scale=0.8``."""
+    import inspect
+
+    from fmus import plants
+
+    name, kwargs = _parse_variant(src, key, value)
+    try:
+        sections = plants.PLANTS[name](**kwargs)
+    except TypeError as exc:
+        params = list(inspect.signature(plants.PLANTS[name]).parameters)
+        raise UserError(f"{src}: {key!r} = {value!r}: {exc}; {name} takes {params}") from None
+    tag = "_".join([name] + [f"{k}={v!r}" for k, v in sorted(kwargs.items())]).replace(".", "p")
+    path = out / "fmus" / f"{tag}_fmi{fmi_version}.fmu"
+    if not path.is_file():
+        from fmus import lti
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{os.getpid()}.fmu")
+        built = lti.build_lti_fmu(sections, tmp, model_name=name, fmi_version=fmi_version)
+        os.replace(built or tmp, path)
+    return path.resolve()
+
+
+_BUILTIN_FMUS = ("BeamPlant19", "NominalPlant3", "Disturbance")
+
+
+def _fmu_files(scenario: dict[str, Any], base_dir: Path, cache: dict[tuple, Path]) -> dict[str, Path]:
+    """Component -> FMU file of a resolved scenario dict (built-ins built on demand, once)."""
+    import fmus
+
+    files = {}
+    for comp, spec in (scenario.get("components") or {}).items():
+        if not isinstance(spec, dict) or "fmu" not in spec:
+            continue
+        ref = str(spec["fmu"])
+        if ref in _BUILTIN_FMUS:
+            which = (ref, int(spec.get("fmi_version", 2)), spec.get("kind", "cs"))
+            if which not in cache:
+                cache[which] = Path(fmus.fmu_path(which[0], fmi_version=which[1], kind=which[2]))
+            files[comp] = cache[which]
+        else:
+            p = Path(ref)
+            files[comp] = p if p.is_absolute() else base_dir / p
+    return files
+
+
+def run_key(scenario: dict[str, Any], fmu_hashes: dict[str, str]) -> str:
+    """Hash of a resolved scenario and its FMU files: equal keys, equal runs.
+
+    ``run.name`` and ``run.output`` are left out: they say where a run goes,
+    not what it computes.
+    """
+    d = copy.deepcopy(scenario)
+    run = d.get("run")
+    if isinstance(run, dict):
+        run.pop("name", None)
+        run.pop("output", None)
+    blob = json.dumps({"scenario": d, "fmus": fmu_hashes}, sort_keys=True, default=str, allow_nan=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def _set(scenario: Any, key: str, value: Any) -> Any:
+    """``Scenario.set`` whether it mutates in place or returns the changed scenario."""
+    res = scenario.set(key, value)
+    return scenario if res is None else res
+
+
+def expand(sweep: Sweep, out: Path) -> list[RunSpec]:
+    """The sweep's runs, in table order, with resolved scenarios and keys.
+
+    Every key is applied to the base scenario with ``Scenario.set`` before
+    anything runs, so a key the scenario does not have stops the sweep with a
+    message naming the sweep file and the table.
+    """
+    from cosim.scenario import load_scenario
+
+    base = load_scenario(sweep.base)
+    for k, v in sweep.fixed.items():
+        base = _apply(sweep, base, "fixed", k, v, out)
+    base_dir = sweep.base.resolve().parent
+    tables = {k: a.table for a in sweep.axes for k in a.keys}
+    built: dict[tuple, Path] = {}
+    specs = []
+    for i, params in enumerate(sweep.points()):
+        sc = copy.deepcopy(base)
+        for k, v in params.items():
+            sc = _apply(sweep, sc, tables[k], k, v, out)
+        sc = _set(sc, "run.name", f"{sweep.name}-{i:04d}")
+        d = sc.to_dict()
+        fh = {}
+        for comp, f in sorted(_fmu_files(d, base_dir, built).items()):
+            if not f.is_file():
+                raise UserError(f"{sweep.source}: run {i}: FMU file {f} of component {comp!r} not found")
+            fh[comp] = _sha256(f)
+        specs.append(RunSpec(i, dict(params), d, str(sweep.base), run_key(d, fh), fh))
+    return specs
+
+
+def _apply(sweep: Sweep, sc: Any, table: str, key: str, value: Any, out: Path) -> Any:
+    comp, _, param = key.partition(".")
+    if param == "fmu" and isinstance(value, str) and "@" in value:
+        version = int((sc.to_dict().get("components", {}).get(comp) or {}).get("fmi_version", 2))
+        value = str(_variant_fmu(sweep.source, key, value, version, out))
+    try:
+        return _set(sc, key, value)
+    except UserError as exc:
+        raise UserError(f"{sweep.source}: [{table}] {key!r} = {value!r}: {exc}") from None
+
+
+# --- one run, isolated -------------------------------------------------------------
+
+
+def _write_json_atomic(path: Path, obj: Any) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, default=str))
+    os.replace(tmp, path)
+
+
+def read_result(run_dir: Path, key: str) -> dict[str, Any] | None:
+    """The completion marker of a run folder, if it is for this key and finished."""
+    try:
+        res = json.loads((run_dir / MARKER).read_text())
+    except (OSError, ValueError):
+        return None
+    if res.get("key") != key or res.get("status") not in FINISHED:
+        return None
+    return res
+
+
+def _metrics(run_dir: Path) -> dict[str, float]:
+    """``cosim.report.run_metrics`` pivoted to one flat dict, ``"metric@window" -> value``."""
+    from cosim.report import run_metrics
+
+    tidy = run_metrics(run_dir)
+    out: dict[str, float] = {}
+    for window, metric, value in zip(tidy["window"], tidy["metric"], tidy["value"], strict=True):
+        name = f"{metric}@{window}" if isinstance(window, str) and window else str(metric)
+        try:
+            out[name] = float(value)
+        except (TypeError, ValueError):
+            out[name] = float("nan")
+    return out
+
+
+def child_main(spec_path: str) -> int:
+    """Entry point of the per-run subprocess: run the scenario, compute metrics, write the marker."""
+    spec = json.loads(Path(spec_path).read_text())
+    run_dir = Path(spec["run_dir"])
+    result: dict[str, Any] = {"key": spec["key"], "index": spec["index"], "steps": 0, "metrics": {}}
+    t0 = time.perf_counter()
+    try:
+        from cosim.run import run_scenario
+        from cosim.scenario import Scenario
+
+        sc = Scenario.from_dict(spec["scenario"], source=spec["source"])
+        res = run_scenario(sc, out_dir=run_dir, progress=False)
+        result.update(status=res.status, message=res.message or "", steps=int(res.steps or 0))
+    except UserError as exc:  # bad input discovered at load time (e.g. a value out of range)
+        result.update(status="failed", message=str(exc))
+    except KeyboardInterrupt:
+        result.update(status="interrupted", message="interrupted")
+    result["wall_time"] = time.perf_counter() - t0
+    if result["status"] == "ok":
+        try:
+            result["metrics"] = _metrics(run_dir)
+        except Exception as exc:  # noqa: BLE001 - the run is fine; say why its metrics are missing
+            result["message"] = f"metrics unavailable: {type(exc).__name__}: {exc}"
+    _write_json_atomic(run_dir / MARKER, result)
+    return 0
+
+
+_CHILD = "import sys; from cosim.sweep import child_main; sys.exit(child_main(sys.argv[1]))"
+
+
+def _child_env() -> dict[str, str]:
+    root = str(Path(__file__).resolve().parents[1])
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
+    # One run, one core: the parallelism is across runs, never oversubscribed inside one.
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        env[var] = "1"
+    return env
+
+
+def _log_tail(path: Path, n: int = 12) -> str:
+    try:
+        lines = path.read_text(errors="replace").strip().splitlines()
+    except OSError:
+        return ""
+    return " | ".join(lines[-n:])
+
+
+def execute_run(task: dict[str, Any]) -> dict[str, Any]:
+    """Run one scenario in a fresh subprocess (the Dask task; runs in a worker).
+
+    A crash of native FMU code kills the subprocess only: the run is recorded as
+    failed with the signal and the end of its log.  A subprocess stopped from
+    outside (SIGINT, SIGTERM, SIGKILL) leaves no marker, so a re-run redoes it.
+    """
+    import shutil
+
+    run_dir = Path(task["run_dir"])
+    if run_dir.exists():  # leftovers of an interrupted attempt
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True)
+    spec_path = run_dir / "sweep_spec.json"
+    _write_json_atomic(spec_path, task)
+    log = run_dir / "sweep_run.log"
+    t0 = time.perf_counter()
+    with log.open("w") as f:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _CHILD, str(spec_path)],
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            env=_child_env(),
+            cwd=task.get("cwd") or None,
+        )
+        try:
+            rc = proc.wait(timeout=task.get("timeout"))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            rc = None
+    marker = run_dir / MARKER
+    if rc == 0 and marker.is_file():
+        return json.loads(marker.read_text())
+    result = {
+        "key": task["key"],
+        "index": task["index"],
+        "steps": 0,
+        "metrics": {},
+        "wall_time": time.perf_counter() - t0,
+    }
+    if rc is None:
+        result.update(status="failed", message=f"timed out after {task['timeout']} s")
+    elif rc < 0 and -rc in [int(s) for s in _STOP_SIGNALS]:
+        result.update(status="interrupted", message=f"run process stopped by {signal.Signals(-rc).name}")
+        return result  # no marker: not finished
+    elif rc < 0:
+        result.update(
+            status="failed", message=f"run process crashed ({signal.Signals(-rc).name}): {_log_tail(log)}"
+        )
+    else:
+        result.update(status="failed", message=f"run process exited with code {rc}: {_log_tail(log)}")
+    _write_json_atomic(marker, result)
+    return result
+
+
+# --- the study -------------------------------------------------------------------------
+
+
+def _client(workers: int | None, scheduler: str | None, n_tasks: int) -> Iterator[Any]:
+    import contextlib
+    import logging
+
+    from dask.distributed import Client, LocalCluster
+
+    @contextlib.contextmanager
+    def ctx() -> Iterator[Any]:
+        if scheduler:
+            try:
+                client = Client(scheduler, timeout="20s")
+            except OSError as exc:
+                raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            with client:
+                yield client
+            return
+        n = workers or max(1, min(os.cpu_count() or 1, n_tasks))
+        with (
+            LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            ) as cluster,
+            Client(cluster) as client,
+        ):
+            yield client
+
+    return ctx()
+
+
+def run_sweep(
+    sweep_path_or_obj: str | os.PathLike | Sweep,
+    out_dir: str | os.PathLike | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    report: bool = True,
+) -> pd.DataFrame:
+    """Run a sweep on Dask and return its table (one row per run, in sweep order).
+
+    Parameters
+    ----------
+    sweep_path_or_obj
+        A sweep file or a ``Sweep``.
+    out_dir
+        The study's folder; the sweep's ``output`` if None.  Holds
+        ``results.parquet``, ``results.csv``, ``runs/<key>/`` and the report.
+    workers
+        Worker processes of the local cluster (default: one per core, at
+        most one per run).  Ignored with ``scheduler``.
+    scheduler
+        Address of a running Dask scheduler (``tcp://host:8786``).
+    progress
+        Show a tqdm bar over runs.
+    report
+        Write the figures and ``report.html`` (``cosim.sweep_plots``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``run``, the swept parameters, ``status``, ``message``,
+        ``wall_time``, ``steps``, ``key``, ``run_dir`` (relative to out_dir),
+        then one column per metric of ``cosim.report.run_metrics`` named
+        ``"metric@window"``.  ``df.attrs["executed"]`` counts the runs this
+        call ran, ``df.attrs["reused"]`` those read back from their folders.
+    """
+    from tqdm.auto import tqdm
+
+    sweep = sweep_path_or_obj if isinstance(sweep_path_or_obj, Sweep) else load_sweep(sweep_path_or_obj)
+    out = Path(out_dir) if out_dir is not None else sweep.output
+    out.mkdir(parents=True, exist_ok=True)
+    out = out.resolve()
+    specs = expand(sweep, out)
+    results: dict[str, dict[str, Any]] = {}
+    pending: dict[str, RunSpec] = {}
+    for s in specs:
+        if s.key in results or s.key in pending:
+            continue
+        done = read_result(s.run_dir(out), s.key)
+        if done is not None:
+            results[s.key] = done
+        else:
+            pending[s.key] = s
+    reused = len(results)
+    if pending:
+        tasks = [
+            {
+                "index": s.index,
+                "key": s.key,
+                "scenario": s.scenario,
+                "source": s.source,
+                "run_dir": str(s.run_dir(out)),
+                "timeout": sweep.timeout,
+                "cwd": os.getcwd(),
+            }
+            for s in pending.values()
+        ]
+        with (
+            _client(workers, scheduler, len(tasks)) as client,
+            tqdm(
+                total=len(pending) + reused, initial=reused, desc=sweep.name, unit="run", disable=not progress
+            ) as bar,
+        ):
+            from dask.distributed import as_completed
+
+            futures = [client.submit(execute_run, t, key=f"sweep-run-{t['key']}", pure=False) for t in tasks]
+            by_future = {f.key: t for f, t in zip(futures, tasks, strict=True)}
+            for fut in as_completed(futures):
+                t = by_future[fut.key]
+                if fut.status == "error":
+                    exc = fut.exception()
+                    res = {
+                        "key": t["key"],
+                        "index": t["index"],
+                        "status": "failed",
+                        "steps": 0,
+                        "message": f"task failed on the cluster: {type(exc).__name__}: {exc}",
+                        "metrics": {},
+                        "wall_time": float("nan"),
+                    }
+                else:
+                    res = fut.result()
+                results[t["key"]] = res
+                bar.update(1)
+                fut.release()
+    table = _table(sweep, specs, results, out)
+    table.attrs["executed"] = len(pending)
+    table.attrs["reused"] = reused
+    save_table(table, out)
+    if report:
+        from cosim.sweep_plots import write_sweep_report
+
+        write_sweep_report(table, sweep, out)
+    return table
+
+
+def _column(values: list[Any]) -> pd.Series:
+    """A column Parquet can hold: numbers stay numbers, anything mixed becomes text."""
+    s = pd.Series(values)
+    if s.dtype == object and not all(isinstance(v, str) for v in values):
+        s = s.map(str)
+    return s
+
+
+def _table(sweep: Sweep, specs: list[RunSpec], results: dict[str, dict[str, Any]], out: Path) -> pd.DataFrame:
+    params = sweep.parameters
+    metric_names: dict[str, None] = {}
+    for s in specs:
+        for m in results.get(s.key, {}).get("metrics", {}):
+            metric_names.setdefault(m, None)
+    cols: dict[str, list[Any]] = {"run": [s.index for s in specs]}
+    for p in params:
+        cols[p] = [s.params[p] for s in specs]
+    res = [results.get(s.key, {"status": "interrupted", "message": "not run"}) for s in specs]
+    cols["status"] = [r.get("status", "failed") for r in res]
+    cols["message"] = [r.get("message", "") or "" for r in res]
+    cols["wall_time"] = [float(r.get("wall_time", float("nan"))) for r in res]
+    cols["steps"] = [int(r.get("steps", 0) or 0) for r in res]
+    cols["key"] = [s.key for s in specs]
+    cols["run_dir"] = [str(s.run_dir(out).relative_to(out)) for s in specs]
+    for m in metric_names:
+        cols[m] = [float(r.get("metrics", {}).get(m, float("nan"))) for r in res]
+    return pd.DataFrame({k: _column(v) for k, v in cols.items()})
+
+
+def save_table(table: pd.DataFrame, out: Path) -> tuple[Path, Path]:
+    """Write ``results.parquet`` and ``results.csv`` (atomically) into ``out``."""
+    pq, csv = out / "results.parquet", out / "results.csv"
+    plain = table.copy()
+    plain.attrs = {}
+    tmp = out / f".results.{os.getpid()}.parquet"
+    plain.to_parquet(tmp, index=False)
+    os.replace(tmp, pq)
+    tmp = out / f".results.{os.getpid()}.csv"
+    plain.to_csv(tmp, index=False)
+    os.replace(tmp, csv)
+    return pq, csv

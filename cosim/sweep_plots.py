@@ -1,0 +1,190 @@
+"""Figures and the HTML page of a sweep: metric against parameter.
+
+One job: turn a sweep's result table (``cosim.sweep.run_sweep``) into PNG
+figures and one standalone HTML page in the style of ``cosim.report``.  For
+each metric, one figure with a panel per swept numeric parameter; the other
+swept parameters (except the seed) tell the lines apart, and repetitions over
+seeds are shown as their mean with the min-max range.  Robustness figures of
+``controller.robustness`` that the report forwards (``robust:*`` metrics, such
+as the left side of condition (19)) are plotted the same way, with the
+stability limit 1 drawn in.
+"""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")  # sweeps run headless, often on a cluster
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+#: Metrics plotted when the sweep's [report] names none (those present are used, in this order).
+DEFAULT_METRICS = (
+    "y_rms_over_noise@steady",
+    "y_rms@steady",
+    "convergence_after_control_on@run",
+    "u_peak@steady",
+    "y_rms_over_noise@after",
+    "convergence_after_change@run",
+    "u_peak@after",
+)
+#: Titles for the metrics people look at first.
+TITLES = {
+    "y_rms_over_noise@steady": "steady-state RMS(y) / noise RMS",
+    "y_rms@steady": "steady-state RMS(y)",
+    "convergence_after_control_on@run": "convergence time after control on (s)",
+    "u_peak@steady": "peak control effort |u| in steady state",
+    "y_rms_over_noise@after": "RMS(y) / noise RMS after the change",
+    "convergence_after_change@run": "convergence time after the change (s)",
+    "u_peak@after": "peak |u| after the change",
+}
+#: At most this many lines per panel; beyond, points are scattered without a legend.
+MAX_LINES = 8
+
+
+def _numeric(s: pd.Series) -> bool:
+    return pd.api.types.is_numeric_dtype(s) and not pd.api.types.is_bool_dtype(s)
+
+
+def plotted_metrics(table: pd.DataFrame, wanted: list[str] | None = None) -> list[str]:
+    """Metric columns to plot: the ones asked for, else the defaults and every ``robust:*`` one present."""
+    names = list(wanted) if wanted else list(DEFAULT_METRICS)
+    if not wanted:
+        names += [c for c in table.columns if str(c).startswith("robust:")]
+    return [m for m in dict.fromkeys(names) if m in table.columns and np.isfinite(table[m]).any()]
+
+
+def _label(row: pd.Series, keys: list[str]) -> str:
+    return ", ".join(f"{k.split('.', 1)[-1]}={row[k]}" for k in keys)
+
+
+def _panel(ax: Any, ok: pd.DataFrame, x: str, metric: str, others: list[str]) -> None:
+    combos = ok[others].drop_duplicates() if others else pd.DataFrame(index=[0])
+    xs = ok[x].astype(float)
+    log_x = bool((xs > 0).all() and xs.max() / xs.min() > 20)
+    if len(combos) > MAX_LINES:
+        ax.plot(xs, ok[metric], "o", ms=3, alpha=0.6)
+    else:
+        for _, combo in combos.iterrows():
+            sel = np.ones(len(ok), bool)
+            for k in others:
+                sel &= (ok[k] == combo[k]).to_numpy()
+            g = ok[sel].groupby(x)[metric]
+            mean, lo, hi = g.mean(), g.min(), g.max()
+            line = ax.plot(
+                mean.index.astype(float),
+                mean.to_numpy(),
+                "o-",
+                ms=4,
+                label=_label(combo, others) if others else None,
+            )[0]
+            if (hi > lo).any():
+                ax.fill_between(
+                    mean.index.astype(float), lo.to_numpy(), hi.to_numpy(), alpha=0.2, color=line.get_color()
+                )
+        if others and len(combos) > 1:
+            ax.legend(fontsize=7)
+    if log_x:
+        ax.set_xscale("log")
+    vals = ok[metric].to_numpy(float)
+    vals = vals[np.isfinite(vals)]
+    if vals.size and (vals > 0).all() and vals.max() / vals.min() > 50:
+        ax.set_yscale("log")
+    if metric.startswith("robust:") and ("19" in metric or "cond" in metric):
+        ax.axhline(1.0, color="tab:red", ls="--", lw=1, label="stability limit 1")
+    ax.set_xlabel(x)
+    ax.grid(True, alpha=0.3)
+
+
+def make_sweep_figures(
+    table: pd.DataFrame,
+    parameters: list[str],
+    out_dir: Path,
+    metrics: list[str] | None = None,
+    seed_key: str | None = None,
+) -> list[tuple[Path, str]]:
+    """Write one PNG per metric (a panel per numeric swept parameter); return (path, caption) pairs."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    ok = table[table["status"] == "ok"]
+    xs = [p for p in parameters if p != seed_key and _numeric(table[p]) and table[p].nunique() > 1]
+    figs: list[tuple[Path, str]] = []
+    if ok.empty or not xs:
+        return figs
+    for metric in plotted_metrics(table, metrics):
+        n = len(xs)
+        fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.4), squeeze=False, sharey=True)
+        for ax, x in zip(axes[0], xs, strict=True):
+            others = [p for p in parameters if p not in (x, seed_key) and table[p].nunique() > 1]
+            _panel(ax, ok, x, metric, others)
+        axes[0][0].set_ylabel(metric)
+        title = TITLES.get(metric, metric)
+        fig.suptitle(title, fontsize=10)
+        fig.tight_layout()
+        path = out_dir / f"sweep_{_slug(metric)}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        spread = " (band: min-max over seeds)" if seed_key else ""
+        figs.append((path, f"{title} against {', '.join(xs)}, over the runs that finished{spread}."))
+    return figs
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name).strip("_")
+
+
+def write_sweep_report(table: pd.DataFrame, sweep: Any, out_dir: Path) -> Path:
+    """Figures into ``out_dir/figures/`` and ``out_dir/report.html`` (figures embedded); return its path."""
+    from cosim.report import _CSS, _embed_png, _html_table  # the report's look, one definition
+
+    out = Path(out_dir)
+    seed_key = next((a.keys[0] for a in sweep.axes if a.table == "seeds"), None)
+    figs = make_sweep_figures(table, sweep.parameters, out / "figures", sweep.report.get("metrics"), seed_key)
+    esc = html.escape
+    counts = table["status"].value_counts().to_dict()
+    body = [
+        f"<h1>Sweep <code>{esc(sweep.name)}</code></h1>",
+        f"<p>Sweep file <code>{esc(str(sweep.source))}</code>, base scenario "
+        f"<code>{esc(str(sweep.base))}</code>; {len(table)} runs: "
+        + ", ".join(f"{esc(str(k))} {v}" for k, v in sorted(counts.items()))
+        + ". Table: <code>results.parquet</code>, <code>results.csv</code>.</p>",
+    ]
+    failed = table[table["status"] != "ok"]
+    if not failed.empty:
+        body += [
+            "<h2>Runs that did not finish</h2>",
+            _html_table(failed[["run", *sweep.parameters, "status", "message"]], index=False).replace(
+                "<td>failed</td>", '<td class="failed">failed</td>'
+            ),
+        ]
+    body.append("<h2>Figures</h2>")
+    for path, caption in figs:
+        body.append(
+            f'<figure><img alt="{esc(caption)}" src="{_embed_png(path)}">'
+            f"<figcaption>{esc(caption)}</figcaption></figure>"
+        )
+    if not figs:
+        body.append("<p><em>(no numeric parameter with two or more values, or no finished run)</em></p>")
+    shown = [
+        "run",
+        *sweep.parameters,
+        "status",
+        "wall_time",
+        *plotted_metrics(table, sweep.report.get("metrics")),
+    ]
+    body += ["<h2>Results</h2>", _html_table(table[list(dict.fromkeys(shown))], index=False)]
+    page = (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>Sweep {esc(sweep.name)}</title><style>{_CSS}</style></head><body>\n"
+        + "\n".join(body)
+        + "\n</body></html>\n"
+    )
+    path = out / "report.html"
+    path.write_text(page)
+    return path
