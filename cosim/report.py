@@ -323,8 +323,9 @@ def _window_slice(run: Run, a: float, b: float) -> np.ndarray:
     return (t >= a) & (t < b)
 
 
-def _format_freq(w: float) -> str:
-    return f"{w:g}"
+def attenuation_metric(w: float) -> str:
+    """Name of the attenuation metric at frequency ``w`` (rad/s), e.g. ``atten_dB[37.3]``."""
+    return f"atten_dB[{w:g}]"
 
 
 def window_metrics(run: Run, a: float, b: float, noise_rms: float) -> dict[str, float]:
@@ -351,7 +352,7 @@ def window_metrics(run: Run, a: float, b: float, noise_rms: float) -> dict[str, 
     if run.has("y") and run.has("d") and run.frequencies and t.size > 2 * len(run.frequencies) + 1:
         att = attenuation_db(t, run.col("y")[sel], run.col("d")[sel], run.frequencies)
         for w, val in zip(run.frequencies, att, strict=True):
-            out[f"atten_dB@{_format_freq(w)}"] = float(val)
+            out[attenuation_metric(w)] = float(val)
     return out
 
 
@@ -468,7 +469,7 @@ def headline_table(metrics: pd.DataFrame, statuses: dict[str, str] | None = None
         for title, window, metric in HEADLINE:
             mw = m[m["window"] == window]
             if metric == "min_atten":
-                vals = mw[mw["metric"].str.startswith("atten_dB@")]["value"].dropna()
+                vals = mw[mw["metric"].str.startswith("atten_dB[")]["value"].dropna()
                 row[title] = float(vals.min()) if len(vals) else math.nan
             elif metric == "u_peak_max":
                 vals = m[m["metric"] == "u_peak"]["value"].dropna()
@@ -640,7 +641,7 @@ _NOTES_MD = (
     "## How the figures are measured\n\n"
     "- RMS and peak over each window `[t_start, t_end)`; `noise_rms` is the RMS of the recorded noise v "
     "of eq. (2).\n"
-    "- `atten_dB@w`: 20 log10(|D(w)|/|Y(w)|), amplitudes from a joint least-squares sinusoid fit "
+    "- `atten_dB[w]`: 20 log10(|D(w)|/|Y(w)|), amplitudes from a joint least-squares sinusoid fit "
     "(lock-in) of d and y at the known frequencies over the window; empty where d has no such component.\n"
     "- `convergence_after_X`: seconds after marker X from which the RMS of y over every following 0.5 s "
     f"window stays below {CONVERGENCE_FACTOR} x noise RMS (until the next onset); empty if never.\n"

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cosim.report import RUN_WINDOW, load_run, run_metrics, write_report
+from cosim.report import RUN_WINDOW, attenuation_metric, load_run, run_metrics, write_report
 
 H = 5e-4
 W = [37.3, 75.6, 111.9, 303.5]
@@ -114,11 +114,11 @@ def test_metric_values_match_an_independent_computation(report):
         return 20 * math.log10(1 + 4 * 0.05 / math.sqrt(3) * math.sqrt(2 / n) / (0.01 * amplitude))
 
     for w, a in zip(W, [1.0, 0.8, 0.6, 0.4], strict=True):
-        assert val("steady", f"atten_dB@{w:g}") == pytest.approx(40.0, abs=tol(a, (6.5, 15.0)))
-        assert val("before", f"atten_dB@{w:g}") == pytest.approx(0.0, abs=1e-9)
+        assert val("steady", attenuation_metric(w)) == pytest.approx(40.0, abs=tol(a, (6.5, 15.0)))
+        assert val("before", attenuation_metric(w)) == pytest.approx(0.0, abs=1e-9)
     for w, a in zip(W_NEW, [0.7, 0.5, 0.3], strict=True):
-        assert math.isnan(val("steady", f"atten_dB@{w:g}"))       # not yet switched on
-        assert val("after", f"atten_dB@{w:g}") == pytest.approx(40.0, abs=tol(a, (22.0, 30.0)))
+        assert math.isnan(val("steady", attenuation_metric(w)))       # not yet switched on
+        assert val("after", attenuation_metric(w)) == pytest.approx(40.0, abs=tol(a, (22.0, 30.0)))
     # the gain reaches 1 % at t = 6.0 s and at 21.0 s after the change: y is then noise + 1 %
     assert 0.7 < val(RUN_WINDOW, "convergence_after_control_on") < 1.0
     assert 0.7 < val(RUN_WINDOW, "convergence_after_change") < 1.0

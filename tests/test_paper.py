@@ -1,0 +1,121 @@
+"""The paper's Section IV, reproduced end to end through real FMUs: `cosim paper` and its report.
+
+The full paper (five 40 s runs at h = 1e-4 s, 400k communication steps each) runs once per
+session, through the real CLI in a subprocess, exactly as the README tells a user to.
+The acceptance figures are the ones of issue 5 ("Done means").
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+pytest.importorskip("cosim.run", reason="the master (cosim.run.run_scenario) is not in this build")
+pytest.importorskip("cosim.scenario", reason="the scenario loader is not in this build")
+
+from cosim.paper import PAPER_SCENARIOS, run_paper, scenario_path  # noqa: E402
+from cosim.report import RUN_WINDOW, attenuation_metric  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def paper(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    done = subprocess.run(
+        [sys.executable, "-m", "cosim.cli", "paper", "--out", str(out), "--workers", "2"],
+        capture_output=True, text=True, cwd=REPO, timeout=1800,
+    )
+    metrics = pd.read_csv(out / "metrics.csv") if (out / "metrics.csv").is_file() else None
+    return out, done, metrics
+
+
+def value(metrics: pd.DataFrame, run: str, window: str, metric: str) -> float:
+    sel = metrics[(metrics["run"] == run) & (metrics["window"] == window) & (metrics["metric"] == metric)]
+    assert len(sel) == 1, f"no {metric} for {run}/{window}"
+    return float(sel["value"].iloc[0])
+
+
+def test_cosim_paper_completes_every_run(paper):
+    out, done, metrics = paper
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "report.html" in done.stdout
+    for name in PAPER_SCENARIOS:
+        assert name in done.stdout
+        assert (out / "runs" / name / "signals.parquet").is_file()
+        assert (out / "runs" / name / "run.json").is_file()
+    assert set(metrics["run"]) == set(PAPER_SCENARIOS)
+    for name in PAPER_SCENARIOS:
+        windows = set(metrics[metrics["run"] == name]["window"])
+        assert {RUN_WINDOW, "before", "transient", "steady"} <= windows
+    for f in ("report.html", "summary.md"):
+        assert (out / f).stat().st_size > 0
+    assert len(list((out / "figures").glob("*.png"))) >= len(PAPER_SCENARIOS) + 2
+
+
+def test_adaptive_steady_state_is_at_the_noise_level(paper):
+    # Figs 3 and 5: RMS(y) over [6.5, 15] s <= 1.15 x the RMS of the noise alone
+    _, _, m = paper
+    for run in ("paper_fig3", "paper_fig5"):
+        assert value(m, run, "steady", "t_start") == 6.5 and value(m, run, "steady", "t_end") == 15.0
+        assert value(m, run, "steady", "y_rms_over_noise") <= 1.15
+
+
+def test_adaptive_law_rejects_the_new_sinusoids(paper):
+    # Fig. 5: RMS over [22, 40] s <= 1.2 x noise RMS, settled within 2 s of the change at 20 s
+    _, _, m = paper
+    assert value(m, "paper_fig5", "after", "t_start") == 22.0
+    assert value(m, "paper_fig5", "after", "y_rms_over_noise") <= 1.2
+    conv = value(m, "paper_fig5", RUN_WINDOW, "convergence_after_change")
+    assert math.isfinite(conv) and conv <= 2.0
+
+
+def test_frozen_controller_cannot_reject_the_new_sinusoids(paper):
+    # Fig. 4: frozen at 15 s, the change at 20 s "destroys the closed-loop performance"
+    _, _, m = paper
+    assert value(m, "paper_fig4", "after", "y_rms") >= 10 * value(m, "paper_fig5", "after", "y_rms")
+    assert math.isnan(value(m, "paper_fig4", RUN_WINDOW, "convergence_after_change"))
+
+
+def test_fixed_theta_star_rejects_the_known_frequencies(paper):
+    # Sec. III-A: theta* for the four known frequencies, >= 40 dB at each over [10, 20] s
+    _, _, m = paper
+    assert value(m, "nonadaptive_known", "steady", "t_start") == 10.0
+    for w in (37.3, 75.6, 111.9, 303.5):
+        assert value(m, "nonadaptive_known", "steady", attenuation_metric(w)) >= 40.0
+
+
+def test_nominal_plant_is_at_least_as_good_as_fig5(paper):
+    # Theorem 2 with Delta_m = 0: nothing left but the noise
+    _, _, m = paper
+    assert value(m, "nominal_plant", "steady", "y_rms") <= value(m, "paper_fig5", "steady", "y_rms")
+
+
+def _short_scenario(src: Path, dst: Path, stop: float, replace: tuple[str, str] | None = None) -> None:
+    text = src.read_text().replace("stop = 40.0", f"stop = {stop}")
+    if replace:
+        assert replace[0] in text
+        text = text.replace(*replace)
+    dst.write_text(text)
+
+
+def test_one_failed_run_does_not_stop_the_others(tmp_path):
+    sdir = tmp_path / "scenarios"
+    sdir.mkdir()
+    _short_scenario(scenario_path("paper_fig5"), sdir / "short_ok.toml", 0.05)
+    _short_scenario(scenario_path("paper_fig5"), sdir / "short_bad.toml", 0.05,
+                    ('fmu = "BeamPlant19"', 'fmu = "no_such_plant.fmu"'))
+    runs, html = run_paper(tmp_path / "out", workers=2, names=["short_bad", "short_ok"], scenario_dir=sdir)
+    status = {r.name: r for r in runs}
+    assert status["short_ok"].status == "ok"
+    assert status["short_bad"].status == "failed"
+    assert "no_such_plant" in status["short_bad"].message
+    metrics = pd.read_csv(tmp_path / "out" / "metrics.csv")
+    assert "short_ok" in set(metrics["run"])
+    page = html.read_text()
+    assert "short_bad" in page and "no_such_plant" in page
