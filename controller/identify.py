@@ -1,0 +1,724 @@
+"""Identification of a nominal model G0 from input/output data (no FMU or file knowledge).
+
+The paper's G0(s), eq. (20), is "a reduced-order model for a 19th-order transfer
+function G(s) obtained by applying an identification algorithm to input-output
+data from the full-order plant".  This module is that algorithm, in four steps:
+
+1. **Excitation** (:func:`multisine`, :func:`chirp`): a periodic signal of
+   ``M`` samples at the communication step ``h``, so every excited frequency
+   is a bin ``k`` of the period's DFT grid ``w_k = 2 pi k / (M h)``.  Periodic
+   excitation of an LTI plant gives, after the transient, a periodic output:
+   the DFT of one period gives the response at each excited line *without
+   leakage*.
+2. **Frequency-response estimate** (:func:`estimate_frf`): the ratio of output
+   to input DFT per period, its mean over ``P`` periods and the standard error
+   from their spread.
+3. **Low-order fit** (:func:`fit_model`): a continuous-time ``B(s)/A(s)`` of
+   chosen order by Sanathanan-Koerner iterations, polished by a variable-
+   projection Gauss-Newton step on the relative error, with the denominator
+   parameterized as a cascade of first/second-order factors with positive
+   coefficients (stable by construction).  All polynomials are in the scaled
+   variable ``x = s / w_s`` with ``w_s`` the geometric centre of the band, so
+   no raw high-degree polynomial in ``s`` is ever formed.
+4. **Robustness check** (:func:`robustness_check`): the measured multiplicative
+   uncertainty ``Delta_m = G_measured / G0 - 1`` of eq. (1) over the whole
+   measured band, ``|G0 K Delta_m|`` of conditions (3)/(8), and condition (19).
+
+The zero-order hold, exactly
+----------------------------
+The master holds ``u`` constant over each communication step and samples ``y``
+at the step boundaries, so what the experiment measures is *not* ``G(j w)`` but
+the ZOH-equivalent discrete transfer function ``G_d(e^{j w h})`` with
+``G_d(z) = C (zI - A_d)^{-1} B_d + D``, ``A_d = e^{A h}``,
+``B_d = int_0^h e^{A t} dt B``.  For ``w h << 1`` the difference is essentially
+the hold's half-step lag on the strictly proper part, ``e^{-j w h/2}``: at
+600 rad/s and ``h = 1e-4`` that is 1.7 degrees (3 % of a complex relative
+error), far above the 1 % fit target.  We fit the continuous-time model to the
+*discrete* data exactly by a fixed-point on the hold correction:
+
+    target_i = G_d,measured(w_i) * c(w_i),   c(w) = G_fit(j w) / G_fit,d(e^{j w h}),
+
+re-fitting until ``c`` stops changing.  ``c`` is computed from the exact ZOH
+discretization of the current fit (matrix exponential of its realization), so
+at the fixed point the fitted model's own ZOH discretization matches the data.
+For an exact-order plant (NominalPlant3) the true G0 is a fixed point, hence
+recovered to round-off; the correction is smooth and converges in a few
+iterations.  The robustness check compares like with like: the measured
+``G_d`` against the ZOH discretization of ``G0`` at the same ``h``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+import pandas as pd
+import scipy.linalg
+import scipy.optimize
+
+from fmus.plants import Section, cascade
+from fmus.plants import freqresp as sections_freqresp
+
+# ----------------------------------------------------------------------------------------------------
+# 1. Excitation
+# ----------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """One period of a periodic excitation sampled at the communication step ``h``.
+
+    Attributes
+    ----------
+    u
+        The ``M`` samples of one period (``u[n]`` is held over ``[n h, (n+1) h)``).
+    h
+        Communication step (s).
+    lines
+        DFT bins ``k`` that carry excitation; frequencies ``w = 2 pi k / (M h)``.
+    kind
+        ``"multisine"`` or ``"chirp"``.
+    """
+
+    u: np.ndarray
+    h: float
+    lines: np.ndarray
+    kind: str = "multisine"
+
+    @property
+    def M(self) -> int:
+        return int(self.u.size)
+
+    @property
+    def period(self) -> float:
+        return self.M * self.h
+
+    @property
+    def w(self) -> np.ndarray:
+        """Excited angular frequencies (rad/s)."""
+        return 2 * np.pi * self.lines / self.period
+
+    @property
+    def crest_factor(self) -> float:
+        """Peak over RMS; sqrt(2) for a single sine, the smaller the better."""
+        return float(np.abs(self.u).max() / np.sqrt(np.mean(self.u**2)))
+
+    def signal(self, n: np.ndarray | int) -> np.ndarray:
+        """Samples at step indices ``n`` (periodic extension)."""
+        return self.u[np.asarray(n) % self.M]
+
+
+def period_samples(h: float, w_min: float) -> int:
+    """Samples per period so that the first DFT line is at (or just below) ``w_min``."""
+    if h <= 0 or w_min <= 0:
+        raise ValueError("need h > 0 and w_min > 0")
+    return int(np.ceil(2 * np.pi / (h * w_min)))
+
+
+def _select_lines(M: int, h: float, band: tuple[float, float], n_lines: int | None,
+                  spacing: str) -> np.ndarray:
+    w0 = 2 * np.pi / (M * h)
+    lo, hi = band
+    if not 0 < lo < hi:
+        raise ValueError(f"band must be 0 < low < high, got {band}")
+    if hi >= np.pi / h:
+        raise ValueError(f"band upper edge {hi} rad/s is above the Nyquist frequency pi/h = {np.pi / h:.6g}")
+    k_lo = max(1, int(np.floor(lo / w0 + 1e-9)))
+    k_hi = int(np.floor(hi / w0 + 1e-9))
+    if k_hi < k_lo:
+        raise ValueError(f"no DFT line in band {band}: lengthen the period (line spacing {w0:.4g} rad/s)")
+    if n_lines is None or n_lines >= k_hi - k_lo + 1:
+        return np.arange(k_lo, k_hi + 1)
+    if spacing == "lin":
+        k = np.round(np.linspace(k_lo, k_hi, n_lines))
+    elif spacing == "log":
+        k = np.round(np.geomspace(k_lo, k_hi, n_lines))
+    else:
+        raise ValueError(f"spacing must be 'log' or 'lin', got {spacing!r}")
+    return np.unique(k.astype(int))
+
+
+def multisine(
+    h: float,
+    band: tuple[float, float],
+    *,
+    w_min: float | None = None,
+    n_lines: int | None = 100,
+    spacing: str = "log",
+    rms: float = 1.0,
+    amplitudes: np.ndarray | None = None,
+    crest_iterations: int = 100,
+) -> Excitation:
+    """A multisine with low crest factor on the period's frequency grid.
+
+    Phases start from Schroeder's formula ``phi_i = -pi i (i - 1) / F`` (flat
+    spectrum, low crest factor) and are then improved by iterative clipping
+    (clip the time signal, keep the phases of its spectrum at the excited lines,
+    restore the amplitudes), which keeps the spectrum exactly as designed.
+
+    Parameters
+    ----------
+    h
+        Communication step (s); the period has ``M = ceil(2 pi / (h w_min))`` samples.
+    band
+        (low, high) excited band in rad/s.
+    w_min
+        Frequency resolution (first DFT line), default ``band[0]``.
+    n_lines
+        Number of excited lines (``None``: every bin in the band).
+    spacing
+        ``"log"`` or ``"lin"`` spacing of the lines (rounded onto the grid).
+    rms
+        RMS value of the signal.
+    amplitudes
+        Optional relative amplitude per line (default flat).
+    crest_iterations
+        Iterations of the clipping phase optimization (0: plain Schroeder).
+    """
+    M = period_samples(h, w_min or band[0])
+    lines = _select_lines(M, h, band, n_lines, spacing)
+    F = lines.size
+    amp = np.ones(F) if amplitudes is None else np.asarray(amplitudes, float)
+    if amp.shape != (F,):
+        raise ValueError(f"amplitudes must have one value per line ({F})")
+    i = np.arange(1, F + 1)
+    phase = -np.pi * i * (i - 1) / F
+
+    def synth(ph: np.ndarray) -> np.ndarray:
+        X = np.zeros(M // 2 + 1, complex)
+        X[lines] = amp * np.exp(1j * ph)
+        return np.fft.irfft(X, n=M)
+
+    u = synth(phase)
+    best, best_cf = u, np.abs(u).max() / np.sqrt(np.mean(u**2))
+    for _ in range(crest_iterations):
+        # clip hard at 1.5 x RMS; the re-synthesis restores the designed amplitudes, the phases move
+        level = 1.5 * np.sqrt(np.mean(u**2))
+        clipped = np.clip(u, -level, level)
+        phase = np.angle(np.fft.rfft(clipped)[lines])
+        u = synth(phase)
+        cf = np.abs(u).max() / np.sqrt(np.mean(u**2))
+        if cf < best_cf:
+            best, best_cf = u, cf
+    u = best * (rms / np.sqrt(np.mean(best**2)))
+    return Excitation(u=u, h=h, lines=lines, kind="multisine")
+
+
+def chirp(
+    h: float,
+    band: tuple[float, float],
+    *,
+    w_min: float | None = None,
+    rms: float = 1.0,
+    n_lines: int | None = 200,
+) -> Excitation:
+    """A periodic logarithmic swept sine from ``band[0]`` to ``band[1]`` over one period.
+
+    The sweep is repeated every period, so the DFT of one steady-state period is
+    still leakage-free; the lines used are the bins in the band (thinned
+    log-spaced to ``n_lines``) where the sweep puts at least 1 % of its peak
+    spectral amplitude.
+    """
+    M = period_samples(h, w_min or band[0])
+    T = M * h
+    t = np.arange(M) * h
+    lo, hi = band
+    rate = np.log(hi / lo) / T
+    u = np.sin(lo * (np.exp(rate * t) - 1) / rate)
+    u *= rms / np.sqrt(np.mean(u**2))
+    cand = _select_lines(M, h, band, n_lines, "log")
+    U = np.abs(np.fft.rfft(u))
+    lines = cand[U[cand] >= 0.01 * U[cand].max()]
+    return Excitation(u=u, h=h, lines=lines, kind="chirp")
+
+
+# ----------------------------------------------------------------------------------------------------
+# 2. Frequency-response estimate
+# ----------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FRF:
+    """Measured frequency response at the excited lines.
+
+    ``G`` is the ZOH-sampled response ``G_d(e^{j w h})`` (see module docstring),
+    the mean over periods; ``sigma`` its standard error (0 with one period).
+    """
+
+    w: np.ndarray
+    G: np.ndarray
+    sigma: np.ndarray
+    h: float
+    periods: int
+    growth: float       # RMS(y) of the last period / RMS(y) of the first analysed period
+    drift: float        # |y_last - y_first| / |y_last| over the analysed periods (0 in exact steady state)
+    snr: np.ndarray     # |Y| / std(Y) per line (inf without noise)
+    line_power_fraction: float  # share of y's AC power on the excited lines (~1: responds linearly)
+
+    def table(self) -> pd.DataFrame:
+        return pd.DataFrame({"w": self.w, "mag": np.abs(self.G), "phase_deg": np.degrees(np.angle(self.G)),
+                             "sigma": self.sigma, "snr": self.snr})
+
+
+def estimate_frf(u: np.ndarray, y: np.ndarray, excitation: Excitation, periods: int) -> FRF:
+    """Per-line response from the last ``periods`` full periods of ``u`` and ``y``.
+
+    The ratio ``Y_p[k] / U_p[k]`` is formed per period ``p`` with the *applied*
+    ``u`` (so any factor in the connection is measured, not assumed), then
+    averaged; the standard error is ``std_p / sqrt(P)``.
+    """
+    M = excitation.M
+    u = np.asarray(u, float)
+    y = np.asarray(y, float)
+    if u.shape != y.shape:
+        raise ValueError("u and y must have the same length")
+    if periods < 1 or periods * M > y.size:
+        raise ValueError(f"need {periods} periods of {M} samples, have {y.size} samples")
+    seg = slice(y.size - periods * M, y.size)
+    up = u[seg].reshape(periods, M)
+    yp = y[seg].reshape(periods, M)
+    k = excitation.lines
+    U = np.fft.rfft(up, axis=1)[:, k]
+    Y = np.fft.rfft(yp, axis=1)[:, k]
+    Gp = Y / U
+    G = Gp.mean(axis=0)
+    if periods > 1:
+        sigma = Gp.std(axis=0, ddof=1) / np.sqrt(periods)
+        ystd = Y.std(axis=0, ddof=1)
+    else:
+        sigma = np.zeros(k.size)
+        ystd = np.zeros(k.size)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr = np.where(ystd > 0, np.abs(Y.mean(axis=0)) / ystd, np.inf)
+    rms = np.sqrt(np.mean(yp**2, axis=1))
+    growth = float(rms[-1] / rms[0]) if rms[0] > 0 else (np.inf if rms[-1] > 0 else 1.0)
+    norm_last = np.linalg.norm(yp[-1])
+    drift = float(np.linalg.norm(yp[-1] - yp[0]) / norm_last) if norm_last > 0 else 0.0
+    # AC power of the averaged period: on the excited lines vs in total (Parseval on the rfft bins)
+    Ym = np.fft.rfft(yp.mean(axis=0))
+    pw = np.abs(Ym[1:]) ** 2
+    total = pw.sum()
+    frac = float(pw[k - 1].sum() / total) if total > 0 else 0.0
+    return FRF(w=excitation.w, G=G, sigma=sigma, h=excitation.h, periods=periods, growth=growth,
+               drift=drift, snr=snr, line_power_fraction=frac)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Exact ZOH response of a continuous-time model
+# ----------------------------------------------------------------------------------------------------
+
+
+def zoh_freqresp(sys: control.StateSpace | list[Section], w: np.ndarray, h: float) -> np.ndarray:
+    """``G_d(e^{j w h})`` of the exact zero-order-hold discretization of ``sys`` at step ``h``.
+
+    ``sys`` is a StateSpace or a list of sections (realized as a cascade, never
+    an expanded polynomial).  ``A_d, B_d`` come from one matrix exponential of
+    the augmented matrix ``[[A, B], [0, 0]] h`` (Van Loan).
+    """
+    ss = cascade(sys) if isinstance(sys, list) else sys
+    A, B, C, D = (np.asarray(m, float) for m in (ss.A, ss.B, ss.C, ss.D))
+    n = A.shape[0]
+    E = np.zeros((n + 1, n + 1))
+    E[:n, :n] = A * h
+    E[:n, n:] = B * h
+    Phi = scipy.linalg.expm(E)
+    Ad, Bd = Phi[:n, :n], Phi[:n, n:]
+    z = np.exp(1j * np.asarray(w, float) * h)
+    out = np.empty(z.shape, complex)
+    eye = np.eye(n)
+    for i, zi in enumerate(z.ravel()):
+        out.flat[i] = (C @ np.linalg.solve(zi * eye - Ad, Bd))[0, 0] + D[0, 0]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------
+# 3. Low-order fit
+# ----------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class FitResult:
+    """An identified continuous-time model ``G(s) = gain * prod(s - zeros) / prod(s - poles)``."""
+
+    poles: np.ndarray
+    zeros: np.ndarray
+    gain: float
+    sections: list[Section]
+    order: int
+    rel_degree: int
+    band: tuple[float, float]
+    w: np.ndarray                 # fit frequencies (rad/s)
+    G_target: np.ndarray          # continuous-time equivalent of the data at w (after the hold correction)
+    G_fit: np.ndarray             # model at j w
+    rel_error: np.ndarray         # |G_fit / G_target - 1| per frequency
+    iterations: int
+    h: float | None
+    w_scale: float
+    info: dict = field(default_factory=dict)
+
+    @property
+    def fit_error(self) -> float:
+        """Max relative error over the fit band."""
+        return float(self.rel_error.max())
+
+    def freqresp(self, w: np.ndarray) -> np.ndarray:
+        return sections_freqresp(self.sections, w)
+
+    def ss(self) -> control.StateSpace:
+        return cascade(self.sections)
+
+    def table(self) -> pd.DataFrame:
+        """Fit quality per frequency."""
+        return pd.DataFrame({
+            "w": self.w,
+            "mag_target": np.abs(self.G_target), "mag_fit": np.abs(self.G_fit),
+            "phase_target_deg": np.degrees(np.angle(self.G_target)),
+            "phase_fit_deg": np.degrees(np.angle(self.G_fit)),
+            "rel_error": self.rel_error,
+        })
+
+    def to_dict(self) -> dict:
+        """JSON-ready model: sections (as ``fmus.plants.Section``) plus metadata."""
+        def cplx(v: np.ndarray) -> list:
+            return [[float(x.real), float(x.imag)] for x in v]
+
+        return {
+            "sections": [{"num": list(map(float, s.num)), "den": list(map(float, s.den)), "name": s.name}
+                         for s in self.sections],
+            "poles": cplx(self.poles),
+            "zeros": cplx(self.zeros),
+            "gain": float(self.gain),
+            "band": [float(self.band[0]), float(self.band[1])],
+            "order": int(self.order),
+            "rel_degree": int(self.rel_degree),
+            "fit_error": self.fit_error,
+            "iterations": int(self.iterations),
+            "h": self.h,
+        }
+
+
+def _poly_factors(n: int) -> list[int]:
+    """Degrees of the stable factors of a degree-n denominator: quadratics, one linear if n is odd."""
+    return [2] * (n // 2) + [1] * (n % 2)
+
+
+def _factors_from_roots(roots: np.ndarray, n: int) -> np.ndarray:
+    """Initial log-coefficients of the stable factors from (scaled) root estimates."""
+    r = np.asarray(roots, complex).copy()
+    r = -np.abs(r.real) + 1j * r.imag          # reflect into the left half plane
+    r = np.where(np.abs(r.real) < 1e-6, -1e-6 + 1j * r.imag, r)
+    cplx = sorted([x for x in r if x.imag > 1e-12 * max(1.0, abs(x))], key=abs)
+    real = sorted([x.real for x in r if abs(x.imag) <= 1e-12 * max(1.0, abs(x))])
+    quads: list[tuple[float, float]] = [(-2 * c.real, abs(c) ** 2) for c in cplx]
+    while len(real) >= 2 and len(quads) < n // 2:
+        a, b = real.pop(0), real.pop(0)
+        quads.append((-(a + b), a * b))
+    params = []
+    for a1, a0 in quads:
+        params += [np.log(a1), np.log(a0)]
+    if n % 2:
+        params.append(np.log(-real[0]) if real else 0.0)
+    return np.array(params)
+
+
+def _den_eval(params: np.ndarray, n: int, x: np.ndarray) -> np.ndarray:
+    """A(x) = prod of factors ``x^2 + e^p1 x + e^p2`` and ``x + e^p`` (Hurwitz by construction)."""
+    A = np.ones_like(x)
+    i = 0
+    for d in _poly_factors(n):
+        if d == 2:
+            A = A * (x * x + np.exp(params[i]) * x + np.exp(params[i + 1]))
+            i += 2
+        else:
+            A = A * (x + np.exp(params[i]))
+            i += 1
+    return A
+
+
+def _den_roots(params: np.ndarray, n: int) -> np.ndarray:
+    roots: list[complex] = []
+    i = 0
+    for d in _poly_factors(n):
+        if d == 2:
+            roots += list(np.roots([1.0, np.exp(params[i]), np.exp(params[i + 1])]))
+            i += 2
+        else:
+            roots.append(-np.exp(params[i]))
+            i += 1
+    return np.array(roots, complex)
+
+
+def _num_ls(x: np.ndarray, A: np.ndarray, G: np.ndarray, wt: np.ndarray,
+            m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Best numerator (degree m, coefficients low power first) for fixed A: weighted linear LS."""
+    cols = np.stack([x**j / A for j in range(m + 1)], axis=1) * wt[:, None]
+    M = np.vstack([cols.real, cols.imag])
+    rhs = np.concatenate([(wt * G).real, (wt * G).imag])
+    scale = np.linalg.norm(M, axis=0)
+    scale[scale == 0] = 1.0
+    b = np.linalg.lstsq(M / scale, rhs, rcond=None)[0] / scale
+    resid = (cols @ b) - wt * G
+    return b, resid
+
+
+def _sk(x: np.ndarray, G: np.ndarray, wt: np.ndarray, n: int, m: int,
+        max_iter: int) -> tuple[np.ndarray, int]:
+    """Sanathanan-Koerner iterations: min sum |wt (A G - B)|^2 / |A_prev|^2, A monic; returns roots of A."""
+    A_prev = np.ones_like(x)
+    a = np.zeros(n)
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007 - iteration count reported
+        v = wt / A_prev
+        # unknowns: a_0..a_{n-1} (A = x^n + sum a_j x^j), b_0..b_m
+        cols = [v * G * x**j for j in range(n)] + [-v * x**j for j in range(m + 1)]
+        Mc = np.stack(cols, axis=1)
+        rhs = -v * G * x**n
+        Mr = np.vstack([Mc.real, Mc.imag])
+        rr = np.concatenate([rhs.real, rhs.imag])
+        scale = np.linalg.norm(Mr, axis=0)
+        scale[scale == 0] = 1.0
+        sol = np.linalg.lstsq(Mr / scale, rr, rcond=None)[0] / scale
+        a_new = sol[:n]
+        A_prev = np.polyval(np.r_[1.0, a_new[::-1]], x)
+        if np.allclose(a_new, a, rtol=1e-12, atol=1e-14):
+            a = a_new
+            break
+        a = a_new
+    return np.roots(np.r_[1.0, a[::-1]]), it
+
+
+def _fit_fixed(x: np.ndarray, G: np.ndarray, wt: np.ndarray, n: int, m: int, max_iter: int):
+    roots, it = _sk(x, G, wt, n, m, max_iter)
+    p0 = _factors_from_roots(roots, n)
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        A = _den_eval(p, n, x)
+        _, r = _num_ls(x, A, G, wt, m)
+        return np.concatenate([r.real, r.imag])
+
+    sol = scipy.optimize.least_squares(resid, p0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                                       max_nfev=200 * (n + 1))
+    p = sol.x if np.sum(sol.fun**2) <= np.sum(resid(p0) ** 2) else p0
+    A = _den_eval(p, n, x)
+    b, r = _num_ls(x, A, G, wt, m)
+    return p, b, float(np.sqrt(np.mean(np.abs(r) ** 2))), it
+
+
+def _sections_from(params: np.ndarray, b: np.ndarray, n: int, m: int,
+                   w_s: float) -> tuple[list[Section], np.ndarray, np.ndarray, float]:
+    """Split the scaled model B(x)/A(x) into proper order-1/2 sections in s = w_s x."""
+    poles = _den_roots(params, n) * w_s
+    bb = b[::-1]  # highest power first
+    nz = np.flatnonzero(np.abs(bb) > 0)
+    bb = bb[nz[0]:] if nz.size else np.array([0.0])
+    zx = np.roots(bb) if bb.size > 1 else np.array([], complex)
+    zeros = zx * w_s
+    # gain in s: B(x)/A(x) with x = s/w_s  ->  b_lead * w_s^(n - deg B) prod(s - z) / prod(s - p)
+    deg_b = bb.size - 1
+    gain = float(bb[0]) * w_s ** (n - deg_b)
+    # numerator factors (highest power first, in s), complex pairs first
+    zc = sorted([z for z in zeros if z.imag > 1e-9 * max(1.0, abs(z))], key=abs)
+    zr = sorted([z.real for z in zeros if abs(z.imag) <= 1e-9 * max(1.0, abs(z))], key=abs)
+    num_factors: list[np.ndarray] = [np.array([1.0, -2 * z.real, abs(z) ** 2]) for z in zc]
+    num_factors += [np.array([1.0, -z]) for z in zr]
+    # denominator factors in s, from the stable parameterization
+    dens: list[np.ndarray] = []
+    i = 0
+    for d in _poly_factors(n):
+        if d == 2:
+            dens.append(np.array([1.0, np.exp(params[i]) * w_s, np.exp(params[i + 1]) * w_s**2]))
+            i += 2
+        else:
+            dens.append(np.array([1.0, np.exp(params[i]) * w_s]))
+            i += 1
+    # linear denominator first (like fmus.plants.nominal_sections), then quadratics by frequency
+    dens.sort(key=lambda d: (len(d), d[-1]))
+    # assign numerator factors: quadratic zeros to quadratic sections, linear ones to free slots
+    slots = [len(d) - 1 for d in dens]
+    nums: list[np.ndarray] = [np.array([1.0]) for _ in dens]
+    for f in sorted(num_factors, key=len, reverse=True):
+        deg = len(f) - 1
+        for j in range(len(dens)):
+            if slots[j] >= deg:
+                nums[j] = np.polymul(nums[j], f)
+                slots[j] -= deg
+                break
+        else:  # pragma: no cover - cannot happen with deg B <= n
+            raise RuntimeError("numerator degree exceeds denominator degree")
+    sections = []
+    ref = 1j * w_s
+    total = gain
+    for j, (nu, de) in enumerate(zip(nums, dens, strict=True)):
+        # factors without a full set of zeros get unit gain at the band centre, the rest goes to section 0
+        if j > 0 and len(nu) < len(de):
+            g = 1.0 / abs(np.polyval(nu, ref) / np.polyval(de, ref))
+            total /= g
+            nu = nu * g
+        nums[j] = nu
+    nums[0] = nums[0] * total
+    for j, (nu, de) in enumerate(zip(nums, dens, strict=True)):
+        nu = np.r_[np.zeros(len(de) - len(nu)), nu]
+        sections.append(Section(tuple(map(float, nu)), tuple(map(float, de)), f"G0_{j + 1}"))
+    return sections, poles, zeros, gain
+
+
+def fit_model(
+    w: np.ndarray,
+    G: np.ndarray,
+    *,
+    order: int = 3,
+    rel_degree: int | None = 0,
+    band: tuple[float, float] | None = None,
+    h: float | None = None,
+    sigma: np.ndarray | None = None,
+    max_iter: int = 50,
+    zoh_iterations: int = 60,
+) -> FitResult:
+    """Fit ``B(s)/A(s)``, ``deg A = order``, ``deg B = order - rel_degree``, stable, to a frequency response.
+
+    Parameters
+    ----------
+    w, G
+        Frequencies (rad/s) and measured response.  With ``h`` given, ``G`` is
+        the ZOH-sampled ``G_d(e^{j w h})`` and the hold is accounted for exactly
+        (module docstring); with ``h=None`` it is taken as ``G(j w)``.
+    order
+        Denominator degree n (1..8).
+    rel_degree
+        n - deg B; ``None`` tries 0..n-1 and keeps the smallest error (a higher
+        relative degree wins unless its error is more than 10 % larger).
+    band
+        (low, high) rad/s; the data outside are not fitted (default: all).
+    sigma
+        Standard error of ``G``; when given, the weight is
+        ``1 / sqrt(|G|^2 rtol^2 + sigma^2)`` with ``rtol = 1e-3``, otherwise the
+        relative weight ``1 / |G|``.
+
+    Returns
+    -------
+    FitResult
+        Poles, zeros, gain, the sections of ``fmus.plants.Section``, the fit
+        quality per frequency.
+    """
+    w = np.asarray(w, float)
+    G = np.asarray(G, complex)
+    if not 1 <= order <= 8:
+        raise ValueError(f"order must be 1..8, got {order}")
+    lo, hi = band if band is not None else (w.min(), w.max())
+    sel = (w >= lo * (1 - 1e-9)) & (w <= hi * (1 + 1e-9))
+    if sel.sum() < order + 2:
+        raise ValueError(f"too few frequencies in band {lo}..{hi} rad/s for order {order}")
+    wf, Gd = w[sel], G[sel]
+    sig = None if sigma is None else np.asarray(sigma, float)[sel]
+    if np.any(~np.isfinite(Gd)) or np.any(Gd == 0):
+        raise ValueError("the response has zero or non-finite values in the band")
+    w_s = float(np.sqrt(wf.min() * wf.max()))
+    x = 1j * wf / w_s
+    rels = range(order) if rel_degree is None else [rel_degree]
+    for r in rels:
+        if not 0 <= r <= order:
+            raise ValueError(f"rel_degree must be 0..{order}, got {r}")
+
+    def weights(target: np.ndarray) -> np.ndarray:
+        if sig is None:
+            return 1.0 / np.abs(target)
+        return 1.0 / np.sqrt((1e-3 * np.abs(target)) ** 2 + sig**2)
+
+    best = None
+    for r in rels:
+        m = order - r
+        target = Gd.copy()
+        corr = np.ones_like(Gd)
+        zit = 0
+        for zit in range(1, (zoh_iterations if h else 1) + 1):  # noqa: B007
+            target = Gd * corr
+            p, b, err, it = _fit_fixed(x, target, weights(target), order, m, max_iter)
+            if not h:
+                break
+            secs, *_ = _sections_from(p, b, order, m, w_s)
+            new = sections_freqresp(secs, wf) / zoh_freqresp(secs, wf, h)
+            done = np.max(np.abs(new / corr - 1)) < 1e-12
+            corr = new
+            if done:
+                break
+        target = Gd * corr
+        secs, poles, zeros, gain = _sections_from(p, b, order, m, w_s)
+        Gfit = sections_freqresp(secs, wf)
+        rel = np.abs(Gfit / target - 1)
+        cand = (float(rel.max()), r, secs, poles, zeros, gain, target, Gfit, rel, it, zit)
+        if best is None or cand[0] < best[0] / 1.1 or (rel_degree is None and cand[0] <= 1.1 * best[0]):
+            best = cand
+    err, r, secs, poles, zeros, gain, target, Gfit, rel, it, zit = best
+    return FitResult(poles=poles, zeros=zeros, gain=gain, sections=secs, order=order, rel_degree=r,
+                     band=(float(lo), float(hi)), w=wf, G_target=target, G_fit=Gfit, rel_error=rel,
+                     iterations=it, h=h, w_scale=w_s, info={"zoh_iterations": zit})
+
+
+# ----------------------------------------------------------------------------------------------------
+# 4. Robustness check
+# ----------------------------------------------------------------------------------------------------
+
+
+def delta_m_measured(frf: FRF, G0: control.StateSpace | list[Section]) -> np.ndarray:
+    """``Delta_m = G_measured / G0 - 1`` of eq. (1), hold-consistent: both sides ZOH-sampled at ``frf.h``."""
+    return frf.G / zoh_freqresp(G0, frf.w, frf.h) - 1.0
+
+
+def robustness_check(
+    frf: FRF,
+    G0: control.StateSpace | list[Section],
+    K: np.ndarray | None = None,
+    *,
+    theta_bar_max: float | None = None,
+    tau0_alpha_l1: float | None = None,
+    G0_Delta_m_l1: float | None = None,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Conditions (3)/(8) and (19) on the measured response, per frequency and as a verdict table.
+
+    Parameters
+    ----------
+    frf
+        The measurement (ZOH-sampled at ``frf.h``), over the whole measured band.
+    G0
+        The nominal model (identified or given); compared hold-consistently.
+    K
+        ``K(j w)`` of the chosen controller at ``frf.w`` (e.g. ``tau0 theta^T alpha(j w)``
+        of eq. (10)), or ``None`` to skip (3)/(8).
+    theta_bar_max, tau0_alpha_l1
+        For condition (19): the bound on ``||theta||_1`` and ``||tau0 alpha||_1``.
+    G0_Delta_m_l1
+        ``||G0 Delta_m||_1`` if a time-domain model of ``G - G0`` is known.  Without
+        it only the lower bound ``||.||_1 >= max_w |G - G0|`` is available from
+        the data, so (19) can be shown to *fail*, never to hold.
+
+    Returns
+    -------
+    per_frequency, verdict
+        ``per_frequency``: w, |Delta_m|, |G0 K Delta_m|, whether (8) holds there.
+        ``verdict``: one row per condition (``equation``, ``value``, ``bound``,
+        ``holds``, ``failing_w``), as for reports.
+    """
+    G0d = zoh_freqresp(G0, frf.w, frf.h)
+    dm = frf.G / G0d - 1.0
+    per = pd.DataFrame({"w": frf.w, "abs_Delta_m": np.abs(dm), "abs_G0_Delta_m": np.abs(frf.G - G0d),
+                        "sigma_rel": frf.sigma / np.abs(frf.G)})
+    rows = []
+    if K is not None:
+        loop = np.abs(G0d * np.asarray(K, complex) * dm)
+        per["abs_G0_K_Delta_m"] = loop
+        per["cond_8_holds"] = loop < 1.0
+        fail = frf.w[loop >= 1.0]
+        rows.append({"equation": "(3)/(8)", "quantity": "max_w |G0 K Delta_m| (measured lines)",
+                     "value": float(loop.max()), "bound": 1.0, "holds": bool(loop.max() < 1.0),
+                     "failing_w": ", ".join(f"{x:.4g}" for x in fail)})
+    if theta_bar_max is not None and tau0_alpha_l1 is not None:
+        lower = float(np.abs(frf.G - G0d).max())
+        l1 = G0_Delta_m_l1 if G0_Delta_m_l1 is not None else lower
+        val = theta_bar_max * tau0_alpha_l1 * l1
+        holds = bool(val < 1.0) if G0_Delta_m_l1 is not None else (False if val >= 1.0 else None)
+        rows.append({"equation": "(19)",
+                     "quantity": "theta_bar_max ||tau0 alpha||_1 ||G0 Delta_m||_1"
+                     + ("" if G0_Delta_m_l1 is not None else " (lower bound from the data)"),
+                     "value": val, "bound": 1.0, "holds": holds, "failing_w": ""})
+    return per, pd.DataFrame(rows, columns=["equation", "quantity", "value", "bound", "holds", "failing_w"])
