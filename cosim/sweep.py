@@ -446,8 +446,13 @@ def _parse_variant(src: str, key: str, value: str) -> tuple[str, dict[str, float
     return name, kwargs
 
 
-def _variant_fmu(src: str, key: str, value: str, fmi_version: int, out: Path) -> Path:
-    """Build (once) the FMU of a plant variant such as ``BeamPlant19@mode_scale=0.8``."""
+def _variant_fmu(src: str, key: str, value: str, spec: dict[str, Any], out: Path) -> Path:
+    """Build (once) the FMU of a plant variant such as ``BeamPlant19@mode_scale=0.8``.
+
+    The variant keeps the component's ``fmi_version`` and ``kind``; it is
+    written into ``<out>/fmus/`` so that every worker of a cluster sharing
+    the study folder finds it.
+    """
     import inspect
 
     from fmus import plants
@@ -458,15 +463,22 @@ def _variant_fmu(src: str, key: str, value: str, fmi_version: int, out: Path) ->
     except TypeError as exc:
         params = list(inspect.signature(plants.PLANTS[name]).parameters)
         raise UserError(f"{src}: {key!r} = {value!r}: {exc}; {name} takes {params}") from None
-    tag = "_".join([name] + [f"{k}={v!r}" for k, v in sorted(kwargs.items())]).replace(".", "p")
-    path = out / "fmus" / f"{tag}_fmi{fmi_version}.fmu"
+    version, kind = int(spec.get("fmi_version", 2)), str(spec.get("kind", "cs"))
+    tag = "_".join([name] + [f"{k}{v:g}" for k, v in sorted(kwargs.items())])
+    tag = "".join(c if c.isalnum() or c == "_" else "p" for c in tag)
+    path = out / "fmus" / f"{tag}_fmi{version}_{kind}.fmu"
     if not path.is_file():
         from fmus import lti
 
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{os.getpid()}.fmu")
-        built = lti.build_lti_fmu(sections, tmp, model_name=name, fmi_version=fmi_version)
-        os.replace(built or tmp, path)
+        lti.build_lti_fmu(
+            sections,
+            path,
+            name=f"{name}Variant",
+            fmi_version=version,
+            kind=kind,
+            description=f"{value} (cosim sweep plant variant)",
+        )
     return path.resolve()
 
 
@@ -497,13 +509,18 @@ def run_key(scenario: dict[str, Any], fmu_hashes: dict[str, str]) -> str:
     """Hash of a resolved scenario and its FMU files: equal keys, equal runs.
 
     ``run.name`` and ``run.output`` are left out: they say where a run goes,
-    not what it computes.
+    not what it computes.  So is the location of each hashed FMU file (a
+    plant variant built into another study folder is the same plant).
     """
     d = copy.deepcopy(scenario)
     run = d.get("run")
     if isinstance(run, dict):
         run.pop("name", None)
         run.pop("output", None)
+    for comp, digest in fmu_hashes.items():
+        spec = (d.get("components") or {}).get(comp)
+        if isinstance(spec, dict) and "fmu" in spec and spec["fmu"] not in _BUILTIN_FMUS:
+            spec["fmu"] = f"sha256:{digest}"
     blob = json.dumps({"scenario": d, "fmus": fmu_hashes}, sort_keys=True, default=str, allow_nan=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
@@ -548,8 +565,8 @@ def expand(sweep: Sweep, out: Path) -> list[RunSpec]:
 def _apply(sweep: Sweep, sc: Any, table: str, key: str, value: Any, out: Path) -> Any:
     comp, _, param = key.partition(".")
     if param == "fmu" and isinstance(value, str) and "@" in value:
-        version = int((sc.to_dict().get("components", {}).get(comp) or {}).get("fmi_version", 2))
-        value = str(_variant_fmu(sweep.source, key, value, version, out))
+        spec = sc.to_dict().get("components", {}).get(comp) or {}
+        value = str(_variant_fmu(sweep.source, key, value, spec, out))
     try:
         return _set(sc, key, value)
     except UserError as exc:

@@ -1,0 +1,281 @@
+"""Sweeps run for real: Dask worker processes, one subprocess per scenario, real FMUs.
+
+Every sweep here is made of short runs (0.5 s of simulated time, 5000
+communication steps) of the Fig. 5 system, so the file takes well under a
+minute.  The reference table is computed once (2 local workers) and every
+other way of running the same sweep must give the same table, wall times
+aside.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from cosim.sweep import MARKER, Sweep, load_sweep, run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+SCEN = ROOT / "scenarios"
+SMALL = SCEN / "sweep_small.toml"
+PY = sys.executable
+
+
+def _comparable(t: pd.DataFrame) -> pd.DataFrame:
+    """The table without what honestly differs between executions (wall times)."""
+    return t[[c for c in t.columns if "wall_time" not in c]].reset_index(drop=True)
+
+
+def assert_same_table(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    pd.testing.assert_frame_equal(_comparable(a), _comparable(b), check_exact=True)
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH", "")) if p)
+    return env
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> tuple[pd.DataFrame, Path]:
+    out = tmp_path_factory.mktemp("sweep_ref")
+    table = run_sweep(SMALL, out, workers=2, progress=False)
+    return table, out
+
+
+def test_sweep_table_one_row_per_run_with_metrics(reference):
+    table, out = reference
+    sw = load_sweep(SMALL)
+    assert list(table["run"]) == list(range(8))
+    assert (table["status"] == "ok").all(), table[["status", "message"]]
+    assert [
+        dict(zip(sw.parameters, r, strict=True)) for r in table[sw.parameters].itertuples(index=False)
+    ] == [{k: v for k, v in p.items()} for p in sw.points()]
+    assert (table["steps"] == 5000).all()
+    assert table["key"].is_unique
+    # the metrics are those cosim.report computes from each run's own folder
+    from cosim.report import run_metrics
+
+    tidy = run_metrics(out / table.loc[3, "run_dir"])
+    row = tidy[(tidy["window"] == "before") & (tidy["metric"] == "y_rms")]
+    assert table.loc[3, "y_rms@before"] == float(row["value"].iloc[0])
+    # different noise seeds give different runs; the table as saved is the table returned
+    assert table.loc[0, "y_rms@before"] != table.loc[1, "y_rms@before"]
+    assert_same_table(pd.read_parquet(out / "results.parquet"), table)
+    assert len(pd.read_csv(out / "results.csv")) == 8
+    assert (out / "report.html").is_file() and list((out / "figures").glob("*.png"))
+
+
+def test_one_worker_gives_the_same_table(reference, tmp_path):
+    table = run_sweep(SMALL, tmp_path, workers=1, progress=False)
+    assert table.attrs["executed"] == 8
+    assert_same_table(table, reference[0])
+
+
+def test_rerun_of_a_finished_sweep_runs_nothing(reference):
+    table, out = reference
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob(f"runs/*/{MARKER}")}
+    again = run_sweep(SMALL, out, workers=2, progress=False, report=False)
+    assert again.attrs == {"executed": 0, "reused": 8}
+    assert_same_table(again, table)
+    assert {p: p.stat().st_mtime_ns for p in out.glob(f"runs/*/{MARKER}")} == stamps
+
+
+def test_killed_sweep_resumes_only_what_was_missing(reference, tmp_path):
+    """Kill a real `cosim sweep` (and its Dask workers and run processes) partway, then re-run."""
+    out = tmp_path / "study"
+    proc = subprocess.Popen(
+        [PY, "-m", "cosim.cli", "sweep", str(SMALL), "--workers", "1", "--out", str(out), "--no-progress"],
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(out.glob(f"runs/*/{MARKER}"))) < 3 and time.monotonic() < deadline:
+            assert proc.poll() is None, "the sweep ended before it could be interrupted"
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    done = {p: p.stat().st_mtime_ns for p in out.glob(f"runs/*/{MARKER}")}
+    assert 3 <= len(done) < 8
+    assert not (out / "results.parquet").exists()
+    table = run_sweep(SMALL, out, workers=2, progress=False, report=False)
+    assert table.attrs == {"executed": 8 - len(done), "reused": len(done)}
+    assert {p: p.stat().st_mtime_ns for p in done} == done  # finished runs were not touched
+    assert_same_table(table, reference[0])
+
+
+def test_fmu_error_fails_that_run_only(tmp_path):
+    """v0 < 0 is refused by the Disturbance FMU: that run fails with its message, the others finish."""
+    d = {
+        "base": "paper_fig5.toml",
+        "name": "badnoise",
+        "fixed": {"run.stop": 0.2, "ctrl.t_on": 0.1},
+        "grid": {"dist.v0": [0.05, -0.1, 0.02]},
+    }
+    table = run_sweep(
+        Sweep.from_dict(d, source="badnoise.toml", root=SCEN), tmp_path, workers=2, progress=False
+    )
+    assert list(table["status"]) == ["ok", "failed", "ok"]
+    assert "v0" in table.loc[1, "message"]
+    assert table.loc[0, "y_rms@before"] > 0 and table.loc[2, "y_rms@before"] > 0
+    marker = json.loads((tmp_path / table.loc[1, "run_dir"] / MARKER).read_text())
+    assert marker["status"] == "failed"
+
+
+def test_segfault_in_native_fmu_code_fails_that_run_only(tmp_path):
+    """A plant FMU (pythonfmu) that dereferences NULL at t = 0.05 s kills its run process, not the study."""
+    src = tmp_path / "CrashPlant.py"
+    src.write_text(CRASH_PLANT)
+    subprocess.run(
+        [Path(PY).with_name("pythonfmu"), "build", "-f", str(src), "-d", str(tmp_path)],
+        check=True,
+        capture_output=True,
+    )
+    fmu = tmp_path / "CrashPlant.fmu"
+    d = {
+        "base": "paper_fig5.toml",
+        "name": "crash",
+        "fixed": {"run.stop": 0.2, "ctrl.t_on": 0.1},
+        "grid": {"plant.fmu": ["NominalPlant3", str(fmu), "BeamPlant19"]},
+    }
+    table = run_sweep(
+        Sweep.from_dict(d, source="crash.toml", root=SCEN), tmp_path / "out", workers=2, progress=False
+    )
+    assert list(table["status"]) == ["ok", "failed", "ok"]
+    assert "SIGSEGV" in table.loc[1, "message"]
+
+
+CRASH_PLANT = '''
+import ctypes
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class CrashPlant(Fmi2Slave):
+    """y = u until t >= t_crash, then a segmentation fault (NULL dereference) in native code."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.u = 0.0
+        self.y = 0.0
+        self.t_crash = 0.05
+        self.register_variable(Real("u", causality=Fmi2Causality.input))
+        self.register_variable(Real("y", causality=Fmi2Causality.output))
+        self.register_variable(Real("t_crash", causality=Fmi2Causality.parameter,
+                                    variability=Fmi2Variability.tunable))
+
+    def do_step(self, current_time, step_size):
+        if current_time >= self.t_crash:
+            ctypes.string_at(0)
+        self.y = self.u
+        return True
+'''
+
+
+def test_external_scheduler_and_worker_processes(reference, tmp_path):
+    """`dask scheduler` and `dask worker` as separate processes on loopback; --scheduler points there."""
+    dask = str(Path(PY).with_name("dask"))
+    sched_file = tmp_path / "scheduler.json"
+    procs = []
+    try:
+        procs.append(
+            subprocess.Popen(
+                [
+                    dask,
+                    "scheduler",
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    "0",
+                    "--no-dashboard",
+                    "--scheduler-file",
+                    str(sched_file),
+                ],
+                env=_env(),
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        )
+        deadline = time.monotonic() + 60
+        while not sched_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        procs.append(
+            subprocess.Popen(
+                [
+                    dask,
+                    "worker",
+                    address,
+                    "--host",
+                    "127.0.0.1",
+                    "--nworkers",
+                    "2",
+                    "--nthreads",
+                    "1",
+                    "--no-dashboard",
+                ],
+                env=_env(),
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                start_new_session=True,
+            )
+        )
+        from dask.distributed import Client
+
+        with Client(address, timeout="30s") as c:
+            c.wait_for_workers(2, timeout=60)
+        out = tmp_path / "study"
+        res = subprocess.run(
+            [
+                PY,
+                "-m",
+                "cosim.cli",
+                "sweep",
+                str(SMALL),
+                "--scheduler",
+                address,
+                "--out",
+                str(out),
+                "--no-progress",
+                "--no-report",
+            ],
+            env=_env(),
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert res.returncode == 0, res.stderr
+        assert "8 ok" in res.stdout and "ran 8" in res.stdout
+        assert_same_table(pd.read_parquet(out / "results.parquet"), reference[0])
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGTERM)
+                try:
+                    p.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()
+
+
+def test_cli_bad_sweep_file_exits_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(f'base = "{SCEN / "paper_fig5.toml"}"\n[grid]\n"ctrl.N" = 10\n')
+    res = subprocess.run(
+        [PY, "-m", "cosim.cli", "sweep", str(bad)], env=_env(), capture_output=True, text=True
+    )
+    assert res.returncode == 2
+    assert "[grid] 'ctrl.N': need a non-empty list" in res.stderr and "Traceback" not in res.stderr
