@@ -1,0 +1,321 @@
+"""The paper run (Fig. 5), where its time goes, and the peers on the same FMUs and controller.
+
+1. ``paper_fig5`` through ``cosim.run.run_scenario``: 40 s at h = 1e-4 s (400,000 communication
+   steps), N = 50, BeamPlant19 + Disturbance FMUs + the adaptive controller of eq. (18), recording
+   y, u, d every step. Wall time of the whole call (loading, initialization and the Parquet file
+   included) and real-time factor = simulated s / wall s, median of several runs. Target RTF >= 10.
+2. Per-step breakdown: FMU calls (raw ctypes loop on the same two FMUs), controller (``output`` +
+   ``update`` alone on a realistic y sequence), and the rest (recording + loop overhead = master
+   minus the two), each measured on its own; plus a cProfile of a short master run, by module.
+3. Peers: the same closed loop (same FMUs, same controller class and parameters) driven by a raw
+   ctypes loop, fmpy's FMU2Slave, libcosim and ecospy (``benchmarks.peers``), and by our master, in
+   the same process run; ratios per step to the raw loop. The same again with no controller
+   (``u = 0``): the masters' own cost per FMU per step.
+
+Master per-step figures use the difference of two run lengths, ``(wall(2n) - wall(n)) / n``, so the
+fixed cost of a run (FMU loading, controller construction, file creation) drops out.
+"""
+
+from __future__ import annotations
+
+import copy
+import cProfile
+import pstats
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks import ROOT, Row, frame, median_time
+from benchmarks import peers as P
+
+PAPER_TOML = ROOT / "scenarios" / "paper_fig5.toml"
+RECORD = {"y": "meas.out", "u": "ctrl.u", "d": "dist.d"}
+H = 1e-4
+
+
+# --------------------------------------------------------------------------------------------- scenario
+
+def paper_dict(record: dict[str, str] | None = None) -> dict[str, Any]:
+    """The resolved paper_fig5 scenario as a plain dict, recording ``record`` (default y, u, d)."""
+    from cosim.scenario import load_scenario
+
+    d = copy.deepcopy(load_scenario(PAPER_TOML).to_dict())
+    d["record"] = dict(RECORD if record is None else record)
+    d.pop("report", None)
+    return d
+
+
+def variant(d: dict[str, Any], stop: float | None = None, **ctrl: Any) -> dict[str, Any]:
+    """Copy of a scenario dict with another stop time and/or controller parameters."""
+    out = copy.deepcopy(d)
+    if stop is not None:
+        out["run"]["stop"] = float(stop)
+    if ctrl:
+        out["components"]["ctrl"].setdefault("parameters", {}).update(ctrl)
+    return out
+
+
+def open_loop(d: dict[str, Any]) -> dict[str, Any]:
+    """The paper system without controller and measurement sum: plant (u at its start value 0) + dist."""
+    out = copy.deepcopy(d)
+    for name in ("ctrl", "meas"):
+        out["components"].pop(name, None)
+    out["connections"] = []
+    out["events"] = []
+    out["record"] = {"y": "plant.y", "d": "dist.d"}
+    return out
+
+
+def run_dict(d: dict[str, Any]) -> float:
+    """Run a scenario dict in a scratch folder; wall time of ``run_scenario`` (s)."""
+    from cosim.run import run_scenario
+
+    from cosim.scenario import Scenario
+
+    sc = Scenario.from_dict(copy.deepcopy(d), source="<benchmarks>")
+    out = Path(tempfile.mkdtemp(prefix="bench_run_"))
+    try:
+        t0 = time.perf_counter()
+        res = run_scenario(sc, out_dir=out)
+        wall = time.perf_counter() - t0
+        if res.status != "ok":
+            raise RuntimeError(f"benchmark run failed: {res.status}: {res.message}")
+        return wall
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def master_us_per_step(d: dict[str, Any], steps: int, repeats: int = 3) -> float:
+    """Master cost per communication step (µs): ``(wall(2n) - wall(n)) / n``, median of repeats."""
+    h = float(d["run"]["step"])
+    start = float(d["run"].get("start", 0.0))
+    short = variant(d, stop=start + steps * h)
+    long = variant(d, stop=start + 2 * steps * h)
+
+    def once() -> float:
+        return (run_dict(long) - run_dict(short)) / steps * 1e6
+
+    return median_time(once, repeats)[0]
+
+
+# --------------------------------------------------------------------------------------------- peers
+
+def loop_spec(d: dict[str, Any], steps: int, with_controller: bool) -> P.LoopSpec:
+    """The paper system (FMI 2.0 builds) as a :class:`benchmarks.peers.LoopSpec`."""
+    import fmus
+
+    comps = d["components"]
+    ctrl_params = dict(comps.get("ctrl", {}).get("parameters", {}))
+    make = None
+    if with_controller:
+        make = controller_factory(ctrl_params, float(d["run"]["step"]), t_on=0.0)
+    return P.LoopSpec(
+        plant=Path(fmus.fmu_path(comps["plant"]["fmu"], fmi_version=2)),
+        dist=Path(fmus.fmu_path(comps["dist"]["fmu"], fmi_version=2)),
+        dist_params=dict(comps["dist"].get("parameters", {})),
+        h=float(d["run"]["step"]), steps=steps, make_controller=make,
+    )
+
+
+def controller_factory(params: dict[str, Any], h: float, **override: Any):
+    """A zero-argument factory of fresh AdaptiveControllers with the scenario's parameters."""
+    from controller.adaptive import AdaptiveController
+    from fmus.plants import PLANTS, cascade
+
+    p = {**params, **override}
+    g0 = p.pop("G0", "NominalPlant3")
+    G0 = cascade(PLANTS[g0]()) if isinstance(g0, str) else g0
+
+    def make():
+        return AdaptiveController(G0, h, **p)
+
+    return make
+
+
+def controller_us_per_step(make, steps: int, repeats: int = 3, seed: int = 0) -> float:
+    """``output`` + ``update`` alone, µs per step, on a y like the paper's (sinusoids + noise)."""
+    t = np.arange(steps) * H
+    rng = np.random.default_rng(seed)
+    y = (np.sin(37.3 * t) + 0.8 * np.sin(75.6 * t + 0.5) + 0.05 * (2 * rng.random(steps) - 1)).tolist()
+
+    def once() -> float:
+        c = make()
+        for k in range(min(1000, steps)):  # warm up (JIT, caches) outside the timing
+            c.output(k * H)
+            c.update(k * H, y[k])
+        c = make()
+        out, upd = c.output, c.update
+        t0 = time.perf_counter()
+        for k in range(steps):
+            tk = k * H
+            out(tk)
+            upd(tk, y[k])
+        return (time.perf_counter() - t0) / steps * 1e6
+
+    return median_time(once, repeats)[0]
+
+
+def _peer_rows(results: list, case: str, ref_us: float, master_us: float | None,
+               n_fmus: int) -> list[Row]:
+    rows: list[Row] = []
+    bench = "peers"
+    for r in results:
+        if isinstance(r, tuple):
+            rows.append(Row(bench, case, f"{r[0]}: not run", float("nan"), "µs/step", how=r[1]))
+            continue
+        rows.append(Row(bench, case, r.peer, r.us_per_step, "µs/step", r.us_per_step / ref_us,
+                        "raw ctypes (d)", how=f"{r.how}; {r.us_per_fmu_step:.2f} µs per FMU per step"))
+    if master_us is not None:
+        peer = {r.peer: r for r in results if not isinstance(r, tuple)}
+        rows.append(Row(bench, case, "our master (run_scenario)", master_us, "µs/step", master_us / ref_us,
+                        "raw ctypes (d)", "≤ 1.5 × raw", master_us / ref_us <= 1.5,
+                        f"cosim.run.run_scenario, recording every step to Parquet; "
+                        f"{master_us / n_fmus:.2f} µs per FMU per step; difference of two run lengths"))
+        for name, target in (("ecospy (c)", "≤ ecospy"), ("fmpy FMU2Slave (a)", "< fmpy"),
+                             ("libcosim (b)", "< libcosim")):
+            if name in peer:
+                ok = master_us <= peer[name].us_per_step if target.startswith("≤") else \
+                    master_us < peer[name].us_per_step
+                rows.append(Row(bench, case, f"our master vs {name}", master_us / peer[name].us_per_step, "×",
+                                target=target, met=ok, how="ratio of µs/step, same FMUs, same run"))
+    return rows
+
+
+def peer_rows(d: dict[str, Any], steps: int, repeats: int, quick: bool) -> tuple[list[Row], dict[str, float]]:
+    """Peers and our master on the paper system, closed loop and open loop."""
+    rows: list[Row] = []
+    ref: dict[str, float] = {}
+    # Controller on from t = 0 so every timed step does the full adaptive update.
+    closed = variant(d, t_on=0.0)
+    cases = (("closed loop, N=50", True, closed), ("FMUs only, u=0", False, open_loop(d)))
+    for case, with_ctrl, scen in cases:
+        spec = loop_spec(d, steps, with_ctrl)
+        runs = [P.run_all(spec, quick=quick) for _ in range(repeats)]
+        # Median per peer/how over repeats: peers may be unavailable (tuples) consistently.
+        merged = []
+        for i, first in enumerate(runs[0]):
+            if isinstance(first, tuple):
+                merged.append(first)
+                continue
+            walls = sorted(run[i].wall for run in runs)
+            first.wall = walls[len(walls) // 2]
+            merged.append(first)
+        raw = next(r for r in merged if not isinstance(r, tuple) and r.peer.startswith("raw"))
+        fm = next(r for r in merged if not isinstance(r, tuple) and r.peer.startswith("fmpy"))
+        if not np.isclose(raw.y_sum, fm.y_sum, rtol=1e-9, atol=1e-9):
+            raise RuntimeError(f"raw and fmpy loops disagree on {case}: {raw.y_sum} vs {fm.y_sum}")
+        master = master_us_per_step(scen, steps, repeats=max(1, repeats))
+        rows += _peer_rows(merged, case, raw.us_per_step, master, spec.n_fmus)
+        ref[case + ": raw"] = raw.us_per_step
+        ref[case + ": master"] = master
+    return rows, ref
+
+
+# --------------------------------------------------------------------------------------------- profile
+
+_CATEGORIES = (
+    ("controller", ("/controller/",)),
+    ("recording", ("/cosim/recorder", "pyarrow", "parquet")),
+    ("FMU calls", ("/cosim/fmu.py", "fmpy")),
+    ("master loop", ("/cosim/master", "/cosim/system", "/cosim/blocks")),
+)
+
+
+def profile_rows(d: dict[str, Any], steps: int) -> list[Row]:
+    """cProfile of one master run of ``steps`` steps, own time summed by module (share of total)."""
+    from cosim.run import run_scenario
+
+    from cosim.scenario import Scenario
+
+    sc = Scenario.from_dict(variant(d, stop=float(d["run"].get("start", 0.0)) + steps * H, t_on=0.0),
+                            source="<benchmarks>")
+    out = Path(tempfile.mkdtemp(prefix="bench_prof_"))
+    prof = cProfile.Profile()
+    try:
+        prof.enable()
+        run_scenario(sc, out_dir=out)
+        prof.disable()
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    stats = pstats.Stats(prof)
+    share: dict[str, float] = {}
+    top: dict[str, tuple[float, str]] = {}
+    total = 0.0
+    for (filename, line, func), (_cc, _nc, tt, _ct, _callers) in stats.stats.items():  # type: ignore[attr-defined]
+        total += tt
+        cat = "other (setup, Python runtime)"
+        for name, keys in _CATEGORIES:
+            if any(k in filename for k in keys):
+                cat = name
+                break
+        share[cat] = share.get(cat, 0.0) + tt
+        where = f"{Path(filename).name}:{line}({func})"
+        if tt > top.get(cat, (0.0, ""))[0]:
+            top[cat] = (tt, where)
+    rows = []
+    for cat, tt in sorted(share.items(), key=lambda kv: -kv[1]):
+        rows.append(Row("breakdown", f"cProfile, {steps} steps", cat, 100 * tt / total, "% of own time",
+                        how=f"top function: {top[cat][1]} "
+                            f"({top[cat][0] / steps * 1e6:.2f} µs/step profiled)"))
+    return rows
+
+
+# --------------------------------------------------------------------------------------------- main
+
+def main(quick: bool = False) -> Any:
+    """Paper run, breakdown and peers; a DataFrame in the benchmarks' standard columns."""
+    d = paper_dict()
+    rows: list[Row] = []
+    repeats = 1 if quick else 3
+    steps_peer = 10_000 if quick else 40_000
+
+    # 1. the paper run as specified (quick: a 4 s slice of it).
+    paper = d if not quick else variant(d, stop=4.0)
+    sim_s = float(paper["run"]["stop"]) - float(paper["run"].get("start", 0.0))
+    med, walls = median_time(lambda: run_dict(paper), repeats)
+    rtf = sim_s / med
+    rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d", "wall time", med, "s",
+                    how="cosim.run.run_scenario, whole call; runs: "
+                        + ", ".join(f"{w:.2f}" for w in walls) + " s"))
+    rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d", "real-time factor", rtf,
+                    "sim s / wall s", target="≥ 10", met=rtf >= 10,
+                    how=f"median of {len(walls)}; {med / (sim_s / H) * 1e6:.2f} µs per step all included"))
+    if not quick:
+        # The shipped file records ten signals; measure it once as shipped.
+        from cosim.scenario import load_scenario
+
+        shipped = load_scenario(PAPER_TOML).to_dict()
+        w = run_dict(shipped)
+        rows.append(Row("paper", "paper_fig5 as shipped (10 recorded signals)", "real-time factor",
+                        sim_s / w, "sim s / wall s", target="≥ 10", met=sim_s / w >= 10,
+                        how=f"one run, {w:.2f} s wall"))
+
+    # 2 + 3. peers (same FMUs, same controller), and the breakdown from the same numbers.
+    prow, ref = peer_rows(d, steps_peer, repeats, quick)
+    ctrl_us = controller_us_per_step(controller_factory(d["components"]["ctrl"]["parameters"], H, t_on=0.0),
+                                     steps_peer, repeats)
+    fmu_us = ref["FMUs only, u=0: raw"]
+    master_us = ref["closed loop, N=50: master"]
+    rest = master_us - fmu_us - ctrl_us
+    case = "paper system, per step (µs), each part measured alone"
+    rows += [
+        Row("breakdown", case, "FMU calls (2 FMUs: set u, get y, get d, 2 doStep)", fmu_us, "µs/step",
+            fmu_us / master_us, "master closed loop", how="raw ctypes loop on the same FMUs, u = 0"),
+        Row("breakdown", case, "controller output+update (N=50)", ctrl_us, "µs/step", ctrl_us / master_us,
+            "master closed loop", how="AdaptiveController alone on a paper-like y"),
+        Row("breakdown", case, "recording + loop overhead (the rest)", rest, "µs/step", rest / master_us,
+            "master closed loop", how="master closed loop minus the two lines above"),
+        Row("breakdown", case, "master closed loop (total)", master_us, "µs/step", 1.0, "master closed loop",
+            how="run_scenario, difference of two run lengths"),
+    ]
+    rows += prow
+    rows += profile_rows(d, 5_000 if quick else 20_000)
+    return frame(rows)
+
+
+if __name__ == "__main__":
+    print(main().to_string())
