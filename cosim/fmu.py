@@ -1,0 +1,300 @@
+"""FMU components: one FMI 2.0/3.0 FMU instance, Co-Simulation or Model-Exchange, through fmpy.
+
+The master never calls fmpy's convenience wrappers in its loop.  An
+``FMUComponent`` resolves value references once and exposes the raw ctypes
+functions (``fmi2SetReal`` / ``fmi3SetFloat64``, ``fmi2GetReal`` /
+``fmi3GetFloat64``, ``fmi2DoStep`` / ``fmi3DoStep``) and the instance handle,
+so the compiled step plan (``cosim.master``) calls C directly.
+
+Model-Exchange FMUs get a ``do_step(t, h)`` that integrates the FMU's
+derivatives over one communication step with fmpy's CVode (BDF, error
+controlled), inputs held constant (zero-order hold) over the step.
+"""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+import shutil
+from ctypes import POINTER, byref, c_bool, c_double, c_uint, c_uint32
+from pathlib import Path
+from typing import Any
+
+from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi3 import FMU3Model, FMU3Slave
+
+from cosim.archive import ArchiveInfo, extract_checked
+from cosim.errors import SimulationError, UserError
+from cosim.suggest import did_you_mean
+
+REAL_TYPES = ("Real", "Float64")
+_INT_TYPES = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64", "Enumeration")
+STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+_LOG_LINES = 50
+
+
+class FMUComponent:
+    """One FMU in a system.
+
+    Parameters
+    ----------
+    name
+        Component name in the scenario.
+    info
+        The checked archive (``cosim.archive.check_fmu_archive``).
+    kind
+        ``"cs"``, ``"me"`` or ``None`` (Co-Simulation if the archive has it, else Model-Exchange).
+    inputs, outputs
+        Port alias -> FMU variable name (how a scenario swaps plants with other variable names).
+    parameters
+        Variable name -> start value, applied before initialization.
+    where
+        "file: [components.x]" prefix for error messages.
+    """
+
+    def __init__(self, name: str, info: ArchiveInfo, kind: str | None = None,
+                 inputs: dict[str, str] | None = None, outputs: dict[str, str] | None = None,
+                 parameters: dict[str, Any] | None = None, where: str = "") -> None:
+        self.name = name
+        self.info = info
+        self.md = info.model_description
+        self.fmi3 = info.fmi_version.startswith("3")
+        self.where = where or f"[components.{name}]"
+        if kind is None:
+            kind = info.kinds[0]
+        if kind not in info.kinds:
+            have = " and ".join(info.kinds)
+            raise UserError(f"{self.where} key 'kind': FMU {str(info.path)!r} has no {kind.upper()} binary for "
+                            f"this platform (it offers {have}); remove 'kind' or set it to {info.kinds[0]!r}.")
+        self.kind = kind
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.parameters = dict(parameters or {})
+        self.log: collections.deque[str] = collections.deque(maxlen=_LOG_LINES)
+        self.fmu = None
+        self._unzip: Path | None = None
+        self.vr_type = c_uint32 if self.fmi3 else c_uint
+
+        in_vars = [v.name for v in self.md.modelVariables if v.causality == "input"]
+        out_vars = [v.name for v in self.md.modelVariables if v.causality == "output"]
+        self.port_var: dict[str, str] = {}  # port name (alias or variable name) -> variable name
+        for n in in_vars + out_vars:
+            self.port_var[n] = n
+        for table, mapping, allowed in (("inputs", inputs or {}, in_vars), ("outputs", outputs or {}, out_vars)):
+            for alias, var in mapping.items():
+                if var not in allowed:
+                    raise UserError(f"{self.where} key '{table}.{alias}': the FMU has no {table[:-1]} variable "
+                                    f"{var!r}{did_you_mean(var, allowed)}")
+                self.port_var[alias] = var
+        self.input_ports = tuple(p for p, v in self.port_var.items() if v in in_vars)
+        self.output_ports = tuple(p for p, v in self.port_var.items() if v in out_vars)
+        # FMI ModelStructure: an output without a dependencies list depends on every input.
+        deps: dict[str, set[str]] = {}
+        for u in self.md.outputs:
+            if u.dependencies is None:
+                deps[u.variable.name] = set(in_vars)
+            else:
+                deps[u.variable.name] = {d.name for d in u.dependencies if d.causality == "input"}
+        self._deps = deps
+        for pname, value in self.parameters.items():
+            self._check_settable(pname, value, f"parameters.{pname}", initial=True)
+
+    # --- structure -------------------------------------------------------------------
+    def feedthrough(self, out_port: str) -> tuple[str, ...]:
+        """Input ports whose current value the output ``out_port`` depends on (direct feedthrough)."""
+        ins = self._deps.get(self.port_var[out_port], set())
+        return tuple(p for p in self.input_ports if self.port_var[p] in ins)
+
+    def is_real(self, port: str) -> bool:
+        return self.variables[self.port_var[port]].type in REAL_TYPES
+
+    def vr(self, port_or_var: str) -> int:
+        return self.variables[self.port_var.get(port_or_var, port_or_var)].valueReference
+
+    def _check_settable(self, vname: str, value: Any, key: str, initial: bool) -> None:
+        var = self.variables.get(vname)
+        if var is None:
+            raise UserError(f"{self.where} key {key!r}: the FMU has no variable {vname!r}"
+                            f"{did_you_mean(vname, list(self.variables))}")
+        if var.type in REAL_TYPES or var.type == "Float32":
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            want = "a number"
+        elif var.type in _INT_TYPES:
+            ok = isinstance(value, int) and not isinstance(value, bool)
+            want = "an integer"
+        elif var.type == "Boolean":
+            ok = isinstance(value, bool)
+            want = "true or false"
+        else:
+            ok, want = False, f"a supported type (cosim sets numbers and booleans, not {var.type})"
+        if not ok:
+            raise UserError(f"{self.where} key {key!r}: variable {vname!r} is {var.type}, so the value must be "
+                            f"{want}, got {value!r}.")
+        if initial:
+            settable = var.causality in ("parameter", "input") or (
+                var.variability != "constant" and var.initial in (None, "exact", "approx") and var.start is not None)
+        else:
+            settable = var.causality == "input" or (var.causality == "parameter" and var.variability == "tunable")
+        if not settable:
+            when = "before the run" if initial else "during the run (needs an input or a tunable parameter)"
+            raise UserError(f"{self.where} key {key!r}: variable {vname!r} (causality {var.causality}, variability "
+                            f"{var.variability}) cannot be set {when}.")
+
+    def check_event_target(self, vname: str, value: Any, key: str) -> None:
+        self._check_settable(self.port_var.get(vname, vname), value, key, initial=False)
+
+    def check_step(self, h: float) -> None:
+        """Refuse a communication step the FMU's declared capabilities rule out."""
+        cs = self.md.coSimulation
+        if self.kind == "cs" and cs is not None and getattr(cs, "fixedInternalStepSize", None):
+            hi = float(cs.fixedInternalStepSize)
+            n = round(h / hi)
+            if n < 1 or abs(n * hi - h) > 1e-9 * h:
+                raise UserError(f"{self.where}: the FMU has a fixed internal step of {hi:g} s, so the communication "
+                                f"step [run] step = {h:g} must be a whole multiple of it.")
+
+    # --- life cycle ------------------------------------------------------------------
+    def instantiate(self, start: float, stop: float, instance_name: str | None = None) -> None:
+        """Extract, load, instantiate, apply parameters, initialize (FMU ends in step / continuous-time mode)."""
+        self._unzip = extract_checked(self.info)
+        iface = self.md.coSimulation if self.kind == "cs" else self.md.modelExchange
+        cls = {(False, "cs"): FMU2Slave, (False, "me"): FMU2Model,
+               (True, "cs"): FMU3Slave, (True, "me"): FMU3Model}[(self.fmi3, self.kind)]
+        fmu = cls(guid=self.md.guid, unzipDirectory=str(self._unzip), modelIdentifier=iface.modelIdentifier,
+                  instanceName=instance_name or self.name)
+        self.fmu = fmu
+        if self.fmi3:
+            def log3(env, status, category, message):
+                self.log.append(f"[{STATUS.get(status, status)}] {_txt(message)}")
+            fmu.instantiate(loggingOn=False, logMessage=log3)
+        else:
+            def log2(env, instance, status, category, message):
+                self.log.append(f"[{STATUS.get(status, status)}] {_txt(message)}")
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(log2)
+            from fmpy.fmi2 import defaultCallbacks
+            cb.allocateMemory = defaultCallbacks.allocateMemory
+            cb.freeMemory = defaultCallbacks.freeMemory
+            self._callbacks = cb  # keep the ctypes callbacks alive as long as the instance
+            fmu.instantiate(callbacks=cb, loggingOn=False)
+        try:
+            if not self.fmi3:
+                fmu.setupExperiment(startTime=start)
+            for vname, value in self.parameters.items():
+                self.set_value(vname, value)
+            if self.fmi3:
+                fmu.enterInitializationMode(startTime=start)
+            else:
+                fmu.enterInitializationMode()
+            fmu.exitInitializationMode()
+            if self.kind == "me":
+                self._init_me(start)
+        except Exception as exc:
+            msg = self.last_log()
+            self.free()
+            raise SimulationError(f"component {self.name!r}: initialization failed ({exc}){msg}") from None
+        self._prepare_raw()
+
+    def set_value(self, vname: str, value: Any) -> None:
+        """Set a variable by name through fmpy (start values and events, not the hot loop)."""
+        var = self.variables[self.port_var.get(vname, vname)]
+        vr = [var.valueReference]
+        fmu = self.fmu
+        if var.type in REAL_TYPES:
+            (fmu.setFloat64 if self.fmi3 else fmu.setReal)(vr, [float(value)])
+        elif var.type == "Float32":
+            fmu.setFloat32(vr, [float(value)])
+        elif var.type in _INT_TYPES:
+            setter = getattr(fmu, f"set{var.type}") if self.fmi3 and var.type != "Enumeration" else (
+                fmu.setInt64 if self.fmi3 else fmu.setInteger)
+            setter(vr, [int(value)])
+        elif var.type == "Boolean":
+            fmu.setBoolean(vr, [bool(value)])
+
+    def _prepare_raw(self) -> None:
+        f = self.fmu._functions
+        if self.fmi3:
+            self.raw_set, self.raw_get, self.raw_do = f["fmi3SetFloat64"], f["fmi3GetFloat64"], f["fmi3DoStep"]
+            # fmi3DoStep's out-arguments, allocated once and passed by reference every step
+            self.evt, self.term, self.early, self.last_t = c_bool(), c_bool(), c_bool(), c_double()
+            self.do_args = (byref(self.evt), byref(self.term), byref(self.early), byref(self.last_t))
+        else:
+            self.raw_set, self.raw_get, self.raw_do = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
+            self.do_args = ()
+        self.handle = self.fmu.component
+
+    def vr_array(self, ports: list[str]) -> ctypes.Array:
+        arr = (self.vr_type * max(1, len(ports)))()
+        for i, p in enumerate(ports):
+            arr[i] = self.vr(p)
+        return arr
+
+    def last_log(self) -> str:
+        if not self.log:
+            return ""
+        return "; the FMU logged: " + " | ".join(list(self.log)[-5:])
+
+    def free(self) -> None:
+        """Terminate and free the instance, unload the library, remove the extraction folder."""
+        fmu, self.fmu = self.fmu, None
+        if fmu is not None:
+            try:
+                fmu.terminate()
+            except Exception:
+                pass  # after an error the FMU may refuse terminate; freeing is what matters
+            try:
+                fmu.freeInstance()
+            except Exception:
+                pass
+        if self._unzip is not None:
+            shutil.rmtree(self._unzip, ignore_errors=True)
+            self._unzip = None
+
+    # --- Model Exchange --------------------------------------------------------------
+    def _init_me(self, start: float) -> None:
+        from fmpy.sundials import CVodeSolver
+
+        fmu, md = self.fmu, self.md
+        if md.numberOfEventIndicators:
+            raise UserError(f"{self.where}: Model-Exchange FMU {str(self.info.path)!r} has event indicators; cosim "
+                            "integrates continuous-only ME FMUs. Use its Co-Simulation build.")
+        if self.fmi3:
+            while True:
+                r = fmu.updateDiscreteStates()
+                if not r[0]:
+                    break
+        else:
+            fmu.eventInfo.newDiscreteStatesNeeded = 1
+            while fmu.eventInfo.newDiscreteStatesNeeded:
+                fmu.newDiscreteStates()
+        fmu.enterContinuousTimeMode()
+        nx = len(md.derivatives)
+        self.nx = nx
+
+        class _NoInput:
+            @staticmethod
+            def apply(t):
+                return None
+
+        get_dx = fmu.getContinuousStateDerivatives if self.fmi3 else fmu.getDerivatives
+        self.solver = CVodeSolver(nx=nx, nz=0, get_x=fmu.getContinuousStates, set_x=fmu.setContinuousStates,
+                                  get_dx=get_dx, get_z=fmu.getEventIndicators,
+                                  get_nominals=fmu.getNominalsOfContinuousStates, set_time=fmu.setTime,
+                                  input=_NoInput(), startTime=start, relativeTolerance=1e-10, maxNumSteps=100000)
+        self._me_time = POINTER(c_double)
+
+    def do_step(self, t: float, h: float) -> int:
+        """One communication step of a Model-Exchange FMU: inputs are held (ZOH), CVode integrates t -> t+h."""
+        try:
+            # the inputs jumped at t: restart the multistep method instead of extrapolating across the jump
+            self.solver.reset(t)
+            self.solver.step(t, t + h)
+            self.fmu.setTime(t + h)
+            self.fmu.completedIntegratorStep()
+        except Exception as exc:
+            self.log.append(f"[Error] integration failed: {exc}")
+            return 3
+        return 0
+
+
+def _txt(b: bytes | None) -> str:
+    return b.decode("utf-8", "replace") if b else ""

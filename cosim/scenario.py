@@ -1,0 +1,231 @@
+"""Scenario files: parse a TOML scenario, validate its structure, and the plain ``Scenario`` object.
+
+Structural checks happen here (known tables and keys, value types, required
+keys); checks that need the FMUs (variable names, step sizes, the
+feedthrough graph) happen in ``cosim.system``.  Every message names the file,
+the table and the key, and suggests the closest valid name.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from cosim.errors import UserError
+from cosim.suggest import did_you_mean
+
+NUM = (int, float)
+
+#: table -> key -> (types, required)
+RUN_KEYS = {"name": ((str,), False), "start": (NUM, False), "stop": (NUM, True), "step": (NUM, True),
+            "record_every": ((int,), False), "output": ((str,), False)}
+COMPONENT_KEYS = {"fmu": ((str,), False), "block": ((str,), False), "fmi_version": ((int,), False),
+                  "kind": ((str,), False), "inputs": ((dict,), False), "outputs": ((dict,), False),
+                  "parameters": ((dict,), False)}
+CONNECTION_KEYS = {"from": ((str,), True), "to": ((str,), True), "factor": (NUM, False), "offset": (NUM, False),
+                   "delay": ((bool,), False)}
+EVENT_KEYS = {"time": (NUM, True), "action": ((str,), True), "target": ((str,), True),
+              "value": ((int, float, bool, str), False)}
+TOP_KEYS = {"run": dict, "components": dict, "connections": list, "events": list, "record": dict,
+            "report": dict, "identify": dict}
+ACTIONS = ("set", "freeze", "unfreeze", "enable", "disable")
+_TYPE_NAMES = {str: "a string", int: "an integer", float: "a number", bool: "true/false", dict: "a table",
+               list: "an array"}
+
+
+def _tname(types: tuple[type, ...]) -> str:
+    if types == NUM:
+        return "a number"
+    return " or ".join(_TYPE_NAMES.get(t, t.__name__) for t in types)
+
+
+class Scenario:
+    """A co-simulation scenario: a plain, editable object (build it in code or load it from TOML).
+
+    Use ``Scenario.from_dict(d)`` / ``load_scenario(path)`` to create one,
+    ``set("component.parameter", value)`` to change it and
+    ``cosim.run.run_scenario(scenario)`` to run it.  ``data`` is the
+    validated dict (TOML layout); ``base`` is the folder relative paths
+    (FMU files, model JSON files) are resolved against.
+    """
+
+    def __init__(self, data: dict[str, Any], source: str = "<dict>", base: Path | None = None) -> None:
+        self.source = source
+        self.base = Path(base) if base is not None else (
+            Path(source).resolve().parent if source != "<dict>" else Path.cwd())
+        self.data = _validate(copy.deepcopy(data), source)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any], source: str = "<dict>", base: Path | None = None) -> Scenario:
+        return cls(d, source, base)
+
+    def to_dict(self) -> dict[str, Any]:
+        return copy.deepcopy(self.data)
+
+    def copy(self) -> Scenario:
+        return Scenario(self.data, self.source, self.base)
+
+    def set(self, dotted: str, value: Any) -> Scenario:
+        """Change one value and re-validate: ``"run.stop"``, ``"ctrl.N"``, ``"plant.fmu"``, ``"dist.a_5"``.
+
+        For a component, a component key (``fmu``, ``block``, ``fmi_version``, ``kind``) is set directly;
+        any other name is a parameter.  Returns ``self``.
+        """
+        comp, dot, key = dotted.partition(".")
+        if not dot or not key:
+            raise UserError(f"{self.source}: cannot set {dotted!r}: use component.name (or run.key).")
+        d = self.to_dict()
+        if comp == "run":
+            d.setdefault("run", {})[key] = value
+        else:
+            comps = d.get("components", {})
+            if comp not in comps:
+                raise UserError(f"{self.source}: cannot set {dotted!r}: no component {comp!r}"
+                                f"{did_you_mean(comp, list(comps) + ['run'])}")
+            if key in COMPONENT_KEYS and key not in ("inputs", "outputs", "parameters"):
+                comps[comp][key] = value
+            else:
+                comps[comp].setdefault("parameters", {})[key] = value
+        self.data = _validate(d, self.source)
+        return self
+
+    # convenient read access
+    @property
+    def run(self) -> dict[str, Any]:
+        return self.data["run"]
+
+    @property
+    def name(self) -> str:
+        return self.run["name"]
+
+    @property
+    def components(self) -> dict[str, dict[str, Any]]:
+        return self.data["components"]
+
+    def __repr__(self) -> str:
+        return f"Scenario({self.name!r}, components={list(self.components)}, source={self.source!r})"
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and structurally validate a TOML scenario file (``UserError`` on any problem)."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"scenario file {str(path)!r} does not exist.")
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{path}: not valid TOML: {exc}.") from None
+    return Scenario(data, str(path), path.resolve().parent)
+
+
+def _check_table(tbl: dict[str, Any], spec: dict[str, tuple[tuple[type, ...], bool]], where: str) -> None:
+    for key, value in tbl.items():
+        if key not in spec:
+            raise UserError(f"{where} key {key!r}: unknown key{did_you_mean(key, spec)}")
+        types, _ = spec[key]
+        if isinstance(value, bool) and bool not in types:
+            ok = False
+        else:
+            ok = isinstance(value, types)
+        if not ok:
+            raise UserError(f"{where} key {key!r}: must be {_tname(types)}, got {value!r}.")
+    for key, (_, required) in spec.items():
+        if required and key not in tbl:
+            raise UserError(f"{where}: missing required key {key!r}.")
+
+
+def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
+    if not isinstance(d, dict):
+        raise UserError(f"{source}: a scenario must be a table/dict, got {type(d).__name__}.")
+    for key, value in d.items():
+        if key not in TOP_KEYS:
+            raise UserError(f"{source}: unknown table [{key}]{did_you_mean(key, TOP_KEYS)}")
+        if not isinstance(value, TOP_KEYS[key]):
+            raise UserError(f"{source}: [{key}] must be {_TYPE_NAMES[TOP_KEYS[key]]}, got {value!r}.")
+    if "run" not in d:
+        raise UserError(f"{source}: missing [run] table (with at least stop and step).")
+    run = d["run"]
+    _check_table(run, RUN_KEYS, f"{source}: [run]")
+    run.setdefault("name", Path(source).stem if source != "<dict>" else "scenario")
+    run.setdefault("start", 0.0)
+    run.setdefault("record_every", 1)
+    run.setdefault("output", f"runs/{run['name']}")
+    run["start"], run["stop"], run["step"] = float(run["start"]), float(run["stop"]), float(run["step"])
+    if run["step"] <= 0:
+        raise UserError(f"{source}: [run] key 'step': the communication step must be > 0, got {run['step']!r}.")
+    if run["stop"] <= run["start"]:
+        raise UserError(f"{source}: [run] key 'stop': must be later than start ({run['start']}).")
+    if run["record_every"] < 1:
+        raise UserError(f"{source}: [run] key 'record_every': must be >= 1.")
+    comps = d.setdefault("components", {})
+    if not comps:
+        raise UserError(f"{source}: no [components.<name>] table; a scenario needs at least one component.")
+    for name, comp in comps.items():
+        where = f"{source}: [components.{name}]"
+        if "." in name:
+            raise UserError(f"{where}: component names cannot contain '.'.")
+        if not isinstance(comp, dict):
+            raise UserError(f"{where}: must be a table, got {comp!r}.")
+        _check_table(comp, COMPONENT_KEYS, where)
+        if ("fmu" in comp) == ("block" in comp):
+            raise UserError(f"{where}: needs exactly one of 'fmu' (an FMU name or file) or 'block' (a Python block).")
+        if comp.get("fmi_version", 2) not in (2, 3):
+            raise UserError(f"{where} key 'fmi_version': must be 2 or 3, got {comp['fmi_version']!r}.")
+        if comp.get("kind", "cs") not in ("cs", "me"):
+            raise UserError(f"{where} key 'kind': must be \"cs\" or \"me\", got {comp['kind']!r}.")
+        for tbl in ("inputs", "outputs"):
+            for alias, var in comp.get(tbl, {}).items():
+                if not isinstance(var, str):
+                    raise UserError(f"{where} key '{tbl}.{alias}': must be a variable name (string), got {var!r}.")
+        comp.setdefault("parameters", {})
+    for i, con in enumerate(d.setdefault("connections", [])):
+        where = f"{source}: [[connections]] #{i + 1}"
+        if not isinstance(con, dict):
+            raise UserError(f"{where}: must be a table.")
+        _check_table(con, CONNECTION_KEYS, where)
+        for key in ("from", "to"):
+            _split_ref(con[key], where, key)
+    for i, ev in enumerate(d.setdefault("events", [])):
+        where = f"{source}: [[events]] #{i + 1}"
+        if not isinstance(ev, dict):
+            raise UserError(f"{where}: must be a table.")
+        _check_table(ev, EVENT_KEYS, where)
+        if ev["action"] not in ACTIONS:
+            raise UserError(f"{where} key 'action': unknown action {ev['action']!r}{did_you_mean(ev['action'], ACTIONS)}")
+        if ev["action"] == "set":
+            _split_ref(ev["target"], where, "target")
+            if "value" not in ev:
+                raise UserError(f"{where}: action \"set\" needs a 'value'.")
+        if not (run["start"] <= ev["time"] <= run["stop"]):
+            raise UserError(f"{where} key 'time': {ev['time']} is outside the run [{run['start']}, {run['stop']}].")
+    for alias, ref in d.setdefault("record", {}).items():
+        where = f"{source}: [record]"
+        if alias == "time":
+            raise UserError(f"{where} key 'time': 'time' is always recorded; choose another alias.")
+        if not isinstance(ref, str):
+            raise UserError(f"{where} key {alias!r}: must be \"component.port\", got {ref!r}.")
+        _split_ref(ref, where, alias)
+    ident = d.get("identify")
+    if ident is not None:
+        for key in ("plant", "input", "output"):
+            if key in ident and not isinstance(ident[key], str):
+                raise UserError(f"{source}: [identify] key {key!r}: must be a string, got {ident[key]!r}.")
+        if "plant" in ident and ident["plant"] not in comps:
+            raise UserError(f"{source}: [identify] key 'plant': no component {ident['plant']!r}"
+                            f"{did_you_mean(ident['plant'], comps)}")
+    return d
+
+
+def _split_ref(ref: str, where: str, key: str) -> tuple[str, str]:
+    comp, dot, port = ref.partition(".")
+    if not dot or not comp or not port:
+        raise UserError(f"{where} key {key!r}: {ref!r} must be \"component.port\".")
+    return comp, port
+
+
+def split_ref(ref: str) -> tuple[str, str]:
+    comp, _, port = ref.partition(".")
+    return comp, port

@@ -1,0 +1,261 @@
+"""The system: components, connections, and the evaluation order inside a communication step.
+
+``build_system(scenario)`` loads every component (checking FMU archives
+first), validates every connection, event and record reference against the
+real variables, checks the communication step against each FMU, and sorts
+the output ports by their direct-feedthrough dependencies (FMI
+ModelStructure for FMUs, ``feedthrough`` declarations for blocks).  A cycle
+is an algebraic loop: it is reported with the variables on it, and an
+explicit ``delay = true`` on one of its connections breaks it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cosim.archive import check_fmu_archive
+from cosim.blocks import EVENT_METHODS, ControllerBlock, feedthrough_of, make_block
+from cosim.errors import UserError
+from cosim.fmu import FMUComponent
+from cosim.scenario import Scenario, split_ref
+from cosim.suggest import did_you_mean
+
+
+@dataclass(frozen=True)
+class Connection:
+    """output ``src`` -> input ``dst`` as SSP's linear transformation: dst = factor * src + offset."""
+
+    src: tuple[str, str]
+    dst: tuple[str, str]
+    factor: float = 1.0
+    offset: float = 0.0
+    delay: bool = False
+
+
+class System:
+    """Loaded components + validated connections, events, records and the evaluation order."""
+
+    def __init__(self, scenario: Scenario, components: dict[str, Any], connections: list[Connection],
+                 order: list[tuple[str, str]]) -> None:
+        self.scenario = scenario
+        self.components = components
+        self.connections = connections
+        self.order = order  # output ports in evaluation order
+        self.inbound = {c.dst: c for c in connections}
+
+    def fmus(self) -> dict[str, FMUComponent]:
+        return {n: c for n, c in self.components.items() if isinstance(c, FMUComponent)}
+
+    def free(self) -> None:
+        for c in self.fmus().values():
+            c.free()
+
+
+def ports(comp: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    if isinstance(comp, FMUComponent):
+        return comp.input_ports, comp.output_ports
+    return tuple(comp.inputs), tuple(comp.outputs)
+
+
+def feedthrough(comp: Any, out_port: str) -> tuple[str, ...]:
+    if isinstance(comp, FMUComponent):
+        return comp.feedthrough(out_port)
+    return tuple(feedthrough_of(comp).get(out_port, ()))
+
+
+def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) -> Path:
+    """A built-in FMU name (``fmus.fmu_path``) or a file path relative to the scenario's folder."""
+    if not spec.lower().endswith(".fmu"):
+        try:
+            import fmus
+            fmu_path = fmus.fmu_path
+        except (ImportError, AttributeError):
+            raise UserError(f"{where} key 'fmu': {spec!r} is not a .fmu path and the built-in FMUs "
+                            "(fmus.fmu_path) are not available in this build.") from None
+        try:
+            return Path(fmu_path(spec, fmi_version=comp.get("fmi_version", 2), kind=comp.get("kind", "cs")))
+        except (KeyError, ValueError) as exc:
+            names = getattr(fmus, "NAMES", ("BeamPlant19", "NominalPlant3", "Disturbance"))
+            raise UserError(f"{where} key 'fmu': {spec!r} is not a built-in FMU ({exc})"
+                            f"{did_you_mean(spec, names)} For a file, give a path ending in .fmu.") from None
+    p = Path(spec)
+    return p if p.is_absolute() else base / p
+
+
+def build_system(scenario: Scenario, identified: Path | None = None) -> System:
+    """Load and validate everything a run needs; raise ``UserError`` naming the file/table/key at fault."""
+    src = scenario.source
+    run = scenario.run
+    h = run["step"]
+    n_steps = (run["stop"] - run["start"]) / h
+    if abs(n_steps - round(n_steps)) > 1e-6 * max(1.0, n_steps):
+        raise UserError(f"{src}: [run] key 'step': stop - start = {run['stop'] - run['start']:g} s is not a whole "
+                        f"number of communication steps of {h:g} s.")
+    components: dict[str, Any] = {}
+    for name, comp in scenario.components.items():
+        where = f"{src}: [components.{name}]"
+        if "fmu" in comp:
+            path = resolve_fmu_path(comp["fmu"], comp, scenario.base, where)
+            info = check_fmu_archive(path, where)
+            c = FMUComponent(name, info, comp.get("kind"), comp.get("inputs"), comp.get("outputs"),
+                             comp["parameters"], where)
+            c.check_step(h)
+        else:
+            for key in ("inputs", "outputs", "fmi_version", "kind"):
+                if key in comp:
+                    raise UserError(f"{where} key {key!r}: only FMU components take {key!r}.")
+            c = make_block(comp["block"], comp["parameters"], h, scenario.base, where, identified)
+        components[name] = c
+
+    def port_ref(ref: str, where: str, key: str, want: str) -> tuple[str, str]:
+        cname, port = split_ref(ref)
+        if cname not in components:
+            raise UserError(f"{where} key {key!r}: no component {cname!r}{did_you_mean(cname, components)}")
+        ins, outs = ports(components[cname])
+        valid = outs if want == "output" else ins
+        if port not in valid:
+            other = ins if want == "output" else outs
+            hint = f" ({port!r} is an {'input' if want == 'output' else 'output'})" if port in other else ""
+            raise UserError(f"{where} key {key!r}: component {cname!r} has no {want} {port!r}{hint}"
+                            f"{did_you_mean(port, valid)}")
+        c = components[cname]
+        if isinstance(c, FMUComponent) and not c.is_real(port):
+            raise UserError(f"{where} key {key!r}: {ref} is not a Real/Float64 variable; only real signals are "
+                            "exchanged between components.")
+        return cname, port
+
+    connections: list[Connection] = []
+    seen: dict[tuple[str, str], int] = {}
+    for i, con in enumerate(scenario.data["connections"]):
+        where = f"{src}: [[connections]] #{i + 1}"
+        s = port_ref(con["from"], where, "from", "output")
+        d = port_ref(con["to"], where, "to", "input")
+        if d in seen:
+            raise UserError(f"{where} key 'to': input {con['to']} is already connected by [[connections]] "
+                            f"#{seen[d] + 1}; an input takes exactly one connection (add a Sum block to combine).")
+        seen[d] = i
+        connections.append(Connection(s, d, float(con.get("factor", 1.0)), float(con.get("offset", 0.0)),
+                                      bool(con.get("delay", False))))
+
+    for i, ev in enumerate(scenario.data["events"]):
+        where = f"{src}: [[events]] #{i + 1}"
+        if ev["action"] == "set":
+            cname, var = split_ref(ev["target"])
+            if cname not in components:
+                raise UserError(f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}")
+            c = components[cname]
+            if isinstance(c, FMUComponent):
+                if (cname, var) in seen:
+                    raise UserError(f"{where} key 'target': input {ev['target']} is driven by a connection; "
+                                    "setting it would be overwritten at the next step.")
+                c.check_event_target(var, ev["value"], "target")
+            elif not (hasattr(c, "set") or hasattr(c, var)):
+                raise UserError(f"{where} key 'target': block {cname!r} has no attribute {var!r} to set.")
+        else:
+            cname = ev["target"]
+            if cname not in components:
+                raise UserError(f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}")
+            if not hasattr(components[cname], ev["action"]):
+                able = [n for n, c in components.items() if all(hasattr(c, m) for m in EVENT_METHODS)]
+                raise UserError(f"{where} key 'action': component {cname!r} cannot {ev['action']} "
+                                f"(components that can: {', '.join(able) or 'none'}).")
+
+    for alias, ref in scenario.data["record"].items():
+        where = f"{src}: [record]"
+        cname, port = split_ref(ref)
+        if cname not in components:
+            raise UserError(f"{where} key {alias!r}: no component {cname!r}{did_you_mean(cname, components)}")
+        c = components[cname]
+        ins, outs = ports(c)
+        valid = list(outs) + list(ins) + list(getattr(c, "signal_names", ()))
+        if port not in valid:
+            raise UserError(f"{where} key {alias!r}: component {cname!r} has no port or signal {port!r}"
+                            f"{did_you_mean(port, valid)}")
+        if isinstance(c, FMUComponent) and not c.is_real(port):
+            raise UserError(f"{where} key {alias!r}: {ref} is not a Real/Float64 variable.")
+    order = evaluation_order(components, connections, src)
+    return System(scenario, components, connections, order)
+
+
+def evaluation_order(components: dict[str, Any], connections: list[Connection], src: str = "") -> list[tuple[str, str]]:
+    """Output ports sorted so each is evaluated after the outputs it feeds through from.
+
+    Deterministic (Kahn's algorithm, ties broken by component declaration and
+    port order).  Raises ``UserError`` naming the ports of an algebraic loop.
+    """
+    inbound = {c.dst: c for c in connections}
+    rank = {}
+    for ci, (name, comp) in enumerate(components.items()):
+        for pi, p in enumerate(ports(comp)[1]):
+            rank[(name, p)] = (ci, pi)
+    deps: dict[tuple[str, str], list[tuple[str, str]]] = {}
+    for node in rank:
+        cname, port = node
+        d = []
+        for inp in feedthrough(components[cname], port):
+            con = inbound.get((cname, inp))
+            if con is not None and not con.delay:
+                d.append(con.src)
+        deps[node] = d
+    users: dict[tuple[str, str], list[tuple[str, str]]] = {n: [] for n in rank}
+    for n, ds in deps.items():
+        for s in ds:
+            users[s].append(n)
+    indeg = {n: len(ds) for n, ds in deps.items()}
+    ready = sorted((n for n, k in indeg.items() if k == 0), key=rank.__getitem__)
+    order: list[tuple[str, str]] = []
+    while ready:
+        n = ready.pop(0)
+        order.append(n)
+        for u in users[n]:
+            indeg[u] -= 1
+            if indeg[u] == 0:
+                ready.append(u)
+        ready.sort(key=rank.__getitem__)
+    if len(order) < len(rank):
+        cycle = _find_cycle({n: ds for n, ds in deps.items() if indeg[n] > 0})
+        chain = []
+        for a, b in zip(cycle, cycle[1:], strict=False):
+            con = next(c for c in connections if c.src == a and c.dst[0] == b[0] and not c.delay
+                       and c.dst[1] in feedthrough(components[b[0]], b[1]))
+            chain.append(f"{a[0]}.{a[1]} -> {con.dst[0]}.{con.dst[1]}")
+        names = " -> ".join(chain) + f" -> {cycle[-1][0]}.{cycle[-1][1]}"
+        raise UserError(f"{src}: algebraic loop: {names} (each output feeds through from the input before it). "
+                        "Break it with delay = true on one of these [[connections]] (a one-step delay), or use a "
+                        "component without direct feedthrough.")
+    return order
+
+
+def _find_cycle(deps: dict[tuple[str, str], list[tuple[str, str]]]) -> list[tuple[str, str]]:
+    """One cycle in the (dependency) graph, as [n0, n1, ..., n0] in signal-flow order."""
+    color: dict[tuple[str, str], int] = {}
+    stack: list[tuple[str, str]] = []
+
+    def visit(n):
+        color[n] = 1
+        stack.append(n)
+        for m in deps.get(n, []):
+            if m not in deps:
+                continue
+            if color.get(m) == 1:
+                return stack[stack.index(m):] + [m]
+            if m not in color:
+                r = visit(m)
+                if r:
+                    return r
+        stack.pop()
+        color[n] = 2
+        return None
+
+    for n in deps:
+        if n not in color:
+            r = visit(n)
+            if r:
+                # deps point from a node to what it depends on; reverse for signal flow
+                return r[::-1]
+    return []
+
+
+__all__ = ["Connection", "ControllerBlock", "System", "build_system", "evaluation_order"]
