@@ -1,0 +1,371 @@
+"""The adaptive closed loop of eq. (18), one communication step per call.
+
+Per communication step t_k the caller does::
+
+    u = ctrl.output(t_k)      # depends only on z(t_0..t_{k-1}): no direct feedthrough
+    ctrl.update(t_k, y_k)     # y_k measured at t_k with u_k applied (y includes d)
+
+Discrete time
+-------------
+All filters are discretized exactly (zero-order hold) at the communication
+step h: G0 driven by u (for z = y - G0[u], eq. (10)), the Laguerre realization
+of alpha(s) driven by z (w = tau0 alpha[z]) and the *combined cascade*
+alpha(s) G0(s) driven by z (phi = tau0 G0 alpha[z]); the ZOH of a cascade is not
+the cascade of the ZOHs, so the latter is discretized as one block-triangular
+system.  n_d of eq. (17) is integrated exactly for z held over the step.
+
+The least-squares law (16) becomes the exact recursive form of
+P^-1 <- P^-1 + w phi phi^T, w = h / m^2, i.e. the Sherman-Morrison update,
+which is unconditionally stable in h.  Covariance monitoring ("its minimum
+eigenvalue is always greater than a small positive constant", Sec. III-B) is
+built in: P = Q + p_min I with Q the pure-LS covariance, so
+lambda_min(P) >= p_min by construction; the floor's share of the gain is
+normalized (w p_min phi / (1 + w p_min |phi|^2)), so the a-posteriori error
+factor stays in (-1, 1] for any h.  Optional covariance resetting sets
+Q back to P0 - p_min I when lambda_min(P) (checked every ``monitor_every``
+steps) falls below ``reset_below``.
+
+Coordinates
+-----------
+theta is kept in Laguerre coordinates (``controller.basis``); ``theta_paper()``
+gives the paper's theta_0..theta_N.  The paper's P(0) = 100 I lives in its
+monomial coordinates, where the regressors s^j / (s + lam)^(N+1) have sizes
+from lam^-(N+1) to lam^-1; the same estimator in our coordinates has
+P0 = 100 M^-1 M^-T (``LaguerreBasis.paper_P0``), whose eigenvalues at N = 50,
+lam = 300 run from ~1e-18 up to 1.3e-2: practically no adaptation.  What the
+paper's figure shows ("since P(0) is large enough, the control law quickly
+identifies and rejects") is reproduced in our orthonormal coordinates by
+P0 = 1e6 I (default): within ~0.1 s the data (|phi|^2 / m^2 ~ 1e-4 per
+direction and second) already outweigh P0^-1.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from . import _kernel as K
+from .basis import LaguerreBasis
+from .lti import as_ss, high_frequency_gain, poles, zoh
+
+DEFAULT_LAM = 300.0
+DEFAULT_P0 = 1e6
+DEFAULT_P_MIN = 1e-6
+DEFAULT_THETA_MAX = 1e3
+
+
+def _as_P0(P0: Any, n: int) -> np.ndarray:
+    P = np.asarray(P0, float)
+    if P.ndim == 0:
+        P = float(P) * np.eye(n)
+    if P.shape != (n, n):
+        raise ValueError(f"P0 must be a scalar or an {n}x{n} matrix (N + 1 = {n}), got shape {P.shape}")
+    if not np.allclose(P, P.T, rtol=1e-12, atol=0.0):
+        raise ValueError("P0 must be symmetric (P(0) = P0^T > 0, eq. (16))")
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        raise ValueError("P0 is not positive definite (P(0) = P0^T > 0, eq. (16))") from None
+    return 0.5 * (P + P.T)
+
+
+class FilterController:
+    """Common part of the adaptive and the fixed controller: the filter realization,
+    the workspace, the signals and the event interface.  See module docstring."""
+
+    signal_names: tuple[str, ...] = K.SIGNAL_NAMES
+
+    def __init__(
+        self,
+        G0: Any,
+        h: float,
+        N: int = 50,
+        lam: float = DEFAULT_LAM,
+        delta0: float = 0.01,
+        theta0: np.ndarray | None = None,
+        u_max: float = np.inf,
+        t_on: float = 0.0,
+        tau0: float | None = None,
+        regressor: str = "loop",
+    ) -> None:
+        if regressor not in ("loop", "cascade"):
+            raise ValueError(f"regressor must be 'loop' or 'cascade', got {regressor!r}")
+        self.regressor = regressor
+        if not (np.isfinite(h) and h > 0):
+            raise ValueError(f"communication step h must be > 0, got {h!r}")
+        if not (np.isfinite(delta0) and delta0 > 0):
+            raise ValueError(f"delta0 must be > 0 (normalization eq. (17)), got {delta0!r}")
+        if not u_max > 0:
+            raise ValueError(f"u_max must be > 0 (saturation after K), got {u_max!r}")
+        self.basis = LaguerreBasis(N, lam)  # validates N and lam
+        self.G0 = as_ss(G0)
+        p = poles(self.G0)
+        if p.size and np.max(p.real) >= 0:
+            raise ValueError(
+                f"A(s) not Hurwitz: G0 has a pole at {p[np.argmax(p.real)]:.6g} (eq. (5), A monic Hurwitz)"
+            )
+        if p.size and np.max(p.real) >= -delta0 / 2:
+            raise ValueError(
+                f"G0 not analytic in Re s >= -delta0/2 = {-delta0 / 2:g}: pole at {p[np.argmax(p.real)]:.6g} "
+                "(eq. (17)); decrease delta0"
+            )
+        self.h, self.N, self.lam, self.delta0 = float(h), int(N), float(lam), float(delta0)
+        self.tau0 = float(tau0) if tau0 is not None else 1.0 / high_frequency_gain(self.G0)
+        self.u_max = float(u_max)
+        self.t_on = float(t_on)
+        n, n0 = N + 1, self.G0[0].shape[0]
+        self._lay = K.Layout(n, n0)
+        self._iw = self._lay.iw
+        self._ws = np.zeros(self._lay.total)
+        self.signal_values = np.zeros(len(self.signal_names))
+        self._build_filters()
+        self._theta0 = np.zeros(n) if theta0 is None else np.asarray(theta0, float).reshape(n).copy()
+        self._active = False
+        self._frozen = False
+        self._auto_on = True
+        self.reset()
+
+    # --- construction -------------------------------------------------------------
+    def _build_filters(self) -> None:
+        ws, lay, h = self._ws, self._lay, self.h
+        A0, B0, C0, D0 = self.G0
+        n, n0 = lay.n, lay.n0
+        c, gam = self.basis.zoh(h)
+        # the cascade alpha(s) G0(s) as one system [xi; chi], discretized at once
+        Ac = np.zeros((n0 + n, n0 + n))
+        Ac[:n0, :n0] = A0
+        Ac[n0:, :n0] = np.outer(self.basis.b(), C0)
+        Ac[n0:, n0:] = self.basis.A()
+        Bc = np.concatenate([B0, self.basis.b() * D0])
+        Phic, Gamc = zoh(Ac, Bc, h)
+        Phi0, Gam0 = Phic[:n0, :n0], Gamc[:n0]
+        lay.view(ws, "c")[:] = c
+        lay.view(ws, "gam")[:] = gam
+        if self.regressor == "cascade":
+            lay.view(ws, "F")[:] = Phic[n0:, :n0]
+            lay.view(ws, "gc")[:] = Gamc[n0:]
+        else:
+            # "loop": alpha_zoh driven by the held samples of q = G0_zoh[z]
+            lay.view(ws, "F")[:] = np.outer(gam, C0)
+            lay.view(ws, "gc")[:] = gam * D0
+        lay.view(ws, "Phi0")[:] = Phi0
+        lay.view(ws, "Gam0")[:] = Gam0
+        lay.view(ws, "C0")[:] = C0
+        ws[K.H] = h
+        ws[K.TAU0] = self.tau0
+        ws[K.D0] = D0
+        ws[K.ND_A] = np.exp(-self.delta0 * h)
+        ws[K.ND_B] = -np.expm1(-self.delta0 * h) / self.delta0
+        ws[K.UMAX] = self.u_max
+        ws[K.THMAX] = np.inf
+        ws[K.SIGMA] = 0.0
+        ws[K.PMIN] = 0.0
+
+    def reset(self) -> None:
+        """Back to t = 0: all filter states and n_d zero, theta = theta0."""
+        lay, ws = self._lay, self._ws
+        for name in ("x", "chi", "xi0", "xi", "g", "t", "t0"):
+            lay.view(ws, name)[:] = 0.0
+        lay.view(ws, "theta")[:] = self._theta0
+        for slot in (K.U, K.U_NEXT, K.U_RAW, K.ND):
+            ws[slot] = 0.0
+        self.signal_values[:] = 0.0
+        self.signal_values[K.S_M2] = 1.0
+        self.signal_values[K.S_TH] = float(np.linalg.norm(self._theta0))
+        self._k = 0
+        self._active = False
+        self._frozen = False
+        self._auto_on = True
+        self._sync_flags()
+
+    # --- events -------------------------------------------------------------------
+    def _sync_flags(self) -> None:
+        self._ws[K.ADAPT] = 0.0
+
+    def enable(self) -> None:
+        """Apply the control u (eq. (18)) from now on."""
+        self._active = True
+        self._auto_on = False
+        self._sync_flags()
+
+    def disable(self) -> None:
+        """u = 0 from now on (filters keep running)."""
+        self._active = False
+        self._auto_on = False
+        self._sync_flags()
+
+    # --- the step -----------------------------------------------------------------
+    def output(self, t: float) -> float:
+        """u(t): from samples of z before t only (no direct feedthrough)."""
+        if self._auto_on and t >= self.t_on - 1e-9 * self.h:
+            self._active = True
+            self._auto_on = False
+            self._sync_flags()
+        ws = self._ws
+        u = ws[K.U_NEXT] if self._active else 0.0
+        ws[K.U] = u
+        return u
+
+    def update(self, t: float, y: float) -> None:
+        """Take the measured y(t) (with the u of ``output(t)`` applied) and advance to t + h."""
+        K.step(self._ws, self._iw, self.signal_values, float(y))
+        self._k += 1
+
+    def signals(self) -> dict[str, float]:
+        return dict(zip(self.signal_names, self.signal_values.tolist(), strict=True))
+
+    # --- read-outs ----------------------------------------------------------------
+    @property
+    def theta(self) -> np.ndarray:
+        """theta in Laguerre coordinates (a copy)."""
+        return self._lay.view(self._ws, "theta").copy()
+
+    def theta_paper(self, normalized: bool = False) -> np.ndarray:
+        """theta in the paper's coordinates theta_0..theta_N of eq. (5)."""
+        return self.basis.to_paper(self.theta, normalized)
+
+    @property
+    def active(self) -> bool:
+        return self._active
+
+    @property
+    def frozen(self) -> bool:
+        return self._frozen
+
+
+class AdaptiveController(FilterController):
+    """Robust adaptive filter of eq. (18): pure least squares (16), normalization (17),
+    projection onto |theta| <= theta_max, covariance floor, optional sigma-modification,
+    saturation, enable at t_on and freeze at t_freeze.
+
+    Parameters
+    ----------
+    G0
+        Nominal plant, any python-control LTI (TF or SS); realized balanced.
+    h
+        Communication step (s); every filter is discretized exactly at h.
+    N
+        Filter order (N + 1 parameters), 50 as in Sec. IV.
+    lam
+        Laguerre pole / Lambda(s) = (s + lam)^(N+1); the paper does not give it.
+        300 rad/s (default) sits inside the disturbance band 37..507 rad/s, where the
+        Laguerre functions are best conditioned; 100 also works.
+    delta0
+        Normalization (17); G0 must be analytic in Re s >= -delta0/2.
+    P0
+        Initial covariance in Laguerre coordinates, scalar (times I) or matrix.
+    theta_max
+        Radius of the projection set S of (18) (Laguerre coordinates, Euclidean).
+    u_max
+        Saturation +-u_max after K.
+    sigma
+        Fixed sigma-modification: theta' = P eps phi - sigma P theta (0: off).
+    p_min
+        Floor on lambda_min(P).
+    t_on, t_freeze
+        Enable control and adaptation at t_on; freeze theta at t_freeze (None: never).
+    reset_below
+        Covariance resetting: Q <- P0 - p_min I when lambda_min(P) < reset_below (None: off).
+    monitor_every
+        Steps between exact lambda_min(P) evaluations (signal ``lambda_min_P``).
+    tau0
+        Override the reciprocal high-frequency gain of G0 (eq. (10)).
+    theta0
+        Initial theta (Laguerre coordinates).
+    """
+
+    def __init__(
+        self,
+        G0: Any,
+        h: float,
+        N: int = 50,
+        lam: float = DEFAULT_LAM,
+        delta0: float = 0.01,
+        P0: Any = DEFAULT_P0,
+        theta_max: float = DEFAULT_THETA_MAX,
+        u_max: float = np.inf,
+        sigma: float = 0.0,
+        p_min: float = DEFAULT_P_MIN,
+        t_on: float = 0.0,
+        t_freeze: float | None = None,
+        reset_below: float | None = None,
+        monitor_every: int | None = None,
+        tau0: float | None = None,
+        theta0: np.ndarray | None = None,
+        regressor: str = "loop",
+    ) -> None:
+        n = int(N) + 1 if int(N) == N and N >= 0 else 1
+        self.P0 = _as_P0(P0, n)
+        lmin0, lmax0 = np.linalg.eigvalsh(self.P0)[[0, -1]]
+        if not (np.isfinite(p_min) and 0.0 <= p_min < lmin0):
+            raise ValueError(f"p_min must satisfy 0 <= p_min < lambda_min(P0) = {lmin0:g}, got {p_min!r}")
+        if not theta_max > 0:
+            raise ValueError(f"theta_max must be > 0 (projection set S of eq. (18)), got {theta_max!r}")
+        if not (np.isfinite(sigma) and sigma >= 0):
+            raise ValueError(f"sigma must be >= 0 (fixed sigma-modification), got {sigma!r}")
+        if sigma * h * lmax0 >= 1.0:
+            raise ValueError(
+                f"sigma h lambda_max(P0) = {sigma * h * lmax0:g} must be < 1 "
+                "for a stable discrete sigma-modification"
+            )
+        if reset_below is not None and not (p_min < reset_below < lmin0):
+            raise ValueError(f"reset_below must lie in (p_min, lambda_min(P0)) = ({p_min:g}, {lmin0:g})")
+        if theta0 is not None and np.linalg.norm(theta0) > theta_max:
+            raise ValueError("theta0 must lie in the projection set |theta| <= theta_max (eq. (18))")
+        self.theta_max, self.sigma, self.p_min = float(theta_max), float(sigma), float(p_min)
+        self.reset_below = reset_below
+        self.t_freeze = t_freeze
+        super().__init__(G0, h, N=N, lam=lam, delta0=delta0, theta0=theta0, u_max=u_max, t_on=t_on, tau0=tau0,
+            regressor=regressor,
+        )
+        self.monitor_every = int(monitor_every) if monitor_every else max(1, int(round(0.1 / self.h)))
+        ws = self._ws
+        ws[K.THMAX] = self.theta_max
+        ws[K.SIGMA] = self.sigma
+        ws[K.PMIN] = self.p_min
+        self.resets = 0
+
+    def reset(self) -> None:
+        self._lay.view(self._ws, "Q")[:] = self.P0 - self.p_min * np.eye(self._lay.n)
+        super().reset()
+        self._freeze_pending = self.t_freeze is not None
+        self.signal_values[K.S_LMIN] = self.lambda_min_P()
+
+    def _sync_flags(self) -> None:
+        self._ws[K.ADAPT] = 1.0 if (self._active and not self._frozen) else 0.0
+
+    def freeze(self) -> None:
+        """Hold theta and P from now on (the loop becomes LTI)."""
+        self._frozen = True
+        self._freeze_pending = False
+        self._sync_flags()
+
+    def unfreeze(self) -> None:
+        self._frozen = False
+        self._freeze_pending = False
+        self._sync_flags()
+
+    def output(self, t: float) -> float:
+        if self._freeze_pending and t >= self.t_freeze - 1e-9 * self.h:
+            self.freeze()
+        return super().output(t)
+
+    def update(self, t: float, y: float) -> None:
+        K.step(self._ws, self._iw, self.signal_values, float(y))
+        self._k += 1
+        if self._k % self.monitor_every == 0:
+            lmin = self.lambda_min_P()
+            if self.reset_below is not None and lmin < self.reset_below:
+                self._lay.view(self._ws, "Q")[:] = self.P0 - self.p_min * np.eye(self._lay.n)
+                self.resets += 1
+                lmin = self.lambda_min_P()
+            self.signal_values[K.S_LMIN] = lmin
+
+    @property
+    def P(self) -> np.ndarray:
+        """The covariance P = Q + p_min I of eq. (16), Laguerre coordinates (a copy)."""
+        return self._lay.view(self._ws, "Q") + self.p_min * np.eye(self._lay.n)
+
+    def lambda_min_P(self) -> float:
+        return float(np.linalg.eigvalsh(self.P)[0])

@@ -1,0 +1,187 @@
+"""Small LTI helpers shared by the controller modules: realization, ZOH, responses.
+
+Everything works on (A, B, C, D) arrays of a *SISO* system realized in a
+well-conditioned (balanced) form; nothing here expands a polynomial.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import control
+import numpy as np
+import scipy.linalg
+
+SS = tuple[np.ndarray, np.ndarray, np.ndarray, float]
+
+
+def as_ss(sys: Any) -> SS:
+    """A python-control LTI (TF or SS), a list of sections (objects with ``ss()``)
+    or an (A, B, C, D) tuple, as balanced SISO arrays (A, B (n,), C (n,), D).
+
+    Balancing: a diagonal similarity (LAPACK gebal via scipy) equalizes the row
+    and column norms of A, then the input/output gain is split evenly between B
+    and C.  The transfer function is unchanged.
+    """
+    if isinstance(sys, tuple) and len(sys) == 4:
+        A, B, C, D = (np.asarray(m, float) for m in sys)
+    elif isinstance(sys, Sequence) and sys and all(hasattr(s, "ss") for s in sys):
+        A, B, C, D = _series([s.ss() for s in sys])
+    elif isinstance(sys, control.LTI):
+        if getattr(sys, "ninputs", 1) != 1 or getattr(sys, "noutputs", 1) != 1:
+            raise ValueError("need a SISO system (one input u, one output y)")
+        if sys.isdtime(strict=True):
+            raise ValueError("need a continuous-time system (dt = 0)")
+        s = sys if isinstance(sys, control.StateSpace) else control.ss(sys)
+        A, B, C, D = (np.asarray(m, float) for m in (s.A, s.B, s.C, s.D))
+    else:
+        raise TypeError(
+            f"expected a python-control LTI object, sections or (A, B, C, D); got {type(sys).__name__}"
+        )
+    n = A.shape[0]
+    B = B.reshape(n)
+    C = C.reshape(n)
+    D = float(np.asarray(D).reshape(-1)[0]) if np.size(D) else 0.0
+    if n == 0:
+        return A.reshape(0, 0), B, C, D
+    _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+    A = A * scale[None, :] / scale[:, None]
+    B = B / scale
+    C = C * scale
+    nb, nc = np.linalg.norm(B), np.linalg.norm(C)
+    if nb > 0 and nc > 0:
+        r = np.sqrt(nc / nb)
+        B, C = B * r, C / r
+    return A, B, C, D
+
+
+def _series(systems: list) -> SS:
+    """u -> s1 -> s2 -> ... -> y as one block lower-triangular realization."""
+    A = np.zeros((0, 0))
+    B = np.zeros((0, 1))
+    C = np.zeros((1, 0))
+    D = np.ones((1, 1))
+    for s in systems:
+        a, b, c, d = (np.asarray(m, float) for m in (s.A, s.B, s.C, s.D))
+        n, m = A.shape[0], a.shape[0]
+        An = np.zeros((n + m, n + m))
+        An[:n, :n] = A
+        An[n:, :n] = b @ C
+        An[n:, n:] = a
+        B = np.vstack([B, b @ D])
+        C = np.hstack([d @ C, c])
+        D = d @ D
+        A = An
+    return A, B, C, D
+
+
+def poles(ss: SS) -> np.ndarray:
+    return np.linalg.eigvals(ss[0]) if ss[0].size else np.zeros(0, complex)
+
+
+def freqresp(ss: SS, w: np.ndarray) -> np.ndarray:
+    """C (j w I - A)^-1 B + D at each w, by a Hessenberg reduction and one
+    triangular-ish solve per frequency (orders here are small)."""
+    A, B, C, D = ss
+    w = np.atleast_1d(np.asarray(w, float))
+    n = A.shape[0]
+    if n == 0:
+        return np.full(w.shape, D, complex)
+    H, Z = scipy.linalg.hessenberg(A, calc_q=True)
+    Bh, Ch = Z.T @ B, C @ Z
+    eye = np.eye(n)
+    out = np.empty(w.shape, complex)
+    for i, wi in enumerate(w):
+        out[i] = Ch @ np.linalg.solve(1j * wi * eye - H, Bh) + D
+    return out
+
+
+def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretization: (exp(A h), int_0^h exp(A t) dt B)."""
+    n = A.shape[0]
+    B2 = B.reshape(n, -1)
+    aug = np.zeros((n + B2.shape[1], n + B2.shape[1]))
+    aug[:n, :n] = A * h
+    aug[:n, n:] = B2 * h
+    E = scipy.linalg.expm(aug)
+    return E[:n, :n], E[:n, n:].reshape(B.shape)
+
+
+def high_frequency_gain(ss: SS) -> float:
+    """D if nonzero, else the first nonzero Markov parameter C A^k B."""
+    A, B, C, D = ss
+    if D != 0.0:
+        return D
+    v = B.copy()
+    for _ in range(A.shape[0]):
+        g = float(C @ v)
+        if abs(g) > 1e-14 * (np.linalg.norm(C) * np.linalg.norm(v) + 1e-300):
+            return g
+        v = A @ v
+    raise ValueError("G0 is identically zero: no high-frequency gain (tau0 of eq. (10))")
+
+
+def impulse_l1(ss: SS, t_fast: float | None = None, rtol: float = 1e-6, t_max: float = 200.0) -> float:
+    """L1 norm |D| + int_0^inf |C exp(A t) B| dt of a stable SISO system.
+
+    The integral is done on exact samples of the impulse response (transition
+    matrix exp(A dt) by expm) with the trapezoid rule, in two stretches: a fine
+    step resolving the fastest pole, then a step resolving the slowest
+    oscillation, until the state has decayed by ``rtol``.
+    """
+    A, B, C, D = ss
+    total = abs(D)
+    if A.shape[0] == 0:
+        return total
+    p = poles(ss)
+    if np.any(p.real >= 0):
+        return np.inf
+    fast = np.max(np.abs(p))
+    slow_decay = np.min(-p.real)
+    dt1 = 0.05 / fast
+    # long stretch: resolve the oscillations of the slowly decaying poles
+    slowish = p[-p.real < 20 * slow_decay + 1e-12]
+    dt2 = min(0.05 / max(np.max(np.abs(slowish)), 1e-12), 0.05 / slow_decay)
+    t1 = t_fast if t_fast is not None else 30.0 / np.min(-p[np.abs(p) > 0.2 * fast].real)
+    t_end = min(np.log(1.0 / rtol) / slow_decay * 1.5, t_max)
+    x = B.astype(float).copy()
+    t = 0.0
+    for dt, t_stop in ((dt1, min(t1, t_end)), (dt2, t_end)):
+        if t >= t_stop:
+            continue
+        Phi = scipy.linalg.expm(A * dt)
+        steps = int(np.ceil((t_stop - t) / dt))
+        # propagate in blocks: Phi^k x for a block of k by matrix products
+        block = 256
+        Pk = [np.eye(A.shape[0])]
+        for _ in range(block):
+            Pk.append(Phi @ Pk[-1])
+        Pstack = np.stack(Pk[1:])  # Phi^1..Phi^block
+        y_prev = float(C @ x)
+        done = 0
+        while done < steps:
+            k = min(block, steps - done)
+            xs = Pstack[:k] @ x
+            ys = xs @ C
+            total += dt * (0.5 * abs(y_prev) + np.abs(ys[:-1]).sum() + 0.5 * abs(ys[-1]))
+            y_prev = float(ys[-1])
+            x = xs[-1]
+            done += k
+        t += steps * dt
+    return total
+
+
+def as_freq_callable(G: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """A frequency-response callable w -> G(j w) from a callable, sections or an LTI."""
+    if callable(G) and not isinstance(G, control.LTI):
+        return lambda w: np.asarray(G(np.asarray(w, float)), complex)
+    if isinstance(G, Sequence) and G and all(hasattr(s, "freqresp") for s in G):
+        def f(w: np.ndarray) -> np.ndarray:
+            out = np.ones(np.shape(w), complex)
+            for sec in G:
+                out = out * sec.freqresp(w)
+            return out
+        return f
+    ss = as_ss(G)
+    return lambda w: freqresp(ss, w)
