@@ -56,9 +56,11 @@ commas.  Such a variant is built once with ``fmus.lti.build_lti_fmu`` into
 
 Execution
 ---------
-Each run executes inside a Dask worker process, and there in a fresh Python
-subprocess: native FMU code that crashes (a segfault) fails that run only, with
-the signal and the end of its log as message.  A run's folder is
+Each run executes inside a Dask worker process, and there in a process of its
+own (``cosim.sweep_exec``: forked from a per-worker run server that has the
+simulation stack imported, or spawned): native FMU code that crashes (a
+segfault) fails that run only, with the signal and the end of its log as
+message.  A run's folder is
 ``<out>/runs/<key>/`` as the master writes it, plus ``sweep_result.json`` (the
 completion marker: status, message, metrics) written last, atomically.
 
@@ -78,10 +80,6 @@ import itertools
 import json
 import math
 import os
-import signal
-import subprocess
-import sys
-import time
 import tomllib
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -92,19 +90,16 @@ import numpy as np
 import pandas as pd
 
 from cosim.errors import UserError
+from cosim.sweep_exec import FINISHED, MARKER, execute_run, read_result
+
+__all__ = ["FINISHED", "MARKER", "Axis", "RunSpec", "Sweep", "expand", "load_sweep", "run_key", "run_sweep"]
 
 #: Top-level keys of a sweep file.
 SWEEP_KEYS = ("base", "name", "output", "timeout", "fixed", "grid", "zip", "random", "seeds", "report")
 #: Distributions of a [[random]] axis.
 DISTRIBUTIONS = ("uniform", "log_uniform", "int_uniform", "choice")
-#: Statuses of a run that is done for good (not re-run on resume).
-FINISHED = ("ok", "failed")
-#: The completion marker in each run folder.
-MARKER = "sweep_result.json"
 #: Columns of the result table besides parameters and metrics.
 RUN_COLUMNS = ("status", "message", "wall_time", "steps", "key", "run_dir")
-#: Signals that mean "stopped from outside", not "this run is broken".
-_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL, signal.SIGHUP)
 
 Scalar = bool | int | float | str
 
@@ -573,145 +568,6 @@ def _apply(sweep: Sweep, sc: Any, table: str, key: str, value: Any, out: Path) -
         raise UserError(f"{sweep.source}: [{table}] {key!r} = {value!r}: {exc}") from None
 
 
-# --- one run, isolated -------------------------------------------------------------
-
-
-def _write_json_atomic(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True, default=str))
-    os.replace(tmp, path)
-
-
-def read_result(run_dir: Path, key: str) -> dict[str, Any] | None:
-    """The completion marker of a run folder, if it is for this key and finished."""
-    try:
-        res = json.loads((run_dir / MARKER).read_text())
-    except (OSError, ValueError):
-        return None
-    if res.get("key") != key or res.get("status") not in FINISHED:
-        return None
-    return res
-
-
-def _metrics(run_dir: Path) -> dict[str, float]:
-    """``cosim.report.run_metrics`` pivoted to one flat dict, ``"metric@window" -> value``."""
-    from cosim.report import run_metrics
-
-    tidy = run_metrics(run_dir)
-    out: dict[str, float] = {}
-    for window, metric, value in zip(tidy["window"], tidy["metric"], tidy["value"], strict=True):
-        name = f"{metric}@{window}" if isinstance(window, str) and window else str(metric)
-        try:
-            out[name] = float(value)
-        except (TypeError, ValueError):
-            out[name] = float("nan")
-    return out
-
-
-def child_main(spec_path: str) -> int:
-    """Entry point of the per-run subprocess: run the scenario, compute metrics, write the marker."""
-    spec = json.loads(Path(spec_path).read_text())
-    run_dir = Path(spec["run_dir"])
-    result: dict[str, Any] = {"key": spec["key"], "index": spec["index"], "steps": 0, "metrics": {}}
-    t0 = time.perf_counter()
-    try:
-        from cosim.run import run_scenario
-        from cosim.scenario import Scenario
-
-        sc = Scenario.from_dict(spec["scenario"], source=spec["source"])
-        res = run_scenario(sc, out_dir=run_dir, progress=False)
-        result.update(status=res.status, message=res.message or "", steps=int(res.steps or 0))
-    except UserError as exc:  # bad input discovered at load time (e.g. a value out of range)
-        result.update(status="failed", message=str(exc))
-    except KeyboardInterrupt:
-        result.update(status="interrupted", message="interrupted")
-    result["wall_time"] = time.perf_counter() - t0
-    if result["status"] == "ok":
-        try:
-            result["metrics"] = _metrics(run_dir)
-        except Exception as exc:  # noqa: BLE001 - the run is fine; say why its metrics are missing
-            result["message"] = f"metrics unavailable: {type(exc).__name__}: {exc}"
-    _write_json_atomic(run_dir / MARKER, result)
-    return 0
-
-
-_CHILD = "import sys; from cosim.sweep import child_main; sys.exit(child_main(sys.argv[1]))"
-
-
-def _child_env() -> dict[str, str]:
-    root = str(Path(__file__).resolve().parents[1])
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
-    # One run, one core: the parallelism is across runs, never oversubscribed inside one.
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-        env[var] = "1"
-    return env
-
-
-def _log_tail(path: Path, n: int = 12) -> str:
-    try:
-        lines = path.read_text(errors="replace").strip().splitlines()
-    except OSError:
-        return ""
-    return " | ".join(lines[-n:])
-
-
-def execute_run(task: dict[str, Any]) -> dict[str, Any]:
-    """Run one scenario in a fresh subprocess (the Dask task; runs in a worker).
-
-    A crash of native FMU code kills the subprocess only: the run is recorded as
-    failed with the signal and the end of its log.  A subprocess stopped from
-    outside (SIGINT, SIGTERM, SIGKILL) leaves no marker, so a re-run redoes it.
-    """
-    import shutil
-
-    run_dir = Path(task["run_dir"])
-    if run_dir.exists():  # leftovers of an interrupted attempt
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True)
-    spec_path = run_dir / "sweep_spec.json"
-    _write_json_atomic(spec_path, task)
-    log = run_dir / "sweep_run.log"
-    t0 = time.perf_counter()
-    with log.open("w") as f:
-        proc = subprocess.Popen(
-            [sys.executable, "-c", _CHILD, str(spec_path)],
-            stdout=f,
-            stderr=subprocess.STDOUT,
-            env=_child_env(),
-            cwd=task.get("cwd") or None,
-        )
-        try:
-            rc = proc.wait(timeout=task.get("timeout"))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-            rc = None
-    marker = run_dir / MARKER
-    if rc == 0 and marker.is_file():
-        return json.loads(marker.read_text())
-    result = {
-        "key": task["key"],
-        "index": task["index"],
-        "steps": 0,
-        "metrics": {},
-        "wall_time": time.perf_counter() - t0,
-    }
-    if rc is None:
-        result.update(status="failed", message=f"timed out after {task['timeout']} s")
-    elif rc < 0 and -rc in [int(s) for s in _STOP_SIGNALS]:
-        result.update(status="interrupted", message=f"run process stopped by {signal.Signals(-rc).name}")
-        return result  # no marker: not finished
-    elif rc < 0:
-        result.update(
-            status="failed", message=f"run process crashed ({signal.Signals(-rc).name}): {_log_tail(log)}"
-        )
-    else:
-        result.update(status="failed", message=f"run process exited with code {rc}: {_log_tail(log)}")
-    _write_json_atomic(marker, result)
-    return result
-
-
 # --- the study -------------------------------------------------------------------------
 
 
@@ -754,6 +610,7 @@ def run_sweep(
     scheduler: str | None = None,
     progress: bool = True,
     report: bool = True,
+    retry_failed: bool = False,
 ) -> pd.DataFrame:
     """Run a sweep on Dask and return its table (one row per run, in sweep order).
 
@@ -773,6 +630,9 @@ def run_sweep(
         Show a tqdm bar over runs.
     report
         Write the figures and ``report.html`` (``cosim.sweep_plots``).
+    retry_failed
+        Run again the runs that failed last time (by default a failed run is
+        finished: the same inputs fail the same way).
 
     Returns
     -------
@@ -783,7 +643,6 @@ def run_sweep(
         ``"metric@window"``.  ``df.attrs["executed"]`` counts the runs this
         call ran, ``df.attrs["reused"]`` those read back from their folders.
     """
-    from tqdm.auto import tqdm
 
     sweep = sweep_path_or_obj if isinstance(sweep_path_or_obj, Sweep) else load_sweep(sweep_path_or_obj)
     out = Path(out_dir) if out_dir is not None else sweep.output
@@ -795,12 +654,41 @@ def run_sweep(
     for s in specs:
         if s.key in results or s.key in pending:
             continue
-        done = read_result(s.run_dir(out), s.key)
+        done = read_result(s.run_dir(out), s.key, retry_failed)
         if done is not None:
             results[s.key] = done
         else:
             pending[s.key] = s
     reused = len(results)
+    try:
+        _dispatch(sweep, out, pending, results, reused, workers, scheduler, progress)
+    except KeyboardInterrupt:
+        save_table(_table(sweep, specs, results, out), out)  # what finished is on disk and in the table
+        raise
+    table = _table(sweep, specs, results, out)
+    table.attrs["executed"] = len(pending)
+    table.attrs["reused"] = reused
+    save_table(table, out)
+    if report:
+        from cosim.sweep_plots import write_sweep_report
+
+        write_sweep_report(table, sweep, out)
+    return table
+
+
+def _dispatch(
+    sweep: Sweep,
+    out: Path,
+    pending: dict[str, RunSpec],
+    results: dict[str, dict[str, Any]],
+    reused: int,
+    workers: int | None,
+    scheduler: str | None,
+    progress: bool,
+) -> None:
+    """Submit the pending runs to Dask; fill ``results`` (key -> marker dict) as they finish."""
+    from tqdm.auto import tqdm
+
     if pending:
         tasks = [
             {
@@ -822,7 +710,12 @@ def run_sweep(
         ):
             from dask.distributed import as_completed
 
-            futures = [client.submit(execute_run, t, key=f"sweep-run-{t['key']}", pure=False) for t in tasks]
+            # The study folder is part of the task key: two studies of one run on a shared cluster
+            # must not be merged by the scheduler, each writes its own folder.
+            tag = hashlib.sha256(str(out).encode()).hexdigest()[:8]
+            futures = [
+                client.submit(execute_run, t, key=f"sweep-run-{t['key']}-{tag}", pure=False) for t in tasks
+            ]
             by_future = {f.key: t for f, t in zip(futures, tasks, strict=True)}
             for fut in as_completed(futures):
                 t = by_future[fut.key]
@@ -842,15 +735,6 @@ def run_sweep(
                 results[t["key"]] = res
                 bar.update(1)
                 fut.release()
-    table = _table(sweep, specs, results, out)
-    table.attrs["executed"] = len(pending)
-    table.attrs["reused"] = reused
-    save_table(table, out)
-    if report:
-        from cosim.sweep_plots import write_sweep_report
-
-        write_sweep_report(table, sweep, out)
-    return table
 
 
 def _column(values: list[Any]) -> pd.Series:

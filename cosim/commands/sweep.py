@@ -5,7 +5,8 @@ processes, each scenario in its own subprocess, and writes ``results.parquet``,
 ``results.csv``, ``report.html`` and ``figures/`` into the output folder.
 Re-running skips the runs already finished.  Exit 0 when the study finished
 (runs that failed are listed, with their messages, in the table), 1 with
-``--strict`` when any run failed, 2 on a bad sweep file.
+``--strict`` when any run failed, 2 on a bad sweep file.  ``--retry-failed``
+runs the failed runs again (a failed run otherwise counts as finished).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-report", action="store_true", help="write the table only, no figures or HTML")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--retry-failed", action="store_true", help="run again the runs that failed before")
     parser.add_argument("--strict", action="store_true", help="exit 1 when any run failed")
 
 
@@ -54,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
         scheduler=args.scheduler,
         progress=not args.no_progress,
         report=not args.no_report,
+        retry_failed=args.retry_failed,
     )
     counts = table["status"].value_counts()
     n_ok, n_failed = int(counts.get("ok", 0)), int(counts.get("failed", 0))
