@@ -1,0 +1,362 @@
+"""Identify a nominal model G0 from any plant FMU: the experiment, run through the master.
+
+A periodic excitation (``controller.identify.multisine`` or ``chirp``) is produced
+by a Python source block (:class:`ExcitationSource`) connected to the plant
+FMU's input; the FMU output is recorded.  Because the run goes through
+``cosim.run.run_scenario``, Co-Simulation and Model-Exchange FMUs, FMI 2 and 3,
+and mapped variable names all work as in any scenario.  The mathematics
+(FRF estimate, ZOH-exact fit, robustness check) is ``controller.identify``;
+this module only runs the experiment and writes files:
+
+``model.json``
+    the identified model: ``{"sections": [...], "poles", "zeros", "gain", "band",
+    "order", "fit_error", "source_fmu", ...}``; a controller's ``G0`` can point
+    at it.
+``bode.png``
+    measured (with 2-sigma bars) vs fitted.
+``frf.csv``, ``fit.csv``
+    the measured response per line, the fit quality per frequency.
+``check.csv``, ``check.md``
+    Delta_m = G_measured / G0 - 1 (eq. (1)) over the whole measured band and
+    the conditions of eq. (3)/(8)/(19) that can be evaluated.
+``experiment/``
+    the experiment's own run folder (``signals.parquet``, ``run.json``).
+
+Bad plants get a ``UserError``, not a fit: an output that grows from period to
+period (unstable plant, or not settled) and an output that does not respond to
+the input.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from controller import identify as ci
+from cosim.errors import SimulationError, UserError
+
+#: Keys of a scenario's ``[identify]`` table -> (type, default).
+IDENTIFY_KEYS: dict[str, tuple[tuple[type, ...], Any]] = {
+    "plant": ((str,), None),
+    "input": ((str,), "u"),
+    "output": ((str,), "y"),
+    "order": ((int,), 3),
+    "rel_degree": ((int, str), 0),          # an integer, or "auto"
+    "band": ((list,), [1.0, 600.0]),        # fit band (rad/s)
+    "measure_band": ((list,), None),        # excited band; default [band[0], min(10 band[1], 0.3 pi/h)]
+    "periods": ((int,), 4),
+    "settle_periods": ((int,), 1),
+    "n_lines": ((int,), 200),
+    "excitation": ((str,), "multisine"),
+    "rms": ((int, float), 1.0),
+    "noise_rms": ((int, float), 0.0),
+    "seed": ((int,), 0),
+    "step": ((int, float), None),           # communication step of the experiment; default the scenario's
+}
+
+
+class ExcitationSource:
+    """Python source block: the periodic excitation, no inputs, output ``out``.
+
+    Parameters are the excitation's design (so ``run.json`` records how to
+    rebuild it); ``u(t_n) = u[n mod M]``, ``n = round((t - start) / h)``.
+    """
+
+    inputs: tuple[str, ...] = ()
+    outputs = ("out",)
+    feedthrough: dict[str, tuple[str, ...]] = {}
+
+    def __init__(self, h: float, band: list[float], kind: str = "multisine", w_min: float | None = None,
+                 n_lines: int | None = 200, rms: float = 1.0, start: float = 0.0) -> None:
+        self.excitation = make_excitation(h, band, kind, w_min, n_lines, rms)
+        self.u = self.excitation.u
+        self.M = self.excitation.M
+        self.h = float(h)
+        self.start = float(start)
+
+    def output(self, t: float, u: list[float]) -> tuple[float]:
+        n = int(round((t - self.start) / self.h))
+        return (float(self.u[n % self.M]),)
+
+    def update(self, t: float, u: list[float]) -> None:
+        return None
+
+
+def make_excitation(h: float, band: list[float] | tuple[float, float], kind: str = "multisine",
+                    w_min: float | None = None, n_lines: int | None = 200, rms: float = 1.0) -> ci.Excitation:
+    band_t = (float(band[0]), float(band[1]))
+    if kind == "multisine":
+        return ci.multisine(h, band_t, w_min=w_min, n_lines=n_lines, rms=rms)
+    if kind == "chirp":
+        return ci.chirp(h, band_t, w_min=w_min, n_lines=n_lines, rms=rms)
+    raise UserError(f"excitation must be \"multisine\" or \"chirp\", got {kind!r}.")
+
+
+@dataclass
+class Identification:
+    """Everything one identification produced."""
+
+    fit: ci.FitResult
+    frf: ci.FRF
+    excitation: ci.Excitation
+    per_frequency: pd.DataFrame
+    verdict: pd.DataFrame
+    meta: dict[str, Any] = field(default_factory=dict)
+    paths: dict[str, Path] = field(default_factory=dict)
+
+    def model_dict(self) -> dict[str, Any]:
+        d = self.fit.to_dict()
+        d.update(self.meta)
+        return d
+
+
+def _default_measure_band(band: tuple[float, float], h: float) -> tuple[float, float]:
+    return band[0], float(min(10 * band[1], 0.3 * math.pi / h))
+
+
+def run_experiment(component: dict[str, Any], input: str, output: str, *, h: float,
+                   band: tuple[float, float], measure_band: tuple[float, float] | None = None,
+                   periods: int = 4, settle_periods: int = 1, n_lines: int | None = 200,
+                   excitation: str = "multisine", rms: float = 1.0, noise_rms: float = 0.0, seed: int = 0,
+                   out_dir: Path, base: Path | None = None,
+                   source: str = "identify") -> tuple[ci.Excitation, ci.FRF]:
+    """Drive ``component`` (a scenario component table of an FMU) with the excitation; estimate its FRF.
+
+    ``input`` / ``output`` are ports of that component (aliases from its
+    ``inputs``/``outputs`` mapping, or FMU variable names).  ``noise_rms`` adds
+    seeded white measurement noise to the recorded output.
+    """
+    from cosim.run import run_scenario
+    from cosim.scenario import Scenario
+
+    if periods < 1 or settle_periods < 0:
+        raise UserError(f"{source}: need periods >= 1 and settle_periods >= 0, "
+                        f"got {periods}, {settle_periods}.")
+    mband = measure_band or _default_measure_band(band, h)
+    try:
+        exc = make_excitation(h, mband, excitation, band[0], n_lines, rms)
+    except ValueError as e:
+        raise UserError(f"{source}: cannot design the excitation: {e}.") from None
+    n_total = (settle_periods + periods) * exc.M
+    plant = {k: v for k, v in component.items() if k != "parameters"}
+    plant["parameters"] = dict(component.get("parameters", {}))
+    scen = {
+        "run": {"name": "identify", "start": 0.0, "stop": n_total * h, "step": h, "record_every": 1,
+                "output": str(out_dir)},
+        "components": {
+            "plant": plant,
+            "exc": {"block": "cosim.identify:ExcitationSource",
+                    "parameters": {"band": list(mband), "kind": excitation, "w_min": band[0],
+                                   "n_lines": n_lines, "rms": rms}},
+        },
+        "connections": [{"from": "exc.out", "to": f"plant.{input}"}],
+        "record": {"u": "exc.out", "y": f"plant.{output}"},
+    }
+    scenario = Scenario.from_dict(scen, source=source, base=base)
+    result = run_scenario(scenario, out_dir=out_dir)
+    sig_path = Path(result.out_dir) / "signals.parquet"
+    df = pd.read_parquet(sig_path) if sig_path.is_file() else pd.DataFrame({"time": [], "u": [], "y": []})
+    y_all = df["y"].to_numpy(float)
+    if result.status != "ok":
+        if y_all.size and (not np.all(np.isfinite(y_all)) or np.abs(y_all).max() > 1e100):
+            raise UserError(f"{source}: the output {output!r} of the plant grew without bound during the "
+                            f"identification experiment (unstable plant?): {result.message}")
+        raise SimulationError(f"{source}: the identification experiment failed: {result.message}")
+    n = np.round(df["time"].to_numpy(float) / h).astype(np.int64)
+    keep = (n >= 0) & (n < n_total)
+    order_ = np.argsort(n[keep], kind="stable")
+    u = df["u"].to_numpy(float)[keep][order_]
+    y = y_all[keep][order_]
+    if u.size != n_total:
+        raise SimulationError(f"{source}: expected {n_total} recorded samples, got {u.size}.")
+    if not np.all(np.isfinite(y)):
+        raise UserError(f"{source}: the output {output!r} is not finite during the experiment "
+                        "(unstable plant?).")
+    if noise_rms > 0:
+        y = y + noise_rms * np.random.default_rng(seed).standard_normal(y.size)
+    # growth over the whole record, settling included: an unstable mode shows up here first
+    rms_p = np.sqrt(np.mean(y.reshape(-1, exc.M) ** 2, axis=1))
+    frf = ci.estimate_frf(u, y, exc, periods)
+    check_plant(frf, rms_p, output, source)
+    return exc, frf
+
+
+def check_plant(frf: ci.FRF, rms_per_period: np.ndarray, output: str, source: str) -> None:
+    """Refuse to fit an unstable or non-responsive plant (``UserError`` with what to do)."""
+    r = np.asarray(rms_per_period, float)
+    grow = r[-1] / r[-2] if r.size >= 2 and r[-2] > 0 else 1.0
+    if frf.growth > 1.25 or grow > 1.25:
+        raise UserError(f"{source}: the output {output!r} grows from period to period "
+                        f"(RMS x{max(grow, frf.growth):.3g} per period): the plant is unstable or has not "
+                        "settled. Identification needs a stable plant (eq. (1) assumes a stable G): "
+                        "stabilize it first, or give more settle_periods.")
+    if not np.any(r > 0) or frf.line_power_fraction < 0.5:
+        raise UserError(f"{source}: the output {output!r} does not respond to the input (only "
+                        f"{100 * frf.line_power_fraction:.3g} % of its variation is at the excited "
+                        "frequencies). Check the input/output names, or raise the excitation rms.")
+
+
+def identify_plant(component: dict[str, Any], input: str, output: str, *, h: float = 1e-4,
+                   order: int = 3, rel_degree: int | None = 0, band: tuple[float, float] = (1.0, 600.0),
+                   measure_band: tuple[float, float] | None = None, periods: int = 4, settle_periods: int = 1,
+                   n_lines: int | None = 200, excitation: str = "multisine", rms: float = 1.0,
+                   noise_rms: float = 0.0, seed: int = 0, out_dir: str | Path,
+                   base: Path | None = None, K: Any = None, source: str = "identify",
+                   source_fmu: str = "") -> Identification:
+    """Run the experiment, fit, check; write model.json, bode.png, frf/fit/check tables into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    band = (float(band[0]), float(band[1]))
+    exc, frf = run_experiment(component, input, output, h=h, band=band, measure_band=measure_band,
+                              periods=periods, settle_periods=settle_periods, n_lines=n_lines,
+                              excitation=excitation, rms=rms, noise_rms=noise_rms, seed=seed,
+                              out_dir=out / "experiment", base=base, source=source)
+    try:
+        fit = ci.fit_model(frf.w, frf.G, order=order, rel_degree=rel_degree, band=band, h=h,
+                           sigma=frf.sigma if noise_rms > 0 else None)
+    except ValueError as e:
+        raise UserError(f"{source}: cannot fit order {order} over {band}: {e}.") from None
+    Kw = K(frf.w) if callable(K) else K
+    per, verdict = ci.robustness_check(frf, fit.sections, Kw)
+    meta = {"source_fmu": source_fmu, "input": input, "output": output, "h": h, "periods": periods,
+            "settle_periods": settle_periods, "excitation": exc.kind, "n_lines": int(exc.lines.size),
+            "measure_band": [float(frf.w.min()), float(frf.w.max())], "rms": rms, "noise_rms": noise_rms,
+            "seed": seed, "crest_factor": exc.crest_factor,
+            "max_abs_Delta_m_measured_band": float(per["abs_Delta_m"].max()),
+            "note": "continuous-time model; fitted to the ZOH-sampled response at h (controller.identify)"}
+    ident = Identification(fit=fit, frf=frf, excitation=exc, per_frequency=per, verdict=verdict, meta=meta)
+    write_outputs(ident, out)
+    return ident
+
+
+def write_outputs(ident: Identification, out: Path) -> dict[str, Path]:
+    paths = {"model": out / "model.json", "bode": out / "bode.png", "frf": out / "frf.csv",
+             "fit": out / "fit.csv", "check_csv": out / "check.csv", "check_md": out / "check.md"}
+    paths["model"].write_text(json.dumps(ident.model_dict(), indent=2))
+    ident.frf.table().to_csv(paths["frf"], index=False)
+    ident.fit.table().to_csv(paths["fit"], index=False)
+    ident.per_frequency.to_csv(paths["check_csv"], index=False)
+    md = ["# Identification check", "",
+          f"Model order {ident.fit.order}, relative degree {ident.fit.rel_degree}, fit band "
+          f"{ident.fit.band[0]:g}-{ident.fit.band[1]:g} rad/s, max relative fit error "
+          f"{ident.fit.fit_error:.3g}.", "",
+          "Delta_m = G_measured / G0 - 1 (eq. (1)), G0 = the identified model, both ZOH-sampled at h, "
+          f"over the measured band {ident.frf.w.min():.4g}-{ident.frf.w.max():.4g} rad/s: "
+          f"max |Delta_m| = {ident.per_frequency['abs_Delta_m'].max():.3g} at "
+          f"{ident.frf.w[int(np.argmax(ident.per_frequency['abs_Delta_m']))]:.4g} rad/s.", ""]
+    if len(ident.verdict):
+        v = ident.verdict
+        md += [v.to_markdown(index=False) if _has_tabulate() else v.to_string(index=False), ""]
+    paths["check_md"].write_text("\n".join(md))
+    _bode(ident, paths["bode"])
+    ident.paths = paths
+    return paths
+
+
+def _has_tabulate() -> bool:
+    try:
+        import tabulate  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _bode(ident: Identification, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    frf, fit = ident.frf, ident.fit
+    w = frf.w
+    wd = np.geomspace(w.min(), w.max(), 800)
+    fit_d = ci.zoh_freqresp(fit.sections, wd, frf.h)
+    fit_c = fit.freqresp(wd)
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    ax1.errorbar(w, 20 * np.log10(np.abs(frf.G)), yerr=20 / np.log(10) * 2 * frf.sigma / np.abs(frf.G),
+                 fmt=".", ms=3, label="measured (ZOH-sampled)")
+    ax1.semilogx(wd, 20 * np.log10(np.abs(fit_d)), label=f"fit, order {fit.order}, ZOH at h")
+    ax1.semilogx(wd, 20 * np.log10(np.abs(fit_c)), "--", lw=0.8, label="fit, continuous G(jw)")
+    for x in fit.band:
+        ax1.axvline(x, color="0.7", lw=0.6)
+        ax2.axvline(x, color="0.7", lw=0.6)
+    ax1.set_ylabel("|G| (dB)")
+    ax1.legend(fontsize=8)
+    ax2.semilogx(w, np.degrees(np.unwrap(np.angle(frf.G))), ".", ms=3)
+    ax2.semilogx(wd, np.degrees(np.unwrap(np.angle(fit_d))))
+    ax2.semilogx(wd, np.degrees(np.unwrap(np.angle(fit_c))), "--", lw=0.8)
+    ax2.set_ylabel("phase (deg)")
+    ax2.set_xlabel("w (rad/s)")
+    ax1.set_title(f"identified model, max rel. error {fit.fit_error:.2g} over "
+                  f"{fit.band[0]:g}-{fit.band[1]:g} rad/s")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _identify_options(table: dict[str, Any], where: str) -> dict[str, Any]:
+    from cosim.suggest import did_you_mean
+
+    opts: dict[str, Any] = {}
+    for key, value in table.items():
+        if key not in IDENTIFY_KEYS:
+            raise UserError(f"{where} key {key!r}: unknown key{did_you_mean(key, IDENTIFY_KEYS)}")
+        types, _ = IDENTIFY_KEYS[key]
+        if isinstance(value, bool) or not isinstance(value, types):
+            raise UserError(f"{where} key {key!r}: wrong type {value!r}.")
+    for key, (_, default) in IDENTIFY_KEYS.items():
+        opts[key] = table.get(key, default)
+    for key in ("band", "measure_band"):
+        b = opts[key]
+        if b is not None:
+            if len(b) != 2 or not all(isinstance(x, (int, float)) for x in b) or not 0 < b[0] < b[1]:
+                raise UserError(f"{where} key {key!r}: must be [low, high] in rad/s with 0 < low < high, "
+                                f"got {b!r}.")
+            opts[key] = (float(b[0]), float(b[1]))
+    rd = opts["rel_degree"]
+    if isinstance(rd, str):
+        if rd != "auto":
+            raise UserError(f"{where} key 'rel_degree': an integer or \"auto\", got {rd!r}.")
+        opts["rel_degree"] = None
+    return opts
+
+
+def identify_for_scenario(scenario: Any, run_dir: str | Path) -> Path:
+    """The scenario hook: run ``[identify]`` on its plant component, write the model in ``run_dir``.
+
+    Returns the path of ``run_dir/identify/model.json``, which controllers with
+    ``G0 = "identified"`` use.
+    """
+    d = scenario.to_dict()
+    where = f"{scenario.source}: [identify]"
+    table = d.get("identify")
+    if table is None:
+        raise UserError(f"{scenario.source}: no [identify] table.")
+    opts = _identify_options(table, where)
+    name = opts["plant"]
+    comps = d["components"]
+    if name is None:
+        fmus_ = [n for n, c in comps.items() if "fmu" in c]
+        if len(fmus_) != 1:
+            raise UserError(f"{where}: missing key 'plant' (the component to identify; FMU components: "
+                            f"{', '.join(fmus_) or 'none'}).")
+        name = fmus_[0]
+    comp = comps[name]
+    if "fmu" not in comp:
+        raise UserError(f"{where} key 'plant': component {name!r} is a Python block; "
+                        "identification needs an FMU.")
+    h = float(opts["step"] or d["run"]["step"])
+    out = Path(run_dir) / "identify"
+    ident = identify_plant(
+        comp, opts["input"], opts["output"], h=h, order=opts["order"], rel_degree=opts["rel_degree"],
+        band=opts["band"], measure_band=opts["measure_band"], periods=opts["periods"],
+        settle_periods=opts["settle_periods"], n_lines=opts["n_lines"], excitation=opts["excitation"],
+        rms=float(opts["rms"]), noise_rms=float(opts["noise_rms"]), seed=opts["seed"], out_dir=out,
+        base=scenario.base, source=where, source_fmu=str(comp["fmu"]))
+    return ident.paths["model"]
