@@ -1,1 +1,10 @@
-"""Our FMUs: plant definitions (``fmus.plants``), the LTI-to-FMU generator and the build."""
+"""Our FMUs: plant definitions (``fmus.plants``), the LTI-to-FMU generator and the build.
+
+Public API: :func:`fmu_path` (build on demand), :func:`build_all`,
+:func:`fmus.lti.build_lti_fmu` (any LTI model), ``python -m fmus build [--force]``.
+"""
+
+from .build import build_all, fmu_path
+from .package import BuildError
+
+__all__ = ["BuildError", "build_all", "fmu_path"]

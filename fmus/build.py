@@ -1,0 +1,82 @@
+"""The FMUs we ship, where they are built, and building them on demand.
+
+``fmu_path(name, fmi_version, kind)`` is what the rest of the project calls:
+it returns the archive in ``fmus/_build/fmi<v>_<kind>/<name>.fmu`` and
+(re)builds it first when missing or stale (content hash of the C sources,
+the generator and the plant definitions in ``fmus/plants.py``).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from . import package
+from .disturbance import disturbance_spec
+from .lti import lti_spec
+from .package import FmuSpec
+from .plants import PLANTS
+
+BUILD_DIR = Path(__file__).resolve().parent / "_build"
+
+_PLANT_DESCRIPTIONS = {
+    "BeamPlant19": ("Full-order beam-steering plant G(s) = G0 P4 M1..M6 of eq. (1), order 19, "
+                    "as a cascade of sections"),
+    "NominalPlant3": "Nominal plant model G0(s) of eq. (20), order 3",
+}
+NAMES = ("BeamPlant19", "NominalPlant3", "Disturbance")
+#: (fmi_version, kind) variants built for each name.
+VARIANTS = {
+    "BeamPlant19": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
+    "NominalPlant3": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
+    "Disturbance": ((2, "cs"), (3, "cs")),
+}
+
+
+def spec(name: str, fmi_version: int = 2, kind: str = "cs") -> FmuSpec:
+    """The build specification of one of our FMUs."""
+    if name not in VARIANTS:
+        raise ValueError(f"unknown FMU {name!r}: choose one of {', '.join(NAMES)}")
+    if (fmi_version, kind) not in VARIANTS[name]:
+        have = ", ".join(f"fmi_version={v}, kind={k!r}" for v, k in VARIANTS[name])
+        raise ValueError(f"{name} is not built for fmi_version={fmi_version!r}, kind={kind!r} "
+                         f"(available: {have})")
+    if name == "Disturbance":
+        return disturbance_spec(fmi_version)
+    return lti_spec(PLANTS[name](), name, fmi_version, kind, description=_PLANT_DESCRIPTIONS[name])
+
+
+def target_path(name: str, fmi_version: int = 2, kind: str = "cs") -> Path:
+    return BUILD_DIR / f"fmi{fmi_version}_{kind}" / f"{name}.fmu"
+
+
+def fmu_path(name: str, fmi_version: int = 2, kind: str = "cs") -> Path:
+    """Path of a built FMU, building it on demand when missing or stale.
+
+    Parameters
+    ----------
+    name
+        ``BeamPlant19``, ``NominalPlant3`` or ``Disturbance``.
+    fmi_version
+        2 or 3.
+    kind
+        ``"cs"`` (Co-Simulation) or ``"me"`` (Model Exchange, plants only).
+    """
+    out = target_path(name, fmi_version, kind)
+    package.build(spec(name, fmi_version, kind), out)
+    return out
+
+
+def targets() -> list[tuple[str, int, str]]:
+    return [(n, v, k) for n in NAMES for v, k in VARIANTS[n]]
+
+
+def build_all(force: bool = False, jobs: int = 2) -> list[tuple[Path, bool]]:
+    """Build every FMU (in parallel); returns (path, compiled?) per FMU."""
+
+    def one(t: tuple[str, int, str]) -> tuple[Path, bool]:
+        out = target_path(*t)
+        return out, package.build(spec(*t), out, force=force)
+
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        return list(pool.map(one, targets()))

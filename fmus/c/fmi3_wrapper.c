@@ -1,0 +1,421 @@
+/* fmi3_wrapper.c - the FMI 3.0 API (Co-Simulation and Model Exchange) as a
+ * thin layer over fmu_common.c.  Model specifics live in the model file. */
+#include "fmi3Functions.h"
+#include "fmu_common.h"
+#include "fmu_config.h"
+
+#include <stddef.h>
+
+#define INST ((Instance *)instance)
+#define RET(expr) return (fmi3Status)(expr)
+#define VRS const fmi3ValueReference vr[], size_t nvr
+
+static void bridge(const Instance *inst, Status status, const char *category, const char *message)
+{
+    fmi3LogMessageCallback log = (fmi3LogMessageCallback)inst->logger;
+    if (log) log((fmi3InstanceEnvironment)inst->env, (fmi3Status)status, category, message);
+}
+
+static fmi3Status unsupported(fmi3Instance instance, const char *fname)
+{
+    RET(fmu_fail(INST, "%s is not supported by " MODEL_IDENTIFIER, fname));
+}
+
+/* Getters/setters of types our models do not have: fine for zero variables. */
+#define NO_VARIABLES(fname) \
+    do { (void)vr; if (nvr) return unsupported(instance, fname); return fmi3OK; } while (0)
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t n, const fmi3String c[])
+{
+    (void)n; (void)c;
+    if (!instance) return fmi3Error;
+    INST->logging_on = loggingOn;
+    return fmi3OK;
+}
+
+static fmi3Instance instantiate(fmi3String name, fmi3String token, int is_me, fmi3Boolean loggingOn,
+                                fmi3InstanceEnvironment env, fmi3LogMessageCallback log)
+{
+    if (is_me != MODEL_IS_ME) {
+        Instance probe = {0};
+        probe.name = (char *)(name ? name : "?");
+        probe.bridge = bridge;
+        probe.logger = (AnyFn)log;
+        probe.env = env;
+        fmu_log(&probe, ST_ERROR, "logStatusError", "instantiate: this build of " MODEL_IDENTIFIER
+                " is for %s only", MODEL_IS_ME ? "Model Exchange" : "Co-Simulation");
+        return NULL;
+    }
+    return fmu_instantiate(name, token, is_me, bridge, (AnyFn)log, env, loggingOn);
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage)
+{
+    (void)resourcePath; (void)visible;
+    return instantiate(instanceName, instantiationToken, 1, loggingOn, instanceEnvironment, logMessage);
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
+                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate)
+{
+    (void)resourcePath; (void)visible; (void)eventModeUsed; (void)earlyReturnAllowed;
+    (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables; (void)intermediateUpdate;
+    return instantiate(instanceName, instantiationToken, 0, loggingOn, instanceEnvironment, logMessage);
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
+                                               fmi3String resourcePath, fmi3Boolean visible,
+                                               fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption,
+                                               fmi3UnlockPreemptionCallback unlockPreemption)
+{
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
+    (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
+    if (logMessage)
+        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                   "fmi3InstantiateScheduledExecution: " MODEL_IDENTIFIER " supports no Scheduled Execution");
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance) { fmu_free(INST); }
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                       fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
+{
+    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
+    RET(fmu_enter_init(INST, startTime));
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) { RET(fmu_exit_init(INST)); }
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance)
+{
+    if (fmu_check_phase(INST, "fmi3EnterEventMode", PHASES(PH_STEP, PH_EVENT, PH_CONTINUOUS))) return fmi3Error;
+    INST->phase = PH_EVENT;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Terminate(fmi3Instance instance) { RET(fmu_terminate(INST)); }
+fmi3Status fmi3Reset(fmi3Instance instance) { RET(fmu_reset(INST)); }
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, VRS, fmi3Float64 values[], size_t nValues)
+{
+    (void)nValues;
+    RET(fmu_get_float64(INST, vr, nvr, values));
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, VRS, const fmi3Float64 values[], size_t nValues)
+{
+    (void)nValues;
+    RET(fmu_set_float64(INST, vr, nvr, values));
+}
+
+fmi3Status fmi3GetInt32(fmi3Instance instance, VRS, fmi3Int32 values[], size_t nValues)
+{
+    (void)nValues;
+    RET(fmu_get_int32(INST, vr, nvr, values));
+}
+
+fmi3Status fmi3SetInt32(fmi3Instance instance, VRS, const fmi3Int32 values[], size_t nValues)
+{
+    (void)nValues;
+    RET(fmu_set_int32(INST, vr, nvr, values));
+}
+
+#define NO_GETTER(T, NAME) \
+    fmi3Status NAME(fmi3Instance instance, VRS, T values[], size_t nValues) \
+    { (void)values; (void)nValues; NO_VARIABLES(#NAME); }
+#define NO_SETTER(T, NAME) \
+    fmi3Status NAME(fmi3Instance instance, VRS, const T values[], size_t nValues) \
+    { (void)values; (void)nValues; NO_VARIABLES(#NAME); }
+
+NO_GETTER(fmi3Float32, fmi3GetFloat32)
+NO_GETTER(fmi3Int8, fmi3GetInt8)
+NO_GETTER(fmi3UInt8, fmi3GetUInt8)
+NO_GETTER(fmi3Int16, fmi3GetInt16)
+NO_GETTER(fmi3UInt16, fmi3GetUInt16)
+NO_GETTER(fmi3UInt32, fmi3GetUInt32)
+NO_GETTER(fmi3Int64, fmi3GetInt64)
+NO_GETTER(fmi3UInt64, fmi3GetUInt64)
+NO_GETTER(fmi3Boolean, fmi3GetBoolean)
+NO_GETTER(fmi3String, fmi3GetString)
+NO_SETTER(fmi3Float32, fmi3SetFloat32)
+NO_SETTER(fmi3Int8, fmi3SetInt8)
+NO_SETTER(fmi3UInt8, fmi3SetUInt8)
+NO_SETTER(fmi3Int16, fmi3SetInt16)
+NO_SETTER(fmi3UInt16, fmi3SetUInt16)
+NO_SETTER(fmi3UInt32, fmi3SetUInt32)
+NO_SETTER(fmi3Int64, fmi3SetInt64)
+NO_SETTER(fmi3UInt64, fmi3SetUInt64)
+NO_SETTER(fmi3Boolean, fmi3SetBoolean)
+NO_SETTER(fmi3String, fmi3SetString)
+
+fmi3Status fmi3GetBinary(fmi3Instance instance, VRS, size_t valueSizes[], fmi3Binary values[], size_t nValues)
+{
+    (void)valueSizes; (void)values; (void)nValues;
+    NO_VARIABLES("fmi3GetBinary");
+}
+
+fmi3Status fmi3SetBinary(fmi3Instance instance, VRS, const size_t valueSizes[], const fmi3Binary values[],
+                         size_t nValues)
+{
+    (void)valueSizes; (void)values; (void)nValues;
+    NO_VARIABLES("fmi3SetBinary");
+}
+
+fmi3Status fmi3GetClock(fmi3Instance instance, VRS, fmi3Clock values[])
+{
+    (void)values;
+    NO_VARIABLES("fmi3GetClock");
+}
+
+fmi3Status fmi3SetClock(fmi3Instance instance, VRS, const fmi3Clock values[])
+{
+    (void)values;
+    NO_VARIABLES("fmi3SetClock");
+}
+
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference,
+                                               size_t *nDependencies)
+{
+    (void)valueReference; (void)nDependencies;
+    return unsupported(instance, "fmi3GetNumberOfVariableDependencies");
+}
+
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
+                                       size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
+                                       size_t elementIndicesOfIndependents[],
+                                       fmi3DependencyKind dependencyKinds[], size_t nDependencies)
+{
+    (void)dependent; (void)elementIndicesOfDependent; (void)independents; (void)elementIndicesOfIndependents;
+    (void)dependencyKinds; (void)nDependencies;
+    return unsupported(instance, "fmi3GetVariableDependencies");
+}
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *s) { RET(fmu_get_state(INST, (void **)s)); }
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState s) { RET(fmu_set_state(INST, s)); }
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *s) { RET(fmu_free_state(INST, (void **)s)); }
+
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState s, size_t *size)
+{
+    (void)instance; (void)s;
+    *size = fmu_serialized_size();
+    return fmi3OK;
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState s, fmi3Byte buf[], size_t size)
+{
+    RET(fmu_serialize(INST, s, (char *)buf, size));
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte buf[], size_t size, fmi3FMUState *s)
+{
+    RET(fmu_deserialize(INST, (const char *)buf, size, (void **)s));
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                        size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity)
+{
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
+    return unsupported(instance, "fmi3GetDirectionalDerivative");
+}
+
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                    const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                    size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity)
+{
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed;
+    (void)sensitivity; (void)nSensitivity;
+    return unsupported(instance, "fmi3GetAdjointDerivative");
+}
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance)
+{
+    return unsupported(instance, "fmi3EnterConfigurationMode");
+}
+
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance)
+{
+    return unsupported(instance, "fmi3ExitConfigurationMode");
+}
+
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, VRS, fmi3Float64 intervals[],
+                                  fmi3IntervalQualifier qualifiers[])
+{
+    (void)intervals; (void)qualifiers;
+    NO_VARIABLES("fmi3GetIntervalDecimal");
+}
+
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, VRS, fmi3UInt64 counters[], fmi3UInt64 resolutions[],
+                                   fmi3IntervalQualifier qualifiers[])
+{
+    (void)counters; (void)resolutions; (void)qualifiers;
+    NO_VARIABLES("fmi3GetIntervalFraction");
+}
+
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, VRS, fmi3Float64 shifts[])
+{
+    (void)shifts;
+    NO_VARIABLES("fmi3GetShiftDecimal");
+}
+
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, VRS, fmi3UInt64 counters[], fmi3UInt64 resolutions[])
+{
+    (void)counters; (void)resolutions;
+    NO_VARIABLES("fmi3GetShiftFraction");
+}
+
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, VRS, const fmi3Float64 intervals[])
+{
+    (void)intervals;
+    NO_VARIABLES("fmi3SetIntervalDecimal");
+}
+
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, VRS, const fmi3UInt64 counters[],
+                                   const fmi3UInt64 resolutions[])
+{
+    (void)counters; (void)resolutions;
+    NO_VARIABLES("fmi3SetIntervalFraction");
+}
+
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, VRS, const fmi3Float64 shifts[])
+{
+    (void)shifts;
+    NO_VARIABLES("fmi3SetShiftDecimal");
+}
+
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, VRS, const fmi3UInt64 counters[],
+                                const fmi3UInt64 resolutions[])
+{
+    (void)counters; (void)resolutions;
+    NO_VARIABLES("fmi3SetShiftFraction");
+}
+
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance)
+{
+    return instance ? fmi3OK : fmi3Error;
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime)
+{
+    if (fmu_check_phase(INST, "fmi3UpdateDiscreteStates", PHASES(PH_EVENT))) return fmi3Error;
+    *discreteStatesNeedUpdate = fmi3False;
+    *terminateSimulation = fmi3False;
+    *nominalsOfContinuousStatesChanged = fmi3False;
+    *valuesOfContinuousStatesChanged = fmi3False;
+    *nextEventTimeDefined = fmi3False;
+    *nextEventTime = 0.0;
+    return fmi3OK;
+}
+
+/* ---- Model Exchange ---- */
+
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
+{
+    if (fmu_check_phase(INST, "fmi3EnterContinuousTimeMode", PHASES(PH_EVENT))) return fmi3Error;
+    INST->phase = PH_CONTINUOUS;
+    return fmi3OK;
+}
+
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
+{
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (fmu_check_phase(INST, "fmi3CompletedIntegratorStep", PHASES(PH_CONTINUOUS))) return fmi3Error;
+    *enterEventMode = fmi3False;
+    *terminateSimulation = fmi3False;
+    return fmi3OK;
+}
+
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) { RET(fmu_set_time(INST, time)); }
+
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 x[], size_t nx)
+{
+    RET(fmu_set_x(INST, x, nx));
+}
+
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 dx[], size_t nx)
+{
+    RET(fmu_get_dx(INST, dx, nx));
+}
+
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 z[], size_t nz)
+{
+    (void)z;
+    return nz ? unsupported(instance, "event indicators") : fmi3OK;
+}
+
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) { RET(fmu_get_x(INST, x, nx)); }
+
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx)
+{
+    RET(fmu_get_nominals(INST, x, nx));
+}
+
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *n)
+{
+    if (!instance) return fmi3Error;
+    *n = 0;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *n)
+{
+    if (!instance) return fmi3Error;
+    *n = model_nx();
+    return fmi3OK;
+}
+
+/* ---- Co-Simulation ---- */
+
+fmi3Status fmi3EnterStepMode(fmi3Instance instance)
+{
+    if (fmu_check_phase(INST, "fmi3EnterStepMode", PHASES(PH_EVENT, PH_STEP))) return fmi3Error;
+    INST->phase = PH_STEP;
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, VRS, const fmi3Int32 orders[], fmi3Float64 values[],
+                                    size_t nValues)
+{
+    (void)vr; (void)nvr; (void)orders; (void)values; (void)nValues;
+    return unsupported(instance, "fmi3GetOutputDerivatives");
+}
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
+                      fmi3Float64 *lastSuccessfulTime)
+{
+    (void)noSetFMUStatePriorToCurrentPoint;
+    Status s = fmu_do_step(INST, currentCommunicationPoint, communicationStepSize);
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (earlyReturn) *earlyReturn = fmi3False;
+    if (lastSuccessfulTime && instance) *lastSuccessfulTime = INST->time;
+    RET(s);
+}
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
+                                      fmi3Float64 activationTime)
+{
+    (void)clockReference; (void)activationTime;
+    return unsupported(instance, "fmi3ActivateModelPartition");
+}

@@ -1,0 +1,213 @@
+"""modelDescription.xml for FMI 2.0 and FMI 3.0 from one list of variables.
+
+The same :class:`Variable` list (value references, causality, units, ranges)
+feeds both FMI versions, so an FMI2 and an FMI3 build of a model expose the
+same interface.  Dependencies in :class:`Structure` are given as value
+references; FMI 2.0 needs 1-based variable indices, converted here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from xml.sax.saxutils import quoteattr
+
+GENERATION_TOOL = "jitter-cosim fmus 0.1.0"
+
+#: SI base-unit exponents of the units our FMUs use.
+UNITS: dict[str, dict[str, int]] = {
+    "1": {},
+    "s": {"s": 1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "1/s": {"s": -1},
+}
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One model variable, described once for both FMI versions."""
+
+    name: str
+    vr: int
+    causality: str                 # independent | input | output | parameter | local
+    variability: str               # continuous | tunable | fixed | discrete
+    type: str = "Float64"          # Float64 (FMI2 Real) | Int32 (FMI2 Integer)
+    description: str = ""
+    start: float | int | None = None
+    initial: str | None = None
+    unit: str | None = None
+    min: float | int | None = None
+    max: float | int | None = None
+    derivative: int | None = None  # value reference of the state this is the derivative of
+
+
+@dataclass
+class Structure:
+    """ModelStructure: (value reference, dependencies or None = 'depends on everything')."""
+
+    outputs: list[tuple[int, list[int] | None]] = field(default_factory=list)
+    derivatives: list[tuple[int, list[int] | None]] = field(default_factory=list)
+    initial_unknowns: list[tuple[int, list[int] | None]] = field(default_factory=list)
+
+
+@dataclass
+class ModelInfo:
+    """Everything of a modelDescription.xml except the variables."""
+
+    name: str
+    description: str
+    guid: str
+    kind: str                        # "cs" | "me"
+    source_files: list[str]
+    generation_date: str
+    stop_time: float = 1.0
+    step_size: float = 1e-4
+
+
+def _num(x: float | int) -> str:
+    return str(x) if isinstance(x, int) else repr(float(x))
+
+
+def _attrs(pairs: list[tuple[str, object]]) -> str:
+    return "".join(f" {k}={quoteattr(str(v))}" for k, v in pairs if v is not None and v != "")
+
+
+def _units_xml(variables: list[Variable], indent: str) -> list[str]:
+    used = sorted({v.unit for v in variables if v.unit})
+    if not used:
+        return []
+    lines = [f"{indent}<UnitDefinitions>"]
+    for u in used:
+        base = UNITS[u]
+        inner = f"<BaseUnit{_attrs(list(base.items()))}/>" if base else ""
+        lines.append(f'{indent}  <Unit name={quoteattr(u)}>{inner}</Unit>' if inner
+                     else f"{indent}  <Unit name={quoteattr(u)}/>")
+    lines.append(f"{indent}</UnitDefinitions>")
+    return lines
+
+
+_LOG_CATEGORIES = [("logStatusError", "Errors: misuse of the FMU and failures (always logged)"),
+                   ("logAll", "Debug messages (only with logging on)")]
+
+
+def _default_experiment(info: ModelInfo) -> str:
+    pairs = [("startTime", "0.0"), ("stopTime", _num(info.stop_time)), ("stepSize", _num(info.step_size))]
+    return f"  <DefaultExperiment{_attrs(pairs)}/>"
+
+
+def _header(version: str, info: ModelInfo, id_attr: str) -> str:
+    return ('<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription'
+            + _attrs([("fmiVersion", version), ("modelName", info.name), (id_attr, info.guid),
+                      ("description", info.description), ("generationTool", GENERATION_TOOL),
+                      ("generationDateAndTime", info.generation_date),
+                      ("variableNamingConvention", "flat")])
+            + (' numberOfEventIndicators="0"' if version == "2.0" else "") + ">")
+
+
+def fmi2_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -> str:
+    """FMI 2.0 modelDescription.xml text."""
+    index = {v.vr: i for i, v in enumerate(variables, 1)}
+    lines = [_header("2.0", info, "guid")]
+    element = "CoSimulation" if info.kind == "cs" else "ModelExchange"
+    caps = [("modelIdentifier", info.name)]
+    if info.kind == "cs":
+        caps.append(("canHandleVariableCommunicationStepSize", "true"))
+    caps += [("canGetAndSetFMUstate", "true"), ("canSerializeFMUstate", "true"),
+             ("canNotUseMemoryManagementFunctions", "true")]
+    lines.append(f"  <{element}{_attrs(caps)}>")
+    lines.append("    <SourceFiles>")
+    lines += [f"      <File name={quoteattr(f)}/>" for f in info.source_files]
+    lines.append("    </SourceFiles>")
+    lines.append(f"  </{element}>")
+    lines += _units_xml(variables, "  ")
+    lines.append("  <LogCategories>")
+    lines += [f"    <Category{_attrs([('name', n), ('description', d)])}/>" for n, d in _LOG_CATEGORIES]
+    lines.append("  </LogCategories>")
+    lines.append(_default_experiment(info))
+    lines.append("  <ModelVariables>")
+    for i, v in enumerate(variables, 1):
+        sv = _attrs([("name", v.name), ("valueReference", v.vr), ("description", v.description),
+                     ("causality", v.causality), ("variability", v.variability), ("initial", v.initial)])
+        tag = "Real" if v.type == "Float64" else "Integer"
+        deriv = index[v.derivative] if v.derivative is not None else None
+        ta = _attrs([("unit", v.unit if tag == "Real" else None),
+                     ("min", None if v.min is None else _num(v.min)),
+                     ("max", None if v.max is None else _num(v.max)),
+                     ("start", None if v.start is None else _num(v.start)), ("derivative", deriv)])
+        lines.append(f"    <!-- index {i} -->")
+        lines.append(f"    <ScalarVariable{sv}>")
+        lines.append(f"      <{tag}{ta}/>")
+        lines.append("    </ScalarVariable>")
+    lines.append("  </ModelVariables>")
+    lines.append("  <ModelStructure>")
+
+    def unknowns(section: str, items: list[tuple[int, list[int] | None]]) -> None:
+        if not items:
+            return
+        lines.append(f"    <{section}>")
+        for vr, deps in sorted(items, key=lambda it: index[it[0]]):
+            dep = None if deps is None else " ".join(str(index[d]) for d in sorted(deps, key=index.get))
+            attr = f' index="{index[vr]}"' + ("" if dep is None else f' dependencies="{dep}"')
+            lines.append(f"      <Unknown{attr}/>")
+        lines.append(f"    </{section}>")
+
+    unknowns("Outputs", structure.outputs)
+    unknowns("Derivatives", structure.derivatives)
+    unknowns("InitialUnknowns", structure.initial_unknowns)
+    lines.append("  </ModelStructure>")
+    lines.append("</fmiModelDescription>")
+    return "\n".join(lines) + "\n"
+
+
+def fmi3_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -> str:
+    """FMI 3.0 modelDescription.xml text."""
+    lines = [_header("3.0", info, "instantiationToken")]
+    if info.kind == "cs":
+        lines.append("  <CoSimulation" + _attrs([
+            ("modelIdentifier", info.name), ("canHandleVariableCommunicationStepSize", "true"),
+            ("canGetAndSetFMUState", "true"), ("canSerializeFMUState", "true"),
+            ("hasEventMode", "false")]) + "/>")
+    else:
+        lines.append("  <ModelExchange" + _attrs([
+            ("modelIdentifier", info.name), ("canGetAndSetFMUState", "true"),
+            ("canSerializeFMUState", "true")]) + "/>")
+    lines += _units_xml(variables, "  ")
+    lines.append("  <LogCategories>")
+    lines += [f"    <Category{_attrs([('name', n), ('description', d)])}/>" for n, d in _LOG_CATEGORIES]
+    lines.append("  </LogCategories>")
+    lines.append(_default_experiment(info))
+    lines.append("  <ModelVariables>")
+    for v in variables:
+        a = _attrs([("name", v.name), ("valueReference", v.vr), ("description", v.description),
+                    ("causality", v.causality), ("variability", v.variability), ("initial", v.initial),
+                    ("unit", v.unit if v.type == "Float64" else None),
+                    ("min", None if v.min is None else _num(v.min)),
+                    ("max", None if v.max is None else _num(v.max)),
+                    ("start", None if v.start is None else _num(v.start)),
+                    ("derivative", v.derivative)])
+        lines.append(f"    <{v.type}{a}/>")
+    lines.append("  </ModelVariables>")
+    lines.append("  <ModelStructure>")
+
+    def unknowns(tag: str, items: list[tuple[int, list[int] | None]]) -> None:
+        for vr, deps in items:
+            dep = "" if deps is None else f' dependencies="{" ".join(str(d) for d in sorted(deps))}"'
+            lines.append(f'    <{tag} valueReference="{vr}"{dep}/>')
+
+    unknowns("Output", structure.outputs)
+    unknowns("ContinuousStateDerivative", structure.derivatives)
+    unknowns("InitialUnknown", structure.initial_unknowns)
+    lines.append("  </ModelStructure>")
+    lines.append("</fmiModelDescription>")
+    return "\n".join(lines) + "\n"
+
+
+def build_description_xml(model_identifier: str, source_files: list[str]) -> str:
+    """FMI 3.0 sources/buildDescription.xml."""
+    files = "\n".join(f"      <SourceFile name={quoteattr(f)}/>" for f in source_files)
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n<fmiBuildDescription fmiVersion="3.0">\n'
+            f"  <BuildConfiguration modelIdentifier={quoteattr(model_identifier)}>\n"
+            f'    <SourceFileSet language="C99">\n{files}\n    </SourceFileSet>\n'
+            f'    <Library name="m"/>\n'
+            f"  </BuildConfiguration>\n</fmiBuildDescription>\n")
