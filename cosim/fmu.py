@@ -31,6 +31,9 @@ REAL_TYPES = ("Real", "Float64")
 _INT_TYPES = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64", "Enumeration")
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 _LOG_LINES = 50
+#: Model-Exchange integration: CVode (BDF) relative tolerance, and abstol = nominal * ME_RTOL * ME_ABS_SCALE
+ME_RTOL = 1e-10
+ME_ABS_SCALE = 1e-4
 
 
 class FMUComponent:
@@ -213,12 +216,12 @@ class FMUComponent:
     def _prepare_raw(self) -> None:
         f = self.fmu._functions
         if self.fmi3:
-            self.raw_set, self.raw_get, self.raw_do = f["fmi3SetFloat64"], f["fmi3GetFloat64"], f["fmi3DoStep"]
+            self.raw_set, self.raw_get, self.raw_do = f["fmi3SetFloat64"], f["fmi3GetFloat64"], f.get("fmi3DoStep")
             # fmi3DoStep's out-arguments, allocated once and passed by reference every step
             self.evt, self.term, self.early, self.last_t = c_bool(), c_bool(), c_bool(), c_double()
             self.do_args = (byref(self.evt), byref(self.term), byref(self.early), byref(self.last_t))
         else:
-            self.raw_set, self.raw_get, self.raw_do = f["fmi2SetReal"], f["fmi2GetReal"], f["fmi2DoStep"]
+            self.raw_set, self.raw_get, self.raw_do = f["fmi2SetReal"], f["fmi2GetReal"], f.get("fmi2DoStep")
             self.do_args = ()
         self.handle = self.fmu.component
 
@@ -263,9 +266,10 @@ class FMUComponent:
                 if not r[0]:
                     break
         else:
-            fmu.eventInfo.newDiscreteStatesNeeded = 1
-            while fmu.eventInfo.newDiscreteStatesNeeded:
-                fmu.newDiscreteStates()
+            while True:
+                info = fmu.newDiscreteStates()
+                if not info[0]:
+                    break
         fmu.enterContinuousTimeMode()
         nx = len(md.derivatives)
         self.nx = nx
@@ -276,11 +280,17 @@ class FMUComponent:
                 return None
 
         get_dx = fmu.getContinuousStateDerivatives if self.fmi3 else fmu.getDerivatives
+
+        def get_nominals(px, n):
+            # CVodeSolver sets abstol = nominal * reltol; the plants' states are O(1e-3) with
+            # O(100) output gains, so scale the absolute tolerance down to 1e-14 * nominal.
+            fmu.getNominalsOfContinuousStates(px, n)
+            for j in range(n):
+                px[j] *= ME_ABS_SCALE
         self.solver = CVodeSolver(nx=nx, nz=0, get_x=fmu.getContinuousStates, set_x=fmu.setContinuousStates,
                                   get_dx=get_dx, get_z=fmu.getEventIndicators,
-                                  get_nominals=fmu.getNominalsOfContinuousStates, set_time=fmu.setTime,
-                                  input=_NoInput(), startTime=start, relativeTolerance=1e-10, maxNumSteps=100000)
-        self._me_time = POINTER(c_double)
+                                  get_nominals=get_nominals, set_time=fmu.setTime,
+                                  input=_NoInput(), startTime=start, relativeTolerance=ME_RTOL, maxNumSteps=100000)
 
     def do_step(self, t: float, h: float) -> int:
         """One communication step of a Model-Exchange FMU: inputs are held (ZOH), CVode integrates t -> t+h."""

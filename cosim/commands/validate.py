@@ -1,0 +1,27 @@
+"""``cosim validate SCENARIO``: every check of a run (files, variables, graph, step size), no run."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", help="scenario TOML file")
+    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="COMP.NAME=VALUE",
+                        help="change a parameter before validating (as for cosim run)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from cosim.commands.run import apply_sets
+    from cosim.run import validate_scenario
+    from cosim.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    apply_sets(scenario, args.sets)
+    system = validate_scenario(scenario)
+    order = ", ".join(f"{c}.{p}" for c, p in system.order)
+    run = scenario.run
+    n = round((run["stop"] - run["start"]) / run["step"])
+    print(f"ok: {scenario.source}: {len(system.components)} components, {len(system.connections)} connections, "
+          f"{n} steps of {run['step']:g} s; evaluation order: {order}")
+    return 0
