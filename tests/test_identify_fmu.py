@@ -1,0 +1,176 @@
+"""Identification on real FMUs through the master (cosim.identify), and the identified G0 in closed loop."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import control
+import numpy as np
+import pandas as pd
+import pytest
+
+from controller import identify as ci
+from cosim.blocks import resolve_G0
+from cosim.errors import UserError
+from cosim.identify import identify_plant
+from cosim.run import run_scenario
+from cosim.scenario import Scenario, load_scenario
+from fmus import plants
+from fmus.lti import build_lti_fmu
+
+ROOT = Path(__file__).resolve().parents[1]
+H = 1e-4
+G0_Z = np.array(plants.G0_ZEROS)
+G0_P = np.r_[plants.G0_REAL_POLE, np.roots([1.0, *plants.G0_QUADRATIC])]
+
+
+def _match(est, ref):
+    """Max relative distance between root sets, each reference root paired with its nearest estimate."""
+    est = list(est)
+    worst = 0.0
+    for r in ref:
+        j = int(np.argmin([abs(e - r) for e in est]))
+        worst = max(worst, abs(est.pop(j) - r) / abs(r))
+    return worst
+
+
+def _rms_ratios(run_dir: Path) -> tuple[float, float]:
+    df = pd.read_parquet(run_dir / "signals.parquet")
+    t = df["time"].to_numpy()
+
+    def ratio(lo, hi):
+        m = (t >= lo) & (t <= hi)
+        return float(np.sqrt(np.mean(df["y"][m] ** 2)) / np.sqrt(np.mean(df["v"][m] ** 2)))
+
+    return ratio(6.5, 15.0), ratio(22.0, 40.0)
+
+
+def _fig5_identified(plant: dict, out: Path) -> Path:
+    """The paper's Fig. 5 scenario (40 s, full length) with [identify] first and G0 = "identified"."""
+    sc = load_scenario(ROOT / "scenarios" / "paper_fig5.toml")
+    d = sc.to_dict()
+    d["components"]["plant"] = plant
+    d["identify"] = {"plant": "plant", "input": "u", "output": "y", "order": 3, "band": [1.0, 600.0],
+                     "periods": 2}
+    d["components"]["ctrl"]["parameters"]["G0"] = "identified"
+    res = run_scenario(Scenario.from_dict(d, source=sc.source, base=sc.base), out_dir=out)
+    assert res.status == "ok", res.message
+    return out
+
+
+def test_nominal_plant3_recovers_G0(tmp_path):
+    """Noise-free NominalPlant3 FMU, band 1-3000 rad/s: poles, zeros, gain of eq. (20) to 1 %.
+
+    Asserted much tighter (1e-6): the fit accounts for the zero-order hold exactly."""
+    ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(1.0, 3000.0),
+                           measure_band=(1.0, 3000.0), periods=2, n_lines=100, out_dir=tmp_path)
+    f = ident.fit
+    print(f"NominalPlant3: pole dist {_match(f.poles, G0_P):.3g}, zero dist {_match(f.zeros, G0_Z):.3g}, "
+          f"gain rel {abs(f.gain / plants.G0_GAIN - 1):.3g}, fit error {f.fit_error:.3g}")
+    assert _match(f.poles, G0_P) < 1e-6
+    assert _match(f.zeros, G0_Z) < 1e-6
+    assert f.gain == pytest.approx(plants.G0_GAIN, rel=1e-6)
+    # the FMU measurement is the exact ZOH response (independent: the sections' own discretization)
+    assert np.abs(ident.frf.G / ci.zoh_freqresp(plants.nominal_sections(), ident.frf.w, H) - 1).max() < 1e-9
+    # the written model is usable as a controller's G0 and is the same system
+    G0_file = resolve_G0(str(ident.paths["model"]), tmp_path, "test")
+    w = np.geomspace(1, 3000, 50)
+    resp = np.array([complex(G0_file(1j * x)) for x in w])
+    assert np.abs(resp / plants.freqresp(plants.nominal_sections(), w) - 1).max() < 1e-6
+    assert ident.paths["bode"].stat().st_size > 10_000
+
+
+def test_beam_plant19_order3_fit_and_closed_loop(tmp_path):
+    """BeamPlant19 at order 3 over 1-600 rad/s: within 1 % of the measurement, close to G0; the full
+    40 s Fig. 5 scenario with the identified G0 meets the paper-scenario RMS figures."""
+    out = _fig5_identified({"fmu": "BeamPlant19", "fmi_version": 2}, tmp_path / "fig5")
+    model = json.loads((out / "identify" / "model.json").read_text())
+    fit_table = pd.read_csv(out / "identify" / "fit.csv")
+    assert model["order"] == 3 and model["band"] == [1.0, 600.0]
+    assert model["fit_error"] < 0.01 and fit_table["rel_error"].max() < 0.01
+    sections = [plants.Section(tuple(s["num"]), tuple(s["den"])) for s in model["sections"]]
+    w = np.geomspace(1.0, 600.0, 400)
+    G0w = plants.freqresp(plants.nominal_sections(), w)
+    dist_c = np.abs(plants.freqresp(sections, w) / G0w - 1).max()
+    G0d = ci.zoh_freqresp(plants.nominal_sections(), w, H)
+    dist_d = np.abs(ci.zoh_freqresp(sections, w, H) / G0d - 1).max()
+    poles = np.array([complex(*p) for p in model["poles"]])
+    zeros = np.array([complex(*z) for z in model["zeros"]])
+    print(f"BeamPlant19 order 3: fit error {model['fit_error']:.3g}; max |G_fit/G0 - 1| over 1-600 rad/s "
+          f"{dist_c:.3g} (ZOH-sampled {dist_d:.3g}); poles {poles}; zeros {zeros}; gain {model['gain']:.6g}; "
+          f"pole dist {_match(poles, G0_P):.3g}, zero dist {_match(zeros, G0_Z):.3g}, "
+          f"gain rel {model['gain'] / plants.G0_GAIN - 1:.3g}")
+    assert dist_c < 0.1                     # G0 is a reduced model of this plant: close, not equal
+    assert np.all(poles.real < 0)
+    steady, after = _rms_ratios(out)
+    print(f"fig5 with identified G0: steady RMS/noise {steady:.4f}, after-change {after:.4f}")
+    assert steady <= 1.15 and after <= 1.2
+    run = json.loads((out / "run.json").read_text())
+    assert run["identified_model"].endswith("model.json")
+
+
+def test_thirdparty_plant_identified_then_controlled(tmp_path):
+    """The pythonfmu vendor plant (cmd -> los_x), identified and then controlled: within 1.2 x noise RMS."""
+    sys.path.insert(0, str(ROOT / "scenarios" / "thirdparty"))
+    try:
+        from build import build_vendor_fmu
+    finally:
+        sys.path.pop(0)
+    fmu = build_vendor_fmu()
+    out = _fig5_identified({"fmu": str(fmu), "inputs": {"u": "cmd"}, "outputs": {"y": "los_x"}},
+                           tmp_path / "vendor")
+    model = json.loads((out / "identify" / "model.json").read_text())
+    steady, after = _rms_ratios(out)
+    print(f"vendor plant: fit error {model['fit_error']:.3g}; steady RMS/noise {steady:.4f}, "
+          f"after {after:.4f}")
+    assert model["fit_error"] < 0.01
+    assert steady <= 1.2 and after <= 1.2
+
+
+@pytest.mark.parametrize("label, model, message", [
+    ("unstable", control.tf([1.0], [1.0, -5.0]), "grows from period to period"),
+    ("deaf", control.ss([[-1.0]], [[1.0]], [[0.0]], [[0.0]]), "does not respond to the input"),
+])
+def test_bad_plants_get_a_clear_error(tmp_path, label, model, message):
+    fmu = build_lti_fmu(model, name=f"Bad_{label}")
+    with pytest.raises(UserError, match=message):
+        identify_plant({"fmu": str(fmu)}, "u", "y", h=H, band=(1.0, 600.0), periods=2, out_dir=tmp_path)
+    assert not (tmp_path / "model.json").exists()
+
+
+def _cosim(*args, cwd):
+    """The real CLI in a subprocess, run from another folder (the repo on PYTHONPATH, like an install)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600, env=env)
+
+
+def test_cli_identify_writes_model_plot_and_check(tmp_path):
+    p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "1:3000",
+               "--periods", "2", "--lines", "80", "--out", str(tmp_path / "id"), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    out = tmp_path / "id"
+    model = json.loads((out / "model.json").read_text())
+    for key in ("sections", "poles", "zeros", "gain", "band", "order", "fit_error", "source_fmu"):
+        assert key in model
+    assert model["source_fmu"] == "NominalPlant3" and model["band"] == [1.0, 3000.0]
+    assert _match([complex(*p) for p in model["poles"]], G0_P) < 1e-6
+    check = pd.read_csv(out / "check.csv")
+    assert check["w"].max() > 3000.0 * 0.99 and check["abs_Delta_m"].max() < 1e-6   # exact-order plant
+    assert (out / "bode.png").is_file()
+    assert (out / "check.md").read_text().startswith("# Identification check")
+
+
+def test_cli_identify_bad_input_exit_2(tmp_path):
+    p = _cosim("identify", "NominalPlant3", "--input", "nope", "--output", "y", "--out", str(tmp_path / "x"),
+               cwd=tmp_path)
+    assert p.returncode == 2
+    assert "nope" in p.stderr and "Traceback" not in p.stderr
+    fmu = build_lti_fmu(control.tf([1.0], [1.0, -5.0]), name="Bad_unstable")
+    p = _cosim("identify", str(fmu), "--input", "u", "--output", "y", "--band", "1:600", "--periods", "2",
+               "--out", str(tmp_path / "y"), cwd=tmp_path)
+    assert p.returncode == 2 and "unstable" in p.stderr and "Traceback" not in p.stderr
