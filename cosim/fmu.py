@@ -168,7 +168,7 @@ class FMUComponent:
         if self.fmi3:
             def log3(env, status, category, message):
                 self.log.append(f"[{STATUS.get(status, status)}] {_txt(message)}")
-            fmu.instantiate(loggingOn=False, logMessage=log3)
+            fmu.instantiate(loggingOn=True, logMessage=log3)
         else:
             def log2(env, instance, status, category, message):
                 self.log.append(f"[{STATUS.get(status, status)}] {_txt(message)}")
@@ -178,7 +178,7 @@ class FMUComponent:
             cb.allocateMemory = defaultCallbacks.allocateMemory
             cb.freeMemory = defaultCallbacks.freeMemory
             self._callbacks = cb  # keep the ctypes callbacks alive as long as the instance
-            fmu.instantiate(callbacks=cb, loggingOn=False)
+            fmu.instantiate(callbacks=cb, loggingOn=True)
         try:
             if not self.fmi3:
                 fmu.setupExperiment(startTime=start)
