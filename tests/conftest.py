@@ -17,7 +17,7 @@ class FmuInstance:
     """One Co-Simulation instance of an FMU through fmpy (FMI 2.0 or 3.0), with its log captured."""
 
     def __init__(self, path, name="inst", token=None, logging_on=False, start_time=0.0, initialize=True,
-                 parameters=None):
+                 parameters=None, logs=None):
         path = str(path)
         self.md = read_model_description(path)
         self.version = int(self.md.fmiVersion[0])
@@ -25,14 +25,16 @@ class FmuInstance:
             _UNZIPPED[path] = extract(path)
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.type = {v.name: v.type for v in self.md.modelVariables}
-        self.logs: list[tuple[int, str, str]] = []
+        self.logs: list[tuple[int, str, str]] = [] if logs is None else logs
         ident = self.md.coSimulation.modelIdentifier
         if self.version == 2:
             self.fmu = FMU2Slave(guid=token or self.md.guid, unzipDirectory=_UNZIPPED[path],
                                  modelIdentifier=ident, instanceName=name)
             cb = fmi2CallbackFunctions()
             self._logger = fmi2CallbackLoggerTYPE(
-                lambda env, inst, status, cat, msg: self.logs.append((status, cat.decode(), msg.decode())))
+                # FMI 2.0 messages are printf formats: undo the '%%' escaping for reading
+                lambda env, inst, status, cat, msg: self.logs.append(
+                    (status, cat.decode(), msg.decode().replace("%%", "%"))))
             cb.logger = self._logger
             cb.allocateMemory = _fmi2_defaults.allocateMemory
             cb.freeMemory = _fmi2_defaults.freeMemory
