@@ -139,12 +139,14 @@ def step(ws: np.ndarray, iw: np.ndarray, sig: np.ndarray, y: float) -> None:
             g[i] = acc
             a += acc * tv[i]
         beta = w / (1.0 + w * a)
-        # Sherman-Morrison form of Q^-1 <- Q^-1 + w phi phi^T; beta (g_i g_j) is
-        # bitwise symmetric, so Q stays exactly symmetric
+        # Sherman-Morrison form of Q^-1 <- Q^-1 + w phi phi^T on the lower triangle,
+        # mirrored: Q stays exactly symmetric whatever the compiler re-associates
         for i in range(n):
             gi = g[i]
-            for j in range(n):
-                Q[i, j] -= beta * (gi * g[j])
+            for j in range(i + 1):
+                v = Q[i, j] - beta * (gi * g[j])
+                Q[i, j] = v
+                Q[j, i] = v
         # gain w Q+ phi = beta g, plus the floor's normalized share
         kp = w * pmin / (1.0 + w * pmin * phin2)
         for i in range(n):

@@ -665,16 +665,38 @@ def delta_m_measured(frf: FRF, G0: control.StateSpace | list[Section]) -> np.nda
     return frf.G / zoh_freqresp(G0, frf.w, frf.h) - 1.0
 
 
+def measured_plant(frf: FRF, G0: control.StateSpace | list[Section]):
+    """``w -> G0(j w) (1 + Delta_m(w))``: the measured plant as a frequency-response callable.
+
+    ``Delta_m`` is the hold-consistent measured one (:func:`delta_m_measured`) at
+    the lines, interpolated linearly in log w between them (and held beyond
+    the measured band), so ``controller.robustness`` sees exactly the measured
+    ``Delta_m`` at every line.
+    """
+    dm = delta_m_measured(frf, G0)
+    lw = np.log(frf.w)
+    G0f = (lambda w: sections_freqresp(G0, w)) if isinstance(G0, list) else (
+        lambda w: np.asarray(control.frequency_response(G0, np.asarray(w, float)).complex).reshape(-1))
+
+    def G(w: np.ndarray) -> np.ndarray:
+        w = np.atleast_1d(np.asarray(w, float))
+        x = np.log(np.clip(w, frf.w.min(), frf.w.max()))
+        d = np.interp(x, lw, dm.real) + 1j * np.interp(x, lw, dm.imag)
+        return G0f(w) * (1.0 + d)
+
+    return G
+
+
 def robustness_check(
     frf: FRF,
     G0: control.StateSpace | list[Section],
-    K: np.ndarray | None = None,
+    ctrl=None,
     *,
+    omegas: np.ndarray | None = None,
+    v0: float = 0.05,
     theta_bar_max: float | None = None,
-    tau0_alpha_l1: float | None = None,
-    G0_Delta_m_l1: float | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Conditions (3)/(8) and (19) on the measured response, per frequency and as a verdict table.
+    """Conditions (3)/(8) and (19) on the measured response: per frequency, and a verdict table.
 
     Parameters
     ----------
@@ -682,43 +704,51 @@ def robustness_check(
         The measurement (ZOH-sampled at ``frf.h``), over the whole measured band.
     G0
         The nominal model (identified or given); compared hold-consistently.
-    K
-        ``K(j w)`` of the chosen controller at ``frf.w`` (e.g. ``tau0 theta^T alpha(j w)``
-        of eq. (10)), or ``None`` to skip (3)/(8).
-    theta_bar_max, tau0_alpha_l1
-        For condition (19): the bound on ``||theta||_1`` and ``||tau0 alpha||_1``.
-    G0_Delta_m_l1
-        ``||G0 Delta_m||_1`` if a time-domain model of ``G - G0`` is known.  Without
-        it only the lower bound ``||.||_1 >= max_w |G - G0|`` is available from
-        the data, so (19) can be shown to *fail*, never to hold.
+    ctrl
+        The chosen controller: anything with ``basis``, ``tau0`` and ``theta``
+        (``AdaptiveController``, ``FixedController``, ``controller.design.Design``),
+        ``K(s) = tau0 theta^T alpha(s)`` of eq. (10); ``None``: Delta_m only.
+    omegas, v0, theta_bar_max
+        As ``controller.robustness.robustness_table``.
 
     Returns
     -------
     per_frequency, verdict
-        ``per_frequency``: w, |Delta_m|, |G0 K Delta_m|, whether (8) holds there.
-        ``verdict``: one row per condition (``equation``, ``value``, ``bound``,
-        ``holds``, ``failing_w``), as for reports.
+        ``per_frequency``: w, |Delta_m|, |G0 Delta_m|, |G0 K Delta_m| and whether (8)
+        holds there.  ``verdict``: ``controller.robustness.robustness_table`` evaluated
+        on the measured lines (``G`` = :func:`measured_plant`), with the frequencies
+        where (3)/(8) fails, and condition (19) as a *lower bound*: from a frequency
+        response only, ``||G0 Delta_m||_1 >= max_w |G - G0|``, so (19) can be shown to
+        fail from the data, never to hold.
     """
     G0d = zoh_freqresp(G0, frf.w, frf.h)
     dm = frf.G / G0d - 1.0
     per = pd.DataFrame({"w": frf.w, "abs_Delta_m": np.abs(dm), "abs_G0_Delta_m": np.abs(frf.G - G0d),
                         "sigma_rel": frf.sigma / np.abs(frf.G)})
-    rows = []
-    if K is not None:
-        loop = np.abs(G0d * np.asarray(K, complex) * dm)
-        per["abs_G0_K_Delta_m"] = loop
-        per["cond_8_holds"] = loop < 1.0
-        fail = frf.w[loop >= 1.0]
-        rows.append({"equation": "(3)/(8)", "quantity": "max_w |G0 K Delta_m| (measured lines)",
-                     "value": float(loop.max()), "bound": 1.0, "holds": bool(loop.max() < 1.0),
-                     "failing_w": ", ".join(f"{x:.4g}" for x in fail)})
-    if theta_bar_max is not None and tau0_alpha_l1 is not None:
-        lower = float(np.abs(frf.G - G0d).max())
-        l1 = G0_Delta_m_l1 if G0_Delta_m_l1 is not None else lower
-        val = theta_bar_max * tau0_alpha_l1 * l1
-        holds = bool(val < 1.0) if G0_Delta_m_l1 is not None else (False if val >= 1.0 else None)
-        rows.append({"equation": "(19)",
-                     "quantity": "theta_bar_max ||tau0 alpha||_1 ||G0 Delta_m||_1"
-                     + ("" if G0_Delta_m_l1 is not None else " (lower bound from the data)"),
-                     "value": val, "bound": 1.0, "holds": holds, "failing_w": ""})
-    return per, pd.DataFrame(rows, columns=["equation", "quantity", "value", "bound", "holds", "failing_w"])
+    cols = ["equation", "quantity", "value", "threshold", "holds", "failing_w"]
+    if ctrl is None:
+        row = {"equation": "(1)", "quantity": "max |Delta_m(jw)| (measured lines)",
+               "value": float(np.abs(dm).max()), "threshold": np.nan, "holds": None, "failing_w": ""}
+        return per, pd.DataFrame([row], columns=cols)
+    from controller.robustness import laguerre_l1, robustness_table
+
+    G0ss = cascade(G0) if isinstance(G0, list) else G0
+    table = robustness_table(G0ss, measured_plant(frf, G0), ctrl, omegas=omegas, v0=v0,
+                             theta_bar_max=theta_bar_max, w=frf.w)
+    theta = np.asarray(ctrl.theta, float)
+    K = ctrl.tau0 * (ctrl.basis.freqresp(frf.w) @ theta)
+    # as robustness_table: the paper's G0(j w) K(j w) with the measured (hold-consistent) Delta_m
+    G0c = sections_freqresp(G0, frf.w) if isinstance(G0, list) else np.asarray(
+        control.frequency_response(G0, frf.w).complex).reshape(-1)
+    loop = np.abs(G0c * K * dm)
+    per["abs_G0_K_Delta_m"] = loop
+    per["cond_8_holds"] = loop < 1.0
+    table["failing_w"] = ""
+    table.loc[table["equation"] == "(3)/(8)", "failing_w"] = ", ".join(f"{x:.4g}" for x in frf.w[loop >= 1.0])
+    tb = float(np.abs(theta).sum()) if theta_bar_max is None else float(theta_bar_max)
+    lower = tb * ctrl.tau0 * float(laguerre_l1(ctrl.basis).max()) * float(per["abs_G0_Delta_m"].max())
+    i19 = table.index[table["equation"] == "(19)"]
+    table.loc[i19, "quantity"] = "theta_bar_max ||tau0 alpha||_1 ||G0 Delta_m||_1 (lower bound from the data)"
+    table.loc[i19, "value"] = lower
+    table.loc[i19, "holds"] = False if lower >= 1.0 else None
+    return per, table[cols]

@@ -122,7 +122,7 @@ def high_frequency_gain(ss: SS) -> float:
     raise ValueError("G0 is identically zero: no high-frequency gain (tau0 of eq. (10))")
 
 
-def impulse_l1(ss: SS, t_fast: float | None = None, rtol: float = 1e-6, t_max: float = 200.0) -> float:
+def impulse_l1(ss: Any, t_fast: float | None = None, rtol: float = 1e-6, t_max: float = 200.0) -> float:
     """L1 norm |D| + int_0^inf |C exp(A t) B| dt of a stable SISO system.
 
     The integral is done on exact samples of the impulse response (transition
@@ -130,6 +130,8 @@ def impulse_l1(ss: SS, t_fast: float | None = None, rtol: float = 1e-6, t_max: f
     step resolving the fastest pole, then a step resolving the slowest
     oscillation, until the state has decayed by ``rtol``.
     """
+    if not (isinstance(ss, tuple) and len(ss) == 4):
+        ss = as_ss(ss)
     A, B, C, D = ss
     total = abs(D)
     if A.shape[0] == 0:
@@ -139,10 +141,10 @@ def impulse_l1(ss: SS, t_fast: float | None = None, rtol: float = 1e-6, t_max: f
         return np.inf
     fast = np.max(np.abs(p))
     slow_decay = np.min(-p.real)
-    dt1 = 0.05 / fast
+    dt1 = 0.02 / fast
     # long stretch: resolve the oscillations of the slowly decaying poles
     slowish = p[-p.real < 20 * slow_decay + 1e-12]
-    dt2 = min(0.05 / max(np.max(np.abs(slowish)), 1e-12), 0.05 / slow_decay)
+    dt2 = min(0.02 / max(np.max(np.abs(slowish)), 1e-12), 0.02 / slow_decay)
     t1 = t_fast if t_fast is not None else 30.0 / np.min(-p[np.abs(p) > 0.2 * fast].real)
     t_end = min(np.log(1.0 / rtol) / slow_decay * 1.5, t_max)
     x = B.astype(float).copy()

@@ -1,0 +1,256 @@
+"""The non-adaptive design of Sec. III-A: Lemma 1, theta* of Lemma 2 / eq. (7), a robust variant.
+
+Conventions.  The controller applies u = -K[z] with K(s) = tau0 theta^T alpha(s)
+(eq. (10)), alpha realized in the Laguerre basis (``controller.basis``), theta in
+Laguerre coordinates.  Then 1 - G0 K is the numerator of S(s) in (4)/(6)
+(A Lambda - B Theta over A Lambda), and the cost (7) is
+
+    J(theta) = || G0(s) K(s) ||_inf = || B Theta / (A Lambda) ||_inf
+
+(the paper's Theta absorbs tau0).  The interpolation constraints of (7),
+A Lambda - B Theta = D_s L, are G0(j w_i) K(j w_i) = 1 at every disturbance
+frequency w_i: two real linear equations in theta per frequency, so
+n_d = deg D_s = 2 (number of frequencies).
+
+The minimization is a second-order cone program on a frequency grid
+(min t s.t. |G0 K(j w_g)| <= t), solved with cvxpy + CLARABEL, then
+
+* polished onto the constraints by the minimum-norm correction
+  theta <- theta - E^+ (E theta - f), so |S(j w_i)| is at rounding level;
+* checked on a dense grid (the "true" H-infinity norm, reported as ``J``).
+
+The robust design adds |G0 K Delta_m(j w_g)| <= rho < 1 on the grid, so that
+condition (8) holds with margin, for a full-order G (LTI, sections or a
+frequency-response callable) or a bound |Delta_m(j w)| (callable or array).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from .adaptive import DEFAULT_LAM, FilterController
+from .basis import LaguerreBasis
+from .lti import as_freq_callable, as_ss, freqresp, high_frequency_gain, poles
+
+
+@dataclass
+class Design:
+    """A fixed filter theta (Laguerre coordinates) and the figures of its design."""
+
+    theta: np.ndarray
+    N: int
+    lam: float
+    tau0: float
+    omegas: np.ndarray
+    kind: str                      # "lemma1", "theta_star" or "robust"
+    J: float                       # dense-grid ||G0 K||_inf, eq. (7)
+    J_grid: float                  # value on the optimization grid
+    S_at_omegas: np.ndarray        # |1 - G0 K(j w_i)|
+    robust_peak: float = np.nan    # dense-grid max |G0 K Delta_m| when Delta_m was given
+    rho: float = np.nan
+    solver: str = ""
+    info: dict = field(default_factory=dict)
+
+    @property
+    def basis(self) -> LaguerreBasis:
+        return LaguerreBasis(self.N, self.lam)
+
+    def theta_paper(self, normalized: bool = False) -> np.ndarray:
+        return self.basis.to_paper(self.theta, normalized)
+
+
+def _nominal(G0: Any, tau0: float | None) -> tuple:
+    ss = as_ss(G0)
+    p = poles(ss)
+    if p.size and np.max(p.real) >= 0:
+        raise ValueError(f"A(s) not Hurwitz: G0 has a pole at {p[np.argmax(p.real)]:.6g} (eq. (5))")
+    return ss, (float(tau0) if tau0 is not None else 1.0 / high_frequency_gain(ss))
+
+
+def _check_frequencies(ss: tuple, omegas: np.ndarray, N: int) -> np.ndarray:
+    w = np.atleast_1d(np.asarray(omegas, float))
+    if w.size == 0 or np.any(w <= 0) or len(np.unique(w)) != w.size:
+        raise ValueError("disturbance frequencies must be distinct and > 0 rad/s (roots of D_s(s))")
+    n_d = 2 * w.size
+    if N + 1 < n_d:
+        raise ValueError(f"N + 1 = {N + 1} < n_d = deg D_s = {n_d}: Lemma 1 needs N + 1 >= n_d")
+    g = np.abs(freqresp(ss, w))
+    scale = np.max(np.abs(freqresp(ss, np.logspace(-1, 5, 200))))
+    bad = w[g < 1e-9 * scale]
+    if bad.size:
+        raise ValueError(f"B(s) and D_s(s) not coprime: G0 has a zero at j{bad[0]:g} (Lemma 1)")
+    return w
+
+
+def _rows(ss: tuple, basis: LaguerreBasis, tau0: float, w: np.ndarray) -> np.ndarray:
+    """Complex rows a(w) with G0 K(j w) = a(w) theta."""
+    return (tau0 * freqresp(ss, w))[:, None] * basis.freqresp(w)
+
+
+def _interp(ss: tuple, basis: LaguerreBasis, tau0: float, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = _rows(ss, basis, tau0, w)
+    E = np.vstack([a.real, a.imag])
+    f = np.concatenate([np.ones(w.size), np.zeros(w.size)])
+    return E, f
+
+
+def default_grid(omegas: np.ndarray, n: int = 3000, w_max: float = 1e5) -> np.ndarray:
+    """Log grid 0.1 .. w_max rad/s, refined around each disturbance frequency."""
+    base = np.logspace(-1, np.log10(w_max), n)
+    local = np.concatenate([wi * (1 + np.linspace(-0.2, 0.2, 41)) for wi in omegas])
+    return np.unique(np.concatenate([base, local]))
+
+
+def _dense_peak(fun: Callable[[np.ndarray], np.ndarray], w_max: float = 1e5) -> float:
+    """max |fun(j w)| on 20000 log points, refined by a fine local grid at the maximum."""
+    w = np.logspace(-2, np.log10(w_max), 20000)
+    m = np.abs(fun(w))
+    k = int(np.argmax(m))
+    lo, hi = w[max(k - 1, 0)], w[min(k + 1, w.size - 1)]
+    wf = np.linspace(lo, hi, 2001)
+    return float(max(m.max(), np.abs(fun(wf)).max()))
+
+
+def _delta_m_callable(G0ss: tuple, G: Any = None, delta_m: Any = None) -> Callable | None:
+    if G is not None and delta_m is not None:
+        raise ValueError("give either the full-order G or a bound delta_m, not both")
+    if G is not None:
+        g = as_freq_callable(G)
+        return lambda w: g(w) / freqresp(G0ss, w) - 1.0
+    if delta_m is not None:
+        if callable(delta_m):
+            return lambda w: np.asarray(delta_m(np.asarray(w, float)), complex)
+        raise ValueError("delta_m must be a callable w -> Delta_m(j w) (or a bound |Delta_m(j w)|)")
+    return None
+
+
+def lemma1(G0: Any, omegas: Any, lam: float = DEFAULT_LAM, tau0: float | None = None) -> Design:
+    """The unique theta of Lemma 1 with N + 1 = n_d: solve the 2 n_w interpolation equations."""
+    ss, tau0 = _nominal(G0, tau0)
+    w = np.atleast_1d(np.asarray(omegas, float))
+    N = 2 * w.size - 1
+    w = _check_frequencies(ss, w, N)
+    basis = LaguerreBasis(N, lam)
+    E, f = _interp(ss, basis, tau0, w)
+    theta = np.linalg.solve(E, f)
+    return _finish(ss, basis, tau0, w, theta, "lemma1", J_grid=np.nan, solver="direct")
+
+
+def theta_star(
+    G0: Any,
+    omegas: Any,
+    N: int = 50,
+    lam: float = DEFAULT_LAM,
+    tau0: float | None = None,
+    grid: np.ndarray | None = None,
+    G: Any = None,
+    delta_m: Any = None,
+    rho: float | None = None,
+) -> Design:
+    """theta* of Lemma 2 / eq. (7); with ``rho`` (and G or delta_m) the robust design.
+
+    Parameters
+    ----------
+    G0, omegas
+        Nominal plant (LTI) and the disturbance frequencies w_i (rad/s).
+    N, lam
+        Filter order and Laguerre pole (eq. (5)).
+    grid
+        Optimization grid (rad/s); default ``default_grid(omegas)``.
+    G, delta_m, rho
+        Robust design: |G0 K Delta_m(j w)| <= rho < 1 on the grid, Delta_m = G/G0 - 1
+        from a full-order G (LTI, sections, callable) or given directly as a callable.
+    """
+    ss, tau0 = _nominal(G0, tau0)
+    w = _check_frequencies(ss, omegas, int(N))
+    basis = LaguerreBasis(int(N), lam)
+    dm = _delta_m_callable(ss, G, delta_m)
+    if rho is not None:
+        if dm is None:
+            raise ValueError("the robust design needs the full-order G or delta_m (condition (8))")
+        if not 0 < rho < 1:
+            raise ValueError(f"rho must lie in (0, 1) for condition (8), got {rho!r}")
+    if basis.n == 2 * w.size and rho is None:
+        # N + 1 = n_d: the constraints alone fix theta (Lemma 1); nothing to minimize
+        E, f = _interp(ss, basis, tau0, w)
+        return _finish(ss, basis, tau0, w, np.linalg.solve(E, f), "theta_star", J_grid=np.nan,
+                       solver="direct", dm=dm)
+    wg = default_grid(w) if grid is None else np.asarray(grid, float)
+    a = _rows(ss, basis, tau0, wg)
+    E, f = _interp(ss, basis, tau0, w)
+    th = cp.Variable(basis.n)
+    t = cp.Variable()
+    cons = [E @ th == f,
+            cp.SOC(t * np.ones(wg.size), cp.vstack([a.real @ th, a.imag @ th]), axis=0)]
+    if rho is not None:
+        ad = a * dm(wg)[:, None]
+        cons.append(cp.SOC(rho * np.ones(wg.size), cp.vstack([ad.real @ th, ad.imag @ th]), axis=0))
+    prob = cp.Problem(cp.Minimize(t), cons)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        # CLARABEL may stop at ~1e-8 accuracy ("optimal_inaccurate"); the polish
+        # below restores the constraints and the dense-grid J is reported
+        prob.solve(solver=cp.CLARABEL)
+    if th.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
+        raise ValueError(f"the convex program of eq. (7) is {prob.status}" +
+                         (f" (no theta meets |G0 K Delta_m| <= {rho} with the constraints)" if rho else ""))
+    theta = np.asarray(th.value, float)
+    kind = "robust" if rho is not None else "theta_star"
+    d = _finish(ss, basis, tau0, w, theta, kind, J_grid=float(t.value), solver="CLARABEL", dm=dm)
+    d.rho = np.nan if rho is None else float(rho)
+    d.info["status"] = prob.status
+    d.info["warnings"] = [str(c.message) for c in caught]
+    return d
+
+
+def _finish(ss, basis, tau0, w, theta, kind, J_grid, solver, dm=None) -> Design:
+    E, f = _interp(ss, basis, tau0, w)
+    # polish onto the interpolation constraints (interior point stops near 1e-8)
+    for _ in range(2):
+        theta = theta - np.linalg.lstsq(E, E @ theta - f, rcond=None)[0]
+    S_w = np.abs(1.0 - _rows(ss, basis, tau0, w) @ theta)
+    J = _dense_peak(lambda x: _rows(ss, basis, tau0, x) @ theta)
+    d = Design(theta=theta, N=basis.N, lam=basis.lam, tau0=tau0, omegas=w, kind=kind, J=J,
+               J_grid=J_grid, S_at_omegas=S_w, solver=solver)
+    if dm is not None:
+        d.robust_peak = _dense_peak(lambda x: (_rows(ss, basis, tau0, x) @ theta) * dm(x))
+    return d
+
+
+class FixedController(FilterController):
+    """The LTI filter u = -tau0 theta^T alpha(s)[z] with theta fixed (Sec. III-A).
+
+    Same realization, interface and signal names as ``AdaptiveController``;
+    ``lambda_min_P`` is NaN (there is no P) and nothing adapts.
+    """
+
+    def __init__(self, G0: Any, h: float, theta: Any, N: int | None = None, lam: float = DEFAULT_LAM,
+                 delta0: float = 0.01, u_max: float = np.inf, t_on: float = 0.0, tau0: float | None = None,
+                 regressor: str = "loop") -> None:
+        theta = np.asarray(theta, float).reshape(-1)
+        N = theta.size - 1 if N is None else int(N)
+        if theta.size != N + 1:
+            raise ValueError(f"theta has {theta.size} entries, N + 1 = {N + 1} expected")
+        super().__init__(G0, h, N=N, lam=lam, delta0=delta0, theta0=theta, u_max=u_max, t_on=t_on,
+                         tau0=tau0, regressor=regressor)
+        self.signal_values[list(self.signal_names).index("lambda_min_P")] = np.nan
+
+    @classmethod
+    def from_design(cls, design: Design, G0: Any, h: float, **kw: Any) -> FixedController:
+        return cls(G0, h, design.theta, N=design.N, lam=design.lam, tau0=design.tau0, **kw)
+
+    def reset(self) -> None:
+        super().reset()
+        self.signal_values[list(self.signal_names).index("lambda_min_P")] = np.nan
+
+    def freeze(self) -> None:
+        """Nothing adapts: kept for the common event interface."""
+
+    def unfreeze(self) -> None:
+        """Nothing adapts: kept for the common event interface."""

@@ -1,0 +1,59 @@
+"""Laguerre basis of eq. (5): the same filters as the paper's literal basis, exact map, exact ZOH."""
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from controller.basis import LaguerreBasis, krawtchouk
+
+
+def _literal(theta_paper: np.ndarray, lam: float, w: np.ndarray) -> np.ndarray:
+    """K(jw) = Theta(jw) / (jw + lam)^(N+1), the paper's literal basis (small N only)."""
+    s = 1j * w
+    N = theta_paper.size - 1
+    return np.polyval(theta_paper[::-1], s) / (s + lam) ** (N + 1)
+
+
+@pytest.mark.parametrize("N", [0, 1, 3, 5, 8])
+@pytest.mark.parametrize("lam", [1.0, 100.0, 300.0])
+def test_map_round_trip_and_same_filter(N, lam):
+    b = LaguerreBasis(N, lam)
+    rng = np.random.default_rng(N)
+    theta = rng.standard_normal(N + 1)
+    tp = b.to_paper(theta)
+    assert np.allclose(b.from_paper(tp), theta, rtol=0, atol=1e-8 * np.abs(theta).max())
+    # independent: inverse by numerical solve of the literal matrix
+    M = b.paper_matrix()
+    assert np.allclose(np.linalg.solve(M, tp), theta, atol=1e-8)
+    tp2 = rng.standard_normal(N + 1) * lam ** (N - np.arange(N + 1))
+    assert np.allclose(b.to_paper(b.from_paper(tp2)), tp2, rtol=1e-8, atol=0)
+    w = np.logspace(-1, 4, 50)
+    lag = b.freqresp(w) @ theta
+    lit = _literal(tp, lam, w)
+    assert np.max(np.abs(lag - lit)) <= 1e-9 * np.max(np.abs(lit))
+
+
+def test_krawtchouk_squares_to_scaled_identity():
+    for N in range(0, 12):
+        K = krawtchouk(N)
+        assert np.array_equal(K @ K, 2.0**N * np.eye(N + 1))
+
+
+def test_state_space_matches_freqresp_and_zoh_is_exact():
+    b = LaguerreBasis(6, 300.0)
+    A, bb = b.A(), b.b()
+    w = np.array([10.0, 300.0, 2000.0])
+    ss = np.array([np.linalg.solve(1j * wi * np.eye(b.n) - A, bb) for wi in w])
+    assert np.allclose(ss, b.freqresp(w), atol=1e-14)
+    h = 1e-3
+    c, gam = b.zoh(h)
+    Phi = scipy.linalg.expm(A * h)
+    assert np.allclose(np.tril(scipy.linalg.toeplitz(c)), Phi, atol=1e-14)
+    Gam = np.linalg.solve(A, (Phi - np.eye(b.n)) @ bb)
+    assert np.allclose(gam, Gam, atol=1e-14)
+
+
+def test_paper_P0_is_the_transformed_covariance():
+    b = LaguerreBasis(4, 50.0)
+    Minv = np.linalg.inv(b.paper_matrix())
+    assert np.allclose(b.paper_P0(100.0), 100.0 * Minv @ Minv.T, rtol=1e-8)
