@@ -34,7 +34,28 @@ def _comparable(t: pd.DataFrame) -> pd.DataFrame:
 
 
 def assert_same_table(a: pd.DataFrame, b: pd.DataFrame) -> None:
-    pd.testing.assert_frame_equal(_comparable(a), _comparable(b), check_exact=True)
+    """Same runs, parameters, statuses, messages, steps and keys exactly; same metrics to 1e-9.
+
+    The simulations are bit-identical (see ``assert_same_signals``); the report's least-squares
+    fits (attenuation) go through LAPACK, whose last bits depend on memory alignment, so the
+    metrics are compared to a relative 1e-9, far below any difference a parameter makes.
+    """
+    a, b = _comparable(a), _comparable(b)
+    assert list(a.columns) == list(b.columns)
+    metrics = [c for c in a.columns if "@" in c]
+    exact = [c for c in a.columns if c not in metrics]
+    pd.testing.assert_frame_equal(a[exact], b[exact], check_exact=True)
+    pd.testing.assert_frame_equal(a[metrics], b[metrics], check_exact=False, rtol=1e-9, atol=0.0)
+
+
+def assert_same_signals(out_a: Path, out_b: Path, table: pd.DataFrame) -> None:
+    """Every run's recorded signals are bit-identical in the two study folders."""
+    for run_dir in table["run_dir"]:
+        sa, sb = (
+            pd.read_parquet(out_a / run_dir / "signals.parquet"),
+            pd.read_parquet(out_b / run_dir / "signals.parquet"),
+        )
+        pd.testing.assert_frame_equal(sa, sb, check_exact=True)
 
 
 def _env() -> dict[str, str]:
@@ -77,6 +98,7 @@ def test_one_worker_gives_the_same_table(reference, tmp_path):
     table = run_sweep(SMALL, tmp_path, workers=1, progress=False)
     assert table.attrs["executed"] == 8
     assert_same_table(table, reference[0])
+    assert_same_signals(tmp_path, reference[1], table)
 
 
 def test_rerun_of_a_finished_sweep_runs_nothing(reference):
@@ -113,28 +135,12 @@ def test_killed_sweep_resumes_only_what_was_missing(reference, tmp_path):
     assert table.attrs == {"executed": 8 - len(done), "reused": len(done)}
     assert {p: p.stat().st_mtime_ns for p in done} == done  # finished runs were not touched
     assert_same_table(table, reference[0])
+    assert_same_signals(out, reference[1], table)
 
 
-def test_fmu_error_fails_that_run_only(tmp_path):
-    """v0 < 0 is refused by the Disturbance FMU: that run fails with its message, the others finish."""
-    d = {
-        "base": "paper_fig5.toml",
-        "name": "badnoise",
-        "fixed": {"run.stop": 0.2, "ctrl.t_on": 0.1},
-        "grid": {"dist.v0": [0.05, -0.1, 0.02]},
-    }
-    table = run_sweep(
-        Sweep.from_dict(d, source="badnoise.toml", root=SCEN), tmp_path, workers=2, progress=False
-    )
-    assert list(table["status"]) == ["ok", "failed", "ok"]
-    assert "v0" in table.loc[1, "message"]
-    assert table.loc[0, "y_rms@before"] > 0 and table.loc[2, "y_rms@before"] > 0
-    marker = json.loads((tmp_path / table.loc[1, "run_dir"] / MARKER).read_text())
-    assert marker["status"] == "failed"
-
-
-def test_segfault_in_native_fmu_code_fails_that_run_only(tmp_path):
-    """A plant FMU (pythonfmu) that dereferences NULL at t = 0.05 s kills its run process, not the study."""
+def test_fmu_error_and_segfault_fail_only_their_runs(tmp_path):
+    """One run's Disturbance FMU refuses v0 < 0; another's plant FMU (pythonfmu) dereferences NULL at
+    t = 0.05 s and kills its run process.  Both are reported failed with their messages; the others finish."""
     src = tmp_path / "CrashPlant.py"
     src.write_text(CRASH_PLANT)
     subprocess.run(
@@ -142,18 +148,23 @@ def test_segfault_in_native_fmu_code_fails_that_run_only(tmp_path):
         check=True,
         capture_output=True,
     )
-    fmu = tmp_path / "CrashPlant.fmu"
+    fmu = str(tmp_path / "CrashPlant.fmu")
+    plants = ["BeamPlant19", "BeamPlant19", fmu, "NominalPlant3"]
     d = {
         "base": "paper_fig5.toml",
-        "name": "crash",
+        "name": "failures",
         "fixed": {"run.stop": 0.2, "ctrl.t_on": 0.1},
-        "grid": {"plant.fmu": ["NominalPlant3", str(fmu), "BeamPlant19"]},
+        "zip": [{"plant.fmu": plants, "dist.v0": [0.05, -0.1, 0.05, 0.02]}],
     }
-    table = run_sweep(
-        Sweep.from_dict(d, source="crash.toml", root=SCEN), tmp_path / "out", workers=2, progress=False
-    )
-    assert list(table["status"]) == ["ok", "failed", "ok"]
-    assert "SIGSEGV" in table.loc[1, "message"]
+    sweep = Sweep.from_dict(d, source="failures.toml", root=SCEN)
+    table = run_sweep(sweep, tmp_path / "out", workers=2, progress=False)
+    assert list(table["status"]) == ["ok", "failed", "failed", "ok"], table[["status", "message"]]
+    assert "v0" in table.loc[1, "message"]
+    assert "SIGSEGV" in table.loc[2, "message"]
+    assert table.loc[0, "y_rms@before"] > 0 and table.loc[3, "y_rms@before"] > 0
+    for i in (1, 2):
+        marker = json.loads((tmp_path / "out" / table.loc[i, "run_dir"] / MARKER).read_text())
+        assert marker["status"] == "failed" and marker["message"] == table.loc[i, "message"]
 
 
 CRASH_PLANT = '''
