@@ -356,48 +356,98 @@ def window_metrics(run: Run, a: float, b: float, noise_rms: float) -> dict[str, 
     return out
 
 
-def robustness_metrics(run: Run) -> dict[str, float]:
-    """Robustness figures of the run's controller, from ``controller.robustness``, if it offers them.
+@dataclass
+class Robustness:
+    """The robustness figures of one (plant, G0, theta) combination and the runs it describes."""
 
-    The controller package owns the equations (conditions (3), (8), (19), the
-    bound (9), |S| peak); this function only forwards its numbers, keyed by
-    the table's ``quantity`` (or first) column.  Returns {} when the
-    controller package does not provide the table or the scenario does not
-    name a nominal plant G0.
+    key: tuple
+    label: str
+    table: pd.DataFrame
+    runs: list[str] = field(default_factory=list)
+
+
+_ROBUSTNESS_CACHE: dict[tuple, Robustness] = {}
+
+
+def _robustness_inputs(run: Run) -> tuple | None:
+    """(plant, G0, controller kind, N, lam, frequencies, v0, h) when the figures are computable, else None.
+
+    Computable means: the plant is one of ours (``fmus.plants.PLANTS``, so G is
+    known exactly) and so is the controller's G0.  The frequencies are the
+    controller's design frequencies (theta* block) or, for an adaptive
+    controller, the disturbance frequencies present from the start: the theta*
+    whose existence Theorem 2 assumes.
     """
-    try:
-        from controller import robustness  # noqa: PLC0415 - optional, owned by the controller package
-    except ImportError:
-        return {}
-    table_fn = getattr(robustness, "report_table", None) or getattr(robustness, "robustness_table", None)
-    if table_fn is None:
-        return {}
-    for comp in _components(run.info.get("scenario", {}) or {}).values():
-        kind = _block_kind(comp)
-        if kind.endswith("Controller"):
-            try:
-                table = table_fn(**_robustness_arguments(comp))
-            except Exception:  # a figure we cannot compute is left out, never faked
-                return {}
-            return _table_to_metrics(table)
-    return {}
+    from fmus import plants  # noqa: PLC0415
+
+    scenario = run.info.get("scenario", {}) or {}
+    comps = _components(scenario)
+    plant = next((c.get("fmu") for c in comps.values() if c.get("fmu") in plants.PLANTS), None)
+    ctrl = next((c for c in comps.values() if _block_kind(c).endswith("Controller")), None)
+    if plant is None or ctrl is None:
+        return None
+    kind = _block_kind(ctrl).rpartition(":")[2]
+    params = ctrl.get("parameters", {}) or {}
+    g0 = params.get("G0", "NominalPlant3")
+    if g0 not in plants.PLANTS or kind not in ("AdaptiveController", "ThetaStarController"):
+        return None
+    dist = next((c for c in comps.values() if _block_kind(c) == "Disturbance"), {})
+    dp = dist.get("parameters", {}) or {}
+    on = run.markers.get("control_on", 0.0)
+    if kind == "ThetaStarController":
+        freqs = tuple(float(w) for w in params.get("frequencies", ()))
+    else:
+        freqs = tuple(sorted(
+            float(v) for k, v in dp.items()
+            if k.startswith("omega_") and float(dp.get("a_" + k[6:], 0.0)) != 0.0
+            and float(dp.get("t_on_" + k[6:], 0.0)) <= on
+        ))
+    if not freqs:
+        return None
+    h = float((scenario.get("run", {}) or {}).get("step", 1e-4))
+    return (plant, g0, kind, int(params.get("N", 50)), params.get("lam"), params.get("rho"), freqs,
+            float(dp.get("v0", 0.0)), h)
 
 
-def _robustness_arguments(comp: dict) -> dict:
-    params = dict(comp.get("parameters", {}) or {})
-    keep = ("G0", "N", "lam", "theta_max", "v0", "frequencies")
-    return {k: params[k] for k in keep if k in params}
+def robustness_of(run: Run) -> Robustness | None:
+    """Robustness figures (``controller.robustness.robustness_table``) for a run, or None.
+
+    For the theta* block (``cosim.paper.ThetaStarController``) they describe
+    the controller that ran.  For an adaptive run they describe the reference
+    theta* of the run's initial frequencies (the final theta-hat is not in the
+    run folder, which records |theta-hat| only).  Cached: runs that share plant,
+    G0 and design share one computation (a convex program of a few seconds).
+    """
+    key = _robustness_inputs(run)
+    if key is None:
+        return None
+    if key not in _ROBUSTNESS_CACHE:
+        import warnings  # noqa: PLC0415
+
+        from controller.robustness import robustness_table  # noqa: PLC0415
+        from cosim.paper import ThetaStarController  # noqa: PLC0415
+        from fmus import plants  # noqa: PLC0415
+
+        plant, g0, kind, N, lam, rho, freqs, v0, h = key
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # solver's "may be inaccurate": the table re-checks the result
+            block = ThetaStarController(h, list(freqs), G0=g0, N=N, lam=lam, rho=rho)
+            G = plants.cascade(plants.PLANTS[plant]())
+            # continuous-time figures of the continuous design (the sampled theta differs by O(w h))
+            table = robustness_table(block.ctrl.G0, G, block.design, omegas=list(freqs), v0=v0)
+        shift = np.linalg.norm(block.theta_sampled - block.design.theta) / np.linalg.norm(block.design.theta)
+        what = ("theta* of this controller" if kind == "ThetaStarController"
+                else "reference theta* whose existence Theorem 2 assumes (not the final theta-hat)")
+        label = (f"{what}: eq. (7) design for w = {', '.join(f'{w:g}' for w in freqs)} rad/s, N = {N}; "
+                 f"plant {plant}, G0 = {g0}; continuous time (the run uses theta* moved onto the "
+                 f"sampled loop's constraints at h = {h:g} s, |dtheta|/|theta| = {shift:.2g})")
+        _ROBUSTNESS_CACHE[key] = Robustness(key, label, table)
+    return _ROBUSTNESS_CACHE[key]
 
 
-def _table_to_metrics(table: pd.DataFrame) -> dict[str, float]:
-    out: dict[str, float] = {}
-    if not isinstance(table, pd.DataFrame) or table.empty:
-        return out
-    key = "quantity" if "quantity" in table.columns else table.columns[0]
-    val = "value" if "value" in table.columns else table.select_dtypes("number").columns[0]
-    for _, row in table.iterrows():
-        out[f"robust:{row[key]}"] = float(row[val])
-    return out
+def robustness_metrics(rob: Robustness) -> dict[str, float]:
+    """The table's values as tidy metrics ``robust (eq) quantity``."""
+    return {f"robust {r.equation} {r.quantity}": float(r.value) for r in rob.table.itertuples()}
 
 
 def _run_level_metrics(run: Run) -> dict[str, float]:
@@ -416,13 +466,14 @@ def _run_level_metrics(run: Run) -> dict[str, float]:
             )
     if run.has("saturated"):
         out["saturation_time"] = time_in_saturation(run.t, run.col("saturated"))
-    out.update(robustness_metrics(run))
     return out
 
 
-def metrics_of(run: Run) -> pd.DataFrame:
-    """Tidy metrics (run, window, metric, value) of a loaded run."""
+def metrics_of(run: Run, rob: Robustness | None = None) -> pd.DataFrame:
+    """Tidy metrics (run, window, metric, value) of a loaded run; see :func:`run_metrics`."""
     whole = _run_level_metrics(run)
+    if rob is not None:
+        whole.update(robustness_metrics(rob))
     noise = whole.get("noise_rms", math.nan)
     rows = [(run.name, RUN_WINDOW, k, v) for k, v in whole.items()]
     for wname, (a, b) in run.windows.items():
@@ -430,15 +481,17 @@ def metrics_of(run: Run) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["run", "window", "metric", "value"])
 
 
-def run_metrics(run_dir: str | Path) -> pd.DataFrame:
+def run_metrics(run_dir: str | Path, robustness: bool = False) -> pd.DataFrame:
     """Tidy metrics table of one run folder: columns ``run``, ``window``, ``metric``, ``value``.
 
     Windows come from the scenario's ``[report].windows`` (default: before
     control, transient, steady state, after the change at 20 s) plus the
     pseudo-window ``run`` for whole-run figures (noise RMS, convergence times
-    after each onset, robustness figures).
+    after each onset and, with ``robustness=True``, the figures of
+    :func:`robustness_of`, which cost a convex design of a few seconds).
     """
-    return metrics_of(load_run(run_dir))
+    run = load_run(run_dir)
+    return metrics_of(run, robustness_of(run) if robustness else None)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -582,9 +635,24 @@ def write_report(run_dirs, out_dir: str | Path, failures: dict[str, str] | None 
     _unique_names(runs)
 
     frames = []
+    robust: list[Robustness] = []
+    notes: list[str] = []
     for run in runs:
         try:
-            frames.append(metrics_of(run))
+            rob = robustness_of(run)
+        except Exception as exc:  # a figure we cannot compute is left out and said so, never faked
+            rob = None
+            notes.append(f"{run.name}: robustness figures not computed ({type(exc).__name__}: {exc})")
+        if rob is not None:
+            if all(r is not rob for r in robust):
+                rob.runs = []
+                robust.append(rob)
+            rob.runs.append(run.name)
+        elif not any(n.startswith(run.name + ":") for n in notes):
+            notes.append(f"{run.name}: no robustness figures (they need a plant and a G0 of fmus.plants "
+                         "and an adaptive or theta* controller)")
+        try:
+            frames.append(metrics_of(run, rob))
         except Exception as exc:  # one bad run must not take the whole report down
             failures[run.name] = f"metrics failed: {exc}"
     metrics = (
@@ -618,18 +686,30 @@ def write_report(run_dirs, out_dir: str | Path, failures: dict[str, str] | None 
     fig_dir.mkdir(exist_ok=True)
     figs = figures.make_figures(runs, fig_dir)
 
-    (out / "summary.md").write_text(_summary_md(runs_table, headline, metrics, windows, figs, out))
+    summary = _summary_md(runs_table, headline, metrics, windows, figs, out, robust, notes)
+    (out / "summary.md").write_text(summary)
     html_path = out / "report.html"
-    html_path.write_text(_report_html(runs_table, headline, metrics, windows, figs))
+    html_path.write_text(_report_html(runs_table, headline, metrics, windows, figs, robust, notes))
     return html_path
 
 
-def _summary_md(runs_table, headline, metrics, windows, figs, out: Path) -> str:
+def _robustness_frame(rob: Robustness) -> pd.DataFrame:
+    t = rob.table.copy()
+    t["holds"] = t["holds"].map({True: "yes", False: "NO"}).fillna("")
+    return t
+
+
+def _summary_md(runs_table, headline, metrics, windows, figs, out: Path, robust, notes) -> str:
     parts = ["# Jitter-suppression report\n", "## Runs\n", markdown_table(runs_table, index=False)]
     parts += ["\n## Headline metrics\n", markdown_table(headline, index=False)]
     parts += ["\n## Whole run\n", markdown_table(pivot_window(metrics, RUN_WINDOW))]
     for w in windows:
         parts += [f"\n## Window `{w}`\n", markdown_table(pivot_window(metrics, w))]
+    parts.append("\n## Robustness figures (controller.robustness)\n")
+    for rob in robust:
+        parts += [f"\n**{rob.label}** (runs: {', '.join(rob.runs)})\n\n",
+                  markdown_table(_robustness_frame(rob), index=False)]
+    parts += [f"\n- {n}\n" for n in notes]
     parts.append("\n## Figures\n")
     for fig in figs:
         parts.append(f"\n![{fig.caption}]({fig.path.relative_to(out).as_posix()})\n\n{fig.caption}\n")
@@ -652,7 +732,7 @@ def _embed_png(path: Path) -> str:
     return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
-def _report_html(runs_table, headline, metrics, windows, figs) -> str:
+def _report_html(runs_table, headline, metrics, windows, figs, robust, notes) -> str:
     esc = html.escape
     body = ["<h1>Jitter-suppression report</h1>", "<h2>Runs</h2>"]
     rt = runs_table.copy()
@@ -661,6 +741,12 @@ def _report_html(runs_table, headline, metrics, windows, figs) -> str:
     body += ["<h2>Whole run</h2>", _html_table(pivot_window(metrics, RUN_WINDOW))]
     for w in windows:
         body += [f"<h2>Window <code>{esc(w)}</code></h2>", _html_table(pivot_window(metrics, w))]
+    body.append("<h2>Robustness figures (<code>controller.robustness</code>)</h2>")
+    for rob in robust:
+        body += [f"<p><strong>{esc(rob.label)}</strong> (runs: {esc(', '.join(rob.runs))})</p>",
+                 _html_table(_robustness_frame(rob), index=False)]
+    if notes:
+        body.append("<ul>" + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>")
     body.append("<h2>Figures</h2>")
     for fig in figs:
         body.append(
