@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import cProfile
+import ctypes
 import pstats
 import shutil
 import tempfile
@@ -73,7 +74,6 @@ def open_loop(d: dict[str, Any]) -> dict[str, Any]:
 def run_dict(d: dict[str, Any]) -> float:
     """Run a scenario dict in a scratch folder; wall time of ``run_scenario`` (s)."""
     from cosim.run import run_scenario
-
     from cosim.scenario import Scenario
 
     sc = Scenario.from_dict(copy.deepcopy(d), source="<benchmarks>")
@@ -90,9 +90,14 @@ def run_dict(d: dict[str, Any]) -> float:
 
 
 def master_us_per_step(d: dict[str, Any], steps: int, repeats: int = 3) -> float:
-    """Master cost per communication step (µs): ``(wall(2n) - wall(n)) / n``, median of repeats."""
+    """Master cost per communication step (µs): ``(wall(2n) - wall(n)) / n``, median of repeats.
+
+    One short run first, untimed, so one-time costs of the process (the controller kernel's JIT
+    compile, imports) fall on neither length.
+    """
     h = float(d["run"]["step"])
     start = float(d["run"].get("start", 0.0))
+    run_dict(variant(d, stop=start + min(steps, 100) * h))
     short = variant(d, stop=start + steps * h)
     long = variant(d, stop=start + 2 * steps * h)
 
@@ -100,6 +105,13 @@ def master_us_per_step(d: dict[str, Any], steps: int, repeats: int = 3) -> float
         return (run_dict(long) - run_dict(short)) / steps * 1e6
 
     return median_time(once, repeats)[0]
+
+
+def with_record_every(d: dict[str, Any], k: int) -> dict[str, Any]:
+    """Copy of a scenario dict recording every k-th communication point."""
+    out = copy.deepcopy(d)
+    out["run"]["record_every"] = int(k)
+    return out
 
 
 # --------------------------------------------------------------------------------------------- peers
@@ -133,25 +145,59 @@ def controller_factory(params: dict[str, Any], h: float, **override: Any):
     def make():
         return AdaptiveController(G0, h, **p)
 
+    # Exercise one throwaway controller so one-time costs (the kernel's JIT compile or cache
+    # load) are paid here, not inside the first timed loop.
+    warm = make()
+    for k in range(200):
+        warm.output(k * h)
+        warm.update(k * h, 0.01 * np.sin(37.3 * k * h))
     return make
 
 
-def controller_us_per_step(make, steps: int, repeats: int = 3, seed: int = 0) -> float:
-    """``output`` + ``update`` alone, µs per step, on a y like the paper's (sinusoids + noise)."""
-    t = np.arange(steps) * H
-    rng = np.random.default_rng(seed)
-    y = (np.sin(37.3 * t) + 0.8 * np.sin(75.6 * t + 0.5) + 0.05 * (2 * rng.random(steps) - 1)).tolist()
+def closed_loop_y(spec: P.LoopSpec) -> list[float]:
+    """The measured y = G[u] + d of the closed loop of ``spec``, one value per step (untimed)."""
+    v = P._vrs(spec)
+    ys: list[float] = []
+    ctrl = spec.make_controller() if spec.make_controller else None
+    with P._fmpy_slaves(spec, v) as (plant, dist):
+        p_set, p_get, p_step = P._fmi2_calls(plant)
+        _, d_get, d_step = P._fmi2_calls(dist)
+        pc, dc = ctypes.c_void_p(plant.component), ctypes.c_void_p(dist.component)
+        vu, vy, vd = ((ctypes.c_uint32 * 1)(x) for x in (v.u, v.y, v.d))
+        bu, by, bd = ((ctypes.c_double * 1)() for _ in range(3))
+        for k in range(spec.steps):
+            t = k * spec.h
+            bu[0] = ctrl.output(t) if ctrl is not None else 0.0
+            p_set(pc, vu, 1, bu)
+            p_get(pc, vy, 1, by)
+            d_get(dc, vd, 1, bd)
+            y = by[0] + bd[0]
+            if ctrl is not None:
+                ctrl.update(t, y)
+            ys.append(y)
+            p_step(pc, t, spec.h, 1)
+            d_step(dc, t, spec.h, 1)
+    return ys
+
+
+def controller_us_per_step(spec: P.LoopSpec, repeats: int = 3) -> float:
+    """``output`` + ``update`` alone, µs per step.
+
+    The controller is fed the y it measured in the real closed loop of ``spec`` (recorded once,
+    untimed); being deterministic, it then retraces exactly its closed-loop trajectory. (A synthetic
+    y would open the loop: the controller's z = y - G0[u] then sees a plant of zero and diverges.)
+    """
+    if spec.make_controller is None:
+        raise ValueError("controller_us_per_step needs a spec with make_controller")
+    y = closed_loop_y(spec)
+    h, steps = spec.h, spec.steps
 
     def once() -> float:
-        c = make()
-        for k in range(min(1000, steps)):  # warm up (JIT, caches) outside the timing
-            c.output(k * H)
-            c.update(k * H, y[k])
-        c = make()
+        c = spec.make_controller()
         out, upd = c.output, c.update
         t0 = time.perf_counter()
         for k in range(steps):
-            tk = k * H
+            tk = k * h
             out(tk)
             upd(tk, y[k])
         return (time.perf_counter() - t0) / steps * 1e6
@@ -203,6 +249,8 @@ def peer_rows(d: dict[str, Any], steps: int, repeats: int, quick: bool) -> tuple
                 continue
             walls = sorted(run[i].wall for run in runs)
             first.wall = walls[len(walls) // 2]
+            first.how += (f"; median of {len(walls)} interleaved runs, "
+                          f"best {walls[0] / steps * 1e6:.2f} µs/step")
             merged.append(first)
         raw = next(r for r in merged if not isinstance(r, tuple) and r.peer.startswith("raw"))
         fm = next(r for r in merged if not isinstance(r, tuple) and r.peer.startswith("fmpy"))
@@ -218,21 +266,22 @@ def peer_rows(d: dict[str, Any], steps: int, repeats: int, quick: bool) -> tuple
 # --------------------------------------------------------------------------------------------- profile
 
 _CATEGORIES = (
-    ("controller", ("/controller/",)),
-    ("recording", ("/cosim/recorder", "pyarrow", "parquet")),
-    ("FMU calls", ("/cosim/fmu.py", "fmpy")),
-    ("master loop", ("/cosim/master", "/cosim/system", "/cosim/blocks")),
+    ("controller (controller/)", ("/controller/",)),
+    ("recording (cosim/recorder, pyarrow)", ("/cosim/recorder", "pyarrow", "parquet")),
+    ("master step plan (FMU ctypes calls inline)", ("<cosim step plan>",)),
+    ("blocks (Sum, controller wrapper)", ("/cosim/blocks",)),
+    ("FMU wrappers (cosim/fmu.py, fmpy)", ("/cosim/fmu.py", "fmpy")),
 )
 
 
 def profile_rows(d: dict[str, Any], steps: int) -> list[Row]:
     """cProfile of one master run of ``steps`` steps, own time summed by module (share of total)."""
     from cosim.run import run_scenario
-
     from cosim.scenario import Scenario
 
-    sc = Scenario.from_dict(variant(d, stop=float(d["run"].get("start", 0.0)) + steps * H, t_on=0.0),
-                            source="<benchmarks>")
+    dd = variant(d, stop=float(d["run"].get("start", 0.0)) + steps * H, t_on=0.0)
+    run_dict(variant(dd, stop=100 * H))  # JIT and imports outside the profile
+    sc = Scenario.from_dict(dd, source="<benchmarks>")
     out = Path(tempfile.mkdtemp(prefix="bench_prof_"))
     prof = cProfile.Profile()
     try:
@@ -247,7 +296,7 @@ def profile_rows(d: dict[str, Any], steps: int) -> list[Row]:
     total = 0.0
     for (filename, line, func), (_cc, _nc, tt, _ct, _callers) in stats.stats.items():  # type: ignore[attr-defined]
         total += tt
-        cat = "other (setup, Python runtime)"
+        cat = "other (setup, Python runtime, numpy)"
         for name, keys in _CATEGORIES:
             if any(k in filename for k in keys):
                 cat = name
@@ -270,12 +319,13 @@ def main(quick: bool = False) -> Any:
     """Paper run, breakdown and peers; a DataFrame in the benchmarks' standard columns."""
     d = paper_dict()
     rows: list[Row] = []
-    repeats = 1 if quick else 3
+    repeats = 1 if quick else 5
     steps_peer = 10_000 if quick else 40_000
 
     # 1. the paper run as specified (quick: a 4 s slice of it).
     paper = d if not quick else variant(d, stop=4.0)
     sim_s = float(paper["run"]["stop"]) - float(paper["run"].get("start", 0.0))
+    cold = run_dict(variant(paper, stop=0.01))  # first run of the process: imports, JIT compile
     med, walls = median_time(lambda: run_dict(paper), repeats)
     rtf = sim_s / med
     rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d", "wall time", med, "s",
@@ -283,7 +333,10 @@ def main(quick: bool = False) -> Any:
                         + ", ".join(f"{w:.2f}" for w in walls) + " s"))
     rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d", "real-time factor", rtf,
                     "sim s / wall s", target="≥ 10", met=rtf >= 10,
-                    how=f"median of {len(walls)}; {med / (sim_s / H) * 1e6:.2f} µs per step all included"))
+                    how=f"median of {len(walls)} after one short warm-up run; "
+                        f"{med / (sim_s / H) * 1e6:.2f} µs per step all included"))
+    rows.append(Row("paper", "first 0.01 s run of a fresh process", "wall time", cold, "s",
+                    how="imports, FMU loading and the controller kernel's one-time JIT compile"))
     if not quick:
         # The shipped file records ten signals; measure it once as shipped.
         from cosim.scenario import load_scenario
@@ -296,22 +349,28 @@ def main(quick: bool = False) -> Any:
 
     # 2 + 3. peers (same FMUs, same controller), and the breakdown from the same numbers.
     prow, ref = peer_rows(d, steps_peer, repeats, quick)
-    ctrl_us = controller_us_per_step(controller_factory(d["components"]["ctrl"]["parameters"], H, t_on=0.0),
-                                     steps_peer, repeats)
+    ctrl_us = controller_us_per_step(loop_spec(d, steps_peer, with_controller=True), repeats)
     fmu_us = ref["FMUs only, u=0: raw"]
-    master_us = ref["closed loop, N=50: master"]
-    rest = master_us - fmu_us - ctrl_us
-    case = "paper system, per step (µs), each part measured alone"
-    rows += [
-        Row("breakdown", case, "FMU calls (2 FMUs: set u, get y, get d, 2 doStep)", fmu_us, "µs/step",
-            fmu_us / master_us, "master closed loop", how="raw ctypes loop on the same FMUs, u = 0"),
-        Row("breakdown", case, "controller output+update (N=50)", ctrl_us, "µs/step", ctrl_us / master_us,
-            "master closed loop", how="AdaptiveController alone on a paper-like y"),
-        Row("breakdown", case, "recording + loop overhead (the rest)", rest, "µs/step", rest / master_us,
-            "master closed loop", how="master closed loop minus the two lines above"),
-        Row("breakdown", case, "master closed loop (total)", master_us, "µs/step", 1.0, "master closed loop",
-            how="run_scenario, difference of two run lengths"),
+    closed_us = ref["closed loop, N=50: master"]
+    closed_norec = master_us_per_step(with_record_every(variant(d, t_on=0.0), 1000), steps_peer, repeats)
+    open_norec = master_us_per_step(with_record_every(open_loop(d), 1000), steps_peer, repeats)
+    parts = [
+        ("FMU calls (set u, get y, get d, 2 doStep)", fmu_us,
+         "raw ctypes loop on the same two FMUs, u = 0"),
+        ("master overhead around the FMU calls", open_norec - fmu_us,
+         "master open loop recording every 1000th point, minus the raw loop"),
+        ("controller output+update (N=50)", ctrl_us, "AdaptiveController alone on a paper-like y"),
+        ("recording t, y, u, d every step", closed_us - closed_norec,
+         "master closed loop recording every point minus every 1000th"),
+        ("Sum block, controller wrapper, bus (the rest)", closed_norec - open_norec - ctrl_us,
+         "closed minus open loop (both every 1000th point), minus the controller alone"),
     ]
+    case = "paper system, µs per step, by differences of measured runs"
+    for name, us, how in parts:
+        rows.append(Row("breakdown", case, name, us, "µs/step", us / closed_us, "master closed loop",
+                        how=how))
+    rows.append(Row("breakdown", case, "master closed loop (total)", closed_us, "µs/step", 1.0,
+                    "master closed loop", how="run_scenario, record y,u,d every step"))
     rows += prow
     rows += profile_rows(d, 5_000 if quick else 20_000)
     return frame(rows)

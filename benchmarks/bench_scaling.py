@@ -77,13 +77,15 @@ def n_rows(d: dict[str, Any], quick: bool) -> list[Row]:
     ns = (10, 50, 200) if quick else NS
     steps_ctrl = 5_000 if quick else 20_000
     steps_master = 5_000 if quick else 20_000
+    repeats = 1 if quick else 3
     params = d["components"]["ctrl"]["parameters"]
     for n in ns:
-        make = BP.controller_factory(params, H, t_on=0.0, N=n)
-        c_us = BP.controller_us_per_step(make, steps_ctrl, repeats=1 if quick else 3)
+        spec = BP.loop_spec(d, steps_ctrl, with_controller=False)
+        spec.make_controller = BP.controller_factory(params, H, t_on=0.0, N=n)
+        c_us = BP.controller_us_per_step(spec, repeats=1 if quick else 3)
         rows.append(Row("scaling N", f"N={n}", "controller output+update", c_us, "µs/step",
                         how="AdaptiveController alone, paper-like y"))
-        m_us = BP.master_us_per_step(BP.variant(d, t_on=0.0, N=n), steps_master, repeats=1)
+        m_us = BP.master_us_per_step(BP.variant(d, t_on=0.0, N=n), steps_master, repeats=repeats)
         rows.append(Row("scaling N", f"N={n}", "paper system through the master", m_us, "µs/step",
                         how="run_scenario, BeamPlant19 + Disturbance, record y,u,d; "
                             "difference of two lengths"))
@@ -101,7 +103,7 @@ def order_rows(d: dict[str, Any], quick: bool) -> list[Row]:
                         "µs/step", how="set u, get y, doStep; build_lti_fmu cascade of sections"))
         sc = copy.deepcopy(d)
         sc["components"]["plant"] = {"fmu": str(path)}
-        m_us = BP.master_us_per_step(BP.variant(sc, t_on=0.0), steps // 2, repeats=1)
+        m_us = BP.master_us_per_step(BP.variant(sc, t_on=0.0), steps // 2, repeats=1 if quick else 3)
         rows.append(Row("scaling order", f"order {order}", "paper closed loop through the master", m_us,
                         "µs/step", how="plant replaced; Disturbance + AdaptiveController N=50"))
     return rows
@@ -120,9 +122,11 @@ def _status_kb(pid: int | str, key: str) -> int | None:
 
 
 def _child(arg: str) -> None:
-    """Child process body: run one scenario dict (JSON on argv), print its peak RSS as JSON."""
-    from cosim.run import run_scenario
+    """Child process body: run one scenario dict (JSON on argv), print its peak RSS as JSON.
 
+    The child reads its own VmHWM after the run: the parent's samples every 0.2 s can miss a peak.
+    """
+    from cosim.run import run_scenario
     from cosim.scenario import Scenario
 
     spec = json.loads(arg)
@@ -132,10 +136,8 @@ def _child(arg: str) -> None:
                       "hwm_kb": _status_kb("self", "VmHWM")}), flush=True)
 
 
-def memory_rows(d: dict[str, Any], quick: bool) -> list[Row]:
-    """Peak and trend of the RSS of a long recorded run in a child process."""
-    stop = 40.0 if quick else 400.0
-    sc = BP.variant(d, stop=stop)
+def _child_run(sc: dict[str, Any]) -> tuple[dict[str, Any], list[tuple[float, int]], float]:
+    """Run ``sc`` in a child process; (its JSON report, (t, VmRSS kB) samples, parquet MB)."""
     out = Path(tempfile.mkdtemp(prefix="bench_mem_"))
     try:
         arg = json.dumps({"scenario": sc, "out": str(out / "run")})
@@ -154,10 +156,20 @@ def memory_rows(d: dict[str, Any], quick: bool) -> list[Row]:
         if proc.returncode != 0:
             raise RuntimeError(f"memory run failed (exit {proc.returncode}): {stderr.strip()[-400:]}")
         info = json.loads(stdout.strip().splitlines()[-1])
+        if info["status"] != "ok":
+            raise RuntimeError(f"memory run ended {info['status']}")
         parquet = out / "run" / "signals.parquet"
         size_mb = parquet.stat().st_size / 1e6 if parquet.exists() else float("nan")
     finally:
         shutil.rmtree(out, ignore_errors=True)
+    return info, samples, size_mb
+
+
+def memory_rows(d: dict[str, Any], quick: bool) -> list[Row]:
+    """Peak RSS of a long recorded run against a 1 s run, and its RSS trend while it runs."""
+    stop = 40.0 if quick else 400.0
+    short, _, _ = _child_run(BP.variant(d, stop=1.0))
+    info, samples, size_mb = _child_run(BP.variant(d, stop=stop))
     if len(samples) < 5:
         raise RuntimeError("memory run too short to sample")
     total = samples[-1][0]
@@ -169,8 +181,11 @@ def memory_rows(d: dict[str, Any], quick: bool) -> list[Row]:
     unstreamed_mb = steps * 4 * 8 / 1e6
     case = f"{stop:g} s run, {steps:,} steps, record y,u,d every step"
     growth = (late - early) / 1024
+    peak, base = info["hwm_kb"] / 1024, short["hwm_kb"] / 1024
     return [
-        Row("memory", case, "peak RSS", info["hwm_kb"] / 1024, "MB",
+        Row("memory", "1 s run (10,000 steps), same scenario", "peak RSS", base, "MB",
+            how="VmHWM of a child process: Python, numpy, scipy, numba, pyarrow, FMUs loaded"),
+        Row("memory", case, "peak RSS", peak, "MB", peak / base, "1 s run",
             how=f"VmHWM of the child; wall {info['wall']:.1f} s; signals.parquet {size_mb:.1f} MB"),
         Row("memory", case, "RSS growth from 20 % to 80-100 % of the run", growth, "MB",
             ratio=growth / unstreamed_mb, ratio_to=f"columns kept in memory ({unstreamed_mb:.0f} MB)",

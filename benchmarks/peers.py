@@ -302,7 +302,9 @@ def run_libcosim(spec: LoopSpec, api: str = "c", pin: bool = True) -> PeerResult
     from libcosimpy.CosimObserver import CosimObserver
     from libcosimpy.CosimSlave import CosimLocalSlave
 
-    log_output_level(CosimLogLevel.ERROR)
+    # FATAL: FMI Library reports a missing start on outputs whose initial is left at its default
+    # ("calculated", which takes no start); the FMUs load and run regardless.
+    log_output_level(CosimLogLevel.FATAL)
     v = _vrs(spec)
     h, n = spec.h, spec.steps
     step_ns = round(h * 1e9)
