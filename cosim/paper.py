@@ -31,8 +31,23 @@ PAPER_SCENARIOS = (
     "nonadaptive_known",
     "nominal_plant",
 )
-#: Extra scenarios `cosim paper --all` adds (the worked example of a swapped-in vendor plant).
+#: Extra scenarios `cosim paper --all` adds: the worked example of a swapped-in vendor plant
+#: (a pythonfmu FMU stepping in Python, ~170 us/step: about a minute for 40 s, hence not by default).
 EXTRA_SCENARIOS = ("thirdparty_plant",)
+
+
+def _build_vendor_fmu() -> None:
+    """The vendor FMU of thirdparty_plant.toml is built by scenarios/thirdparty/build.py, on demand."""
+    import importlib.util  # noqa: PLC0415
+
+    spec = importlib.util.spec_from_file_location("_vendor_build", SCENARIO_DIR / "thirdparty" / "build.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.build_vendor_fmu()
+
+
+#: Scenario name -> what must exist before it can run (done once, in the parent process).
+PREPARE = {"thirdparty_plant": _build_vendor_fmu}
 
 
 @dataclass(frozen=True)
@@ -194,9 +209,16 @@ def run_paper(
         raise UserError(f"{sdir}: no scenario file for {', '.join(missing)} (expected <name>.toml)")
     (out / "runs").mkdir(parents=True, exist_ok=True)
     results: dict[str, PaperRun] = {}
-    with ProcessPoolExecutor(max_workers=min(workers, len(names)) or 1) as pool:
+    for n in names:
+        if n in PREPARE and scenario_dir is None:
+            try:
+                PREPARE[n]()
+            except Exception as exc:  # its run will fail with a clear "missing FMU"; say why here
+                results[n] = PaperRun(n, "failed", out / "runs" / n, f"preparing {n} failed: {exc}", 0.0)
+    todo = [n for n in names if n not in results]
+    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:
         futures = {
-            pool.submit(_run_one, n, str(sdir / f"{n}.toml"), str(out / "runs" / n)): n for n in names
+            pool.submit(_run_one, n, str(sdir / f"{n}.toml"), str(out / "runs" / n)): n for n in todo
         }
         for fut in as_completed(futures):
             n = futures[fut]
