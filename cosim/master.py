@@ -52,6 +52,14 @@ class Plan:
         self.names = list(system.components)
         comps = system.components
         ns: dict[str, Any] = {"StepFailure": StepFailure}
+
+        def nonfinite(i: int, names: tuple[tuple[int, str], ...], t: float) -> None:
+            for k, p in names:
+                x = self.bus[k]
+                if x != x or x in (float("inf"), float("-inf")):
+                    raise StepFailure(i, f"non-finite output {p} ({x})", 0, t)
+
+        ns["nonfinite"] = nonfinite
         self.ns = ns
         slot: dict[tuple[str, str], int] = {}
         nslots = [1]  # slot 0 is scratch
@@ -137,10 +145,12 @@ class Plan:
                 getter = "fmi3GetFloat64" if c.fmi3 else "fmi2GetReal"
                 body.append(fmu_call(i, c, "get", f"vo{i}_g{gi}", len(plist), f"po{i}_g{gi}"))
                 body.append(check(i, getter))
-                for p in plist:
-                    k = slot[(cname, p)]
-                    body.append(f"if bus[{k}] - bus[{k}] != 0.0: raise StepFailure({i}, "
-                                f"{'non-finite output ' + p!r}, 0, t)")
+                # one test for the whole group: x * 0.0 is 0.0 for finite x, NaN for NaN/inf; the
+                # slow path (also taken if the sum overflows) tests the outputs one by one
+                ks = [slot[(cname, p)] for p in plist]
+                total = " + ".join(f"bus[{k}]" for k in ks)
+                ns[f"names{i}_g{gi}"] = tuple(zip(ks, plist, strict=True))
+                body.append(f"if ({total}) * 0.0 != 0.0: nonfinite({i}, names{i}_g{gi}, t)")
             elif isinstance(c, ControllerBlock):
                 body.append(f"bus[{slot[(cname, plist[0])]}] = cout{i}(t)")
             else:

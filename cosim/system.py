@@ -207,7 +207,10 @@ def evaluation_order(components: dict[str, Any], connections: list[Connection], 
     ready = sorted((n for n, k in indeg.items() if k == 0), key=rank.__getitem__)
     order: list[tuple[str, str]] = []
     while ready:
-        n = ready.pop(0)
+        # stay on the same component while it has ready outputs: one getReal per group, not per port
+        same = [m for m in ready if order and m[0] == order[-1][0]]
+        n = same[0] if same else ready[0]
+        ready.remove(n)
         order.append(n)
         for u in users[n]:
             indeg[u] -= 1
