@@ -47,7 +47,7 @@ class Layout:
     def __init__(self, n: int, n0: int) -> None:
         sizes = [
             ("theta", n), ("x", n), ("chi", n), ("xi0", n0), ("xi", n0), ("c", n), ("gam", n),
-            ("F", n * n0), ("gc", n), ("Phi0", n0 * n0), ("Gam0", n0), ("C0", n0), ("Q", n * n),
+            ("F", n * n0), ("gc", n), ("Phi0", n0 * n0), ("Gam0", n0), ("C0", n0), ("Q", n * (n + 1) // 2),
             ("g", n), ("t", n), ("t0", n0),
         ]
         self.n, self.n0 = n, n0
@@ -64,13 +64,39 @@ class Layout:
     def view(self, ws: np.ndarray, name: str) -> np.ndarray:
         o, k = self.offset[name], self.size[name]
         v = ws[o:o + k]
-        if name == "Q":
-            return v.reshape(self.n, self.n)
         if name == "F":
             return v.reshape(self.n, self.n0)
         if name == "Phi0":
             return v.reshape(self.n0, self.n0)
         return v
+
+
+def pack_lower(S: np.ndarray) -> np.ndarray:
+    """Lower triangle of a symmetric matrix, row by row (the storage of Q)."""
+    return S[np.tril_indices(S.shape[0])]
+
+
+def unpack_lower(q: np.ndarray, n: int) -> np.ndarray:
+    S = np.zeros((n, n))
+    S[np.tril_indices(n)] = q
+    return S + np.tril(S, -1).T
+
+
+@njit(cache=True, inline="always", boundscheck=False, fastmath={"reassoc", "contract"})
+def _symv(Q: np.ndarray, n: int, v: np.ndarray, out: np.ndarray) -> None:
+    """out = Q v for Q symmetric in packed lower storage; one sequential pass over Q."""
+    for i in range(n):
+        out[i] = 0.0
+    r = 0
+    for i in range(n):
+        vi = v[i]
+        acc = 0.0
+        for j in range(i):
+            q = Q[r + j]
+            acc += q * v[j]
+            out[j] += q * vi
+        out[i] += acc + Q[r + i] * vi
+        r += i + 1
 
 
 @njit(cache=True, nogil=True, boundscheck=False, fastmath={"reassoc", "contract"})
@@ -93,14 +119,14 @@ def step(ws: np.ndarray, iw: np.ndarray, sig: np.ndarray, y: float) -> None:
     chi = ws[iw[I_CHI]:iw[I_CHI] + n]
     xi0 = ws[iw[I_XI0]:iw[I_XI0] + n0]
     xi = ws[iw[I_XI]:iw[I_XI] + n0]
-    c = ws[iw[I_C]:iw[I_C] + n]
+    c = ws[iw[I_C]:iw[I_C] + n]  # first column of exp(A_L h), reversed
     gam = ws[iw[I_GAM]:iw[I_GAM] + n]
     F = ws[iw[I_F]:iw[I_F] + n * n0].reshape((n, n0))
     gc = ws[iw[I_GC]:iw[I_GC] + n]
     Phi0 = ws[iw[I_PHI0]:iw[I_PHI0] + n0 * n0].reshape((n0, n0))
     Gam0 = ws[iw[I_GAM0]:iw[I_GAM0] + n0]
     C0 = ws[iw[I_C0]:iw[I_C0] + n0]
-    Q = ws[iw[I_Q]:iw[I_Q] + n * n].reshape((n, n))
+    Q = ws[iw[I_Q]:iw[I_Q] + n * (n + 1) // 2]  # packed lower triangle
     g = ws[iw[I_G]:iw[I_G] + n]
     tv = ws[iw[I_T]:iw[I_T] + n]
     t0 = ws[iw[I_T0]:iw[I_T0] + n0]
@@ -131,22 +157,19 @@ def step(ws: np.ndarray, iw: np.ndarray, sig: np.ndarray, y: float) -> None:
         w = ws[H] / m2
         pmin = ws[PMIN]
         # g = Q phi, a = phi^T Q phi
+        _symv(Q, n, tv, g)
         a = 0.0
         for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc += Q[i, j] * tv[j]
-            g[i] = acc
-            a += acc * tv[i]
+            a += g[i] * tv[i]
         beta = w / (1.0 + w * a)
-        # Sherman-Morrison form of Q^-1 <- Q^-1 + w phi phi^T on the lower triangle,
-        # mirrored: Q stays exactly symmetric whatever the compiler re-associates
+        # Sherman-Morrison form of Q^-1 <- Q^-1 + w phi phi^T, on the packed lower
+        # triangle: Q is symmetric by construction
+        r = 0
         for i in range(n):
-            gi = g[i]
+            bgi = beta * g[i]
             for j in range(i + 1):
-                v = Q[i, j] - beta * (gi * g[j])
-                Q[i, j] = v
-                Q[j, i] = v
+                Q[r + j] -= bgi * g[j]
+            r += i + 1
         # gain w Q+ phi = beta g, plus the floor's normalized share
         kp = w * pmin / (1.0 + w * pmin * phin2)
         for i in range(n):
@@ -161,12 +184,10 @@ def step(ws: np.ndarray, iw: np.ndarray, sig: np.ndarray, y: float) -> None:
             ndot += th[i] * g[i]
         if sigma > 0.0 or tn2 > thmax * thmax:
             # tv = P theta = Q theta + p_min theta (phi no longer needed)
+            _symv(Q, n, th, tv)
             thn2 = 0.0
             for i in range(n):
-                acc = 0.0
-                for j in range(n):
-                    acc += Q[i, j] * th[j]
-                tv[i] = acc + pmin * th[i]
+                tv[i] += pmin * th[i]
                 thn2 += th[i] * th[i]
             if sigma > 0.0:
                 hs = ws[H] * sigma
@@ -216,8 +237,9 @@ def step(ws: np.ndarray, iw: np.ndarray, sig: np.ndarray, y: float) -> None:
         ac = gc[i] * z
         for j in range(n0):
             ac += F[i, j] * xi[j]
+        o = n - 1 - i  # c is stored reversed: c[o + j] = first column entry i - j
         for j in range(i + 1):
-            cij = c[i - j]
+            cij = c[o + j]
             ax += cij * x[j]
             ac += cij * chi[j]
         x[i] = ax
@@ -250,3 +272,83 @@ def step(ws: np.ndarray, iw: np.ndarray, sig: np.ndarray, y: float) -> None:
     sig[S_YH] = yh
     sig[S_PHI] = np.sqrt(phin2)
     sig[S_AD] = 1.0 if adapt else 0.0
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def lambda_min_sym(A: np.ndarray, work: np.ndarray) -> float:
+    """Smallest eigenvalue of the symmetric matrix A (overwritten), single-threaded.
+
+    Householder reduction to tridiagonal form, then bisection on the Sturm
+    sequence count.  Used for covariance monitoring: deterministic and free of
+    the threaded BLAS that a shared machine makes slow.  ``work`` has >= 4 n entries.
+    """
+    n = A.shape[0]
+    d = work[:n]
+    e = work[n:2 * n]
+    v = work[2 * n:3 * n]
+    p = work[3 * n:4 * n]
+    for k in range(n - 2):
+        m = n - k - 1
+        s = 0.0
+        for i in range(m):
+            s += A[k + 1 + i, k] ** 2
+        xnorm = np.sqrt(s)
+        d[k] = A[k, k]
+        if xnorm == 0.0:
+            e[k] = 0.0
+            continue
+        alpha = -xnorm if A[k + 1, k] >= 0 else xnorm
+        for i in range(m):
+            v[i] = A[k + 1 + i, k]
+        v[0] -= alpha
+        vn = 0.0
+        for i in range(m):
+            vn += v[i] * v[i]
+        vn = np.sqrt(vn)
+        e[k] = alpha
+        if vn == 0.0:
+            continue
+        for i in range(m):
+            v[i] /= vn
+        Kv = 0.0
+        for i in range(m):
+            acc = 0.0
+            for j in range(m):
+                acc += A[k + 1 + i, k + 1 + j] * v[j]
+            p[i] = acc
+            Kv += v[i] * acc
+        for i in range(m):
+            p[i] -= Kv * v[i]
+        for i in range(m):
+            for j in range(m):
+                A[k + 1 + i, k + 1 + j] -= 2.0 * (v[i] * p[j] + p[i] * v[j])
+    if n >= 2:
+        d[n - 2] = A[n - 2, n - 2]
+        e[n - 2] = A[n - 1, n - 2]
+    d[n - 1] = A[n - 1, n - 1]
+    # Gershgorin bounds of the tridiagonal matrix
+    lo = np.inf
+    hi = -np.inf
+    for i in range(n):
+        r = (abs(e[i - 1]) if i > 0 else 0.0) + (abs(e[i]) if i < n - 1 else 0.0)
+        lo = min(lo, d[i] - r)
+        hi = max(hi, d[i] + r)
+    scale = max(abs(lo), abs(hi), 1e-300)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * scale or mid == lo or mid == hi:
+            break
+        # number of eigenvalues below mid
+        count = 0
+        q = 1.0
+        for i in range(n):
+            q = d[i] - mid - ((e[i - 1] ** 2) / q if i > 0 else 0.0)
+            if q == 0.0:
+                q = -1e-300 * scale
+            if q < 0.0:
+                count += 1
+        if count >= 1:
+            hi = mid
+        else:
+            lo = mid
+    return 0.5 * (lo + hi)

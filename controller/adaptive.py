@@ -140,7 +140,7 @@ class FilterController:
         Bc = np.concatenate([B0, self.basis.b() * D0])
         Phic, Gamc = zoh(Ac, Bc, h)
         Phi0, Gam0 = Phic[:n0, :n0], Gamc[:n0]
-        lay.view(ws, "c")[:] = c
+        lay.view(ws, "c")[:] = c[::-1]  # reversed: the kernel reads rows contiguously
         lay.view(ws, "gam")[:] = gam
         if self.regressor == "cascade":
             lay.view(ws, "F")[:] = Phic[n0:, :n0]
@@ -268,7 +268,8 @@ class AdaptiveController(FilterController):
     reset_below
         Covariance resetting: Q <- P0 - p_min I when lambda_min(P) < reset_below (None: off).
     monitor_every
-        Steps between exact lambda_min(P) evaluations (signal ``lambda_min_P``).
+        Steps between exact lambda_min(P) evaluations (signal ``lambda_min_P``, and the
+        covariance-resetting check); default one per simulated second.
     tau0
         Override the reciprocal high-frequency gain of G0 (eq. (10)).
     theta0
@@ -316,10 +317,11 @@ class AdaptiveController(FilterController):
         self.theta_max, self.sigma, self.p_min = float(theta_max), float(sigma), float(p_min)
         self.reset_below = reset_below
         self.t_freeze = t_freeze
+        self._eig_work = np.zeros(4 * n)
         super().__init__(G0, h, N=N, lam=lam, delta0=delta0, theta0=theta0, u_max=u_max, t_on=t_on, tau0=tau0,
             regressor=regressor,
         )
-        self.monitor_every = int(monitor_every) if monitor_every else max(1, int(round(0.1 / self.h)))
+        self.monitor_every = int(monitor_every) if monitor_every else max(1, int(round(1.0 / self.h)))
         ws = self._ws
         ws[K.THMAX] = self.theta_max
         ws[K.SIGMA] = self.sigma
@@ -327,7 +329,7 @@ class AdaptiveController(FilterController):
         self.resets = 0
 
     def reset(self) -> None:
-        self._lay.view(self._ws, "Q")[:] = self.P0 - self.p_min * np.eye(self._lay.n)
+        self._lay.view(self._ws, "Q")[:] = K.pack_lower(self.P0 - self.p_min * np.eye(self._lay.n))
         super().reset()
         self._freeze_pending = self.t_freeze is not None
         self.signal_values[K.S_LMIN] = self.lambda_min_P()
@@ -357,7 +359,7 @@ class AdaptiveController(FilterController):
         if self._k % self.monitor_every == 0:
             lmin = self.lambda_min_P()
             if self.reset_below is not None and lmin < self.reset_below:
-                self._lay.view(self._ws, "Q")[:] = self.P0 - self.p_min * np.eye(self._lay.n)
+                self._lay.view(self._ws, "Q")[:] = K.pack_lower(self.P0 - self.p_min * np.eye(self._lay.n))
                 self.resets += 1
                 lmin = self.lambda_min_P()
             self.signal_values[K.S_LMIN] = lmin
@@ -365,7 +367,9 @@ class AdaptiveController(FilterController):
     @property
     def P(self) -> np.ndarray:
         """The covariance P = Q + p_min I of eq. (16), Laguerre coordinates (a copy)."""
-        return self._lay.view(self._ws, "Q") + self.p_min * np.eye(self._lay.n)
+        n = self._lay.n
+        return K.unpack_lower(self._lay.view(self._ws, "Q"), n) + self.p_min * np.eye(n)
 
     def lambda_min_P(self) -> float:
-        return float(np.linalg.eigvalsh(self.P)[0])
+        """lambda_min(P), by the compiled single-threaded eigen-solver of ``_kernel``."""
+        return float(K.lambda_min_sym(self.P, self._eig_work))
