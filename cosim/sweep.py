@@ -39,7 +39,8 @@ Sweep file (TOML)
     values = [1, 2, 3]            # or: repetitions = 3 (and optional first = 1)
 
     [report]                      # optional: what the sweep's figures show
-    metrics = ["rms_y@steady", "convergence_time@transient", "peak_u@steady"]
+    metrics = ["y_rms@steady", "convergence_after_control_on@run", "u_peak@steady"]
+    robustness = true             # add the robustness figures of each run's design (eq. (19), ...)
 
 The runs are the cartesian product of all axes, in file order ([grid] keys
 first, then each [[zip]], each [[random]], then [seeds]); the first axis
@@ -90,7 +91,7 @@ import numpy as np
 import pandas as pd
 
 from cosim.errors import UserError
-from cosim.sweep_exec import FINISHED, MARKER, execute_run, read_result
+from cosim.sweep_exec import FINISHED, MARKER, execute_run, read_result, robustness_task
 
 __all__ = ["FINISHED", "MARKER", "Axis", "RunSpec", "Sweep", "expand", "load_sweep", "run_key", "run_sweep"]
 
@@ -283,8 +284,10 @@ def _parse(d: dict[str, Any], src: str, root: Path) -> Sweep:
     if not isinstance(report, dict):
         raise UserError(f"{src}: [report] must be a table")
     for k in report:
-        if k not in ("metrics",):
-            raise UserError(f"{src}: [report] unknown key {k!r}{_closest(k, ['metrics'])}")
+        if k not in ("metrics", "robustness"):
+            raise UserError(f"{src}: [report] unknown key {k!r}{_closest(k, ['metrics', 'robustness'])}")
+    if not isinstance(report.get("robustness", False), bool):
+        raise UserError(f"{src}: [report] robustness must be true or false")
     if "metrics" in report and (
         not isinstance(report["metrics"], list) or not all(isinstance(m, str) for m in report["metrics"])
     ):
@@ -735,6 +738,36 @@ def _dispatch(
                 results[t["key"]] = res
                 bar.update(1)
                 fut.release()
+    if sweep.report.get("robustness"):
+        _add_robustness(sweep, out, results, workers, scheduler, progress)
+
+
+def _add_robustness(
+    sweep: Sweep,
+    out: Path,
+    results: dict[str, dict[str, Any]],
+    workers: int | None,
+    scheduler: str | None,
+    progress: bool,
+) -> None:
+    """Robustness figures for the finished runs whose markers do not hold them yet (Dask tasks)."""
+    from dask.distributed import as_completed
+    from tqdm.auto import tqdm
+
+    todo = sorted(k for k, r in results.items() if r.get("status") == "ok" and "robustness" not in r)
+    if not todo:
+        return
+    with (
+        _client(workers, scheduler, len(todo)) as client,
+        tqdm(total=len(todo), desc=f"{sweep.name} robustness", unit="run", disable=not progress) as bar,
+    ):
+        futures = {client.submit(robustness_task, str(out / "runs" / k), pure=False): k for k in todo}
+        for fut in as_completed(futures):
+            if fut.status == "error":
+                results[futures[fut]]["robustness_error"] = str(fut.exception())
+            else:
+                results[futures[fut]] = fut.result()
+            bar.update(1)
 
 
 def _column(values: list[Any]) -> pd.Series:
@@ -749,7 +782,8 @@ def _table(sweep: Sweep, specs: list[RunSpec], results: dict[str, dict[str, Any]
     params = sweep.parameters
     metric_names: dict[str, None] = {}
     for s in specs:
-        for m in results.get(s.key, {}).get("metrics", {}):
+        r = results.get(s.key, {})
+        for m in [*r.get("metrics", {}), *r.get("robustness", {})]:
             metric_names.setdefault(m, None)
     cols: dict[str, list[Any]] = {"run": [s.index for s in specs]}
     for p in params:
@@ -762,7 +796,9 @@ def _table(sweep: Sweep, specs: list[RunSpec], results: dict[str, dict[str, Any]
     cols["key"] = [s.key for s in specs]
     cols["run_dir"] = [str(s.run_dir(out).relative_to(out)) for s in specs]
     for m in metric_names:
-        cols[m] = [float(r.get("metrics", {}).get(m, float("nan"))) for r in res]
+        cols[m] = [
+            float({**r.get("metrics", {}), **r.get("robustness", {})}.get(m, float("nan"))) for r in res
+        ]
     return pd.DataFrame({k: _column(v) for k, v in cols.items()})
 
 

@@ -95,6 +95,28 @@ def run_metrics_flat(run_dir: Path) -> dict[str, float]:
     return out
 
 
+def robustness_task(run_dir: str) -> dict[str, Any]:
+    """Robustness figures of a finished run (``cosim.report.robustness_of``), kept in its marker.
+
+    They depend on the design (plant, G0, N, lam, frequencies, v0), not on the
+    simulation, and cost a convex program of a few seconds: computed once per
+    run folder, in the worker process itself (no FMU is loaded here), whose
+    cache shares one design between the runs that have the same.
+    """
+    from cosim.report import load_run, robustness_metrics, robustness_of
+
+    marker = Path(run_dir) / MARKER
+    res = json.loads(marker.read_text())
+    try:
+        rob = robustness_of(load_run(run_dir))
+        res["robustness"] = {f"{k}@run": v for k, v in robustness_metrics(rob).items()} if rob else {}
+    except Exception as exc:  # noqa: BLE001 - a figure we cannot compute is left out and said so
+        res["robustness"] = {}
+        res["robustness_error"] = f"{type(exc).__name__}: {exc}"
+    write_json_atomic(marker, res)
+    return res
+
+
 def child_main(spec_path: str) -> int:
     """Body of a run's own process: run the scenario, compute its metrics, write the marker."""
     spec = json.loads(Path(spec_path).read_text())

@@ -5,9 +5,9 @@ figures and one standalone HTML page in the style of ``cosim.report``.  For
 each metric, one figure with a panel per swept numeric parameter; the other
 swept parameters (except the seed) tell the lines apart, and repetitions over
 seeds are shown as their mean with the min-max range.  Robustness figures of
-``controller.robustness`` that the report forwards (``robust:*`` metrics, such
-as the left side of condition (19)) are plotted the same way, with the
-stability limit 1 drawn in.
+``controller.robustness`` that the report computes (``robust (eq) ...``
+metrics, with ``[report] robustness = true`` in the sweep file) are plotted
+the same way; the left side of condition (19) always, with its limit 1.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ DEFAULT_METRICS = (
 )
 #: Titles for the metrics people look at first.
 TITLES = {
+    "robust (19) theta_bar_max ||tau0 alpha||_1 ||G0 Delta_m||_1@run": "left side of condition (19)",
     "y_rms_over_noise@steady": "steady-state RMS(y) / noise RMS",
     "y_rms@steady": "steady-state RMS(y)",
     "convergence_after_control_on@run": "convergence time after control on (s)",
@@ -52,11 +53,17 @@ def _numeric(s: pd.Series) -> bool:
     return pd.api.types.is_numeric_dtype(s) and not pd.api.types.is_bool_dtype(s)
 
 
+def is_condition19(metric: str) -> bool:
+    """The left side of eq. (19), as ``cosim.report`` names it (``robust (19) ...``)."""
+    return metric.startswith("robust") and "(19)" in metric
+
+
 def plotted_metrics(table: pd.DataFrame, wanted: list[str] | None = None) -> list[str]:
-    """Metric columns to plot: the ones asked for, else the defaults and every ``robust:*`` one present."""
+    """Metric columns to plot: the ones asked for (else the defaults and every robustness figure),
+    and always the left side of condition (19) when the table has it."""
     names = list(wanted) if wanted else list(DEFAULT_METRICS)
-    if not wanted:
-        names += [c for c in table.columns if str(c).startswith("robust:")]
+    robust = [c for c in table.columns if str(c).startswith("robust")]
+    names += robust if not wanted else [c for c in robust if is_condition19(c)]
     return [m for m in dict.fromkeys(names) if m in table.columns and np.isfinite(table[m]).any()]
 
 
@@ -96,8 +103,8 @@ def _panel(ax: Any, ok: pd.DataFrame, x: str, metric: str, others: list[str]) ->
     vals = vals[np.isfinite(vals)]
     if vals.size and (vals > 0).all() and vals.max() / vals.min() > 50:
         ax.set_yscale("log")
-    if metric.startswith("robust:") and ("19" in metric or "cond" in metric):
-        ax.axhline(1.0, color="tab:red", ls="--", lw=1, label="stability limit 1")
+    if is_condition19(metric):
+        ax.axhline(1.0, color="tab:red", ls="--", lw=1, label="(19) holds below 1")
     ax.set_xlabel(x)
     ax.grid(True, alpha=0.3)
 
@@ -112,7 +119,7 @@ def make_sweep_figures(
     """Write one PNG per metric (a panel per numeric swept parameter); return (path, caption) pairs."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    ok = table[table["status"] == "ok"]
+    ok = table[table["status"] == "ok"].replace([np.inf, -np.inf], np.nan)
     xs = [p for p in parameters if p != seed_key and _numeric(table[p]) and table[p].nunique() > 1]
     figs: list[tuple[Path, str]] = []
     if ok.empty or not xs:
