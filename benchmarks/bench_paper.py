@@ -12,8 +12,11 @@
    the same process run; ratios per step to the raw loop. The same again with no controller
    (``u = 0``): the masters' own cost per FMU per step.
 
-Master per-step figures use the difference of two run lengths, ``(wall(2n) - wall(n)) / n``, so the
-fixed cost of a run (FMU loading, controller construction, file creation) drops out.
+Master per-step figures use the difference of two run lengths, ``(cpu(2n) - cpu(n)) / n``, so the
+fixed cost of a run (FMU loading, controller construction, file creation) drops out. Per-step
+figures are process CPU time, best of several interleaved repeats: the machine's two cores are
+shared with other tenants, whose load inflates wall time (and, less, CPU time) at random. The
+real-time factor is wall time, as its definition says, and is also given from CPU time.
 """
 
 from __future__ import annotations
@@ -71,40 +74,45 @@ def open_loop(d: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def run_dict(d: dict[str, Any]) -> float:
-    """Run a scenario dict in a scratch folder; wall time of ``run_scenario`` (s)."""
+def run_dict(d: dict[str, Any], clock: str = "wall") -> float:
+    """Run a scenario dict in a scratch folder; seconds of ``run_scenario``.
+
+    ``clock="wall"``: elapsed time (what a real-time factor is about); ``"cpu"``: this process's
+    CPU time, which the other tenants of a shared machine do not inflate (per-step figures).
+    """
     from cosim.run import run_scenario
     from cosim.scenario import Scenario
 
     sc = Scenario.from_dict(copy.deepcopy(d), source="<benchmarks>")
     out = Path(tempfile.mkdtemp(prefix="bench_run_"))
     try:
-        t0 = time.perf_counter()
+        t0 = P._now()
         res = run_scenario(sc, out_dir=out)
-        wall = time.perf_counter() - t0
+        wall, cpu = P._since(t0)
         if res.status != "ok":
             raise RuntimeError(f"benchmark run failed: {res.status}: {res.message}")
-        return wall
+        return cpu if clock == "cpu" else wall
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
 
 def master_us_per_step(d: dict[str, Any], steps: int, repeats: int = 3) -> float:
-    """Master cost per communication step (µs): ``(wall(2n) - wall(n)) / n``, median of repeats.
+    """Master cost per communication step (µs of CPU): ``(cpu(2n) - cpu(n)) / n``.
 
-    One short run first, untimed, so one-time costs of the process (the controller kernel's JIT
-    compile, imports) fall on neither length.
+    Each length is run ``repeats`` times, interleaved, and the best (least disturbed) of each is
+    used. One short run first, untimed, so one-time costs of the process (the controller kernel's
+    JIT compile, imports) fall on neither length.
     """
     h = float(d["run"]["step"])
     start = float(d["run"].get("start", 0.0))
     run_dict(variant(d, stop=start + min(steps, 100) * h))
     short = variant(d, stop=start + steps * h)
     long = variant(d, stop=start + 2 * steps * h)
-
-    def once() -> float:
-        return (run_dict(long) - run_dict(short)) / steps * 1e6
-
-    return median_time(once, repeats)[0]
+    t_short, t_long = [], []
+    for _ in range(max(1, repeats)):
+        t_short.append(run_dict(short, "cpu"))
+        t_long.append(run_dict(long, "cpu"))
+    return (min(t_long) - min(t_short)) / steps * 1e6
 
 
 def with_record_every(d: dict[str, Any], k: int) -> dict[str, Any]:
@@ -195,14 +203,14 @@ def controller_us_per_step(spec: P.LoopSpec, repeats: int = 3) -> float:
     def once() -> float:
         c = spec.make_controller()
         out, upd = c.output, c.update
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for k in range(steps):
             tk = k * h
             out(tk)
             upd(tk, y[k])
-        return (time.perf_counter() - t0) / steps * 1e6
+        return (time.process_time() - t0) / steps * 1e6
 
-    return median_time(once, repeats)[0]
+    return min(median_time(once, repeats)[1])
 
 
 def _peer_rows(results: list, case: str, ref_us: float, master_us: float | None,
@@ -241,16 +249,17 @@ def peer_rows(d: dict[str, Any], steps: int, repeats: int, quick: bool) -> tuple
     for case, with_ctrl, scen in cases:
         spec = loop_spec(d, steps, with_ctrl)
         runs = [P.run_all(spec, quick=quick) for _ in range(repeats)]
-        # Median per peer/how over repeats: peers may be unavailable (tuples) consistently.
+        # Best per peer over interleaved repeats: the run least disturbed by the host's other load.
         merged = []
         for i, first in enumerate(runs[0]):
             if isinstance(first, tuple):
                 merged.append(first)
                 continue
-            walls = sorted(run[i].wall for run in runs)
-            first.wall = walls[len(walls) // 2]
-            first.how += (f"; median of {len(walls)} interleaved runs, "
-                          f"best {walls[0] / steps * 1e6:.2f} µs/step")
+            ordered = sorted((run[i] for run in runs), key=lambda r: r.cpu)
+            med = ordered[len(ordered) // 2].us_per_step
+            first.cpu, first.wall = ordered[0].cpu, ordered[0].wall
+            first.how += (f"; best of {len(ordered)} interleaved runs (CPU time), "
+                          f"median {med:.2f}, wall {first.wall_us_per_step:.2f} µs/step")
             merged.append(first)
         raw = next(r for r in merged if not isinstance(r, tuple) and r.peer.startswith("raw"))
         fm = next(r for r in merged if not isinstance(r, tuple) and r.peer.startswith("fmpy"))
@@ -327,6 +336,7 @@ def main(quick: bool = False) -> Any:
     sim_s = float(paper["run"]["stop"]) - float(paper["run"].get("start", 0.0))
     cold = run_dict(variant(paper, stop=0.01))  # first run of the process: imports, JIT compile
     med, walls = median_time(lambda: run_dict(paper), repeats)
+    med_cpu, _ = median_time(lambda: run_dict(paper, "cpu"), repeats)
     rtf = sim_s / med
     rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d", "wall time", med, "s",
                     how="cosim.run.run_scenario, whole call; runs: "
@@ -335,6 +345,10 @@ def main(quick: bool = False) -> Any:
                     "sim s / wall s", target="≥ 10", met=rtf >= 10,
                     how=f"median of {len(walls)} after one short warm-up run; "
                         f"{med / (sim_s / H) * 1e6:.2f} µs per step all included"))
+    rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d",
+                    "real-time factor from CPU time", sim_s / med_cpu, "sim s / CPU s", target="≥ 10",
+                    met=sim_s / med_cpu >= 10,
+                    how=f"median of {repeats}: what the run costs on an idle core"))
     rows.append(Row("paper", "first 0.01 s run of a fresh process", "wall time", cold, "s",
                     how="imports, FMU loading and the controller kernel's one-time JIT compile"))
     if not quick:

@@ -98,7 +98,7 @@ def order_rows(d: dict[str, Any], quick: bool) -> list[Row]:
     for order in ORDERS:
         path = plant_fmu(order)
         spec = P.LoopSpec(plant=path, h=H, steps=steps)
-        raw = min((P.run_raw(spec) for _ in range(1 if quick else 3)), key=lambda r: r.wall)
+        raw = min((P.run_raw(spec) for _ in range(1 if quick else 3)), key=lambda r: r.cpu)
         rows.append(Row("scaling order", f"order {order}", "plant FMU alone, raw ctypes", raw.us_per_step,
                         "µs/step", how="set u, get y, doStep; build_lti_fmu cascade of sections"))
         sc = copy.deepcopy(d)
@@ -172,25 +172,23 @@ def memory_rows(d: dict[str, Any], quick: bool) -> list[Row]:
     info, samples, size_mb = _child_run(BP.variant(d, stop=stop))
     if len(samples) < 5:
         raise RuntimeError("memory run too short to sample")
-    total = samples[-1][0]
-    # RSS once the run is going (after 20 % of the wall time) against the end: the growth while
-    # recording, with loading and the JIT compile excluded.
-    early = next(r for t, r in samples if t >= 0.2 * total)
-    late = max(r for t, r in samples if t >= 0.8 * total)
-    steps = int(round(stop / H))
-    unstreamed_mb = steps * 4 * 8 / 1e6
-    case = f"{stop:g} s run, {steps:,} steps, record y,u,d every step"
-    growth = (late - early) / 1024
     peak, base = info["hwm_kb"] / 1024, short["hwm_kb"] / 1024
+    steps = int(round(stop / H))
+    # What the extra steps would hold if the recorded columns (t, y, u, d) stayed in memory.
+    unstreamed_mb = (steps - 10_000) * 4 * 8 / 1e6
+    case = f"{stop:g} s run, {steps:,} steps, record y,u,d every step"
+    growth = peak - base
+    quart = [samples[min(len(samples) - 1, int(q * len(samples)))][1] / 1024 for q in (0.25, 0.5, 0.75, 1.0)]
     return [
         Row("memory", "1 s run (10,000 steps), same scenario", "peak RSS", base, "MB",
             how="VmHWM of a child process: Python, numpy, scipy, numba, pyarrow, FMUs loaded"),
         Row("memory", case, "peak RSS", peak, "MB", peak / base, "1 s run",
             how=f"VmHWM of the child; wall {info['wall']:.1f} s; signals.parquet {size_mb:.1f} MB"),
-        Row("memory", case, "RSS growth from 20 % to 80-100 % of the run", growth, "MB",
+        Row("memory", case, "peak RSS minus the 1 s run's", growth, "MB",
             ratio=growth / unstreamed_mb, ratio_to=f"columns kept in memory ({unstreamed_mb:.0f} MB)",
             target="flat (≪ in-memory columns)", met=growth < 0.1 * unstreamed_mb,
-            how=f"/proc/<pid>/status VmRSS sampled every 0.2 s ({len(samples)} samples)"),
+            how="VmRSS (/proc/<pid>/status, every 0.2 s) at 25/50/75/100 % of the run: "
+                + ", ".join(f"{q:.0f}" for q in quart) + " MB"),
     ]
 
 

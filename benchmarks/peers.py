@@ -6,6 +6,8 @@ object between steps when one is given (``u = ctrl.output(t)``; ``ctrl.update(t,
 contract of ARCHITECTURE.md). Only the stepping loop is timed; loading, instantiation and
 initialization are not. Nothing is recorded: the peers are measured as the floor they offer.
 
+Both wall and process CPU time are taken; per-step figures use CPU time (see ``_since``).
+
 Drivers (FMI 2.0 Co-Simulation only: libcosim reads no FMI 3.0):
 
 ``raw``
@@ -48,6 +50,19 @@ from typing import Any, Protocol
 
 import fmpy
 from fmpy.fmi2 import FMU2Slave
+
+
+def _now() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def _since(t0: tuple[float, float]) -> tuple[float, float]:
+    """(wall, process CPU) seconds since ``t0 = _now()``.
+
+    CPU time is the figure the tables use: this machine's two cores are shared with other
+    tenants, whose load shows in wall time but not in our process's CPU time.
+    """
+    return time.perf_counter() - t0[0], time.process_time() - t0[1]
 
 
 class Controller(Protocol):
@@ -96,6 +111,7 @@ class PeerResult:
     peer: str
     how: str
     wall: float
+    cpu: float
     steps: int
     n_fmus: int
     y_last: float
@@ -103,6 +119,11 @@ class PeerResult:
 
     @property
     def us_per_step(self) -> float:
+        """Process CPU time per step (µs): what the loop costs, whatever else the host runs."""
+        return self.cpu / self.steps * 1e6
+
+    @property
+    def wall_us_per_step(self) -> float:
         return self.wall / self.steps * 1e6
 
     @property
@@ -201,7 +222,7 @@ def run_raw(spec: LoopSpec) -> PeerResult:
         h, n = spec.h, spec.steps
         y_sum = 0.0
         if dist is None:
-            t0 = time.perf_counter()
+            t0 = _now()
             for k in range(n):
                 t = k * h
                 if ctrl is not None:
@@ -214,12 +235,12 @@ def run_raw(spec: LoopSpec) -> PeerResult:
                 y_sum += y
                 if p_step(pc, t, h, 1) != 0:
                     raise RuntimeError("plant fmi2DoStep failed")
-            wall = time.perf_counter() - t0
+            wall, cpu = _since(t0)
         else:
             _d_set, d_get, d_step = _fmi2_calls(dist)
             dc = c_void_p(dist.component)
             vd, bd = (c_uint32 * 1)(v.d), (c_double * 1)()
-            t0 = time.perf_counter()
+            t0 = _now()
             for k in range(n):
                 t = k * h
                 if ctrl is not None:
@@ -233,9 +254,9 @@ def run_raw(spec: LoopSpec) -> PeerResult:
                 y_sum += y
                 if p_step(pc, t, h, 1) != 0 or d_step(dc, t, h, 1) != 0:
                     raise RuntimeError("fmi2DoStep failed")
-            wall = time.perf_counter() - t0
+            wall, cpu = _since(t0)
     return PeerResult("raw ctypes (d)", "fmi2SetReal/GetReal/DoStep via ctypes, buffers preallocated, "
-                      "no recording", wall, n, spec.n_fmus, y, y_sum)
+                      "no recording", wall, cpu, n, spec.n_fmus, y, y_sum)
 
 
 def run_fmpy(spec: LoopSpec) -> PeerResult:
@@ -248,7 +269,7 @@ def run_fmpy(spec: LoopSpec) -> PeerResult:
         rd = [v.d]
         y_sum = 0.0
         u = 0.0
-        t0 = time.perf_counter()
+        t0 = _now()
         for k in range(n):
             t = k * h
             if ctrl is not None:
@@ -263,9 +284,9 @@ def run_fmpy(spec: LoopSpec) -> PeerResult:
             plant.doStep(t, h)
             if dist is not None:
                 dist.doStep(t, h)
-        wall = time.perf_counter() - t0
+        wall, cpu = _since(t0)
     return PeerResult("fmpy FMU2Slave (a)", "FMU2Slave.setReal/getReal/doStep (high-level API)",
-                      wall, n, spec.n_fmus, y, y_sum)
+                      wall, cpu, n, spec.n_fmus, y, y_sum)
 
 
 # --------------------------------------------------------------------------------------------- libcosim
@@ -334,7 +355,7 @@ def run_libcosim(spec: LoopSpec, api: str = "c", pin: bool = True) -> PeerResult
         if api == "public":
             how = ("libcosimpy classes: override manipulator slave_real_values, execution.step(), "
                    "last-value observer last_real_values")
-            t0 = time.perf_counter()
+            t0 = _now()
             for k in range(n):
                 t = k * h
                 if ctrl is not None:
@@ -347,7 +368,7 @@ def run_libcosim(spec: LoopSpec, api: str = "c", pin: bool = True) -> PeerResult
                 if ctrl is not None:
                     ctrl.update(t + h, y)
                 y_sum += y
-            wall = time.perf_counter() - t0
+            wall, cpu = _since(t0)
         else:
             how = ("libcosimc C API via ctypes (prebound, buffers preallocated): "
                    "cosim_manipulator_slave_set_real, cosim_execution_step, cosim_observer_slave_get_real")
@@ -366,7 +387,7 @@ def run_libcosim(spec: LoopSpec, api: str = "c", pin: bool = True) -> PeerResult
             vu, vy = (c_uint32 * 1)(v.u), (c_uint32 * 1)(v.y)
             vd = (c_uint32 * 1)(v.d if v.d is not None else 0)
             bu, by, bd = (c_double * 1)(), (c_double * 1)(), (c_double * 1)()
-            t0 = time.perf_counter()
+            t0 = _now()
             for k in range(n):
                 t = k * h
                 if ctrl is not None:
@@ -382,14 +403,14 @@ def run_libcosim(spec: LoopSpec, api: str = "c", pin: bool = True) -> PeerResult
                 if ctrl is not None:
                     ctrl.update(t + h, y)
                 y_sum += y
-            wall = time.perf_counter() - t0
+            wall, cpu = _since(t0)
         # Keep Python references alive until the execution is gone.
         del ex, man, obs, plant, dist_slave
     if pin:
         how += "; pinned to one CPU"
     else:
         how += "; not pinned (worker thread on the other core)"
-    return PeerResult("libcosim (b)", how, wall, n, spec.n_fmus, y, y_sum)
+    return PeerResult("libcosim (b)", how, wall, cpu, n, spec.n_fmus, y, y_sum)
 
 
 # --------------------------------------------------------------------------------------------- ecospy
@@ -443,7 +464,7 @@ def run_ecospy(spec: LoopSpec, api: str = "c") -> PeerResult:
         u = 0.0
         if api == "public":
             how = "ecospy EcosSimulation.set_real / step(1) / get_real by 'instance::variable' name"
-            t0 = time.perf_counter()
+            t0 = _now()
             for k in range(n):
                 t = k * h
                 if ctrl is not None:
@@ -456,7 +477,7 @@ def run_ecospy(spec: LoopSpec, api: str = "c") -> PeerResult:
                 if ctrl is not None:
                     ctrl.update(t + h, y)
                 y_sum += y
-            wall = time.perf_counter() - t0
+            wall, cpu = _since(t0)
         else:
             how = ("ecosc C API via ctypes (prebound, names pre-encoded): "
                    "ecos_simulation_set_real, ecos_simulation_step, ecos_simulation_get_real")
@@ -470,7 +491,7 @@ def run_ecospy(spec: LoopSpec, api: str = "c") -> PeerResult:
             bu_name, by_name, bd_name = iu.encode(), iy.encode(), idd.encode()
             by, bd = c_double(), c_double()
             ry, rd = byref(by), byref(bd)
-            t0 = time.perf_counter()
+            t0 = _now()
             for k in range(n):
                 t = k * h
                 if ctrl is not None:
@@ -485,13 +506,13 @@ def run_ecospy(spec: LoopSpec, api: str = "c") -> PeerResult:
                 if ctrl is not None:
                     ctrl.update(t + h, y)
                 y_sum += y
-            wall = time.perf_counter() - t0
+            wall, cpu = _since(t0)
         with contextlib.suppress(Exception):
             sim.terminate()
     finally:
         sim.free()
         ss.free()
-    return PeerResult("ecospy (c)", how, wall, n, spec.n_fmus, y, y_sum)
+    return PeerResult("ecospy (c)", how, wall, cpu, n, spec.n_fmus, y, y_sum)
 
 
 def run_all(spec: LoopSpec, quick: bool = False) -> list[PeerResult | tuple[str, str]]:
