@@ -30,26 +30,50 @@ H = 1e-4
 
 
 def _open_loop(out: Path) -> dict:
-    return {"run": {"name": "bench_open", "stop": 100.0, "step": H, "output": str(out)},
-            "components": {"plant": {"fmu": "BeamPlant19"},
-                           "dist": {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 37.3, "v0": 0.05}}},
-            "connections": [{"from": "dist.d", "to": "plant.u"}],
-            "record": {"y": "plant.y", "d": "dist.d", "ds": "dist.ds", "v": "dist.v"}}
+    return {
+        "run": {"name": "bench_open", "stop": 100.0, "step": H, "output": str(out)},
+        "components": {
+            "plant": {"fmu": "BeamPlant19"},
+            "dist": {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 37.3, "v0": 0.05}},
+        },
+        "connections": [{"from": "dist.d", "to": "plant.u"}],
+        "record": {"y": "plant.y", "d": "dist.d", "ds": "dist.ds", "v": "dist.v"},
+    }
 
 
 def _closed_loop(out: Path, stop: float) -> dict:
-    return {"run": {"name": "bench_closed", "stop": stop, "step": H, "output": str(out)},
-            "components": {"plant": {"fmu": "BeamPlant19"},
-                           "dist": {"fmu": "Disturbance",
-                                    "parameters": {"a_1": 1.0, "omega_1": 37.3, "a_2": 0.7, "omega_2": 75.6,
-                                                   "a_3": 0.5, "omega_3": 111.9, "a_4": 0.3, "omega_4": 303.5,
-                                                   "v0": 0.05}},
-                           "meas": {"block": "Sum"},
-                           "ctrl": {"block": "AdaptiveController",
-                                    "parameters": {"G0": "NominalPlant3", "N": 50, "t_on": 0.1}}},
-            "connections": [{"from": "ctrl.u", "to": "plant.u"}, {"from": "plant.y", "to": "meas.in1"},
-                            {"from": "dist.d", "to": "meas.in2"}, {"from": "meas.out", "to": "ctrl.y"}],
-            "record": {"y": "meas.out", "u": "ctrl.u", "d": "dist.d"}}
+    return {
+        "run": {"name": "bench_closed", "stop": stop, "step": H, "output": str(out)},
+        "components": {
+            "plant": {"fmu": "BeamPlant19"},
+            "dist": {
+                "fmu": "Disturbance",
+                "parameters": {
+                    "a_1": 1.0,
+                    "omega_1": 37.3,
+                    "a_2": 0.7,
+                    "omega_2": 75.6,
+                    "a_3": 0.5,
+                    "omega_3": 111.9,
+                    "a_4": 0.3,
+                    "omega_4": 303.5,
+                    "v0": 0.05,
+                },
+            },
+            "meas": {"block": "Sum"},
+            "ctrl": {
+                "block": "AdaptiveController",
+                "parameters": {"G0": "NominalPlant3", "N": 50, "t_on": 0.1},
+            },
+        },
+        "connections": [
+            {"from": "ctrl.u", "to": "plant.u"},
+            {"from": "plant.y", "to": "meas.in1"},
+            {"from": "dist.d", "to": "meas.in2"},
+            {"from": "meas.out", "to": "ctrl.y"},
+        ],
+        "record": {"y": "meas.out", "u": "ctrl.u", "d": "dist.d"},
+    }
 
 
 def _loaded(d: dict, tmp: Path, rows: int):
@@ -158,24 +182,69 @@ def main(quick: bool = False) -> pd.DataFrame:
         case = "Disturbance -> BeamPlant19, 2 FMUs"
         how = f"median of {reps}, {n} steps, interleaved"
         rows += [
-            Row("master", case, "raw ctypes loop", raw_us, "µs/step", how=how + "; fmi2 calls bound to locals"),
-            Row("master", case, "cosim master loop", master_us, "µs/step", master_us / raw_us, "raw ctypes loop",
-                how=how + "; compiled step plan, status + NaN checks, recording every step"),
-            Row("master", case, "master overhead per FMU", over, "µs/step/FMU", target="≤ 2 µs",
-                met=over <= 2.0, how="(master - raw) / 2"),
-            Row("master", case, "fmpy FMU2Slave loop", fmpy_us, "µs/step", fmpy_us / raw_us, "raw ctypes loop",
-                how=f"median of {reps}, {n // 5} steps; getReal/setReal/doStep wrappers"),
-            Row("master", case, "fmpy overhead per FMU", (fmpy_us - raw_us) / 2, "µs/step/FMU",
-                how="(fmpy - raw) / 2"),
+            Row(
+                "master", case, "raw ctypes loop", raw_us, "µs/step", how=how + "; fmi2 calls bound to locals"
+            ),
+            Row(
+                "master",
+                case,
+                "cosim master loop",
+                master_us,
+                "µs/step",
+                master_us / raw_us,
+                "raw ctypes loop",
+                how=how + "; compiled step plan, status + NaN checks, recording every step",
+            ),
+            Row(
+                "master",
+                case,
+                "master overhead per FMU",
+                over,
+                "µs/step/FMU",
+                target="≤ 2 µs",
+                met=over <= 2.0,
+                how="(master - raw) / 2",
+            ),
+            Row(
+                "master",
+                case,
+                "fmpy FMU2Slave loop",
+                fmpy_us,
+                "µs/step",
+                fmpy_us / raw_us,
+                "raw ctypes loop",
+                how=f"median of {reps}, {n // 5} steps; getReal/setReal/doStep wrappers",
+            ),
+            Row(
+                "master",
+                case,
+                "fmpy overhead per FMU",
+                (fmpy_us - raw_us) / 2,
+                "µs/step/FMU",
+                how="(fmpy - raw) / 2",
+            ),
         ]
         steps = 20000 if quick else 100000
         per, _ = closed_loop_us(steps, tmp)
         rows += [
-            Row("master", "paper loop: 2 FMUs + AdaptiveController N=50", "run_scenario per step", per, "µs/step",
-                how=f"difference of {steps // 4} and {steps} steps; Parquet recording of 3 signals"),
-            Row("master", "paper loop: 2 FMUs + AdaptiveController N=50", "400,000-step run (extrapolated)",
-                per * 4e5 * 1e-6, "s", target="≤ 4 s", met=per * 0.4 <= 4.0,
-                how="per-step cost x 400,000 (setup excluded)"),
+            Row(
+                "master",
+                "paper loop: 2 FMUs + AdaptiveController N=50",
+                "run_scenario per step",
+                per,
+                "µs/step",
+                how=f"difference of {steps // 4} and {steps} steps; Parquet recording of 3 signals",
+            ),
+            Row(
+                "master",
+                "paper loop: 2 FMUs + AdaptiveController N=50",
+                "400,000-step run (extrapolated)",
+                per * 4e5 * 1e-6,
+                "s",
+                target="≤ 4 s",
+                met=per * 0.4 <= 4.0,
+                how="per-step cost x 400,000 (setup excluded)",
+            ),
         ]
     return frame(rows)
 

@@ -31,8 +31,8 @@ class ArchiveInfo:
 
     path: Path
     model_description: ModelDescription
-    fmi_version: str          # "2.0" or "3.0"
-    kinds: tuple[str, ...]    # subset of ("cs", "me") that have a binary for this platform
+    fmi_version: str  # "2.0" or "3.0"
+    kinds: tuple[str, ...]  # subset of ("cs", "me") that have a binary for this platform
     sha256: str
 
 
@@ -73,8 +73,10 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
     path = Path(path)
     pre = f"{where}: " if where else ""
     if not path.is_file():
-        raise UserError(f"{pre}FMU file {str(path)!r} does not exist; check the path (relative paths are "
-                        "resolved against the scenario file's folder) or build it first.")
+        raise UserError(
+            f"{pre}FMU file {str(path)!r} does not exist; check the path (relative paths are "
+            "resolved against the scenario file's folder) or build it first."
+        )
     if not zipfile.is_zipfile(path):
         raise UserError(f"{pre}{str(path)!r} is not an FMU (not a zip archive).")
     with zipfile.ZipFile(path) as z:
@@ -82,8 +84,10 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
         for info in infos:
             why = _unsafe_entry(info)
             if why:
-                raise UserError(f"{pre}refusing FMU {str(path)!r}: its entry {info.filename!r} is {why}, which "
-                                "could write outside the extraction folder. Ask the vendor for a clean archive.")
+                raise UserError(
+                    f"{pre}refusing FMU {str(path)!r}: its entry {info.filename!r} is {why}, which "
+                    "could write outside the extraction folder. Ask the vendor for a clean archive."
+                )
         names = {i.filename.replace("\\", "/") for i in infos}
     if "modelDescription.xml" not in names:
         raise UserError(f"{pre}{str(path)!r} has no modelDescription.xml at its root; it is not a valid FMU.")
@@ -95,8 +99,10 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
     if major not in ("2", "3"):
         raise UserError(f"{pre}{str(path)!r} is an FMI {md.fmiVersion} FMU; cosim runs FMI 2.0 and 3.0 only.")
     if md.coSimulation is None and md.modelExchange is None:
-        raise UserError(f"{pre}{str(path)!r} declares neither Co-Simulation nor Model-Exchange; "
-                        "there is nothing cosim can run. Ask the vendor for a Co-Simulation or Model-Exchange build.")
+        raise UserError(
+            f"{pre}{str(path)!r} declares neither Co-Simulation nor Model-Exchange; "
+            "there is nothing cosim can run. Ask the vendor for a Co-Simulation or Model-Exchange build."
+        )
     plat = binary_dir()[major]
     ext = fmpy.sharedLibraryExtension
     kinds = []
@@ -110,9 +116,11 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
             kinds.append(kind)
     if not kinds:
         present = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
-        raise UserError(f"{pre}refusing FMU {str(path)!r}: it has no binary for this platform ({plat}); expected "
-                        f"{' or '.join(wanted)}, the archive has binaries for {present or 'no platform'}. "
-                        "Ask the vendor for a build for this platform.")
+        raise UserError(
+            f"{pre}refusing FMU {str(path)!r}: it has no binary for this platform ({plat}); expected "
+            f"{' or '.join(wanted)}, the archive has binaries for {present or 'no platform'}. "
+            "Ask the vendor for a build for this platform."
+        )
     return ArchiveInfo(path, md, f"{major}.0", tuple(kinds), sha256_of(path))
 
 

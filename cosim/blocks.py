@@ -143,26 +143,36 @@ def resolve_G0(value: Any, base: Path, where: str, identified: Path | None = Non
 
     if value == "identified":
         if identified is None:
-            raise UserError(f"{where} key 'parameters.G0': G0 = \"identified\" needs an [identify] table in the "
-                            "scenario.")
+            raise UserError(
+                f"{where} key 'parameters.G0': G0 = \"identified\" needs an [identify] table in the scenario."
+            )
         value = str(identified)
     if not isinstance(value, str):
-        raise UserError(f"{where} key 'parameters.G0': must be a plant name or a model JSON path, got {value!r}.")
+        raise UserError(
+            f"{where} key 'parameters.G0': must be a plant name or a model JSON path, got {value!r}."
+        )
     if value in plants.PLANTS:
         return plants.cascade(plants.PLANTS[value]())
     path = Path(value)
     if not path.is_absolute():
         path = base / path
     if not path.is_file():
-        raise UserError(f"{where} key 'parameters.G0': {value!r} is neither a plant name "
-                        f"({', '.join(plants.PLANTS)}) nor an existing model JSON file{did_you_mean(value, plants.PLANTS, False)}")
+        raise UserError(
+            f"{where} key 'parameters.G0': {value!r} is neither a plant name "
+            f"({', '.join(plants.PLANTS)}) nor an existing model JSON file"
+            f"{did_you_mean(value, plants.PLANTS, False)}"
+        )
     try:
         doc = json.loads(path.read_text())
-        sections = [plants.Section(tuple(map(float, s["num"])), tuple(map(float, s["den"])), s.get("name", ""))
-                    for s in doc["sections"]]
+        sections = [
+            plants.Section(tuple(map(float, s["num"])), tuple(map(float, s["den"])), s.get("name", ""))
+            for s in doc["sections"]
+        ]
     except (ValueError, KeyError, TypeError) as exc:
-        raise UserError(f"{where} key 'parameters.G0': model file {str(path)!r} is not a valid model JSON "
-                        f"({exc}); expected {{\"sections\": [{{\"num\": [...], \"den\": [...]}}, ...]}}.") from None
+        raise UserError(
+            f"{where} key 'parameters.G0': model file {str(path)!r} is not a valid model JSON "
+            f'({exc}); expected {{"sections": [{{"num": [...], "den": [...]}}, ...]}}.'
+        ) from None
     return plants.cascade(sections)
 
 
@@ -180,8 +190,10 @@ def _call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, la
         if not accepts_any:
             for key in kwargs:
                 if key not in sig.parameters:
-                    raise UserError(f"{where} key 'parameters.{key}': {label} has no parameter {key!r}"
-                                    f"{did_you_mean(key, [n for n in names if n != 'self'])}")
+                    raise UserError(
+                        f"{where} key 'parameters.{key}': {label} has no parameter {key!r}"
+                        f"{did_you_mean(key, [n for n in names if n != 'self'])}"
+                    )
     try:
         return cls(**kwargs)
     except UserError:
@@ -190,8 +202,9 @@ def _call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, la
         raise UserError(f"{where} parameters: {label} rejected them: {exc}") from None
 
 
-def make_block(spec: str, params: dict[str, Any], h: float, base: Path, where: str,
-               identified: Path | None = None) -> Any:
+def make_block(
+    spec: str, params: dict[str, Any], h: float, base: Path, where: str, identified: Path | None = None
+) -> Any:
     """Build a block object from a scenario ``block = ...`` and its ``parameters``."""
     if spec in BUILTIN:
         block = _call_with_params(BUILTIN[spec], params, h, where, f"block {spec}")
@@ -213,17 +226,23 @@ def make_block(spec: str, params: dict[str, Any], h: float, base: Path, where: s
             raise UserError(f"{where} key 'block': cannot import module {mod_name!r} ({exc}).") from None
         cls = getattr(mod, cls_name, None)
         if cls is None:
-            raise UserError(f"{where} key 'block': module {mod_name!r} has no class {cls_name!r}"
-                            f"{did_you_mean(cls_name, [n for n in dir(mod) if not n.startswith('_')], False)}")
+            raise UserError(
+                f"{where} key 'block': module {mod_name!r} has no class {cls_name!r}"
+                f"{did_you_mean(cls_name, [n for n in dir(mod) if not n.startswith('_')], False)}"
+            )
         block = _call_with_params(cls, params, h, where, spec)
     else:
-        raise UserError(f"{where} key 'block': unknown block {spec!r}"
-                        f"{did_you_mean(spec, list(BUILTIN) + list(CONTROLLERS), False)} "
-                        "Use a built-in name or \"module:Class\".")
+        raise UserError(
+            f"{where} key 'block': unknown block {spec!r}"
+            f"{did_you_mean(spec, list(BUILTIN) + list(CONTROLLERS), False)} "
+            'Use a built-in name or "module:Class".'
+        )
     for attr in ("inputs", "outputs", "output", "update"):
         if not hasattr(block, attr):
-            raise UserError(f"{where} key 'block': {spec} does not follow the block protocol (no {attr!r}); "
-                            "see cosim.blocks for the protocol.")
+            raise UserError(
+                f"{where} key 'block': {spec} does not follow the block protocol (no {attr!r}); "
+                "see cosim.blocks for the protocol."
+            )
     return block
 
 
@@ -244,8 +263,9 @@ def _make_controller(cls: Any, G0: Any, params: dict[str, Any], h: float, where:
     names = [n for n in sig.parameters if n not in ("self", "G0")]
     for key in params:
         if key not in sig.parameters and not any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
-            raise UserError(f"{where} key 'parameters.{key}': {label} has no parameter {key!r}"
-                            f"{did_you_mean(key, names)}")
+            raise UserError(
+                f"{where} key 'parameters.{key}': {label} has no parameter {key!r}{did_you_mean(key, names)}"
+            )
     kwargs = dict(params)
     if "h" in sig.parameters:
         kwargs.setdefault("h", h)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import collections
 import ctypes
 import shutil
-from ctypes import POINTER, byref, c_bool, c_double, c_uint, c_uint32
+from ctypes import byref, c_bool, c_double, c_uint, c_uint32
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,18 @@ from cosim.errors import SimulationError, UserError
 from cosim.suggest import did_you_mean
 
 REAL_TYPES = ("Real", "Float64")
-_INT_TYPES = ("Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64", "Enumeration")
+_INT_TYPES = (
+    "Integer",
+    "Int8",
+    "UInt8",
+    "Int16",
+    "UInt16",
+    "Int32",
+    "UInt32",
+    "Int64",
+    "UInt64",
+    "Enumeration",
+)
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 _LOG_LINES = 50
 #: Model-Exchange integration: CVode (BDF) relative tolerance, and abstol = nominal * ME_RTOL * ME_ABS_SCALE
@@ -55,9 +66,16 @@ class FMUComponent:
         "file: [components.x]" prefix for error messages.
     """
 
-    def __init__(self, name: str, info: ArchiveInfo, kind: str | None = None,
-                 inputs: dict[str, str] | None = None, outputs: dict[str, str] | None = None,
-                 parameters: dict[str, Any] | None = None, where: str = "") -> None:
+    def __init__(
+        self,
+        name: str,
+        info: ArchiveInfo,
+        kind: str | None = None,
+        inputs: dict[str, str] | None = None,
+        outputs: dict[str, str] | None = None,
+        parameters: dict[str, Any] | None = None,
+        where: str = "",
+    ) -> None:
         self.name = name
         self.info = info
         self.md = info.model_description
@@ -67,8 +85,10 @@ class FMUComponent:
             kind = info.kinds[0]
         if kind not in info.kinds:
             have = " and ".join(info.kinds)
-            raise UserError(f"{self.where} key 'kind': FMU {str(info.path)!r} has no {kind.upper()} binary for "
-                            f"this platform (it offers {have}); remove 'kind' or set it to {info.kinds[0]!r}.")
+            raise UserError(
+                f"{self.where} key 'kind': FMU {str(info.path)!r} has no {kind.upper()} binary for "
+                f"this platform (it offers {have}); remove 'kind' or set it to {info.kinds[0]!r}."
+            )
         self.kind = kind
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.parameters = dict(parameters or {})
@@ -82,11 +102,16 @@ class FMUComponent:
         self.port_var: dict[str, str] = {}  # port name (alias or variable name) -> variable name
         for n in in_vars + out_vars:
             self.port_var[n] = n
-        for table, mapping, allowed in (("inputs", inputs or {}, in_vars), ("outputs", outputs or {}, out_vars)):
+        for table, mapping, allowed in (
+            ("inputs", inputs or {}, in_vars),
+            ("outputs", outputs or {}, out_vars),
+        ):
             for alias, var in mapping.items():
                 if var not in allowed:
-                    raise UserError(f"{self.where} key '{table}.{alias}': the FMU has no {table[:-1]} variable "
-                                    f"{var!r}{did_you_mean(var, allowed)}")
+                    raise UserError(
+                        f"{self.where} key '{table}.{alias}': the FMU has no {table[:-1]} variable "
+                        f"{var!r}{did_you_mean(var, allowed)}"
+                    )
                 self.port_var[alias] = var
         self.input_ports = tuple(p for p, v in self.port_var.items() if v in in_vars)
         self.output_ports = tuple(p for p, v in self.port_var.items() if v in out_vars)
@@ -116,8 +141,10 @@ class FMUComponent:
     def _check_settable(self, vname: str, value: Any, key: str, initial: bool) -> None:
         var = self.variables.get(vname)
         if var is None:
-            raise UserError(f"{self.where} key {key!r}: the FMU has no variable {vname!r}"
-                            f"{did_you_mean(vname, list(self.variables))}")
+            raise UserError(
+                f"{self.where} key {key!r}: the FMU has no variable {vname!r}"
+                f"{did_you_mean(vname, list(self.variables))}"
+            )
         if var.type in REAL_TYPES or var.type == "Float32":
             ok = isinstance(value, int | float) and not isinstance(value, bool)
             want = "a number"
@@ -130,17 +157,26 @@ class FMUComponent:
         else:
             ok, want = False, f"a supported type (cosim sets numbers and booleans, not {var.type})"
         if not ok:
-            raise UserError(f"{self.where} key {key!r}: variable {vname!r} is {var.type}, so the value must be "
-                            f"{want}, got {value!r}.")
+            raise UserError(
+                f"{self.where} key {key!r}: variable {vname!r} is {var.type}, so the value must be "
+                f"{want}, got {value!r}."
+            )
         if initial:
             settable = var.causality in ("parameter", "input") or (
-                var.variability != "constant" and var.initial in (None, "exact", "approx") and var.start is not None)
+                var.variability != "constant"
+                and var.initial in (None, "exact", "approx")
+                and var.start is not None
+            )
         else:
-            settable = var.causality == "input" or (var.causality == "parameter" and var.variability == "tunable")
+            settable = var.causality == "input" or (
+                var.causality == "parameter" and var.variability == "tunable"
+            )
         if not settable:
             when = "before the run" if initial else "during the run (needs an input or a tunable parameter)"
-            raise UserError(f"{self.where} key {key!r}: variable {vname!r} (causality {var.causality}, variability "
-                            f"{var.variability}) cannot be set {when}.")
+            raise UserError(
+                f"{self.where} key {key!r}: variable {vname!r} (causality {var.causality}, variability "
+                f"{var.variability}) cannot be set {when}."
+            )
 
     def check_event_target(self, vname: str, value: Any, key: str) -> None:
         self._check_settable(self.port_var.get(vname, vname), value, key, initial=False)
@@ -152,29 +188,44 @@ class FMUComponent:
             hi = float(cs.fixedInternalStepSize)
             n = round(h / hi)
             if n < 1 or abs(n * hi - h) > 1e-9 * h:
-                raise UserError(f"{self.where}: the FMU has a fixed internal step of {hi:g} s, so the communication "
-                                f"step [run] step = {h:g} must be a whole multiple of it.")
+                raise UserError(
+                    f"{self.where}: the FMU has a fixed internal step of {hi:g} s, so the communication "
+                    f"step [run] step = {h:g} must be a whole multiple of it."
+                )
 
     # --- life cycle ------------------------------------------------------------------
     def instantiate(self, start: float, stop: float, instance_name: str | None = None) -> None:
-        """Extract, load, instantiate, apply parameters, initialize (FMU ends in step / continuous-time mode)."""
+        """Extract, load, instantiate, apply parameters, initialize (ends in step or continuous-time mode)."""
         self._unzip = extract_checked(self.info)
         iface = self.md.coSimulation if self.kind == "cs" else self.md.modelExchange
-        cls = {(False, "cs"): FMU2Slave, (False, "me"): FMU2Model,
-               (True, "cs"): FMU3Slave, (True, "me"): FMU3Model}[(self.fmi3, self.kind)]
-        fmu = cls(guid=self.md.guid, unzipDirectory=str(self._unzip), modelIdentifier=iface.modelIdentifier,
-                  instanceName=instance_name or self.name)
+        cls = {
+            (False, "cs"): FMU2Slave,
+            (False, "me"): FMU2Model,
+            (True, "cs"): FMU3Slave,
+            (True, "me"): FMU3Model,
+        }[(self.fmi3, self.kind)]
+        fmu = cls(
+            guid=self.md.guid,
+            unzipDirectory=str(self._unzip),
+            modelIdentifier=iface.modelIdentifier,
+            instanceName=instance_name or self.name,
+        )
         self.fmu = fmu
         if self.fmi3:
+
             def log3(env, status, category, message):
                 self.log.append(f"[{STATUS.get(status, status)}] {_txt(message)}")
+
             fmu.instantiate(loggingOn=True, logMessage=log3)
         else:
+
             def log2(env, instance, status, category, message):
                 self.log.append(f"[{STATUS.get(status, status)}] {_txt(message)}")
+
             cb = fmi2CallbackFunctions()
             cb.logger = fmi2CallbackLoggerTYPE(log2)
             from fmpy.fmi2 import defaultCallbacks
+
             cb.allocateMemory = defaultCallbacks.allocateMemory
             cb.freeMemory = defaultCallbacks.freeMemory
             self._callbacks = cb  # keep the ctypes callbacks alive as long as the instance
@@ -207,8 +258,11 @@ class FMUComponent:
         elif var.type == "Float32":
             fmu.setFloat32(vr, [float(value)])
         elif var.type in _INT_TYPES:
-            setter = getattr(fmu, f"set{var.type}") if self.fmi3 and var.type != "Enumeration" else (
-                fmu.setInt64 if self.fmi3 else fmu.setInteger)
+            setter = (
+                getattr(fmu, f"set{var.type}")
+                if self.fmi3 and var.type != "Enumeration"
+                else (fmu.setInt64 if self.fmi3 else fmu.setInteger)
+            )
             setter(vr, [int(value)])
         elif var.type == "Boolean":
             fmu.setBoolean(vr, [bool(value)])
@@ -216,7 +270,11 @@ class FMUComponent:
     def _prepare_raw(self) -> None:
         f = self.fmu._functions
         if self.fmi3:
-            self.raw_set, self.raw_get, self.raw_do = f["fmi3SetFloat64"], f["fmi3GetFloat64"], f.get("fmi3DoStep")
+            self.raw_set, self.raw_get, self.raw_do = (
+                f["fmi3SetFloat64"],
+                f["fmi3GetFloat64"],
+                f.get("fmi3DoStep"),
+            )
             # fmi3DoStep's out-arguments, allocated once and passed by reference every step
             self.evt, self.term, self.early, self.last_t = c_bool(), c_bool(), c_bool(), c_double()
             self.do_args = (byref(self.evt), byref(self.term), byref(self.early), byref(self.last_t))
@@ -258,8 +316,10 @@ class FMUComponent:
 
         fmu, md = self.fmu, self.md
         if md.numberOfEventIndicators:
-            raise UserError(f"{self.where}: Model-Exchange FMU {str(self.info.path)!r} has event indicators; cosim "
-                            "integrates continuous-only ME FMUs. Use its Co-Simulation build.")
+            raise UserError(
+                f"{self.where}: Model-Exchange FMU {str(self.info.path)!r} has event indicators; cosim "
+                "integrates continuous-only ME FMUs. Use its Co-Simulation build."
+            )
         if self.fmi3:
             while True:
                 r = fmu.updateDiscreteStates()
@@ -287,13 +347,24 @@ class FMUComponent:
             fmu.getNominalsOfContinuousStates(px, n)
             for j in range(n):
                 px[j] *= ME_ABS_SCALE
-        self.solver = CVodeSolver(nx=nx, nz=0, get_x=fmu.getContinuousStates, set_x=fmu.setContinuousStates,
-                                  get_dx=get_dx, get_z=fmu.getEventIndicators,
-                                  get_nominals=get_nominals, set_time=fmu.setTime,
-                                  input=_NoInput(), startTime=start, relativeTolerance=ME_RTOL, maxNumSteps=100000)
+
+        self.solver = CVodeSolver(
+            nx=nx,
+            nz=0,
+            get_x=fmu.getContinuousStates,
+            set_x=fmu.setContinuousStates,
+            get_dx=get_dx,
+            get_z=fmu.getEventIndicators,
+            get_nominals=get_nominals,
+            set_time=fmu.setTime,
+            input=_NoInput(),
+            startTime=start,
+            relativeTolerance=ME_RTOL,
+            maxNumSteps=100000,
+        )
 
     def do_step(self, t: float, h: float) -> int:
-        """One communication step of a Model-Exchange FMU: inputs are held (ZOH), CVode integrates t -> t+h."""
+        """One communication step of a Model-Exchange FMU: inputs held (ZOH), CVode integrates t -> t+h."""
         try:
             # the inputs jumped at t: restart the multistep method instead of extrapolating across the jump
             self.solver.reset(t)

@@ -30,8 +30,8 @@ from typing import Any
 from cosim.blocks import ControllerBlock
 from cosim.fmu import STATUS, FMUComponent
 from cosim.recorder import Recorder
-from cosim.system import System, ports
 from cosim.scenario import split_ref
+from cosim.system import System, ports
 
 
 class StepFailure(Exception):
@@ -83,7 +83,7 @@ class Plan:
             if con.delay:
                 delay_slot[con.dst] = new_slot()
         extra_slot: dict[tuple[str, str], int] = {}
-        for alias, ref in system.scenario.data["record"].items():
+        for ref in system.scenario.data["record"].values():
             cname, port = split_ref(ref)
             c = comps[cname]
             if isinstance(c, FMUComponent) and port in c.input_ports and (cname, port) not in system.inbound:
@@ -141,7 +141,9 @@ class Plan:
                 todo = [p for p in c.input_ports if p not in pushed[cname] and ready((cname, p))]
                 body += push(cname, todo, f"g{gi}")
                 ns[f"vo{i}_g{gi}"] = c.vr_array(plist)
-                ns[f"po{i}_g{gi}"] = ctypes.cast(byref(self.bus, slot[(cname, plist[0])] * 8), POINTER(c_double))
+                ns[f"po{i}_g{gi}"] = ctypes.cast(
+                    byref(self.bus, slot[(cname, plist[0])] * 8), POINTER(c_double)
+                )
                 getter = "fmi3GetFloat64" if c.fmi3 else "fmi2GetReal"
                 body.append(fmu_call(i, c, "get", f"vo{i}_g{gi}", len(plist), f"po{i}_g{gi}"))
                 body.append(check(i, getter))
@@ -190,7 +192,7 @@ class Plan:
 
         # 3. record
         rec = [f"b_ = r * {recorder.ncols}", "rec[b_] = t"]
-        for j, (alias, ref) in enumerate(system.scenario.data["record"].items(), 1):
+        for j, ref in enumerate(system.scenario.data["record"].values(), 1):
             cname, port = split_ref(ref)
             c = comps[cname]
             i = idx[cname]
@@ -223,7 +225,9 @@ class Plan:
                     steps.append(f"s = do{i}(c{i}, t, h, 1)")
                 steps.append(check(i, "fmi3DoStep" if c.fmi3 else "fmi2DoStep"))
                 if c.fmi3 and c.kind == "cs":
-                    steps.append(f"if term{i}.value: raise StepFailure({i}, 'fmi3DoStep: terminateSimulation', s, t)")
+                    steps.append(
+                        f"if term{i}.value: raise StepFailure({i}, 'fmi3DoStep: terminateSimulation', s, t)"
+                    )
         self.body, self.rec, self.delays, self.steps = body, rec, delays, steps
         self.slot = slot
         self.source = ""
@@ -258,15 +262,32 @@ class Plan:
         def indent(lines: list[str], d: int) -> list[str]:
             return [" " * d + x for x in lines]
 
-        src = [f"def run_steps(n0, n1, r, {head}):", "    n = n0", "    try:",
-               "        for n in range(n0, n1):", "            t = t0 + n * h"]
+        src = [
+            f"def run_steps(n0, n1, r, {head}):",
+            "    n = n0",
+            "    try:",
+            "        for n in range(n0, n1):",
+            "            t = t0 + n * h",
+        ]
         src += indent(self.body + rec + self.delays + self.steps, 12)
-        src += ["    except BaseException as e_:", "        e_.cosim_rows = r", "        e_.cosim_step = n",
-                "        raise", "    return r", ""]
+        src += [
+            "    except BaseException as e_:",
+            "        e_.cosim_rows = r",
+            "        e_.cosim_step = n",
+            "        raise",
+            "    return r",
+            "",
+        ]
         src += [f"def final_point(n, r, {head}):", "    t = t0 + n * h", "    try:"]
         src += indent(self.body + [x for x in self.rec], 8)
-        src += ["    except BaseException as e_:", "        e_.cosim_rows = r", "        e_.cosim_step = n",
-                "        raise", "    return r", ""]
+        src += [
+            "    except BaseException as e_:",
+            "        e_.cosim_rows = r",
+            "        e_.cosim_step = n",
+            "        raise",
+            "    return r",
+            "",
+        ]
         return "\n".join(src)
 
 

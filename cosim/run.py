@@ -33,7 +33,7 @@ _PACKAGES = ("fmpy", "numpy", "scipy", "control", "pandas", "pyarrow", "numba", 
 
 @dataclass
 class RunResult:
-    status: str          # "ok" | "failed" | "interrupted"
+    status: str  # "ok" | "failed" | "interrupted"
     out_dir: Path
     message: str
     wall_time: float
@@ -56,13 +56,15 @@ def _identify(scenario: Scenario, out_dir: Path) -> Path | None:
     try:
         from cosim.identify import identify_for_scenario
     except ImportError:
-        raise UserError(f"{scenario.source}: [identify] needs cosim.identify, which is not available in this "
-                        "build.") from None
+        raise UserError(
+            f"{scenario.source}: [identify] needs cosim.identify, which is not available in this build."
+        ) from None
     return Path(identify_for_scenario(scenario, out_dir))
 
 
-def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None,
-                 progress: bool = False) -> RunResult:
+def run_scenario(
+    scenario: Scenario | str | Path, out_dir: str | Path | None = None, progress: bool = False
+) -> RunResult:
     """Run ``scenario`` and write ``signals.parquet`` and ``run.json`` into ``out_dir``.
 
     Parameters
@@ -93,7 +95,8 @@ def validate_scenario(scenario: Scenario | str | Path) -> System:
         scenario = load_scenario(scenario)
     identified = None
     if "identify" in scenario.data and any(
-            c.get("parameters", {}).get("G0") == "identified" for c in scenario.components.values()):
+        c.get("parameters", {}).get("G0") == "identified" for c in scenario.components.values()
+    ):
         # the identified model does not exist before the run: validate against the nominal G0 instead
         scenario = scenario.copy()
         for name, c in scenario.components.items():
@@ -124,11 +127,15 @@ def probe_steps(system: System) -> None:
             args = (True, *probe.do_args) if probe.fmi3 else (1,)
             s = probe.raw_do(probe.handle, run["start"], run["step"], *args)
             if s > 1:
-                raise UserError(f"{c.where}: the FMU refuses the communication step [run] step = {run['step']:g} s "
-                                f"(fmiDoStep returned status {s}){probe.last_log()}. Choose a step size it "
-                                "accepts.")
+                raise UserError(
+                    f"{c.where}: the FMU refuses the communication step [run] step = {run['step']:g} s "
+                    f"(fmiDoStep returned status {s}){probe.last_log()}. Choose a step size it "
+                    "accepts."
+                )
         except SimulationError as exc:
-            raise UserError(f"{c.where}: the FMU cannot be initialized with these parameters: {exc}") from None
+            raise UserError(
+                f"{c.where}: the FMU cannot be initialized with these parameters: {exc}"
+            ) from None
         finally:
             probe.free()
 
@@ -155,6 +162,7 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
         plan.bind()
         if progress:
             from tqdm import tqdm
+
             bar = tqdm(total=n_total, unit="step", unit_scale=True, leave=False, disable=None)
         cap = recorder.capacity
         n = 0
@@ -220,8 +228,10 @@ def _apply_event(system: System, ev: dict[str, Any]) -> None:
             try:
                 c.set_value(var, ev["value"])
             except Exception as exc:
-                raise SimulationError(f"event at t = {ev['time']}: setting {ev['target']} = {ev['value']!r} "
-                                      f"failed ({exc}){c.last_log()}") from None
+                raise SimulationError(
+                    f"event at t = {ev['time']}: setting {ev['target']} = {ev['value']!r} "
+                    f"failed ({exc}){c.last_log()}"
+                ) from None
         elif hasattr(c, "set"):
             c.set(var, ev["value"])
         else:
@@ -240,13 +250,37 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-def _write_run_json(out: Path, system: System, status: str, message: str, wall: float, steps: int,
-                    started: str, identified: Path | None) -> None:
-    fmus = {n: {"path": str(c.info.path.resolve()), "guid": c.md.guid, "sha256": c.info.sha256,
-                "fmi_version": c.info.fmi_version, "kind": c.kind} for n, c in system.fmus().items()}
-    doc = {"scenario": _jsonable(system.scenario.to_dict()), "status": status, "message": message,
-           "wall_time": wall, "steps": steps, "fmus": fmus, "versions": versions(), "started": started,
-           "source": system.scenario.source}
+def _write_run_json(
+    out: Path,
+    system: System,
+    status: str,
+    message: str,
+    wall: float,
+    steps: int,
+    started: str,
+    identified: Path | None,
+) -> None:
+    fmus = {
+        n: {
+            "path": str(c.info.path.resolve()),
+            "guid": c.md.guid,
+            "sha256": c.info.sha256,
+            "fmi_version": c.info.fmi_version,
+            "kind": c.kind,
+        }
+        for n, c in system.fmus().items()
+    }
+    doc = {
+        "scenario": _jsonable(system.scenario.to_dict()),
+        "status": status,
+        "message": message,
+        "wall_time": wall,
+        "steps": steps,
+        "fmus": fmus,
+        "versions": versions(),
+        "started": started,
+        "source": system.scenario.source,
+    }
     if identified is not None:
         doc["identified_model"] = str(identified)
     (out / "run.json").write_text(json.dumps(doc, indent=2))

@@ -19,20 +19,54 @@ from cosim.suggest import did_you_mean
 NUM = (int, float)
 
 #: table -> key -> (types, required)
-RUN_KEYS = {"name": ((str,), False), "start": (NUM, False), "stop": (NUM, True), "step": (NUM, True),
-            "record_every": ((int,), False), "output": ((str,), False)}
-COMPONENT_KEYS = {"fmu": ((str,), False), "block": ((str,), False), "fmi_version": ((int,), False),
-                  "kind": ((str,), False), "inputs": ((dict,), False), "outputs": ((dict,), False),
-                  "parameters": ((dict,), False)}
-CONNECTION_KEYS = {"from": ((str,), True), "to": ((str,), True), "factor": (NUM, False), "offset": (NUM, False),
-                   "delay": ((bool,), False)}
-EVENT_KEYS = {"time": (NUM, True), "action": ((str,), True), "target": ((str,), True),
-              "value": ((int, float, bool, str), False)}
-TOP_KEYS = {"run": dict, "components": dict, "connections": list, "events": list, "record": dict,
-            "report": dict, "identify": dict}
+RUN_KEYS = {
+    "name": ((str,), False),
+    "start": (NUM, False),
+    "stop": (NUM, True),
+    "step": (NUM, True),
+    "record_every": ((int,), False),
+    "output": ((str,), False),
+}
+COMPONENT_KEYS = {
+    "fmu": ((str,), False),
+    "block": ((str,), False),
+    "fmi_version": ((int,), False),
+    "kind": ((str,), False),
+    "inputs": ((dict,), False),
+    "outputs": ((dict,), False),
+    "parameters": ((dict,), False),
+}
+CONNECTION_KEYS = {
+    "from": ((str,), True),
+    "to": ((str,), True),
+    "factor": (NUM, False),
+    "offset": (NUM, False),
+    "delay": ((bool,), False),
+}
+EVENT_KEYS = {
+    "time": (NUM, True),
+    "action": ((str,), True),
+    "target": ((str,), True),
+    "value": ((int, float, bool, str), False),
+}
+TOP_KEYS = {
+    "run": dict,
+    "components": dict,
+    "connections": list,
+    "events": list,
+    "record": dict,
+    "report": dict,
+    "identify": dict,
+}
 ACTIONS = ("set", "freeze", "unfreeze", "enable", "disable")
-_TYPE_NAMES = {str: "a string", int: "an integer", float: "a number", bool: "true/false", dict: "a table",
-               list: "an array"}
+_TYPE_NAMES = {
+    str: "a string",
+    int: "an integer",
+    float: "a number",
+    bool: "true/false",
+    dict: "a table",
+    list: "an array",
+}
 
 
 def _tname(types: tuple[type, ...]) -> str:
@@ -53,8 +87,11 @@ class Scenario:
 
     def __init__(self, data: dict[str, Any], source: str = "<dict>", base: Path | None = None) -> None:
         self.source = source
-        self.base = Path(base) if base is not None else (
-            Path(source).resolve().parent if source != "<dict>" else Path.cwd())
+        self.base = (
+            Path(base)
+            if base is not None
+            else (Path(source).resolve().parent if source != "<dict>" else Path.cwd())
+        )
         self.data = _validate(copy.deepcopy(data), source)
 
     @classmethod
@@ -82,8 +119,10 @@ class Scenario:
         else:
             comps = d.get("components", {})
             if comp not in comps:
-                raise UserError(f"{self.source}: cannot set {dotted!r}: no component {comp!r}"
-                                f"{did_you_mean(comp, list(comps) + ['run'])}")
+                raise UserError(
+                    f"{self.source}: cannot set {dotted!r}: no component {comp!r}"
+                    f"{did_you_mean(comp, list(comps) + ['run'])}"
+                )
             if key in COMPONENT_KEYS and key not in ("inputs", "outputs", "parameters"):
                 comps[comp][key] = value
             else:
@@ -155,7 +194,9 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
     run.setdefault("output", f"runs/{run['name']}")
     run["start"], run["stop"], run["step"] = float(run["start"]), float(run["stop"]), float(run["step"])
     if run["step"] <= 0:
-        raise UserError(f"{source}: [run] key 'step': the communication step must be > 0, got {run['step']!r}.")
+        raise UserError(
+            f"{source}: [run] key 'step': the communication step must be > 0, got {run['step']!r}."
+        )
     if run["stop"] <= run["start"]:
         raise UserError(f"{source}: [run] key 'stop': must be later than start ({run['start']}).")
     if run["record_every"] < 1:
@@ -171,15 +212,19 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
             raise UserError(f"{where}: must be a table, got {comp!r}.")
         _check_table(comp, COMPONENT_KEYS, where)
         if ("fmu" in comp) == ("block" in comp):
-            raise UserError(f"{where}: needs exactly one of 'fmu' (an FMU name or file) or 'block' (a Python block).")
+            raise UserError(
+                f"{where}: needs exactly one of 'fmu' (an FMU name or file) or 'block' (a Python block)."
+            )
         if comp.get("fmi_version", 2) not in (2, 3):
             raise UserError(f"{where} key 'fmi_version': must be 2 or 3, got {comp['fmi_version']!r}.")
         if comp.get("kind", "cs") not in ("cs", "me"):
-            raise UserError(f"{where} key 'kind': must be \"cs\" or \"me\", got {comp['kind']!r}.")
+            raise UserError(f'{where} key \'kind\': must be "cs" or "me", got {comp["kind"]!r}.')
         for tbl in ("inputs", "outputs"):
             for alias, var in comp.get(tbl, {}).items():
                 if not isinstance(var, str):
-                    raise UserError(f"{where} key '{tbl}.{alias}': must be a variable name (string), got {var!r}.")
+                    raise UserError(
+                        f"{where} key '{tbl}.{alias}': must be a variable name (string), got {var!r}."
+                    )
         comp.setdefault("parameters", {})
     for i, con in enumerate(d.setdefault("connections", [])):
         where = f"{source}: [[connections]] #{i + 1}"
@@ -194,19 +239,23 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
             raise UserError(f"{where}: must be a table.")
         _check_table(ev, EVENT_KEYS, where)
         if ev["action"] not in ACTIONS:
-            raise UserError(f"{where} key 'action': unknown action {ev['action']!r}{did_you_mean(ev['action'], ACTIONS)}")
+            raise UserError(
+                f"{where} key 'action': unknown action {ev['action']!r}{did_you_mean(ev['action'], ACTIONS)}"
+            )
         if ev["action"] == "set":
             _split_ref(ev["target"], where, "target")
             if "value" not in ev:
                 raise UserError(f"{where}: action \"set\" needs a 'value'.")
         if not (run["start"] <= ev["time"] <= run["stop"]):
-            raise UserError(f"{where} key 'time': {ev['time']} is outside the run [{run['start']}, {run['stop']}].")
+            raise UserError(
+                f"{where} key 'time': {ev['time']} is outside the run [{run['start']}, {run['stop']}]."
+            )
     for alias, ref in d.setdefault("record", {}).items():
         where = f"{source}: [record]"
         if alias == "time":
             raise UserError(f"{where} key 'time': 'time' is always recorded; choose another alias.")
         if not isinstance(ref, str):
-            raise UserError(f"{where} key {alias!r}: must be \"component.port\", got {ref!r}.")
+            raise UserError(f'{where} key {alias!r}: must be "component.port", got {ref!r}.')
         _split_ref(ref, where, alias)
     ident = d.get("identify")
     if ident is not None:
@@ -214,15 +263,17 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
             if key in ident and not isinstance(ident[key], str):
                 raise UserError(f"{source}: [identify] key {key!r}: must be a string, got {ident[key]!r}.")
         if "plant" in ident and ident["plant"] not in comps:
-            raise UserError(f"{source}: [identify] key 'plant': no component {ident['plant']!r}"
-                            f"{did_you_mean(ident['plant'], comps)}")
+            raise UserError(
+                f"{source}: [identify] key 'plant': no component {ident['plant']!r}"
+                f"{did_you_mean(ident['plant'], comps)}"
+            )
     return d
 
 
 def _split_ref(ref: str, where: str, key: str) -> tuple[str, str]:
     comp, dot, port = ref.partition(".")
     if not dot or not comp or not port:
-        raise UserError(f"{where} key {key!r}: {ref!r} must be \"component.port\".")
+        raise UserError(f'{where} key {key!r}: {ref!r} must be "component.port".')
     return comp, port
 
 

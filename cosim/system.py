@@ -37,8 +37,13 @@ class Connection:
 class System:
     """Loaded components + validated connections, events, records and the evaluation order."""
 
-    def __init__(self, scenario: Scenario, components: dict[str, Any], connections: list[Connection],
-                 order: list[tuple[str, str]]) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        components: dict[str, Any],
+        connections: list[Connection],
+        order: list[tuple[str, str]],
+    ) -> None:
         self.scenario = scenario
         self.components = components
         self.connections = connections
@@ -70,16 +75,21 @@ def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) ->
     if not spec.lower().endswith(".fmu"):
         try:
             import fmus
+
             fmu_path = fmus.fmu_path
         except (ImportError, AttributeError):
-            raise UserError(f"{where} key 'fmu': {spec!r} is not a .fmu path and the built-in FMUs "
-                            "(fmus.fmu_path) are not available in this build.") from None
+            raise UserError(
+                f"{where} key 'fmu': {spec!r} is not a .fmu path and the built-in FMUs "
+                "(fmus.fmu_path) are not available in this build."
+            ) from None
         try:
             return Path(fmu_path(spec, fmi_version=comp.get("fmi_version", 2), kind=comp.get("kind", "cs")))
         except (KeyError, ValueError) as exc:
             names = getattr(fmus, "NAMES", ("BeamPlant19", "NominalPlant3", "Disturbance"))
-            raise UserError(f"{where} key 'fmu': {spec!r} is not a built-in FMU ({exc})"
-                            f"{did_you_mean(spec, names)} For a file, give a path ending in .fmu.") from None
+            raise UserError(
+                f"{where} key 'fmu': {spec!r} is not a built-in FMU ({exc})"
+                f"{did_you_mean(spec, names)} For a file, give a path ending in .fmu."
+            ) from None
     p = Path(spec)
     return p if p.is_absolute() else base / p
 
@@ -91,16 +101,25 @@ def build_system(scenario: Scenario, identified: Path | None = None) -> System:
     h = run["step"]
     n_steps = (run["stop"] - run["start"]) / h
     if abs(n_steps - round(n_steps)) > 1e-6 * max(1.0, n_steps):
-        raise UserError(f"{src}: [run] key 'step': stop - start = {run['stop'] - run['start']:g} s is not a whole "
-                        f"number of communication steps of {h:g} s.")
+        raise UserError(
+            f"{src}: [run] key 'step': stop - start = {run['stop'] - run['start']:g} s is not a whole "
+            f"number of communication steps of {h:g} s."
+        )
     components: dict[str, Any] = {}
     for name, comp in scenario.components.items():
         where = f"{src}: [components.{name}]"
         if "fmu" in comp:
             path = resolve_fmu_path(comp["fmu"], comp, scenario.base, where)
             info = check_fmu_archive(path, where)
-            c = FMUComponent(name, info, comp.get("kind"), comp.get("inputs"), comp.get("outputs"),
-                             comp["parameters"], where)
+            c = FMUComponent(
+                name,
+                info,
+                comp.get("kind"),
+                comp.get("inputs"),
+                comp.get("outputs"),
+                comp["parameters"],
+                where,
+            )
             c.check_step(h)
         else:
             for key in ("inputs", "outputs", "fmi_version", "kind"):
@@ -118,12 +137,16 @@ def build_system(scenario: Scenario, identified: Path | None = None) -> System:
         if port not in valid:
             other = ins if want == "output" else outs
             hint = f" ({port!r} is an {'input' if want == 'output' else 'output'})" if port in other else ""
-            raise UserError(f"{where} key {key!r}: component {cname!r} has no {want} {port!r}{hint}"
-                            f"{did_you_mean(port, valid)}")
+            raise UserError(
+                f"{where} key {key!r}: component {cname!r} has no {want} {port!r}{hint}"
+                f"{did_you_mean(port, valid)}"
+            )
         c = components[cname]
         if isinstance(c, FMUComponent) and not c.is_real(port):
-            raise UserError(f"{where} key {key!r}: {ref} is not a Real/Float64 variable; only real signals are "
-                            "exchanged between components.")
+            raise UserError(
+                f"{where} key {key!r}: {ref} is not a Real/Float64 variable; only real signals are "
+                "exchanged between components."
+            )
         return cname, port
 
     connections: list[Connection] = []
@@ -133,34 +156,51 @@ def build_system(scenario: Scenario, identified: Path | None = None) -> System:
         s = port_ref(con["from"], where, "from", "output")
         d = port_ref(con["to"], where, "to", "input")
         if d in seen:
-            raise UserError(f"{where} key 'to': input {con['to']} is already connected by [[connections]] "
-                            f"#{seen[d] + 1}; an input takes exactly one connection (add a Sum block to combine).")
+            raise UserError(
+                f"{where} key 'to': input {con['to']} is already connected by [[connections]] "
+                f"#{seen[d] + 1}; an input takes exactly one connection (add a Sum block to combine)."
+            )
         seen[d] = i
-        connections.append(Connection(s, d, float(con.get("factor", 1.0)), float(con.get("offset", 0.0)),
-                                      bool(con.get("delay", False))))
+        connections.append(
+            Connection(
+                s,
+                d,
+                float(con.get("factor", 1.0)),
+                float(con.get("offset", 0.0)),
+                bool(con.get("delay", False)),
+            )
+        )
 
     for i, ev in enumerate(scenario.data["events"]):
         where = f"{src}: [[events]] #{i + 1}"
         if ev["action"] == "set":
             cname, var = split_ref(ev["target"])
             if cname not in components:
-                raise UserError(f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}")
+                raise UserError(
+                    f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}"
+                )
             c = components[cname]
             if isinstance(c, FMUComponent):
                 if (cname, var) in seen:
-                    raise UserError(f"{where} key 'target': input {ev['target']} is driven by a connection; "
-                                    "setting it would be overwritten at the next step.")
+                    raise UserError(
+                        f"{where} key 'target': input {ev['target']} is driven by a connection; "
+                        "setting it would be overwritten at the next step."
+                    )
                 c.check_event_target(var, ev["value"], "target")
             elif not (hasattr(c, "set") or hasattr(c, var)):
                 raise UserError(f"{where} key 'target': block {cname!r} has no attribute {var!r} to set.")
         else:
             cname = ev["target"]
             if cname not in components:
-                raise UserError(f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}")
+                raise UserError(
+                    f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}"
+                )
             if not hasattr(components[cname], ev["action"]):
                 able = [n for n, c in components.items() if all(hasattr(c, m) for m in EVENT_METHODS)]
-                raise UserError(f"{where} key 'action': component {cname!r} cannot {ev['action']} "
-                                f"(components that can: {', '.join(able) or 'none'}).")
+                raise UserError(
+                    f"{where} key 'action': component {cname!r} cannot {ev['action']} "
+                    f"(components that can: {', '.join(able) or 'none'})."
+                )
 
     for alias, ref in scenario.data["record"].items():
         where = f"{src}: [record]"
@@ -171,15 +211,19 @@ def build_system(scenario: Scenario, identified: Path | None = None) -> System:
         ins, outs = ports(c)
         valid = list(outs) + list(ins) + list(getattr(c, "signal_names", ()))
         if port not in valid:
-            raise UserError(f"{where} key {alias!r}: component {cname!r} has no port or signal {port!r}"
-                            f"{did_you_mean(port, valid)}")
+            raise UserError(
+                f"{where} key {alias!r}: component {cname!r} has no port or signal {port!r}"
+                f"{did_you_mean(port, valid)}"
+            )
         if isinstance(c, FMUComponent) and not c.is_real(port):
             raise UserError(f"{where} key {alias!r}: {ref} is not a Real/Float64 variable.")
     order = evaluation_order(components, connections, src)
     return System(scenario, components, connections, order)
 
 
-def evaluation_order(components: dict[str, Any], connections: list[Connection], src: str = "") -> list[tuple[str, str]]:
+def evaluation_order(
+    components: dict[str, Any], connections: list[Connection], src: str = ""
+) -> list[tuple[str, str]]:
     """Output ports sorted so each is evaluated after the outputs it feeds through from.
 
     Deterministic (Kahn's algorithm, ties broken by component declaration and
@@ -221,13 +265,21 @@ def evaluation_order(components: dict[str, Any], connections: list[Connection], 
         cycle = _find_cycle({n: ds for n, ds in deps.items() if indeg[n] > 0})
         chain = []
         for a, b in zip(cycle, cycle[1:], strict=False):
-            con = next(c for c in connections if c.src == a and c.dst[0] == b[0] and not c.delay
-                       and c.dst[1] in feedthrough(components[b[0]], b[1]))
+            con = next(
+                c
+                for c in connections
+                if c.src == a
+                and c.dst[0] == b[0]
+                and not c.delay
+                and c.dst[1] in feedthrough(components[b[0]], b[1])
+            )
             chain.append(f"{a[0]}.{a[1]} -> {con.dst[0]}.{con.dst[1]}")
         names = " -> ".join(chain) + f" -> {cycle[-1][0]}.{cycle[-1][1]}"
-        raise UserError(f"{src}: algebraic loop: {names} (each output feeds through from the input before it). "
-                        "Break it with delay = true on one of these [[connections]] (a one-step delay), or use a "
-                        "component without direct feedthrough.")
+        raise UserError(
+            f"{src}: algebraic loop: {names} (each output feeds through from the input before it). "
+            "Break it with delay = true on one of these [[connections]] (a one-step delay), or use a "
+            "component without direct feedthrough."
+        )
     return order
 
 
@@ -243,7 +295,7 @@ def _find_cycle(deps: dict[tuple[str, str], list[tuple[str, str]]]) -> list[tupl
             if m not in deps:
                 continue
             if color.get(m) == 1:
-                return stack[stack.index(m):] + [m]
+                return stack[stack.index(m) :] + [m]
             if m not in color:
                 r = visit(m)
                 if r:

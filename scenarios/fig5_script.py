@@ -20,34 +20,39 @@ from cosim.run import run_scenario
 from cosim.scenario import Scenario
 
 SINES = {1: (1.0, 37.3), 2: (0.8, 75.6), 3: (0.6, 111.9), 4: (0.4, 303.5)}  # a_i, omega_i (Sec. IV)
-NEW = {5: (0.7, 53.0), 6: (0.5, 203.0), 7: (0.3, 507.0)}                    # added at t = 20 s
+NEW = {5: (0.7, 53.0), 6: (0.5, 203.0), 7: (0.3, 507.0)}  # added at t = 20 s
 
 
-def fig5_scenario(stop: float = 40.0, out: str = "runs/fig5_script", t_on: float = 5.0,
-                  t_change: float = 20.0) -> Scenario:
+def fig5_scenario(
+    stop: float = 40.0, out: str = "runs/fig5_script", t_on: float = 5.0, t_change: float = 20.0
+) -> Scenario:
     """The Fig. 5 system as a plain object; times scale with ``stop`` for short runs."""
     dist = {"v0": 0.05, "noise_period": 1e-4, "seed": 1}
     for i, (a, w) in SINES.items():
         dist[f"a_{i}"], dist[f"omega_{i}"] = a, w
     for i, (a, w) in NEW.items():
         dist[f"a_{i}"], dist[f"omega_{i}"], dist[f"t_on_{i}"] = a, w, t_change
-    return Scenario.from_dict({
-        "run": {"name": "fig5_script", "stop": stop, "step": 1e-4, "output": out},
-        "components": {
-            "plant": {"fmu": "BeamPlant19"},
-            "dist": {"fmu": "Disturbance", "parameters": dist},
-            "meas": {"block": "Sum", "parameters": {"signs": [1.0, 1.0]}},
-            "ctrl": {"block": "AdaptiveController",
-                     "parameters": {"G0": "NominalPlant3", "N": 50, "delta0": 0.01, "t_on": t_on}},
-        },
-        "connections": [
-            {"from": "ctrl.u", "to": "plant.u"},
-            {"from": "plant.y", "to": "meas.in1"},
-            {"from": "dist.d", "to": "meas.in2"},
-            {"from": "meas.out", "to": "ctrl.y"},
-        ],
-        "record": {"y": "meas.out", "u": "ctrl.u", "d": "dist.d", "theta_norm": "ctrl.theta_norm"},
-    })
+    return Scenario.from_dict(
+        {
+            "run": {"name": "fig5_script", "stop": stop, "step": 1e-4, "output": out},
+            "components": {
+                "plant": {"fmu": "BeamPlant19"},
+                "dist": {"fmu": "Disturbance", "parameters": dist},
+                "meas": {"block": "Sum", "parameters": {"signs": [1.0, 1.0]}},
+                "ctrl": {
+                    "block": "AdaptiveController",
+                    "parameters": {"G0": "NominalPlant3", "N": 50, "delta0": 0.01, "t_on": t_on},
+                },
+            },
+            "connections": [
+                {"from": "ctrl.u", "to": "plant.u"},
+                {"from": "plant.y", "to": "meas.in1"},
+                {"from": "dist.d", "to": "meas.in2"},
+                {"from": "meas.out", "to": "ctrl.y"},
+            ],
+            "record": {"y": "meas.out", "u": "ctrl.u", "d": "dist.d", "theta_norm": "ctrl.theta_norm"},
+        }
+    )
 
 
 def rms_table(runs: dict[str, Path], windows: dict[str, tuple[float, float]]) -> pd.DataFrame:
@@ -70,7 +75,7 @@ def main(stop: float = 40.0, out: str | Path = "runs/fig5_script") -> pd.DataFra
     adaptive = fig5_scenario(stop, str(out / "adaptive"), t_on, t_change)
     frozen = adaptive.copy()
     frozen.data["events"] = [{"time": t_freeze, "action": "freeze", "target": "ctrl"}]
-    frozen = Scenario.from_dict(frozen.to_dict())          # re-validated
+    frozen = Scenario.from_dict(frozen.to_dict())  # re-validated
     frozen.set("run.output", str(out / "frozen"))
     runs = {}
     for name, sc in (("adaptive (Fig. 5)", adaptive), ("frozen at 15 s (Fig. 4)", frozen)):
@@ -79,8 +84,11 @@ def main(stop: float = 40.0, out: str | Path = "runs/fig5_script") -> pd.DataFra
             raise SystemExit(f"{name}: {res.status}: {res.message}")
         print(f"{name}: {res.steps} steps in {res.wall_time:.1f} s")
         runs[name] = res.out_dir
-    windows = {"before control": (0.0, t_on), "adapted": (t_on + 5 * scale, t_change),
-               "after the change": (t_change + 5 * scale, stop)}
+    windows = {
+        "before control": (0.0, t_on),
+        "adapted": (t_on + 5 * scale, t_change),
+        "after the change": (t_change + 5 * scale, stop),
+    }
     return rms_table(runs, windows)
 
 

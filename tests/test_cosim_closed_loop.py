@@ -32,6 +32,9 @@ T_ON = 0.5
 SINES = [(1.0, 37.3, 0.0), (0.6, 75.6, 0.5), (0.4, 111.9, 1.0), (0.3, 303.5, 1.5)]
 CTRL = {"N": 20, "delta0": 0.01, "t_on": T_ON}
 
+DIST_PARAMS = ", ".join(
+    f"a_{i} = {a}, omega_{i} = {w}, phi_{i} = {p}" for i, (a, w, p) in enumerate(SINES, 1)
+)
 SCENARIO = f"""
 [run]
 name = "closed_loop"
@@ -43,7 +46,7 @@ fmu = "BeamPlant19"
 
 [components.dist]
 fmu = "Disturbance"
-parameters = {{ {", ".join(f"a_{i} = {a}, omega_{i} = {w}, phi_{i} = {p}" for i, (a, w, p) in enumerate(SINES, 1))}, v0 = 0.05, noise_period = 1e-3, seed = 11 }}
+parameters = {{ {DIST_PARAMS}, v0 = 0.05, noise_period = 1e-3, seed = 11 }}
 
 [components.meas]
 block = "Sum"
@@ -151,9 +154,24 @@ def test_same_scenario_twice_is_bit_identical(scenario_file, run_dir):
     """Second run through the CLI (a fresh process), with a shorter stop to keep it cheap: its rows
     must equal the first rows of the in-process run bit for bit; then a full repeat compares files."""
     out = scenario_file.parent / "run2"
-    proc = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(scenario_file), "--out", str(out),
-                           "--set", "run.stop=1.0", "--no-progress"], cwd=ROOT, capture_output=True, text=True,
-                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cosim.cli",
+            "run",
+            str(scenario_file),
+            "--out",
+            str(out),
+            "--set",
+            "run.stop=1.0",
+            "--no-progress",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+    )
     assert proc.returncode == 0, proc.stderr
     assert "ok: closed_loop" in proc.stdout and "steps" in proc.stdout
     a = pd.read_parquet(run_dir / "signals.parquet")

@@ -55,11 +55,20 @@ def make_test_fmus(folder: Path) -> None:
     base = fmus.fmu_path("NominalPlant3")
     build_pythonfmu(BAD / "faulty_plant.py", folder, "faulty")
     build_pythonfmu(BAD / "picky_plant.py", folder, "picky")
-    _copy_fmu(base, folder / "nocs.fmu",
-              rewrite=lambda xml: re.sub(r"<CoSimulation\b[^>]*/>|<CoSimulation\b.*?</CoSimulation>", "", xml, flags=re.S))
+    _copy_fmu(
+        base,
+        folder / "nocs.fmu",
+        rewrite=lambda xml: re.sub(
+            r"<CoSimulation\b[^>]*/>|<CoSimulation\b.*?</CoSimulation>", "", xml, flags=re.S
+        ),
+    )
     _copy_fmu(base, folder / "traversal.fmu", extra=[("../evil.txt", b"escaped")])
-    _copy_fmu(base, folder / "nobinary.fmu", drop=lambda n: n.startswith("binaries/"),
-              extra=[("binaries/win64/NominalPlant3.dll", b"MZ")])
+    _copy_fmu(
+        base,
+        folder / "nobinary.fmu",
+        drop=lambda n: n.startswith("binaries/"),
+        extra=[("binaries/win64/NominalPlant3.dll", b"MZ")],
+    )
 
 
 def expectations(path: Path) -> tuple[int, list[str]]:
@@ -88,8 +97,14 @@ def bad_dir(tmp_path_factory) -> Path:
 
 def cli(*args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], cwd=ROOT, env=env,
-                          capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "cosim.cli", *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -125,9 +140,9 @@ def test_bad_scenario_message_and_exit_code(bad_dir, results, name):
             assert text in proc.stderr, (cmd, text, proc.stderr)
         if code == 2:
             msg = proc.stderr.strip()
-            assert msg.startswith("error: ") and "\n" not in msg, msg   # one paragraph
+            assert msg.startswith("error: ") and "\n" not in msg, msg  # one paragraph
             if "file" in msg or "[" in msg:
-                assert name in msg, msg   # names the file
+                assert name in msg, msg  # names the file
 
 
 @pytest.mark.parametrize("name, last_time", [("faulty_error.toml", 0.02), ("faulty_nan.toml", 0.02)])
@@ -147,12 +162,17 @@ def test_failed_run_keeps_results_so_far(bad_dir, results, name, last_time):
 
 def test_algebraic_loop_broken_by_delay(tmp_path):
     """delay = true on the back edge: x_k = 0.5 (x_{k-1} + 1) exactly, x_{-1} = 0."""
-    sc = Scenario.from_dict({
-        "run": {"stop": 0.002, "step": 1e-4, "output": str(tmp_path)},
-        "components": {"g1": {"block": "Gain", "parameters": {"k": 0.5}}, "g2": {"block": "Gain"}},
-        "connections": [{"from": "g1.out", "to": "g2.in"},
-                        {"from": "g2.out", "to": "g1.in", "delay": True, "offset": 1.0}],
-        "record": {"x": "g1.out"}})
+    sc = Scenario.from_dict(
+        {
+            "run": {"stop": 0.002, "step": 1e-4, "output": str(tmp_path)},
+            "components": {"g1": {"block": "Gain", "parameters": {"k": 0.5}}, "g2": {"block": "Gain"}},
+            "connections": [
+                {"from": "g1.out", "to": "g2.in"},
+                {"from": "g2.out", "to": "g1.in", "delay": True, "offset": 1.0},
+            ],
+            "record": {"x": "g1.out"},
+        }
+    )
     res = run_scenario(sc)
     assert res.status == "ok", res.message
     x = pd.read_parquet(tmp_path / "signals.parquet").x.values
@@ -163,12 +183,18 @@ def test_archive_refused_before_extraction(bad_dir):
     """Nothing is unpacked or loaded from an unsafe archive: no cosim_fmu_* folder appears."""
     tmp = Path(tempfile.gettempdir())
     before = set(tmp.glob("cosim_fmu_*"))
-    for name, text in (("traversal.fmu", "'../evil.txt' is a path leaving the archive"),
-                       ("nobinary.fmu", "no binary for this platform")):
+    for name, text in (
+        ("traversal.fmu", "'../evil.txt' is a path leaving the archive"),
+        ("nobinary.fmu", "no binary for this platform"),
+    ):
         with pytest.raises(UserError, match=re.escape(text)):
             check_fmu_archive(bad_dir / name)
-        sc = Scenario.from_dict({"run": {"stop": 0.01, "step": 1e-4, "output": str(bad_dir / "never")},
-                                 "components": {"p": {"fmu": str(bad_dir / name)}}})
+        sc = Scenario.from_dict(
+            {
+                "run": {"stop": 0.01, "step": 1e-4, "output": str(bad_dir / "never")},
+                "components": {"p": {"fmu": str(bad_dir / name)}},
+            }
+        )
         with pytest.raises(UserError, match=re.escape(text)):
             run_scenario(sc)
     assert set(tmp.glob("cosim_fmu_*")) == before
@@ -178,7 +204,7 @@ def test_archive_refused_before_extraction(bad_dir):
 def test_symlink_entry_refused(tmp_path):
     src = fmus.fmu_path("NominalPlant3")
     link = zipfile.ZipInfo("resources/link")
-    link.external_attr = (0o120777 << 16)
+    link.external_attr = 0o120777 << 16
     dst = tmp_path / "symlink.fmu"
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
         for info in zin.infolist():

@@ -19,8 +19,21 @@ from cosim.scenario import Scenario
 
 H = 1e-4
 STOP = 0.1
-DIST = {"a_1": 1.0, "omega_1": 37.3, "phi_1": 0.3, "a_2": 0.4, "omega_2": 303.5, "drift_2": 2.0,
-        "a_3": 0.7, "omega_3": 111.9, "t_on_3": 0.03, "t_off_3": 0.07, "v0": 0.05, "noise_period": 3e-4, "seed": 7}
+DIST = {
+    "a_1": 1.0,
+    "omega_1": 37.3,
+    "phi_1": 0.3,
+    "a_2": 0.4,
+    "omega_2": 303.5,
+    "drift_2": 2.0,
+    "a_3": 0.7,
+    "omega_3": 111.9,
+    "t_on_3": 0.03,
+    "t_off_3": 0.07,
+    "v0": 0.05,
+    "noise_period": 3e-4,
+    "seed": 7,
+}
 
 
 def source_values(n: int, seed: int, hold: int) -> np.ndarray:
@@ -48,19 +61,27 @@ class TableSource:
 
 def plant_scenario(name: str, out, version: int = 2, kind: str = "cs", stop: float = STOP) -> Scenario:
     n = int(round(stop / H))
-    return Scenario.from_dict({
-        "run": {"name": f"{name}_{kind}{version}", "stop": stop, "step": H, "output": str(out)},
-        "components": {"src": {"block": "test_cosim_fmus:TableSource", "parameters": {"n": n, "seed": 3}},
-                       "plant": {"fmu": name, "fmi_version": version, "kind": kind}},
-        "connections": [{"from": "src.out", "to": "plant.u"}],
-        "record": {"u": "src.out", "y": "plant.y"}})
+    return Scenario.from_dict(
+        {
+            "run": {"name": f"{name}_{kind}{version}", "stop": stop, "step": H, "output": str(out)},
+            "components": {
+                "src": {"block": "test_cosim_fmus:TableSource", "parameters": {"n": n, "seed": 3}},
+                "plant": {"fmu": name, "fmi_version": version, "kind": kind},
+            },
+            "connections": [{"from": "src.out", "to": "plant.u"}],
+            "record": {"u": "src.out", "y": "plant.y"},
+        }
+    )
 
 
 def dist_scenario(out, version: int = 2) -> Scenario:
-    return Scenario.from_dict({
-        "run": {"name": f"dist{version}", "stop": STOP, "step": H, "output": str(out)},
-        "components": {"dist": {"fmu": "Disturbance", "fmi_version": version, "parameters": DIST}},
-        "record": {"d": "dist.d", "ds": "dist.ds", "v": "dist.v"}})
+    return Scenario.from_dict(
+        {
+            "run": {"name": f"dist{version}", "stop": STOP, "step": H, "output": str(out)},
+            "components": {"dist": {"fmu": "Disturbance", "fmi_version": version, "parameters": DIST}},
+            "record": {"d": "dist.d", "ds": "dist.ds", "v": "dist.v"},
+        }
+    )
 
 
 def signals(res) -> pd.DataFrame:
@@ -75,12 +96,17 @@ def runs(tmp_path_factory):
     out = {}
     for name in ("NominalPlant3", "BeamPlant19"):
         for version in (2, 3):
-            out[(name, "cs", version)] = signals(run_scenario(plant_scenario(name, base / f"{name}cs{version}", version)))
+            out[(name, "cs", version)] = signals(
+                run_scenario(plant_scenario(name, base / f"{name}cs{version}", version))
+            )
             # ME is integrated by CVode at every step: a shorter run keeps the suite fast
-            out[(name, "me", version)] = signals(run_scenario(
-                plant_scenario(name, base / f"{name}me{version}", version, "me", stop=0.02)))
+            out[(name, "me", version)] = signals(
+                run_scenario(plant_scenario(name, base / f"{name}me{version}", version, "me", stop=0.02))
+            )
     for version in (2, 3):
-        out[("Disturbance", "cs", version)] = signals(run_scenario(dist_scenario(base / f"dist{version}", version)))
+        out[("Disturbance", "cs", version)] = signals(
+            run_scenario(dist_scenario(base / f"dist{version}", version))
+        )
     return out
 
 
@@ -96,8 +122,9 @@ def test_plant_matches_simulate_fmu(runs, name):
         if u[k] != u[k - 1]:
             rows += [(t[k], u[k - 1]), (t[k], u[k])]
     signal = np.array(rows, dtype=[("time", np.float64), ("u", np.float64)])
-    ref = fmpy.simulate_fmu(str(fmus.fmu_path(name)), stop_time=STOP, step_size=H, output_interval=H,
-                            input=signal, output=["y"])
+    ref = fmpy.simulate_fmu(
+        str(fmus.fmu_path(name)), stop_time=STOP, step_size=H, output_interval=H, input=signal, output=["y"]
+    )
     assert len(ref) == len(ours)
     np.testing.assert_array_equal(ours.time.values, ref["time"])
     np.testing.assert_array_equal(ours.u.values, u)
@@ -112,8 +139,14 @@ def test_plant_matches_simulate_fmu(runs, name):
 
 def test_disturbance_matches_simulate_fmu(runs):
     ours = runs[("Disturbance", "cs", 2)]
-    ref = fmpy.simulate_fmu(str(fmus.fmu_path("Disturbance")), stop_time=STOP, step_size=H, output_interval=H,
-                            start_values=DIST, output=["d", "ds", "v"])
+    ref = fmpy.simulate_fmu(
+        str(fmus.fmu_path("Disturbance")),
+        stop_time=STOP,
+        step_size=H,
+        output_interval=H,
+        start_values=DIST,
+        output=["d", "ds", "v"],
+    )
     np.testing.assert_array_equal(ours.time.values, ref["time"])
     for col in ("d", "ds", "v"):
         assert np.abs(ours[col].values - ref[col]).max() <= 1e-12, col

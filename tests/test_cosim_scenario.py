@@ -20,10 +20,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def gains(out: Path, stop: float = 0.01, **run) -> dict:
-    return {"run": {"stop": stop, "step": 1e-4, "output": str(out), **run},
-            "components": {"src": {"block": "test_cosim_scenario:Ramp"}, "g": {"block": "Gain", "parameters": {"k": 2.0}}},
-            "connections": [{"from": "src.out", "to": "g.in"}],
-            "record": {"x": "src.out", "y": "g.out"}}
+    return {
+        "run": {"stop": stop, "step": 1e-4, "output": str(out), **run},
+        "components": {
+            "src": {"block": "test_cosim_scenario:Ramp"},
+            "g": {"block": "Gain", "parameters": {"k": 2.0}},
+        },
+        "connections": [{"from": "src.out", "to": "g.in"}],
+        "record": {"x": "src.out", "y": "g.out"},
+    }
 
 
 class Ramp:
@@ -56,7 +61,7 @@ def test_scenario_object_roundtrip_and_set(tmp_path):
     assert Scenario.from_dict(d).to_dict() == d
     sc.set("g.k", 3.0).set("run.stop", 0.02)
     assert sc.components["g"]["parameters"]["k"] == 3.0 and sc.run["stop"] == 0.02
-    assert d["components"]["g"]["parameters"]["k"] == 2.0   # to_dict is a copy
+    assert d["components"]["g"]["parameters"]["k"] == 2.0  # to_dict is a copy
     with pytest.raises(UserError, match=r"no component 'gg'; did you mean 'g'\?"):
         sc.set("gg.k", 1.0)
     with pytest.raises(UserError, match=r"\[run\] key 'stop': must be a number"):
@@ -70,7 +75,9 @@ def test_scenario_object_roundtrip_and_set(tmp_path):
 def test_unknown_record_target_suggests(tmp_path):
     d = gains(tmp_path)
     d["record"]["z"] = "g.outt"
-    with pytest.raises(UserError, match=r"\[record\] key 'z': component 'g' has no port or signal 'outt'; did you mean 'out'"):
+    with pytest.raises(
+        UserError, match=r"\[record\] key 'z': component 'g' has no port or signal 'outt'; did you mean 'out'"
+    ):
         run_scenario(Scenario.from_dict(d))
     d["record"] = {"z": "g.out"}
     d["rnu"] = {}
@@ -108,7 +115,10 @@ def test_long_run_streams_row_groups(tmp_path):
 @pytest.mark.parametrize("kind, status", [("interrupt", "interrupted"), ("error", "failed")])
 def test_interrupt_or_block_error_keeps_results(tmp_path, kind, status):
     d = gains(tmp_path, stop=1.0)
-    d["components"]["src"] = {"block": "test_cosim_scenario:Interrupter", "parameters": {"at": 0.5, "kind": kind}}
+    d["components"]["src"] = {
+        "block": "test_cosim_scenario:Interrupter",
+        "parameters": {"at": 0.5, "kind": kind},
+    }
     res = run_scenario(Scenario.from_dict(d))
     assert res.status == status
     df = pd.read_parquet(tmp_path / "signals.parquet")
@@ -121,11 +131,16 @@ def test_interrupt_or_block_error_keeps_results(tmp_path, kind, status):
 
 def test_disturbance_switched_by_set_event(tmp_path):
     """Event 'set dist.a_2 = 0.5' at t = 0.05 switches a sinusoid on, exactly at that step."""
-    sc = Scenario.from_dict({
-        "run": {"stop": 0.1, "step": 1e-4, "output": str(tmp_path)},
-        "components": {"dist": {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 37.3, "omega_2": 203.0}}},
-        "events": [{"time": 0.05, "action": "set", "target": "dist.a_2", "value": 0.5}],
-        "record": {"ds": "dist.ds"}})
+    sc = Scenario.from_dict(
+        {
+            "run": {"stop": 0.1, "step": 1e-4, "output": str(tmp_path)},
+            "components": {
+                "dist": {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 37.3, "omega_2": 203.0}}
+            },
+            "events": [{"time": 0.05, "action": "set", "target": "dist.a_2", "value": 0.5}],
+            "record": {"ds": "dist.ds"},
+        }
+    )
     res = run_scenario(sc)
     assert res.status == "ok", res.message
     df = pd.read_parquet(tmp_path / "signals.parquet")
@@ -135,23 +150,31 @@ def test_disturbance_switched_by_set_event(tmp_path):
 
 
 def test_freeze_event_holds_theta(tmp_path):
-    sc = Scenario.from_dict({
-        "run": {"stop": 0.4, "step": 1e-4, "output": str(tmp_path)},
-        "components": {
-            "plant": {"fmu": "NominalPlant3"},
-            "dist": {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 111.9}},
-            "meas": {"block": "Sum"},
-            "ctrl": {"block": "AdaptiveController", "parameters": {"G0": "NominalPlant3", "N": 10}}},
-        "connections": [{"from": "ctrl.u", "to": "plant.u"}, {"from": "plant.y", "to": "meas.in1"},
-                        {"from": "dist.d", "to": "meas.in2"}, {"from": "meas.out", "to": "ctrl.y"}],
-        "events": [{"time": 0.2, "action": "freeze", "target": "ctrl"}],
-        "record": {"theta_norm": "ctrl.theta_norm", "y": "meas.out"}})
+    sc = Scenario.from_dict(
+        {
+            "run": {"stop": 0.4, "step": 1e-4, "output": str(tmp_path)},
+            "components": {
+                "plant": {"fmu": "NominalPlant3"},
+                "dist": {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 111.9}},
+                "meas": {"block": "Sum"},
+                "ctrl": {"block": "AdaptiveController", "parameters": {"G0": "NominalPlant3", "N": 10}},
+            },
+            "connections": [
+                {"from": "ctrl.u", "to": "plant.u"},
+                {"from": "plant.y", "to": "meas.in1"},
+                {"from": "dist.d", "to": "meas.in2"},
+                {"from": "meas.out", "to": "ctrl.y"},
+            ],
+            "events": [{"time": 0.2, "action": "freeze", "target": "ctrl"}],
+            "record": {"theta_norm": "ctrl.theta_norm", "y": "meas.out"},
+        }
+    )
     res = run_scenario(sc)
     assert res.status == "ok", res.message
     df = pd.read_parquet(tmp_path / "signals.parquet")
     th = df.theta_norm.values
-    assert np.ptp(th[(df.time > 0.0) & (df.time < 0.2)]) > 0   # adapting before
-    assert np.ptp(th[df.time.values >= 0.2001]) == 0.0          # frozen after
+    assert np.ptp(th[(df.time > 0.0) & (df.time < 0.2)]) > 0  # adapting before
+    assert np.ptp(th[df.time.values >= 0.2001]) == 0.0  # frozen after
 
 
 def test_validate_paper_scenario_order():
@@ -163,10 +186,12 @@ def test_validate_paper_scenario_order():
 
 
 def test_event_on_connected_input_refused(tmp_path):
-    d = {"run": {"stop": 0.01, "step": 1e-4, "output": str(tmp_path)},
-         "components": {"plant": {"fmu": "NominalPlant3"}, "dist": {"fmu": "Disturbance"}},
-         "connections": [{"from": "dist.d", "to": "plant.u"}],
-         "events": [{"time": 0.005, "action": "set", "target": "plant.u", "value": 1.0}]}
+    d = {
+        "run": {"stop": 0.01, "step": 1e-4, "output": str(tmp_path)},
+        "components": {"plant": {"fmu": "NominalPlant3"}, "dist": {"fmu": "Disturbance"}},
+        "connections": [{"from": "dist.d", "to": "plant.u"}],
+        "events": [{"time": 0.005, "action": "set", "target": "plant.u", "value": 1.0}],
+    }
     with pytest.raises(UserError, match="driven by a connection"):
         validate_scenario(Scenario.from_dict(d))
     d["events"] = [{"time": 0.005, "action": "freeze", "target": "plant"}]
@@ -192,6 +217,6 @@ def test_fig5_script_runs_and_compares(tmp_path):
     rms = table["rms_y"]
     assert list(rms.index) == ["before control", "adapted", "after the change"]
     a, f = rms["adaptive (Fig. 5)"], rms["frozen at 15 s (Fig. 4)"]
-    assert a["before control"] == f["before control"]          # identical until the freeze
+    assert a["before control"] == f["before control"]  # identical until the freeze
     assert a["adapted"] < 0.5 * a["before control"]
-    assert a["after the change"] < f["after the change"]       # adapting beats frozen after the change
+    assert a["after the change"] < f["after the change"]  # adapting beats frozen after the change

@@ -33,29 +33,54 @@ def vendor_fmu(tmp_path_factory) -> Path:
 
 
 def adaptive_scenario(plant: dict, out: Path, stop: float = 2.0) -> Scenario:
-    return Scenario.from_dict({
-        "run": {"name": "vendor", "stop": stop, "step": H, "output": str(out)},
-        "components": {
-            "plant": plant,
-            "dist": {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 37.3, "a_2": 0.5,
-                                                          "omega_2": 111.9, "a_3": 0.3, "omega_3": 303.5,
-                                                          "v0": 0.02, "seed": 5}},
-            "meas": {"block": "Sum"},
-            "ctrl": {"block": "AdaptiveController", "parameters": {"G0": "NominalPlant3", "N": 20, "t_on": 0.3}},
-        },
-        "connections": [{"from": "ctrl.u", "to": "plant.u"}, {"from": "plant.y", "to": "meas.in1"},
-                        {"from": "dist.d", "to": "meas.in2"}, {"from": "meas.out", "to": "ctrl.y"}],
-        "record": {"y": "meas.out", "u": "ctrl.u", "yp": "plant.y"}})
+    return Scenario.from_dict(
+        {
+            "run": {"name": "vendor", "stop": stop, "step": H, "output": str(out)},
+            "components": {
+                "plant": plant,
+                "dist": {
+                    "fmu": "Disturbance",
+                    "parameters": {
+                        "a_1": 1.0,
+                        "omega_1": 37.3,
+                        "a_2": 0.5,
+                        "omega_2": 111.9,
+                        "a_3": 0.3,
+                        "omega_3": 303.5,
+                        "v0": 0.02,
+                        "seed": 5,
+                    },
+                },
+                "meas": {"block": "Sum"},
+                "ctrl": {
+                    "block": "AdaptiveController",
+                    "parameters": {"G0": "NominalPlant3", "N": 20, "t_on": 0.3},
+                },
+            },
+            "connections": [
+                {"from": "ctrl.u", "to": "plant.u"},
+                {"from": "plant.y", "to": "meas.in1"},
+                {"from": "dist.d", "to": "meas.in2"},
+                {"from": "meas.out", "to": "ctrl.y"},
+            ],
+            "record": {"y": "meas.out", "u": "ctrl.u", "yp": "plant.y"},
+        }
+    )
 
 
 def test_vendor_fmu_is_exact_zoh_of_its_model(vendor_fmu, tmp_path):
     """Independent check of the vendor FMU: our own exact ZOH of its realization, same input."""
-    sc = Scenario.from_dict({
-        "run": {"stop": 0.05, "step": H, "output": str(tmp_path)},
-        "components": {"src": {"fmu": "Disturbance", "parameters": {"a_1": 50.0, "omega_1": 900.0, "v0": 20.0}},
-                       "plant": {"fmu": str(vendor_fmu)}},
-        "connections": [{"from": "src.d", "to": "plant.cmd"}],
-        "record": {"u": "src.d", "y": "plant.los_x"}})
+    sc = Scenario.from_dict(
+        {
+            "run": {"stop": 0.05, "step": H, "output": str(tmp_path)},
+            "components": {
+                "src": {"fmu": "Disturbance", "parameters": {"a_1": 50.0, "omega_1": 900.0, "v0": 20.0}},
+                "plant": {"fmu": str(vendor_fmu)},
+            },
+            "connections": [{"from": "src.d", "to": "plant.cmd"}],
+            "record": {"u": "src.d", "y": "plant.los_x"},
+        }
+    )
     res = run_scenario(sc)
     assert res.status == "ok", res.message
     df = pd.read_parquet(tmp_path / "signals.parquet")
@@ -89,5 +114,7 @@ def test_unknown_vendor_variable_suggests(vendor_fmu, tmp_path):
     from cosim.errors import UserError
 
     plant = {"fmu": str(vendor_fmu), "inputs": {"u": "cmnd"}, "outputs": {"y": "los_x"}}
-    with pytest.raises(UserError, match=r"key 'inputs.u': the FMU has no input variable 'cmnd'; did you mean 'cmd'"):
+    with pytest.raises(
+        UserError, match=r"key 'inputs.u': the FMU has no input variable 'cmnd'; did you mean 'cmd'"
+    ):
         run_scenario(adaptive_scenario(plant, tmp_path / "x"))

@@ -13,8 +13,14 @@ from cosim.errors import UserError
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario TOML file")
     parser.add_argument("--out", help="run folder (default: the scenario's [run] output)")
-    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="COMP.NAME=VALUE",
-                        help="change a parameter (TOML value syntax; repeatable), e.g. --set ctrl.N=30")
+    parser.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="COMP.NAME=VALUE",
+        help="change a parameter (TOML value syntax; repeatable), e.g. --set ctrl.N=30",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -42,7 +48,10 @@ def run(args: argparse.Namespace) -> int:
     apply_sets(scenario, args.sets)
     res = run_scenario(scenario, out_dir=args.out, progress=not args.no_progress)
     per = res.wall_time / res.steps * 1e6 if res.steps else float("nan")
-    line = f"{res.status}: {scenario.name}, {res.steps} steps in {res.wall_time:.2f} s ({per:.1f} us/step) -> {res.out_dir}"
+    line = (
+        f"{res.status}: {scenario.name}, {res.steps} steps in {res.wall_time:.2f} s ({per:.1f} us/step) "
+        f"-> {res.out_dir}"
+    )
     if res.status == "ok":
         print(line)
         return 0

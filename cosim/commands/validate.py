@@ -7,8 +7,14 @@ import argparse
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario TOML file")
-    parser.add_argument("--set", dest="sets", action="append", default=[], metavar="COMP.NAME=VALUE",
-                        help="change a parameter before validating (as for cosim run)")
+    parser.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="COMP.NAME=VALUE",
+        help="change a parameter before validating (as for cosim run)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -22,6 +28,8 @@ def run(args: argparse.Namespace) -> int:
     order = ", ".join(f"{c}.{p}" for c, p in system.order)
     run = scenario.run
     n = round((run["stop"] - run["start"]) / run["step"])
-    print(f"ok: {scenario.source}: {len(system.components)} components, {len(system.connections)} connections, "
-          f"{n} steps of {run['step']:g} s; evaluation order: {order}")
+    print(
+        f"ok: {scenario.source}: {len(system.components)} components, {len(system.connections)} connections, "
+        f"{n} steps of {run['step']:g} s; evaluation order: {order}"
+    )
     return 0

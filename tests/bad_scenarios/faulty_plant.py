@@ -21,10 +21,14 @@ class FaultyPlant(Fmi2Slave):
         self.mode = 1
         self.register_variable(Real("u", causality=Fmi2Causality.input, start=0.0))
         self.register_variable(Real("y", causality=Fmi2Causality.output))
-        self.register_variable(Real("fail_at", causality=Fmi2Causality.parameter,
-                                    variability=Fmi2Variability.tunable, start=0.01))
-        self.register_variable(Integer("mode", causality=Fmi2Causality.parameter,
-                                       variability=Fmi2Variability.tunable, start=1))
+        self.register_variable(
+            Real(
+                "fail_at", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable, start=0.01
+            )
+        )
+        self.register_variable(
+            Integer("mode", causality=Fmi2Causality.parameter, variability=Fmi2Variability.tunable, start=1)
+        )
 
     def do_step(self, current_time, step_size):
         if current_time + step_size > self.fail_at + 1e-12:

@@ -16,8 +16,9 @@ class PickyPlant(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         if abs(step_size - 1e-3) > 1e-12:
-            self.log(f"PickyPlant: communication step {step_size:g} s not supported, use 0.001 s",
-                     Fmi2Status.error)
+            self.log(
+                f"PickyPlant: communication step {step_size:g} s not supported, use 0.001 s", Fmi2Status.error
+            )
             return False
         self.y = self.u
         return True
