@@ -133,7 +133,12 @@ def _select_lines(M: int, h: float, band: tuple[float, float], n_lines: int | No
     if spacing == "lin":
         k = np.round(np.linspace(k_lo, k_hi, n_lines))
     elif spacing == "log":
-        k = np.round(np.geomspace(k_lo, k_hi, n_lines))
+        # rounding merges lines at the low end (where every bin is taken); ask for more until n_lines remain
+        m = n_lines
+        k = np.unique(np.round(np.geomspace(k_lo, k_hi, m)))
+        while k.size < n_lines:
+            m = int(m * 1.1) + 1
+            k = np.unique(np.round(np.geomspace(k_lo, k_hi, m)))
     else:
         raise ValueError(f"spacing must be 'log' or 'lin', got {spacing!r}")
     return np.unique(k.astype(int))

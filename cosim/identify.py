@@ -49,15 +49,19 @@ IDENTIFY_KEYS: dict[str, tuple[tuple[type, ...], Any]] = {
     "order": ((int,), 3),
     "rel_degree": ((int, str), 0),          # an integer, or "auto"
     "band": ((list,), [1.0, 600.0]),        # fit band (rad/s)
-    "measure_band": ((list,), None),        # excited band; default [band[0], min(10 band[1], 0.3 pi/h)]
+    "measure_band": ((list,), None),        # excited band; default [band[0], 0.5 pi/h]
     "periods": ((int,), 4),
     "settle_periods": ((int,), 1),
-    "n_lines": ((int,), 200),
+    "n_lines": ((int,), 600),
     "excitation": ((str,), "multisine"),
     "rms": ((int, float), 1.0),
     "noise_rms": ((int, float), 0.0),
     "seed": ((int,), 0),
     "step": ((int, float), None),           # communication step of the experiment; default the scenario's
+    "frequencies": ((list,), None),         # disturbance frequencies for the theta* check; default [report]
+    "N": ((int,), None),                    # filter order of the check; default the controller's, else 50
+    "lam": ((int, float), None),            # Laguerre pole of the check; default the controller's
+    "v0": ((int, float), 0.05),             # noise bound of eq. (9) in the check
 }
 
 
@@ -117,12 +121,13 @@ class Identification:
 
 
 def _default_measure_band(band: tuple[float, float], h: float) -> tuple[float, float]:
-    return band[0], float(min(10 * band[1], 0.3 * math.pi / h))
+    # up to half the Nyquist frequency: the structural modes above the fit band are what the check is about
+    return band[0], float(max(0.5 * math.pi / h, band[1]))
 
 
 def run_experiment(component: dict[str, Any], input: str, output: str, *, h: float,
                    band: tuple[float, float], measure_band: tuple[float, float] | None = None,
-                   periods: int = 4, settle_periods: int = 1, n_lines: int | None = 200,
+                   periods: int = 4, settle_periods: int = 1, n_lines: int | None = 600,
                    excitation: str = "multisine", rms: float = 1.0, noise_rms: float = 0.0, seed: int = 0,
                    out_dir: Path, base: Path | None = None,
                    source: str = "identify") -> tuple[ci.Excitation, ci.FRF]:
@@ -205,11 +210,18 @@ def check_plant(frf: ci.FRF, rms_per_period: np.ndarray, output: str, source: st
 def identify_plant(component: dict[str, Any], input: str, output: str, *, h: float = 1e-4,
                    order: int = 3, rel_degree: int | None = 0, band: tuple[float, float] = (1.0, 600.0),
                    measure_band: tuple[float, float] | None = None, periods: int = 4, settle_periods: int = 1,
-                   n_lines: int | None = 200, excitation: str = "multisine", rms: float = 1.0,
+                   n_lines: int | None = 600, excitation: str = "multisine", rms: float = 1.0,
                    noise_rms: float = 0.0, seed: int = 0, out_dir: str | Path,
-                   base: Path | None = None, K: Any = None, source: str = "identify",
+                   base: Path | None = None, frequencies: list[float] | None = None, N: int = 50,
+                   lam: float | None = None, v0: float = 0.05, source: str = "identify",
                    source_fmu: str = "") -> Identification:
-    """Run the experiment, fit, check; write model.json, bode.png, frf/fit/check tables into ``out_dir``."""
+    """Run the experiment, fit, check; write model.json, bode.png, frf/fit/check tables into ``out_dir``.
+
+    With disturbance ``frequencies``, the check designs theta* of eq. (7)
+    (``controller.design.theta_star``, order ``N``, pole ``lam``) on the
+    identified model and evaluates (3)/(8), (4), (19) for that K on the measured
+    Delta_m: what the adaptive law converges to if it finds theta*.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     band = (float(band[0]), float(band[1]))
@@ -222,12 +234,23 @@ def identify_plant(component: dict[str, Any], input: str, output: str, *, h: flo
                            sigma=frf.sigma if noise_rms > 0 else None)
     except ValueError as e:
         raise UserError(f"{source}: cannot fit order {order} over {band}: {e}.") from None
-    Kw = K(frf.w) if callable(K) else K
-    per, verdict = ci.robustness_check(frf, fit.sections, Kw)
+    ctrl = None
+    if frequencies:
+        from controller.adaptive import DEFAULT_LAM
+        from controller.design import theta_star
+
+        try:
+            ctrl = theta_star(fit.ss(), list(frequencies), N=N, lam=DEFAULT_LAM if lam is None else lam)
+        except ValueError as e:
+            raise UserError(f"{source}: cannot design theta* for the check on the identified model: "
+                            f"{e}.") from None
+    per, verdict = ci.robustness_check(frf, fit.sections, ctrl, omegas=frequencies or None, v0=v0)
     meta = {"source_fmu": source_fmu, "input": input, "output": output, "h": h, "periods": periods,
             "settle_periods": settle_periods, "excitation": exc.kind, "n_lines": int(exc.lines.size),
             "measure_band": [float(frf.w.min()), float(frf.w.max())], "rms": rms, "noise_rms": noise_rms,
             "seed": seed, "crest_factor": exc.crest_factor,
+            "check": {"frequencies": list(frequencies or []), "N": N, "lam": lam, "v0": v0,
+                      "verdict": verdict.to_dict(orient="records")},
             "max_abs_Delta_m_measured_band": float(per["abs_Delta_m"].max()),
             "note": "continuous-time model; fitted to the ZOH-sampled response at h (controller.identify)"}
     ident = Identification(fit=fit, frf=frf, excitation=exc, per_frequency=per, verdict=verdict, meta=meta)
@@ -250,6 +273,17 @@ def write_outputs(ident: Identification, out: Path) -> dict[str, Path]:
           f"over the measured band {ident.frf.w.min():.4g}-{ident.frf.w.max():.4g} rad/s: "
           f"max |Delta_m| = {ident.per_frequency['abs_Delta_m'].max():.3g} at "
           f"{ident.frf.w[int(np.argmax(ident.per_frequency['abs_Delta_m']))]:.4g} rad/s.", ""]
+    if len(ident.verdict) > 1:
+        chk = ident.meta.get("check", {})
+        md += [f"Checked controller: theta* of eq. (7) designed on the identified model for the disturbance "
+               f"frequencies {chk.get('frequencies')} rad/s (N = {chk.get('N')}); the H-infinity figures are "
+               "maxima over the measured lines (a lower bound between lines).", ""]
+        for row in ident.verdict.itertuples():
+            if row.holds is not None and not (isinstance(row.holds, float) and np.isnan(row.holds)):
+                where_ = f" (fails at {row.failing_w} rad/s)" if row.failing_w else ""
+                md.append(f"- eq. {row.equation}: {row.quantity} = {row.value:.4g} -> "
+                          f"{'holds' if row.holds else 'FAILS'}{where_}")
+        md.append("")
     if len(ident.verdict):
         v = ident.verdict
         md += [v.to_markdown(index=False) if _has_tabulate() else v.to_string(index=False), ""]
@@ -353,10 +387,15 @@ def identify_for_scenario(scenario: Any, run_dir: str | Path) -> Path:
                         "identification needs an FMU.")
     h = float(opts["step"] or d["run"]["step"])
     out = Path(run_dir) / "identify"
+    # the check's controller: the parameters of the controller that will use the identified model
+    users = [c["parameters"] for c in comps.values() if c.get("parameters", {}).get("G0") == "identified"]
+    cpar = users[0] if users else {}
+    freqs = opts["frequencies"] or d.get("report", {}).get("frequencies")
     ident = identify_plant(
         comp, opts["input"], opts["output"], h=h, order=opts["order"], rel_degree=opts["rel_degree"],
         band=opts["band"], measure_band=opts["measure_band"], periods=opts["periods"],
         settle_periods=opts["settle_periods"], n_lines=opts["n_lines"], excitation=opts["excitation"],
         rms=float(opts["rms"]), noise_rms=float(opts["noise_rms"]), seed=opts["seed"], out_dir=out,
-        base=scenario.base, source=where, source_fmu=str(comp["fmu"]))
+        base=scenario.base, frequencies=freqs, N=int(opts["N"] or cpar.get("N", 50)),
+        lam=opts["lam"] or cpar.get("lam"), v0=float(opts["v0"]), source=where, source_fmu=str(comp["fmu"]))
     return ident.paths["model"]

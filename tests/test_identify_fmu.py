@@ -165,6 +165,31 @@ def test_cli_identify_writes_model_plot_and_check(tmp_path):
     assert (out / "check.md").read_text().startswith("# Identification check")
 
 
+def test_cli_identify_beam_check_with_theta_star(tmp_path):
+    """The robustness check of a theta* controller on BeamPlant19's measured Delta_m, cross-checked against
+    controller.robustness on the exact 19th-order model (the measurement must not overstate the margin much:
+    lines between resonance peaks can only under-estimate the H-infinity norm)."""
+    from controller.design import theta_star
+    from controller.robustness import robustness_table
+
+    p = _cosim("identify", "BeamPlant19", "--input", "u", "--output", "y", "--band", "1:600",
+               "--periods", "2", "--frequencies", "37.3,75.6,111.9,303.5", "--out", str(tmp_path / "b"),
+               cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    model = json.loads((tmp_path / "b" / "model.json").read_text())
+    rows = {r["equation"] + r["quantity"][:6]: r for r in model["check"]["verdict"]}
+    measured = rows["(3)/(8)||G0 K"]["value"]
+    sections = [plants.Section(tuple(s["num"]), tuple(s["den"])) for s in model["sections"]]
+    design = theta_star(plants.cascade(sections), [37.3, 75.6, 111.9, 303.5], N=50)
+    exact = robustness_table(plants.cascade(sections), plants.beam_sections(), design)
+    exact_8 = float(exact.loc[exact["equation"] == "(3)/(8)", "value"].iloc[0])
+    print(f"(3)/(8) for theta* on the identified model: measured lines {measured:.4f}, "
+          f"exact model {exact_8:.4f}")
+    assert 0.8 * exact_8 <= measured <= exact_8 * 1.02
+    assert rows["(19)theta_"]["holds"] is False       # (19) is conservative: fails even when (8) holds
+    assert "eq. (3)/(8)" in (tmp_path / "b" / "check.md").read_text()
+
+
 def test_cli_identify_bad_input_exit_2(tmp_path):
     p = _cosim("identify", "NominalPlant3", "--input", "nope", "--output", "y", "--out", str(tmp_path / "x"),
                cwd=tmp_path)

@@ -126,17 +126,30 @@ def test_fit_is_stable_for_unstable_data():
 
 
 def test_robustness_check_measured_delta_m():
-    """Delta_m of BeamPlant19's sampled response vs G0 equals G/G0 - 1 to the hold's second-order effect."""
-    w = np.geomspace(1, 6000, 200)
+    """Delta_m of BeamPlant19's sampled response vs G0 equals G/G0 - 1 up to the hold's effect; the loop
+    figure |G0 K Delta_m| is recomputed independently from the Laguerre filter."""
+    from controller.basis import LaguerreBasis
+
+    w = np.geomspace(1, 6000, 300)
     Gd = ci.zoh_freqresp(plants.beam_sections(), w, H)
     frf = ci.FRF(w=w, G=Gd, sigma=np.zeros_like(w), h=H, periods=1, growth=1.0, drift=0.0,
                  snr=np.full(w.shape, np.inf), line_power_fraction=1.0)
-    K = np.full(w.shape, 2.0 / 0.0018)       # a crude gain controller, |G0 K| ~ 2 at high frequency
-    per, verdict = ci.robustness_check(frf, plants.nominal_sections(), K, theta_bar_max=10.0,
-                                       tau0_alpha_l1=1.0)
+
+    class Ctrl:  # K(s) = tau0 theta^T alpha(s), eq. (10): a crude 3-parameter filter
+        basis = LaguerreBasis(2, 300.0)
+        tau0 = 1 / plants.G0_GAIN
+        theta = np.array([1.5, 0.5, 0.2])
+
+    per, verdict = ci.robustness_check(frf, plants.nominal_sections(), Ctrl())
     dm_true = plants.delta_m(w)
     low = w < 300
     assert np.allclose(per["abs_Delta_m"][low], np.abs(dm_true[low]), atol=0.02)
-    assert verdict.loc[0, "holds"] == bool(per["abs_G0_K_Delta_m"].max() < 1)
-    assert verdict.loc[0, "holds"] is False       # the 180 Hz mode breaks (8) for this K
-    assert verdict.loc[1, "equation"] == "(19)"
+    K = Ctrl.tau0 * (Ctrl.basis.freqresp(w) @ Ctrl.theta)
+    ref = np.abs(plants.freqresp(plants.nominal_sections(), w) * K * dm_true)
+    assert np.allclose(per["abs_G0_K_Delta_m"], ref, rtol=0.05, atol=0.02)
+    row8 = verdict[verdict["equation"] == "(3)/(8)"].iloc[0]
+    assert row8["value"] == pytest.approx(per["abs_G0_K_Delta_m"].max(), rel=1e-6)
+    assert row8["holds"] == (row8["value"] < 1)
+    if not row8["holds"]:
+        assert row8["failing_w"]
+    assert (verdict["equation"] == "(19)").any()

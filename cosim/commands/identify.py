@@ -35,12 +35,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "'auto' finds it")
     parser.add_argument("--band", type=_band, default=(1.0, 1000.0), help="fit band LOW:HIGH in rad/s")
     parser.add_argument("--measure-band", type=_band, default=None,
-                        help="excited band LOW:HIGH (default: LOW of --band up to 10 x HIGH, "
-                        "below 0.3 x Nyquist)")
+                        help="excited band LOW:HIGH (default: LOW of --band up to half the Nyquist "
+                        "frequency, 0.5 pi/h)")
     parser.add_argument("--step", type=float, default=1e-4, help="communication step h in s (default 1e-4)")
     parser.add_argument("--periods", type=int, default=4, help="periods averaged (default 4)")
     parser.add_argument("--settle-periods", type=int, default=1, help="periods discarded first (default 1)")
-    parser.add_argument("--lines", type=int, default=200, help="excited frequency lines (default 200)")
+    parser.add_argument("--lines", type=int, default=600, help="excited frequency lines (default 600)")
     parser.add_argument("--excitation", choices=("multisine", "chirp"), default="multisine")
     parser.add_argument("--rms", type=float, default=1.0, help="excitation RMS (default 1)")
     parser.add_argument("--noise-rms", type=float, default=0.0,
@@ -49,6 +49,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--kind", choices=("cs", "me"), default=None,
                         help="use the Co-Simulation or Model-Exchange binary")
     parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="for built-in FMUs")
+    parser.add_argument("--frequencies", default=None,
+                        help="disturbance frequencies W1,W2,... (rad/s): check theta* of eq. (7) for them")
+    parser.add_argument("--N", type=int, default=50,
+                        help="filter order of the checked controller (default 50)")
+    parser.add_argument("--lam", type=float, default=None, help="Laguerre pole of the checked controller")
     parser.add_argument("--out", default=None, help="output folder (default runs/identify_<FMU>)")
 
 
@@ -62,6 +67,13 @@ def run(args: argparse.Namespace) -> int:
             rel = int(args.rel_degree)
         except ValueError:
             raise UserError(f"--rel-degree: an integer or 'auto', got {args.rel_degree!r}.") from None
+    freqs = None
+    if args.frequencies:
+        try:
+            freqs = [float(x) for x in args.frequencies.split(",") if x.strip()]
+        except ValueError:
+            raise UserError(f"--frequencies: expected W1,W2,... in rad/s, "
+                            f"got {args.frequencies!r}.") from None
     comp: dict = {"fmu": args.fmu}
     if not args.fmu.lower().endswith(".fmu"):
         comp["fmi_version"] = args.fmi_version
@@ -76,10 +88,15 @@ def run(args: argparse.Namespace) -> int:
                            band=args.band, measure_band=args.measure_band, periods=args.periods,
                            settle_periods=args.settle_periods, n_lines=args.lines, excitation=args.excitation,
                            rms=args.rms, noise_rms=args.noise_rms, seed=args.seed, out_dir=out,
-                           base=Path.cwd(), source=f"cosim identify {args.fmu}", source_fmu=args.fmu)
+                           base=Path.cwd(), frequencies=freqs, N=args.N, lam=args.lam,
+                           source=f"cosim identify {args.fmu}", source_fmu=args.fmu)
     f = ident.fit
     print(f"identified order {f.order} (rel. degree {f.rel_degree}) over {f.band[0]:g}-{f.band[1]:g} rad/s: "
           f"max rel. error {f.fit_error:.3g}; poles {', '.join(f'{p:.5g}' for p in f.poles)}; "
           f"zeros {', '.join(f'{z:.5g}' for z in f.zeros)}; gain {f.gain:.6g}")
+    for row in ident.verdict.itertuples():
+        verdict = {True: "holds", False: "FAILS", None: "-"}.get(row.holds, "-")
+        extra = f" (fails at {row.failing_w} rad/s)" if row.failing_w else ""
+        print(f"  eq. {row.equation}: {row.quantity} = {row.value:.4g}: {verdict}{extra}")
     print(f"wrote {ident.paths['model']}, {ident.paths['bode']}, {ident.paths['check_md']}")
     return 0
