@@ -228,11 +228,24 @@ class FixedController(FilterController):
 
     Same realization, interface and signal names as ``AdaptiveController``;
     ``lambda_min_P`` is NaN (there is no P) and nothing adapts.
+
+    Give either ``theta`` (Laguerre coordinates, e.g. ``Design.theta``) or the
+    disturbance frequencies ``omegas``: then theta* of eq. (7) is designed here
+    (the robust variant when ``rho`` and the full-order ``G`` are given).
     """
 
-    def __init__(self, G0: Any, h: float, theta: Any, N: int | None = None, lam: float = DEFAULT_LAM,
+    def __init__(self, G0: Any, h: float, theta: Any = None, N: int | None = None, lam: float = DEFAULT_LAM,
                  delta0: float = 0.01, u_max: float = np.inf, t_on: float = 0.0, tau0: float | None = None,
-                 regressor: str = "loop") -> None:
+                 regressor: str = "loop", omegas: Any = None, G: Any = None,
+                 rho: float | None = None) -> None:
+        if (theta is None) == (omegas is None):
+            raise ValueError("FixedController needs exactly one of theta or omegas (the frequencies of D_s)")
+        if theta is None:
+            self.design = theta_star(G0, omegas, N=50 if N is None else int(N), lam=lam, tau0=tau0,
+                                     G=G, rho=rho)
+            theta, N, tau0 = self.design.theta, self.design.N, self.design.tau0
+        else:
+            self.design = None
         theta = np.asarray(theta, float).reshape(-1)
         N = theta.size - 1 if N is None else int(N)
         if theta.size != N + 1:
@@ -243,7 +256,7 @@ class FixedController(FilterController):
 
     @classmethod
     def from_design(cls, design: Design, G0: Any, h: float, **kw: Any) -> FixedController:
-        return cls(G0, h, design.theta, N=design.N, lam=design.lam, tau0=design.tau0, **kw)
+        return cls(G0, h, theta=design.theta, N=design.N, lam=design.lam, tau0=design.tau0, **kw)
 
     def reset(self) -> None:
         super().reset()

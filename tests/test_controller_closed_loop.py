@@ -64,7 +64,7 @@ def _adv(x, Ad, Bd, u, tmp):
         x[i] = tmp[i]
 
 
-def run(ctrl, plant_sys, T, h=H, noise=True, change=20.0, record=(), check_P_every=None):
+def run(ctrl, plant_sys, T, h=H, noise=True, change=20.0, record=(), check_P_every=None, events=()):
     p = ZOHPlant(plant_sys, h)
     n = int(round(T / h))
     t = np.arange(n) * h
@@ -75,7 +75,10 @@ def run(ctrl, plant_sys, T, h=H, noise=True, change=20.0, record=(), check_P_eve
     rec = np.empty((len(idx), n))
     sv = ctrl.signal_values
     Ps = []
+    at = {int(round(te / h)): name for te, name in events}
     for k in range(n):
+        if k in at:
+            getattr(ctrl, at[k])()
         u = ctrl.output(t[k])
         yk = _out(p.x, p.C, p.D, u) + d[k]
         ctrl.update(t[k], yk)
@@ -178,6 +181,8 @@ def test_fixed_theta_star_settles_within_bound_9():
     bound = float(table.loc[table.equation == "(9)", "value"].iloc[0])
     assert bool(table.loc[table.equation == "(3)/(8)", "holds"].iloc[0])
     ctrl = FixedController.from_design(d, plants.G0(), H, t_on=0.0)
+    assert ctrl.signal_names == AdaptiveController.signal_names
+    assert np.array_equal(FixedController(plants.G0(), H, omegas=W, N=50).theta, d.theta)
     r = run(ctrl, plants.G(), 8.0, change=None)
     tail = np.abs(r["y"][r["t"] >= 6.0]).max()
     print(f"\nfixed theta*: max|y| over [6,8] = {tail:.4f}, bound (9) = {bound:.4f}, "
@@ -227,3 +232,49 @@ def test_kernel_matches_a_plain_numpy_reference():
         nd = np.exp(-0.01 * h) * nd + (1 - np.exp(-0.01 * h)) / 0.01 * z * z
     assert np.allclose(ctrl.theta, theta, rtol=1e-6, atol=1e-9 * np.abs(theta).max())
     assert np.allclose(ctrl.P, P, rtol=1e-6, atol=1e-9 * np.abs(P).max())
+
+
+def test_events_freeze_unfreeze_disable():
+    ctrl = AdaptiveController(plants.G0(), H, N=20, t_on=0.5)
+    r = run(ctrl, plants.G0(), 4.0, change=None, record=("theta_norm", "u", "adapting"),
+            events=[(1.5, "freeze"), (2.5, "unfreeze"), (3.5, "disable")])
+    t, th = r["t"], r["theta_norm"]
+    assert np.all(r["u"][t < 0.5] == 0.0) and np.all(th[t < 0.5] == 0.0)
+    frozen = (t >= 1.5) & (t < 2.5)
+    assert np.all(th[frozen] == th[frozen][0]) and np.all(r["adapting"][frozen] == 0.0)
+    assert np.ptp(th[(t >= 2.5) & (t < 3.5)]) > 0.0
+    assert np.all(r["u"][t >= 3.5] == 0.0)
+
+
+def test_saturation_after_K():
+    ctrl = AdaptiveController(plants.G0(), H, N=20, t_on=0.2, u_max=50.0)
+    r = run(ctrl, plants.G(), 2.0, change=None, record=("u", "saturated"))
+    assert np.abs(r["u"]).max() <= 50.0
+    assert r["saturated"].sum() > 0
+    assert np.all(np.abs(r["u"][r["saturated"] == 1.0]) == 50.0)
+
+
+def test_sigma_modification_leaks_theta():
+    runs = {}
+    for sigma in (0.0, 50.0):
+        ctrl = AdaptiveController(plants.G0(), H, N=20, t_on=0.2, P0=100.0, sigma=sigma)
+        runs[sigma] = run(ctrl, plants.G0(), 2.0, change=None, record=("theta_norm",))["theta_norm"][-1]
+    assert 0.0 < runs[50.0] < runs[0.0]
+
+
+def test_covariance_resetting():
+    ctrl = AdaptiveController(plants.G0(), H, N=20, t_on=0.1, P0=1e6, reset_below=5e5, monitor_every=500)
+    r = run(ctrl, plants.G0(), 2.0, change=None, record=("lambda_min_P",))
+    assert ctrl.resets >= 1
+    assert np.all(r["lambda_min_P"] >= ctrl.p_min)
+
+
+@pytest.mark.parametrize(("regressor", "lo", "hi"), [("loop", 0.0, 1.05), ("cascade", 1.08, np.inf)])
+def test_regressor_consistent_with_the_sampled_loop(regressor, lo, hi):
+    """phi from the ZOH of the continuous cascade G0 alpha (regressor="cascade") misses the hold
+    of u between alpha and G0: the notches land off the sampled loop's disturbance modes."""
+    ctrl = AdaptiveController(plants.G0(), H, N=50, t_on=1.0, regressor=regressor)
+    r = run(ctrl, plants.G0(), 6.0, change=None)
+    ratio = rms(r, "y", 4.0, 6.0) / rms(r, "v", 4.0, 6.0)
+    print(f"\nregressor={regressor}: RMS(y)/RMS(v) over [4,6] = {ratio:.4f}")
+    assert lo <= ratio <= hi

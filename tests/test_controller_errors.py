@@ -61,3 +61,12 @@ def test_robust_design_needs_a_model_and_rho_below_one():
         design.theta_star(plants.G0(), W, N=20, rho=0.8)
     with pytest.raises(ValueError, match="rho must lie in"):
         design.theta_star(plants.G0(), W, N=20, G=plants.beam_sections(), rho=1.2)
+
+
+def test_fixed_controller_needs_theta_or_frequencies():
+    from controller.design import FixedController
+
+    with pytest.raises(ValueError, match="exactly one of theta or omegas"):
+        FixedController(plants.G0(), 1e-4)
+    with pytest.raises(ValueError, match="N \\+ 1 = 6 expected"):
+        FixedController(plants.G0(), 1e-4, theta=np.zeros(4), N=5)
