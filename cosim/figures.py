@@ -109,12 +109,14 @@ def plot_adaptation(runs, path: Path) -> Figure | None:
     if not runs:
         return None
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
-    for run in runs:
+    styles = ("-", "--", ":", "-.")  # runs often coincide until their events: keep each visible
+    for k, run in enumerate(runs):
+        style = {"lw": 1.6 - 0.3 * (k % 4), "ls": styles[k % 4], "label": run.name}
         if run.has("theta_norm"):
-            a1.plot(*envelope(run.t, run.col("theta_norm")), lw=0.8, label=run.name)
+            a1.plot(*envelope(run.t, run.col("theta_norm")), **style)
         if run.has("lambda_min_P"):
             t, lam = envelope(run.t, run.col("lambda_min_P"))
-            a2.semilogy(t, np.where(lam > 0, lam, np.nan), lw=0.8, label=run.name)
+            a2.semilogy(t, np.where(lam > 0, lam, np.nan), **style)
     a1.set_ylabel(r"$|\hat\theta|$")
     a2.set_ylabel(r"$\lambda_{min}(P)$")
     a2.set_xlabel("time (s)")
