@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import zipfile
+from pathlib import Path
 
 import control
 import numpy as np
@@ -105,3 +106,11 @@ def test_bad_models_are_rejected_with_a_clear_message():
         build_lti_fmu(control.tf([1.0], [1.0, 0.5], 0.1))
     with pytest.raises(ValueError, match="C identifier"):
         build_lti_fmu(control.tf([1.0], [1.0, 1.0]), name="my plant")
+
+
+def test_cli_build_is_a_noop_in_a_real_process(built_fmus):
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", "fmus", "build"], capture_output=True, text=True, check=True,
+                         cwd=Path(fmus.__file__).resolve().parent.parent)
+    assert f"0 of {len(built_fmus)} FMUs compiled" in res.stdout

@@ -138,3 +138,15 @@ def test_fmi2_and_fmi3_identical(open_fmu, name):
     a = sample(open_fmu(fmus.fmu_path("Disturbance", 2), parameters=params), 1e-4, 400, (name,))
     b = sample(open_fmu(fmus.fmu_path("Disturbance", 3), parameters=params), 1e-4, 400, (name,))
     np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_outputs_are_valid_at_a_nonzero_start_time(open_fmu, fmi_version):
+    t0 = 12.3456
+    inst = open_fmu(fmus.fmu_path("Disturbance", fmi_version), start_time=t0,
+                    parameters={"v0": 0.2, "seed": 9, **slot_params(SLOTS)})
+    d, ds, v = inst.get("d", "ds", "v")
+    assert ds == pytest.approx(sinusoids_ref(t0, SLOTS), abs=1e-12)
+    assert v == noise_ref(t0, 0.2, 1e-4, 9) and d == ds + v
+    inst.step(t0, 1e-4)
+    assert inst.get("ds")[0] == pytest.approx(sinusoids_ref(t0 + 1e-4, SLOTS), abs=1e-12)

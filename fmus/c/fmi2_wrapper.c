@@ -2,7 +2,6 @@
  * thin layer over fmu_common.c.  Model specifics live in the model file. */
 #include "fmi2Functions.h"
 #include "fmu_common.h"
-#include "fmu_config.h"
 
 #include <stddef.h>
 
@@ -26,7 +25,7 @@ static void bridge(const Instance *inst, Status status, const char *category, co
 
 static fmi2Status unsupported(fmi2Component c, const char *fname)
 {
-    RET(fmu_fail(INST, "%s is not supported by " MODEL_IDENTIFIER, fname));
+    RET(fmu_fail(INST, "%s is not supported by %s", fname, fmu_identifier));
 }
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -51,9 +50,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     probe.logger = functions ? (AnyFn)functions->logger : NULL;
     probe.env = functions ? functions->componentEnvironment : NULL;
     int is_me = fmuType == fmi2ModelExchange;
-    if (is_me != MODEL_IS_ME) {
-        fmu_log(&probe, ST_ERROR, "logStatusError", "fmi2Instantiate: this build of " MODEL_IDENTIFIER
-                " is for %s only", MODEL_IS_ME ? "Model Exchange" : "Co-Simulation");
+    if (is_me != fmu_is_me) {
+        fmu_log(&probe, ST_ERROR, "logStatusError", "fmi2Instantiate: this build of %s is for %s only",
+                fmu_identifier, fmu_is_me ? "Model Exchange" : "Co-Simulation");
         return NULL;
     }
     return fmu_instantiate(probe.name, fmuGUID, is_me, bridge, probe.logger, probe.env, loggingOn);

@@ -2,7 +2,6 @@
  * thin layer over fmu_common.c.  Model specifics live in the model file. */
 #include "fmi3Functions.h"
 #include "fmu_common.h"
-#include "fmu_config.h"
 
 #include <stddef.h>
 
@@ -18,7 +17,7 @@ static void bridge(const Instance *inst, Status status, const char *category, co
 
 static fmi3Status unsupported(fmi3Instance instance, const char *fname)
 {
-    RET(fmu_fail(INST, "%s is not supported by " MODEL_IDENTIFIER, fname));
+    RET(fmu_fail(INST, "%s is not supported by %s", fname, fmu_identifier));
 }
 
 /* Getters/setters of types our models do not have: fine for zero variables. */
@@ -38,14 +37,14 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
 static fmi3Instance instantiate(fmi3String name, fmi3String token, int is_me, fmi3Boolean loggingOn,
                                 fmi3InstanceEnvironment env, fmi3LogMessageCallback log)
 {
-    if (is_me != MODEL_IS_ME) {
+    if (is_me != fmu_is_me) {
         Instance probe = {0};
         probe.name = (char *)(name ? name : "?");
         probe.bridge = bridge;
         probe.logger = (AnyFn)log;
         probe.env = env;
-        fmu_log(&probe, ST_ERROR, "logStatusError", "instantiate: this build of " MODEL_IDENTIFIER
-                " is for %s only", MODEL_IS_ME ? "Model Exchange" : "Co-Simulation");
+        fmu_log(&probe, ST_ERROR, "logStatusError", "instantiate: this build of %s is for %s only",
+                fmu_identifier, fmu_is_me ? "Model Exchange" : "Co-Simulation");
         return NULL;
     }
     return fmu_instantiate(name, token, is_me, bridge, (AnyFn)log, env, loggingOn);
@@ -81,11 +80,15 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
                                                fmi3LockPreemptionCallback lockPreemption,
                                                fmi3UnlockPreemptionCallback unlockPreemption)
 {
-    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
+    (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
     (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
-    if (logMessage)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateScheduledExecution: " MODEL_IDENTIFIER " supports no Scheduled Execution");
+    Instance probe = {0};
+    probe.name = (char *)(instanceName ? instanceName : "?");
+    probe.bridge = bridge;
+    probe.logger = (AnyFn)logMessage;
+    probe.env = instanceEnvironment;
+    fmu_log(&probe, ST_ERROR, "logStatusError",
+            "fmi3InstantiateScheduledExecution: %s supports no Scheduled Execution", fmu_identifier);
     return NULL;
 }
 

@@ -1,7 +1,6 @@
 /* fmu_common.c - instance life cycle, time keeping, argument checks and FMU
  * state handling shared by the FMI 2.0 and FMI 3.0 wrappers of all models. */
 #include "fmu_common.h"
-#include "fmu_config.h"   /* generated: MODEL_GUID, MODEL_IDENTIFIER */
 
 #include <math.h>
 #include <stdarg.h>
@@ -82,15 +81,15 @@ Instance *fmu_instantiate(const char *name, const char *token, int is_me, LogBri
     tmp.bridge = bridge;
     tmp.logger = logger;
     tmp.env = env;
-    if (!token || strcmp(token, MODEL_GUID) != 0) {
+    if (!token || strcmp(token, fmu_guid) != 0) {
         fmu_log(&tmp, ST_ERROR, "logStatusError",
-                "instantiate: the GUID/instantiationToken '%s' does not match " MODEL_IDENTIFIER
-                " (expected '%s'): the modelDescription.xml and the binary are from different builds",
-                token ? token : "(null)", MODEL_GUID);
+                "instantiate: the GUID/instantiationToken '%s' does not match %s (expected '%s'): "
+                "the modelDescription.xml and the binary are from different builds",
+                token ? token : "(null)", fmu_identifier, fmu_guid);
         return NULL;
     }
     if (is_me && model_nx() == 0) {
-        fmu_log(&tmp, ST_ERROR, "logStatusError", "instantiate: " MODEL_IDENTIFIER " has no Model Exchange interface");
+        fmu_log(&tmp, ST_ERROR, "logStatusError", "instantiate: %s has no Model Exchange interface", fmu_identifier);
         return NULL;
     }
     Instance *inst = calloc(1, sizeof *inst);
@@ -234,7 +233,7 @@ Status fmu_set_state(Instance *inst, const void *saved)
     if (!inst) return ST_ERROR;
     if (!saved) return fmu_fail(inst, "setFMUState: the FMU state is NULL");
     memcpy(&hdr, saved, sizeof hdr);
-    if (hdr.magic != STATE_MAGIC) return fmu_fail(inst, "setFMUState: not an FMU state of " MODEL_IDENTIFIER);
+    if (hdr.magic != STATE_MAGIC) return fmu_fail(inst, "setFMUState: not an FMU state of %s", fmu_identifier);
     inst->time = hdr.time;
     inst->phase = (Phase)hdr.phase;
     memcpy(inst->state, (const char *)saved + sizeof hdr, model_state_size());
@@ -262,7 +261,7 @@ Status fmu_deserialize(Instance *inst, const char *buf, size_t size, void **save
     if (!buf || size != fmu_serialized_size())
         return fmu_fail(inst, "deserializeFMUState: %zu bytes, expected %zu", size, fmu_serialized_size());
     memcpy(&hdr, buf, sizeof hdr);
-    if (hdr.magic != STATE_MAGIC) return fmu_fail(inst, "deserializeFMUState: not an FMU state of " MODEL_IDENTIFIER);
+    if (hdr.magic != STATE_MAGIC) return fmu_fail(inst, "deserializeFMUState: not an FMU state of %s", fmu_identifier);
     if (!*saved) *saved = malloc(size);
     if (!*saved) return fmu_fail(inst, "deserializeFMUState: out of memory");
     memcpy(*saved, buf, size);

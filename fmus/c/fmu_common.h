@@ -4,6 +4,8 @@
  * -> fmu_common.c (instance life cycle, time keeping, checks, FMU state)
  * -> one model file (lti_model.c or disturbance.c) implementing the model_*
  * interface below.  The status codes match fmi2Status and fmi3Status 1:1.
+ * Only the model file and the generated fmu_config.c differ between FMUs, so
+ * the wrappers and this core are compiled once per FMI version and reused.
  */
 #ifndef FMU_COMMON_H
 #define FMU_COMMON_H
@@ -35,6 +37,11 @@ struct Instance {
     void *state;         /* model state: plain data of model_state_size() bytes */
     void *cache;         /* derived data that is not part of the FMU state */
 };
+
+/* ---- identity of this build, from the generated fmu_config.c ---- */
+extern const char fmu_guid[];        /* GUID / instantiationToken of the modelDescription.xml */
+extern const char fmu_identifier[];  /* modelIdentifier */
+extern const int fmu_is_me;          /* 1: Model Exchange build, 0: Co-Simulation build */
 
 /* ---- services of fmu_common.c, called by the wrappers ---- */
 Instance *fmu_instantiate(const char *name, const char *token, int is_me, LogBridge bridge,
