@@ -93,13 +93,12 @@ def test_fixed_theta_star_rejects_the_known_frequencies(paper):
 def test_nominal_plant_is_at_least_as_good_as_fig5(paper):
     # Theorem 2 with Delta_m = 0: nothing left but the noise.  Both runs share the noise sample path
     # (same seed) and both sit at the noise floor, where their RMS agree to ~1e-4 relative and
-    # either may be the smaller: "at least as good" is checked as RMS within 1 % of fig5's, and
-    # the sinusoidal residue (the part the controller is responsible for) no larger.
+    # either may be the smaller; their sinusoid residues (60-70 dB down) are within a few standard
+    # errors of the lock-in fit and cannot rank them either.  So "at least as good" is checked
+    # as: at the noise level, and RMS no more than 1 % above fig5's.
     _, _, m = paper
+    assert value(m, "nominal_plant", "steady", "y_rms_over_noise") <= 1.15
     assert value(m, "nominal_plant", "steady", "y_rms") <= 1.01 * value(m, "paper_fig5", "steady", "y_rms")
-    for w in (37.3, 75.6, 111.9, 303.5):
-        nominal = value(m, "nominal_plant", "steady", attenuation_metric(w))
-        assert nominal >= value(m, "paper_fig5", "steady", attenuation_metric(w)) - 3.0
 
 
 def _short_scenario(src: Path, dst: Path, stop: float, replace: tuple[str, str] | None = None) -> None:
