@@ -90,6 +90,11 @@ class FMUComponent:
                 f"this platform (it offers {have}); remove 'kind' or set it to {info.kinds[0]!r}."
             )
         self.kind = kind
+        if kind == "me" and self.md.numberOfEventIndicators:
+            raise UserError(
+                f"{self.where}: Model-Exchange FMU {str(info.path)!r} has event indicators; cosim "
+                "integrates continuous-only ME FMUs. Use its Co-Simulation build."
+            )
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.parameters = dict(parameters or {})
         self.log: collections.deque[str] = collections.deque(maxlen=_LOG_LINES)
@@ -113,8 +118,14 @@ class FMUComponent:
                         f"{var!r}{did_you_mean(var, allowed)}"
                     )
                 self.port_var[alias] = var
-        self.input_ports = tuple(p for p, v in self.port_var.items() if v in in_vars)
-        self.output_ports = tuple(p for p, v in self.port_var.items() if v in out_vars)
+        # one port per variable (its alias if it has one), so a variable is exchanged once per step;
+        # ``canon`` maps every accepted name (alias or variable name) to that port
+        alias_of: dict[str, str] = {}
+        for alias, var in list((inputs or {}).items()) + list((outputs or {}).items()):
+            alias_of.setdefault(var, alias)
+        self.canon = {p: alias_of.get(v, v) for p, v in self.port_var.items()}
+        self.input_ports = tuple(alias_of.get(v, v) for v in in_vars)
+        self.output_ports = tuple(alias_of.get(v, v) for v in out_vars)
         # FMI ModelStructure: an output without a dependencies list depends on every input.
         deps: dict[str, set[str]] = {}
         for u in self.md.outputs:
@@ -196,7 +207,25 @@ class FMUComponent:
     # --- life cycle ------------------------------------------------------------------
     def instantiate(self, start: float, stop: float, instance_name: str | None = None) -> None:
         """Extract, load, instantiate, apply parameters, initialize (ends in step or continuous-time mode)."""
-        self._unzip = extract_checked(self.info)
+        try:
+            self._unzip = extract_checked(self.info)
+            self._load(instance_name)
+        except Exception as exc:  # fmpy raises plain Exceptions (missing symbol, instantiate returned NULL)
+            msg = self.last_log()
+            fmu, self.fmu = self.fmu, None
+            if fmu is not None and getattr(fmu, "dll", None) is not None:
+                try:
+                    fmu.freeLibrary()
+                except Exception:
+                    pass
+            self.free()
+            raise SimulationError(
+                f"component {self.name!r}: cannot load or instantiate {str(self.info.path)!r}: {exc}{msg}"
+            ) from None
+        self._initialize(start)
+        self._prepare_raw()
+
+    def _load(self, instance_name: str | None) -> None:
         iface = self.md.coSimulation if self.kind == "cs" else self.md.modelExchange
         cls = {
             (False, "cs"): FMU2Slave,
@@ -230,6 +259,9 @@ class FMUComponent:
             cb.freeMemory = defaultCallbacks.freeMemory
             self._callbacks = cb  # keep the ctypes callbacks alive as long as the instance
             fmu.instantiate(callbacks=cb, loggingOn=True)
+
+    def _initialize(self, start: float) -> None:
+        fmu = self.fmu
         try:
             if not self.fmi3:
                 fmu.setupExperiment(startTime=start)
@@ -246,7 +278,6 @@ class FMUComponent:
             msg = self.last_log()
             self.free()
             raise SimulationError(f"component {self.name!r}: initialization failed ({exc}){msg}") from None
-        self._prepare_raw()
 
     def set_value(self, vname: str, value: Any) -> None:
         """Set a variable by name through fmpy (start values and events, not the hot loop)."""
@@ -315,11 +346,6 @@ class FMUComponent:
         from fmpy.sundials import CVodeSolver
 
         fmu, md = self.fmu, self.md
-        if md.numberOfEventIndicators:
-            raise UserError(
-                f"{self.where}: Model-Exchange FMU {str(self.info.path)!r} has event indicators; cosim "
-                "integrates continuous-only ME FMUs. Use its Co-Simulation build."
-            )
         if self.fmi3:
             while True:
                 r = fmu.updateDiscreteStates()

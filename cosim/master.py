@@ -30,7 +30,6 @@ from typing import Any
 from cosim.blocks import ControllerBlock
 from cosim.fmu import STATUS, FMUComponent
 from cosim.recorder import Recorder
-from cosim.scenario import split_ref
 from cosim.system import System, ports
 
 
@@ -83,8 +82,7 @@ class Plan:
             if con.delay:
                 delay_slot[con.dst] = new_slot()
         extra_slot: dict[tuple[str, str], int] = {}
-        for ref in system.scenario.data["record"].values():
-            cname, port = split_ref(ref)
+        for _, cname, port in system.records:
             c = comps[cname]
             if isinstance(c, FMUComponent) and port in c.input_ports and (cname, port) not in system.inbound:
                 extra_slot[(cname, port)] = new_slot()
@@ -192,8 +190,7 @@ class Plan:
 
         # 3. record
         rec = [f"b_ = r * {recorder.ncols}", "rec[b_] = t"]
-        for j, ref in enumerate(system.scenario.data["record"].values(), 1):
-            cname, port = split_ref(ref)
+        for j, (_, cname, port) in enumerate(system.records, 1):
             c = comps[cname]
             i = idx[cname]
             if (cname, port) in slot:

@@ -49,6 +49,8 @@ class System:
         self.connections = connections
         self.order = order  # output ports in evaluation order
         self.inbound = {c.dst: c for c in connections}
+        #: (alias, component, port) of the [record] table, ports in canonical form
+        self.records = [(a, *canonical(components, r)) for a, r in scenario.data["record"].items()]
 
     def fmus(self) -> dict[str, FMUComponent]:
         return {n: c for n, c in self.components.items() if isinstance(c, FMUComponent)}
@@ -62,6 +64,15 @@ def ports(comp: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
     if isinstance(comp, FMUComponent):
         return comp.input_ports, comp.output_ports
     return tuple(comp.inputs), tuple(comp.outputs)
+
+
+def canonical(components: dict[str, Any], ref: str) -> tuple[str, str]:
+    """``component.port`` with an FMU variable name replaced by its port alias (if it has one)."""
+    cname, port = split_ref(ref)
+    c = components.get(cname)
+    if isinstance(c, FMUComponent):
+        port = c.canon.get(port, port)
+    return cname, port
 
 
 def feedthrough(comp: Any, out_port: str) -> tuple[str, ...]:
@@ -129,7 +140,7 @@ def build_system(scenario: Scenario, identified: Path | None = None) -> System:
         components[name] = c
 
     def port_ref(ref: str, where: str, key: str, want: str) -> tuple[str, str]:
-        cname, port = split_ref(ref)
+        cname, port = canonical(components, ref)
         if cname not in components:
             raise UserError(f"{where} key {key!r}: no component {cname!r}{did_you_mean(cname, components)}")
         ins, outs = ports(components[cname])
@@ -181,7 +192,7 @@ def build_system(scenario: Scenario, identified: Path | None = None) -> System:
                 )
             c = components[cname]
             if isinstance(c, FMUComponent):
-                if (cname, var) in seen:
+                if (cname, c.canon.get(var, var)) in seen:
                     raise UserError(
                         f"{where} key 'target': input {ev['target']} is driven by a connection; "
                         "setting it would be overwritten at the next step."
@@ -204,7 +215,7 @@ def build_system(scenario: Scenario, identified: Path | None = None) -> System:
 
     for alias, ref in scenario.data["record"].items():
         where = f"{src}: [record]"
-        cname, port = split_ref(ref)
+        cname, port = canonical(components, ref)
         if cname not in components:
             raise UserError(f"{where} key {alias!r}: no component {cname!r}{did_you_mean(cname, components)}")
         c = components[cname]

@@ -63,6 +63,8 @@ def make_test_fmus(folder: Path) -> None:
         ),
     )
     _copy_fmu(base, folder / "traversal.fmu", extra=[("../evil.txt", b"escaped")])
+    so = "binaries/linux64/NominalPlant3.so"
+    _copy_fmu(base, folder / "broken.fmu", drop=lambda n: n == so, extra=[(so, b"not an ELF file")])
     _copy_fmu(
         base,
         folder / "nobinary.fmu",

@@ -110,6 +110,18 @@ def test_adaptive_scenario_with_vendor_plant(vendor_fmu, tmp_path):
     assert after < 0.1 * before, (before, after)
 
 
+def test_alias_and_variable_name_are_one_port(vendor_fmu, tmp_path):
+    """plant.y and plant.los_x name the same variable: exchanged once per step, recordable by both names."""
+    from cosim.run import validate_scenario
+
+    plant = {"fmu": str(vendor_fmu), "inputs": {"u": "cmd"}, "outputs": {"y": "los_x"}}
+    sc = adaptive_scenario(plant, tmp_path, stop=0.01)
+    sc.data["record"]["los"] = "plant.los_x"
+    system = validate_scenario(Scenario.from_dict(sc.to_dict()))
+    assert [p for c, p in system.order if c == "plant"] == ["y"]
+    assert ("los", "plant", "y") in system.records
+
+
 def test_unknown_vendor_variable_suggests(vendor_fmu, tmp_path):
     from cosim.errors import UserError
 
