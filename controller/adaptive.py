@@ -8,11 +8,22 @@ Per communication step t_k the caller does::
 Discrete time
 -------------
 All filters are discretized exactly (zero-order hold) at the communication
-step h: G0 driven by u (for z = y - G0[u], eq. (10)), the Laguerre realization
-of alpha(s) driven by z (w = tau0 alpha[z]) and the *combined cascade*
-alpha(s) G0(s) driven by z (phi = tau0 G0 alpha[z]); the ZOH of a cascade is not
-the cascade of the ZOHs, so the latter is discretized as one block-triangular
-system.  n_d of eq. (17) is integrated exactly for z held over the step.
+step h: G0 driven by the held u (for z = y - G0[u], eq. (10)), the Laguerre
+realization of alpha(s) driven by the held z (w = tau0 alpha[z]) and the
+regressor phi = tau0 G0 alpha [z].  n_d of eq. (17) is integrated exactly for
+z held over the step.
+
+The regressor must describe the loop that is actually run: u = -theta^T w is
+*sampled and held* before it enters G0 (in the plant and in the model G0[u]),
+so for constant theta G0[theta^T w] = theta^T phi holds exactly at the samples
+only with phi = tau0 G0_zoh[ alpha_zoh[z] ] -- the cascade of the two ZOH
+models, with the hold between them (``regressor="loop"``, default; computed
+as alpha_zoh driven by the held samples of q = G0_zoh[z], since discrete LTI
+operators commute).  The ZOH of the continuous cascade alpha(s) G0(s)
+(``regressor="cascade"``) omits that hold: least squares then places the
+notches of 1 - G0 K where the *model* has the disturbance, not where the sampled
+loop has it, and leaves ~1 % of each sinusoid (RMS(y) 1.16-1.17 x noise instead
+of 1.00 in the paper's example; see tests/test_controller_closed_loop.py).
 
 The least-squares law (16) becomes the exact recursive form of
 P^-1 <- P^-1 + w phi phi^T, w = h / m^2, i.e. the Sherman-Morrison update,
@@ -35,8 +46,9 @@ P0 = 100 M^-1 M^-T (``LaguerreBasis.paper_P0``), whose eigenvalues at N = 50,
 lam = 300 run from ~1e-18 up to 1.3e-2: practically no adaptation.  What the
 paper's figure shows ("since P(0) is large enough, the control law quickly
 identifies and rejects") is reproduced in our orthonormal coordinates by
-P0 = 1e6 I (default): within ~0.1 s the data (|phi|^2 / m^2 ~ 1e-4 per
-direction and second) already outweigh P0^-1.
+P0 = 1e6 I (default).  Measured on the paper's example (G of order 19, N = 50,
+lam = 300, control on at 5 s), RMS(y) / RMS(noise) over [6.5, 15] s is
+29.3, 2.23, 1.02, 1.00, 1.00 for P0 = 1e2, 1e4, 1e5, 1e6, 1e8 (times I).
 """
 
 from __future__ import annotations

@@ -6,6 +6,7 @@ well-conditioned (balanced) form; nothing here expands a polynomial.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -27,7 +28,9 @@ def as_ss(sys: Any) -> SS:
     if isinstance(sys, tuple) and len(sys) == 4:
         A, B, C, D = (np.asarray(m, float) for m in sys)
     elif isinstance(sys, Sequence) and sys and all(hasattr(s, "ss") for s in sys):
-        A, B, C, D = _series([s.ss() for s in sys])
+        # u -> s1 -> s2 -> ...: python-control builds the block-triangular series realization
+        casc = functools.reduce(control.series, [s.ss() for s in sys])
+        A, B, C, D = (np.asarray(m, float) for m in (casc.A, casc.B, casc.C, casc.D))
     elif isinstance(sys, control.LTI):
         if getattr(sys, "ninputs", 1) != 1 or getattr(sys, "noutputs", 1) != 1:
             raise ValueError("need a SISO system (one input u, one output y)")
@@ -53,26 +56,6 @@ def as_ss(sys: Any) -> SS:
     if nb > 0 and nc > 0:
         r = np.sqrt(nc / nb)
         B, C = B * r, C / r
-    return A, B, C, D
-
-
-def _series(systems: list) -> SS:
-    """u -> s1 -> s2 -> ... -> y as one block lower-triangular realization."""
-    A = np.zeros((0, 0))
-    B = np.zeros((0, 1))
-    C = np.zeros((1, 0))
-    D = np.ones((1, 1))
-    for s in systems:
-        a, b, c, d = (np.asarray(m, float) for m in (s.A, s.B, s.C, s.D))
-        n, m = A.shape[0], a.shape[0]
-        An = np.zeros((n + m, n + m))
-        An[:n, :n] = A
-        An[n:, :n] = b @ C
-        An[n:, n:] = a
-        B = np.vstack([B, b @ D])
-        C = np.hstack([d @ C, c])
-        D = d @ D
-        A = An
     return A, B, C, D
 
 

@@ -57,3 +57,20 @@ def test_paper_P0_is_the_transformed_covariance():
     b = LaguerreBasis(4, 50.0)
     Minv = np.linalg.inv(b.paper_matrix())
     assert np.allclose(b.paper_P0(100.0), 100.0 * Minv @ Minv.T, rtol=1e-8)
+
+
+def test_G0_accepted_as_tf_ss_or_sections_with_the_same_response():
+    import control
+
+    from controller.lti import as_ss, freqresp
+    from fmus import plants
+
+    w = np.logspace(-1, 5, 300)
+    ref = plants.freqresp(plants.nominal_sections(), w)
+    z, p = np.array(plants.G0_ZEROS), np.roots([1.0, *plants.G0_QUADRATIC])
+    tf = control.zpk(z, [plants.G0_REAL_POLE, *p], plants.G0_GAIN)
+    for sys in (plants.G0(), tf, plants.nominal_sections(), control.tf(tf)):
+        A, B, C, D = as_ss(sys)
+        assert np.max(np.abs(freqresp((A, B, C, D), w) / ref - 1)) < 1e-9
+        # balanced: no entry of A dwarfs the others by more than the pole spread
+        assert np.abs(A).max() / np.abs(A[A != 0]).min() < 1e7
