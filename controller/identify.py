@@ -300,11 +300,13 @@ def estimate_frf(u: np.ndarray, y: np.ndarray, excitation: Excitation, periods: 
     growth = float(rms[-1] / rms[0]) if rms[0] > 0 else (np.inf if rms[-1] > 0 else 1.0)
     norm_last = np.linalg.norm(yp[-1])
     drift = float(np.linalg.norm(yp[-1] - yp[0]) / norm_last) if norm_last > 0 else 0.0
-    # AC power of the averaged period: on the excited lines vs in total (Parseval on the rfft bins)
-    Ym = np.fft.rfft(yp.mean(axis=0))
-    pw = np.abs(Ym[1:]) ** 2
+    # AC power of the averaged period on the bins the input excites (the lines of a multisine, the whole
+    # sweep of a chirp) vs in total (Parseval on the rfft bins): ~1 for a plant that responds linearly
+    Ym = np.fft.rfft(yp.mean(axis=0))[1:]
+    Um = np.abs(np.fft.rfft(up.mean(axis=0))[1:])
+    pw = np.abs(Ym) ** 2
     total = pw.sum()
-    frac = float(pw[k - 1].sum() / total) if total > 0 else 0.0
+    frac = float(pw[Um > 1e-3 * Um.max()].sum() / total) if total > 0 else 0.0
     return FRF(w=excitation.w, G=G, sigma=sigma, h=excitation.h, periods=periods, growth=growth,
                drift=drift, snr=snr, line_power_fraction=frac)
 

@@ -199,3 +199,26 @@ def test_cli_identify_bad_input_exit_2(tmp_path):
     p = _cosim("identify", str(fmu), "--input", "u", "--output", "y", "--band", "1:600", "--periods", "2",
                "--out", str(tmp_path / "y"), cwd=tmp_path)
     assert p.returncode == 2 and "unstable" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_fmi3_chirp_recovers_G0(tmp_path):
+    """The chirp option on the FMI 3.0 build: same recovery as the multisine on FMI 2.0."""
+    ident = identify_plant({"fmu": "NominalPlant3", "fmi_version": 3}, "u", "y", h=H, band=(1.0, 3000.0),
+                           measure_band=(1.0, 3000.0), periods=2, n_lines=100, excitation="chirp",
+                           out_dir=tmp_path)
+    assert ident.excitation.kind == "chirp" and ident.excitation.lines.size > 50
+    assert _match(ident.fit.poles, G0_P) < 1e-6 and _match(ident.fit.zeros, G0_Z) < 1e-6
+
+
+def test_measurement_noise_standard_error_is_honest(tmp_path):
+    """With measurement noise the per-line standard error (from the spread over periods) predicts the
+    actual error against the exact ZOH response: mean |G_est - G_d|^2 / sigma^2 ~ 1."""
+    ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(1.0, 3000.0),
+                           measure_band=(1.0, 3000.0), periods=8, n_lines=100, noise_rms=1e-4, seed=3,
+                           out_dir=tmp_path)
+    frf = ident.frf
+    true = ci.zoh_freqresp(plants.nominal_sections(), frf.w, H)
+    ratio = float(np.mean(np.abs(frf.G - true) ** 2 / frf.sigma**2))
+    print(f"noise 1e-4: mean |err|^2/sigma^2 = {ratio:.3f} over {frf.w.size} lines")
+    assert 0.6 < ratio < 2.0
+    assert np.all(ident.fit.poles.real < 0)
