@@ -700,6 +700,7 @@ def _dispatch(
                 "scenario": s.scenario,
                 "source": s.source,
                 "run_dir": str(s.run_dir(out)),
+                "fmu_hashes": s.fmu_hashes,
                 "timeout": sweep.timeout,
                 "cwd": os.getcwd(),
             }

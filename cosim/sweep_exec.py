@@ -117,6 +117,20 @@ def robustness_task(run_dir: str) -> dict[str, Any]:
     return res
 
 
+def _changed_fmus(run_dir: Path, expected: dict[str, str]) -> str:
+    """Components whose FMU, as the run loaded it (run.json), is not the one the key was made of.
+
+    A rebuild between expanding the sweep and running it would otherwise file
+    the results of one FMU under the key of another.
+    """
+    try:
+        loaded = json.loads((run_dir / "run.json").read_text()).get("fmus", {}) or {}
+    except (OSError, ValueError):
+        return ""
+    bad = [c for c, h in expected.items() if c in loaded and loaded[c].get("sha256") not in (None, h)]
+    return ", ".join(bad)
+
+
 def child_main(spec_path: str) -> int:
     """Body of a run's own process: run the scenario, compute its metrics, write the marker."""
     spec = json.loads(Path(spec_path).read_text())
@@ -135,6 +149,12 @@ def child_main(spec_path: str) -> int:
     except KeyboardInterrupt:
         result.update(status="interrupted", message="interrupted")
     result["wall_time"] = time.perf_counter() - t0
+    changed = _changed_fmus(run_dir, spec.get("fmu_hashes", {}))
+    if changed:
+        result.update(
+            status="stale",
+            message=f"FMU file changed since the sweep computed its key: {changed}; run the sweep again",
+        )
     if result["status"] == "ok":
         try:
             result["metrics"] = run_metrics_flat(run_dir)
@@ -302,7 +322,9 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
     """Run one scenario in a process of its own and return its marker dict (the Dask task).
 
     ``task``: ``index``, ``key``, ``scenario`` (resolved dict), ``source``,
-    ``run_dir``, ``timeout`` (s or None), ``cwd``.  A run process killed by a
+    ``run_dir``, ``timeout`` (s or None), ``cwd``, ``fmu_hashes`` (component
+    -> sha256 the key was made of; a run that loaded another file is
+    ``stale``, not finished).  A run process killed by a
     crash signal (SIGSEGV, SIGABRT, ...) is a failed run; one stopped from
     outside (SIGINT, SIGTERM, SIGKILL) leaves no marker, so a re-run redoes it.
     """

@@ -290,3 +290,25 @@ def test_cli_bad_sweep_file_exits_2(tmp_path):
     )
     assert res.returncode == 2
     assert "[grid] 'ctrl.N': need a non-empty list" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_robustness_figures_join_the_table_once_per_run(tmp_path):
+    """[report] robustness = true: condition (19)'s left side per run, as cosim.report computes it."""
+    from cosim.report import load_run, robustness_metrics, robustness_of
+
+    d = {
+        "base": "paper_fig5.toml",
+        "name": "robust",
+        "fixed": {"run.stop": 0.2, "ctrl.t_on": 0.1, "ctrl.N": 10},
+        "seeds": {"key": "dist.seed", "values": [1, 2]},
+        "report": {"robustness": True},
+    }
+    sweep = Sweep.from_dict(d, source="robust.toml", root=SCEN)
+    table = run_sweep(sweep, tmp_path, workers=1, progress=False, report=False)
+    col = "robust (19) theta_bar_max ||tau0 alpha||_1 ||G0 Delta_m||_1@run"
+    assert col in table.columns
+    direct = robustness_metrics(robustness_of(load_run(tmp_path / table.loc[0, "run_dir"])))
+    assert table[col].tolist() == [direct[col.removesuffix("@run")]] * 2  # same design, both seeds
+    again = run_sweep(sweep, tmp_path, workers=1, progress=False, report=False)
+    assert again.attrs["executed"] == 0
+    assert_same_table(again, table)

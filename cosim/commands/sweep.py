@@ -3,9 +3,10 @@
 Runs every point of the sweep file (see ``cosim.sweep``) in Dask worker
 processes, each scenario in its own subprocess, and writes ``results.parquet``,
 ``results.csv``, ``report.html`` and ``figures/`` into the output folder.
-Re-running skips the runs already finished.  Exit 0 when the study finished
-(runs that failed are listed, with their messages, in the table), 1 with
-``--strict`` when any run failed, 2 on a bad sweep file.  ``--retry-failed``
+Re-running skips the runs already finished.  Exit 0 when every run finished
+(runs that failed are listed, with their messages, in the table); 1 when some
+did not (interrupted, or stale: an FMU was rebuilt under the sweep) or, with
+``--strict``, when any run failed; 2 on a bad sweep file.  ``--retry-failed``
 runs the failed runs again (a failed run otherwise counts as finished).
 """
 
@@ -63,13 +64,11 @@ def run(args: argparse.Namespace) -> int:
     n_other = len(table) - n_ok - n_failed
     print(
         f"{sweep.name}: {len(table)} runs, {n_ok} ok, {n_failed} failed"
-        + (f", {n_other} interrupted" if n_other else "")
+        + (f", {n_other} not finished (interrupted or stale: run the sweep again)" if n_other else "")
         + f"; ran {table.attrs.get('executed', 0)}, reused {table.attrs.get('reused', 0)}"
         + f"; table {out / 'results.parquet'}"
         + ("" if args.no_report else f", report {out / 'report.html'}")
     )
     for _, row in table[table["status"] != "ok"].iterrows():
         print(f"  run {row['run']} {row['status']}: {row['message']}")
-    if n_other:
-        return 130
-    return 1 if (args.strict and n_failed) else 0
+    return 1 if n_other or (args.strict and n_failed) else 0
