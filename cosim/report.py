@@ -21,6 +21,7 @@ write_report(run_dirs, out_dir) -> Path
 from __future__ import annotations
 
 import base64
+import functools
 import html
 import json
 import math
@@ -422,27 +423,37 @@ def robustness_of(run: Run) -> Robustness | None:
     if key is None:
         return None
     if key not in _ROBUSTNESS_CACHE:
-        import warnings  # noqa: PLC0415
-
-        from controller.robustness import robustness_table  # noqa: PLC0415
-        from cosim.paper import ThetaStarController  # noqa: PLC0415
-        from fmus import plants  # noqa: PLC0415
-
         plant, g0, kind, N, lam, rho, freqs, v0, h = key
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # solver's "may be inaccurate": the table re-checks the result
-            block = ThetaStarController(h, list(freqs), G0=g0, N=N, lam=lam, rho=rho)
-            G = plants.cascade(plants.PLANTS[plant]())
-            # continuous-time figures of the continuous design (the sampled theta differs by O(w h))
-            table = robustness_table(block.ctrl.G0, G, block.design, omegas=list(freqs), v0=v0)
-        shift = np.linalg.norm(block.theta_sampled - block.design.theta) / np.linalg.norm(block.design.theta)
-        what = ("theta* of this controller" if kind == "ThetaStarController"
-                else "reference theta* whose existence Theorem 2 assumes (not the final theta-hat)")
-        label = (f"{what}: eq. (7) design for w = {', '.join(f'{w:g}' for w in freqs)} rad/s, N = {N}; "
-                 f"plant {plant}, G0 = {g0}; continuous time (the run uses theta* moved onto the "
-                 f"sampled loop's constraints at h = {h:g} s, |dtheta|/|theta| = {shift:.2g})")
+        table, shift = _robustness_table(plant, g0, N, lam, rho, freqs, v0, h)
+        design = (f"eq. (7) design for w = {', '.join(f'{w:g}' for w in freqs)} rad/s, N = {N}; "
+                  f"plant {plant}, G0 = {g0}; continuous-time figures")
+        if kind == "ThetaStarController":
+            label = (f"theta* of this controller: {design} (the run uses theta* moved onto the sampled "
+                     f"loop's constraints at h = {h:g} s, |dtheta|/|theta| = {shift:.2g})")
+        else:
+            label = (f"reference theta* whose existence Theorem 2 assumes (not the run's final theta-hat, "
+                     f"which the run folder does not hold): {design}")
         _ROBUSTNESS_CACHE[key] = Robustness(key, label, table)
     return _ROBUSTNESS_CACHE[key]
+
+
+@functools.lru_cache(maxsize=16)
+def _robustness_table(plant, g0, N, lam, rho, freqs, v0, h) -> tuple[pd.DataFrame, float]:
+    """theta* design (``cosim.paper.ThetaStarController``) and its table, shared by the runs needing it."""
+    import warnings  # noqa: PLC0415
+
+    from controller.robustness import robustness_table  # noqa: PLC0415
+    from cosim.paper import ThetaStarController  # noqa: PLC0415
+    from fmus import plants  # noqa: PLC0415
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # solver's "may be inaccurate": the table re-checks the result
+        block = ThetaStarController(h, list(freqs), G0=g0, N=N, lam=lam, rho=rho)
+        G = plants.cascade(plants.PLANTS[plant]())
+        # continuous-time figures of the continuous design (the sampled theta differs by O(w h))
+        table = robustness_table(block.ctrl.G0, G, block.design, omegas=list(freqs), v0=v0)
+    shift = np.linalg.norm(block.theta_sampled - block.design.theta) / np.linalg.norm(block.design.theta)
+    return table, float(shift)
 
 
 def robustness_metrics(rob: Robustness) -> dict[str, float]:

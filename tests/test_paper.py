@@ -101,6 +101,16 @@ def test_nominal_plant_is_at_least_as_good_as_fig5(paper):
     assert value(m, "nominal_plant", "steady", "y_rms") <= 1.01 * value(m, "paper_fig5", "steady", "y_rms")
 
 
+def test_report_carries_the_robustness_figures(paper):
+    # controller.robustness evaluated for the theta* that ran (nonadaptive_known) and the reference
+    # theta* of the adaptive runs; condition (8) holds for the eq. (7) design on BeamPlant19
+    out, _, m = paper
+    for run in PAPER_SCENARIOS:
+        assert value(m, run, RUN_WINDOW, "robust (3)/(8) ||G0 K Delta_m||_inf") < 1.0
+    assert value(m, "nominal_plant", RUN_WINDOW, "robust (1) max |Delta_m(jw)|") < 1e-12
+    assert "Robustness figures" in (out / "report.html").read_text()
+
+
 def _short_scenario(src: Path, dst: Path, stop: float, replace: tuple[str, str] | None = None) -> None:
     text = src.read_text().replace("stop = 40.0", f"stop = {stop}")
     if replace:
