@@ -105,102 +105,80 @@ def _header(version: str, info: ModelInfo, id_attr: str) -> str:
             + (' numberOfEventIndicators="0"' if version == "2.0" else "") + ">")
 
 
+def _document(version: str, info: ModelInfo, id_attr: str, interface: list[str], variables: list[Variable],
+              variable_lines: list[str], structure_lines: list[str]) -> str:
+    """The parts both FMI versions share, around the version-specific pieces."""
+    lines = [_header(version, info, id_attr), *interface, *_units_xml(variables, "  "), "  <LogCategories>"]
+    lines += [f"    <Category{_attrs([('name', n), ('description', d)])}/>" for n, d in _LOG_CATEGORIES]
+    lines += ["  </LogCategories>", _default_experiment(info), "  <ModelVariables>", *variable_lines,
+              "  </ModelVariables>", "  <ModelStructure>", *structure_lines, "  </ModelStructure>",
+              "</fmiModelDescription>"]
+    return "\n".join(lines) + "\n"
+
+
+def _limits(v: Variable) -> list[tuple[str, object]]:
+    return [("min", None if v.min is None else _num(v.min)), ("max", None if v.max is None else _num(v.max)),
+            ("start", None if v.start is None else _num(v.start))]
+
+
 def fmi2_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -> str:
-    """FMI 2.0 modelDescription.xml text."""
+    """FMI 2.0 modelDescription.xml text (dependencies as 1-based variable indices)."""
     index = {v.vr: i for i, v in enumerate(variables, 1)}
-    lines = [_header("2.0", info, "guid")]
     element = "CoSimulation" if info.kind == "cs" else "ModelExchange"
     caps = [("modelIdentifier", info.name)]
     if info.kind == "cs":
         caps.append(("canHandleVariableCommunicationStepSize", "true"))
     caps += [("canGetAndSetFMUstate", "true"), ("canSerializeFMUstate", "true"),
              ("canNotUseMemoryManagementFunctions", "true")]
-    lines.append(f"  <{element}{_attrs(caps)}>")
-    lines.append("    <SourceFiles>")
-    lines += [f"      <File name={quoteattr(f)}/>" for f in info.source_files]
-    lines.append("    </SourceFiles>")
-    lines.append(f"  </{element}>")
-    lines += _units_xml(variables, "  ")
-    lines.append("  <LogCategories>")
-    lines += [f"    <Category{_attrs([('name', n), ('description', d)])}/>" for n, d in _LOG_CATEGORIES]
-    lines.append("  </LogCategories>")
-    lines.append(_default_experiment(info))
-    lines.append("  <ModelVariables>")
+    interface = [f"  <{element}{_attrs(caps)}>", "    <SourceFiles>",
+                 *[f"      <File name={quoteattr(f)}/>" for f in info.source_files],
+                 "    </SourceFiles>", f"  </{element}>"]
+    var_lines = []
     for i, v in enumerate(variables, 1):
         sv = _attrs([("name", v.name), ("valueReference", v.vr), ("description", v.description),
                      ("causality", v.causality), ("variability", v.variability), ("initial", v.initial)])
         tag = "Real" if v.type == "Float64" else "Integer"
         deriv = index[v.derivative] if v.derivative is not None else None
-        ta = _attrs([("unit", v.unit if tag == "Real" else None),
-                     ("min", None if v.min is None else _num(v.min)),
-                     ("max", None if v.max is None else _num(v.max)),
-                     ("start", None if v.start is None else _num(v.start)), ("derivative", deriv)])
-        lines.append(f"    <!-- index {i} -->")
-        lines.append(f"    <ScalarVariable{sv}>")
-        lines.append(f"      <{tag}{ta}/>")
-        lines.append("    </ScalarVariable>")
-    lines.append("  </ModelVariables>")
-    lines.append("  <ModelStructure>")
-
-    def unknowns(section: str, items: list[tuple[int, list[int] | None]]) -> None:
+        ta = _attrs([("unit", v.unit if tag == "Real" else None), *_limits(v), ("derivative", deriv)])
+        var_lines += [f"    <!-- index {i} -->", f"    <ScalarVariable{sv}>", f"      <{tag}{ta}/>",
+                      "    </ScalarVariable>"]
+    struct_lines: list[str] = []
+    for section, items in (("Outputs", structure.outputs), ("Derivatives", structure.derivatives),
+                           ("InitialUnknowns", structure.initial_unknowns)):
         if not items:
-            return
-        lines.append(f"    <{section}>")
+            continue
+        struct_lines.append(f"    <{section}>")
         for vr, deps in sorted(items, key=lambda it: index[it[0]]):
             dep = None if deps is None else " ".join(str(index[d]) for d in sorted(deps, key=index.get))
             attr = f' index="{index[vr]}"' + ("" if dep is None else f' dependencies="{dep}"')
-            lines.append(f"      <Unknown{attr}/>")
-        lines.append(f"    </{section}>")
-
-    unknowns("Outputs", structure.outputs)
-    unknowns("Derivatives", structure.derivatives)
-    unknowns("InitialUnknowns", structure.initial_unknowns)
-    lines.append("  </ModelStructure>")
-    lines.append("</fmiModelDescription>")
-    return "\n".join(lines) + "\n"
+            struct_lines.append(f"      <Unknown{attr}/>")
+        struct_lines.append(f"    </{section}>")
+    return _document("2.0", info, "guid", interface, variables, var_lines, struct_lines)
 
 
 def fmi3_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -> str:
-    """FMI 3.0 modelDescription.xml text."""
-    lines = [_header("3.0", info, "instantiationToken")]
+    """FMI 3.0 modelDescription.xml text (dependencies as value references)."""
+    caps = [("modelIdentifier", info.name)]
     if info.kind == "cs":
-        lines.append("  <CoSimulation" + _attrs([
-            ("modelIdentifier", info.name), ("canHandleVariableCommunicationStepSize", "true"),
-            ("canGetAndSetFMUState", "true"), ("canSerializeFMUState", "true"),
-            ("hasEventMode", "false")]) + "/>")
-    else:
-        lines.append("  <ModelExchange" + _attrs([
-            ("modelIdentifier", info.name), ("canGetAndSetFMUState", "true"),
-            ("canSerializeFMUState", "true")]) + "/>")
-    lines += _units_xml(variables, "  ")
-    lines.append("  <LogCategories>")
-    lines += [f"    <Category{_attrs([('name', n), ('description', d)])}/>" for n, d in _LOG_CATEGORIES]
-    lines.append("  </LogCategories>")
-    lines.append(_default_experiment(info))
-    lines.append("  <ModelVariables>")
+        caps.append(("canHandleVariableCommunicationStepSize", "true"))
+    caps += [("canGetAndSetFMUState", "true"), ("canSerializeFMUState", "true")]
+    if info.kind == "cs":
+        caps.append(("hasEventMode", "false"))
+    interface = [f"  <{'CoSimulation' if info.kind == 'cs' else 'ModelExchange'}{_attrs(caps)}/>"]
+    var_lines = []
     for v in variables:
         a = _attrs([("name", v.name), ("valueReference", v.vr), ("description", v.description),
                     ("causality", v.causality), ("variability", v.variability), ("initial", v.initial),
-                    ("unit", v.unit if v.type == "Float64" else None),
-                    ("min", None if v.min is None else _num(v.min)),
-                    ("max", None if v.max is None else _num(v.max)),
-                    ("start", None if v.start is None else _num(v.start)),
+                    ("unit", v.unit if v.type == "Float64" else None), *_limits(v),
                     ("derivative", v.derivative)])
-        lines.append(f"    <{v.type}{a}/>")
-    lines.append("  </ModelVariables>")
-    lines.append("  <ModelStructure>")
-
-    def unknowns(tag: str, items: list[tuple[int, list[int] | None]]) -> None:
+        var_lines.append(f"    <{v.type}{a}/>")
+    struct_lines = []
+    for tag, items in (("Output", structure.outputs), ("ContinuousStateDerivative", structure.derivatives),
+                       ("InitialUnknown", structure.initial_unknowns)):
         for vr, deps in items:
             dep = "" if deps is None else f' dependencies="{" ".join(str(d) for d in sorted(deps))}"'
-            lines.append(f'    <{tag} valueReference="{vr}"{dep}/>')
-
-    unknowns("Output", structure.outputs)
-    unknowns("ContinuousStateDerivative", structure.derivatives)
-    unknowns("InitialUnknown", structure.initial_unknowns)
-    lines.append("  </ModelStructure>")
-    lines.append("</fmiModelDescription>")
-    return "\n".join(lines) + "\n"
+            struct_lines.append(f'    <{tag} valueReference="{vr}"{dep}/>')
+    return _document("3.0", info, "instantiationToken", interface, variables, var_lines, struct_lines)
 
 
 def build_description_xml(model_identifier: str, source_files: list[str]) -> str:

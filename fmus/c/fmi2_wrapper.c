@@ -154,12 +154,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 
 /* ---- Model Exchange ---- */
 
-fmi2Status fmi2EnterEventMode(fmi2Component c)
-{
-    if (fmu_check_phase(INST, "fmi2EnterEventMode", PHASES(PH_EVENT, PH_CONTINUOUS))) return fmi2Error;
-    INST->phase = PH_EVENT;
-    return fmi2OK;
-}
+fmi2Status fmi2EnterEventMode(fmi2Component c) { RET(fmu_enter_event_mode(INST, "fmi2EnterEventMode")); }
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
 {
@@ -175,19 +170,14 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
 {
-    if (fmu_check_phase(INST, "fmi2EnterContinuousTimeMode", PHASES(PH_EVENT))) return fmi2Error;
-    INST->phase = PH_CONTINUOUS;
-    return fmi2OK;
+    RET(fmu_enter_continuous_mode(INST, "fmi2EnterContinuousTimeMode"));
 }
 
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation)
 {
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (fmu_check_phase(INST, "fmi2CompletedIntegratorStep", PHASES(PH_CONTINUOUS))) return fmi2Error;
-    *enterEventMode = fmi2False;
-    *terminateSimulation = fmi2False;
-    return fmi2OK;
+    RET(fmu_completed_integrator_step(INST, "fmi2CompletedIntegratorStep", enterEventMode, terminateSimulation));
 }
 
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) { RET(fmu_set_time(INST, time)); }

@@ -103,12 +103,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) { RET(fmu_exit_init(INST)); }
 
-fmi3Status fmi3EnterEventMode(fmi3Instance instance)
-{
-    if (fmu_check_phase(INST, "fmi3EnterEventMode", PHASES(PH_STEP, PH_EVENT, PH_CONTINUOUS))) return fmi3Error;
-    INST->phase = PH_EVENT;
-    return fmi3OK;
-}
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) { RET(fmu_enter_event_mode(INST, "fmi3EnterEventMode")); }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) { RET(fmu_terminate(INST)); }
 fmi3Status fmi3Reset(fmi3Instance instance) { RET(fmu_reset(INST)); }
@@ -332,19 +327,18 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance)
 {
-    if (fmu_check_phase(INST, "fmi3EnterContinuousTimeMode", PHASES(PH_EVENT))) return fmi3Error;
-    INST->phase = PH_CONTINUOUS;
-    return fmi3OK;
+    RET(fmu_enter_continuous_mode(INST, "fmi3EnterContinuousTimeMode"));
 }
 
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation)
 {
     (void)noSetFMUStatePriorToCurrentPoint;
-    if (fmu_check_phase(INST, "fmi3CompletedIntegratorStep", PHASES(PH_CONTINUOUS))) return fmi3Error;
-    *enterEventMode = fmi3False;
-    *terminateSimulation = fmi3False;
-    return fmi3OK;
+    int enter = 0, term = 0;
+    Status s = fmu_completed_integrator_step(INST, "fmi3CompletedIntegratorStep", &enter, &term);
+    *enterEventMode = enter;
+    *terminateSimulation = term;
+    RET(s);
 }
 
 fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) { RET(fmu_set_time(INST, time)); }

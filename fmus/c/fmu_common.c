@@ -155,6 +155,29 @@ Status fmu_terminate(Instance *inst)
     return ST_OK;
 }
 
+Status fmu_enter_event_mode(Instance *inst, const char *fname)
+{
+    if (fmu_check_phase(inst, fname, PHASES(PH_STEP, PH_EVENT, PH_CONTINUOUS))) return ST_ERROR;
+    inst->phase = PH_EVENT;
+    return ST_OK;
+}
+
+Status fmu_enter_continuous_mode(Instance *inst, const char *fname)
+{
+    if (fmu_check_phase(inst, fname, PHASES(PH_EVENT))) return ST_ERROR;
+    inst->phase = PH_CONTINUOUS;
+    return ST_OK;
+}
+
+/* Our models have no state events: the integrator never has to stop. */
+Status fmu_completed_integrator_step(Instance *inst, const char *fname, int *enter_event, int *terminate)
+{
+    if (fmu_check_phase(inst, fname, PHASES(PH_CONTINUOUS))) return ST_ERROR;
+    *enter_event = 0;
+    *terminate = 0;
+    return ST_OK;
+}
+
 Status fmu_do_step(Instance *inst, double t, double h)
 {
     if (fmu_check_phase(inst, "doStep", PHASES(PH_STEP))) return ST_ERROR;
@@ -198,6 +221,7 @@ Status fmu_set_float64(Instance *inst, const unsigned vr[], size_t n, const doub
 Status fmu_get_int32(Instance *inst, const unsigned vr[], size_t n, int32_t v[])
 {
     if (!inst) return ST_ERROR;
+    if (inst->phase == PH_ERROR) return fmu_check_phase(inst, "getInteger", 0);
     for (size_t i = 0; i < n; i++)
         if (model_get_int32(inst, vr[i], &v[i]) >= ST_ERROR) return ST_ERROR;
     return ST_OK;
