@@ -54,9 +54,9 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 import pandas as pd
-import scipy.linalg
 import scipy.optimize
 
+from controller.lti import zoh
 from fmus.plants import Section, cascade
 from fmus.plants import freqresp as sections_freqresp
 
@@ -326,11 +326,7 @@ def zoh_freqresp(sys: control.StateSpace | list[Section], w: np.ndarray, h: floa
     ss = cascade(sys) if isinstance(sys, list) else sys
     A, B, C, D = (np.asarray(m, float) for m in (ss.A, ss.B, ss.C, ss.D))
     n = A.shape[0]
-    E = np.zeros((n + 1, n + 1))
-    E[:n, :n] = A * h
-    E[:n, n:] = B * h
-    Phi = scipy.linalg.expm(E)
-    Ad, Bd = Phi[:n, :n], Phi[:n, n:]
+    Ad, Bd = zoh(A, B, h)
     z = np.exp(1j * np.asarray(w, float) * h)
     out = np.empty(z.shape, complex)
     eye = np.eye(n)

@@ -12,6 +12,7 @@ import control
 import numpy as np
 import pandas as pd
 import pytest
+from test_identify_math import G0_P, G0_Z, _match  # tests/ is on sys.path (pytest rootdir conftest)
 
 from controller import identify as ci
 from cosim.blocks import resolve_G0
@@ -24,20 +25,6 @@ from fmus.lti import build_lti_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 1e-4
-G0_Z = np.array(plants.G0_ZEROS)
-G0_P = np.r_[plants.G0_REAL_POLE, np.roots([1.0, *plants.G0_QUADRATIC])]
-
-
-def _match(est, ref):
-    """Max relative distance between root sets, each reference root paired with its nearest estimate."""
-    est = list(est)
-    worst = 0.0
-    for r in ref:
-        j = int(np.argmin([abs(e - r) for e in est]))
-        worst = max(worst, abs(est.pop(j) - r) / abs(r))
-    return worst
-
-
 def _rms_ratios(run_dir: Path) -> tuple[float, float]:
     df = pd.read_parquet(run_dir / "signals.parquet")
     t = df["time"].to_numpy()
@@ -222,3 +209,14 @@ def test_measurement_noise_standard_error_is_honest(tmp_path):
     print(f"noise 1e-4: mean |err|^2/sigma^2 = {ratio:.3f} over {frf.w.size} lines")
     assert 0.6 < ratio < 2.0
     assert np.all(ident.fit.poles.real < 0)
+
+
+def test_identify_table_bad_key_is_named(tmp_path):
+    sc = load_scenario(ROOT / "scenarios" / "paper_fig5.toml")
+    d = sc.to_dict()
+    d["identify"] = {"plant": "plant", "ordr": 3}
+    with pytest.raises(UserError, match=r"\[identify\] key 'ordr'.*order"):
+        run_scenario(Scenario.from_dict(d, source=sc.source, base=sc.base), out_dir=tmp_path)
+    d["identify"] = {"plant": "plant", "band": [600.0, 1.0]}
+    with pytest.raises(UserError, match=r"\[identify\] key 'band'"):
+        run_scenario(Scenario.from_dict(d, source=sc.source, base=sc.base), out_dir=tmp_path)
