@@ -261,14 +261,19 @@ class AdaptiveController(FilterController):
         Filter order (N + 1 parameters), 50 as in Sec. IV.
     lam
         Laguerre pole / Lambda(s) = (s + lam)^(N+1); the paper does not give it.
-        300 rad/s (default) sits inside the disturbance band 37..507 rad/s, where the
-        Laguerre functions are best conditioned; 100 also works.
+        300 rad/s (default) lies inside the disturbance band 37..507 rad/s.  Measured on
+        the paper's example (40 s, N = 50, P0 = 1e6 I), RMS(y)/RMS(noise) over
+        [6.5, 15] s and [22, 40] s: lam = 30: 1.004 / 4.43; 100: 1.000 / 1.018;
+        300: 1.000 / 1.018; 1000: 1.019 / 4.55 -- too small or too large a lam leaves
+        the frequencies added at 20 s (up to 507 rad/s) poorly represented.
     delta0
         Normalization (17); G0 must be analytic in Re s >= -delta0/2.
     P0
         Initial covariance in Laguerre coordinates, scalar (times I) or matrix.
     theta_max
-        Radius of the projection set S of (18) (Laguerre coordinates, Euclidean).
+        Radius of the projection set S of (18) (Laguerre coordinates, Euclidean).  The
+        default 1e3 is "sufficiently large": |theta*| = 23 for the paper's four
+        frequencies (N = 50) and the adaptive estimate stays below 30 in the 40 s run.
     u_max
         Saturation +-u_max after K.
     sigma

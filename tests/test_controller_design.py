@@ -25,6 +25,8 @@ def designs():
         7: design.theta_star(plants.G0(), W, N=7),
         50: design.theta_star(plants.G0(), W, N=50),
         "robust": design.theta_star(plants.G0(), W, N=50, G=plants.beam_sections(), rho=0.8),
+        "bound": design.theta_star(plants.G0(), W, N=50, rho=0.3,
+                                   delta_m=lambda w: np.abs(plants.delta_m(w))),
     }
 
 
@@ -57,9 +59,29 @@ def test_robust_design_satisfies_condition_8(designs):
     assert peak <= 0.8 * (1 + 1e-6)
 
 
-def test_robustness_table_rows(designs):
-    t = robustness_table(plants.G0(), plants.G(), designs["robust"], omegas=W, v0=0.05)
-    print("\n" + t.to_string())
+def test_robust_design_from_a_magnitude_bound(designs):
+    d = designs["bound"]
+    w = np.logspace(-2, 5, 50000)
+    L = d.tau0 * plants.freqresp(plants.nominal_sections(), w) * (d.basis.freqresp(w) @ d.theta)
+    assert np.max(np.abs(L * plants.delta_m(w))) <= 0.3 * (1 + 1e-6)
+    assert np.max(_S_at(d, np.array(W))) < 1e-8
+    print(f"\nrobust from |Delta_m| bound, rho=0.3: J = {d.J:.6f}")
+
+
+@pytest.fixture(scope="module")
+def tables(designs):
+    return {key: robustness_table(plants.G0(), plants.G(), designs[key], omegas=W, v0=0.05)
+            for key in (50, "robust")}
+
+
+def test_both_designs_side_by_side(designs, tables):
+    for key, t in tables.items():
+        print(f"\n{key}: J = {designs[key].J:.6f}\n" + t.to_string())
+        assert bool(t.loc[t.equation == "(3)/(8)", "holds"].iloc[0])
+
+
+def test_robustness_table_rows(designs, tables):
+    t = tables["robust"]
     assert list(t.columns) == ["equation", "quantity", "value", "threshold", "holds"]
     eqs = set(t.equation)
     assert {"(1)", "(3)/(8)", "(4)", "(9)", "(19)", "LTI loop"} <= eqs
