@@ -27,6 +27,9 @@ import pandas as pd
 from benchmarks import Row, frame
 
 H = 1e-4
+#: CPU time of this process: the machine is shared by several engineers, so wall time measures
+#: their load as much as our code; the loops are single-threaded, so CPU time is their cost.
+clock = time.process_time
 
 
 def _open_loop(out: Path) -> dict:
@@ -95,9 +98,9 @@ def master_loop_us(n: int, tmp: Path) -> float:
     system, rec, plan = _loaded(_open_loop(tmp), tmp, n + 1)
     try:
         plan.run_steps(0, 1000, 0)  # warm up
-        t0 = time.perf_counter()
+        t0 = clock()
         plan.run_steps(1000, 1000 + n, 0)
-        return (time.perf_counter() - t0) / n * 1e6
+        return (clock() - t0) / n * 1e6
     finally:
         rec.close()
         system.free()
@@ -114,7 +117,7 @@ def raw_loop_us(n: int, tmp: Path) -> float:
         dval = (ctypes.c_double * 3)()
         uvr, yvr = p.vr_array(["u"]), p.vr_array(["y"])
         uval, yval = (ctypes.c_double * 1)(), (ctypes.c_double * 1)()
-        t0 = time.perf_counter()
+        t0 = clock()
         for k in range(n):
             t = k * H
             dget(cd, dvr, 3, dval)
@@ -123,7 +126,7 @@ def raw_loop_us(n: int, tmp: Path) -> float:
             getr(cp, yvr, 1, yval)
             pdo(cp, t, H, 1)
             ddo(cd, t, H, 1)
-        return (time.perf_counter() - t0) / n * 1e6
+        return (clock() - t0) / n * 1e6
     finally:
         rec.close()
         system.free()
@@ -136,7 +139,7 @@ def fmpy_loop_us(n: int, tmp: Path) -> float:
         c_p, c_d = system.components["plant"], system.components["dist"]
         dvr = [c_d.vr(v) for v in ("d", "ds", "v")]
         uvr, yvr = [c_p.vr("u")], [c_p.vr("y")]
-        t0 = time.perf_counter()
+        t0 = clock()
         for k in range(n):
             t = k * H
             d = dist.getReal(dvr)
@@ -144,21 +147,22 @@ def fmpy_loop_us(n: int, tmp: Path) -> float:
             p.getReal(yvr)
             p.doStep(t, H)
             dist.doStep(t, H)
-        return (time.perf_counter() - t0) / n * 1e6
+        return (clock() - t0) / n * 1e6
     finally:
         rec.close()
         system.free()
 
 
 def closed_loop_us(steps: int, tmp: Path) -> tuple[float, float]:
-    """µs per step of run_scenario on the paper loop: difference of two run lengths (setup cancels)."""
+    """CPU µs per step of run_scenario on the paper loop: difference of two run lengths (setup cancels)."""
     from cosim.run import run_scenario
     from cosim.scenario import Scenario
 
     def wall(stop: float) -> float:
+        t0 = clock()
         res = run_scenario(Scenario.from_dict(_closed_loop(tmp / f"cl{stop}", stop)))
         assert res.status == "ok", res.message
-        return res.wall_time
+        return clock() - t0
 
     wall(0.01)  # warm up: the controller's numba kernel compiles on first use
     short, long_ = steps * H * 0.25, steps * H
@@ -180,7 +184,7 @@ def main(quick: bool = False) -> pd.DataFrame:
         raw_us, master_us, fmpy_us = (statistics.median(x) for x in (raw, master, hi))
         over = (master_us - raw_us) / 2
         case = "Disturbance -> BeamPlant19, 2 FMUs"
-        how = f"median of {reps}, {n} steps, interleaved"
+        how = f"CPU time, median of {reps}, {n} steps, interleaved"
         rows += [
             Row(
                 "master", case, "raw ctypes loop", raw_us, "µs/step", how=how + "; fmi2 calls bound to locals"
@@ -233,7 +237,7 @@ def main(quick: bool = False) -> pd.DataFrame:
                 "run_scenario per step",
                 per,
                 "µs/step",
-                how=f"difference of {steps // 4} and {steps} steps; Parquet recording of 3 signals",
+                how=f"CPU time, difference of {steps // 4} and {steps} steps; Parquet recording of 3 signals",
             ),
             Row(
                 "master",

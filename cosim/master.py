@@ -189,7 +189,9 @@ class Plan:
             body.append(check(i, "get input"))
 
         # 3. record
-        rec = [f"b_ = r * {recorder.ncols}", "rec[b_] = t"]
+        # column-major buffer: column j of row r is rec[j * capacity + r]
+        cap = recorder.capacity
+        rec = ["rec[r] = t"]
         for j, (_, cname, port) in enumerate(system.records, 1):
             c = comps[cname]
             i = idx[cname]
@@ -204,7 +206,7 @@ class Plan:
                 ns[f"sigarr{i}"] = sv  # keep the numpy array alive under the ctypes view
                 ns[f"sig{i}"] = (c_double * len(sv)).from_address(sv.ctypes.data)
                 expr = f"sig{i}[{c.signal_names.index(port)}]"
-            rec.append(f"rec[b_ + {j}] = {expr}")
+            rec.append(f"rec[{j * cap} + r] = {expr}")
         rec.append("r += 1")
         delays = [f"bus[{k}] = bus[{slot[system.inbound[dst].src]}]" for dst, k in delay_slot.items()]
 

@@ -36,7 +36,8 @@ class Recorder:
         self.ncols = len(self.columns)
         self.capacity = int(capacity)
         self.buf = (ctypes.c_double * (self.capacity * self.ncols))()
-        self.view = np.frombuffer(self.buf, dtype=np.float64).reshape(self.capacity, self.ncols)
+        # column-major: each signal is one contiguous column, handed to Arrow without reshuffling
+        self.view = np.frombuffer(self.buf, dtype=np.float64).reshape(self.ncols, self.capacity)
         self.schema = pa.schema([(c, pa.float64()) for c in self.columns])
         self.writer: pq.ParquetWriter | None = pq.ParquetWriter(self.path, self.schema, compression="zstd")
         self.rows = 0  # rows written to the file so far
@@ -45,8 +46,8 @@ class Recorder:
         """Write the first ``nrows`` buffered rows as one row group."""
         if nrows <= 0 or self.writer is None:
             return
-        block = self.view[:nrows]
-        arrays = [pa.array(np.ascontiguousarray(block[:, j])) for j in range(self.ncols)]
+        # copies: the buffer is overwritten by the next rows while the writer may still hold the arrays
+        arrays = [pa.array(self.view[j, :nrows].copy()) for j in range(self.ncols)]
         self.writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema), row_group_size=nrows)
         self.rows += nrows
 
