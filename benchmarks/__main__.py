@@ -128,10 +128,33 @@ def render(df: pd.DataFrame) -> str:
         return show[cols].to_string(index=False)
 
 
+def render_markdown(df: pd.DataFrame) -> str:
+    """The table as GitHub Markdown (for benchmarks/RESULTS.md), with the ``how`` column."""
+
+    def num(v: Any) -> str:
+        if v is None or (isinstance(v, float) and v != v):
+            return ""
+        v = float(v)
+        return f"{v:.3g}" if abs(v) < 1000 else f"{v:,.0f}"
+
+    head = "| benchmark | case | metric | value | unit | ratio | to | target | met | how |"
+    lines = [head, "|" + "---|" * 10]
+    for _, r in df.iterrows():
+        met = r["met"]
+        met_s = "" if met is None or met != met else ("yes" if bool(met) else "**NO**")
+        ratio = num(r["ratio"])
+        cells = [r["benchmark"], r["case"], r["metric"], num(r["value"]), r["unit"],
+                 f"{ratio}×" if ratio else "", r["ratio_to"], r["target"], met_s, r["how"]]
+        lines.append("| " + " | ".join(("" if c is None or c != c else str(c)).replace("|", "/")
+                                       for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs, fewer repeats (about a minute)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results.csv"), help="CSV file to write")
+    ap.add_argument("--markdown", default="", help="also write the table as Markdown to this file")
     ap.add_argument("--only", default="", help="comma-separated: " + ",".join(n for n, _ in SUITES))
     args = ap.parse_args(argv)
     names = [n.strip() for n in args.only.split(",") if n.strip()] or None
@@ -150,6 +173,12 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     df.to_csv(out, index=False)
     print(f"# written: {out}")
+    if args.markdown:
+        md = Path(args.markdown)
+        md.parent.mkdir(parents=True, exist_ok=True)
+        md.write_text(f"Measured {started} on {machine()} ({'quick' if args.quick else 'full'} run).\n\n"
+                      + render_markdown(df))
+        print(f"# written: {md}")
     return 0
 
 
