@@ -5,6 +5,7 @@ Public API: :func:`fmu_path` (build on demand), :func:`build_all`,
 """
 
 from .build import build_all, fmu_path
+from .lti import build_lti_fmu
 from .package import BuildError
 
-__all__ = ["BuildError", "build_all", "fmu_path"]
+__all__ = ["BuildError", "build_all", "build_lti_fmu", "fmu_path"]

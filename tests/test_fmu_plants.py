@@ -107,3 +107,31 @@ def test_fmi2_and_fmi3_give_identical_outputs(open_fmu, name):
     y2 = run_fmu(open_fmu(fmus.fmu_path(name, 2)), u, H)
     y3 = run_fmu(open_fmu(fmus.fmu_path(name, 3)), u, H)
     np.testing.assert_array_equal(y2, y3)
+
+
+def test_order_60_cascade_from_build_lti_fmu_is_exact(open_fmu, tmp_path):
+    """The benchmarks' high-order plants: 60 states, also long steps (many squarings in expm)."""
+    from fmus.lti import build_lti_fmu
+    from fmus.plants import beam_sections, nominal_sections
+
+    sections = beam_sections() + beam_sections(0.9) + beam_sections(1.1) + nominal_sections()
+    sys = cascade(sections)
+    A, B, C, D = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
+    n = A.shape[0]
+    assert n == 60
+    inst = open_fmu(build_lti_fmu(sections, tmp_path / "P60.fmu", name="P60", fmi_version=3))
+    rng = np.random.default_rng(7)
+    x, t, y, y_ref = np.zeros(n), 0.0, [], []
+    for h in [1e-4] * 50 + [5e-2, 1e-3, 2e-4] * 5:
+        uk = rng.standard_normal()
+        inst.set(u=uk)
+        inst.step(t, h)
+        t += h
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n], M[:n, n] = A * h, B[:, 0] * h
+        E = scipy.linalg.expm(M)
+        x = E[:n, :n] @ x + E[:n, n] * uk
+        y.append(inst.get("y")[0])
+        y_ref.append(C[0] @ x + D[0, 0] * uk)
+    err = np.max(np.abs(np.subtract(y, y_ref))) / np.max(np.abs(y_ref))
+    assert err < 1e-9, f"order 60: relative error {err:.3g}"
