@@ -1,5 +1,8 @@
 """LTI-to-FMU generator: a continuous-time SISO LTI model becomes an FMU.
 
+Used for the plants of eq. (1), y = G(s)[u] (``BeamPlant19``), and eq. (20),
+G0(s) (``NominalPlant3``), and for any other LTI model (benchmarks, sweeps).
+
 The model (a python-control ``StateSpace`` / ``TransferFunction``, or a list of
 :class:`fmus.plants.Section` cascaded with :func:`fmus.plants.cascade`) is
 written as a generated C header (``lti_data.h``) next to ``c/lti_model.c``.
