@@ -36,6 +36,14 @@ factor stays in (-1, 1] for any h.  Optional covariance resetting sets
 Q back to P0 - p_min I when lambda_min(P) (checked every ``monitor_every``
 steps) falls below ``reset_below``.
 
+Signals
+-------
+``signal_names`` / ``signal_values`` (updated in place by ``update``):
+u (applied at this step), z, eps (normalized error (15)), m2, theta_norm
+(|theta|, Laguerre coordinates), lambda_min_P (exact, refreshed every
+``monitor_every`` steps; NaN for FixedController), saturated (1.0 when u was
+clipped), y (the measurement received), yhat0 (G0[u]), phi_norm, adapting.
+
 Coordinates
 -----------
 theta is kept in Laguerre coordinates (``controller.basis``); ``theta_paper()``
@@ -43,7 +51,8 @@ gives the paper's theta_0..theta_N.  The paper's P(0) = 100 I lives in its
 monomial coordinates, where the regressors s^j / (s + lam)^(N+1) have sizes
 from lam^-(N+1) to lam^-1; the same estimator in our coordinates has
 P0 = 100 M^-1 M^-T (``LaguerreBasis.paper_P0``), whose eigenvalues at N = 50,
-lam = 300 run from ~1e-18 up to 1.3e-2: practically no adaptation.  What the
+lam = 300 run from rounding level (it is not even positive definite in floating
+point) up to 1.3e-2: practically no adaptation.  What the
 paper's figure shows ("since P(0) is large enough, the control law quickly
 identifies and rejects") is reproduced in our orthonormal coordinates by
 P0 = 1e6 I (default).  Measured on the paper's example (G of order 19, N = 50,
