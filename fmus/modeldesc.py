@@ -40,6 +40,7 @@ class Variable:
     min: float | int | None = None
     max: float | int | None = None
     derivative: int | None = None  # value reference of the state this is the derivative of
+    nominal: float | None = None
 
 
 @dataclass
@@ -118,7 +119,8 @@ def _document(version: str, info: ModelInfo, id_attr: str, interface: list[str],
 
 def _limits(v: Variable) -> list[tuple[str, object]]:
     return [("min", None if v.min is None else _num(v.min)), ("max", None if v.max is None else _num(v.max)),
-            ("start", None if v.start is None else _num(v.start))]
+            ("start", None if v.start is None else _num(v.start)),
+            ("nominal", None if v.nominal is None else _num(v.nominal))]
 
 
 def fmi2_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -> str:

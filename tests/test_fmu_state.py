@@ -167,3 +167,26 @@ def test_model_exchange_integrates_to_the_exact_step_response(name, fmi_version)
     y_ode = C[0] @ sol.y + D[0, 0]
     assert np.max(np.abs(y_ode - y_ref)) < 1e-7 * np.max(np.abs(y_ref))
     assert y_fmu == pytest.approx(y_ode[-1], rel=1e-12)
+
+
+def test_fmpy_cvode_on_the_me_twin_is_accurate():
+    """The ME twin declares realistic state nominals, so a solver with atol = rtol * nominal
+    (fmpy's CVode) is accurate although the states are ~1e-5 (with nominal 1 it was off by 1e-5)."""
+    from fmpy import simulate_fmu
+
+    name = "NominalPlant3"
+    path = fmus.fmu_path(name, 2, "me")
+    md = read_model_description(str(path))
+    nominals = [float(v.nominal) for v in md.modelVariables if v.name.startswith("x_")]
+    assert len(nominals) == 3 and max(nominals) < 1e-2
+    res = simulate_fmu(str(path), stop_time=0.02, output_interval=1e-3, start_values={"u": 1.0},
+                       relative_tolerance=1e-8, output=["y"])
+    sys = cascade(PLANTS[name]())
+    A, B, C, D = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
+    n = A.shape[0]
+    err = 0.0
+    for t, y in zip(res["time"], res["y"], strict=True):
+        M = np.zeros((n + 1, n + 1))
+        M[:n, :n], M[:n, n] = A * t, B[:, 0] * t
+        err = max(err, abs(y - (C[0] @ scipy.linalg.expm(M)[:n, n] + D[0, 0])))
+    assert err < 1e-6 * np.max(np.abs(res["y"]))

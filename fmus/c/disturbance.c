@@ -158,3 +158,4 @@ Status model_do_step(Instance *inst, double h)
 void model_get_x(Instance *inst, double x[]) { (void)inst; (void)x; }
 void model_set_x(Instance *inst, const double x[]) { (void)inst; (void)x; }
 void model_get_dx(Instance *inst, double dx[]) { (void)inst; (void)dx; }
+void model_get_nominals(double x[]) { (void)x; }

@@ -336,6 +336,6 @@ Status fmu_get_dx(Instance *inst, double dx[], size_t nx)
 Status fmu_get_nominals(Instance *inst, double x[], size_t nx)
 {
     if (fmu_check_nx(inst, "getNominalsOfContinuousStates", nx)) return ST_ERROR;
-    for (size_t i = 0; i < nx; i++) x[i] = 1.0;
+    model_get_nominals(x);
     return ST_OK;
 }

@@ -91,5 +91,6 @@ size_t model_nx(void);                                   /* continuous states (M
 void model_get_x(Instance *inst, double x[]);
 void model_set_x(Instance *inst, const double x[]);
 void model_get_dx(Instance *inst, double dx[]);
+void model_get_nominals(double x[]);                      /* typical magnitudes of x (solver tolerances) */
 
 #endif

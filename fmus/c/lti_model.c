@@ -5,11 +5,12 @@
  *     expm(M) = [[Phi, Gamma], [0, 1]],   x(t + h) = Phi x(t) + Gamma u(t),
  * so the result does not depend on how the master splits time.  expm(M) is
  * computed once per step size and cached.  Model Exchange exposes x and x'.
- * The matrices come from the generated lti_data.h (fmus/lti.py).
+ * The matrices come from the generated lti_data.h (fmus/lti.py), with the
+ * states' nominal magnitudes (peak gain from u to x_i) for ME solver tolerances.
  */
 #include "fmu_common.h"
 #include "expm.h"
-#include "lti_data.h"   /* generated: LTI_NX, lti_A, lti_B, lti_C, lti_D */
+#include "lti_data.h"   /* generated: LTI_NX, lti_A, lti_B, lti_C, lti_D, lti_nominal */
 
 #include <math.h>
 #include <stdlib.h>
@@ -136,6 +137,8 @@ Status model_do_step(Instance *inst, double h)
 
 void model_get_x(Instance *inst, double x[]) { memcpy(x, ((LtiState *)inst->state)->x, sizeof(double) * LTI_NX); }
 void model_set_x(Instance *inst, const double x[]) { memcpy(((LtiState *)inst->state)->x, x, sizeof(double) * LTI_NX); }
+
+void model_get_nominals(double x[]) { memcpy(x, lti_nominal, sizeof(double) * LTI_NX); }
 
 void model_get_dx(Instance *inst, double dx[])
 {
