@@ -177,10 +177,7 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
     the FMUs with a sampled sine, h = min(1e-4, 0.05 / w) so the hold lag stays
     below 1.5 degrees.  Takes a few seconds.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: no global backend or figure state touched
 
     from .build import fmu_path
     from .plants import beam_sections, freqresp, nominal_sections
@@ -190,7 +187,8 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
     h = np.minimum(1e-4, 0.05 / w_meas)
     curves = [("G (BeamPlant19, order 19)", beam_sections(), "BeamPlant19", 0.3, "C0"),
               ("G0 (NominalPlant3, eq. (20))", nominal_sections(), "NominalPlant3", 0.1, "C1")]
-    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
+    fig = Figure(figsize=(7, 6))
+    ax_m, ax_p = fig.subplots(2, 1, sharex=True)
     for label, sections, name, settle, color in curves:
         g = freqresp(sections, w_line)
         m = measure_frequency_response(fmu_path(name), w_meas, h, settle=settle, ramp=settle * 2 / 3)
@@ -214,5 +212,4 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
-    plt.close(fig)
     return out
