@@ -491,9 +491,14 @@ def _sk(x: np.ndarray, G: np.ndarray, wt: np.ndarray, n: int, m: int,
     return np.roots(np.r_[1.0, a[::-1]]), it
 
 
-def _fit_fixed(x: np.ndarray, G: np.ndarray, wt: np.ndarray, n: int, m: int, max_iter: int):
-    roots, it = _sk(x, G, wt, n, m, max_iter)
-    p0 = _factors_from_roots(roots, n)
+def _fit_fixed(x: np.ndarray, G: np.ndarray, wt: np.ndarray, n: int, m: int, max_iter: int,
+               p_init: np.ndarray | None = None):
+    """SK start (or ``p_init``, the previous hold-correction round's optimum), then variable projection."""
+    if p_init is None:
+        roots, it = _sk(x, G, wt, n, m, max_iter)
+        p0 = _factors_from_roots(roots, n)
+    else:
+        p0, it = p_init, 0
 
     def resid(p: np.ndarray) -> np.ndarray:
         A = _den_eval(p, n, x)
@@ -633,15 +638,16 @@ def fit_model(
         m = order - r
         target = Gd.copy()
         corr = np.ones_like(Gd)
-        zit = 0
+        zit, p, it_sk = 0, None, 0
         for zit in range(1, (zoh_iterations if h else 1) + 1):  # noqa: B007
             target = Gd * corr
-            p, b, err, it = _fit_fixed(x, target, weights(target), order, m, max_iter)
+            p, b, err, it = _fit_fixed(x, target, weights(target), order, m, max_iter, p_init=p)
+            it_sk = max(it_sk, it)
             if not h:
                 break
             secs, *_ = _sections_from(p, b, order, m, w_s)
             new = sections_freqresp(secs, wf) / zoh_freqresp(secs, wf, h)
-            done = np.max(np.abs(new / corr - 1)) < 1e-12
+            done = np.max(np.abs(new / corr - 1)) < 1e-11
             corr = new
             if done:
                 break
@@ -649,7 +655,7 @@ def fit_model(
         secs, poles, zeros, gain = _sections_from(p, b, order, m, w_s)
         Gfit = sections_freqresp(secs, wf)
         rel = np.abs(Gfit / target - 1)
-        cand = (float(rel.max()), r, secs, poles, zeros, gain, target, Gfit, rel, it, zit)
+        cand = (float(rel.max()), r, secs, poles, zeros, gain, target, Gfit, rel, it_sk, zit)
         if best is None or cand[0] < best[0] / 1.1 or (rel_degree is None and cand[0] <= 1.1 * best[0]):
             best = cand
     err, r, secs, poles, zeros, gain, target, Gfit, rel, it, zit = best
