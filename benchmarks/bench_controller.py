@@ -3,7 +3,9 @@
 For N = 10, 25, 50, 100, 200 the controller runs in closed loop with the nominal plant G0 of
 eq. (20) (exact ZOH, a 3-state numba stepper) and the paper's four sinusoids plus noise, adapting
 from the first step.  The plant's own cost is timed in a loop of its own and subtracted, so the
-figure is the controller alone as the co-simulation master calls it.  Median of ``repeats``.
+figure is the controller alone as the co-simulation master calls it.  Median of ``repeats``,
+both in wall time and in the thread's CPU time (the latter is what a shared, loaded machine
+does not inflate).
 
 ``python -m benchmarks.bench_controller`` prints the table; ``main()`` returns it.
 """
@@ -54,7 +56,7 @@ def _plant():
     return E[:n, :n].copy(), E[:n, n].copy(), C.reshape(n).copy(), float(D.reshape(-1)[0])
 
 
-def _time_per_step(N: int, steps: int, repeats: int) -> tuple[float, float]:
+def _time_per_step(N: int, steps: int, repeats: int, clock=time.perf_counter) -> tuple[float, float]:
     Ad, Bd, C, D = _plant()
     t = np.arange(steps) * H
     d = (np.sin(37.3 * t) + 0.8 * np.sin(75.6 * t + 0.5) + 0.6 * np.sin(111.9 * t + 1.0)
@@ -64,7 +66,7 @@ def _time_per_step(N: int, steps: int, repeats: int) -> tuple[float, float]:
 
     def loop(with_ctrl: bool) -> float:
         out, update = ctrl.output, ctrl.update
-        t0 = time.perf_counter()
+        t0 = clock()
         if with_ctrl:
             for k in range(steps):
                 tk = t[k]
@@ -76,7 +78,7 @@ def _time_per_step(N: int, steps: int, repeats: int) -> tuple[float, float]:
                 u = 0.0
                 _plant_out(x, C, D, u) + d[k]
                 _plant_adv(x, Ad, Bd, u, tmp)
-        return (time.perf_counter() - t0) / steps * 1e6
+        return (clock() - t0) / steps * 1e6
 
     loop(True)  # warm-up: compile/load the kernel, fill caches
     total = statistics.median(loop(True) for _ in range(repeats))
@@ -89,15 +91,19 @@ def main(quick: bool = False) -> pd.DataFrame:
     steps, repeats = (5000, 3) if quick else (20000, 7)
     rows = []
     for N in NS:
-        ctrl_us, total_us = _time_per_step(N, steps, repeats)
-        target = TARGET_US_N50 if N == 50 else None
-        rows.append(dict(benchmark="controller", case=f"N={N}", metric="output+update per step",
-                         value=ctrl_us, unit="us", target=target,
-                         met=(ctrl_us <= target) if target is not None else None,
-                         how=f"median of {repeats} x {steps} closed-loop steps with G0, "
-                             "plant cost subtracted"))
-        rows.append(dict(benchmark="controller", case=f"N={N}", metric="loop per step incl. plant",
-                         value=total_us, unit="us", target=None, met=None, how="same loop, not subtracted"))
+        for clock, label in ((time.perf_counter, "wall"), (time.thread_time, "cpu")):
+            ctrl_us, total_us = _time_per_step(N, steps, repeats, clock)
+            target = TARGET_US_N50 if N == 50 else None
+            rows.append(dict(benchmark="controller", case=f"N={N}",
+                             metric=f"output+update per step ({label})", value=ctrl_us, unit="us",
+                             target=target,
+                             met=(ctrl_us <= target) if target is not None else None,
+                             how=f"median of {repeats} x {steps} closed-loop steps with G0, plant cost "
+                                 f"subtracted; {label} clock (cpu: this thread's CPU time, robust to a "
+                                 "loaded machine)"))
+            rows.append(dict(benchmark="controller", case=f"N={N}",
+                             metric=f"loop per step incl. plant ({label})", value=total_us, unit="us",
+                             target=None, met=None, how="same loop, not subtracted"))
     return pd.DataFrame(rows)
 
 
