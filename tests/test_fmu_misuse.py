@@ -99,3 +99,13 @@ def test_after_an_error_the_instance_refuses_until_reset(open_fmu, fmi_version):
     fresh.set(u=1.0)
     fresh.step(0.0, 1e-4)
     assert inst.get("y") == fresh.get("y")
+
+
+def test_outputs_stay_readable_and_unchanged_after_an_error(open_fmu):
+    inst = open_fmu(fmus.fmu_path("BeamPlant19", 2))
+    for k in range(10):
+        inst.set(u=1.0)
+        inst.step(k * 1e-4, 1e-4)
+    y = inst.get("y")
+    expect_error(inst, lambda: inst.set(u=math.nan), "not finite")
+    assert inst.get("y", "u") == [y[0], 1.0]   # the rejected value was not stored

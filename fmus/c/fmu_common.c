@@ -197,10 +197,11 @@ Status fmu_do_step(Instance *inst, double t, double h)
     return s;
 }
 
+/* Reading stays allowed after an error (for diagnostics and for recording what was
+ * simulated so far): a failed call never leaves the model state half-updated. */
 Status fmu_get_float64(Instance *inst, const unsigned vr[], size_t n, double v[])
 {
     if (!inst) return ST_ERROR;
-    if (inst->phase == PH_ERROR) return fmu_check_phase(inst, "getReal", 0);
     for (size_t i = 0; i < n; i++)
         if (model_get_float64(inst, vr[i], &v[i]) >= ST_ERROR) return ST_ERROR;
     return ST_OK;
@@ -221,7 +222,6 @@ Status fmu_set_float64(Instance *inst, const unsigned vr[], size_t n, const doub
 Status fmu_get_int32(Instance *inst, const unsigned vr[], size_t n, int32_t v[])
 {
     if (!inst) return ST_ERROR;
-    if (inst->phase == PH_ERROR) return fmu_check_phase(inst, "getInteger", 0);
     for (size_t i = 0; i < n; i++)
         if (model_get_int32(inst, vr[i], &v[i]) >= ST_ERROR) return ST_ERROR;
     return ST_OK;
