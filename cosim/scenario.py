@@ -9,6 +9,7 @@ the table and the key, and suggests the closest valid name.
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -233,6 +234,9 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
         _check_table(con, CONNECTION_KEYS, where)
         for key in ("from", "to"):
             _split_ref(con[key], where, key)
+        for key in ("factor", "offset"):
+            if key in con and not math.isfinite(con[key]):
+                raise UserError(f"{where} key {key!r}: must be a finite number, got {con[key]!r}.")
     for i, ev in enumerate(d.setdefault("events", [])):
         where = f"{source}: [[events]] #{i + 1}"
         if not isinstance(ev, dict):
