@@ -36,7 +36,7 @@ import numpy as np
 
 from .adaptive import DEFAULT_LAM, FilterController
 from .basis import LaguerreBasis
-from .lti import as_freq_callable, as_ss, freqresp, high_frequency_gain, poles
+from .lti import as_freq_callable, as_ss, freqresp, high_frequency_gain, poles, zoh
 
 
 @dataclass
@@ -223,6 +223,44 @@ def _finish(ss, basis, tau0, w, theta, kind, J_grid, solver, dm=None) -> Design:
     return d
 
 
+def sampled_rows(G0: Any, basis: LaguerreBasis, tau0: float, w: np.ndarray, h: float) -> np.ndarray:
+    """Complex rows a_d(w) with G0_d K_d(e^{j w h}) = a_d(w) theta for the loop that runs.
+
+    The controller advances its filters by their exact ZOH: u_k = -tau0 theta^T x_k,
+    x_{k+1} = Phi x_k + gamma z_k, so K_d(q) = tau0 theta^T (q I - Phi)^-1 gamma, and
+    z = y - G0_d[u] with G0_d(q) = C0 (q I - Phi0)^-1 Gam0 + D0 the ZOH of G0.
+    """
+    A0, B0, C0, D0 = as_ss(G0)
+    Phi0, Gam0 = zoh(A0, B0, h)
+    c, gam = basis.zoh(h)
+    Phi = np.zeros((basis.n, basis.n))
+    for k in range(basis.n):
+        Phi[k:, k] = c[: basis.n - k]
+    rows = []
+    for wi in np.atleast_1d(np.asarray(w, float)):
+        q = np.exp(1j * wi * h)
+        g0d = C0 @ np.linalg.solve(q * np.eye(A0.shape[0]) - Phi0, Gam0) + D0
+        rows.append(g0d * tau0 * np.linalg.solve(q * np.eye(basis.n) - Phi, gam))
+    return np.array(rows)
+
+
+def sampled_theta(design: Design, G0: Any, h: float) -> np.ndarray:
+    """theta* moved (minimum-norm change) onto the interpolation constraints of the SAMPLED loop.
+
+    ``theta_star`` puts the zeros of 1 - G0 K at j w_i in continuous time (Lemma 2); the
+    discrete loop's notches then miss e^{j w_i h} by O(w_i h) (25-40 dB of rejection at
+    h = 1e-4 s).  Imposing 1 - G0_d K_d(e^{j w_i h}) = 0 (``sampled_rows``) instead keeps
+    theta* where the convex program put it up to O(w h) and rejects exactly.
+    """
+    a = sampled_rows(G0, design.basis, design.tau0, design.omegas, h)
+    E = np.vstack([a.real, a.imag])
+    f = np.concatenate([np.ones(a.shape[0]), np.zeros(a.shape[0])])
+    theta = np.asarray(design.theta, float)
+    for _ in range(2):  # the second pass removes the rounding of the first
+        theta = theta - np.linalg.lstsq(E, E @ theta - f, rcond=None)[0]
+    return theta
+
+
 class FixedController(FilterController):
     """The LTI filter u = -tau0 theta^T alpha(s)[z] with theta fixed (Sec. III-A).
 
@@ -231,19 +269,23 @@ class FixedController(FilterController):
 
     Give either ``theta`` (Laguerre coordinates, e.g. ``Design.theta``) or the
     disturbance frequencies ``omegas``: then theta* of eq. (7) is designed here
-    (the robust variant when ``rho`` and the full-order ``G`` are given).
+    (the robust variant when ``rho`` and the full-order ``G`` are given) and, with
+    ``sampled=True`` (default), moved onto the sampled loop's interpolation
+    constraints (``sampled_theta``) so that the running loop rejects exactly.
     """
 
     def __init__(self, G0: Any, h: float, theta: Any = None, N: int | None = None, lam: float = DEFAULT_LAM,
                  delta0: float = 0.01, u_max: float = np.inf, t_on: float = 0.0, tau0: float | None = None,
                  regressor: str = "loop", omegas: Any = None, G: Any = None,
-                 rho: float | None = None) -> None:
+                 rho: float | None = None, sampled: bool = True) -> None:
         if (theta is None) == (omegas is None):
             raise ValueError("FixedController needs exactly one of theta or omegas (the frequencies of D_s)")
         if theta is None:
             self.design = theta_star(G0, omegas, N=50 if N is None else int(N), lam=lam, tau0=tau0,
                                      G=G, rho=rho)
             theta, N, tau0 = self.design.theta, self.design.N, self.design.tau0
+            if sampled:
+                theta = sampled_theta(self.design, G0, h)
         else:
             self.design = None
         theta = np.asarray(theta, float).reshape(-1)

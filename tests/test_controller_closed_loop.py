@@ -182,7 +182,7 @@ def test_fixed_theta_star_settles_within_bound_9():
     assert bool(table.loc[table.equation == "(3)/(8)", "holds"].iloc[0])
     ctrl = FixedController.from_design(d, plants.G0(), H, t_on=0.0)
     assert ctrl.signal_names == AdaptiveController.signal_names
-    assert np.array_equal(FixedController(plants.G0(), H, omegas=W, N=50).theta, d.theta)
+    assert np.array_equal(FixedController(plants.G0(), H, omegas=W, N=50, sampled=False).theta, d.theta)
     r = run(ctrl, plants.G(), 8.0, change=None)
     tail = np.abs(r["y"][r["t"] >= 6.0]).max()
     print(f"\nfixed theta*: max|y| over [6,8] = {tail:.4f}, bound (9) = {bound:.4f}, "
@@ -278,3 +278,19 @@ def test_regressor_consistent_with_the_sampled_loop(regressor, lo, hi):
     ratio = rms(r, "y", 4.0, 6.0) / rms(r, "v", 4.0, 6.0)
     print(f"\nregressor={regressor}: RMS(y)/RMS(v) over [4,6] = {ratio:.4f}")
     assert lo <= ratio <= hi
+
+
+def test_sampled_theta_rejects_exactly_in_the_sampled_loop():
+    """theta* (continuous interpolation) leaves O(w h) of each sinusoid in the sampled loop;
+    moved onto the sampled constraints it rejects to rounding level (G = G0, no noise)."""
+    d = design.theta_star(plants.G0(), W1, N=50)
+    res = {}
+    for sampled in (False, True):
+        ctrl = FixedController(plants.G0(), H, omegas=W1, N=50, sampled=sampled)
+        r = run(ctrl, plants.G0(), 4.0, noise=False, change=None)
+        res[sampled] = np.abs(r["y"][r["t"] >= 3.0]).max()
+        # the theta moved by O(w h) only
+        assert np.linalg.norm(ctrl.theta - d.theta) <= 0.05 * np.linalg.norm(d.theta)
+    print(f"\nmax|y| over [3,4] s: continuous theta* {res[False]:.2e}, sampled {res[True]:.2e}")
+    assert res[True] < 1e-6
+    assert res[False] > 100 * res[True]
