@@ -103,8 +103,10 @@ def run(names: list[str] | None, quick: bool) -> pd.DataFrame:
             parts.append(fold(name, _call_main(fn, quick)))
         except Exception as exc:
             tb = traceback.extract_tb(exc.__traceback__)[-1]
+            msg = " ".join(str(exc).split())
+            msg = msg if len(msg) <= 400 else msg[:200] + " ... " + msg[-190:]
             parts.append(frame([Row(name, "not run", "error", float("nan"), "",
-                                    how=f"{type(exc).__name__}: {exc} "
+                                    how=f"{type(exc).__name__}: {msg} "
                                         f"({Path(tb.filename).name}:{tb.lineno})")]))
         print(f"[benchmarks] {name} done in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     return pd.concat(parts, ignore_index=True) if parts else frame([])

@@ -200,7 +200,7 @@ def main(quick: bool = False) -> Any:
             rows += part(d, quick)
         except Exception as exc:  # one part failing must not hide the others' figures
             rows.append(Row(f"scaling ({part.__name__})", "not measured", "error", float("nan"), "",
-                            how=f"{type(exc).__name__}: {exc}"))
+                            how=f"{type(exc).__name__}: {' '.join(str(exc).split())[:400]}"))
     return frame(rows)
 
 
