@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import copy
 import cProfile
-import ctypes
 import pstats
 import shutil
 import tempfile
@@ -162,46 +161,43 @@ def controller_factory(params: dict[str, Any], h: float, **override: Any):
     return make
 
 
-def closed_loop_y(spec: P.LoopSpec) -> list[float]:
-    """The measured y = G[u] + d of the closed loop of ``spec``, one value per step (untimed)."""
-    v = P._vrs(spec)
-    ys: list[float] = []
-    ctrl = spec.make_controller() if spec.make_controller else None
-    with P._fmpy_slaves(spec, v) as (plant, dist):
-        p_set, p_get, p_step = P._fmi2_calls(plant)
-        _, d_get, d_step = P._fmi2_calls(dist)
-        pc, dc = ctypes.c_void_p(plant.component), ctypes.c_void_p(dist.component)
-        vu, vy, vd = ((ctypes.c_uint32 * 1)(x) for x in (v.u, v.y, v.d))
-        bu, by, bd = ((ctypes.c_double * 1)() for _ in range(3))
-        for k in range(spec.steps):
-            t = k * spec.h
-            bu[0] = ctrl.output(t) if ctrl is not None else 0.0
-            p_set(pc, vu, 1, bu)
-            p_get(pc, vy, 1, by)
-            d_get(dc, vd, 1, bd)
-            y = by[0] + bd[0]
-            if ctrl is not None:
-                ctrl.update(t, y)
-            ys.append(y)
-            p_step(pc, t, spec.h, 1)
-            d_step(dc, t, spec.h, 1)
-    return ys
+def closed_loop_y(d: dict[str, Any], steps: int) -> list[float]:
+    """The measured y (``meas.out``) that the controller saw in ``steps`` steps of the master's
+    closed loop of scenario ``d``, one value per step, read back from ``signals.parquet``."""
+    import pandas as pd
+
+    from cosim.run import run_scenario
+    from cosim.scenario import Scenario
+
+    dd = variant(d, stop=float(d["run"].get("start", 0.0)) + steps * float(d["run"]["step"]))
+    dd["record"] = {"y": "meas.out"}
+    dd["run"]["record_every"] = 1
+    out = Path(tempfile.mkdtemp(prefix="bench_y_"))
+    try:
+        res = run_scenario(Scenario.from_dict(dd, source="<benchmarks>"), out_dir=out)
+        if res.status != "ok":
+            raise RuntimeError(f"closed-loop run failed: {res.message}")
+        y = pd.read_parquet(out / "signals.parquet")["y"].tolist()
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    if len(y) < steps:
+        raise RuntimeError(f"closed-loop run recorded {len(y)} points, expected {steps}")
+    return y[:steps]
 
 
-def controller_us_per_step(spec: P.LoopSpec, repeats: int = 3) -> float:
-    """``output`` + ``update`` alone, µs per step.
+def controller_us_per_step(d: dict[str, Any], steps: int, repeats: int = 3) -> float:
+    """``output`` + ``update`` of scenario ``d``'s controller alone, µs (CPU) per step, best of repeats.
 
-    The controller is fed the y it measured in the real closed loop of ``spec`` (recorded once,
-    untimed); being deterministic, it then retraces exactly its closed-loop trajectory. (A synthetic
+    The controller is fed the y it measured in the real closed loop (recorded once through the
+    master, untimed); being deterministic, it then retraces its closed-loop trajectory. (A synthetic
     y would open the loop: the controller's z = y - G0[u] then sees a plant of zero and diverges.)
     """
-    if spec.make_controller is None:
-        raise ValueError("controller_us_per_step needs a spec with make_controller")
-    y = closed_loop_y(spec)
-    h, steps = spec.h, spec.steps
+    y = closed_loop_y(d, steps)
+    h = float(d["run"]["step"])
+    make = controller_factory(d["components"]["ctrl"]["parameters"], h)
 
     def once() -> float:
-        c = spec.make_controller()
+        c = make()
         out, upd = c.output, c.update
         t0 = time.process_time()
         for k in range(steps):
@@ -363,7 +359,7 @@ def main(quick: bool = False) -> Any:
 
     # 2 + 3. peers (same FMUs, same controller), and the breakdown from the same numbers.
     prow, ref = peer_rows(d, steps_peer, repeats, quick)
-    ctrl_us = controller_us_per_step(loop_spec(d, steps_peer, with_controller=True), repeats)
+    ctrl_us = controller_us_per_step(variant(d, t_on=0.0), steps_peer, repeats)
     fmu_us = ref["FMUs only, u=0: raw"]
     closed_us = ref["closed loop, N=50: master"]
     closed_norec = master_us_per_step(with_record_every(variant(d, t_on=0.0), 1000), steps_peer, repeats)

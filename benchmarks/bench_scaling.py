@@ -78,11 +78,8 @@ def n_rows(d: dict[str, Any], quick: bool) -> list[Row]:
     steps_ctrl = 5_000 if quick else 20_000
     steps_master = 5_000 if quick else 20_000
     repeats = 1 if quick else 3
-    params = d["components"]["ctrl"]["parameters"]
     for n in ns:
-        spec = BP.loop_spec(d, steps_ctrl, with_controller=False)
-        spec.make_controller = BP.controller_factory(params, H, t_on=0.0, N=n)
-        c_us = BP.controller_us_per_step(spec, repeats=1 if quick else 3)
+        c_us = BP.controller_us_per_step(BP.variant(d, t_on=0.0, N=n), steps_ctrl, repeats=repeats)
         rows.append(Row("scaling N", f"N={n}", "controller output+update", c_us, "µs/step",
                         how="AdaptiveController alone, paper-like y"))
         m_us = BP.master_us_per_step(BP.variant(d, t_on=0.0, N=n), steps_master, repeats=repeats)
