@@ -134,3 +134,10 @@ def test_one_failed_run_does_not_stop_the_others(tmp_path):
     assert "short_ok" in set(metrics["run"])
     page = html.read_text()
     assert "short_bad" in page and "no_such_plant" in page
+
+
+def test_cosim_paper_refuses_bad_options(tmp_path):
+    cmd = [sys.executable, "-m", "cosim.cli", "paper", "--workers", "0", "--out", str(tmp_path)]
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert done.returncode == 2
+    assert "--workers" in done.stderr and "Traceback" not in done.stderr
