@@ -148,6 +148,9 @@ def child_main(spec_path: str) -> int:
         result.update(status="failed", message=str(exc))
     except KeyboardInterrupt:
         result.update(status="interrupted", message="interrupted")
+    except Exception as exc:  # noqa: BLE001 - e.g. an FMU binary that does not load: this run fails, said why
+        traceback.print_exc()  # the whole story stays in sweep_run.log
+        result.update(status="failed", message=f"{type(exc).__name__}: {exc}")
     result["wall_time"] = time.perf_counter() - t0
     changed = _changed_fmus(run_dir, spec.get("fmu_hashes", {}))
     if changed:
@@ -214,12 +217,21 @@ def server_main() -> int:
                 sys.stdout.flush()
                 sys.stderr.flush()
                 os._exit(code)
-        out.write(json.dumps({"pid": pid}).encode() + b"\n")
-        out.flush()
-        _, status = os.waitpid(pid, 0)
-        out.write(json.dumps({"rc": os.waitstatus_to_exitcode(status)}).encode() + b"\n")
-        out.flush()
+        _reply(out, {"pid": pid})  # if the worker is gone, still reap the child below
+        status = os.waitpid(pid, 0)[1]
+        if not _reply(out, {"rc": os.waitstatus_to_exitcode(status)}):
+            break
     return 0
+
+
+def _reply(out: Any, msg: dict[str, Any]) -> bool:
+    """Send one reply line; False when the worker is gone (then the server just ends)."""
+    try:
+        out.write(json.dumps(msg).encode() + b"\n")
+        out.flush()
+    except BrokenPipeError:
+        return False
+    return True
 
 
 _SERVER_CODE = "import sys; from cosim.sweep_exec import server_main; sys.exit(server_main())"

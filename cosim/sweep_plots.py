@@ -45,7 +45,7 @@ TITLES = {
     "convergence_after_change@run": "convergence time after the change (s)",
     "u_peak@after": "peak |u| after the change",
 }
-#: At most this many lines per panel; beyond, points are scattered without a legend.
+#: At most this many lines per panel (values of the hue parameter).
 MAX_LINES = 8
 
 
@@ -67,36 +67,30 @@ def plotted_metrics(table: pd.DataFrame, wanted: list[str] | None = None) -> lis
     return [m for m in dict.fromkeys(names) if m in table.columns and np.isfinite(table[m]).any()]
 
 
-def _label(row: pd.Series, keys: list[str]) -> str:
-    return ", ".join(f"{k.split('.', 1)[-1]}={row[k]}" for k in keys)
+def _is_num(v: Any) -> bool:
+    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
 
 
 def _panel(ax: Any, ok: pd.DataFrame, x: str, metric: str, others: list[str]) -> None:
-    combos = ok[others].drop_duplicates() if others else pd.DataFrame(index=[0])
+    """One line per value of the first other swept parameter (the hue); each point the median over
+    all remaining parameters and seeds, the band their min-max: main effects, readable at any size."""
+    hue = others[0] if others else None
     xs = ok[x].astype(float)
     log_x = bool((xs > 0).all() and xs.max() / xs.min() > 20)
-    if len(combos) > MAX_LINES:
-        ax.plot(xs, ok[metric], "o", ms=3, alpha=0.6)
-    else:
-        for _, combo in combos.iterrows():
-            sel = np.ones(len(ok), bool)
-            for k in others:
-                sel &= (ok[k] == combo[k]).to_numpy()
-            g = ok[sel].groupby(x)[metric]
-            mean, lo, hi = g.mean(), g.min(), g.max()
-            line = ax.plot(
-                mean.index.astype(float),
-                mean.to_numpy(),
-                "o-",
-                ms=4,
-                label=_label(combo, others) if others else None,
-            )[0]
-            if (hi > lo).any():
-                ax.fill_between(
-                    mean.index.astype(float), lo.to_numpy(), hi.to_numpy(), alpha=0.2, color=line.get_color()
-                )
-        if others and len(combos) > 1:
-            ax.legend(fontsize=7)
+    groups = [(None, ok)] if hue is None else list(ok.groupby(hue, sort=True))
+    for value, part in groups[:MAX_LINES]:
+        g = part.groupby(x)[metric]
+        med, lo, hi = g.median(), g.min(), g.max()
+        label = (
+            None if hue is None else f"{hue.split('.', 1)[-1]}={value:g}" if _is_num(value) else f"{value}"
+        )
+        line = ax.plot(med.index.astype(float), med.to_numpy(), "o-", ms=4, label=label)[0]
+        if (hi > lo).any():
+            ax.fill_between(
+                med.index.astype(float), lo.to_numpy(), hi.to_numpy(), alpha=0.15, color=line.get_color()
+            )
+    if hue is not None:
+        ax.legend(fontsize=7)
     if log_x:
         ax.set_xscale("log")
     vals = ok[metric].to_numpy(float)
@@ -137,8 +131,14 @@ def make_sweep_figures(
         path = out_dir / f"sweep_{_slug(metric)}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
-        spread = " (band: min-max over seeds)" if seed_key else ""
-        figs.append((path, f"{title} against {', '.join(xs)}, over the runs that finished{spread}."))
+        figs.append(
+            (
+                path,
+                f"{title} against {', '.join(xs)}: lines for the values of the next swept "
+                "parameter, each point the median over the other parameters (and seeds), the band "
+                "their min-max; runs that finished only.",
+            )
+        )
     return figs
 
 
