@@ -214,6 +214,8 @@ def make_block(
             raise UserError(f"{where} key 'block': controller.{spec} is not available in this build.")
         params = dict(params)
         G0 = resolve_G0(params.pop("G0", "NominalPlant3"), base, where, identified)
+        if isinstance(params.get("G"), str):  # FixedController's robust design against a full-order G
+            params["G"] = resolve_G0(params["G"], base, where, identified)
         for key in ("P0", "theta"):
             if isinstance(params.get(key), list):
                 params[key] = np.asarray(params[key], float)

@@ -220,3 +220,37 @@ def test_fig5_script_runs_and_compares(tmp_path):
     assert a["before control"] == f["before control"]  # identical until the freeze
     assert a["adapted"] < 0.5 * a["before control"]
     assert a["after the change"] < f["after the change"]  # adapting beats frozen after the change
+
+
+def test_fixed_controller_block_rejects_known_sinusoids(tmp_path):
+    """Built-in FixedController (theta* of Sec. III-A for known omegas): noise-free d is rejected."""
+    sc = Scenario.from_dict(
+        {
+            "run": {"stop": 0.8, "step": 1e-4, "output": str(tmp_path)},
+            "components": {
+                "plant": {"fmu": "NominalPlant3"},
+                "dist": {
+                    "fmu": "Disturbance",
+                    "parameters": {"a_1": 1.0, "omega_1": 37.3, "a_2": 0.5, "omega_2": 111.9},
+                },
+                "meas": {"block": "Sum"},
+                "ctrl": {
+                    "block": "FixedController",
+                    "parameters": {"G0": "NominalPlant3", "omegas": [37.3, 111.9], "N": 10, "t_on": 0.2},
+                },
+            },
+            "connections": [
+                {"from": "ctrl.u", "to": "plant.u"},
+                {"from": "plant.y", "to": "meas.in1"},
+                {"from": "dist.d", "to": "meas.in2"},
+                {"from": "meas.out", "to": "ctrl.y"},
+            ],
+            "record": {"y": "meas.out"},
+        }
+    )
+    res = run_scenario(sc)
+    assert res.status == "ok", res.message
+    df = pd.read_parquet(tmp_path / "signals.parquet")
+    before = np.sqrt(np.mean(df.y[df.time < 0.2] ** 2))
+    after = np.sqrt(np.mean(df.y[df.time > 0.6] ** 2))
+    assert before > 0.5 and after < 1e-6 * before
