@@ -119,8 +119,8 @@ def probe_steps(system: System) -> None:
     """
     run = system.scenario.run
     for name, c in system.fmus().items():
-        if c.kind != "cs":
-            continue
+        if c.kind != "cs" or getattr(c.md.coSimulation, "canBeInstantiatedOnlyOncePerProcess", False):
+            continue  # ME steps are the master's; a once-per-process FMU cannot have a throw-away twin
         probe = FMUComponent(name, c.info, "cs", None, None, c.parameters, c.where)
         try:
             probe.instantiate(run["start"], run["stop"], instance_name=f"{name}_probe")
