@@ -169,3 +169,42 @@ def test_fmi3_identical_to_fmi2(runs, name):
     assert list(a.columns) == list(b.columns)
     for col in a.columns:
         np.testing.assert_array_equal(a[col].values, b[col].values, err_msg=col)
+
+
+def test_step_plan_allocates_nothing_per_step(tmp_path):
+    """The compiled loop (2 FMUs, checks, recording) runs 20,000 steps within a few hundred bytes."""
+    import tracemalloc
+
+    from cosim.master import Plan
+    from cosim.recorder import Recorder
+    from cosim.system import build_system
+
+    sc = Scenario.from_dict(
+        {
+            "run": {"stop": 10.0, "step": H, "output": str(tmp_path)},
+            "components": {
+                "plant": {"fmu": "BeamPlant19"},
+                "dist": {"fmu": "Disturbance", "parameters": DIST},
+            },
+            "connections": [{"from": "dist.d", "to": "plant.u"}],
+            "record": {"y": "plant.y", "d": "dist.d"},
+        }
+    )
+    system = build_system(sc)
+    rec = Recorder(tmp_path / "signals.parquet", ["y", "d"], capacity=30000)
+    try:
+        for c in system.fmus().values():
+            c.instantiate(0.0, 10.0)
+        plan = Plan(system, rec)
+        plan.bind()
+        plan.run_steps(0, 1000, 0)
+        tracemalloc.start()
+        rows = plan.run_steps(1000, 21000, 0)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        assert rows == 20000
+        assert peak < 4096, peak
+        assert rec.view[1, :rows].std() > 0  # real values were recorded
+    finally:
+        rec.close()
+        system.free()
