@@ -596,7 +596,11 @@ def _client(workers: int | None, scheduler: str | None, n_tasks: int) -> Iterato
                 n_workers=n,
                 threads_per_worker=1,
                 processes=True,
+                host="127.0.0.1",  # a local study listens on loopback only
                 dashboard_address=None,
+                # the scheduler's HTTP server (health routes) exists even without a dashboard:
+                # a free loopback port, not 8787, which another study may hold
+                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                 silence_logs=logging.ERROR,
             ) as cluster,
             Client(cluster) as client,

@@ -140,7 +140,8 @@ def test_killed_sweep_resumes_only_what_was_missing(reference, tmp_path):
 
 def test_fmu_error_and_segfault_fail_only_their_runs(tmp_path):
     """One run's Disturbance FMU refuses v0 < 0; another's plant FMU (pythonfmu) dereferences NULL at
-    t = 0.05 s and kills its run process.  Both are reported failed with their messages; the others finish."""
+    t = 0.05 s and kills its run process.  Both are reported failed with their messages; the others
+    finish, among them one on a plant variant built for the sweep."""
     src = tmp_path / "CrashPlant.py"
     src.write_text(CRASH_PLANT)
     subprocess.run(
@@ -149,22 +150,30 @@ def test_fmu_error_and_segfault_fail_only_their_runs(tmp_path):
         capture_output=True,
     )
     fmu = str(tmp_path / "CrashPlant.fmu")
-    plants = ["BeamPlant19", "BeamPlant19", fmu, "NominalPlant3"]
+    plants = ["BeamPlant19", "BeamPlant19", fmu, "NominalPlant3", "BeamPlant19@mode_scale=0.8"]
     d = {
         "base": "paper_fig5.toml",
         "name": "failures",
         "fixed": {"run.stop": 0.2, "ctrl.t_on": 0.1},
-        "zip": [{"plant.fmu": plants, "dist.v0": [0.05, -0.1, 0.05, 0.02]}],
+        "zip": [{"plant.fmu": plants, "dist.v0": [0.05, -0.1, 0.05, 0.02, 0.05]}],
     }
     sweep = Sweep.from_dict(d, source="failures.toml", root=SCEN)
     table = run_sweep(sweep, tmp_path / "out", workers=2, progress=False)
-    assert list(table["status"]) == ["ok", "failed", "failed", "ok"], table[["status", "message"]]
+    assert list(table["status"]) == ["ok", "failed", "failed", "ok", "ok"], table[["status", "message"]]
     assert "v0" in table.loc[1, "message"]
     assert "SIGSEGV" in table.loc[2, "message"]
     assert table.loc[0, "y_rms@before"] > 0 and table.loc[3, "y_rms@before"] > 0
     for i in (1, 2):
         marker = json.loads((tmp_path / "out" / table.loc[i, "run_dir"] / MARKER).read_text())
         assert marker["status"] == "failed" and marker["message"] == table.loc[i, "message"]
+    # the plant variant: BeamPlant19 with its modes at 0.8 x their frequencies, built into the study folder
+    variant = next((tmp_path / "out" / "fmus").glob("BeamPlant19_mode_scale0p8*.fmu"))
+    info = json.loads((tmp_path / "out" / table.loc[4, "run_dir"] / "run.json").read_text())
+    assert Path(info["fmus"]["plant"]["path"]).resolve() == variant.resolve()
+    assert table.loc[4, "plant.fmu"] == "BeamPlant19@mode_scale=0.8"
+    y0 = pd.read_parquet(tmp_path / "out" / table.loc[0, "run_dir"] / "signals.parquet")["y"]
+    y4 = pd.read_parquet(tmp_path / "out" / table.loc[4, "run_dir"] / "signals.parquet")["y"]
+    assert 0 < (y4 - y0).abs().max() < y0.abs().max()  # another plant, the same study
 
 
 CRASH_PLANT = '''
