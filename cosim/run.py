@@ -12,7 +12,9 @@ import datetime as _dt
 import json
 import math
 import platform
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from importlib import metadata
@@ -156,6 +158,7 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
     tic = time.perf_counter()
     bar = None
     r = 0
+    old_term = _trap_sigterm()
     try:
         for c in system.fmus().values():
             c.instantiate(t0, run["stop"])
@@ -208,6 +211,8 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
         n_done = getattr(exc, "cosim_step", n_done)
         status, message = "failed", f"{type(exc).__name__} at t = {t0 + n_done * h:.9g} s: {exc}"
     finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
         if bar is not None:
             bar.close()
         try:
@@ -218,6 +223,17 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
     wall = time.perf_counter() - tic
     _write_run_json(out, system, status, message, wall, n_done, started, identified)
     return RunResult(status, out, message, wall, n_done)
+
+
+def _trap_sigterm():
+    """Turn SIGTERM (a killed worker, a timeout) into KeyboardInterrupt so the results so far are kept."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt("SIGTERM")
+
+    return signal.signal(signal.SIGTERM, handler)
 
 
 def _apply_event(system: System, ev: dict[str, Any]) -> None:

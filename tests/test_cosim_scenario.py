@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 from pathlib import Path
 
@@ -52,7 +54,12 @@ class Interrupter(Ramp):
 
     def update(self, t, u):
         if t >= self.at - 1e-12:
-            raise KeyboardInterrupt if self.kind == "interrupt" else RuntimeError("block exploded")
+            if self.kind == "sigterm":
+                os.kill(os.getpid(), signal.SIGTERM)  # what a killed sweep worker receives
+            elif self.kind == "interrupt":
+                raise KeyboardInterrupt
+            else:
+                raise RuntimeError("block exploded")
 
 
 def test_scenario_object_roundtrip_and_set(tmp_path):
@@ -112,7 +119,9 @@ def test_long_run_streams_row_groups(tmp_path):
     assert res.steps == 50000
 
 
-@pytest.mark.parametrize("kind, status", [("interrupt", "interrupted"), ("error", "failed")])
+@pytest.mark.parametrize(
+    "kind, status", [("interrupt", "interrupted"), ("sigterm", "interrupted"), ("error", "failed")]
+)
 def test_interrupt_or_block_error_keeps_results(tmp_path, kind, status):
     d = gains(tmp_path, stop=1.0)
     d["components"]["src"] = {
