@@ -24,6 +24,7 @@ classes: u = ctrl.output(t), no feedthrough, then ctrl.update(t, y), eq. (18)).
 
 from __future__ import annotations
 
+import functools
 import importlib
 import inspect
 import json
@@ -219,7 +220,7 @@ def make_block(
         for key in ("P0", "theta"):
             if isinstance(params.get(key), list):
                 params[key] = np.asarray(params[key], float)
-        block = ControllerBlock(_make_controller(cls, G0, params, h, where, spec))
+        block = ControllerBlock(_call_with_params(functools.partial(cls, G0), params, h, where, spec))
     elif ":" in spec:
         mod_name, _, cls_name = spec.partition(":")
         try:
@@ -258,23 +259,6 @@ def _controller_class(spec: str) -> Any:
         if cls is not None:
             return cls
     return None
-
-
-def _make_controller(cls: Any, G0: Any, params: dict[str, Any], h: float, where: str, label: str) -> Any:
-    sig = inspect.signature(cls)
-    names = [n for n in sig.parameters if n not in ("self", "G0")]
-    for key in params:
-        if key not in sig.parameters and not any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
-            raise UserError(
-                f"{where} key 'parameters.{key}': {label} has no parameter {key!r}{did_you_mean(key, names)}"
-            )
-    kwargs = dict(params)
-    if "h" in sig.parameters:
-        kwargs.setdefault("h", h)
-    try:
-        return cls(G0, **kwargs)
-    except (TypeError, ValueError) as exc:
-        raise UserError(f"{where} parameters: {label} rejected them: {exc}") from None
 
 
 def feedthrough_of(block: Any) -> dict[str, tuple[str, ...]]:
