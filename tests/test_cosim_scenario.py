@@ -263,3 +263,21 @@ def test_fixed_controller_block_rejects_known_sinusoids(tmp_path):
     before = np.sqrt(np.mean(df.y[df.time < 0.2] ** 2))
     after = np.sqrt(np.mean(df.y[df.time > 0.6] ** 2))
     assert before > 0.5 and after < 1e-6 * before
+
+
+def test_controller_parameter_typo_suggests():
+    d = {
+        "run": {"stop": 0.01, "step": 1e-4},
+        "components": {"ctrl": {"block": "AdaptiveController", "parameters": {"delta": 0.01}}},
+    }
+    with pytest.raises(
+        UserError,
+        match=r"key 'parameters.delta': AdaptiveController has no parameter 'delta'; "
+        r"did you mean 'delta0'\?",
+    ):
+        validate_scenario(Scenario.from_dict(d))
+    d["components"]["ctrl"]["parameters"] = {"G0": "NominalPlant4"}
+    with pytest.raises(
+        UserError, match=r"'NominalPlant4' is neither a plant name .* did you mean 'NominalPlant3'"
+    ):
+        validate_scenario(Scenario.from_dict(d))
