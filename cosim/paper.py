@@ -31,9 +31,11 @@ PAPER_SCENARIOS = (
     "nonadaptive_known",
     "nominal_plant",
 )
-#: Extra scenarios `cosim paper --all` adds: the worked example of a swapped-in vendor plant
-#: (a pythonfmu FMU stepping in Python, ~170 us/step: about a minute for 40 s, hence not by default).
+#: The worked example of a swapped-in vendor plant (a pythonfmu FMU stepping in Python; measured
+#: about as fast as the C FMUs here, 15-20 s for 40 s on the loaded 2-core machine).
 EXTRA_SCENARIOS = ("thirdparty_plant",)
+#: What `cosim paper` runs by default.
+DEFAULT_SCENARIOS = PAPER_SCENARIOS + EXTRA_SCENARIOS
 
 
 def _build_vendor_fmu() -> None:
@@ -175,7 +177,7 @@ def _run_one(name: str, path: str, out_dir: str) -> PaperRun:
 def run_paper(
     out_dir: str | Path,
     workers: int = 2,
-    names: tuple[str, ...] | list[str] = PAPER_SCENARIOS,
+    names: tuple[str, ...] | list[str] = DEFAULT_SCENARIOS,
     scenario_dir: str | Path | None = None,
 ) -> tuple[list[PaperRun], Path]:
     """Run the paper's scenarios in parallel and write the report into ``out_dir``.

@@ -18,7 +18,7 @@ import pytest
 pytest.importorskip("cosim.run", reason="the master (cosim.run.run_scenario) is not in this build")
 pytest.importorskip("cosim.scenario", reason="the scenario loader is not in this build")
 
-from cosim.paper import PAPER_SCENARIOS, run_paper, scenario_path  # noqa: E402
+from cosim.paper import DEFAULT_SCENARIOS, PAPER_SCENARIOS, run_paper, scenario_path  # noqa: E402
 from cosim.report import RUN_WINDOW, attenuation_metric  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -45,17 +45,24 @@ def test_cosim_paper_completes_every_run(paper):
     out, done, metrics = paper
     assert done.returncode == 0, done.stdout + done.stderr
     assert "report.html" in done.stdout
-    for name in PAPER_SCENARIOS:
+    for name in DEFAULT_SCENARIOS:
         assert name in done.stdout
         assert (out / "runs" / name / "signals.parquet").is_file()
         assert (out / "runs" / name / "run.json").is_file()
-    assert set(metrics["run"]) == set(PAPER_SCENARIOS)
-    for name in PAPER_SCENARIOS:
+    assert set(metrics["run"]) == set(DEFAULT_SCENARIOS)
+    for name in DEFAULT_SCENARIOS:
         windows = set(metrics[metrics["run"] == name]["window"])
         assert {RUN_WINDOW, "before", "transient", "steady"} <= windows
     for f in ("report.html", "summary.md"):
         assert (out / f).stat().st_size > 0
-    assert len(list((out / "figures").glob("*.png"))) >= len(PAPER_SCENARIOS) + 2
+    assert len(list((out / "figures").glob("*.png"))) >= len(DEFAULT_SCENARIOS) + 2
+
+
+def test_swapped_in_vendor_plant_is_rejected_like_ours(paper):
+    # thirdparty_plant: the vendor FMU (cmd/los_x) under the adaptive law, same acceptance as fig5
+    _, _, m = paper
+    assert value(m, "thirdparty_plant", "steady", "y_rms_over_noise") <= 1.15
+    assert value(m, "thirdparty_plant", "after", "y_rms_over_noise") <= 1.2
 
 
 def test_adaptive_steady_state_is_at_the_noise_level(paper):

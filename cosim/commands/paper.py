@@ -10,15 +10,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="runs go to DIR/runs/<name>/, the report to DIR (default: report)")
     parser.add_argument("--workers", type=int, default=2, metavar="N",
                         help="worker processes running scenarios in parallel (default: 2)")
-    parser.add_argument("--all", action="store_true",
-                        help="also run the worked third-party plant example (thirdparty_plant)")
+    parser.add_argument("--no-thirdparty", action="store_true",
+                        help="skip the worked example with the vendor plant FMU (thirdparty_plant)")
 
 
 def run(args: argparse.Namespace) -> int:
     from cosim.paper import EXTRA_SCENARIOS, PAPER_SCENARIOS, run_paper  # noqa: PLC0415
     from cosim.report import format_headline, read_headline  # noqa: PLC0415
 
-    names = PAPER_SCENARIOS + (EXTRA_SCENARIOS if args.all else ())
+    names = PAPER_SCENARIOS + (() if args.no_thirdparty else EXTRA_SCENARIOS)
     runs, html = run_paper(args.out, workers=args.workers, names=names)
     print(format_headline(read_headline(args.out, {r.name: r.status for r in runs})))
     for r in runs:
