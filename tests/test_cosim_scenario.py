@@ -281,3 +281,23 @@ def test_controller_parameter_typo_suggests():
         UserError, match=r"'NominalPlant4' is neither a plant name .* did you mean 'NominalPlant3'"
     ):
         validate_scenario(Scenario.from_dict(d))
+
+
+def test_G0_from_model_json_equals_named_plant(tmp_path):
+    import json
+
+    from cosim.blocks import resolve_G0
+    from fmus import plants
+
+    doc = {
+        "sections": [{"num": list(s.num), "den": list(s.den)} for s in plants.nominal_sections()],
+        "note": "x",
+    }
+    (tmp_path / "model.json").write_text(json.dumps(doc))
+    a = resolve_G0("model.json", tmp_path, "<test>")
+    b = resolve_G0("NominalPlant3", tmp_path, "<test>")
+    for m in ("A", "B", "C", "D"):
+        np.testing.assert_array_equal(getattr(a, m), getattr(b, m))
+    (tmp_path / "bad.json").write_text('{"sections": [{"num": [1.0]}]}')
+    with pytest.raises(UserError, match="not a valid model JSON"):
+        resolve_G0("bad.json", tmp_path, "<test>")
