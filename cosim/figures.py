@@ -144,8 +144,8 @@ def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def plot_spectra(runs, path: Path) -> Figure | None:
-    """Spectrum of y per run in each window: before control, steady state, after the change."""
-    shown = ("before", "steady", "after")
+    """Spectrum of y per run in each window: before control, steady state, after the change (or late)."""
+    shown = ("before", "steady", "after", "late")
     runs = [r for r in runs if r.has("y") and any(w in r.windows for w in shown)]
     if not runs:
         return None
