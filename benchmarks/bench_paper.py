@@ -63,11 +63,12 @@ def variant(d: dict[str, Any], stop: float | None = None, **ctrl: Any) -> dict[s
 
 
 def open_loop(d: dict[str, Any]) -> dict[str, Any]:
-    """The paper system without controller and measurement sum: plant (u at its start value 0) + dist."""
+    """The paper's two FMUs without controller and measurement sum, ``dist.d`` fed to ``plant.u``
+    (so the master makes the same FMI calls per step as the peers' open loops)."""
     out = copy.deepcopy(d)
     for name in ("ctrl", "meas"):
         out["components"].pop(name, None)
-    out["connections"] = []
+    out["connections"] = [{"from": "dist.d", "to": "plant.u"}]
     out["events"] = []
     out["record"] = {"y": "plant.y", "d": "dist.d"}
     return out
@@ -220,18 +221,21 @@ def _peer_rows(results: list, case: str, ref_us: float, master_us: float | None,
         rows.append(Row(bench, case, r.peer, r.us_per_step, "µs/step", r.us_per_step / ref_us,
                         "raw ctypes (d)", how=f"{r.how}; {r.us_per_fmu_step:.2f} µs per FMU per step"))
     if master_us is not None:
-        peer = {r.peer: r for r in results if not isinstance(r, tuple)}
         rows.append(Row(bench, case, "our master (run_scenario)", master_us, "µs/step", master_us / ref_us,
                         "raw ctypes (d)", "≤ 1.5 × raw", master_us / ref_us <= 1.5,
                         f"cosim.run.run_scenario, recording every step to Parquet; "
                         f"{master_us / n_fmus:.2f} µs per FMU per step; difference of two run lengths"))
-        for name, target in (("ecospy (c)", "≤ ecospy"), ("fmpy FMU2Slave (a)", "< fmpy"),
-                             ("libcosim (b)", "< libcosim")):
-            if name in peer:
-                ok = master_us <= peer[name].us_per_step if target.startswith("≤") else \
-                    master_us < peer[name].us_per_step
-                rows.append(Row(bench, case, f"our master vs {name}", master_us / peer[name].us_per_step, "×",
-                                target=target, met=ok, how="ratio of µs/step, same FMUs, same run"))
+        for family, target in (("ecospy (c)", "≤ ecospy"), ("fmpy FMU2Slave (a)", "< fmpy"),
+                               ("libcosim (b)", "< libcosim")):
+            # Against the fastest way we found to drive each peer: the fairest comparison.
+            runs = [r for r in results if not isinstance(r, tuple) and r.peer.startswith(family)]
+            if not runs:
+                continue
+            best = min(runs, key=lambda r: r.us_per_step)
+            ratio = master_us / best.us_per_step
+            ok = ratio <= 1.0 if target.startswith("≤") else ratio < 1.0
+            rows.append(Row(bench, case, f"our master vs {family}", ratio, "×", target=target, met=ok,
+                            how=f"µs/step ratio to {best.peer} (its fastest driving), same FMUs, same run"))
     return rows
 
 
@@ -241,7 +245,7 @@ def peer_rows(d: dict[str, Any], steps: int, repeats: int, quick: bool) -> tuple
     ref: dict[str, float] = {}
     # Controller on from t = 0 so every timed step does the full adaptive update.
     closed = variant(d, t_on=0.0)
-    cases = (("closed loop, N=50", True, closed), ("FMUs only, u=0", False, open_loop(d)))
+    cases = (("closed loop, N=50", True, closed), ("FMUs only, u = d", False, open_loop(d)))
     for case, with_ctrl, scen in cases:
         spec = loop_spec(d, steps, with_ctrl)
         runs = [P.run_all(spec, quick=quick) for _ in range(repeats)]
@@ -360,13 +364,13 @@ def main(quick: bool = False) -> Any:
     # 2 + 3. peers (same FMUs, same controller), and the breakdown from the same numbers.
     prow, ref = peer_rows(d, steps_peer, repeats, quick)
     ctrl_us = controller_us_per_step(variant(d, t_on=0.0), steps_peer, repeats)
-    fmu_us = ref["FMUs only, u=0: raw"]
+    fmu_us = ref["FMUs only, u = d: raw"]
     closed_us = ref["closed loop, N=50: master"]
     closed_norec = master_us_per_step(with_record_every(variant(d, t_on=0.0), 1000), steps_peer, repeats)
     open_norec = master_us_per_step(with_record_every(open_loop(d), 1000), steps_peer, repeats)
     parts = [
-        ("FMU calls (set u, get y, get d, 2 doStep)", fmu_us,
-         "raw ctypes loop on the same two FMUs, u = 0"),
+        ("FMU calls (get d, set u, get y, 2 doStep)", fmu_us,
+         "raw ctypes loop on the same two FMUs, u = d"),
         ("master overhead around the FMU calls", open_norec - fmu_us,
          "master open loop recording every 1000th point, minus the raw loop"),
         ("controller output+update (N=50)", ctrl_us, "AdaptiveController alone on a paper-like y"),

@@ -84,7 +84,9 @@ class LoopSpec:
     h, steps
         Communication step (s) and number of steps.
     make_controller
-        Factory of a fresh controller per run, or None for an open loop with ``u = 0``.
+        Factory of a fresh controller per run, or None for an open loop: ``u = d`` (the
+        disturbance output fed to the plant input, as a connection would) or ``u = 0`` without
+        a disturbance FMU.
     dist_params
         Start values of the disturbance FMU's parameters (name -> float or int).
     """
@@ -243,11 +245,10 @@ def run_raw(spec: LoopSpec) -> PeerResult:
             t0 = _now()
             for k in range(n):
                 t = k * h
-                if ctrl is not None:
-                    bu[0] = ctrl.output(t)
+                d_get(dc, vd, 1, bd)
+                bu[0] = ctrl.output(t) if ctrl is not None else bd[0]
                 p_set(pc, vu, 1, bu)
                 p_get(pc, vy, 1, by)
-                d_get(dc, vd, 1, bd)
                 y = by[0] + bd[0]
                 if ctrl is not None:
                     ctrl.update(t, y)
@@ -272,12 +273,10 @@ def run_fmpy(spec: LoopSpec) -> PeerResult:
         t0 = _now()
         for k in range(n):
             t = k * h
-            if ctrl is not None:
-                u = ctrl.output(t)
+            d = dist.getReal(rd)[0] if dist is not None else 0.0
+            u = ctrl.output(t) if ctrl is not None else d
             plant.setReal(ru, [u])
-            y = plant.getReal(ry)[0]
-            if dist is not None:
-                y += dist.getReal(rd)[0]
+            y = plant.getReal(ry)[0] + d
             if ctrl is not None:
                 ctrl.update(t, y)
             y_sum += y
@@ -356,15 +355,16 @@ def run_libcosim(spec: LoopSpec, api: str = "c", pin: bool = True) -> PeerResult
             how = ("libcosimpy classes: override manipulator slave_real_values, execution.step(), "
                    "last-value observer last_real_values")
             t0 = _now()
+            d = 0.0
             for k in range(n):
                 t = k * h
-                if ctrl is not None:
-                    u = ctrl.output(t)
+                u = ctrl.output(t) if ctrl is not None else d
                 man.slave_real_values(ip, [v.u], [u])
                 ex.step()
                 y = obs.last_real_values(ip, [v.y])[0]
                 if idist >= 0:
-                    y += obs.last_real_values(idist, [v.d])[0]
+                    d = obs.last_real_values(idist, [v.d])[0]
+                    y += d
                 if ctrl is not None:
                     ctrl.update(t + h, y)
                 y_sum += y
@@ -390,8 +390,7 @@ def run_libcosim(spec: LoopSpec, api: str = "c", pin: bool = True) -> PeerResult
             t0 = _now()
             for k in range(n):
                 t = k * h
-                if ctrl is not None:
-                    bu[0] = ctrl.output(t)
+                bu[0] = ctrl.output(t) if ctrl is not None else bd[0]
                 c_set(mp, ip, vu, 1, bu)
                 if c_step(exp, 1) != 0:
                     raise RuntimeError("cosim_execution_step failed")
@@ -410,7 +409,8 @@ def run_libcosim(spec: LoopSpec, api: str = "c", pin: bool = True) -> PeerResult
         how += "; pinned to one CPU"
     else:
         how += "; not pinned (worker thread on the other core)"
-    return PeerResult("libcosim (b)", how, wall, cpu, n, spec.n_fmus, y, y_sum)
+    name = f"libcosim (b), {'C API' if api == 'c' else 'libcosimpy API'}, {'pinned' if pin else 'not pinned'}"
+    return PeerResult(name, how, wall, cpu, n, spec.n_fmus, y, y_sum)
 
 
 # --------------------------------------------------------------------------------------------- ecospy
@@ -465,15 +465,16 @@ def run_ecospy(spec: LoopSpec, api: str = "c") -> PeerResult:
         if api == "public":
             how = "ecospy EcosSimulation.set_real / step(1) / get_real by 'instance::variable' name"
             t0 = _now()
+            d = 0.0
             for k in range(n):
                 t = k * h
-                if ctrl is not None:
-                    u = ctrl.output(t)
+                u = ctrl.output(t) if ctrl is not None else d
                 sim.set_real(iu, u)
                 sim.step(1)
                 y = sim.get_real(iy)
                 if has_d:
-                    y += sim.get_real(idd)
+                    d = sim.get_real(idd)
+                    y += d
                 if ctrl is not None:
                     ctrl.update(t + h, y)
                 y_sum += y
@@ -494,8 +495,7 @@ def run_ecospy(spec: LoopSpec, api: str = "c") -> PeerResult:
             t0 = _now()
             for k in range(n):
                 t = k * h
-                if ctrl is not None:
-                    u = ctrl.output(t)
+                u = ctrl.output(t) if ctrl is not None else bd.value
                 c_set(p, bu_name, u)
                 c_step(p, 1)
                 c_get(p, by_name, ry)
@@ -512,7 +512,8 @@ def run_ecospy(spec: LoopSpec, api: str = "c") -> PeerResult:
     finally:
         sim.free()
         ss.free()
-    return PeerResult("ecospy (c)", how, wall, cpu, n, spec.n_fmus, y, y_sum)
+    name = f"ecospy (c), {'C API' if api == 'c' else 'ecospy API'}"
+    return PeerResult(name, how, wall, cpu, n, spec.n_fmus, y, y_sum)
 
 
 def run_all(spec: LoopSpec, quick: bool = False) -> list[PeerResult | tuple[str, str]]:
