@@ -16,9 +16,6 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-from cosim.blocks import ControllerBlock
 
 #: The folder of the shipped scenario files.
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
@@ -61,97 +58,6 @@ class PaperRun:
     out_dir: Path
     message: str
     wall_time: float
-
-
-class ThetaStarController(ControllerBlock):
-    """Block: the fixed filter K(s, theta*) of Sec. III-A, designed for KNOWN frequencies.
-
-    ``theta*`` minimizes J(theta) = ||B Theta / (A Lambda)||_inf of eq. (7)
-    subject to the interpolation constraints S(j omega_i) = 0 (Lemma 2),
-    ``controller.design.theta_star``; with ``rho`` it is the robust design
-    that also keeps |G0 K Delta_m(j w)| <= rho < 1 (condition (8)) against
-    the full-order G of ``fmus.plants``.  The design runs once, when the block
-    is built, and the loop is then LTI: ``controller.design.FixedController``
-    with theta* moved onto the sampled loop's interpolation constraints
-    (:func:`sampled_theta`).  ``self.design`` keeps the continuous-time design.
-
-    Scenario use (``nonadaptive_known.toml``)::
-
-        [components.ctrl]
-        block = "cosim.paper:ThetaStarController"
-        parameters = { frequencies = [37.3, 75.6, 111.9, 303.5], G0 = "NominalPlant3", N = 50, t_on = 5.0 }
-
-    Parameters
-    ----------
-    h : float
-        Communication step (s), passed by the master.
-    frequencies : list of float
-        The known disturbance frequencies omega_i (rad/s) of eq. (2).
-    G0 : str
-        A name in ``fmus.plants.PLANTS``: the nominal model of the design and of z = y - G0[u].
-    N, lam : int, float
-        Filter order and pole of Lambda(s) = (s + lam)^(N+1), eq. (5) (default: the controller's).
-    rho : float, optional
-        Robust design bound of condition (8); None: the plain eq. (7) optimum.
-    t_on, delta0, u_max
-        As for ``AdaptiveController``.
-    """
-
-    def __init__(self, h: float, frequencies: list[float], G0: str = "NominalPlant3", N: int = 50,
-                 lam: float | None = None, rho: float | None = None, t_on: float = 0.0,
-                 delta0: float = 0.01, u_max: float = float("inf")) -> None:
-        from controller.design import FixedController, theta_star  # noqa: PLC0415
-        from cosim.errors import UserError  # noqa: PLC0415
-        from fmus import plants  # noqa: PLC0415
-
-        if G0 not in plants.PLANTS:
-            raise UserError(f"ThetaStarController: G0 = {G0!r} is not one of {', '.join(plants.PLANTS)}")
-        g0 = plants.cascade(plants.PLANTS[G0]())
-        kw: dict[str, Any] = {"N": N}
-        if lam is not None:
-            kw["lam"] = lam
-        if rho is not None:
-            kw.update(G=plants.G(), rho=rho)
-        self.design = theta_star(g0, frequencies, **kw)        # continuous-time theta*, eq. (7)
-        self.theta_sampled = sampled_theta(self.design, g0, h)   # what runs: exact notches at e^{j w_i h}
-        d = self.design
-        super().__init__(FixedController(g0, h, self.theta_sampled, N=d.N, lam=d.lam, tau0=d.tau0, t_on=t_on,
-                                         delta0=delta0, u_max=u_max))
-
-
-def sampled_theta(design: Any, G0: Any, h: float) -> Any:
-    """theta* moved (least change) onto the interpolation constraints of the SAMPLED loop.
-
-    ``theta_star`` places the zeros of S(s) = 1 - G0(s) K(s) at j omega_i in
-    continuous time (Lemma 2).  The loop that runs is discrete: the filter
-    states advance by their exact ZOH, x+ = A_d x + gamma z, and u = -tau0
-    theta^T x uses past z only, so K_d(q) = tau0 theta^T (q I - A_d)^-1 gamma;
-    z = y - G0_d[u] with G0_d the ZOH of G0.  Its notches miss e^{j omega_i h}
-    by O(omega_i h), which caps the rejection at 25-40 dB for h = 1e-4 s.
-    Imposing 1 - G0_d K_d = 0 at each e^{j omega_i h} (a linear condition on
-    theta, real and imaginary parts) with the minimum-norm correction keeps
-    theta* where the convex program put it up to O(omega h).
-    """
-    import numpy as np  # noqa: PLC0415
-
-    from controller.lti import as_ss, zoh  # noqa: PLC0415
-
-    basis = design.basis
-    Ad, gam = zoh(basis.A(), basis.b(), h)
-    A0, B0, C0, D0 = as_ss(G0)
-    Phi0, Gam0 = zoh(A0, B0, h)
-    rows = []
-    for w in np.asarray(design.omegas, float):
-        q = np.exp(1j * w * h)
-        g0d = C0 @ np.linalg.solve(q * np.eye(A0.shape[0]) - Phi0, Gam0) + D0
-        kd = design.tau0 * np.linalg.solve(q * np.eye(basis.n) - Ad, gam)   # K_d = theta^T kd
-        rows.append(g0d * kd)
-    E = np.vstack([np.real(rows), np.imag(rows)])
-    f = np.concatenate([np.ones(len(rows)), np.zeros(len(rows))])
-    theta = np.asarray(design.theta, float)
-    for _ in range(2):  # one step is exact in exact arithmetic; the second removes rounding
-        theta = theta - np.linalg.lstsq(E, E @ theta - f, rcond=None)[0]
-    return theta
 
 
 def scenario_path(name: str) -> Path:

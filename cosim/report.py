@@ -390,13 +390,13 @@ def _robustness_inputs(run: Run) -> tuple | None:
     kind = _block_kind(ctrl).rpartition(":")[2]
     params = ctrl.get("parameters", {}) or {}
     g0 = params.get("G0", "NominalPlant3")
-    if g0 not in plants.PLANTS or kind not in ("AdaptiveController", "ThetaStarController"):
+    if g0 not in plants.PLANTS or kind not in ("AdaptiveController", "FixedController"):
         return None
     dist = next((c for c in comps.values() if _block_kind(c) == "Disturbance"), {})
     dp = dist.get("parameters", {}) or {}
     on = run.markers.get("control_on", 0.0)
-    if kind == "ThetaStarController":
-        freqs = tuple(float(w) for w in params.get("frequencies", ()))
+    if kind == "FixedController":
+        freqs = tuple(float(w) for w in params.get("omegas", ()))
     else:
         freqs = tuple(sorted(
             float(v) for k, v in dp.items()
@@ -413,7 +413,7 @@ def _robustness_inputs(run: Run) -> tuple | None:
 def robustness_of(run: Run) -> Robustness | None:
     """Robustness figures (``controller.robustness.robustness_table``) for a run, or None.
 
-    For the theta* block (``cosim.paper.ThetaStarController``) they describe
+    For a theta* controller (``FixedController`` with ``omegas``) they describe
     the controller that ran.  For an adaptive run they describe the reference
     theta* of the run's initial frequencies (the final theta-hat is not in the
     run folder, which records |theta-hat| only).  Cached: runs that share plant,
@@ -427,7 +427,7 @@ def robustness_of(run: Run) -> Robustness | None:
         table, shift = _robustness_table(plant, g0, N, lam, rho, freqs, v0, h)
         design = (f"eq. (7) design for w = {', '.join(f'{w:g}' for w in freqs)} rad/s, N = {N}; "
                   f"plant {plant}, G0 = {g0}; continuous-time figures")
-        if kind == "ThetaStarController":
+        if kind == "FixedController":
             label = (f"theta* of this controller: {design} (the run uses theta* moved onto the sampled "
                      f"loop's constraints at h = {h:g} s, |dtheta|/|theta| = {shift:.2g})")
         else:
@@ -439,20 +439,24 @@ def robustness_of(run: Run) -> Robustness | None:
 
 @functools.lru_cache(maxsize=16)
 def _robustness_table(plant, g0, N, lam, rho, freqs, v0, h) -> tuple[pd.DataFrame, float]:
-    """theta* design (``cosim.paper.ThetaStarController``) and its table, shared by the runs needing it."""
+    """theta* design (``controller.design.FixedController``) and its table, shared by the runs needing it."""
     import warnings  # noqa: PLC0415
 
+    from controller.design import FixedController  # noqa: PLC0415
     from controller.robustness import robustness_table  # noqa: PLC0415
-    from cosim.paper import ThetaStarController  # noqa: PLC0415
     from fmus import plants  # noqa: PLC0415
 
+    G0 = plants.cascade(plants.PLANTS[g0]())
+    G = plants.cascade(plants.PLANTS[plant]())
+    kw = {} if lam is None else {"lam": lam}
+    if rho is not None:
+        kw.update(G=G, rho=rho)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # solver's "may be inaccurate": the table re-checks the result
-        block = ThetaStarController(h, list(freqs), G0=g0, N=N, lam=lam, rho=rho)
-        G = plants.cascade(plants.PLANTS[plant]())
+        ctrl = FixedController(G0, h, omegas=list(freqs), N=N, **kw)
         # continuous-time figures of the continuous design (the sampled theta differs by O(w h))
-        table = robustness_table(block.ctrl.G0, G, block.design, omegas=list(freqs), v0=v0)
-    shift = np.linalg.norm(block.theta_sampled - block.design.theta) / np.linalg.norm(block.design.theta)
+        table = robustness_table(G0, G, ctrl.design, omegas=list(freqs), v0=v0)
+    shift = np.linalg.norm(ctrl.theta - ctrl.design.theta) / np.linalg.norm(ctrl.design.theta)
     return table, float(shift)
 
 
