@@ -33,17 +33,29 @@ the ZOH-equivalent discrete transfer function ``G_d(e^{j w h})`` with
 ``B_d = int_0^h e^{A t} dt B``.  For ``w h << 1`` the difference is essentially
 the hold's half-step lag on the strictly proper part, ``e^{-j w h/2}``: at
 600 rad/s and ``h = 1e-4`` that is 1.7 degrees (3 % of a complex relative
-error), far above the 1 % fit target.  We fit the continuous-time model to the
-*discrete* data exactly by a fixed-point on the hold correction:
+error), far above the 1 % fit target.  The fit therefore minimizes the misfit of
+the continuous model's *own exact ZOH discretization* to the data:
 
-    target_i = G_d,measured(w_i) * c(w_i),   c(w) = G_fit(j w) / G_fit,d(e^{j w h}),
+    min over stable A(s), B(s):  sum_i |W_i (G_fit,d(e^{j w_i h}) - G_d,measured(w_i))|^2 .
 
-re-fitting until ``c`` stops changing.  ``c`` is computed from the exact ZOH
-discretization of the current fit (matrix exponential of its realization), so
-at the fixed point the fitted model's own ZOH discretization matches the data.
-For an exact-order plant (NominalPlant3) the true G0 is a fixed point, hence
-recovered to round-off; the correction is smooth and converges in a few
-iterations.  The robustness check compares like with like: the measured
+For fixed poles, ``G_fit,d(z) = C (zI - A_d)^{-1} B_d + D`` is *linear* in (C, D)
+(the hold does not mix the numerator into the poles), so this is again a
+variable-projection problem over the poles only (:func:`_fit_zoh_exact`); the
+relative degree is a linear constraint on (C, D).  Starting points come from
+continuous-time fits to hold-corrected data, ``target_i = G_d,measured(w_i) c(w_i)``
+with ``c(w) = G_fit(j w) / G_fit,d(e^{j w h})`` refined by a fixed point (from no
+correction and from the half-step lag ``e^{j w h/2}``).  For an exact-order plant
+(NominalPlant3) the true G0 is the global optimum, recovered to round-off at any
+step (1e-4 s and 1e-3 s are tested).
+
+For a plant with dynamics beyond the Nyquist frequency (BeamPlant19: a 40 us read-out
+delay, 0.4 h, and modes up to 2.3 kHz) the sampled response is *not* the
+continuous one with a hold lag: a delay of a fraction of a step turns the direct
+feedthrough into a blend of two samples.  No low-order continuous model then
+matches ``G(j w)`` and ``G_d`` at once; we match ``G_d`` (what the controller, also
+running at h, sees).  The identified model differs from the true ``G(j w)`` by
+~2 % at 600 rad/s for that reason, while matching the measured ``G_d`` within 0.2 %.
+The robustness check compares like with like: the measured
 ``G_d`` against the ZOH discretization of ``G0`` at the same ``h``.
 """
 
@@ -501,6 +513,8 @@ def _fit_fixed(x: np.ndarray, G: np.ndarray, wt: np.ndarray, n: int, m: int, max
         p0, it = p_init, 0
 
     def resid(p: np.ndarray) -> np.ndarray:
+        if not np.all(np.isfinite(p)) or np.abs(p).max() > 50:
+            return np.full(2 * x.size, 1e10)     # far outside any sensible pole (e^50 w_s): reject the step
         A = _den_eval(p, n, x)
         _, r = _num_ls(x, A, G, wt, m)
         return np.concatenate([r.real, r.imag])
@@ -571,6 +585,90 @@ def _sections_from(params: np.ndarray, b: np.ndarray, n: int, m: int,
     return sections, poles, zeros, gain
 
 
+def _den_realization(params: np.ndarray, n: int, w_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the all-pole cascade 1/A(s), A(s) = w_s^n A(s / w_s) from the stable factors.
+
+    Each factor is realized in the scaled form of ``fmus.plants.Section``; the
+    cascade of all-pole sections is controllable, so ``C (sI - A)^-1 B + D``
+    spans every numerator of degree <= n as (C, D) varies: linearly.
+    """
+    secs = []
+    i = 0
+    for d in _poly_factors(n):
+        if d == 2:
+            a1, a0 = np.exp(params[i]) * w_s, np.exp(params[i + 1]) * w_s**2
+            secs.append(Section((0.0, 0.0, a0), (1.0, a1, a0)))
+            i += 2
+        else:
+            a = np.exp(params[i]) * w_s
+            secs.append(Section((0.0, a), (1.0, a)))
+            i += 1
+    ss = cascade(secs)
+    return np.asarray(ss.A, float), np.asarray(ss.B, float)
+
+
+def _zoh_basis(params: np.ndarray, n: int, r: int, w_s: float, wf: np.ndarray, h: float):
+    """Columns phi(z) whose combinations are exactly the ZOH responses of all models with these poles.
+
+    ``G_d(z) = C (zI - A_d)^-1 B_d + D``: linear in (C, D) for fixed (A, B).  The
+    relative degree r is imposed linearly: D = 0 for r >= 1, and C A^k B = 0 for
+    k < r - 1 (the first Markov parameters vanish), via a null-space basis of C.
+    """
+    A, B = _den_realization(params, n, w_s)
+    Ad, Bd = zoh(A, B, h)
+    z = np.exp(1j * wf * h)
+    M = z[:, None, None] * np.eye(n)[None] - Ad[None]
+    Phi = np.linalg.solve(M, np.broadcast_to(Bd.astype(complex), (z.size, n, 1)))[:, :, 0]
+    T = np.eye(n)
+    if r >= 2:
+        markov = np.stack([np.linalg.matrix_power(A, k) @ B[:, 0] for k in range(r - 1)])
+        _, sv, vt = np.linalg.svd(markov)
+        T = vt[r - 1:].T                     # C = T c keeps C A^k B = 0, k < r - 1
+    cols = Phi @ T
+    if r == 0:
+        cols = np.hstack([cols, np.ones((z.size, 1))])
+    return A, B, T, cols
+
+
+def _fit_zoh_exact(wf: np.ndarray, Gd: np.ndarray, wt: np.ndarray, n: int, r: int, w_s: float, h: float,
+                   p0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Variable projection on the *discrete* misfit sum |wt (G_fit,d - G_d)|^2: exact ZOH, poles stable.
+
+    Returns the denominator parameters and the numerator coefficients in x = s / w_s (low power first).
+    """
+    def solve(p: np.ndarray):
+        A, B, T, cols = _zoh_basis(p, n, r, w_s, wf, h)
+        Mw = cols * wt[:, None]
+        Mr = np.vstack([Mw.real, Mw.imag])
+        rhs = np.concatenate([(wt * Gd).real, (wt * Gd).imag])
+        scale = np.linalg.norm(Mr, axis=0)
+        scale[scale == 0] = 1.0
+        c = np.linalg.lstsq(Mr / scale, rhs, rcond=None)[0] / scale
+        return A, B, T, c, cols @ c - Gd
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        if not np.all(np.isfinite(p)) or np.abs(p).max() > 50:
+            return np.full(2 * wf.size, 1e10)
+        res = wt * solve(p)[4]
+        return np.concatenate([res.real, res.imag])
+
+    sol = scipy.optimize.least_squares(resid, p0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                                       max_nfev=200 * (n + 1))
+    p = sol.x if np.sum(sol.fun**2) <= np.sum(resid(p0) ** 2) else p0
+    A, B, T, c, _ = solve(p)
+    C = T @ c[:T.shape[1]]
+    D = c[-1] if r == 0 else 0.0
+    # numerator B(x) = G(s) A(x) is a polynomial of degree <= n: recover its coefficients exactly from
+    # n + 1 points on the circle |x| = 1 (a DFT, perfectly conditioned), never by expanding in s
+    K = n + 1
+    xk = np.exp(2j * np.pi * np.arange(K) / K)
+    sk = w_s * xk
+    Gk = np.array([C @ np.linalg.solve(si * np.eye(n) - A, B[:, 0]) + D for si in sk])
+    vals = Gk * _den_eval(p, n, xk)
+    b = np.real(np.fft.fft(vals) / K)        # b_j = (1/K) sum_k vals_k x_k^-j
+    return p, b
+
+
 def fit_model(
     w: np.ndarray,
     G: np.ndarray,
@@ -581,7 +679,7 @@ def fit_model(
     h: float | None = None,
     sigma: np.ndarray | None = None,
     max_iter: int = 50,
-    zoh_iterations: int = 60,
+    zoh_iterations: int = 10,
 ) -> FitResult:
     """Fit ``B(s)/A(s)``, ``deg A = order``, ``deg B = order - rel_degree``, stable, to a frequency response.
 
@@ -589,8 +687,8 @@ def fit_model(
     ----------
     w, G
         Frequencies (rad/s) and measured response.  With ``h`` given, ``G`` is
-        the ZOH-sampled ``G_d(e^{j w h})`` and the hold is accounted for exactly
-        (module docstring); with ``h=None`` it is taken as ``G(j w)``.
+        the ZOH-sampled ``G_d(e^{j w h})`` and the model's exact ZOH discretization
+        is fitted to it (module docstring); with ``h=None`` it is taken as ``G(j w)``.
     order
         Denominator degree n (1..8).
     rel_degree
@@ -636,21 +734,46 @@ def fit_model(
     best = None
     for r in rels:
         m = order - r
-        target = Gd.copy()
-        corr = np.ones_like(Gd)
-        zit, p, it_sk = 0, None, 0
-        for zit in range(1, (zoh_iterations if h else 1) + 1):  # noqa: B007
-            target = Gd * corr
-            p, b, err, it = _fit_fixed(x, target, weights(target), order, m, max_iter, p_init=p)
-            it_sk = max(it_sk, it)
-            if not h:
-                break
-            secs, *_ = _sections_from(p, b, order, m, w_s)
-            new = sections_freqresp(secs, wf) / zoh_freqresp(secs, wf, h)
-            done = np.max(np.abs(new / corr - 1)) < 1e-11
-            corr = new
-            if done:
-                break
+        zit, it_sk = 0, 0
+        if not h:
+            p, b, err, it_sk = _fit_fixed(x, Gd, weights(Gd), order, m, max_iter)
+            corr = np.ones_like(Gd)
+        else:
+            wd = weights(Gd)
+
+            def misfit(p_: np.ndarray, b_: np.ndarray, m_: int = m, wd_: np.ndarray = wd) -> float:
+                secs_ = _sections_from(p_, b_, order, m_, w_s)[0]
+                e = wd_ * (zoh_freqresp(secs_, wf, h) - Gd)
+                return float(np.sum(np.abs(e) ** 2)) if np.all(np.isfinite(e)) else np.inf
+
+            # starts for the exact fit: continuous fits to the data with a hold correction that is
+            # refined by a fixed point, c = G_fit(jw) / G_fit,d(e^{jwh}), from two initial guesses
+            # (no correction; the half-step lag); every iterate is a candidate, the best one is polished
+            starts: list[tuple[float, np.ndarray]] = []
+            finals: list[np.ndarray] = []
+            for corr in (np.ones_like(Gd), np.exp(0.5j * wf * h)):
+                p = None
+                for zit in range(1, zoh_iterations + 1):  # noqa: B007
+                    target = Gd * corr
+                    p, b, err, it = _fit_fixed(x, target, weights(target), order, m, max_iter, p_init=p)
+                    it_sk = max(it_sk, it)
+                    starts.append((misfit(p, b), p))
+                    secs = _sections_from(p, b, order, m, w_s)[0]
+                    new = sections_freqresp(secs, wf) / zoh_freqresp(secs, wf, h)
+                    if not np.all(np.isfinite(new)):
+                        break
+                    done = np.max(np.abs(new / corr - 1)) < 1e-11
+                    corr = new
+                    if done:
+                        break
+                finals.append(p)
+            # the answer: the optimum of the exact discrete misfit (ZOH of the continuous model vs data),
+            # polished from the best candidate and from the end of each fixed point (local minima exist)
+            polished = [_fit_zoh_exact(wf, Gd, wd, order, r, w_s, h, p0)
+                        for p0 in [min(starts, key=lambda c: c[0])[1], *finals]]
+            p, b = min(polished, key=lambda pb: misfit(*pb))
+            secs = _sections_from(p, b, order, m, w_s)[0]
+            corr = sections_freqresp(secs, wf) / zoh_freqresp(secs, wf, h)
         target = Gd * corr
         secs, poles, zeros, gain = _sections_from(p, b, order, m, w_s)
         Gfit = sections_freqresp(secs, wf)

@@ -220,3 +220,26 @@ def test_identify_table_bad_key_is_named(tmp_path):
     d["identify"] = {"plant": "plant", "band": [600.0, 1.0]}
     with pytest.raises(UserError, match=r"\[identify\] key 'band'"):
         run_scenario(Scenario.from_dict(d, source=sc.source, base=sc.base), out_dir=tmp_path)
+
+
+def test_identification_is_deterministic(tmp_path):
+    """Same plant, same options (noise seed included) -> byte-identical model JSON."""
+    docs = []
+    for k in range(2):
+        ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(1.0, 600.0), periods=2,
+                               n_lines=60, noise_rms=1e-5, seed=7, out_dir=tmp_path / str(k))
+        docs.append(ident.paths["model"].read_bytes())
+    assert docs[0] == docs[1]
+
+
+def test_model_exchange_fmu_at_a_coarser_step(tmp_path):
+    """The Model-Exchange NominalPlant3 (integrated by the master's solver), identified at h = 1e-3 s:
+    the continuous-time G0 comes back, independent of the step, because the hold is fitted exactly."""
+    ident = identify_plant({"fmu": "NominalPlant3", "kind": "me"}, "u", "y", h=1e-3, band=(1.0, 1000.0),
+                           measure_band=(1.0, 1500.0), periods=1, settle_periods=1, n_lines=60,
+                           out_dir=tmp_path)
+    f = ident.fit
+    print(f"ME, h = 1e-3: pole dist {_match(f.poles, G0_P):.3g}, zero dist {_match(f.zeros, G0_Z):.3g}, "
+          f"gain rel {abs(f.gain / plants.G0_GAIN - 1):.3g}")
+    assert _match(f.poles, G0_P) < 1e-5 and _match(f.zeros, G0_Z) < 1e-5
+    assert f.gain == pytest.approx(plants.G0_GAIN, rel=1e-5)
