@@ -666,6 +666,7 @@ def _fit_zoh_exact(wf: np.ndarray, Gd: np.ndarray, wt: np.ndarray, n: int, r: in
     Gk = np.array([C @ np.linalg.solve(si * np.eye(n) - A, B[:, 0]) + D for si in sk])
     vals = Gk * _den_eval(p, n, xk)
     b = np.real(np.fft.fft(vals) / K)        # b_j = (1/K) sum_k vals_k x_k^-j
+    b[n - r + 1:] = 0.0                      # exactly zero by the constraints on (C, D); drop the round-off
     return p, b
 
 

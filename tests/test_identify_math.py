@@ -104,16 +104,30 @@ def test_fit_continuous_known_tf_relative_degree_found():
     assert all(s.order in (1, 2) and s.den[0] == 1.0 for s in fit.sections)
 
 
-def test_fit_zoh_data_recovers_continuous_G0():
+@pytest.mark.parametrize("h", [1e-4, 1e-3])
+def test_fit_zoh_data_recovers_continuous_G0(h):
     """Fit to exact ZOH-sampled data (scipy) recovers the continuous G0 of eq. (20), not its sampled twin."""
-    w = np.geomspace(1, 3000, 100)
-    Gd = _scipy_zoh_resp(G0_Z, G0_P, G0_K, w, H)
-    fit = ci.fit_model(w, Gd, order=3, h=H)
+    w = np.geomspace(1, min(3000, 0.5 * np.pi / h), 100)
+    Gd = _scipy_zoh_resp(G0_Z, G0_P, G0_K, w, h)
+    fit = ci.fit_model(w, Gd, order=3, h=h)
     # the zero at 0.144 rad/s lies a factor 7 below the band: less well determined
     assert _match(fit.poles, G0_P) < 1e-8 and _match(fit.zeros, G0_Z) < 1e-5
     assert fit.gain == pytest.approx(G0_K, rel=1e-8)
+    assert np.abs(ci.zoh_freqresp(fit.sections, w, h) / Gd - 1).max() < 1e-9
     naive = ci.fit_model(w, Gd, order=3, h=None)    # ignoring the hold biases the model
     assert _match(naive.poles, G0_P) > 1e-3 or _match(naive.zeros, G0_Z) > 1e-3
+
+
+def test_fit_zoh_relative_degree_two():
+    """Relative degree 2 imposed in the exact discrete fit (C A^k B = 0 constraints), from scipy ZOH data."""
+    z = [-50.0]
+    p = [-30.0, -150 + 1200j, -150 - 1200j]
+    w = np.geomspace(1, 5000, 80)
+    Gd = _scipy_zoh_resp(z, p, 2e5, w, H)
+    fit = ci.fit_model(w, Gd, order=3, rel_degree=2, h=H)
+    assert fit.rel_degree == 2 and fit.zeros.size == 1
+    assert _match(fit.poles, p) < 1e-7 and _match(fit.zeros, z) < 1e-7
+    assert fit.gain == pytest.approx(2e5, rel=1e-7)
 
 
 def test_fit_is_stable_for_unstable_data():
