@@ -2,11 +2,12 @@
 
 Target: >= 1.7 x faster with 2 workers (on a machine with 2 free cores).  The
 runs are the 8 of scenarios/sweep_small.toml (Fig. 5 system, N x delta0 x
-noise seed) made ``STOP`` seconds long, so the per-run process start-up
-(imports, FMU instantiation, ~2 s) is a realistic share of the total.  The two
-tables are also checked to be identical (wall times aside).
+noise seed) made ``STOP`` = 40 s long, the paper's run (400,000 communication
+steps), so the fixed cost of a study (starting the local cluster, each
+worker's run server importing the simulation stack: ~5 s) has its realistic
+share.  The two tables are also checked to be identical (wall times aside).
 
-    python -m benchmarks.bench_sweep [--quick] [--stop 4.0]
+    python -m benchmarks.bench_sweep [--quick] [--stop 40]
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from benchmarks import ROOT, Row, frame
 from cosim.sweep import Sweep, run_sweep
 
 #: Simulated seconds per run (x 1e4 communication steps); --quick uses QUICK_STOP.
-STOP = 4.0
-QUICK_STOP = 0.5
+STOP = 40.0
+QUICK_STOP = 2.0
 TARGET = 1.7
 
 
@@ -79,6 +80,14 @@ def main(quick: bool = False, stop: float | None = None) -> pd.DataFrame:
             float(tables[1]["wall_time"].mean()),
             "s",
             how="inside the run process: run_scenario + metrics",
+        ),
+        Row(
+            "sweep",
+            "8 runs, 1 worker",
+            "fixed cost",
+            walls[1] - float(tables[1]["wall_time"].sum()),
+            "s",
+            how="study wall minus the runs' own wall: cluster start, run server imports, table",
         ),
     ]
     print(

@@ -68,9 +68,19 @@ completion marker: status, message, metrics) written last, atomically.
 Resumability: the key is a hash of the resolved scenario (without its name
 and output folder) and of the sha256 of every FMU file it loads.  Re-running
 a sweep skips runs whose marker holds a finished status (``ok`` or
-``failed``) and reads their results back; interrupted or missing runs are run
-again.  With a remote scheduler, ``<out>`` must be on a file system the
-workers share, and the workers must be able to import this package.
+``failed``; ``--retry-failed`` redoes the failed ones) and reads their
+results back; interrupted or missing runs are run again, and so are
+``stale`` ones (an FMU file was rebuilt between computing the key and
+loading it).  With a remote scheduler, ``<out>`` must be on a file system the
+workers share, and the workers must be able to import this package (e.g.
+``PYTHONPATH=/path/to/repo dask worker tcp://host:8786``).
+
+The table (``run_sweep``'s return value, ``results.parquet``/``.csv``): one
+row per run in sweep order, columns ``run``, the swept parameters (as
+written in the sweep file: a plant variant keeps its ``Name@...`` label),
+``status``, ``message``, ``wall_time``, ``steps``, ``key``, ``run_dir``, then
+the metrics of ``cosim.report.run_metrics`` pivoted to ``"metric@window"``
+columns (``y_rms_over_noise@steady``, ``convergence_after_change@run``, ...).
 """
 
 from __future__ import annotations
