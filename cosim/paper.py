@@ -1,19 +1,20 @@
 """Reproduce the paper's Section IV: run its scenarios in worker processes, then write the report.
 
 ``run_paper(out_dir)`` runs every scenario of :data:`PAPER_SCENARIOS` into
-``out_dir/runs/<name>/`` (``concurrent.futures.ProcessPoolExecutor``, each
-run a separate process: the runs are independent and CPU-bound) and writes
-the report comparing them into ``out_dir``.  One failed run (a simulation
-failure, a crashed worker, bad input) is recorded as failed; the others
-still complete and are reported.
+``out_dir/runs/<name>/`` (each run a child process of its own,
+``cosim.run.run_scenario_isolated``, ``workers`` at a time: the runs are
+independent and CPU-bound) and writes the report comparing them into
+``out_dir``.  One failed run (a simulation failure, bad input) is recorded
+as failed, one whose FMU crashed the process as crashed (its folder
+recovered: results up to the crash); the others still complete and are
+reported.
 """
 
 from __future__ import annotations
 
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,7 +55,7 @@ class PaperRun:
     """Outcome of one scenario: where it went and how it ended."""
 
     name: str
-    status: str          # "ok", "failed", "interrupted"
+    status: str          # "ok", "failed", "interrupted", "crashed"
     out_dir: Path
     message: str
     wall_time: float
@@ -66,13 +67,13 @@ def scenario_path(name: str) -> Path:
 
 
 def _run_one(name: str, path: str, out_dir: str) -> PaperRun:
-    """Worker: load and run one scenario; never raises (a failure is an outcome)."""
+    """One scenario in a child process of its own; never raises (a failure is an outcome)."""
     t0 = time.perf_counter()
     try:
-        from cosim.run import run_scenario  # noqa: PLC0415 - imported in the worker process
+        from cosim.run import run_scenario_isolated  # noqa: PLC0415
         from cosim.scenario import load_scenario  # noqa: PLC0415
 
-        result = run_scenario(load_scenario(path), out_dir=out_dir, progress=False)
+        result = run_scenario_isolated(load_scenario(path), out_dir=out_dir, progress=False)
         return PaperRun(name, str(result.status), Path(result.out_dir), str(result.message or ""),
                         float(result.wall_time))
     except Exception as exc:  # bad input or a bug: report it, keep the other runs going
@@ -124,7 +125,8 @@ def run_paper(
             except Exception as exc:  # its run will fail with a clear "missing FMU"; say why here
                 results[n] = PaperRun(n, "failed", out / "runs" / n, f"preparing {n} failed: {exc}", 0.0)
     todo = [n for n in names if n not in results]
-    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:
+    # threads only wait: each run is a process of its own, so a crash in one leaves the others alone
+    with ThreadPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:
         futures = {
             pool.submit(_run_one, n, str(sdir / f"{n}.toml"), str(out / "runs" / n)): n for n in todo
         }
@@ -132,8 +134,6 @@ def run_paper(
             n = futures[fut]
             try:
                 results[n] = fut.result()
-            except BrokenProcessPool as exc:  # the worker died (segfault in an FMU, killed)
-                results[n] = PaperRun(n, "failed", out / "runs" / n, f"worker process died: {exc}", 0.0)
             except Exception as exc:
                 results[n] = PaperRun(n, "failed", out / "runs" / n, str(exc), 0.0)
     runs = [results[n] for n in names]

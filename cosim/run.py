@@ -4,6 +4,15 @@
 raises for a simulation failure (status ``"failed"``, the FMU's message in
 ``message``, results so far in ``signals.parquet``); bad input raises
 ``cosim.errors.UserError`` before anything runs.
+
+Native FMU code can still kill the process (a segfault, an abort).  Whatever
+was recorded up to then is on disk anyway (``cosim.recorder`` streams to a
+crash-safe Arrow IPC file and a memory-mapped buffer), ``run.json`` says
+``"running"`` from the start, and :func:`recover_run` turns such a folder into
+a normal one with status ``"crashed"``.  :func:`run_scenario_isolated` runs
+the simulation in a child process (``python -m cosim.run_child``) and does
+that recovery itself: ``cosim run`` and ``cosim paper`` use it, so a crashing
+FMU ends one run with a clear message and never the caller.
 """
 
 from __future__ import annotations
@@ -11,11 +20,16 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
+import os
+import pickle
 import platform
+import re
 import signal
+import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -24,18 +38,26 @@ from typing import Any
 from cosim.errors import SimulationError, UserError
 from cosim.fmu import FMUComponent
 from cosim.master import Plan, StepFailure, describe_failure
-from cosim.recorder import Recorder
+from cosim.recorder import STREAM_SUFFIX, TAIL_SUFFIX, Recorder, recover_signals
 from cosim.scenario import Scenario, load_scenario, split_ref
 from cosim.system import System, build_system
 
-#: steps per call into the compiled loop between progress updates
+#: most steps per call into the compiled loop between progress updates (fewer for slow FMUs)
 _CHUNK = 20000
+#: a chunk taking longer than this (s) is halved, so progress and the time-based flush keep up
+_CHUNK_WALL = 0.25
+#: the folder holding this package, for the child process's import path
+_ROOT = Path(__file__).resolve().parent.parent
+#: called with the bound Plan before the loop starts (the isolated child records the plan's lines)
+_plan_hook: Callable[[Plan], None] | None = None
+#: signals meaning the process crashed in native code (as opposed to being stopped from outside)
+CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGABRT, signal.SIGBUS, signal.SIGFPE, signal.SIGILL)
 _PACKAGES = ("fmpy", "numpy", "scipy", "control", "pandas", "pyarrow", "numba", "pythonfmu")
 
 
 @dataclass
 class RunResult:
-    status: str  # "ok" | "failed" | "interrupted"
+    status: str  # "ok" | "failed" | "interrupted" | "crashed" (recover_run, the isolated path)
     out_dir: Path
     message: str
     wall_time: float
@@ -80,7 +102,7 @@ def run_scenario(
     """
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    out = Path(out_dir if out_dir is not None else scenario.run["output"])
+    out = run_folder(scenario, out_dir)
     out.mkdir(parents=True, exist_ok=True)
     identified = _identify(scenario, out)
     system = build_system(scenario, identified)
@@ -89,6 +111,11 @@ def run_scenario(
         return _simulate(system, out, progress, identified)
     finally:
         system.free()
+
+
+def run_folder(scenario: Scenario, out_dir: str | Path | None = None) -> Path:
+    """The run folder: ``out_dir``, else ``[run] output`` (relative to the current directory)."""
+    return Path(out_dir if out_dir is not None else scenario.run["output"])
 
 
 def validate_scenario(scenario: Scenario | str | Path) -> System:
@@ -149,6 +176,8 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
     n_total = int(round((run["stop"] - t0) / h))
     aliases = list(scenario.data["record"])
     started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    # run.json first: a process that dies from here on leaves a folder recover_run understands
+    _write_run_json(out, system, "running", "", 0.0, 0, started, identified)
     recorder = Recorder(out / "signals.parquet", aliases)
     plan = Plan(system, recorder)
     events: dict[int, list[dict[str, Any]]] = {}
@@ -163,11 +192,14 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
         for c in system.fmus().values():
             c.instantiate(t0, run["stop"])
         plan.bind()
+        if _plan_hook is not None:
+            _plan_hook(plan)
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=n_total, unit="step", unit_scale=True, leave=False, disable=None)
         cap = recorder.capacity
+        chunk = _CHUNK
         n = 0
         stops = sorted(set(events) | {n_total})
         while n <= n_total:
@@ -183,17 +215,24 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
                 break
             nxt = min(s for s in stops if s > n)
             first_rec = -(-n // k)  # ceil(n / k): index of the next recorded point
-            n1 = min(nxt, n + _CHUNK, (first_rec + cap - r) * k)
+            n1 = min(nxt, n + chunk, (first_rec + cap - r) * k)
             if n1 <= n:
                 recorder.flush(r)
                 r = 0
                 continue
+            c0 = time.perf_counter()
             r = plan.run_steps(n, n1, r)
+            dt = time.perf_counter() - c0
+            # chunk boundaries do not change results (the loop is the same), only how often we look up
+            if dt > _CHUNK_WALL and chunk > 64:
+                chunk //= 2
+            elif dt < 0.2 * _CHUNK_WALL and chunk < _CHUNK:
+                chunk = min(_CHUNK, 2 * chunk)
             if bar is not None:
                 bar.update(n1 - n)
             n = n1
             n_done = n
-            if r >= cap:
+            if r >= cap or (r and recorder.due()):
                 recorder.flush(r)
                 r = 0
     except StepFailure as exc:
@@ -300,3 +339,236 @@ def _write_run_json(
     if identified is not None:
         doc["identified_model"] = str(identified)
     (out / "run.json").write_text(json.dumps(doc, indent=2))
+
+
+# --- crash recovery and the isolated run -------------------------------------------------------------
+
+#: faulthandler's native traceback of a crashed child, in the run folder (first line: the plan's lines)
+CRASH_LOG = "crash.log"
+_PLAN_LINES = "cosim plan lines: "
+_PLAN_CALL = re.compile(r"\b(?:set|get|do|cout|cupd|bout|bupd)(\d+)\(")
+_PLAN_FRAME = re.compile(r'File "<cosim step plan>", line (\d+)')
+
+
+def plan_owners(plan: Plan) -> dict[int, str]:
+    """Line number of the compiled step plan -> the component whose function that line calls."""
+    owners = {}
+    for no, line in enumerate(plan.source.splitlines(), 1):
+        m = _PLAN_CALL.search(line)
+        if m:
+            owners[no] = plan.names[int(m.group(1))]
+    return owners
+
+
+def _crashed_component(log: Path) -> str | None:
+    """The component whose call was running when the process died, from crash.log (or None)."""
+    try:
+        text = log.read_text(errors="replace")
+    except OSError:
+        return None
+    owners: dict[str, str] = {}
+    for line in text.splitlines():
+        if line.startswith(_PLAN_LINES):
+            try:
+                owners = json.loads(line[len(_PLAN_LINES):])
+            except ValueError:
+                owners = {}
+    m = _PLAN_FRAME.search(text)  # faulthandler prints the most recent call first
+    return owners.get(m.group(1)) if m else None
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def recover_run(
+    run_dir: str | Path,
+    signum: int | None = None,
+    exit_code: int | None = None,
+    wall_time: float | None = None,
+) -> RunResult | None:
+    """Make the folder of a run whose process died a normal run folder with status ``"crashed"``.
+
+    What the recorder's working files hold (the complete batches of
+    ``signals.arrows``, then the rows of ``signals.tail`` after them) becomes
+    ``signals.parquet``; ``run.json`` gets status ``"crashed"`` and a message
+    naming the signal (``signum``) or exit code if known, the component whose
+    FMU was being called (from ``crash.log``, written by the isolated child)
+    and the time up to which results are kept.
+
+    Parameters
+    ----------
+    run_dir
+        The run folder.
+    signum, exit_code
+        How the process ended, if known (``-returncode`` of a child killed by a signal).
+    wall_time
+        The run's wall time, if known; default: from ``started`` to the last write.
+
+    Returns
+    -------
+    The run's result, or None when the folder is not that of a dead run (no
+    working files and ``run.json`` not ``"running"``): nothing is changed then.
+    """
+    run_dir = Path(run_dir)
+    signals = run_dir / "signals.parquet"
+    working = [signals.with_suffix(s) for s in (STREAM_SUFFIX, TAIL_SUFFIX)]
+    try:
+        doc: dict[str, Any] = json.loads((run_dir / "run.json").read_text())
+    except (OSError, ValueError):
+        doc = {}
+    if doc.get("status") != "running" and not any(p.exists() for p in working):
+        return None
+    scen = doc.get("scenario", {})
+    record = list(scen.get("record", {}))
+    schema = None
+    if record:
+        import pyarrow as pa
+
+        schema = pa.schema([(c, pa.float64()) for c in ["time", *record]])
+    recover_signals(signals, schema)
+    t_last = None
+    if signals.exists():
+        import pyarrow.parquet as pq
+
+        times = pq.read_table(signals, columns=["time"]).column(0)
+        if len(times):
+            t_last = float(times[-1].as_py())
+    run = scen.get("run", {})
+    t0, h = float(run.get("start", 0.0)), run.get("step")
+    steps = int(round((t_last - t0) / h)) if t_last is not None and h else 0
+    log = run_dir / CRASH_LOG
+    comp = _crashed_component(log)
+    when = f"t ≈ {t_last:.9g} s" if t_last is not None else "the start, before the first recorded point"
+    if signum is not None and signum in [int(s) for s in CRASH_SIGNALS]:
+        if comp is None:
+            who = "native code"
+        else:
+            who = f"the FMU of component {comp!r}" if comp in doc.get("fmus", {}) else f"component {comp!r}"
+        what = f"{who} crashed the process ({_signal_name(signum)}) at {when}"
+    elif signum is not None:
+        what = f"the run process was killed by {_signal_name(signum)} at {when}"
+    elif exit_code is not None:
+        what = f"the run process exited with code {exit_code} at {when}"
+    else:
+        what = f"the run process died at {when}"
+    if t_last is not None:
+        kept = f"results up to t = {t_last:.9g} s kept in {signals}"
+    else:
+        kept = "nothing was recorded"
+    native = f" (native traceback in {log})" if log.exists() and log.stat().st_size else ""
+    message = f"{what}; {kept}{native}"
+    if wall_time is None:
+        try:
+            began = _dt.datetime.fromisoformat(doc["started"]).timestamp()
+            wall_time = max(0.0, max(p.stat().st_mtime for p in run_dir.iterdir()) - began)
+        except (KeyError, ValueError, OSError):
+            wall_time = float("nan")
+    doc.update(status="crashed", message=message, wall_time=wall_time, steps=steps)
+    (run_dir / "run.json").write_text(json.dumps(_jsonable(doc), indent=2))
+    return RunResult("crashed", run_dir, message, wall_time, steps)
+
+
+def run_scenario_isolated(
+    scenario: Scenario | str | Path, out_dir: str | Path | None = None, progress: bool = False
+) -> RunResult:
+    """:func:`run_scenario` in a child process, so that native code crashing ends the run, not the caller.
+
+    The child (``python -m cosim.run_child``) inherits stdout/stderr (the
+    progress bar) and the process group (Ctrl-C reaches it directly; SIGINT
+    and SIGTERM sent to this process alone are forwarded).  Its result comes
+    back through a pipe; ``UserError`` and ``SimulationError`` are raised here
+    as they would be in process.  A child that dies (a segfault in an FMU,
+    SIGKILL) leaves its folder to :func:`recover_run`: status ``"crashed"``,
+    the results up to then in ``signals.parquet``.
+    """
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    out = run_folder(scenario, out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    payload = pickle.dumps(
+        {"scenario": scenario, "out": str(out), "progress": progress, "sys_path": list(sys.path)}
+    )
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_ROOT), env.get("PYTHONPATH")) if p)
+    tic = time.perf_counter()
+    rfd, wfd = os.pipe()
+    try:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "cosim.run_child", str(wfd)],
+            stdin=subprocess.PIPE,
+            pass_fds=(wfd,),
+            env=env,
+        )
+    except BaseException:
+        os.close(rfd)
+        raise
+    finally:
+        os.close(wfd)
+    old = _forward_signals(proc)
+    try:
+        try:
+            proc.stdin.write(payload)
+            proc.stdin.close()
+        except BrokenPipeError:
+            pass
+        with os.fdopen(rfd, "rb") as f:
+            data = f.read()
+        rc = proc.wait()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    wall = time.perf_counter() - tic
+    if data:
+        kind, value = pickle.loads(data)
+        if kind == "result":
+            return value
+        if kind == "UserError":
+            raise UserError(value)
+        if kind == "SimulationError":
+            raise SimulationError(value)
+        if kind == "KeyboardInterrupt":
+            raise KeyboardInterrupt(value)
+        raise SimulationError(f"the run process failed: {value}")
+    res = recover_run(out, -rc if rc < 0 else None, rc if rc >= 0 else None, wall)
+    if res is not None:
+        return res
+    try:  # died after its folder was complete (run.json final): that is the result
+        doc = json.loads((out / "run.json").read_text())
+        return RunResult(doc["status"], out, doc["message"], doc["wall_time"], doc["steps"])
+    except (OSError, ValueError, KeyError):
+        pass
+    how = f"by {_signal_name(-rc)}" if rc < 0 else f"with exit code {rc}"
+    log = out / CRASH_LOG
+    native = f" (native traceback in {log})" if log.exists() and log.stat().st_size else ""
+    message = f"the run process died {how} before the simulation started (loading the FMUs){native}"
+    doc = {
+        "scenario": _jsonable(scenario.to_dict()),
+        "status": "crashed",
+        "message": message,
+        "wall_time": wall,
+        "steps": 0,
+        "fmus": {},
+        "versions": versions(),
+        "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "source": scenario.source,
+    }
+    (out / "run.json").write_text(json.dumps(doc, indent=2))
+    return RunResult("crashed", out, message, wall, 0)
+
+
+def _forward_signals(proc: subprocess.Popen) -> dict[int, Any]:
+    """Pass SIGINT/SIGTERM on to the child while it runs; returns the handlers to restore."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def forward(signum, frame):
+        try:
+            proc.send_signal(signum)
+        except ProcessLookupError:
+            pass
+
+    return {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}

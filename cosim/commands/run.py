@@ -1,4 +1,10 @@
-"""``cosim run SCENARIO [--out DIR] [--set component.name=value ...]``: run one scenario."""
+"""``cosim run SCENARIO [--out DIR] [--set component.name=value ...]``: run one scenario.
+
+The simulation runs in a child process (``cosim.run.run_scenario_isolated``):
+an FMU that crashes the process (a segfault in native code) ends the run with
+exit code 1 and a message saying which component and when; what was
+simulated up to then is in the run folder (status ``"crashed"``).
+"""
 
 from __future__ import annotations
 
@@ -41,12 +47,12 @@ def apply_sets(scenario, sets: list[str]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.run import run_scenario
+    from cosim.run import run_scenario_isolated
     from cosim.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     apply_sets(scenario, args.sets)
-    res = run_scenario(scenario, out_dir=args.out, progress=not args.no_progress)
+    res = run_scenario_isolated(scenario, out_dir=args.out, progress=not args.no_progress)
     per = res.wall_time / res.steps * 1e6 if res.steps else float("nan")
     line = (
         f"{res.status}: {scenario.name}, {res.steps} steps in {res.wall_time:.2f} s ({per:.1f} us/step) "
@@ -56,5 +62,8 @@ def run(args: argparse.Namespace) -> int:
         print(line)
         return 0
     print(line, file=sys.stderr)
+    if res.status == "crashed":
+        print(f"simulation crashed: {res.message}", file=sys.stderr)
+        return 1
     print(f"simulation {res.status}: {res.message}", file=sys.stderr)
     return 130 if res.status == "interrupted" else 1
