@@ -5,7 +5,9 @@ runs are the 8 of scenarios/sweep_small.toml (Fig. 5 system, N x delta0 x
 noise seed) made ``STOP`` = 40 s long, the paper's run (400,000 communication
 steps), so the fixed cost of a study (starting the local cluster, each
 worker's run server importing the simulation stack: ~5 s) has its realistic
-share.  The two tables are also checked to be identical (wall times aside).
+share.  The two configurations are run interleaved, twice, and each one's
+best wall time counts (the machine is shared; the load average is reported).
+The two tables are also checked to be the same (wall times aside).
 
     python -m benchmarks.bench_sweep [--quick] [--stop 40]
 """
@@ -13,10 +15,12 @@ share.  The two tables are also checked to be identical (wall times aside).
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from benchmarks import ROOT, Row, frame
@@ -25,6 +29,8 @@ from cosim.sweep import Sweep, run_sweep
 #: Simulated seconds per run (x 1e4 communication steps); --quick uses QUICK_STOP.
 STOP = 40.0
 QUICK_STOP = 2.0
+#: Interleaved repetitions (1 worker, 2 workers, 1 worker, ...); the best of each counts.
+REPEATS = 2
 TARGET = 1.7
 
 
@@ -39,25 +45,53 @@ def _sweep(stop: float) -> Sweep:
     return Sweep.from_dict(d, source="bench_sweep", root=ROOT / "scenarios")
 
 
-def main(quick: bool = False, stop: float | None = None) -> pd.DataFrame:
-    """Time the 8-run sweep with 1 and 2 workers; print the speed-up; return the rows."""
+def _fmt(values: list[float]) -> str:
+    return "/".join(f"{v:.1f}" for v in values)
+
+
+def _same(a: pd.DataFrame, b: pd.DataFrame) -> bool:
+    """Same table: exact but for wall times and the metrics' last bits (LAPACK fits, rtol 1e-9)."""
+    keep = [c for c in a.columns if "wall_time" not in c]
+    metrics = [c for c in keep if "@" in c]
+    exact = [c for c in keep if c not in metrics]
+    if list(a.columns) != list(b.columns) or not a[exact].equals(b[exact]):
+        return False
+    return bool(
+        np.allclose(
+            a[metrics].to_numpy(float), b[metrics].to_numpy(float), rtol=1e-9, atol=0.0, equal_nan=True
+        )
+    )
+
+
+def main(quick: bool = False, stop: float | None = None, repeats: int = REPEATS) -> pd.DataFrame:
+    """Time the 8-run sweep with 1 and 2 workers, interleaved, best of ``repeats``; return the rows.
+
+    The machine is shared: each configuration's best (least disturbed) wall time counts, and the
+    load average before and after is reported with the figures.
+    """
     stop = stop if stop is not None else (QUICK_STOP if quick else STOP)
+    repeats = 1 if quick else max(1, repeats)
     sweep = _sweep(stop)
-    walls, tables = {}, {}
+    runs: dict[int, list[float]] = {1: [], 2: []}
+    tables = {}
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
-        for workers in (1, 2):
-            t0 = time.perf_counter()
-            tables[workers] = run_sweep(
-                sweep, Path(tmp) / f"w{workers}", workers=workers, progress=False, report=False
-            )
-            walls[workers] = time.perf_counter() - t0
-    keep = [c for c in tables[1].columns if "wall_time" not in c]
-    same = tables[1][keep].equals(tables[2][keep])
+        for rep in range(repeats):
+            for workers in (1, 2):
+                t0 = time.perf_counter()
+                tables[workers] = run_sweep(
+                    sweep, Path(tmp) / f"w{workers}_{rep}", workers=workers, progress=False, report=False
+                )
+                runs[workers].append(time.perf_counter() - t0)
+    load1 = os.getloadavg()[0]
+    walls = {w: min(v) for w, v in runs.items()}
+    same = _same(tables[1], tables[2])
     ok = int((tables[2]["status"] == "ok").sum())
     ratio = walls[1] / walls[2]
     how = (
         f"8 runs x {stop:g} s simulated ({int(tables[2]['steps'].max())} steps), local cluster, "
-        f"fresh process per run; {ok}/8 ok; tables identical: {same}"
+        f"a process per run; best of {repeats} (all: 1 worker {_fmt(runs[1])}, 2 workers {_fmt(runs[2])} s); "
+        f"load average {load0:.1f} -> {load1:.1f}; {ok}/8 ok; same table: {same}"
     )
     rows = [
         Row("sweep", "8 runs, 1 worker", "wall", walls[1], "s", how=how),
@@ -92,7 +126,8 @@ def main(quick: bool = False, stop: float | None = None) -> pd.DataFrame:
     ]
     print(
         f"sweep speed-up with 2 workers: {ratio:.2f} x (target >= {TARGET}); "
-        f"1 worker {walls[1]:.1f} s, 2 workers {walls[2]:.1f} s; tables identical: {same}"
+        f"1 worker {walls[1]:.1f} s, 2 workers {walls[2]:.1f} s (best of {repeats}); same table: {same}; "
+        f"load average {load0:.1f} -> {load1:.1f}"
     )
     return frame(rows)
 
@@ -101,5 +136,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help=f"{QUICK_STOP} s runs")
     ap.add_argument("--stop", type=float, default=None, help="simulated seconds per run")
+    ap.add_argument("--repeats", type=int, default=REPEATS, help="interleaved repetitions, best counts")
     a = ap.parse_args()
-    print(main(a.quick, a.stop).to_string())
+    print(main(a.quick, a.stop, a.repeats).to_string())
