@@ -199,7 +199,7 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
 
             bar = tqdm(total=n_total, unit="step", unit_scale=True, leave=False, disable=None)
         cap = recorder.capacity
-        chunk = _CHUNK
+        chunk = 1000  # grows to _CHUNK within a few calls when the FMUs are fast
         n = 0
         stops = sorted(set(events) | {n_total})
         while n <= n_total:
@@ -226,7 +226,7 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
             # chunk boundaries do not change results (the loop is the same), only how often we look up
             if dt > _CHUNK_WALL and chunk > 64:
                 chunk //= 2
-            elif dt < 0.2 * _CHUNK_WALL and chunk < _CHUNK:
+            elif dt < 0.2 * _CHUNK_WALL and chunk < _CHUNK and n1 - n == chunk:
                 chunk = min(_CHUNK, 2 * chunk)
             if bar is not None:
                 bar.update(n1 - n)

@@ -77,6 +77,7 @@ def _outcome(payload: dict[str, Any]) -> tuple[str, Any]:
 def main() -> int:
     _one_interrupt()
     fd = int(sys.argv[1])
+    os.set_inheritable(fd, False)  # a process an FMU starts must not hold the parent's read open
     payload = pickle.loads(sys.stdin.buffer.read())
     sys.path[:] = payload["sys_path"]  # the parent's: blocks given as "module:Class" import the same
     outcome = _outcome(payload)

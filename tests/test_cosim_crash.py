@@ -240,3 +240,53 @@ def test_torn_stream_is_read_up_to_its_last_whole_batch(tmp_path):
     rec.stream_path.write_bytes(b"")
     assert recover_signals(tmp_path / "s2.parquet", rec.schema) == 300
     np.testing.assert_array_equal(pd.read_parquet(tmp_path / "s2.parquet").to_numpy(), rows[:300])
+
+
+def test_killed_in_process_run_is_recovered(tmp_path):
+    """A library user's process (run_scenario in process) SIGKILLed mid-run: recover_run afterwards."""
+    out = tmp_path / "out"
+    code = (
+        "import sys, json; from cosim.run import run_scenario; from cosim.scenario import Scenario; "
+        "run_scenario(Scenario.from_dict(json.loads(sys.argv[1])), out_dir=sys.argv[2])"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen([sys.executable, "-c", code, json.dumps(open_loop(300.0)), str(out)], env=env)
+    try:
+        deadline = time.monotonic() + 60
+        while not ((out / "signals.arrows").exists() and (out / "signals.arrows").stat().st_size > 100_000):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        proc.kill()
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert json.loads((out / "run.json").read_text())["status"] == "running"
+    res = recover_run(out, signal.SIGKILL)
+    assert res is not None and res.status == "crashed"
+    assert res.message.startswith("the run process was killed by SIGKILL at t ≈ ")
+    df = pd.read_parquet(out / "signals.parquet")
+    # everything recorded before the kill: the stream's batches and the tail's rows after them
+    assert len(df) > 16384 and len(df) - 1 == res.steps
+    np.testing.assert_allclose(df.time.values, np.arange(len(df)) * H, rtol=0, atol=1e-9)
+    assert f"results up to t = {df.time.values[-1]:.9g} s kept" in res.message
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["status"] == "crashed" and doc["steps"] == res.steps
+    assert sorted(p.name for p in out.iterdir()) == ["run.json", "signals.parquet"]
+
+
+def test_paper_run_that_crashes_is_recovered_and_the_others_complete(tmp_path, crash_fmu):
+    from cosim.paper import run_paper
+
+    sdir = tmp_path / "scenarios"
+    sdir.mkdir()
+    write_toml(crash_scenario(crash_fmu, 1, 0.02, stop=0.05), sdir / "crashes.toml")
+    write_toml(open_loop(0.05), sdir / "fine.toml")
+    runs, html = run_paper(tmp_path / "out", workers=2, names=["crashes", "fine"], scenario_dir=sdir)
+    by = {r.name: r for r in runs}
+    assert by["fine"].status == "ok"
+    assert by["crashes"].status == "crashed"
+    assert "the FMU of component 'plant' crashed the process (SIGSEGV) at t ≈ 0.02 s" in by["crashes"].message
+    df = pd.read_parquet(tmp_path / "out" / "runs" / "crashes" / "signals.parquet")
+    assert len(df) == round(0.02 / H) + 1
+    assert "crashes" in html.read_text()

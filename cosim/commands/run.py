@@ -61,6 +61,8 @@ def run(args: argparse.Namespace) -> int:
     if res.status == "ok":
         print(line)
         return 0
+    if res.status == "crashed" and sys.stderr.isatty():  # the dead child's progress bar is still on the line
+        sys.stderr.write("\r\x1b[K")
     print(line, file=sys.stderr)
     if res.status == "crashed":
         print(f"simulation crashed: {res.message}", file=sys.stderr)
