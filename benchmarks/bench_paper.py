@@ -10,13 +10,14 @@
 3. Peers: the same closed loop (same FMUs, same controller class and parameters) driven by a raw
    ctypes loop, fmpy's FMU2Slave, libcosim and ecospy (``benchmarks.peers``), and by our master, in
    the same process run; ratios per step to the raw loop. The same again with no controller
-   (``u = 0``): the masters' own cost per FMU per step.
+   (``u = d``, the disturbance fed to the plant): the masters' own cost per FMU per step.
 
 Master per-step figures use the difference of two run lengths, ``(cpu(2n) - cpu(n)) / n``, so the
-fixed cost of a run (FMU loading, controller construction, file creation) drops out. Per-step
-figures are process CPU time, best of several interleaved repeats: the machine's two cores are
-shared with other tenants, whose load inflates wall time (and, less, CPU time) at random. The
-real-time factor is wall time, as its definition says, and is also given from CPU time.
+fixed cost of a run (FMU loading, controller construction, file creation) drops out (median of
+paired differences). Other per-step figures are process CPU time, best of interleaved repeats:
+the machine's two cores are shared with other tenants, whose load inflates wall time (and, less,
+CPU time) at random. The real-time factor is wall time, as its definition says, and is also
+given from CPU time.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import copy
 import cProfile
 import pstats
 import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -99,20 +101,21 @@ def run_dict(d: dict[str, Any], clock: str = "wall") -> float:
 def master_us_per_step(d: dict[str, Any], steps: int, repeats: int = 3) -> float:
     """Master cost per communication step (µs of CPU): ``(cpu(2n) - cpu(n)) / n``.
 
-    Each length is run ``repeats`` times, interleaved, and the best (least disturbed) of each is
-    used. One short run first, untimed, so one-time costs of the process (the controller kernel's
-    JIT compile, imports) fall on neither length.
+    Each length is run ``repeats`` times, interleaved; the median of the paired differences is
+    used (a minimum per length would let one disturbed short run bias the difference low). One
+    short run first, untimed, so one-time costs of the process (the controller kernel's JIT
+    compile, imports) fall on neither length.
     """
     h = float(d["run"]["step"])
     start = float(d["run"].get("start", 0.0))
     run_dict(variant(d, stop=start + min(steps, 100) * h))
     short = variant(d, stop=start + steps * h)
     long = variant(d, stop=start + 2 * steps * h)
-    t_short, t_long = [], []
+    diffs = []
     for _ in range(max(1, repeats)):
-        t_short.append(run_dict(short, "cpu"))
-        t_long.append(run_dict(long, "cpu"))
-    return (min(t_long) - min(t_short)) / steps * 1e6
+        t_short = run_dict(short, "cpu")
+        diffs.append(run_dict(long, "cpu") - t_short)
+    return statistics.median(diffs) / steps * 1e6
 
 
 def with_record_every(d: dict[str, Any], k: int) -> dict[str, Any]:
