@@ -810,7 +810,7 @@ def _table(sweep: Sweep, specs: list[RunSpec], results: dict[str, dict[str, Any]
     cols["steps"] = [int(r.get("steps", 0) or 0) for r in res]
     cols["key"] = [s.key for s in specs]
     cols["run_dir"] = [str(s.run_dir(out).relative_to(out)) for s in specs]
-    for m in metric_names:
+    for m in sorted(metric_names):  # one column order, however the markers were written
         cols[m] = [
             float({**r.get("metrics", {}), **r.get("robustness", {})}.get(m, float("nan"))) for r in res
         ]
