@@ -215,6 +215,7 @@ def recover_signals(path: str | Path, schema: pa.Schema | None = None) -> int | 
         batches.append(rest)
     capacity = (tail.stat().st_size // (8 * len(schema))) if tail.exists() else 16384
     rows = write_parquet(path, schema, batches, max(1, capacity))
-    for p in (stream, tail):
+    # a conversion the dead process had begun leaves its temporary file
+    for p in (stream, tail, *path.parent.glob(f".{path.name}.*.tmp")):
         p.unlink(missing_ok=True)
     return rows

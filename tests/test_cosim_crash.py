@@ -231,9 +231,11 @@ def test_torn_stream_is_read_up_to_its_last_whole_batch(tmp_path):
     # cut the second batch short, as if the process died while writing it (its rows are still in the tail)
     with open(rec.stream_path, "r+b") as fh:
         fh.truncate(size + 3000)
+    stale = tmp_path / ".signals.parquet.999.tmp"  # and it had begun converting
+    stale.write_bytes(b"PAR1")
     assert recover_signals(tmp_path / "signals.parquet") == 2000
     np.testing.assert_array_equal(pd.read_parquet(tmp_path / "signals.parquet").to_numpy(), rows)
-    assert not rec.stream_path.exists() and not rec.tail_path.exists()
+    assert not rec.stream_path.exists() and not rec.tail_path.exists() and not stale.exists()
     # nothing flushed yet and no schema on disk: the tail alone, with the schema from run.json
     rec = Recorder(tmp_path / "s2.parquet", ["a"], capacity=1000)
     rec.view[:, :300] = rows[:300].T
