@@ -119,9 +119,9 @@ def main(quick: bool = False, stop: float | None = None, repeats: int = REPEATS)
             "sweep",
             "8 runs, 1 worker",
             "fixed cost",
-            walls[1] - float(tables[1]["wall_time"].sum()),
+            walls[1] - float(tables[1]["wall_time"].sum() + tables[1]["metrics_wall_time"].sum()),
             "s",
-            how="study wall minus the runs' own wall: cluster start, run server imports, table",
+            how="study wall minus the runs' own (run + metrics): cluster start, run server imports, table",
         ),
     ]
     print(

@@ -78,8 +78,9 @@ workers share, and the workers must be able to import this package (e.g.
 The table (``run_sweep``'s return value, ``results.parquet``/``.csv``): one
 row per run in sweep order, columns ``run``, the swept parameters (as
 written in the sweep file: a plant variant keeps its ``Name@...`` label),
-``status``, ``message``, ``wall_time``, ``steps``, ``key``, ``run_dir``, then
-the metrics of ``cosim.report.run_metrics`` pivoted to ``"metric@window"``
+``status``, ``message``, ``wall_time`` (the run, s), ``metrics_wall_time``
+(computing its metrics, s), ``steps``, ``key``, ``run_dir``, then the
+metrics of ``cosim.report.run_metrics`` pivoted to ``"metric@window"``
 columns (``y_rms_over_noise@steady``, ``convergence_after_change@run``, ...).
 """
 
@@ -110,7 +111,7 @@ SWEEP_KEYS = ("base", "name", "output", "timeout", "fixed", "grid", "zip", "rand
 #: Distributions of a [[random]] axis.
 DISTRIBUTIONS = ("uniform", "log_uniform", "int_uniform", "choice")
 #: Columns of the result table besides parameters and metrics.
-RUN_COLUMNS = ("status", "message", "wall_time", "steps", "key", "run_dir")
+RUN_COLUMNS = ("status", "message", "wall_time", "metrics_wall_time", "steps", "key", "run_dir")
 
 Scalar = bool | int | float | str
 
@@ -655,7 +656,7 @@ def run_sweep(
     -------
     pandas.DataFrame
         Columns ``run``, the swept parameters, ``status``, ``message``,
-        ``wall_time``, ``steps``, ``key``, ``run_dir`` (relative to out_dir),
+        ``wall_time``, ``metrics_wall_time``, ``steps``, ``key``, ``run_dir`` (relative to out_dir),
         then one column per metric of ``cosim.report.run_metrics`` named
         ``"metric@window"``.  ``df.attrs["executed"]`` counts the runs this
         call ran, ``df.attrs["reused"]`` those read back from their folders.
@@ -807,6 +808,7 @@ def _table(sweep: Sweep, specs: list[RunSpec], results: dict[str, dict[str, Any]
     cols["status"] = [r.get("status", "failed") for r in res]
     cols["message"] = [r.get("message", "") or "" for r in res]
     cols["wall_time"] = [float(r.get("wall_time", float("nan"))) for r in res]
+    cols["metrics_wall_time"] = [float(r.get("metrics_wall_time", float("nan"))) for r in res]
     cols["steps"] = [int(r.get("steps", 0) or 0) for r in res]
     cols["key"] = [s.key for s in specs]
     cols["run_dir"] = [str(s.run_dir(out).relative_to(out)) for s in specs]

@@ -159,10 +159,12 @@ def child_main(spec_path: str) -> int:
             message=f"FMU file changed since the sweep computed its key: {changed}; run the sweep again",
         )
     if result["status"] == "ok":
+        t1 = time.perf_counter()
         try:
             result["metrics"] = run_metrics_flat(run_dir)
         except Exception as exc:  # noqa: BLE001 - the run is fine; say why its metrics are missing
             result["message"] = f"metrics unavailable: {type(exc).__name__}: {exc}"
+        result["metrics_wall_time"] = time.perf_counter() - t1
     write_json_atomic(run_dir / MARKER, result)
     return 0
 
