@@ -24,6 +24,7 @@ import ctypes
 import mmap
 import os
 import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -104,35 +105,42 @@ class Recorder:
         self.writer.close()
         self.sink.close()
         self.writer = self.sink = None
-        batches, _ = read_stream(self.stream_path)
+        _, batches = read_stream(self.stream_path)
         write_parquet(self.path, self.schema, batches, self.capacity)
         # the map stays valid (the compiled plan may still reference it) after the file is gone
         for p in (self.stream_path, self.tail_path):
             p.unlink(missing_ok=True)
 
 
-def read_stream(path: Path) -> tuple[list[pa.RecordBatch], pa.Schema | None]:
-    """The complete record batches of an IPC stream file (a torn last message is dropped)."""
+def read_stream(path: Path) -> tuple[pa.Schema | None, Iterator[pa.RecordBatch]]:
+    """The schema and a lazy iterator over the complete record batches of an IPC stream file.
+
+    Lazy so that converting a long run holds one row group in memory, not the
+    whole run; a torn last message (the writer died mid-batch) is dropped.
+    """
     try:
         src = pa.OSFile(str(path), "rb")
     except OSError:
-        return [], None
-    batches: list[pa.RecordBatch] = []
+        return None, iter(())
     try:
-        try:
-            reader = pa.ipc.open_stream(src)
-        except (pa.ArrowInvalid, OSError):  # not even the schema made it to disk
-            return [], None
-        while True:
-            try:
-                batches.append(reader.read_next_batch())
-            except StopIteration:
-                break
-            except (pa.ArrowInvalid, OSError):  # the writer died in the middle of a batch
-                break
-        return batches, reader.schema
-    finally:
+        reader = pa.ipc.open_stream(src)
+    except (pa.ArrowInvalid, OSError):  # not even the schema made it to disk
         src.close()
+        return None, iter(())
+
+    def batches() -> Iterator[pa.RecordBatch]:
+        try:
+            while True:
+                try:
+                    yield reader.read_next_batch()
+                except StopIteration:
+                    return
+                except (pa.ArrowInvalid, OSError):  # the writer died in the middle of a batch
+                    return
+        finally:
+            src.close()
+
+    return reader.schema, batches()
 
 
 def read_tail(path: Path, schema: pa.Schema, after: float) -> pa.RecordBatch | None:
@@ -162,7 +170,7 @@ def read_tail(path: Path, schema: pa.Schema, after: float) -> pa.RecordBatch | N
     return pa.RecordBatch.from_arrays([pa.array(view[j, :n].copy()) for j in range(ncols)], schema=schema)
 
 
-def write_parquet(path: Path, schema: pa.Schema, batches: list[pa.RecordBatch], capacity: int) -> int:
+def write_parquet(path: Path, schema: pa.Schema, batches: Iterable[pa.RecordBatch], capacity: int) -> int:
     """Write ``batches`` to ``path`` in row groups of ``capacity`` rows; return the row count.
 
     Each row group is one contiguous chunk, so the file's bytes depend only on
@@ -205,16 +213,23 @@ def recover_signals(path: str | Path, schema: pa.Schema | None = None) -> int | 
     stream, tail = path.with_suffix(STREAM_SUFFIX), path.with_suffix(TAIL_SUFFIX)
     if not stream.exists() and not tail.exists():
         return None
-    batches, found = read_stream(stream)
+    found, streamed = read_stream(stream)
     schema = found or schema
     if schema is None:
         return None
-    last = float(batches[-1].column(0)[-1].as_py()) if batches else float("nan")
-    rest = read_tail(tail, schema, last)
-    if rest is not None:
-        batches.append(rest)
     capacity = (tail.stat().st_size // (8 * len(schema))) if tail.exists() else 16384
-    rows = write_parquet(path, schema, batches, max(1, capacity))
+
+    def batches() -> Iterator[pa.RecordBatch]:
+        last = float("nan")
+        for b in streamed:
+            if b.num_rows:
+                last = float(b.column(0)[-1].as_py())
+            yield b
+        rest = read_tail(tail, schema, last)  # the rows after the last flush
+        if rest is not None:
+            yield rest
+
+    rows = write_parquet(path, schema, batches(), max(1, capacity))
     # a conversion the dead process had begun leaves its temporary file
     for p in (stream, tail, *path.parent.glob(f".{path.name}.*.tmp")):
         p.unlink(missing_ok=True)
