@@ -113,7 +113,7 @@ def main(quick: bool = False, stop: float | None = None, repeats: int = REPEATS)
             "mean run wall",
             float(tables[1]["wall_time"].mean()),
             "s",
-            how="inside the run process: run_scenario + metrics",
+            how="inside the run process: run_scenario alone (metrics: metrics_wall_time)",
         ),
         Row(
             "sweep",
