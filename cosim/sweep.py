@@ -476,18 +476,18 @@ def _variant_fmu(src: str, key: str, value: str, spec: dict[str, Any], out: Path
     tag = "_".join([name] + [f"{k}{v:g}" for k, v in sorted(kwargs.items())])
     tag = "".join(c if c.isalnum() or c == "_" else "p" for c in tag)
     path = out / "fmus" / f"{tag}_fmi{version}_{kind}.fmu"
-    if not path.is_file():
-        from fmus import lti
+    from fmus import lti
 
-        path.parent.mkdir(parents=True, exist_ok=True)
-        lti.build_lti_fmu(
-            sections,
-            path,
-            name=f"{name}Variant",
-            fmi_version=version,
-            kind=kind,
-            description=f"{value} (cosim sweep plant variant)",
-        )
+    # build_lti_fmu is content-cached: a no-op when up to date, a rebuild when plants.py changed
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lti.build_lti_fmu(
+        sections,
+        path,
+        name=f"{name}Variant",
+        fmi_version=version,
+        kind=kind,
+        description=f"{value} (cosim sweep plant variant)",
+    )
     return path.resolve()
 
 

@@ -332,6 +332,16 @@ def _log_tail(path: Path, n: int = 12) -> str:
     return " | ".join(lines[-n:])
 
 
+def _recover(run_dir: Path, signum: int) -> None:
+    """Keep what a crashed run simulated: its signals.parquet and a run.json saying "crashed"."""
+    from cosim.run import recover_run  # noqa: PLC0415
+
+    try:
+        recover_run(run_dir, signum)
+    except Exception:  # noqa: BLE001 - recovery is best effort; the run is reported failed either way
+        pass
+
+
 def execute_run(task: dict[str, Any]) -> dict[str, Any]:
     """Run one scenario in a process of its own and return its marker dict (the Dask task).
 
@@ -370,6 +380,7 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
     elif rc < 0:
         name = signal.Signals(-rc).name
         result.update(status="failed", message=f"run process crashed ({name}): {_log_tail(log)}")
+        _recover(run_dir, -rc)
     else:
         result.update(status="failed", message=f"run process exited with code {rc}: {_log_tail(log)}")
     write_json_atomic(marker, result)

@@ -166,6 +166,11 @@ def test_fmu_error_and_segfault_fail_only_their_runs(tmp_path):
     for i in (1, 2):
         marker = json.loads((tmp_path / "out" / table.loc[i, "run_dir"] / MARKER).read_text())
         assert marker["status"] == "failed" and marker["message"] == table.loc[i, "message"]
+    # the crashed run's folder keeps what it simulated before the segfault (cosim.run.recover_run)
+    crashed = tmp_path / "out" / table.loc[2, "run_dir"]
+    assert json.loads((crashed / "run.json").read_text())["status"] == "crashed"
+    t = pd.read_parquet(crashed / "signals.parquet")["time"]
+    assert 0.0 < t.iloc[-1] <= 0.05 + 1e-9
     # the plant variant: BeamPlant19 with its modes at 0.8 x their frequencies, built into the study folder
     variant = next((tmp_path / "out" / "fmus").glob("BeamPlant19_mode_scale0p8*.fmu"))
     info = json.loads((tmp_path / "out" / table.loc[4, "run_dir"] / "run.json").read_text())
