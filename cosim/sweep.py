@@ -45,7 +45,11 @@ Sweep file (TOML)
 The runs are the cartesian product of all axes, in file order ([grid] keys
 first, then each [[zip]], each [[random]], then [seeds]); the first axis
 varies slowest.  Keys are scenario addresses as ``Scenario.set`` takes them:
-``"component.parameter"`` or ``"run.stop"``.
+``"component.parameter"`` or ``"run.stop"``.  Before anything runs, every
+key is checked against the base scenario (``cosim.static_check``): the
+component exists, and the parameter is a settable variable of its FMU (read
+from the modelDescription.xml, the binary is not loaded) or a constructor
+parameter of its block; a misspelt key stops the sweep with exit 2.
 
 Plant variants: a value of a ``"<component>.fmu"`` key is a built-in FMU name
 (``"BeamPlant19"``, ``"NominalPlant3"``), a path to a ``.fmu``, or a built-in
@@ -93,7 +97,7 @@ import json
 import math
 import os
 import tomllib
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -102,9 +106,21 @@ import numpy as np
 import pandas as pd
 
 from cosim.errors import UserError
+from cosim.suggest import did_you_mean
 from cosim.sweep_exec import FINISHED, MARKER, execute_run, read_result, robustness_task
 
-__all__ = ["FINISHED", "MARKER", "Axis", "RunSpec", "Sweep", "expand", "load_sweep", "run_key", "run_sweep"]
+__all__ = [
+    "FINISHED",
+    "MARKER",
+    "Axis",
+    "RunSpec",
+    "Sweep",
+    "expand",
+    "load_sweep",
+    "run_key",
+    "run_sweep",
+    "variant_sections",
+]
 
 #: Top-level keys of a sweep file.
 SWEEP_KEYS = ("base", "name", "output", "timeout", "fixed", "grid", "zip", "random", "seeds", "report")
@@ -185,13 +201,6 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
     return Sweep.from_dict(d, source=str(path), root=path.resolve().parent)
 
 
-def _closest(name: str, choices: Sequence[str]) -> str:
-    import difflib
-
-    near = difflib.get_close_matches(name, list(choices), n=1)
-    return f" (did you mean {near[0]!r}?)" if near else f" (valid: {', '.join(choices)})"
-
-
 def _is_scalar(v: Any) -> bool:
     return isinstance(v, bool | int | float | str)
 
@@ -220,7 +229,7 @@ def _parse(d: dict[str, Any], src: str, root: Path) -> Sweep:
         raise UserError(f"{src}: a sweep is a TOML table")
     for k in d:
         if k not in SWEEP_KEYS:
-            raise UserError(f"{src}: unknown top-level key {k!r}{_closest(k, SWEEP_KEYS)}")
+            raise UserError(f"{src}: unknown top-level key {k!r}{did_you_mean(k, SWEEP_KEYS)}")
     if "base" not in d or not isinstance(d["base"], str):
         raise UserError(
             f'{src}: missing key "base": the scenario file the runs start from, e.g. base = "x.toml"'
@@ -296,7 +305,7 @@ def _parse(d: dict[str, Any], src: str, root: Path) -> Sweep:
         raise UserError(f"{src}: [report] must be a table")
     for k in report:
         if k not in ("metrics", "robustness"):
-            raise UserError(f"{src}: [report] unknown key {k!r}{_closest(k, ['metrics', 'robustness'])}")
+            raise UserError(f"{src}: [report] unknown key {k!r}{did_you_mean(k, ['metrics', 'robustness'])}")
     if not isinstance(report.get("robustness", False), bool):
         raise UserError(f"{src}: [report] robustness must be true or false")
     if "metrics" in report and (
@@ -332,7 +341,7 @@ def _random_axis(src: str, table: str, r: Any) -> Axis:
         ((kind, arg),) = v.items()
         if kind not in DISTRIBUTIONS:
             raise UserError(
-                f"{src}: [{table}] {k!r}: unknown distribution {kind!r}{_closest(kind, DISTRIBUTIONS)}"
+                f"{src}: [{table}] {k!r}: unknown distribution {kind!r}{did_you_mean(kind, DISTRIBUTIONS)}"
             )
         if kind == "choice":
             _check_list(src, table, k, arg)
@@ -375,11 +384,10 @@ def _seeds_axis(src: str, s: Any) -> Axis:
         raise UserError(
             f'{src}: [seeds] must be a table: key = "dist.seed" and values = [...] or repetitions = n'
         )
+    seed_keys = ("key", "values", "repetitions", "first")
     for k in s:
-        if k not in ("key", "values", "repetitions", "first"):
-            raise UserError(
-                f"{src}: [seeds] unknown key {k!r}{_closest(k, ['key', 'values', 'repetitions', 'first'])}"
-            )
+        if k not in seed_keys:
+            raise UserError(f"{src}: [seeds] unknown key {k!r}{did_you_mean(k, seed_keys)}")
     key = _check_key(src, "seeds", s.get("key"))
     if ("values" in s) == ("repetitions" in s):
         raise UserError(f"{src}: [seeds] give either 'values' (a list of seeds) or 'repetitions' (a count)")
@@ -434,15 +442,13 @@ def _sha256(path: Path) -> str:
     return _HASHES[cache_key]
 
 
-def _parse_variant(src: str, key: str, value: str) -> tuple[str, dict[str, float]]:
-    """``"BeamPlant19@mode_scale=0.8,delay=5e-5"`` -> ("BeamPlant19", {...})."""
+def _parse_variant(value: str, where: str) -> tuple[str, dict[str, float]]:
+    """``"BeamPlant19@mode_scale=0.8,delay=5e-5"`` -> ("BeamPlant19", {...}); ``where`` starts messages."""
     from fmus import plants
 
     name, _, args = value.partition("@")
     if name not in plants.PLANTS:
-        raise UserError(
-            f"{src}: {key!r} = {value!r}: unknown plant {name!r}{_closest(name, list(plants.PLANTS))}"
-        )
+        raise UserError(f"{where}: unknown plant {name!r}{did_you_mean(name, list(plants.PLANTS))}")
     kwargs: dict[str, float] = {}
     for part in filter(None, (p.strip() for p in args.split(","))):
         k, eq, v = part.partition("=")
@@ -451,27 +457,37 @@ def _parse_variant(src: str, key: str, value: str) -> tuple[str, dict[str, float
         except ValueError:
             eq = ""
         if not eq:
-            raise UserError(f"{src}: {key!r} = {value!r}: write variants as Name@arg=number[,arg=number]")
+            raise UserError(f"{where}: write variants as Name@arg=number[,arg=number]")
     return name, kwargs
 
 
-def _variant_fmu(src: str, key: str, value: str, spec: dict[str, Any], out: Path) -> Path:
+def variant_sections(value: str, where: str) -> tuple[str, dict[str, float], list]:
+    """Parse a plant variant such as ``BeamPlant19@mode_scale=0.8``: (name, kwargs, sections).
+
+    Python only (``fmus.plants``), nothing is built: the sweep's static check
+    calls it for every variant before the first run.  ``where`` starts the
+    messages (sweep file, table, key).
+    """
+    import inspect
+
+    from fmus import plants
+
+    name, kwargs = _parse_variant(value, where)
+    try:
+        return name, kwargs, plants.PLANTS[name](**kwargs)
+    except TypeError as exc:
+        params = list(inspect.signature(plants.PLANTS[name]).parameters)
+        raise UserError(f"{where}: {exc}; {name} takes {params}") from None
+
+
+def _variant_fmu(value: str, where: str, spec: dict[str, Any], out: Path) -> Path:
     """Build (once) the FMU of a plant variant such as ``BeamPlant19@mode_scale=0.8``.
 
     The variant keeps the component's ``fmi_version`` and ``kind``; it is
     written into ``<out>/fmus/`` so that every worker of a cluster sharing
     the study folder finds it.
     """
-    import inspect
-
-    from fmus import plants
-
-    name, kwargs = _parse_variant(src, key, value)
-    try:
-        sections = plants.PLANTS[name](**kwargs)
-    except TypeError as exc:
-        params = list(inspect.signature(plants.PLANTS[name]).parameters)
-        raise UserError(f"{src}: {key!r} = {value!r}: {exc}; {name} takes {params}") from None
+    name, kwargs, sections = variant_sections(value, where)
     version, kind = int(spec.get("fmi_version", 2)), str(spec.get("kind", "cs"))
     tag = "_".join([name] + [f"{k}{v:g}" for k, v in sorted(kwargs.items())])
     tag = "".join(c if c.isalnum() or c == "_" else "p" for c in tag)
@@ -543,13 +559,18 @@ def _set(scenario: Any, key: str, value: Any) -> Any:
 def expand(sweep: Sweep, out: Path) -> list[RunSpec]:
     """The sweep's runs, in table order, with resolved scenarios and keys.
 
-    Every key is applied to the base scenario with ``Scenario.set`` before
-    anything runs, so a key the scenario does not have stops the sweep with a
-    message naming the sweep file and the table.
+    First every [fixed] and swept key is checked against the base scenario's
+    components (``cosim.static_check``: FMU variables from the
+    modelDescription.xml, block parameters from constructor signatures), then
+    applied with ``Scenario.set``: a key no run could apply stops the sweep
+    with a message naming the sweep file, the table and the key, before any
+    variant is built or any run starts.
     """
     from cosim.scenario import load_scenario
+    from cosim.static_check import check_sweep
 
     base = load_scenario(sweep.base)
+    check_sweep(sweep, base)
     for k, v in sweep.fixed.items():
         base = _apply(sweep, base, "fixed", k, v, out)
     base_dir = sweep.base.resolve().parent
@@ -575,7 +596,7 @@ def _apply(sweep: Sweep, sc: Any, table: str, key: str, value: Any, out: Path) -
     comp, _, param = key.partition(".")
     if param == "fmu" and isinstance(value, str) and "@" in value:
         spec = sc.to_dict().get("components", {}).get(comp) or {}
-        value = str(_variant_fmu(sweep.source, key, value, spec, out))
+        value = str(_variant_fmu(value, f"{sweep.source}: [{table}] {key!r} = {value!r}", spec, out))
     try:
         return _set(sc, key, value)
     except UserError as exc:
@@ -663,10 +684,9 @@ def run_sweep(
     """
 
     sweep = sweep_path_or_obj if isinstance(sweep_path_or_obj, Sweep) else load_sweep(sweep_path_or_obj)
-    out = Path(out_dir) if out_dir is not None else sweep.output
+    out = Path(out_dir if out_dir is not None else sweep.output).resolve()
+    specs = expand(sweep, out)  # a bad sweep stops here, before the study folder exists
     out.mkdir(parents=True, exist_ok=True)
-    out = out.resolve()
-    specs = expand(sweep, out)
     results: dict[str, dict[str, Any]] = {}
     pending: dict[str, RunSpec] = {}
     for s in specs:
