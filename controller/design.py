@@ -19,6 +19,22 @@ The minimization is a second-order cone program on a frequency grid
   theta <- theta - E^+ (E theta - f), so |S(j w_i)| is at rounding level;
 * checked on a dense grid (the "true" H-infinity norm, reported as ``J``).
 
+Why the equality constraints are eliminated.  For N >= ~60 the optimum is
+J = 1 (the bound forced by |G0 K(j w_i)| = 1): the grid cones at and next to
+each w_i are active and the cone at w_i carries exactly the rows of the
+equality constraints, so equality multipliers and cone multipliers are not
+unique.  CLARABEL then stalls on the dual residual and reports a numerical
+error (N = 100 and 200 at lam = 150..600).  The program is therefore solved
+in the null space of the constraints: theta = theta_p + Z xi with theta_p
+the minimum-norm solution of E theta = f and Z an orthonormal basis of
+ker E (both from one complete QR of E^T).  Z is orthonormal, so the grid rows
+keep the conditioning of the Laguerre rows (condition number ~10 at N = 100),
+every xi meets the constraints to rounding, and the program has only cones.
+
+The grid.  Laguerre function k has phase k phi(w), phi = 2 atan(w / lam),
+so at large N a log grid under-samples the filter near w = lam; the default
+grid adds 8 (N + 1) points uniform in phi (``default_grid``).
+
 The robust design adds |G0 K Delta_m(j w_g)| <= rho < 1 on the grid, so that
 condition (8) holds with margin, for a full-order G (LTI, sections or a
 frequency-response callable) or a bound |Delta_m(j w)| (callable or array).
@@ -33,6 +49,7 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
+import scipy.linalg
 
 from .adaptive import DEFAULT_LAM, FilterController
 from .basis import LaguerreBasis
@@ -100,11 +117,40 @@ def _interp(ss: tuple, basis: LaguerreBasis, tau0: float, w: np.ndarray) -> tupl
     return E, f
 
 
-def default_grid(omegas: np.ndarray, n: int = 3000, w_max: float = 1e5) -> np.ndarray:
-    """Log grid 0.1 .. w_max rad/s, refined around each disturbance frequency."""
-    base = np.logspace(-1, np.log10(w_max), n)
-    local = np.concatenate([wi * (1 + np.linspace(-0.2, 0.2, 41)) for wi in omegas])
-    return np.unique(np.concatenate([base, local]))
+def default_grid(omegas: np.ndarray, n: int = 3000, w_max: float = 1e5, N: int | None = None,
+                 lam: float | None = None) -> np.ndarray:
+    """Log grid 0.1 .. w_max rad/s, refined around each disturbance frequency.
+
+    With ``N`` and ``lam``: plus 8 (N + 1) points uniform in phi = 2 atan(w / lam),
+    the phase variable of the Laguerre all-pass factor, so that theta^T L(j w)
+    (a trigonometric polynomial of degree N in phi) is sampled at least 8 times
+    per period of its fastest term for any N.
+    """
+    w_min = 0.1
+    parts = [np.logspace(np.log10(w_min), np.log10(w_max), n)]
+    parts += [wi * (1 + np.linspace(-0.2, 0.2, 41)) for wi in np.atleast_1d(omegas)]
+    if N is not None and lam is not None:
+        m = 8 * (int(N) + 1)
+        wp = float(lam) * np.tan(0.5 * np.pi * np.arange(1, m) / m)
+        parts.append(wp[(wp > w_min) & (wp < w_max)])
+    return np.unique(np.concatenate(parts))
+
+
+def _null_space(E: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(theta_p, Z): every theta_p + Z xi solves E theta = f; Z orthonormal basis of ker E.
+
+    One complete QR of E^T = Q R: E theta = R1^T Q1^T theta, so theta_p = Q1 R1^-T f
+    is the minimum-norm solution and Z = Q2 spans the null space.
+    """
+    m = E.shape[0]
+    Q, R = np.linalg.qr(E.T, mode="complete")
+    r = np.abs(np.diag(R[:m]))
+    if r.min() <= 1e-12 * r.max():
+        # distinct frequencies and coprime B, D_s make E full rank (Lemma 1); guard the rest
+        raise ValueError("the interpolation constraints of eq. (7) are rank deficient "
+                         "(disturbance frequencies too close)")
+    theta_p = Q[:, :m] @ scipy.linalg.solve_triangular(R[:m].T, f, lower=True)
+    return theta_p, Q[:, m:]
 
 
 def _dense_peak(fun: Callable[[np.ndarray], np.ndarray], w_max: float = 1e5) -> float:
@@ -162,7 +208,7 @@ def theta_star(
     N, lam
         Filter order and Laguerre pole (eq. (5)).
     grid
-        Optimization grid (rad/s); default ``default_grid(omegas)``.
+        Optimization grid (rad/s); default ``default_grid(omegas, N=N, lam=lam)``.
     G, delta_m, rho
         Robust design: |G0 K Delta_m(j w)| <= rho < 1 on the grid, Delta_m = G/G0 - 1
         from a full-order G (LTI, sections, callable) or given directly as a callable.
@@ -181,39 +227,63 @@ def theta_star(
         E, f = _interp(ss, basis, tau0, w)
         return _finish(ss, basis, tau0, w, np.linalg.solve(E, f), "theta_star", J_grid=np.nan,
                        solver="direct", dm=dm)
-    wg = default_grid(w) if grid is None else np.asarray(grid, float)
-    a = _rows(ss, basis, tau0, wg)
+    wg = default_grid(w, N=basis.N, lam=basis.lam) if grid is None else np.asarray(grid, float)
     E, f = _interp(ss, basis, tau0, w)
-    th = cp.Variable(basis.n)
-    t = cp.Variable()
-    cons = [E @ th == f,
-            cp.SOC(t * np.ones(wg.size), cp.vstack([a.real @ th, a.imag @ th]), axis=0)]
-    if rho is not None:
-        ad = a * dm(wg)[:, None]
-        cons.append(cp.SOC(rho * np.ones(wg.size), cp.vstack([ad.real @ th, ad.imag @ th]), axis=0))
-    prob = cp.Problem(cp.Minimize(t), cons)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        # CLARABEL may stop at ~1e-8 accuracy ("optimal_inaccurate"); the polish
-        # below restores the constraints and the dense-grid J is reported
-        prob.solve(solver=cp.CLARABEL)
-    if th.value is None or prob.status not in ("optimal", "optimal_inaccurate"):
-        raise ValueError(f"the convex program of eq. (7) is {prob.status}" +
-                         (f" (no theta meets |G0 K Delta_m| <= {rho} with the constraints)" if rho else ""))
-    theta = np.asarray(th.value, float)
+    theta_p, Z = _null_space(E, f)
+    a = _rows(ss, basis, tau0, wg)
+    # in the null space: G0 K(j w_g) = a theta_p + (a Z) xi (and the same for G0 K Delta_m)
+    ad = None if rho is None else a * dm(wg)[:, None]
+    if Z.shape[1] == 0:
+        # robust design with N + 1 = n_d: theta is fixed, only feasibility is left
+        theta, status, caught = theta_p, "optimal", []
+        if np.max(np.abs(ad @ theta_p)) > rho:
+            raise ValueError(f"the convex program of eq. (7) is infeasible (no theta meets "
+                             f"|G0 K Delta_m| <= {rho} with the constraints)")
+        t_value = float(np.max(np.abs(a @ theta_p)))
+    else:
+        xi = cp.Variable(Z.shape[1])
+        t = cp.Variable()
+
+        def cone(rows: np.ndarray, bound: Any) -> cp.Constraint:
+            c, A = rows @ theta_p, rows @ Z
+            return cp.SOC(bound * np.ones(wg.size), cp.vstack([c.real + A.real @ xi, c.imag + A.imag @ xi]),
+                          axis=0)
+
+        cons = [cone(a, t)] + ([] if ad is None else [cone(ad, float(rho))])
+        prob = cp.Problem(cp.Minimize(t), cons)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            # CLARABEL may stop at ~1e-8 accuracy ("optimal_inaccurate"); the polish
+            # below restores the constraints and the dense-grid J is reported
+            try:
+                prob.solve(solver=cp.CLARABEL)
+            except cp.SolverError as e:
+                raise RuntimeError(f"CLARABEL failed on the convex program of eq. (7) (N = {basis.N}, "
+                                   f"lam = {basis.lam:g}, {wg.size} grid points): {e}") from None
+        status = prob.status
+        if xi.value is None or status not in ("optimal", "optimal_inaccurate"):
+            why = f" (no theta meets |G0 K Delta_m| <= {rho} with the constraints)" if rho else ""
+            raise ValueError(f"the convex program of eq. (7) is {status}{why}")
+        theta, t_value = theta_p + Z @ np.asarray(xi.value, float), float(t.value)
     kind = "robust" if rho is not None else "theta_star"
-    d = _finish(ss, basis, tau0, w, theta, kind, J_grid=float(t.value), solver="CLARABEL", dm=dm)
+    d = _finish(ss, basis, tau0, w, theta, kind, J_grid=t_value, solver="CLARABEL", dm=dm)
     d.rho = np.nan if rho is None else float(rho)
-    d.info["status"] = prob.status
+    d.info["status"] = status
+    d.info["grid_points"] = int(wg.size)
     d.info["warnings"] = [str(c.message) for c in caught]
     return d
 
 
-def _finish(ss, basis, tau0, w, theta, kind, J_grid, solver, dm=None) -> Design:
-    E, f = _interp(ss, basis, tau0, w)
-    # polish onto the interpolation constraints (interior point stops near 1e-8)
+def _polish(E: np.ndarray, f: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Minimum-norm move of theta onto E theta = f; the second pass removes the rounding of the first."""
     for _ in range(2):
         theta = theta - np.linalg.lstsq(E, E @ theta - f, rcond=None)[0]
+    return theta
+
+
+def _finish(ss, basis, tau0, w, theta, kind, J_grid, solver, dm=None) -> Design:
+    E, f = _interp(ss, basis, tau0, w)
+    theta = _polish(E, f, theta)
     S_w = np.abs(1.0 - _rows(ss, basis, tau0, w) @ theta)
     J = _dense_peak(lambda x: _rows(ss, basis, tau0, x) @ theta)
     d = Design(theta=theta, N=basis.N, lam=basis.lam, tau0=tau0, omegas=w, kind=kind, J=J,
@@ -255,10 +325,7 @@ def sampled_theta(design: Design, G0: Any, h: float) -> np.ndarray:
     a = sampled_rows(G0, design.basis, design.tau0, design.omegas, h)
     E = np.vstack([a.real, a.imag])
     f = np.concatenate([np.ones(a.shape[0]), np.zeros(a.shape[0])])
-    theta = np.asarray(design.theta, float)
-    for _ in range(2):  # the second pass removes the rounding of the first
-        theta = theta - np.linalg.lstsq(E, E @ theta - f, rcond=None)[0]
-    return theta
+    return _polish(E, f, np.asarray(design.theta, float))
 
 
 class FixedController(FilterController):
