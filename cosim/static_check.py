@@ -148,11 +148,14 @@ def check_parameter(
         from cosim.fmu import FMUComponent
 
         info = _fmu_archive(str(spec["fmu"]), spec, base_dir, where, archives)
-        variables = [v.name for v in info.model_description.modelVariables]
-        if name not in variables:
+        variables = info.model_description.modelVariables
+        if name not in {v.name for v in variables}:
+            # suggest what can be set first: 'vo' means v0 (a parameter), not v (an output)
+            settable = [v.name for v in variables if v.causality in ("parameter", "input")]
+            hint = did_you_mean(name, settable, listing=False)
             raise UserError(
                 f"{where}: component {comp!r} (FMU {info.path.name}) has no variable {name!r}"
-                f"{did_you_mean(name, variables)}"
+                f"{hint if hint != '.' else did_you_mean(name, [v.name for v in variables])}"
             )
         first_of_type: dict[type, Any] = {}
         for v in values:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -116,6 +117,23 @@ def test_valid_sweeps_pass_quickly():
         tic = time.perf_counter()
         check_sweep(sweep, base)
         assert time.perf_counter() - tic < 1.0  # not a benchmark: a guard against checking per run
+
+
+def test_the_check_reads_the_xml_only_never_the_binary(tmp_path):
+    """A Disturbance FMU whose shared library is garbage: loading it fails, checking its names does not."""
+    src = fmus.fmu_path("Disturbance")
+    broken = tmp_path / "BrokenDisturbance.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(broken, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            zout.writestr(item, b"not a shared library" if item.filename.endswith(".so") else data)
+    sweep = _sweep(fixed={"dist.fmu": str(broken)}, grid={"dist.v0": [0.01, 0.02], "dist.omega_1": [37.3]})
+    check_sweep(sweep, load_scenario(sweep.base))
+    bad = _sweep(fixed={"dist.fmu": str(broken)}, grid={"dist.noise_perod": [1e-4]})
+    with pytest.raises(
+        UserError, match=r"'dist.noise_perod': component 'dist' \(FMU BrokenDisturbance.fmu\).*'noise_period'"
+    ):
+        check_sweep(bad, load_scenario(bad.base))
 
 
 def test_block_parameters_mirror_the_constructors():

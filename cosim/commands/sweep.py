@@ -6,7 +6,9 @@ processes, each scenario in its own subprocess, and writes ``results.parquet``,
 Re-running skips the runs already finished.  Exit 0 when every run finished
 (runs that failed are listed, with their messages, in the table); 1 when some
 did not (interrupted, or stale: an FMU was rebuilt under the sweep) or, with
-``--strict``, when any run failed; 2 on a bad sweep file.  ``--retry-failed``
+``--strict``, when any run failed; 2 on a bad sweep file, among them a key
+the base scenario has no component or parameter for (checked before any run
+or folder is made, see ``cosim.static_check``).  ``--retry-failed``
 runs the failed runs again (a failed run otherwise counts as finished).
 """
 
