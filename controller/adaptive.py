@@ -96,6 +96,7 @@ class FilterController:
     the workspace, the signals and the event interface.  See module docstring."""
 
     signal_names: tuple[str, ...] = K.SIGNAL_NAMES
+    adapts: bool = False   # whether theta and P follow the law (16) while active and not frozen
 
     def __init__(
         self,
@@ -195,34 +196,33 @@ class FilterController:
         self.signal_values[K.S_M2] = 1.0
         self.signal_values[K.S_TH] = float(np.linalg.norm(self._theta0))
         self._k = 0
-        self._active = False
-        self._frozen = False
-        self._auto_on = True
-        self._sync_flags()
+        self._set_flags(active=False, frozen=False, auto_on=True)
 
     # --- events -------------------------------------------------------------------
-    def _sync_flags(self) -> None:
-        self._ws[K.ADAPT] = 0.0
+    def _set_flags(self, active: bool | None = None, frozen: bool | None = None,
+                   auto_on: bool | None = None) -> None:
+        """The one place the event state changes; the kernel adapts iff adapting, active and not frozen."""
+        if active is not None:
+            self._active = active
+        if frozen is not None:
+            self._frozen = frozen
+        if auto_on is not None:
+            self._auto_on = auto_on
+        self._ws[K.ADAPT] = 1.0 if (self.adapts and self._active and not self._frozen) else 0.0
 
     def enable(self) -> None:
         """Apply the control u (eq. (18)) from now on."""
-        self._active = True
-        self._auto_on = False
-        self._sync_flags()
+        self._set_flags(active=True, auto_on=False)
 
     def disable(self) -> None:
         """u = 0 from now on (filters keep running)."""
-        self._active = False
-        self._auto_on = False
-        self._sync_flags()
+        self._set_flags(active=False, auto_on=False)
 
     # --- the step -----------------------------------------------------------------
     def output(self, t: float) -> float:
         """u(t): from samples of z before t only (no direct feedthrough)."""
         if self._auto_on and t >= self.t_on - 1e-9 * self.h:
-            self._active = True
-            self._auto_on = False
-            self._sync_flags()
+            self._set_flags(active=True, auto_on=False)
         ws = self._ws
         u = ws[K.U_NEXT] if self._active else 0.0
         ws[K.U] = u
@@ -302,6 +302,8 @@ class AdaptiveController(FilterController):
         Initial theta (Laguerre coordinates).
     """
 
+    adapts = True
+
     def __init__(
         self,
         G0: Any,
@@ -360,19 +362,15 @@ class AdaptiveController(FilterController):
         self._freeze_pending = self.t_freeze is not None
         self.signal_values[K.S_LMIN] = self.lambda_min_P()
 
-    def _sync_flags(self) -> None:
-        self._ws[K.ADAPT] = 1.0 if (self._active and not self._frozen) else 0.0
-
     def freeze(self) -> None:
         """Hold theta and P from now on (the loop becomes LTI)."""
-        self._frozen = True
         self._freeze_pending = False
-        self._sync_flags()
+        self._set_flags(frozen=True)
 
     def unfreeze(self) -> None:
-        self._frozen = False
+        """Adapt again (while active); cancels a pending t_freeze."""
         self._freeze_pending = False
-        self._sync_flags()
+        self._set_flags(frozen=False)
 
     def output(self, t: float) -> float:
         if self._freeze_pending and t >= self.t_freeze - 1e-9 * self.h:

@@ -246,6 +246,43 @@ def test_events_freeze_unfreeze_disable():
     assert np.all(r["u"][t >= 3.5] == 0.0)
 
 
+
+def test_event_flags_shared_by_both_controllers():
+    """enable/disable/freeze/unfreeze/t_on/t_freeze/reset drive one flag: adapting = active and not frozen."""
+    def steps(ctrl, t0, n):
+        out = []
+        for k in range(n):
+            t = t0 + k * H
+            ctrl.output(t)
+            ctrl.update(t, np.sin(300.0 * t) + np.sin(40.0 * t))
+            out.append((ctrl.signals()["adapting"], ctrl.theta.copy()))
+        return out
+
+    ctrl = AdaptiveController(plants.G0(), H, N=5, t_on=0.01, t_freeze=0.03)
+    assert steps(ctrl, 0.0, 50)[-1][0] == 0.0 and not ctrl.active       # before t_on
+    assert steps(ctrl, 0.01, 50)[-1][0] == 1.0 and ctrl.active          # t_on reached
+    ctrl.unfreeze()                                                      # cancels the pending t_freeze
+    run_ = steps(ctrl, 0.02, 200)
+    assert not ctrl.frozen and run_[-1][0] == 1.0
+    ctrl.freeze()
+    run_ = steps(ctrl, 0.04, 20)
+    assert ctrl.frozen and all(a == 0.0 for a, _ in run_) and np.array_equal(run_[0][1], run_[-1][1])
+    ctrl.unfreeze()
+    ctrl.disable()
+    assert steps(ctrl, 0.05, 5)[-1][0] == 0.0 and ctrl.output(0.06) == 0.0
+    ctrl.enable()
+    assert steps(ctrl, 0.06, 5)[-1][0] == 1.0
+    ctrl.reset()
+    assert not ctrl.active and not ctrl.frozen and steps(ctrl, 0.0, 5)[-1][0] == 0.0
+
+    fixed = FixedController(plants.G0(), H, theta=np.ones(6), N=5, t_on=0.01)
+    fixed.freeze()
+    run_ = steps(fixed, 0.0, 200)
+    assert fixed.active and not fixed.frozen and all(a == 0.0 for a, _ in run_)
+    assert np.array_equal(run_[-1][1], np.ones(6))
+    fixed.disable()
+    assert fixed.output(0.03) == 0.0
+
 def test_saturation_after_K():
     ctrl = AdaptiveController(plants.G0(), H, N=20, t_on=0.2, u_max=50.0)
     r = run(ctrl, plants.G(), 2.0, change=None, record=("u", "saturated"))
