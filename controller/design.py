@@ -19,12 +19,13 @@ The minimization is a second-order cone program on a frequency grid
   theta <- theta - E^+ (E theta - f), so |S(j w_i)| is at rounding level;
 * checked on a dense grid (the "true" H-infinity norm, reported as ``J``).
 
-Why the equality constraints are eliminated.  For N >= ~60 the optimum is
-J = 1 (the bound forced by |G0 K(j w_i)| = 1): the grid cones at and next to
-each w_i are active and the cone at w_i carries exactly the rows of the
-equality constraints, so equality multipliers and cone multipliers are not
-unique.  CLARABEL then stalls on the dual residual and reports a numerical
-error (N = 100 and 200 at lam = 150..600).  The program is therefore solved
+Why the equality constraints are eliminated.  Once N is large enough
+(N = 25 at lam = 150, N = 50 at lam = 300) the grid optimum is J = 1, the
+bound forced by |G0 K(j w_i)| = 1: the grid cones at and next to each w_i
+are active and the cone at w_i carries exactly the rows of the equality
+constraints, so equality and cone multipliers are not unique.  With the
+equalities kept, CLARABEL's dual residual stalls near 3e-3 and it stops with
+a numerical error at N = 100 and 200 (lam = 150, 300, 600).  The program is therefore solved
 in the null space of the constraints: theta = theta_p + Z xi with theta_p
 the minimum-norm solution of E theta = f and Z an orthonormal basis of
 ker E (both from one complete QR of E^T).  Z is orthonormal, so the grid rows
