@@ -16,17 +16,17 @@ from typing import Any
 from cosim.errors import UserError
 
 
+def add_set_option(parser: argparse.ArgumentParser, help_: str) -> None:
+    """The ``--set COMP.NAME=VALUE`` option shared by ``cosim run`` and ``cosim validate``."""
+    parser.add_argument(
+        "--set", dest="sets", action="append", default=[], metavar="COMP.NAME=VALUE", help=help_
+    )
+
+
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scenario", help="scenario TOML file")
     parser.add_argument("--out", help="run folder (default: the scenario's [run] output)")
-    parser.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="COMP.NAME=VALUE",
-        help="change a parameter (TOML value syntax; repeatable), e.g. --set ctrl.N=30",
-    )
+    add_set_option(parser, "change a parameter (TOML value syntax; repeatable), e.g. --set ctrl.N=30")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

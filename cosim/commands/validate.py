@@ -6,15 +6,10 @@ import argparse
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from cosim.commands.run import add_set_option
+
     parser.add_argument("scenario", help="scenario TOML file")
-    parser.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="COMP.NAME=VALUE",
-        help="change a parameter before validating (as for cosim run)",
-    )
+    add_set_option(parser, "change a parameter before validating (as for cosim run)")
 
 
 def run(args: argparse.Namespace) -> int:
