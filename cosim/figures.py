@@ -165,7 +165,10 @@ def plot_spectra(runs, path: Path) -> Figure | None:
             ax.axvline(w, color="0.6", lw=0.6, ls=":")
         ax.set_ylabel(f"|Y| ({run.name})", fontsize=8)
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7, loc="lower left")
+        if ax.get_lines() and any(not ln.get_label().startswith("_") for ln in ax.get_lines()):
+            ax.legend(fontsize=7, loc="lower left")
+        else:  # a run that ended (crashed) before any window had enough samples
+            ax.text(0.5, 0.5, "no window long enough", transform=ax.transAxes, ha="center", fontsize=8)
     axes[-1, 0].set_xlabel("frequency (rad/s)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
