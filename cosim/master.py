@@ -15,18 +15,26 @@ bit-reproducible):
 
 The plan is generated as Python source with every buffer, value-reference
 array and ctypes function bound to a local name, so the loop does no name
-lookups, no dict access and no allocation per step.  Each FMI status is
-checked; error/discard or a non-finite output stops the run with the FMU's
-own log message.
+lookups, no dict access and no allocation per step.  Consecutive FMI calls of
+one Co-Simulation FMU (e.g. set u, get y; or its doStep) are one foreign call
+of the step executor (``cosim.native``, ``cosim/c/exec.c``), which calls the
+FMU's functions in the planned order; Model-Exchange FMUs keep one ctypes call
+per set/get and integrate in Python.  Each FMI status is checked;
+error/discard or a non-finite output stops the run with the FMU's own log
+message.  A run of executor ops never spans two components, so a line of the
+compiled plan still names the one component it calls (crash attribution,
+``cosim.run.plan_owners``).
 """
 
 from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable
-from ctypes import POINTER, byref, c_double
+from ctypes import POINTER, byref, c_double, c_void_p
+from dataclasses import dataclass, field
 from typing import Any
 
+from cosim import native
 from cosim.blocks import ControllerBlock
 from cosim.fmu import STATUS, FMUComponent
 from cosim.recorder import Recorder
@@ -39,6 +47,22 @@ class StepFailure(Exception):
     def __init__(self, comp: int, what: str, status: int, t: float) -> None:
         super().__init__(comp, what, status, t)
         self.comp, self.what, self.status, self.t = comp, what, status, t
+
+
+@dataclass
+class _FmuOp:
+    """One planned FMI call: set inputs, get outputs, or doStep."""
+
+    comp: int
+    kind: str  # "set" | "get" | "do"
+    what: str  # the FMI function's name in error messages
+    vr: str = ""  # ns name of the value-reference array
+    vals: str = ""  # ns name of the value buffer (set) or of the pointer into the bus (get)
+    n: int = 0
+    lines: list[str] = field(default_factory=list)  # set: the Python lines filling the buffer
+    reads: set[int] = field(default_factory=set)  # set: bus slots those lines read
+    writes: set[int] = field(default_factory=set)  # get: bus slots written
+    names: str = ""  # get with a finiteness check: ns name of ((slot, port), ...)
 
 
 class Plan:
@@ -92,6 +116,10 @@ class Plan:
         ns["h"] = self.h
         ns["t0"] = self.t0
 
+        def src_slot(dst: tuple[str, str]) -> int:
+            con = system.inbound[dst]
+            return delay_slot[dst] if con.delay else slot[con.src]
+
         def src_expr(dst: tuple[str, str]) -> str | None:
             con = system.inbound.get(dst)
             if con is None:
@@ -106,7 +134,7 @@ class Plan:
         idx = {n: i for i, n in enumerate(self.names)}
         computed: set[tuple[str, str]] = set()
         pushed: dict[str, set[str]] = {n: set() for n in self.names}
-        body: list[str] = []
+        body: list[str | _FmuOp] = []
 
         def ready(dst: tuple[str, str]) -> bool:
             con = system.inbound.get(dst)
@@ -128,9 +156,9 @@ class Plan:
             ns[f"ui{i}_{tag}"] = (c_double * len(inputs))()
             lines = [f"ui{i}_{tag}[{j}] = {src_expr((cname, p))}" for j, p in enumerate(inputs)]
             setter = "fmi3SetFloat64" if c.fmi3 else "fmi2SetReal"
-            lines += [fmu_call(i, c, "set", f"vi{i}_{tag}", len(inputs), f"ui{i}_{tag}"), check(i, setter)]
             pushed[cname].update(inputs)
-            return lines
+            reads = {src_slot((cname, p)) for p in inputs}
+            return [_FmuOp(i, "set", setter, f"vi{i}_{tag}", f"ui{i}_{tag}", len(inputs), lines, reads)]
 
         for gi, (cname, plist) in enumerate(groups):
             c = comps[cname]
@@ -143,14 +171,12 @@ class Plan:
                     byref(self.bus, slot[(cname, plist[0])] * 8), POINTER(c_double)
                 )
                 getter = "fmi3GetFloat64" if c.fmi3 else "fmi2GetReal"
-                body.append(fmu_call(i, c, "get", f"vo{i}_g{gi}", len(plist), f"po{i}_g{gi}"))
-                body.append(check(i, getter))
-                # one test for the whole group: x * 0.0 is 0.0 for finite x, NaN for NaN/inf; the
-                # slow path (also taken if the sum overflows) tests the outputs one by one
                 ks = [slot[(cname, p)] for p in plist]
-                total = " + ".join(f"bus[{k}]" for k in ks)
                 ns[f"names{i}_g{gi}"] = tuple(zip(ks, plist, strict=True))
-                body.append(f"if ({total}) * 0.0 != 0.0: nonfinite({i}, names{i}_g{gi}, t)")
+                body.append(
+                    _FmuOp(i, "get", getter, f"vo{i}_g{gi}", f"po{i}_g{gi}", len(plist), writes=set(ks),
+                           names=f"names{i}_g{gi}")
+                )
             elif isinstance(c, ControllerBlock):
                 body.append(f"bus[{slot[(cname, plist[0])]}] = cout{i}(t)")
             else:
@@ -185,8 +211,7 @@ class Plan:
             i = idx[cname]
             ns[f"vx{i}_{k}"] = c.vr_array([port])
             ns[f"px{k}"] = ctypes.cast(byref(self.bus, k * 8), POINTER(c_double))
-            body.append(fmu_call(i, c, "get", f"vx{i}_{k}", 1, f"px{k}"))
-            body.append(check(i, "get input"))
+            body.append(_FmuOp(i, "get", "get input", f"vx{i}_{k}", f"px{k}", 1, writes={k}))
 
         # 3. record
         # column-major buffer: column j of row r is rec[j * capacity + r]
@@ -211,23 +236,77 @@ class Plan:
         delays = [f"bus[{k}] = bus[{slot[system.inbound[dst].src]}]" for dst, k in delay_slot.items()]
 
         # 4. doStep
-        steps: list[str] = []
+        steps: list[str | _FmuOp] = []
         for cname in self.names:
             c = comps[cname]
             i = idx[cname]
             if isinstance(c, FMUComponent):
+                steps.append(_FmuOp(i, "do", "fmi3DoStep" if c.fmi3 else "fmi2DoStep"))
+
+        # Co-Simulation FMUs' consecutive calls -> one executor run each; the rest -> ctypes/Python lines
+        self.runs: list[list[_FmuOp]] = []
+
+        def lower(items: list[str | _FmuOp]) -> list[str]:
+            out: list[str] = []
+            run: list[_FmuOp] = []
+
+            def flush() -> None:
+                if run:
+                    k = len(self.runs)
+                    self.runs.append(list(run))
+                    out.extend(x for op in run for x in op.lines)
+                    out.append(f"if (s := do{run[0].comp}(run{k})) >= 0: failed_({k}, s, t)")
+                    run.clear()
+
+            for it in items:
+                if isinstance(it, str):
+                    flush()
+                    out.append(it)
+                    continue
+                c = comps[self.names[it.comp]]
                 if c.kind == "me":
-                    steps.append(f"s = do{i}(t, h)")
-                elif c.fmi3:
-                    steps.append(f"s = do{i}(c{i}, t, h, True, *da{i})")
-                else:
-                    steps.append(f"s = do{i}(c{i}, t, h, 1)")
-                steps.append(check(i, "fmi3DoStep" if c.fmi3 else "fmi2DoStep"))
-                if c.fmi3 and c.kind == "cs":
-                    steps.append(
-                        f"if term{i}.value: raise StepFailure({i}, 'fmi3DoStep: terminateSimulation', s, t)"
-                    )
-        self.body, self.rec, self.delays, self.steps = body, rec, delays, steps
+                    flush()
+                    out.extend(me_lines(it, c))
+                    continue
+                # a run holds one component, and a set whose values come from a get of this run
+                # must wait for it: the buffer lines of a run are executed before the run
+                if run and (run[0].comp != it.comp or it.reads & set().union(*(o.writes for o in run))):
+                    flush()
+                run.append(it)
+            flush()
+            return out
+
+        def me_lines(op: _FmuOp, c: FMUComponent) -> list[str]:
+            i = op.comp
+            if op.kind == "do":
+                return [f"s = do{i}(t, h)", check(i, op.what)]
+            fn = "set" if op.kind == "set" else "get"
+            lines = op.lines + [fmu_call(i, c, fn, op.vr, op.n, op.vals), check(i, op.what)]
+            if op.names:
+                # one test for the whole group: x * 0.0 is 0.0 for finite x, NaN for NaN/inf; the
+                # slow path (also taken if the sum overflows) tests the outputs one by one
+                total = " + ".join(f"bus[{k}]" for k, _ in ns[op.names])
+                lines.append(f"if ({total}) * 0.0 != 0.0: nonfinite({i}, {op.names}, t)")
+            return lines
+
+        body_lines, step_lines = lower(body), lower(steps)
+        self.body, self.rec, self.delays, self.steps = body_lines, rec, delays, step_lines
+        ns["info_"] = (ctypes.c_int * 3)()
+        ns["th_"] = (c_double * 2)(0.0, self.h)  # the executor's t and h; t is stored once per step
+
+        def failed_(k: int, j: int, t: float) -> None:
+            """Raise the StepFailure of op j of executor run k (what the per-call checks raised)."""
+            info = ns["info_"]
+            op = self.runs[k][j]
+            s, why = info[0], info[1]
+            if why == native.FAIL_NONFINITE:
+                slot_k, port = ns[op.names][info[2]]
+                raise StepFailure(op.comp, f"non-finite output {port} ({self.bus[slot_k]})", 0, t)
+            if why == native.FAIL_TERMINATE:
+                raise StepFailure(op.comp, "fmi3DoStep: terminateSimulation", s, t)
+            raise StepFailure(op.comp, op.what, s, t)
+
+        ns["failed_"] = failed_
         self.slot = slot
         self.source = ""
 
@@ -237,19 +316,47 @@ class Plan:
         for i, cname in enumerate(self.names):
             c = self.system.components[cname]
             if isinstance(c, FMUComponent):
-                ns[f"c{i}"], ns[f"set{i}"], ns[f"get{i}"] = c.handle, c.raw_set, c.raw_get
-                ns[f"do{i}"] = c.do_step if c.kind == "me" else c.raw_do
-                if c.fmi3:
-                    ns[f"da{i}"], ns[f"term{i}"] = c.do_args, c.term
+                if c.kind == "me":
+                    ns[f"c{i}"], ns[f"set{i}"], ns[f"get{i}"] = c.handle, c.raw_set, c.raw_get
+                    ns[f"do{i}"] = c.do_step
+                else:  # every call of this FMU goes through the executor
+                    ns[f"do{i}"] = native.run_ops()
             elif isinstance(c, ControllerBlock):
                 ns[f"cout{i}"], ns[f"cupd{i}"] = c.ctrl.output, c.ctrl.update
             else:
                 ns[f"bout{i}"], ns[f"bupd{i}"] = c.output, c.update
                 ns[f"bu{i}"] = [0.0] * len(c.inputs)
+        self._keep: list[Any] = []  # fmi3DoStep's out-arguments, referenced only from the op arrays
+        for k, run in enumerate(self.runs):
+            ops = self._ops(run)
+            self._keep.append(ops)
+            ns[f"run{k}"] = ctypes.pointer(native.Run(ops, len(run), ns["th_"], ns["info_"]))
         self.source = self._source()
         exec(compile(self.source, "<cosim step plan>", "exec"), ns)
         self.run_steps: Callable[[int, int, int], int] = ns["run_steps"]
         self.final_point: Callable[[int, int], int] = ns["final_point"]
+
+    def _ops(self, run: list[_FmuOp]) -> ctypes.Array:
+        """The executor's op array of one run (its buffers stay alive in ``ns``)."""
+        ns = self.ns
+        ops = (native.Op * len(run))()
+        for o, op in zip(ops, run, strict=True):
+            c = self.system.components[self.names[op.comp]]
+            base = {"set": native.SET2, "get": native.GET2, "do": native.DO2}[op.kind]
+            o.kind = base + (3 if c.fmi3 else 0)
+            o.fn = ctypes.cast({"set": c.raw_set, "get": c.raw_get, "do": c.raw_do}[op.kind], c_void_p)
+            o.inst = c.handle
+            o.check_finite = bool(op.names)
+            if op.kind != "do":
+                o.vr = ctypes.addressof(ns[op.vr])
+                o.n = op.n
+                o.vals = ctypes.cast(ns[op.vals], POINTER(c_double))
+            elif c.fmi3:
+                flags, last = (ctypes.c_bool * 3)(), c_double()
+                self._keep += [flags, last]
+                o.out3 = ctypes.cast(flags, POINTER(ctypes.c_bool))
+                o.last3 = ctypes.pointer(last)
+        return ops
 
     def _source(self) -> str:
         names = sorted(k for k in self.ns if k not in ("StepFailure",))
@@ -268,6 +375,8 @@ class Plan:
             "        for n in range(n0, n1):",
             "            t = t0 + n * h",
         ]
+        if self.runs:
+            src.append("            th_[0] = t")
         src += indent(self.body + rec + self.delays + self.steps, 12)
         src += [
             "    except BaseException as e_:",
@@ -278,6 +387,8 @@ class Plan:
             "",
         ]
         src += [f"def final_point(n, r, {head}):", "    t = t0 + n * h", "    try:"]
+        if self.runs:
+            src.append("        th_[0] = t")
         src += indent(self.body + [x for x in self.rec], 8)
         src += [
             "    except BaseException as e_:",

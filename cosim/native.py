@@ -1,0 +1,103 @@
+"""The step executor: ``cosim/c/exec.c`` compiled on demand and loaded through ctypes.
+
+One foreign call runs a contiguous group of FMU operations (set inputs, get
+outputs, doStep) of the compiled step plan (``cosim.master``) through the FMU
+libraries' own function pointers, so a communication step costs one Python ->
+C transition per group instead of one per FMI call.
+
+The shared library is built with the FMU build's compiler helper
+(``fmus.package``: same compiler and flags, object cached by content) and
+linked into ``fmus/_build/exec/exec-<hash>.so``; the hash covers the source,
+compiler and flags, and the link goes to a temporary name first and is moved
+into place with ``os.replace``, so concurrent runs never load a half-written
+file.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import threading
+from ctypes import POINTER, c_bool, c_double, c_int, c_size_t, c_void_p
+from pathlib import Path
+
+from cosim.errors import SimulationError
+
+SOURCE = Path(__file__).resolve().parent / "c" / "exec.c"
+#: op kinds, as in exec.c
+SET2, GET2, DO2, SET3, GET3, DO3 = range(6)
+#: failure reasons in info[1], as in exec.c
+FAIL_STATUS, FAIL_NONFINITE, FAIL_TERMINATE = range(3)
+
+
+class Op(ctypes.Structure):
+    """One FMU operation (``op_t`` of exec.c)."""
+
+    _fields_ = [
+        ("kind", c_int),
+        ("check_finite", c_int),
+        ("fn", c_void_p),
+        ("inst", c_void_p),
+        ("vr", c_void_p),
+        ("n", c_size_t),
+        ("vals", POINTER(c_double)),
+        ("out3", POINTER(c_bool)),
+        ("last3", POINTER(c_double)),
+    ]
+
+
+class Run(ctypes.Structure):
+    """One contiguous group of ops (``run_t`` of exec.c), the executor's only argument."""
+
+    _fields_ = [
+        ("ops", POINTER(Op)),
+        ("n", c_int),
+        ("th", POINTER(c_double)),
+        ("info", POINTER(c_int)),
+    ]
+
+
+_lock = threading.Lock()
+_run_ops = None
+
+
+def build_dir() -> Path:
+    from fmus import package
+
+    return package.OBJ_DIR.parent / "exec"
+
+
+def library_path() -> Path:
+    """Build the executor unless a current build exists; its path."""
+    from fmus import package
+
+    obj = package._shared_object(SOURCE, [SOURCE.parent])  # content-keyed, atomic
+    so = build_dir() / f"{obj.stem}.so"
+    if not so.is_file():
+        so.parent.mkdir(parents=True, exist_ok=True)
+        tmp = so.with_name(so.name + f".tmp{os.getpid()}-{threading.get_ident()}")
+        package._run([package.compiler(), "-shared", str(obj), "-o", str(tmp), "-lm"], SOURCE.name)
+        os.replace(tmp, so)
+    return so
+
+
+def run_ops() -> ctypes._CFuncPtr:
+    """``cosim_run_ops(const run_t* run) -> int`` (loaded once).
+
+    Declared without ``argtypes``: called with a ``ctypes.pointer(Run)``, which ctypes passes
+    unconverted (argument conversion would cost more than the call).
+    """
+    global _run_ops
+    with _lock:
+        if _run_ops is None:
+            from fmus.package import BuildError
+
+            try:
+                lib = ctypes.CDLL(str(library_path()))
+            except BuildError as exc:
+                msg = f"cosim's step executor ({SOURCE.name}) cannot be built: {exc}"
+                raise SimulationError(msg) from None
+            f = lib.cosim_run_ops
+            f.restype = c_int
+            _run_ops = f
+    return _run_ops
