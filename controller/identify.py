@@ -69,8 +69,8 @@ import pandas as pd
 import scipy.optimize
 
 from controller.lti import zoh
-from fmus.plants import Section, cascade
-from fmus.plants import freqresp as sections_freqresp
+from controller.sections import Section, cascade
+from controller.sections import freqresp as sections_freqresp
 
 # ----------------------------------------------------------------------------------------------------
 # 1. Excitation
@@ -394,7 +394,7 @@ class FitResult:
         })
 
     def to_dict(self) -> dict:
-        """JSON-ready model: sections (as ``fmus.plants.Section``) plus metadata."""
+        """JSON-ready model: sections (as ``controller.sections.Section``) plus metadata."""
         def cplx(v: np.ndarray) -> list:
             return [[float(x.real), float(x.imag)] for x in v]
 
@@ -588,7 +588,7 @@ def _sections_from(params: np.ndarray, b: np.ndarray, n: int, m: int,
 def _den_realization(params: np.ndarray, n: int, w_s: float) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) of the all-pole cascade 1/A(s), A(s) = w_s^n A(s / w_s) from the stable factors.
 
-    Each factor is realized in the scaled form of ``fmus.plants.Section``; the
+    Each factor is realized in the scaled form of ``controller.sections.Section``; the
     cascade of all-pole sections is controllable, so ``C (sI - A)^-1 B + D``
     spans every numerator of degree <= n as (C, D) varies: linearly.
     """
@@ -705,7 +705,7 @@ def fit_model(
     Returns
     -------
     FitResult
-        Poles, zeros, gain, the sections of ``fmus.plants.Section``, the fit
+        Poles, zeros, gain, the sections of ``controller.sections.Section``, the fit
         quality per frequency.
     """
     w = np.asarray(w, float)

@@ -19,10 +19,11 @@ the order of the section's natural frequency.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import control
 import numpy as np
+
+# the section type and its algebra live with the controller's LTI tools; re-exported here
+from controller.sections import Section, cascade, freqresp  # noqa: F401
 
 # --- G0(s), eq. (20) -----------------------------------------------------------
 G0_GAIN = 0.0018            # high-frequency gain of G0 (tau0 = 1 / G0_GAIN)
@@ -46,61 +47,6 @@ MODES = (
     (1600.0, 1.03, 0.03, 0.04),
     (2300.0, 0.97, 0.02, 0.03),
 )
-
-
-@dataclass(frozen=True)
-class Section:
-    """A SISO section of order 1 or 2: ``num(s)/den(s)`` with monic ``den``.
-
-    ``num`` and ``den`` are coefficient tuples, highest power first, of equal
-    length (a proper section).  Low degree keeps them well conditioned.
-    """
-
-    num: tuple[float, ...]
-    den: tuple[float, ...]
-    name: str = ""
-
-    def __post_init__(self) -> None:
-        if len(self.num) != len(self.den) or len(self.den) not in (2, 3):
-            raise ValueError(f"section {self.name!r}: need proper order-1 or order-2 num/den")
-        if self.den[0] != 1.0:
-            raise ValueError(f"section {self.name!r}: den must be monic")
-
-    @property
-    def order(self) -> int:
-        return len(self.den) - 1
-
-    def ss(self) -> control.StateSpace:
-        """Scaled realization: for order 2, A = [[0, w], [-w, -a1]], w = sqrt(a0).
-
-        Entries of A are O(w) instead of O(w^2) as in companion form, and the
-        gain is split evenly between B and C.
-        """
-        num = np.asarray(self.num, float)
-        den = np.asarray(self.den, float)
-        d = num[0]
-        r = num - d * den  # strictly proper remainder, r[0] == 0
-        if self.order == 1:
-            A = np.array([[-den[1]]])
-            B = np.array([[1.0]])
-            C = np.array([[r[1]]])
-        else:
-            a1, a0 = den[1], den[2]
-            if a0 <= 0:
-                raise ValueError(f"section {self.name!r}: need a0 > 0 for the scaled form")
-            w = np.sqrt(a0)
-            A = np.array([[0.0, w], [-w, -a1]])
-            B = np.array([[0.0], [1.0]])
-            C = np.array([[r[2] / w, r[1]]])
-        # Share the gain between B and C so neither is large (the Pade sections'
-        # C is ~1e5 otherwise); the transfer function is unchanged.
-        beta = np.sqrt(np.abs(C).max()) if np.abs(C).max() > 0 else 1.0
-        return control.ss(A, B * beta, C / beta, np.array([[d]]))
-
-    def freqresp(self, w: np.ndarray) -> np.ndarray:
-        """Complex response at s = j w, evaluated from the low-degree factors."""
-        s = 1j * np.asarray(w, float)
-        return np.polyval(self.num, s) / np.polyval(self.den, s)
 
 
 def _mode_section(f: float, r: float, zp: float, zz: float, k: int) -> Section:
@@ -153,35 +99,6 @@ def beam_sections(mode_scale: float = 1.0, delay: float = DELAY) -> list[Section
     """
     modes = [_mode_section(f * mode_scale, r, zp, zz, k) for k, (f, r, zp, zz) in enumerate(MODES, 1)]
     return nominal_sections() + _pade_sections(delay, PADE_ORDER) + modes
-
-
-def cascade(sections: list[Section]) -> control.StateSpace:
-    """Series connection u -> s1 -> s2 -> ... -> y as one block-triangular StateSpace."""
-    A = np.zeros((0, 0))
-    B = np.zeros((0, 1))
-    C = np.zeros((1, 0))
-    D = np.ones((1, 1))
-    for sec in sections:
-        s = sec.ss()
-        a, b, c, d = (np.asarray(m, float) for m in (s.A, s.B, s.C, s.D))
-        n, m = A.shape[0], a.shape[0]
-        A_new = np.zeros((n + m, n + m))
-        A_new[:n, :n] = A
-        A_new[n:, :n] = b @ C
-        A_new[n:, n:] = a
-        B = np.vstack([B, b @ D])
-        C = np.hstack([d @ C, c])
-        D = d @ D
-        A = A_new
-    return control.ss(A, B, C, D)
-
-
-def freqresp(sections: list[Section], w: np.ndarray) -> np.ndarray:
-    """Product of the sections' responses at j w (never an expanded polynomial)."""
-    out = np.ones(np.shape(w), complex)
-    for sec in sections:
-        out = out * sec.freqresp(w)
-    return out
 
 
 def G0() -> control.StateSpace:
