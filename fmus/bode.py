@@ -154,6 +154,61 @@ def measure_frequency_response(fmu_path: str | Path, w: np.ndarray | float, h: n
     return out
 
 
+def measure_frequency_response_matrix(fmu_path: str | Path, w: np.ndarray | float, inputs: list[str],
+                                      outputs: list[str], **kwargs) -> np.ndarray:
+    """Measured p x m response matrix of a MIMO Co-Simulation FMU, shape (len(w), p, m).
+
+    Each input in turn carries the sampled sine (the others stay at their start value 0);
+    every output is fitted, as in :func:`measure_frequency_response` (same keyword arguments).
+    """
+    w = np.atleast_1d(np.asarray(w, float))
+    out = np.empty((w.size, len(outputs), len(inputs)), complex)
+    for j, u in enumerate(inputs):
+        for i, y in enumerate(outputs):
+            out[:, i, j] = measure_frequency_response(fmu_path, w, input_name=u, output_name=y, **kwargs)
+    return out
+
+
+def plot_bode_2x2(out_png: str | Path, n_freq: int = 13) -> Path:
+    """Fig. 2 for the tip/tilt plant: the 2 x 2 Bode magnitudes of BeamPlant2x2 (default c).
+
+    Lines: analytic (``fmus.plants.freqresp2x2``).  Markers: measured from the FMU with a
+    sampled sine on one input at a time, h = min(1e-4, 0.05 / w).
+    """
+    from matplotlib.figure import Figure
+
+    from .build import fmu_path
+    from .plants import AXES, freqresp2x2
+
+    w_line = np.logspace(0, 4, 800)
+    w_meas = np.logspace(0, 4, n_freq)
+    h = np.minimum(1e-4, 0.05 / w_meas)
+    names_u, names_y = [f"u_{a}" for a in AXES], [f"y_{a}" for a in AXES]
+    g = freqresp2x2(w_line)
+    m = measure_frequency_response_matrix(fmu_path("BeamPlant2x2"), w_meas, names_u, names_y, h=h,
+                                          settle=0.3, ramp=0.2)
+    fig = Figure(figsize=(8, 6))
+    axes = fig.subplots(2, 2, sharex=True, sharey=True)
+    for i in range(2):
+        for j in range(2):
+            ax = axes[i, j]
+            ax.semilogx(w_line, 20 * np.log10(np.abs(g[:, i, j])), label="analytic")
+            ax.semilogx(w_meas, 20 * np.log10(np.abs(m[:, i, j])), "o", mfc="none", label="FMU, measured")
+            ax.set_title(f"{names_u[j]} -> {names_y[i]}", fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+    axes[1, 0].set_xlabel("frequency (rad/s)")
+    axes[1, 1].set_xlabel("frequency (rad/s)")
+    axes[0, 0].set_ylabel("magnitude (dB)")
+    axes[1, 0].set_ylabel("magnitude (dB)")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("BeamPlant2x2: Bode magnitude matrix (diagonal: each axis; off-diagonal: coupling c)")
+    fig.tight_layout()
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    return out
+
+
 def zoh_response(sections_or_ss, w: np.ndarray, h: float) -> np.ndarray:
     """Analytic G_d(e^{j w h}) = C (z I - Phi)^{-1} Gamma + D of the exact ZOH discretization."""
     import scipy.linalg

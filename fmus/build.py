@@ -13,9 +13,9 @@ from pathlib import Path
 
 from . import package
 from .disturbance import disturbance_spec
-from .lti import lti_spec
+from .lti import MixingParameter, lti_spec
 from .package import FmuSpec
-from .plants import PLANTS
+from .plants import AXES, COUPLING, COUPLING_PATTERN, MIMO_PLANTS, PLANTS
 
 BUILD_DIR = Path(__file__).resolve().parent / "_build"
 
@@ -23,14 +23,20 @@ _PLANT_DESCRIPTIONS = {
     "BeamPlant19": ("Full-order beam-steering plant G(s) = G0 P4 M1..M6 of eq. (1), order 19, "
                     "as a cascade of sections"),
     "NominalPlant3": "Nominal plant model G0(s) of eq. (20), order 3",
+    "BeamPlant2x2": ("Two-axis (tip/tilt) beam-steering plant y = diag(G_x, G_y) [[1, c], [c, 1]] u: "
+                     "each axis BeamPlant19 (y-axis modes 3 % higher), input cross-coupling c, order 38"),
 }
-NAMES = ("BeamPlant19", "NominalPlant3", "Disturbance")
+NAMES = ("BeamPlant19", "NominalPlant3", "Disturbance", "BeamPlant2x2")
 #: (fmi_version, kind) variants built for each name.
 VARIANTS = {
     "BeamPlant19": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
     "NominalPlant3": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
     "Disturbance": ((2, "cs"), (3, "cs")),
+    "BeamPlant2x2": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
 }
+#: the coupling c of BeamPlant2x2: a fixed parameter, set like any start value before initialization
+_COUPLING = MixingParameter("c", COUPLING_PATTERN, COUPLING, "input cross-coupling of the axes: "
+                            "u_eff = [[1, c], [c, 1]] u (mirror geometry and actuator crosstalk)")
 
 
 def spec(name: str, fmi_version: int = 2, kind: str = "cs") -> FmuSpec:
@@ -43,6 +49,12 @@ def spec(name: str, fmi_version: int = 2, kind: str = "cs") -> FmuSpec:
                          f"(available: {have})")
     if name == "Disturbance":
         return disturbance_spec(fmi_version)
+    if name in MIMO_PLANTS:
+        return lti_spec(MIMO_PLANTS[name](), name, fmi_version, kind, description=_PLANT_DESCRIPTIONS[name],
+                        inputs=[f"u_{a}" for a in AXES], outputs=[f"y_{a}" for a in AXES],
+                        input_description=[f"actuator command of the {a} axis" for a in AXES],
+                        output_description=[f"beam position of the {a} axis" for a in AXES],
+                        mixing=[_COUPLING])
     return lti_spec(PLANTS[name](), name, fmi_version, kind, description=_PLANT_DESCRIPTIONS[name])
 
 
@@ -56,7 +68,7 @@ def fmu_path(name: str, fmi_version: int = 2, kind: str = "cs") -> Path:
     Parameters
     ----------
     name
-        ``BeamPlant19``, ``NominalPlant3`` or ``Disturbance``.
+        ``BeamPlant19``, ``NominalPlant3``, ``Disturbance`` or ``BeamPlant2x2``.
     fmi_version
         2 or 3.
     kind

@@ -121,3 +121,66 @@ PLANTS = {
     "BeamPlant19": beam_sections,
     "NominalPlant3": nominal_sections,
 }
+
+
+# --- BeamPlant2x2: a tip/tilt fast-steering mirror --------------------------------
+# Each axis is BeamPlant19 (G0 P4 M1..M6); the two axes' mount modes are detuned a
+# little, as on a real mirror (x: the plant of record, y: modes 3 % higher).  The
+# actuator commands are cross-coupled on the inputs by geometry and crosstalk:
+#     y = diag(G_x, G_y) [[1, c], [c, 1]] u,
+# c = COUPLING by default; c is a *fixed* parameter of the FMU ("c", set before
+# initialization like any start value), applied in C as u_eff = (I + c E) u.
+AXES = ("x", "y")
+AXIS_MODE_SCALE = {"x": 1.0, "y": 1.03}
+COUPLING = 0.04
+COUPLING_PATTERN = ((0.0, 1.0), (1.0, 0.0))   # E in u_eff = (I + c E) u
+
+
+def coupling_matrix(c: float = COUPLING) -> np.ndarray:
+    """The input coupling [[1, c], [c, 1]] of BeamPlant2x2."""
+    return np.eye(2) + c * np.asarray(COUPLING_PATTERN)
+
+
+def beam2x2_sections() -> list[list[list[Section] | None]]:
+    """The uncoupled core diag(G_x, G_y) of BeamPlant2x2 as a 2 x 2 matrix of cascades."""
+    return [[beam_sections(AXIS_MODE_SCALE["x"]), None], [None, beam_sections(AXIS_MODE_SCALE["y"])]]
+
+
+def _diag_ss(gx: control.StateSpace, gy: control.StateSpace, M: np.ndarray) -> control.StateSpace:
+    """diag(gx, gy) M as one block-diagonal StateSpace (the realization the FMU uses)."""
+    nx = gx.nstates
+    A = np.zeros((nx + gy.nstates,) * 2)
+    A[:nx, :nx], A[nx:, nx:] = gx.A, gy.A
+    B = np.zeros((A.shape[0], 2))
+    B[:nx, 0], B[nx:, 1] = np.asarray(gx.B)[:, 0], np.asarray(gy.B)[:, 0]
+    C = np.zeros((2, A.shape[0]))
+    C[0, :nx], C[1, nx:] = np.asarray(gx.C)[0], np.asarray(gy.C)[0]
+    D = np.diag([float(np.asarray(gx.D)[0, 0]), float(np.asarray(gy.D)[0, 0])])
+    return control.ss(A, B @ M, C, D @ M)
+
+
+def G2x2(c: float = COUPLING) -> control.StateSpace:
+    """BeamPlant2x2, y = diag(G_x, G_y) [[1, c], [c, 1]] u, order 38 (the FMU's spec)."""
+    gx, gy = (cascade(beam_sections(AXIS_MODE_SCALE[a])) for a in AXES)
+    return _diag_ss(gx, gy, coupling_matrix(c))
+
+
+def G0_2x2(c: float = 0.0) -> control.StateSpace:
+    """Nominal two-axis model diag(G0, G0) [[1, c], [c, 1]], order 6 (c = 0: one G0 per axis)."""
+    g0 = G0()
+    return _diag_ss(g0, g0, coupling_matrix(c))
+
+
+def freqresp2x2(w: np.ndarray, c: float = COUPLING) -> np.ndarray:
+    """G(j w) of BeamPlant2x2 from the sections' products, shape (len(w), 2, 2)."""
+    w = np.atleast_1d(np.asarray(w, float))
+    g = np.zeros((w.size, 2, 2), complex)
+    for k, axis in enumerate(AXES):
+        g[:, k, k] = freqresp(beam_sections(AXIS_MODE_SCALE[axis]), w)
+    return g @ coupling_matrix(c)
+
+
+#: Name -> 2 x 2 matrix of cascades of the MIMO plants we ship as FMUs (with the coupling c).
+MIMO_PLANTS = {
+    "BeamPlant2x2": beam2x2_sections,
+}
