@@ -1,6 +1,6 @@
 """The paper run (Fig. 5), where its time goes, and the peers on the same FMUs and controller.
 
-1. ``paper_fig5`` through ``cosim.run.run_scenario``: 40 s at h = 1e-4 s (400,000 communication
+1. ``paper_fig5`` through ``cosim.engine.run.run_scenario``: 40 s at h = 1e-4 s (400,000 communication
    steps), N = 50, BeamPlant19 + Disturbance FMUs + the adaptive controller of eq. (18), recording
    y, u, d every step. Wall time of the whole call (loading, initialization and the Parquet file
    included) and real-time factor = simulated s / wall s, median of several runs. Target RTF >= 10.
@@ -46,7 +46,7 @@ H = 1e-4
 
 def paper_dict(record: dict[str, str] | None = None) -> dict[str, Any]:
     """The resolved paper_fig5 scenario as a plain dict, recording ``record`` (default y, u, d)."""
-    from cosim.scenario import load_scenario
+    from cosim.engine.scenario import load_scenario
 
     d = copy.deepcopy(load_scenario(PAPER_TOML).to_dict())
     d["record"] = dict(RECORD if record is None else record)
@@ -82,8 +82,8 @@ def run_dict(d: dict[str, Any], clock: str = "wall") -> float:
     ``clock="wall"``: elapsed time (what a real-time factor is about); ``"cpu"``: this process's
     CPU time, which the other tenants of a shared machine do not inflate (per-step figures).
     """
-    from cosim.run import run_scenario
-    from cosim.scenario import Scenario
+    from cosim.engine.run import run_scenario
+    from cosim.engine.scenario import Scenario
 
     sc = Scenario.from_dict(copy.deepcopy(d), source="<benchmarks>")
     out = Path(tempfile.mkdtemp(prefix="bench_run_"))
@@ -170,8 +170,8 @@ def closed_loop_y(d: dict[str, Any], steps: int) -> list[float]:
     closed loop of scenario ``d``, one value per step, read back from ``signals.parquet``."""
     import pandas as pd
 
-    from cosim.run import run_scenario
-    from cosim.scenario import Scenario
+    from cosim.engine.run import run_scenario
+    from cosim.engine.scenario import Scenario
 
     dd = variant(d, stop=float(d["run"].get("start", 0.0)) + steps * float(d["run"]["step"]))
     dd["record"] = {"y": "meas.out"}
@@ -226,7 +226,7 @@ def _peer_rows(results: list, case: str, ref_us: float, master_us: float | None,
     if master_us is not None:
         rows.append(Row(bench, case, "our master (run_scenario)", master_us, "µs/step", master_us / ref_us,
                         "raw ctypes (d)", "≤ 1.5 × raw", master_us / ref_us <= 1.5,
-                        f"cosim.run.run_scenario, recording every step to Parquet; "
+                        f"cosim.engine.run.run_scenario, recording every step to Parquet; "
                         f"{master_us / n_fmus:.2f} µs per FMU per step; difference of two run lengths"))
         for family, target in (("ecospy (c)", "≤ ecospy"), ("fmpy FMU2Slave (a)", "< fmpy"),
                                ("libcosim (b)", "< libcosim")):
@@ -288,8 +288,8 @@ _CATEGORIES = (
 
 def profile_rows(d: dict[str, Any], steps: int) -> list[Row]:
     """cProfile of one master run of ``steps`` steps, own time summed by module (share of total)."""
-    from cosim.run import run_scenario
-    from cosim.scenario import Scenario
+    from cosim.engine.run import run_scenario
+    from cosim.engine.scenario import Scenario
 
     dd = variant(d, stop=float(d["run"].get("start", 0.0)) + steps * H, t_on=0.0)
     run_dict(variant(dd, stop=100 * H))  # JIT and imports outside the profile
@@ -342,7 +342,7 @@ def main(quick: bool = False) -> Any:
     med_cpu, _ = median_time(lambda: run_dict(paper, "cpu"), repeats)
     rtf = sim_s / med
     rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d", "wall time", med, "s",
-                    how="cosim.run.run_scenario, whole call; runs: "
+                    how="cosim.engine.run.run_scenario, whole call; runs: "
                         + ", ".join(f"{w:.2f}" for w in walls) + " s"))
     rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d", "real-time factor", rtf,
                     "sim s / wall s", target="≥ 10", met=rtf >= 10,
@@ -356,7 +356,7 @@ def main(quick: bool = False) -> Any:
                     how="imports, FMU loading and the controller kernel's one-time JIT compile"))
     if not quick:
         # The shipped file records ten signals; measure it once as shipped.
-        from cosim.scenario import load_scenario
+        from cosim.engine.scenario import load_scenario
 
         shipped = load_scenario(PAPER_TOML).to_dict()
         w = run_dict(shipped)

@@ -123,8 +123,8 @@ def _child(arg: str) -> None:
 
     The child reads its own VmHWM after the run: the parent's samples every 0.2 s can miss a peak.
     """
-    from cosim.run import run_scenario
-    from cosim.scenario import Scenario
+    from cosim.engine.run import run_scenario
+    from cosim.engine.scenario import Scenario
 
     spec = json.loads(arg)
     t0 = time.perf_counter()

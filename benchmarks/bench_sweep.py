@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 from benchmarks import ROOT, Row, frame
-from cosim.sweep import Sweep, run_sweep
+from cosim.study.sweep import Sweep, run_sweep
 
 #: Simulated seconds per run (x 1e4 communication steps); --quick uses QUICK_STOP.
 STOP = 40.0

@@ -1,1 +1,6 @@
-"""Co-simulation master: components, system, master loop, recorder, scenarios, reports."""
+"""Co-simulation of FMUs with adaptive jitter suppression: the engine (``cosim.engine``) and the study
+built on it (``cosim.study``)."""
+
+from cosim import _moved
+
+_moved.install()

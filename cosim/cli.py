@@ -12,7 +12,7 @@ import importlib
 import os
 import sys
 
-from cosim.errors import SimulationError, UserError
+from cosim.engine.errors import SimulationError, UserError
 
 #: sub-command -> (module, one-line help)
 COMMANDS = {
@@ -31,13 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module, help_) in COMMANDS.items():
         p = sub.add_parser(name, help=help_)
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            p.set_defaults(_missing=module)
-            continue
+        mod = importlib.import_module(module)
         mod.configure(p)
         p.set_defaults(_run=mod.run)
     return parser
@@ -46,9 +40,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if getattr(args, "_missing", None):
-        print(f"cosim {args.command}: not available in this build ({args._missing} missing)", file=sys.stderr)
-        return 2
     try:
         return int(args._run(args) or 0)
     except UserError as exc:

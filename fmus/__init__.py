@@ -4,8 +4,8 @@ Public API: :func:`fmu_path` (build on demand), :func:`build_all`,
 :func:`fmus.lti.build_lti_fmu` (any LTI model), ``python -m fmus build [--force]``.
 """
 
-from .build import build_all, fmu_path
+from .build import NAMES, build_all, fmu_path
 from .lti import build_lti_fmu
 from .package import BuildError
 
-__all__ = ["BuildError", "build_all", "build_lti_fmu", "fmu_path"]
+__all__ = ["NAMES", "BuildError", "build_all", "build_lti_fmu", "fmu_path"]

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cosim.run import run_scenario
-from cosim.scenario import Scenario
+from cosim.engine.run import run_scenario
+from cosim.engine.scenario import Scenario
 
 SINES = {1: (1.0, 37.3), 2: (0.8, 75.6), 3: (0.6, 111.9), 4: (0.4, 303.5)}  # a_i, omega_i (Sec. IV)
 NEW = {5: (0.7, 53.0), 6: (0.5, 203.0), 7: (0.3, 507.0)}  # added at t = 20 s

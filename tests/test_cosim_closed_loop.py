@@ -21,8 +21,8 @@ import pytest
 from scipy.linalg import expm
 
 from controller.adaptive import AdaptiveController
-from cosim.run import run_scenario
-from cosim.scenario import load_scenario
+from cosim.engine.run import run_scenario
+from cosim.engine.scenario import load_scenario
 from fmus import plants
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -23,9 +23,9 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from cosim.recorder import Recorder, recover_signals
-from cosim.run import recover_run, run_scenario, run_scenario_isolated
-from cosim.scenario import Scenario
+from cosim.engine.recorder import Recorder, recover_signals
+from cosim.engine.run import recover_run, run_scenario, run_scenario_isolated
+from cosim.engine.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 BAD = Path(__file__).resolve().parent / "bad_scenarios"
@@ -151,7 +151,7 @@ def test_normal_run_isolated_equals_in_process(tmp_path):
 
 
 def test_isolated_run_raises_bad_input_like_in_process(tmp_path):
-    from cosim.errors import UserError
+    from cosim.engine.errors import UserError
 
     d = open_loop(0.01)
     d["record"]["x"] = "plant.no_such_output"
@@ -248,7 +248,8 @@ def test_killed_in_process_run_is_recovered(tmp_path):
     """A library user's process (run_scenario in process) SIGKILLed mid-run: recover_run afterwards."""
     out = tmp_path / "out"
     code = (
-        "import sys, json; from cosim.run import run_scenario; from cosim.scenario import Scenario; "
+        "import sys, json; from cosim.engine.run import run_scenario; "
+        "from cosim.engine.scenario import Scenario; "
         "run_scenario(Scenario.from_dict(json.loads(sys.argv[1])), out_dir=sys.argv[2])"
     )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -278,7 +279,7 @@ def test_killed_in_process_run_is_recovered(tmp_path):
 
 
 def test_paper_run_that_crashes_is_recovered_and_the_others_complete(tmp_path, crash_fmu):
-    from cosim.paper import run_paper
+    from cosim.study.paper import run_paper
 
     sdir = tmp_path / "scenarios"
     sdir.mkdir()

@@ -26,10 +26,10 @@ import pandas as pd
 import pytest
 
 import fmus
-from cosim.archive import check_fmu_archive
-from cosim.errors import UserError
-from cosim.run import run_scenario
-from cosim.scenario import Scenario
+from cosim.engine.archive import check_fmu_archive
+from cosim.engine.errors import UserError
+from cosim.engine.run import run_scenario
+from cosim.engine.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 BAD = Path(__file__).resolve().parent / "bad_scenarios"

@@ -14,9 +14,9 @@ import pytest
 
 from cosim.commands.inspect import describe
 from cosim.commands.run import parse_value
-from cosim.errors import UserError
-from cosim.run import run_scenario, validate_scenario
-from cosim.scenario import Scenario, load_scenario
+from cosim.engine.errors import UserError
+from cosim.engine.run import run_scenario, validate_scenario
+from cosim.engine.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -109,7 +109,7 @@ def test_record_every_and_row_groups(tmp_path):
 
 
 def test_long_run_streams_row_groups(tmp_path):
-    from cosim.recorder import Recorder
+    from cosim.engine.recorder import Recorder
 
     res = run_scenario(Scenario.from_dict(gains(tmp_path, stop=5.0)))
     f = pq.ParquetFile(tmp_path / "signals.parquet")
@@ -286,7 +286,7 @@ def test_controller_parameter_typo_suggests():
 def test_G0_from_model_json_equals_named_plant(tmp_path):
     import json
 
-    from cosim.blocks import resolve_G0
+    from cosim.study.controllers import resolve_G0
     from fmus import plants
 
     doc = {

@@ -16,8 +16,8 @@ import pandas as pd
 import pytest
 from scipy.linalg import expm
 
-from cosim.run import run_scenario
-from cosim.scenario import Scenario
+from cosim.engine.run import run_scenario
+from cosim.engine.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scenarios" / "thirdparty"))
@@ -112,7 +112,7 @@ def test_adaptive_scenario_with_vendor_plant(vendor_fmu, tmp_path):
 
 def test_alias_and_variable_name_are_one_port(vendor_fmu, tmp_path):
     """plant.y and plant.los_x name the same variable: exchanged once per step, recordable by both names."""
-    from cosim.run import validate_scenario
+    from cosim.engine.run import validate_scenario
 
     plant = {"fmu": str(vendor_fmu), "inputs": {"u": "cmd"}, "outputs": {"y": "los_x"}}
     sc = adaptive_scenario(plant, tmp_path, stop=0.01)
@@ -123,7 +123,7 @@ def test_alias_and_variable_name_are_one_port(vendor_fmu, tmp_path):
 
 
 def test_unknown_vendor_variable_suggests(vendor_fmu, tmp_path):
-    from cosim.errors import UserError
+    from cosim.engine.errors import UserError
 
     plant = {"fmu": str(vendor_fmu), "inputs": {"u": "cmnd"}, "outputs": {"y": "los_x"}}
     with pytest.raises(

@@ -1,4 +1,4 @@
-"""Identification on real FMUs through the master (cosim.identify), and the identified G0 in closed loop."""
+"""Identification on real FMUs through the master (cosim.study.identify); the identified G0 in closed loop."""
 
 from __future__ import annotations
 
@@ -15,11 +15,11 @@ import pytest
 from test_identify_math import G0_P, G0_Z, _match  # tests/ is on sys.path (pytest rootdir conftest)
 
 from controller import identify as ci
-from cosim.blocks import resolve_G0
-from cosim.errors import UserError
-from cosim.identify import identify_plant
-from cosim.run import run_scenario
-from cosim.scenario import Scenario, load_scenario
+from cosim.engine.errors import UserError
+from cosim.engine.run import run_scenario
+from cosim.engine.scenario import Scenario, load_scenario
+from cosim.study.controllers import resolve_G0
+from cosim.study.identify import identify_plant
 from fmus import plants
 from fmus.lti import build_lti_fmu
 

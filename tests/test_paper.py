@@ -15,11 +15,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-pytest.importorskip("cosim.run", reason="the master (cosim.run.run_scenario) is not in this build")
-pytest.importorskip("cosim.scenario", reason="the scenario loader is not in this build")
-
-from cosim.paper import DEFAULT_SCENARIOS, PAPER_SCENARIOS, run_paper, scenario_path  # noqa: E402
-from cosim.report import RUN_WINDOW, attenuation_metric  # noqa: E402
+from cosim.study.paper import DEFAULT_SCENARIOS, PAPER_SCENARIOS, run_paper, scenario_path
+from cosim.study.report import RUN_WINDOW, attenuation_metric
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -14,7 +14,7 @@ import pytest
 from scipy.signal import cont2discrete
 
 from controller.design import FixedController
-from cosim.report import fit_sinusoids
+from cosim.study.report import fit_sinusoids
 from fmus import plants
 
 H = 1e-4

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cosim.report import RUN_WINDOW, attenuation_metric, load_run, run_metrics, write_report
+from cosim.study.report import RUN_WINDOW, attenuation_metric, load_run, run_metrics, write_report
 
 H = 5e-4
 W = [37.3, 75.6, 111.9, 303.5]
@@ -213,7 +213,7 @@ def test_cli_report_and_its_bad_input(report, tmp_path):
 
 
 def test_a_folder_without_signals_is_a_user_error(tmp_path):
-    from cosim.errors import UserError
+    from cosim.engine.errors import UserError
 
     (tmp_path / "empty").mkdir()
     with pytest.raises(UserError, match="signals.parquet"):

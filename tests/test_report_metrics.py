@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.report import (
+from cosim.study.report import (
     attenuation_db,
     convergence_time,
     fit_sinusoids,

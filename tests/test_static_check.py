@@ -1,4 +1,4 @@
-"""A sweep's keys are checked against the base scenario before any run (cosim.static_check).
+"""A sweep's keys are checked against the base scenario before any run (cosim.study.sweep.check).
 
 Real FMU archives (their modelDescription.xml), real block and controller
 classes, the real ``cosim sweep`` command: a misspelt key stops the study
@@ -16,10 +16,10 @@ from pathlib import Path
 import pytest
 
 import fmus
-from cosim.errors import UserError
-from cosim.scenario import load_scenario
-from cosim.static_check import block_parameters, check_sweep
-from cosim.sweep import Sweep, expand, load_sweep, run_sweep
+from cosim.engine.errors import UserError
+from cosim.engine.scenario import load_scenario
+from cosim.study.sweep import Sweep, expand, load_sweep, run_sweep
+from cosim.study.sweep.check import block_parameters, check_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios"
@@ -140,7 +140,7 @@ def test_block_parameters_mirror_the_constructors():
     assert block_parameters("Sum") == ("block Sum", ["signs"])
     label, names = block_parameters("AdaptiveController")
     assert label == "AdaptiveController" and {"G0", "h", "N", "lam", "delta0", "P0", "t_on"} <= set(names)
-    assert block_parameters("cosim.blocks:Gain")[1] == ["k"]
+    assert block_parameters("cosim.engine.blocks:Gain")[1] == ["k"]
     # what cannot be looked at here is left to the run (which reports it with its own message)
     assert block_parameters("no_such_module_xyz:Block")[1] is None
     assert block_parameters("Nonsense")[1] is None

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.errors import UserError
-from cosim.sweep import Sweep, load_sweep
+from cosim.engine.errors import UserError
+from cosim.study.sweep import Sweep, load_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios"

@@ -20,7 +20,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from cosim.sweep import MARKER, Sweep, load_sweep, run_sweep
+from cosim.study.sweep import MARKER, Sweep, load_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "scenarios"
@@ -81,8 +81,8 @@ def test_sweep_table_one_row_per_run_with_metrics(reference):
     ] == [{k: v for k, v in p.items()} for p in sw.points()]
     assert (table["steps"] == 5000).all()
     assert table["key"].is_unique
-    # the metrics are those cosim.report computes from each run's own folder
-    from cosim.report import run_metrics
+    # the metrics are those cosim.study.report computes from each run's own folder
+    from cosim.study.report import run_metrics
 
     tidy = run_metrics(out / table.loc[3, "run_dir"])
     row = tidy[(tidy["window"] == "before") & (tidy["metric"] == "y_rms")]
@@ -166,7 +166,7 @@ def test_fmu_error_and_segfault_fail_only_their_runs(tmp_path):
     for i in (1, 2):
         marker = json.loads((tmp_path / "out" / table.loc[i, "run_dir"] / MARKER).read_text())
         assert marker["status"] == "failed" and marker["message"] == table.loc[i, "message"]
-    # the crashed run's folder keeps what it simulated before the segfault (cosim.run.recover_run)
+    # the crashed run's folder keeps what it simulated before the segfault (cosim.engine.run.recover_run)
     crashed = tmp_path / "out" / table.loc[2, "run_dir"]
     assert json.loads((crashed / "run.json").read_text())["status"] == "crashed"
     t = pd.read_parquet(crashed / "signals.parquet")["time"]
@@ -307,8 +307,8 @@ def test_cli_bad_sweep_file_exits_2(tmp_path):
 
 
 def test_robustness_figures_join_the_table_once_per_run(tmp_path):
-    """[report] robustness = true: condition (19)'s left side per run, as cosim.report computes it."""
-    from cosim.report import load_run, robustness_metrics, robustness_of
+    """[report] robustness = true: condition (19)'s left side per run, as cosim.study.report computes it."""
+    from cosim.study.report import load_run, robustness_metrics, robustness_of
 
     d = {
         "base": "paper_fig5.toml",

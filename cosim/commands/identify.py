@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.errors import UserError
+from cosim.engine.errors import UserError
 
 
 def _band(text: str) -> tuple[float, float]:
@@ -58,7 +58,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.identify import identify_plant
+    from cosim.study.identify import identify_plant
 
     if args.rel_degree == "auto":
         rel = None

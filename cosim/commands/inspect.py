@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.archive import check_fmu_archive
+from cosim.engine.archive import check_fmu_archive
 
 _CAPS = (
     "canHandleVariableCommunicationStepSize",
@@ -87,7 +87,7 @@ def describe(path: Path) -> str:
 def run(args: argparse.Namespace) -> int:
     path = Path(args.fmu)
     if not path.suffix.lower() == ".fmu" and not path.exists():
-        from cosim.system import resolve_fmu_path
+        from cosim.engine.system import resolve_fmu_path
 
         path = resolve_fmu_path(
             args.fmu, {"fmi_version": args.fmi_version, "kind": args.kind}, Path.cwd(), "cosim inspect"

@@ -15,8 +15,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.paper import EXTRA_SCENARIOS, PAPER_SCENARIOS, run_paper  # noqa: PLC0415
-    from cosim.report import format_headline, read_headline  # noqa: PLC0415
+    from cosim.study.paper import EXTRA_SCENARIOS, PAPER_SCENARIOS, run_paper  # noqa: PLC0415
+    from cosim.study.report import format_headline, read_headline  # noqa: PLC0415
 
     names = PAPER_SCENARIOS + (() if args.no_thirdparty else EXTRA_SCENARIOS)
     runs, html = run_paper(args.out, workers=args.workers, names=names)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.errors import UserError
+from cosim.engine.errors import UserError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -15,7 +15,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.report import format_headline, load_run, read_headline, write_report  # noqa: PLC0415
+    from cosim.study.report import format_headline, load_run, read_headline, write_report  # noqa: PLC0415
 
     statuses = {}
     for d in args.run_dirs:

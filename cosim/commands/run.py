@@ -1,6 +1,6 @@
 """``cosim run SCENARIO [--out DIR] [--set component.name=value ...]``: run one scenario.
 
-The simulation runs in a child process (``cosim.run.run_scenario_isolated``):
+The simulation runs in a child process (``cosim.engine.run.run_scenario_isolated``):
 an FMU that crashes the process (a segfault in native code) ends the run with
 exit code 1 and a message saying which component and when; what was
 simulated up to then is in the run folder (status ``"crashed"``).
@@ -13,7 +13,7 @@ import sys
 import tomllib
 from typing import Any
 
-from cosim.errors import UserError
+from cosim.engine.errors import UserError
 
 
 def add_set_option(parser: argparse.ArgumentParser, help_: str) -> None:
@@ -47,8 +47,8 @@ def apply_sets(scenario, sets: list[str]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.run import run_scenario_isolated
-    from cosim.scenario import load_scenario
+    from cosim.engine.run import run_scenario_isolated
+    from cosim.engine.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     apply_sets(scenario, args.sets)

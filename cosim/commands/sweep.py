@@ -1,6 +1,6 @@
 """``cosim sweep SWEEP [--workers N] [--scheduler ADDRESS] [--out DIR]``: a parameter study on Dask.
 
-Runs every point of the sweep file (see ``cosim.sweep``) in Dask worker
+Runs every point of the sweep file (see ``cosim.study.sweep``) in Dask worker
 processes, each scenario in its own subprocess, and writes ``results.parquet``,
 ``results.csv``, ``report.html`` and ``figures/`` into the output folder.
 Re-running skips the runs already finished.  Exit 0 when every run finished
@@ -8,7 +8,7 @@ Re-running skips the runs already finished.  Exit 0 when every run finished
 did not (interrupted, or stale: an FMU was rebuilt under the sweep) or, with
 ``--strict``, when any run failed; 2 on a bad sweep file, among them a key
 the base scenario has no component or parameter for (checked before any run
-or folder is made, see ``cosim.static_check``).  ``--retry-failed``
+or folder is made, see ``cosim.study.sweep.check``).  ``--retry-failed``
 runs the failed runs again (a failed run otherwise counts as finished).
 """
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import argparse
 
-from cosim.errors import UserError
+from cosim.engine.errors import UserError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -46,7 +46,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from cosim.sweep import load_sweep, run_sweep
+    from cosim.study.sweep import load_sweep, run_sweep
 
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers must be at least 1 (got {args.workers})")

@@ -14,8 +14,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from cosim.commands.run import apply_sets
-    from cosim.run import validate_scenario
-    from cosim.scenario import load_scenario
+    from cosim.engine.run import validate_scenario
+    from cosim.engine.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     apply_sets(scenario, args.sets)

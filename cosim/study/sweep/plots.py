@@ -1,7 +1,7 @@
 """Figures and the HTML page of a sweep: metric against parameter.
 
-One job: turn a sweep's result table (``cosim.sweep.run_sweep``) into PNG
-figures and one standalone HTML page in the style of ``cosim.report``.  For
+One job: turn a sweep's result table (``cosim.study.sweep.run_sweep``) into PNG
+figures and one standalone HTML page in the style of ``cosim.study.report``.  For
 each metric, one figure with a panel per swept numeric parameter; the other
 swept parameters (except the seed) tell the lines apart, and repetitions over
 seeds are shown as their mean with the min-max range.  Robustness figures of
@@ -54,7 +54,7 @@ def _numeric(s: pd.Series) -> bool:
 
 
 def is_condition19(metric: str) -> bool:
-    """The left side of eq. (19), as ``cosim.report`` names it (``robust (19) ...``)."""
+    """The left side of eq. (19), as ``cosim.study.report`` names it (``robust (19) ...``)."""
     return metric.startswith("robust") and "(19)" in metric
 
 
@@ -148,7 +148,7 @@ def _slug(name: str) -> str:
 
 def write_sweep_report(table: pd.DataFrame, sweep: Any, out_dir: Path) -> Path:
     """Figures into ``out_dir/figures/`` and ``out_dir/report.html`` (figures embedded); return its path."""
-    from cosim.report import _CSS, _embed_png, _html_table  # the report's look, one definition
+    from cosim.study.report import _CSS, _embed_png, _html_table  # the report's look, one definition
 
     out = Path(out_dir)
     seed_key = next((a.keys[0] for a in sweep.axes if a.table == "seeds"), None)

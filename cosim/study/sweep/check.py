@@ -6,12 +6,12 @@ run with the master's message.  This module refuses it up front, without
 instantiating anything:
 
 * an FMU's settable variables come from its ``modelDescription.xml``
-  (``cosim.archive.check_fmu_archive`` reads the XML, and
-  ``cosim.fmu.FMUComponent`` only builds tables from it; the binary is
+  (``cosim.engine.archive.check_fmu_archive`` reads the XML, and
+  ``cosim.engine.fmu.FMUComponent`` only builds tables from it; the binary is
   loaded at ``instantiate``, which is never called here), so a vendor FMU
   that crashes in native code cannot take the sweep process down;
 * a block's parameters are its constructor's names (``inspect.signature``,
-  as ``cosim.blocks`` checks them); a controller's are those of
+  as ``cosim.engine.blocks`` checks them); a controller's are those of
   ``controller.AdaptiveController`` / ``FixedController``, ``G0`` included.
 
 Each component is checked against every definition it has in some run: a
@@ -30,13 +30,15 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cosim.errors import UserError
-from cosim.suggest import did_you_mean
+from cosim.engine import blocks, plugins
+from cosim.engine.errors import UserError
+from cosim.engine.suggest import did_you_mean
+from cosim.study.sweep.variants import variant_sections
 
 if TYPE_CHECKING:
-    from cosim.archive import ArchiveInfo
-    from cosim.scenario import Scenario
-    from cosim.sweep import Sweep
+    from cosim.engine.archive import ArchiveInfo
+    from cosim.engine.scenario import Scenario
+    from cosim.study.sweep.spec import Sweep
 
 #: Component keys that choose what a component is (``Scenario.set`` sets them directly).
 SPEC_KEYS = ("fmu", "block", "fmi_version", "kind")
@@ -48,11 +50,11 @@ def check_sweep(sweep: Sweep, base: Scenario) -> None:
     Parameters
     ----------
     sweep
-        The parsed sweep (``cosim.sweep.Sweep``).
+        The parsed sweep (``cosim.study.sweep.Sweep``).
     base
         Its base scenario, as loaded (before [fixed] is applied).
     """
-    from cosim.scenario import RUN_KEYS
+    from cosim.engine.scenario import RUN_KEYS
 
     src = sweep.source
     # (table, key, values) of every address, [fixed] first as expand applies it
@@ -80,8 +82,6 @@ def check_sweep(sweep: Sweep, base: Scenario) -> None:
             continue
         for v in dict.fromkeys(x for x in values if isinstance(x, str)):  # others: Scenario.set refuses
             if "@" in v:
-                from cosim.sweep import variant_sections
-
                 variant_sections(v, f"{src}: [{table}] {key!r} = {v!r}")
             _fmu_archive(v, comps[comp], base.base, f"{src}: [{table}] {key!r} = {v!r}", archives)
     for table, key, values in addressed:
@@ -139,13 +139,13 @@ def check_parameter(
     """Refuse parameter ``name`` of component ``comp`` (defined by ``spec``) as the master would.
 
     FMU: a variable of that name that may be set before initialization, for
-    one value of each Python type in ``values`` (``cosim.fmu.FMUComponent``'s
+    one value of each Python type in ``values`` (``cosim.engine.fmu.FMUComponent``'s
     own check).  Block: a constructor parameter, unless it takes ``**kwargs``.
     ``where`` starts the message (the sweep file, table and key).
     """
     archives = {} if archives is None else archives
     if "fmu" in spec:
-        from cosim.fmu import FMUComponent
+        from cosim.engine.fmu import FMUComponent
 
         info = _fmu_archive(str(spec["fmu"]), spec, base_dir, where, archives)
         variables = info.model_description.modelVariables
@@ -178,18 +178,17 @@ def check_parameter(
 def block_parameters(block: str) -> tuple[str, list[str] | None]:
     """(label, constructor parameter names) of a scenario's ``block = ...``; None: any name (or unknown).
 
-    Mirrors ``cosim.blocks.make_block``: a controller gets ``G0`` (which
+    Mirrors ``cosim.engine.blocks.make_block``: a controller gets ``G0`` (which
     ``make_block`` resolves and passes positionally) besides its keywords.
     A block that cannot be looked at here (an unknown name, a module this
     process cannot import) gives None: the run reports it with its own message.
     """
-    from cosim import blocks
-
     if block in blocks.BUILTIN:
         return f"block {block}", _signature_names(blocks.BUILTIN[block])
-    if block in blocks.CONTROLLERS:
-        cls = getattr(importlib.import_module("controller"), block, None)
-        return block, None if cls is None else _signature_names(cls)
+    kinds = plugins.block_kinds()
+    if block in kinds:
+        sig = kinds[block].signature
+        return block, None if sig is None else _signature_names(sig)
     mod_name, colon, cls_name = block.partition(":")
     if not colon:
         return block, None
@@ -220,8 +219,8 @@ def _fmu_archive(
     same generator (``fmus.lti``), whose variable names do not depend on the
     section coefficients.
     """
-    from cosim.archive import check_fmu_archive
-    from cosim.system import resolve_fmu_path
+    from cosim.engine.archive import check_fmu_archive
+    from cosim.engine.system import resolve_fmu_path
 
     path = resolve_fmu_path(ref.partition("@")[0], spec, base_dir, where).resolve()
     if path not in archives:

@@ -17,13 +17,13 @@ The plan is generated as Python source with every buffer, value-reference
 array and ctypes function bound to a local name, so the loop does no name
 lookups, no dict access and no allocation per step.  Consecutive FMI calls of
 one Co-Simulation FMU (e.g. set u, get y; or its doStep) are one foreign call
-of the step executor (``cosim.native``, ``cosim/c/exec.c``), which calls the
+of the step executor (``cosim.engine.native``, ``cosim/c/exec.c``), which calls the
 FMU's functions in the planned order; Model-Exchange FMUs keep one ctypes call
 per set/get and integrate in Python.  Each FMI status is checked;
 error/discard or a non-finite output stops the run with the FMU's own log
 message.  A run of executor ops never spans two components, so a line of the
 compiled plan still names the one component it calls (crash attribution,
-``cosim.run.plan_owners``).
+``cosim.engine.run.plan_owners``).
 """
 
 from __future__ import annotations
@@ -34,11 +34,11 @@ from ctypes import POINTER, byref, c_double, c_void_p
 from dataclasses import dataclass, field
 from typing import Any
 
-from cosim import native
-from cosim.blocks import ControllerBlock
-from cosim.fmu import STATUS, FMUComponent
-from cosim.recorder import Recorder
-from cosim.system import System, ports
+from cosim.engine import native
+from cosim.engine.blocks import ScalarBlock
+from cosim.engine.fmu import STATUS, FMUComponent
+from cosim.engine.recorder import Recorder
+from cosim.engine.system import System, ports
 
 
 class StepFailure(Exception):
@@ -177,7 +177,7 @@ class Plan:
                     _FmuOp(i, "get", getter, f"vo{i}_g{gi}", f"po{i}_g{gi}", len(plist), writes=set(ks),
                            names=f"names{i}_g{gi}")
                 )
-            elif isinstance(c, ControllerBlock):
+            elif isinstance(c, ScalarBlock):
                 body.append(f"bus[{slot[(cname, plist[0])]}] = cout{i}(t)")
             else:
                 inputs = list(c.inputs)
@@ -198,7 +198,7 @@ class Plan:
             if isinstance(c, FMUComponent):
                 todo = [p for p in c.input_ports if p not in pushed[cname] and (cname, p) in system.inbound]
                 body += push(cname, todo, "z")
-            elif isinstance(c, ControllerBlock):
+            elif isinstance(c, ScalarBlock):
                 e = src_expr((cname, "y")) or "0.0"
                 body.append(f"cupd{i}(t, {e})")
             else:
@@ -227,7 +227,7 @@ class Plan:
             elif port in ports(c)[0]:
                 expr = src_expr((cname, port)) or "0.0"
             else:  # a controller signal
-                sv = c.ctrl.signal_values
+                sv = c.signal_values
                 ns[f"sigarr{i}"] = sv  # keep the numpy array alive under the ctypes view
                 ns[f"sig{i}"] = (c_double * len(sv)).from_address(sv.ctypes.data)
                 expr = f"sig{i}[{c.signal_names.index(port)}]"
@@ -321,8 +321,8 @@ class Plan:
                     ns[f"do{i}"] = c.do_step
                 else:  # every call of this FMU goes through the executor
                     ns[f"do{i}"] = native.run_ops()
-            elif isinstance(c, ControllerBlock):
-                ns[f"cout{i}"], ns[f"cupd{i}"] = c.ctrl.output, c.ctrl.update
+            elif isinstance(c, ScalarBlock):
+                ns[f"cout{i}"], ns[f"cupd{i}"] = c.output_scalar, c.update_scalar
             else:
                 ns[f"bout{i}"], ns[f"bupd{i}"] = c.output, c.update
                 ns[f"bu{i}"] = [0.0] * len(c.inputs)

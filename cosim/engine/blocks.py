@@ -17,24 +17,21 @@ Optional methods ``freeze``, ``unfreeze``, ``enable``, ``disable`` make the
 block a target of those scenario events; ``set(name, value)`` (or a plain
 attribute of that name) makes it a target of ``set`` events.
 
-Built-ins: ``Sum``, ``Gain``, ``Delay`` and the controller adapters
-``AdaptiveController`` / ``FixedController`` (which wrap ``controller``'s
-classes: u = ctrl.output(t), no feedthrough, then ctrl.update(t, y), eq. (18)).
+Built-ins: ``Sum``, ``Gain``, ``Delay``.  Installed studies add kinds of their
+own (``cosim.engine.plugins``); the jitter study adds ``AdaptiveController`` and
+``FixedController`` (``cosim.study.controllers``).
 """
 
 from __future__ import annotations
 
-import functools
 import importlib
 import inspect
-import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from cosim.errors import UserError
-from cosim.suggest import did_you_mean
+from cosim.engine import plugins
+from cosim.engine.errors import UserError
+from cosim.engine.suggest import did_you_mean
 
 
 class Sum:
@@ -92,92 +89,28 @@ class Delay:
         self.state = u[0]
 
 
-class ControllerBlock:
-    """Adapter of ``controller.AdaptiveController`` / ``FixedController`` to the block protocol.
+class ScalarBlock:
+    """Base of one-input, one-output blocks without feedthrough that the step plan calls directly.
 
-    Input ``y`` (the measured output), output ``u``; no direct feedthrough
-    (eq. (10): u is computed from z filtered by alpha(s), strictly causal in
-    the discrete loop).  Every name of ``ctrl.signal_names`` can be recorded
-    as ``component.<name>``; the master copies ``ctrl.signal_values``.
+    A subclass provides ``output_scalar(t) -> float`` and ``update_scalar(t, x)``;
+    the plan then calls those two bound methods with floats, skipping the list
+    packing of the general protocol (a controller at every communication step).
     """
 
-    inputs = ("y",)
-    outputs = ("u",)
     feedthrough: dict[str, tuple[str, ...]] = {}
 
-    def __init__(self, ctrl: Any) -> None:
-        self.ctrl = ctrl
-        self.signal_names = tuple(ctrl.signal_names)
-
     def output(self, t: float, u: list[float]) -> tuple[float]:
-        return (self.ctrl.output(t),)
+        return (self.output_scalar(t),)
 
     def update(self, t: float, u: list[float]) -> None:
-        self.ctrl.update(t, u[0])
-
-    def freeze(self) -> None:
-        self.ctrl.freeze()
-
-    def unfreeze(self) -> None:
-        self.ctrl.unfreeze()
-
-    def enable(self) -> None:
-        self.ctrl.enable()
-
-    def disable(self) -> None:
-        self.ctrl.disable()
+        self.update_scalar(t, u[0])
 
 
 BUILTIN = {"Sum": Sum, "Gain": Gain, "Delay": Delay}
-CONTROLLERS = ("AdaptiveController", "FixedController")
 EVENT_METHODS = ("freeze", "unfreeze", "enable", "disable")
 
 
-def resolve_G0(value: Any, base: Path, where: str, identified: Path | None = None):
-    """A controller's nominal model G0 from a scenario value (eq. (20) by default).
-
-    ``value`` is a name in ``fmus.plants.PLANTS``, a path to a model JSON file
-    (``{"sections": [{"num": [...], "den": [...]}, ...]}``, relative to the
-    scenario file) or ``"identified"`` (the model ``[identify]`` produced).
-    """
-    from fmus import plants
-
-    if value == "identified":
-        if identified is None:
-            raise UserError(
-                f"{where} key 'parameters.G0': G0 = \"identified\" needs an [identify] table in the scenario."
-            )
-        value = str(identified)
-    if not isinstance(value, str):
-        raise UserError(
-            f"{where} key 'parameters.G0': must be a plant name or a model JSON path, got {value!r}."
-        )
-    if value in plants.PLANTS:
-        return plants.cascade(plants.PLANTS[value]())
-    path = Path(value)
-    if not path.is_absolute():
-        path = base / path
-    if not path.is_file():
-        raise UserError(
-            f"{where} key 'parameters.G0': {value!r} is neither a plant name "
-            f"({', '.join(plants.PLANTS)}) nor an existing model JSON file"
-            f"{did_you_mean(value, plants.PLANTS, False)}"
-        )
-    try:
-        doc = json.loads(path.read_text())
-        sections = [
-            plants.Section(tuple(map(float, s["num"])), tuple(map(float, s["den"])), s.get("name", ""))
-            for s in doc["sections"]
-        ]
-    except (ValueError, KeyError, TypeError) as exc:
-        raise UserError(
-            f"{where} key 'parameters.G0': model file {str(path)!r} is not a valid model JSON "
-            f'({exc}); expected {{"sections": [{{"num": [...], "den": [...]}}, ...]}}.'
-        ) from None
-    return plants.cascade(sections)
-
-
-def _call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, label: str) -> Any:
+def call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, label: str) -> Any:
     try:
         sig = inspect.signature(cls)
     except (TypeError, ValueError):
@@ -204,23 +137,18 @@ def _call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, la
 
 
 def make_block(
-    spec: str, params: dict[str, Any], h: float, base: Path, where: str, identified: Path | None = None
+    spec: str, params: dict[str, Any], h: float, base: Path, where: str, context: dict[str, Any] | None = None
 ) -> Any:
-    """Build a block object from a scenario ``block = ...`` and its ``parameters``."""
+    """Build a block object from a scenario ``block = ...`` and its ``parameters``.
+
+    ``spec`` is a built-in (``Sum``, ``Gain``, ``Delay``), a kind an installed
+    study registered (``cosim.engine.plugins``), or ``"module:Class"``.
+    """
+    kinds = plugins.block_kinds()
     if spec in BUILTIN:
-        block = _call_with_params(BUILTIN[spec], params, h, where, f"block {spec}")
-    elif spec in CONTROLLERS:
-        cls = _controller_class(spec)
-        if cls is None:
-            raise UserError(f"{where} key 'block': controller.{spec} is not available in this build.")
-        params = dict(params)
-        G0 = resolve_G0(params.pop("G0", "NominalPlant3"), base, where, identified)
-        if isinstance(params.get("G"), str):  # FixedController's robust design against a full-order G
-            params["G"] = resolve_G0(params["G"], base, where, identified)
-        for key in ("P0", "theta"):
-            if isinstance(params.get(key), list):
-                params[key] = np.asarray(params[key], float)
-        block = ControllerBlock(_call_with_params(functools.partial(cls, G0), params, h, where, spec))
+        block = call_with_params(BUILTIN[spec], params, h, where, f"block {spec}")
+    elif spec in kinds:
+        block = kinds[spec].factory(dict(params), h, base, where, context or {})
     elif ":" in spec:
         mod_name, _, cls_name = spec.partition(":")
         try:
@@ -233,32 +161,20 @@ def make_block(
                 f"{where} key 'block': module {mod_name!r} has no class {cls_name!r}"
                 f"{did_you_mean(cls_name, [n for n in dir(mod) if not n.startswith('_')], False)}"
             )
-        block = _call_with_params(cls, params, h, where, spec)
+        block = call_with_params(cls, params, h, where, spec)
     else:
         raise UserError(
             f"{where} key 'block': unknown block {spec!r}"
-            f"{did_you_mean(spec, list(BUILTIN) + list(CONTROLLERS), False)} "
+            f"{did_you_mean(spec, list(BUILTIN) + list(kinds), False)} "
             'Use a built-in name or "module:Class".'
         )
     for attr in ("inputs", "outputs", "output", "update"):
         if not hasattr(block, attr):
             raise UserError(
                 f"{where} key 'block': {spec} does not follow the block protocol (no {attr!r}); "
-                "see cosim.blocks for the protocol."
+                "see cosim.engine.blocks for the protocol."
             )
     return block
-
-
-def _controller_class(spec: str) -> Any:
-    """``controller.<spec>``; the package may not re-export it yet, so look in its modules too."""
-    for mod in ("controller", "controller.adaptive", "controller.design"):
-        try:
-            cls = getattr(importlib.import_module(mod), spec, None)
-        except ImportError:
-            cls = None
-        if cls is not None:
-            return cls
-    return None
 
 
 def feedthrough_of(block: Any) -> dict[str, tuple[str, ...]]:

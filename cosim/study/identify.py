@@ -3,7 +3,7 @@
 A periodic excitation (``controller.identify.multisine`` or ``chirp``) is produced
 by a Python source block (:class:`ExcitationSource`) connected to the plant
 FMU's input; the FMU output is recorded.  Because the run goes through
-``cosim.run.run_scenario``, Co-Simulation and Model-Exchange FMUs, FMI 2 and 3,
+``cosim.engine.run.run_scenario``, Co-Simulation and Model-Exchange FMUs, FMI 2 and 3,
 and mapped variable names all work as in any scenario.  The mathematics
 (FRF estimate, ZOH-exact fit, robustness check) is ``controller.identify``;
 this module only runs the experiment and writes files:
@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from controller import identify as ci
-from cosim.errors import SimulationError, UserError
+from cosim.engine.errors import SimulationError, UserError
 
 #: Keys of a scenario's ``[identify]`` table -> (type, default).
 IDENTIFY_KEYS: dict[str, tuple[tuple[type, ...], Any]] = {
@@ -137,8 +137,8 @@ def run_experiment(component: dict[str, Any], input: str, output: str, *, h: flo
     ``inputs``/``outputs`` mapping, or FMU variable names).  ``noise_rms`` adds
     seeded white measurement noise to the recorded output.
     """
-    from cosim.run import run_scenario
-    from cosim.scenario import Scenario
+    from cosim.engine.run import run_scenario
+    from cosim.engine.scenario import Scenario
 
     if periods < 1 or settle_periods < 0:
         raise UserError(f"{source}: need periods >= 1 and settle_periods >= 0, "
@@ -156,7 +156,7 @@ def run_experiment(component: dict[str, Any], input: str, output: str, *, h: flo
                 "output": str(out_dir)},
         "components": {
             "plant": plant,
-            "exc": {"block": "cosim.identify:ExcitationSource",
+            "exc": {"block": "cosim.study.identify:ExcitationSource",
                     "parameters": {"band": list(mband), "kind": excitation, "w_min": band[0],
                                    "n_lines": n_lines, "rms": rms}},
         },
@@ -335,7 +335,7 @@ def _bode(ident: Identification, path: Path) -> None:
 
 
 def _identify_options(table: dict[str, Any], where: str) -> dict[str, Any]:
-    from cosim.suggest import did_you_mean
+    from cosim.engine.suggest import did_you_mean
 
     opts: dict[str, Any] = {}
     for key, value in table.items():

@@ -2,7 +2,7 @@
 
 ``run_paper(out_dir)`` runs every scenario of :data:`PAPER_SCENARIOS` into
 ``out_dir/runs/<name>/`` (each run a child process of its own,
-``cosim.run.run_scenario_isolated``, ``workers`` at a time: the runs are
+``cosim.engine.run.run_scenario_isolated``, ``workers`` at a time: the runs are
 independent and CPU-bound) and writes the report comparing them into
 ``out_dir``.  One failed run (a simulation failure, bad input) is recorded
 as failed, one whose FMU crashed the process as crashed (its folder
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 #: The folder of the shipped scenario files.
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
 
 #: Scenario files of the paper, in report order (Figs 3-5, then the comparisons of Sec. III-A and Thm 2).
 PAPER_SCENARIOS = (
@@ -70,8 +70,8 @@ def _run_one(name: str, path: str, out_dir: str) -> PaperRun:
     """One scenario in a child process of its own; never raises (a failure is an outcome)."""
     t0 = time.perf_counter()
     try:
-        from cosim.run import run_scenario_isolated  # noqa: PLC0415
-        from cosim.scenario import load_scenario  # noqa: PLC0415
+        from cosim.engine.run import run_scenario_isolated  # noqa: PLC0415
+        from cosim.engine.scenario import load_scenario  # noqa: PLC0415
 
         result = run_scenario_isolated(load_scenario(path), out_dir=out_dir, progress=False)
         return PaperRun(name, str(result.status), Path(result.out_dir), str(result.message or ""),
@@ -106,8 +106,8 @@ def run_paper(
     runs : list of PaperRun, in the order of ``names``
     report : Path of report.html
     """
-    from cosim.errors import UserError  # noqa: PLC0415
-    from cosim.report import write_report  # noqa: PLC0415
+    from cosim.engine.errors import UserError  # noqa: PLC0415
+    from cosim.study.report import write_report  # noqa: PLC0415
 
     if workers < 1:
         raise UserError(f"--workers must be at least 1 (got {workers})")

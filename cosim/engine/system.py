@@ -15,12 +15,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cosim.archive import check_fmu_archive
-from cosim.blocks import EVENT_METHODS, ControllerBlock, feedthrough_of, make_block
-from cosim.errors import UserError
-from cosim.fmu import FMUComponent
-from cosim.scenario import Scenario, split_ref
-from cosim.suggest import did_you_mean
+import fmus
+from cosim.engine.archive import check_fmu_archive
+from cosim.engine.blocks import EVENT_METHODS, feedthrough_of, make_block
+from cosim.engine.errors import UserError
+from cosim.engine.fmu import FMUComponent
+from cosim.engine.scenario import Scenario, split_ref
+from cosim.engine.suggest import did_you_mean
 
 
 @dataclass(frozen=True)
@@ -85,28 +86,23 @@ def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) ->
     """A built-in FMU name (``fmus.fmu_path``) or a file path relative to the scenario's folder."""
     if not spec.lower().endswith(".fmu"):
         try:
-            import fmus
-
-            fmu_path = fmus.fmu_path
-        except (ImportError, AttributeError):
-            raise UserError(
-                f"{where} key 'fmu': {spec!r} is not a .fmu path and the built-in FMUs "
-                "(fmus.fmu_path) are not available in this build."
-            ) from None
-        try:
-            return Path(fmu_path(spec, fmi_version=comp.get("fmi_version", 2), kind=comp.get("kind", "cs")))
+            version, kind = comp.get("fmi_version", 2), comp.get("kind", "cs")
+            return Path(fmus.fmu_path(spec, fmi_version=version, kind=kind))
         except (KeyError, ValueError) as exc:
-            names = getattr(fmus, "NAMES", ("BeamPlant19", "NominalPlant3", "Disturbance"))
             raise UserError(
                 f"{where} key 'fmu': {spec!r} is not a built-in FMU ({exc})"
-                f"{did_you_mean(spec, names)} For a file, give a path ending in .fmu."
+                f"{did_you_mean(spec, fmus.NAMES)} For a file, give a path ending in .fmu."
             ) from None
     p = Path(spec)
     return p if p.is_absolute() else base / p
 
 
-def build_system(scenario: Scenario, identified: Path | None = None) -> System:
-    """Load and validate everything a run needs; raise ``UserError`` naming the file/table/key at fault."""
+def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> System:
+    """Load and validate everything a run needs; raise ``UserError`` naming the file/table/key at fault.
+
+    ``context`` holds what the scenario's extra tables prepared (``cosim.engine.plugins``), handed to
+    the block factories.
+    """
     src = scenario.source
     run = scenario.run
     h = run["step"]
@@ -136,7 +132,7 @@ def build_system(scenario: Scenario, identified: Path | None = None) -> System:
             for key in ("inputs", "outputs", "fmi_version", "kind"):
                 if key in comp:
                     raise UserError(f"{where} key {key!r}: only FMU components take {key!r}.")
-            c = make_block(comp["block"], comp["parameters"], h, scenario.base, where, identified)
+            c = make_block(comp["block"], comp["parameters"], h, scenario.base, where, context)
         components[name] = c
 
     def port_ref(ref: str, where: str, key: str, want: str) -> tuple[str, str]:
@@ -324,4 +320,4 @@ def _find_cycle(deps: dict[tuple[str, str], list[tuple[str, str]]]) -> list[tupl
     return []
 
 
-__all__ = ["Connection", "ControllerBlock", "System", "build_system", "evaluation_order"]
+__all__ = ["Connection", "System", "build_system", "evaluation_order"]

@@ -1,7 +1,7 @@
 """The step executor: ``cosim/c/exec.c`` compiled on demand and loaded through ctypes.
 
 One foreign call runs a contiguous group of FMU operations (set inputs, get
-outputs, doStep) of the compiled step plan (``cosim.master``) through the FMU
+outputs, doStep) of the compiled step plan (``cosim.engine.plan``) through the FMU
 libraries' own function pointers, so a communication step costs one Python ->
 C transition per group instead of one per FMI call.
 
@@ -21,7 +21,7 @@ import threading
 from ctypes import POINTER, c_bool, c_double, c_int, c_size_t, c_void_p
 from pathlib import Path
 
-from cosim.errors import SimulationError
+from cosim.engine.errors import SimulationError
 
 SOURCE = Path(__file__).resolve().parent / "c" / "exec.c"
 #: op kinds, as in exec.c

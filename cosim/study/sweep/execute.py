@@ -36,7 +36,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from cosim.errors import UserError
+from cosim.engine.errors import UserError
 
 #: Statuses of a run that is done for good (not re-run on resume).
 FINISHED = ("ok", "failed")
@@ -53,8 +53,8 @@ PRELOAD = (
     "fmpy",
     "control",
     "controller.adaptive",
-    "cosim.run",
-    "cosim.report",
+    "cosim.engine.run",
+    "cosim.study.report",
 )
 
 
@@ -82,8 +82,8 @@ def read_result(run_dir: Path, key: str, retry_failed: bool = False) -> dict[str
 
 
 def run_metrics_flat(run_dir: Path) -> dict[str, float]:
-    """``cosim.report.run_metrics`` pivoted to one flat dict, ``"metric@window" -> value``."""
-    from cosim.report import run_metrics
+    """``cosim.study.report.run_metrics`` pivoted to one flat dict, ``"metric@window" -> value``."""
+    from cosim.study.report import run_metrics
 
     tidy = run_metrics(run_dir)
     out: dict[str, float] = {}
@@ -96,14 +96,14 @@ def run_metrics_flat(run_dir: Path) -> dict[str, float]:
 
 
 def robustness_task(run_dir: str) -> dict[str, Any]:
-    """Robustness figures of a finished run (``cosim.report.robustness_of``), kept in its marker.
+    """Robustness figures of a finished run (``cosim.study.report.robustness_of``), kept in its marker.
 
     They depend on the design (plant, G0, N, lam, frequencies, v0), not on the
     simulation, and cost a convex program of a few seconds: computed once per
     run folder, in the worker process itself (no FMU is loaded here), whose
     cache shares one design between the runs that have the same.
     """
-    from cosim.report import load_run, robustness_metrics, robustness_of
+    from cosim.study.report import load_run, robustness_metrics, robustness_of
 
     marker = Path(run_dir) / MARKER
     res = json.loads(marker.read_text())
@@ -138,8 +138,8 @@ def child_main(spec_path: str) -> int:
     result: dict[str, Any] = {"key": spec["key"], "index": spec["index"], "steps": 0, "metrics": {}}
     t0 = time.perf_counter()
     try:
-        from cosim.run import run_scenario
-        from cosim.scenario import Scenario
+        from cosim.engine.run import run_scenario
+        from cosim.engine.scenario import Scenario
 
         sc = Scenario.from_dict(spec["scenario"], source=spec["source"])
         res = run_scenario(sc, out_dir=run_dir, progress=False)
@@ -171,7 +171,7 @@ def child_main(spec_path: str) -> int:
 
 def child_env() -> dict[str, str]:
     """Environment of run processes: this package importable, one thread per run."""
-    root = str(Path(__file__).resolve().parents[1])
+    root = str(Path(__file__).resolve().parents[3])
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
     # The parallelism is across runs; threads inside one run would only oversubscribe the cores.
@@ -236,8 +236,10 @@ def _reply(out: Any, msg: dict[str, Any]) -> bool:
     return True
 
 
-_SERVER_CODE = "import sys; from cosim.sweep_exec import server_main; sys.exit(server_main())"
-_CHILD_CODE = "import sys; from cosim.sweep_exec import child_main; sys.exit(child_main(sys.argv[1]))"
+_SERVER_CODE = "import sys; from cosim.study.sweep.execute import server_main; sys.exit(server_main())"
+_CHILD_CODE = (
+    "import sys; from cosim.study.sweep.execute import child_main; sys.exit(child_main(sys.argv[1]))"
+)
 
 
 class _Server:
@@ -334,7 +336,7 @@ def _log_tail(path: Path, n: int = 12) -> str:
 
 def _recover(run_dir: Path, signum: int) -> None:
     """Keep what a crashed run simulated: its signals.parquet and a run.json saying "crashed"."""
-    from cosim.run import recover_run  # noqa: PLC0415
+    from cosim.engine.run import recover_run  # noqa: PLC0415
 
     try:
         recover_run(run_dir, signum)

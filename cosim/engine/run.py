@@ -3,14 +3,14 @@
 ``run_scenario(scenario, out_dir=None, progress=False) -> RunResult`` never
 raises for a simulation failure (status ``"failed"``, the FMU's message in
 ``message``, results so far in ``signals.parquet``); bad input raises
-``cosim.errors.UserError`` before anything runs.
+``cosim.engine.errors.UserError`` before anything runs.
 
 Native FMU code can still kill the process (a segfault, an abort).  Whatever
-was recorded up to then is on disk anyway (``cosim.recorder`` streams to a
+was recorded up to then is on disk anyway (``cosim.engine.recorder`` streams to a
 crash-safe Arrow IPC file and a memory-mapped buffer), ``run.json`` says
 ``"running"`` from the start, and :func:`recover_run` turns such a folder into
 a normal one with status ``"crashed"``.  :func:`run_scenario_isolated` runs
-the simulation in a child process (``python -m cosim.run_child``) and does
+the simulation in a child process (``python -m cosim.engine.child``) and does
 that recovery itself: ``cosim run`` and ``cosim paper`` use it, so a crashing
 FMU ends one run with a clear message and never the caller.
 """
@@ -35,19 +35,20 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from cosim.errors import SimulationError, UserError
-from cosim.fmu import FMUComponent
-from cosim.master import Plan, StepFailure, describe_failure
-from cosim.recorder import STREAM_SUFFIX, TAIL_SUFFIX, Recorder, recover_signals
-from cosim.scenario import Scenario, load_scenario, split_ref
-from cosim.system import System, build_system
+from cosim.engine import plugins
+from cosim.engine.errors import SimulationError, UserError
+from cosim.engine.fmu import FMUComponent
+from cosim.engine.plan import Plan, StepFailure, describe_failure
+from cosim.engine.recorder import STREAM_SUFFIX, TAIL_SUFFIX, Recorder, recover_signals
+from cosim.engine.scenario import Scenario, load_scenario, split_ref
+from cosim.engine.system import System, build_system
 
 #: most steps per call into the compiled loop between progress updates (fewer for slow FMUs)
 _CHUNK = 20000
 #: a chunk taking longer than this (s) is halved, so progress and the time-based flush keep up
 _CHUNK_WALL = 0.25
 #: the folder holding this package, for the child process's import path
-_ROOT = Path(__file__).resolve().parent.parent
+_ROOT = Path(__file__).resolve().parents[2]
 #: called with the bound Plan before the loop starts (the isolated child records the plan's lines)
 _plan_hook: Callable[[Plan], None] | None = None
 #: signals meaning the process crashed in native code (as opposed to being stopped from outside)
@@ -74,16 +75,13 @@ def versions() -> dict[str, str]:
     return out
 
 
-def _identify(scenario: Scenario, out_dir: Path) -> Path | None:
-    if "identify" not in scenario.data:
-        return None
-    try:
-        from cosim.identify import identify_for_scenario
-    except ImportError:
-        raise UserError(
-            f"{scenario.source}: [identify] needs cosim.identify, which is not available in this build."
-        ) from None
-    return Path(identify_for_scenario(scenario, out_dir))
+def _prepare(scenario: Scenario, out_dir: Path) -> dict[str, Any]:
+    """Run the pre-run hooks of the scenario's extra tables (``cosim.engine.plugins``); their context."""
+    context: dict[str, Any] = {}
+    for name, table in plugins.tables().items():
+        if name in scenario.data and table.prepare is not None:
+            context.update(table.prepare(scenario, out_dir))
+    return context
 
 
 def run_scenario(
@@ -104,11 +102,11 @@ def run_scenario(
         scenario = load_scenario(scenario)
     out = run_folder(scenario, out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    identified = _identify(scenario, out)
-    system = build_system(scenario, identified)
+    context = _prepare(scenario, out)
+    system = build_system(scenario, context)
     try:
         probe_steps(system)
-        return _simulate(system, out, progress, identified)
+        return _simulate(system, out, progress, context)
     finally:
         system.free()
 
@@ -122,16 +120,10 @@ def validate_scenario(scenario: Scenario | str | Path) -> System:
     """All checks of a run, no run: structure, FMU archives, variables, graph, step size (probed)."""
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    identified = None
-    if "identify" in scenario.data and any(
-        c.get("parameters", {}).get("G0") == "identified" for c in scenario.components.values()
-    ):
-        # the identified model does not exist before the run: validate against the nominal G0 instead
-        scenario = scenario.copy()
-        for name, c in scenario.components.items():
-            if c.get("parameters", {}).get("G0") == "identified":
-                scenario.set(f"{name}.G0", "NominalPlant3")
-    system = build_system(scenario, identified)
+    for name, table in plugins.tables().items():
+        if name in scenario.data and table.for_validation is not None:
+            scenario = table.for_validation(scenario)
+    system = build_system(scenario)
     try:
         probe_steps(system)
     finally:
@@ -169,7 +161,7 @@ def probe_steps(system: System) -> None:
             probe.free()
 
 
-def _simulate(system: System, out: Path, progress: bool, identified: Path | None) -> RunResult:
+def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]) -> RunResult:
     scenario = system.scenario
     run = scenario.run
     t0, h, k = run["start"], run["step"], run["record_every"]
@@ -177,7 +169,7 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
     aliases = list(scenario.data["record"])
     started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     # run.json first: a process that dies from here on leaves a folder recover_run understands
-    _write_run_json(out, system, "running", "", 0.0, 0, started, identified)
+    _write_run_json(out, system, "running", "", 0.0, 0, started, context)
     recorder = Recorder(out / "signals.parquet", aliases)
     plan = Plan(system, recorder)
     events: dict[int, list[dict[str, Any]]] = {}
@@ -260,7 +252,7 @@ def _simulate(system: System, out: Path, progress: bool, identified: Path | None
             recorder.close()
         system.free()
     wall = time.perf_counter() - tic
-    _write_run_json(out, system, status, message, wall, n_done, started, identified)
+    _write_run_json(out, system, status, message, wall, n_done, started, context)
     return RunResult(status, out, message, wall, n_done)
 
 
@@ -313,7 +305,7 @@ def _write_run_json(
     wall: float,
     steps: int,
     started: str,
-    identified: Path | None,
+    context: dict[str, Any],
 ) -> None:
     fmus = {
         n: {
@@ -336,8 +328,7 @@ def _write_run_json(
         "started": started,
         "source": system.scenario.source,
     }
-    if identified is not None:
-        doc["identified_model"] = str(identified)
+    doc.update(context.get("run_json", {}))  # what the tables' hooks want on record
     (out / "run.json").write_text(json.dumps(doc, indent=2))
 
 
@@ -477,7 +468,7 @@ def run_scenario_isolated(
 ) -> RunResult:
     """:func:`run_scenario` in a child process, so that native code crashing ends the run, not the caller.
 
-    The child (``python -m cosim.run_child``) inherits stdout/stderr (the
+    The child (``python -m cosim.engine.child``) inherits stdout/stderr (the
     progress bar) and the process group (Ctrl-C reaches it directly; SIGINT
     and SIGTERM sent to this process alone are forwarded).  Its result comes
     back through a pipe; ``UserError`` and ``SimulationError`` are raised here
@@ -498,7 +489,7 @@ def run_scenario_isolated(
     rfd, wfd = os.pipe()
     try:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "cosim.run_child", str(wfd)],
+            [sys.executable, "-m", "cosim.engine.child", str(wfd)],
             stdin=subprocess.PIPE,
             pass_fds=(wfd,),
             env=env,

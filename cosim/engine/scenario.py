@@ -2,7 +2,7 @@
 
 Structural checks happen here (known tables and keys, value types, required
 keys); checks that need the FMUs (variable names, step sizes, the
-feedthrough graph) happen in ``cosim.system``.  Every message names the file,
+feedthrough graph) happen in ``cosim.engine.system``.  Every message names the file,
 the table and the key, and suggests the closest valid name.
 """
 
@@ -14,8 +14,9 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from cosim.errors import UserError
-from cosim.suggest import did_you_mean
+from cosim.engine import plugins
+from cosim.engine.errors import UserError
+from cosim.engine.suggest import did_you_mean
 
 NUM = (int, float)
 
@@ -57,7 +58,6 @@ TOP_KEYS = {
     "events": list,
     "record": dict,
     "report": dict,
-    "identify": dict,
 }
 ACTIONS = ("set", "freeze", "unfreeze", "enable", "disable")
 _TYPE_NAMES = {
@@ -81,7 +81,7 @@ class Scenario:
 
     Use ``Scenario.from_dict(d)`` / ``load_scenario(path)`` to create one,
     ``set("component.parameter", value)`` to change it and
-    ``cosim.run.run_scenario(scenario)`` to run it.  ``data`` is the
+    ``cosim.engine.run.run_scenario(scenario)`` to run it.  ``data`` is the
     validated dict (TOML layout); ``base`` is the folder relative paths
     (FMU files, model JSON files) are resolved against.
     """
@@ -181,10 +181,12 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
     if not isinstance(d, dict):
         raise UserError(f"{source}: a scenario must be a table/dict, got {type(d).__name__}.")
     for key, value in d.items():
-        if key not in TOP_KEYS:
-            raise UserError(f"{source}: unknown table [{key}]{did_you_mean(key, TOP_KEYS)}")
-        if not isinstance(value, TOP_KEYS[key]):
-            raise UserError(f"{source}: [{key}] must be {_TYPE_NAMES[TOP_KEYS[key]]}, got {value!r}.")
+        extra = plugins.tables()
+        if key not in TOP_KEYS and key not in extra:
+            raise UserError(f"{source}: unknown table [{key}]{did_you_mean(key, [*TOP_KEYS, *extra])}")
+        if not isinstance(value, TOP_KEYS.get(key, dict)):
+            kind = _TYPE_NAMES[TOP_KEYS.get(key, dict)]
+            raise UserError(f"{source}: [{key}] must be {kind}, got {value!r}.")
     if "run" not in d:
         raise UserError(f"{source}: missing [run] table (with at least stop and step).")
     run = d["run"]
@@ -261,16 +263,9 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
         if not isinstance(ref, str):
             raise UserError(f'{where} key {alias!r}: must be "component.port", got {ref!r}.')
         _split_ref(ref, where, alias)
-    ident = d.get("identify")
-    if ident is not None:
-        for key in ("plant", "input", "output"):
-            if key in ident and not isinstance(ident[key], str):
-                raise UserError(f"{source}: [identify] key {key!r}: must be a string, got {ident[key]!r}.")
-        if "plant" in ident and ident["plant"] not in comps:
-            raise UserError(
-                f"{source}: [identify] key 'plant': no component {ident['plant']!r}"
-                f"{did_you_mean(ident['plant'], comps)}"
-            )
+    for name, table in plugins.tables().items():
+        if name in d and table.check is not None:
+            table.check(d, source)
     return d
 
 

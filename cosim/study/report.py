@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cosim.errors import UserError
+from cosim.engine.errors import UserError
 
 #: Width of the sliding RMS window used for the convergence time (s).
 CONVERGENCE_WIDTH = 0.5
@@ -634,7 +634,7 @@ def write_report(run_dirs, out_dir: str | Path, failures: dict[str, str] | None 
     no readable folder at all, with their error message, so the report lists
     them instead of silently dropping them.
     """
-    from cosim import figures  # noqa: PLC0415 - matplotlib only when a report is written
+    from cosim.study import figures  # noqa: PLC0415 - matplotlib only when a report is written
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,11 +1,13 @@
-"""The child side of :func:`cosim.run.run_scenario_isolated`: ``python -m cosim.run_child RESULT_FD``.
+"""The child side of :func:`cosim.engine.run.run_scenario_isolated`.
+
+Invoked as ``python -m cosim.engine.child RESULT_FD``.
 
 Reads a pickled ``{"scenario", "out", "progress", "sys_path"}`` from stdin,
-runs :func:`cosim.run.run_scenario` and writes a pickled ``(kind, value)``
+runs :func:`cosim.engine.run.run_scenario` and writes a pickled ``(kind, value)``
 to the file descriptor ``RESULT_FD``: ``("result", RunResult)``, or the
 error to raise in the parent (``"UserError"``, ``"SimulationError"``,
 ``"KeyboardInterrupt"``, ``"error"`` with a traceback).  Nothing written
-means the process died; the parent then calls :func:`cosim.run.recover_run`.
+means the process died; the parent then calls :func:`cosim.engine.run.recover_run`.
 
 While it runs, ``faulthandler`` writes a native crash's Python traceback to
 ``crash.log`` in the run folder, after one line mapping the compiled step
@@ -43,8 +45,8 @@ def _one_interrupt() -> None:
 
 
 def _outcome(payload: dict[str, Any]) -> tuple[str, Any]:
-    from cosim import run as cosim_run
-    from cosim.errors import SimulationError, UserError
+    from cosim.engine import run as cosim_run
+    from cosim.engine.errors import SimulationError, UserError
 
     out = Path(payload["out"])
     out.mkdir(parents=True, exist_ok=True)

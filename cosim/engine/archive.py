@@ -19,7 +19,7 @@ from pathlib import Path, PurePosixPath
 import fmpy
 from fmpy.model_description import ModelDescription
 
-from cosim.errors import UserError
+from cosim.engine.errors import UserError
 
 _S_IFMT = 0o170000
 _S_IFLNK = 0o120000

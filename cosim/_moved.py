@@ -1,0 +1,65 @@
+"""Old module paths of ``cosim`` (before the engine/study split), kept importable for one release.
+
+``import cosim.run`` gives the module now at ``cosim.engine.run`` (the same
+object, so monkeypatching either name works) with a DeprecationWarning;
+``python -m cosim.run_child`` still runs the isolated child.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.abc
+import importlib.util
+import sys
+import warnings
+
+#: old dotted path -> new dotted path
+MOVED = {
+    "cosim.errors": "cosim.engine.errors",
+    "cosim.suggest": "cosim.engine.suggest",
+    "cosim.archive": "cosim.engine.archive",
+    "cosim.fmu": "cosim.engine.fmu",
+    "cosim.native": "cosim.engine.native",
+    "cosim.blocks": "cosim.engine.blocks",
+    "cosim.system": "cosim.engine.system",
+    "cosim.master": "cosim.engine.plan",
+    "cosim.recorder": "cosim.engine.recorder",
+    "cosim.scenario": "cosim.engine.scenario",
+    "cosim.run": "cosim.engine.run",
+    "cosim.run_child": "cosim.engine.child",
+    "cosim.identify": "cosim.study.identify",
+    "cosim.paper": "cosim.study.paper",
+    "cosim.report": "cosim.study.report",
+    "cosim.figures": "cosim.study.figures",
+    "cosim.sweep": "cosim.study.sweep",
+    "cosim.sweep_exec": "cosim.study.sweep.execute",
+    "cosim.sweep_plots": "cosim.study.sweep.plots",
+    "cosim.static_check": "cosim.study.sweep.check",
+}
+
+
+class MovedModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
+    """Resolve an old path to the module at its new path."""
+
+    def find_spec(self, fullname, path=None, target=None):  # noqa: D102 - importlib protocol
+        if fullname not in MOVED:
+            return None
+        return importlib.util.spec_from_loader(fullname, self)
+
+    def create_module(self, spec):  # noqa: D102
+        new = MOVED[spec.name]
+        warnings.warn(f"{spec.name} moved to {new}; the old path goes away in the next release",
+                      DeprecationWarning, stacklevel=2)
+        return importlib.import_module(new)
+
+    def exec_module(self, module) -> None:  # noqa: D102 - the module is already executed
+        return None
+
+    def get_code(self, fullname):  # noqa: D102 - for ``python -m <old path>``
+        new = MOVED[fullname]
+        return importlib.util.find_spec(new).loader.get_code(new)
+
+
+def install() -> None:
+    if not any(isinstance(f, MovedModules) for f in sys.meta_path):
+        sys.meta_path.append(MovedModules())

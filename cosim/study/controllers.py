@@ -1,0 +1,128 @@
+"""The paper's controllers as blocks of the engine: ``AdaptiveController`` and ``FixedController``.
+
+``ControllerBlock`` adapts ``controller.AdaptiveController`` (eqs. (15)-(18))
+and ``controller.FixedController`` (theta* of eq. (7)) to the block protocol:
+input ``y`` (the measured output), output ``u``, no direct feedthrough (eq.
+(10): u is computed from z filtered by alpha(s), strictly causal in the
+discrete loop).  ``G0`` in a scenario is a plant name of ``fmus.plants``, a
+model JSON file, or ``"identified"`` (the model an ``[identify]`` table made).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import controller
+from controller.sections import Section, cascade
+from cosim.engine import plugins
+from cosim.engine.blocks import ScalarBlock, call_with_params
+from cosim.engine.errors import UserError
+from cosim.engine.suggest import did_you_mean
+from fmus import plants
+
+#: Block kinds this module registers, and the controller class each wraps.
+CONTROLLERS = {
+    "AdaptiveController": controller.AdaptiveController,
+    "FixedController": controller.FixedController,
+}
+
+
+class ControllerBlock(ScalarBlock):
+    """A controller of ``controller`` as a block; every ``ctrl.signal_names`` entry can be recorded.
+
+    The master copies ``ctrl.signal_values`` (updated in place) into the
+    recording, so recording the controller's signals allocates nothing.
+    """
+
+    inputs = ("y",)
+    outputs = ("u",)
+
+    def __init__(self, ctrl: Any) -> None:
+        self.ctrl = ctrl
+        self.signal_names = tuple(ctrl.signal_names)
+        self.output_scalar = ctrl.output
+        self.update_scalar = ctrl.update
+
+    @property
+    def signal_values(self) -> np.ndarray:
+        return self.ctrl.signal_values
+
+    def freeze(self) -> None:
+        self.ctrl.freeze()
+
+    def unfreeze(self) -> None:
+        self.ctrl.unfreeze()
+
+    def enable(self) -> None:
+        self.ctrl.enable()
+
+    def disable(self) -> None:
+        self.ctrl.disable()
+
+
+def resolve_G0(value: Any, base: Path, where: str, identified: Path | None = None):
+    """A controller's nominal model G0 from a scenario value (eq. (20) by default).
+
+    ``value`` is a name in ``fmus.plants.PLANTS``, a path to a model JSON file
+    (``{"sections": [{"num": [...], "den": [...]}, ...]}``, relative to the
+    scenario file) or ``"identified"`` (the model ``[identify]`` produced).
+    """
+    if value == "identified":
+        if identified is None:
+            raise UserError(
+                f"{where} key 'parameters.G0': G0 = \"identified\" needs an [identify] table in the scenario."
+            )
+        value = str(identified)
+    if not isinstance(value, str):
+        raise UserError(
+            f"{where} key 'parameters.G0': must be a plant name or a model JSON path, got {value!r}."
+        )
+    if value in plants.PLANTS:
+        return cascade(plants.PLANTS[value]())
+    path = Path(value)
+    if not path.is_absolute():
+        path = base / path
+    if not path.is_file():
+        raise UserError(
+            f"{where} key 'parameters.G0': {value!r} is neither a plant name "
+            f"({', '.join(plants.PLANTS)}) nor an existing model JSON file"
+            f"{did_you_mean(value, plants.PLANTS, False)}"
+        )
+    try:
+        doc = json.loads(path.read_text())
+        sections = [
+            Section(tuple(map(float, s["num"])), tuple(map(float, s["den"])), s.get("name", ""))
+            for s in doc["sections"]
+        ]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise UserError(
+            f"{where} key 'parameters.G0': model file {str(path)!r} is not a valid model JSON "
+            f'({exc}); expected {{"sections": [{{"num": [...], "den": [...]}}, ...]}}.'
+        ) from None
+    return cascade(sections)
+
+
+def make_controller(
+    kind: str, params: dict[str, Any], h: float, base: Path, where: str, context: dict[str, Any]
+) -> ControllerBlock:
+    """The factory registered for ``block = "AdaptiveController"`` / ``"FixedController"``."""
+    identified = context.get("identified")
+    G0 = resolve_G0(params.pop("G0", "NominalPlant3"), base, where, identified)
+    if isinstance(params.get("G"), str):  # FixedController's robust design against a full-order G
+        params["G"] = resolve_G0(params["G"], base, where, identified)
+    for key in ("P0", "theta"):
+        if isinstance(params.get(key), list):
+            params[key] = np.asarray(params[key], float)
+    cls = CONTROLLERS[kind]
+    return ControllerBlock(call_with_params(functools.partial(cls, G0), params, h, where, kind))
+
+
+def register() -> None:
+    """Register both controller kinds with the engine (called from ``cosim.study.plugin``)."""
+    for kind, cls in CONTROLLERS.items():
+        plugins.register_block(kind, functools.partial(make_controller, kind), signature=cls)

@@ -1,0 +1,60 @@
+"""The jitter study's registration with the engine (entry point ``cosim.plugins: jitter``).
+
+It adds the controller blocks (``cosim.study.controllers``) and the
+``[identify]`` table: before a run, the plant is identified
+(``cosim.study.identify.identify_for_scenario``) and controllers with
+``G0 = "identified"`` use the result; ``validate`` checks them against the
+nominal ``NominalPlant3`` instead, since the model exists only after the run's
+identification.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from cosim.engine import plugins
+from cosim.engine.errors import UserError
+from cosim.engine.suggest import did_you_mean
+from cosim.study import controllers
+
+
+def check_identify(d: dict[str, Any], source: str) -> None:
+    """Static checks of an ``[identify]`` table at parse time."""
+    ident = d["identify"]
+    comps = d.get("components", {})
+    for key in ("plant", "input", "output"):
+        if key in ident and not isinstance(ident[key], str):
+            raise UserError(f"{source}: [identify] key {key!r}: must be a string, got {ident[key]!r}.")
+    if "plant" in ident and ident["plant"] not in comps:
+        raise UserError(
+            f"{source}: [identify] key 'plant': no component {ident['plant']!r}"
+            f"{did_you_mean(ident['plant'], comps)}"
+        )
+
+
+def prepare_identify(scenario: Any, run_dir: Path) -> dict[str, Any]:
+    """Identify the plant into ``run_dir/identify``; the model is the context's ``identified``."""
+    from cosim.study.identify import identify_for_scenario  # scipy fits: only when a scenario asks
+
+    model = Path(identify_for_scenario(scenario, run_dir))
+    return {"identified": model, "run_json": {"identified_model": str(model)}}
+
+
+def identify_for_validation(scenario: Any) -> Any:
+    """The scenario ``validate`` checks: ``G0 = "identified"`` replaced by the nominal model."""
+    if not any(c.get("parameters", {}).get("G0") == "identified" for c in scenario.components.values()):
+        return scenario
+    scenario = scenario.copy()
+    for name, c in scenario.components.items():
+        if c.get("parameters", {}).get("G0") == "identified":
+            scenario.set(f"{name}.G0", "NominalPlant3")
+    return scenario
+
+
+def register() -> None:
+    """Called once per process by ``cosim.engine.plugins.load``."""
+    controllers.register()
+    plugins.register_table(
+        "identify", check=check_identify, prepare=prepare_identify, for_validation=identify_for_validation
+    )

@@ -1,0 +1,263 @@
+"""The study: dispatch the runs on Dask, collect the table, write the report."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from cosim.engine.errors import UserError
+from cosim.study.sweep.execute import execute_run, read_result, robustness_task
+from cosim.study.sweep.expand import RunSpec, expand
+from cosim.study.sweep.spec import Sweep, load_sweep
+
+
+def _client(workers: int | None, scheduler: str | None, n_tasks: int) -> Iterator[Any]:
+    import contextlib
+    import logging
+
+    from dask.distributed import Client, LocalCluster
+
+    @contextlib.contextmanager
+    def ctx() -> Iterator[Any]:
+        if scheduler:
+            try:
+                client = Client(scheduler, timeout="20s")
+            except OSError as exc:
+                raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            with client:
+                yield client
+            return
+        n = workers or max(1, min(os.cpu_count() or 1, n_tasks))
+        with (
+            LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",  # a local study listens on loopback only
+                dashboard_address=None,
+                # the scheduler's HTTP server (health routes) exists even without a dashboard:
+                # a free loopback port, not 8787, which another study may hold
+                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                silence_logs=logging.ERROR,
+            ) as cluster,
+            Client(cluster) as client,
+        ):
+            yield client
+
+    return ctx()
+
+
+def run_sweep(
+    sweep_path_or_obj: str | os.PathLike | Sweep,
+    out_dir: str | os.PathLike | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    report: bool = True,
+    retry_failed: bool = False,
+) -> pd.DataFrame:
+    """Run a sweep on Dask and return its table (one row per run, in sweep order).
+
+    Parameters
+    ----------
+    sweep_path_or_obj
+        A sweep file or a ``Sweep``.
+    out_dir
+        The study's folder; the sweep's ``output`` if None.  Holds
+        ``results.parquet``, ``results.csv``, ``runs/<key>/`` and the report.
+    workers
+        Worker processes of the local cluster (default: one per core, at
+        most one per run).  Ignored with ``scheduler``.
+    scheduler
+        Address of a running Dask scheduler (``tcp://host:8786``).
+    progress
+        Show a tqdm bar over runs.
+    report
+        Write the figures and ``report.html`` (``cosim.study.sweep.plots``).
+    retry_failed
+        Run again the runs that failed last time (by default a failed run is
+        finished: the same inputs fail the same way).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``run``, the swept parameters, ``status``, ``message``,
+        ``wall_time``, ``metrics_wall_time``, ``steps``, ``key``, ``run_dir`` (relative to out_dir),
+        then one column per metric of ``cosim.study.report.run_metrics`` named
+        ``"metric@window"``.  ``df.attrs["executed"]`` counts the runs this
+        call ran, ``df.attrs["reused"]`` those read back from their folders.
+    """
+
+    sweep = sweep_path_or_obj if isinstance(sweep_path_or_obj, Sweep) else load_sweep(sweep_path_or_obj)
+    out = Path(out_dir if out_dir is not None else sweep.output).resolve()
+    specs = expand(sweep, out)  # a bad sweep stops here, before the study folder exists
+    out.mkdir(parents=True, exist_ok=True)
+    results: dict[str, dict[str, Any]] = {}
+    pending: dict[str, RunSpec] = {}
+    for s in specs:
+        if s.key in results or s.key in pending:
+            continue
+        done = read_result(s.run_dir(out), s.key, retry_failed)
+        if done is not None:
+            results[s.key] = done
+        else:
+            pending[s.key] = s
+    reused = len(results)
+    try:
+        _dispatch(sweep, out, pending, results, reused, workers, scheduler, progress)
+    except KeyboardInterrupt:
+        save_table(_table(sweep, specs, results, out), out)  # what finished is on disk and in the table
+        raise
+    table = _table(sweep, specs, results, out)
+    table.attrs["executed"] = len(pending)
+    table.attrs["reused"] = reused
+    save_table(table, out)
+    if report:
+        from cosim.study.sweep.plots import write_sweep_report
+
+        write_sweep_report(table, sweep, out)
+    return table
+
+
+def _dispatch(
+    sweep: Sweep,
+    out: Path,
+    pending: dict[str, RunSpec],
+    results: dict[str, dict[str, Any]],
+    reused: int,
+    workers: int | None,
+    scheduler: str | None,
+    progress: bool,
+) -> None:
+    """Submit the pending runs to Dask; fill ``results`` (key -> marker dict) as they finish."""
+    from tqdm.auto import tqdm
+
+    if pending:
+        tasks = [
+            {
+                "index": s.index,
+                "key": s.key,
+                "scenario": s.scenario,
+                "source": s.source,
+                "run_dir": str(s.run_dir(out)),
+                "fmu_hashes": s.fmu_hashes,
+                "timeout": sweep.timeout,
+                "cwd": os.getcwd(),
+            }
+            for s in pending.values()
+        ]
+        with (
+            _client(workers, scheduler, len(tasks)) as client,
+            tqdm(
+                total=len(pending) + reused, initial=reused, desc=sweep.name, unit="run", disable=not progress
+            ) as bar,
+        ):
+            from dask.distributed import as_completed
+
+            # The study folder is part of the task key: two studies of one run on a shared cluster
+            # must not be merged by the scheduler, each writes its own folder.
+            tag = hashlib.sha256(str(out).encode()).hexdigest()[:8]
+            futures = [
+                client.submit(execute_run, t, key=f"sweep-run-{t['key']}-{tag}", pure=False) for t in tasks
+            ]
+            by_future = {f.key: t for f, t in zip(futures, tasks, strict=True)}
+            for fut in as_completed(futures):
+                t = by_future[fut.key]
+                if fut.status == "error":
+                    exc = fut.exception()
+                    res = {
+                        "key": t["key"],
+                        "index": t["index"],
+                        "status": "failed",
+                        "steps": 0,
+                        "message": f"task failed on the cluster: {type(exc).__name__}: {exc}",
+                        "metrics": {},
+                        "wall_time": float("nan"),
+                    }
+                else:
+                    res = fut.result()
+                results[t["key"]] = res
+                bar.update(1)
+                fut.release()
+    if sweep.report.get("robustness"):
+        _add_robustness(sweep, out, results, workers, scheduler, progress)
+
+
+def _add_robustness(
+    sweep: Sweep,
+    out: Path,
+    results: dict[str, dict[str, Any]],
+    workers: int | None,
+    scheduler: str | None,
+    progress: bool,
+) -> None:
+    """Robustness figures for the finished runs whose markers do not hold them yet (Dask tasks)."""
+    from dask.distributed import as_completed
+    from tqdm.auto import tqdm
+
+    todo = sorted(k for k, r in results.items() if r.get("status") == "ok" and "robustness" not in r)
+    if not todo:
+        return
+    with (
+        _client(workers, scheduler, len(todo)) as client,
+        tqdm(total=len(todo), desc=f"{sweep.name} robustness", unit="run", disable=not progress) as bar,
+    ):
+        futures = {client.submit(robustness_task, str(out / "runs" / k), pure=False): k for k in todo}
+        for fut in as_completed(futures):
+            if fut.status == "error":
+                results[futures[fut]]["robustness_error"] = str(fut.exception())
+            else:
+                results[futures[fut]] = fut.result()
+            bar.update(1)
+
+
+def _column(values: list[Any]) -> pd.Series:
+    """A column Parquet can hold: numbers stay numbers, anything mixed becomes text."""
+    s = pd.Series(values)
+    if s.dtype == object and not all(isinstance(v, str) for v in values):
+        s = s.map(str)
+    return s
+
+
+def _table(sweep: Sweep, specs: list[RunSpec], results: dict[str, dict[str, Any]], out: Path) -> pd.DataFrame:
+    params = sweep.parameters
+    metric_names: dict[str, None] = {}
+    for s in specs:
+        r = results.get(s.key, {})
+        for m in [*r.get("metrics", {}), *r.get("robustness", {})]:
+            metric_names.setdefault(m, None)
+    cols: dict[str, list[Any]] = {"run": [s.index for s in specs]}
+    for p in params:
+        cols[p] = [s.params[p] for s in specs]
+    res = [results.get(s.key, {"status": "interrupted", "message": "not run"}) for s in specs]
+    cols["status"] = [r.get("status", "failed") for r in res]
+    cols["message"] = [r.get("message", "") or "" for r in res]
+    cols["wall_time"] = [float(r.get("wall_time", float("nan"))) for r in res]
+    cols["metrics_wall_time"] = [float(r.get("metrics_wall_time", float("nan"))) for r in res]
+    cols["steps"] = [int(r.get("steps", 0) or 0) for r in res]
+    cols["key"] = [s.key for s in specs]
+    cols["run_dir"] = [str(s.run_dir(out).relative_to(out)) for s in specs]
+    for m in sorted(metric_names):  # one column order, however the markers were written
+        cols[m] = [
+            float({**r.get("metrics", {}), **r.get("robustness", {})}.get(m, float("nan"))) for r in res
+        ]
+    return pd.DataFrame({k: _column(v) for k, v in cols.items()})
+
+
+def save_table(table: pd.DataFrame, out: Path) -> tuple[Path, Path]:
+    """Write ``results.parquet`` and ``results.csv`` (atomically) into ``out``."""
+    pq, csv = out / "results.parquet", out / "results.csv"
+    plain = table.copy()
+    plain.attrs = {}
+    tmp = out / f".results.{os.getpid()}.parquet"
+    plain.to_parquet(tmp, index=False)
+    os.replace(tmp, pq)
+    tmp = out / f".results.{os.getpid()}.csv"
+    plain.to_csv(tmp, index=False)
+    os.replace(tmp, csv)
+    return pq, csv

@@ -1,0 +1,43 @@
+"""Plant variants in a sweep: ``"BeamPlant19@mode_scale=0.8"`` is BeamPlant19 built with other arguments."""
+
+from __future__ import annotations
+
+import inspect
+
+from cosim.engine.errors import UserError
+from cosim.engine.suggest import did_you_mean
+from fmus import plants
+
+
+def _parse_variant(value: str, where: str) -> tuple[str, dict[str, float]]:
+    """``"BeamPlant19@mode_scale=0.8,delay=5e-5"`` -> ("BeamPlant19", {...}); ``where`` starts messages."""
+    name, _, args = value.partition("@")
+    if name not in plants.PLANTS:
+        raise UserError(f"{where}: unknown plant {name!r}{did_you_mean(name, list(plants.PLANTS))}")
+    kwargs: dict[str, float] = {}
+    for part in filter(None, (p.strip() for p in args.split(","))):
+        k, eq, v = part.partition("=")
+        try:
+            kwargs[k.strip()] = float(v)
+        except ValueError:
+            eq = ""
+        if not eq:
+            raise UserError(f"{where}: write variants as Name@arg=number[,arg=number]")
+    return name, kwargs
+
+
+def variant_sections(value: str, where: str) -> tuple[str, dict[str, float], list]:
+    """Parse a plant variant such as ``BeamPlant19@mode_scale=0.8``: (name, kwargs, sections).
+
+    Python only (``fmus.plants``), nothing is built: the sweep's static check
+    calls it for every variant before the first run.  ``where`` starts the
+    messages (sweep file, table, key).
+    """
+    name, kwargs = _parse_variant(value, where)
+    try:
+        return name, kwargs, plants.PLANTS[name](**kwargs)
+    except TypeError as exc:
+        params = list(inspect.signature(plants.PLANTS[name]).parameters)
+        raise UserError(f"{where}: {exc}; {name} takes {params}") from None
+
+
