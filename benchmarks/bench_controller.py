@@ -1,7 +1,8 @@
 """Cost of one communication step of the adaptive controller (``output`` + ``update``).
 
 For N = 10, 25, 50, 100, 200 the controller runs in closed loop with the nominal plant G0 of
-eq. (20) (exact ZOH, a 3-state numba stepper) and the paper's four sinusoids plus noise, adapting
+eq. (20) (exact ZOH, a 3-state numba stepper; the controller itself is the C law of
+controller/c/adaptive_law.c called through ctypes) and the paper's four sinusoids plus noise, adapting
 from the first step.  The plant's own cost is timed in a loop of its own and subtracted, so the
 figure is the controller alone as the co-simulation master calls it.  Median of ``repeats``,
 both in wall time and in the thread's CPU time (the latter is what a shared, loaded machine
@@ -25,7 +26,8 @@ from fmus import plants
 
 NS = (10, 25, 50, 100, 200)
 H = 1e-4
-TARGET_US_N50 = 5.0
+#: issue 16: output + update at N = 50 <= 1.5 us and at N = 200 <= 12 us
+TARGETS_US = {50: 1.5, 200: 12.0}
 
 
 @njit(cache=True)
@@ -93,7 +95,7 @@ def main(quick: bool = False) -> pd.DataFrame:
     for N in NS:
         for clock, label in ((time.perf_counter, "wall"), (time.thread_time, "cpu")):
             ctrl_us, total_us = _time_per_step(N, steps, repeats, clock)
-            target = TARGET_US_N50 if N == 50 else None
+            target = TARGETS_US.get(N)
             rows.append(dict(benchmark="controller", case=f"N={N}",
                              metric=f"output+update per step ({label})", value=ctrl_us, unit="us",
                              target=target,

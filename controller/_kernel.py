@@ -1,65 +1,103 @@
-"""The compiled per-step kernel of the controllers (numba, nopython, no allocation).
+"""The controllers' per-step law in C (``controller/c/adaptive_law.c``), loaded through ctypes.
 
-One implementation of eq. (18) in discrete time, used by both
-``AdaptiveController`` (adapt flag on) and ``FixedController`` (off).
-All state lives in one float64 workspace ``ws`` (layout in ``Layout``); the
-signals are written into ``sig`` in place.  Passing two arrays keeps numba's
-dispatch cost low.
+One implementation of eqs. (15)-(18) in discrete time, used by both
+``AdaptiveController`` (adapts) and ``FixedController`` (does not), by the
+AdaptiveController FMU and by the co-simulation's native run loop.  All state
+lives in one float64 workspace ``ws`` (offsets from ``ctrl_layout`` in C, so the
+layout is defined once); the signals are written into ``sig`` in place.
+
+The library is compiled on first use with the project's one compile helper
+(``controller._cbuild``: same compiler and flags as the FMUs, -O2
+-ffp-contract=off, named by a content hash), and each controller calls it with
+one pre-bound pointer argument (:class:`CtrlStruct`), t and y passed in its
+``io`` field: ctypes converts nothing per call.
 """
 
 from __future__ import annotations
 
+import ctypes
+import threading
+from ctypes import POINTER, c_double, c_int64, c_void_p
+from pathlib import Path
+
 import numpy as np
-from numba import njit
 
-# scalar slots of ws
-U = 0          # u applied at the current step (set by output())
-U_NEXT = 1     # saturated u for the next step
-U_RAW = 2      # unsaturated -tau0 theta^T alpha[z] for the next step
-ND = 3         # n_d of eq. (17)
-H = 4          # communication step
-TAU0 = 5
-D0 = 6         # feedthrough of G0
-ND_A = 7       # exp(-delta0 h)
-ND_B = 8       # (1 - exp(-delta0 h)) / delta0
-PMIN = 9
-SIGMA = 10
-THMAX = 11     # inf: no projection
-UMAX = 12
-ADAPT = 13     # 1.0: update theta and P
-N_SCALARS = 16
+from . import _cbuild
 
-# signal slots (order = controller signal_names)
+C_DIR = Path(__file__).resolve().parent / "c"
+SOURCE = C_DIR / "adaptive_law.c"
+
+# scalar slots of ws (as enum CL_* in adaptive_law.h)
+U, U_NEXT, U_RAW, ND, H, TAU0, D0, ND_A, ND_B, PMIN, SIGMA, THMAX, UMAX, ADAPT = range(14)
+(ADAPTS, ACTIVE, FROZEN, AUTO_ON, FREEZE_PENDING, T_ON, T_FREEZE, K, MONITOR_EVERY, RESET_BELOW, RESETS,
+ PENDING, PEND_BETA) = range(14, 27)
+N_SCALARS = 32
+
+# signal slots (order = controller signal_names; enum CS_* in adaptive_law.h)
 SIGNAL_NAMES = (
     "u", "z", "eps", "m2", "theta_norm", "lambda_min_P", "saturated",
     "y", "yhat0", "phi_norm", "adapting",
 )
 S_U, S_Z, S_EPS, S_M2, S_TH, S_LMIN, S_SAT, S_Y, S_YH, S_PHI, S_AD = range(len(SIGNAL_NAMES))
 
-# integer slots of iw: n, n0, then offsets
-(I_N, I_N0, I_TH, I_X, I_CHI, I_XI0, I_XI, I_C, I_GAM, I_F, I_GC, I_PHI0, I_GAM0, I_C0, I_Q, I_G, I_T,
- I_T0) = range(18)
+#: the arrays of ws, in the order of enum CI_* after (n, n0)
+ARRAYS = ("theta", "x", "chi", "xi0", "xi", "c", "gam", "F", "gc", "Phi0", "Gam0", "C0", "Q", "g", "t", "t0",
+          "theta0", "Q0", "gp")
+
+
+class CtrlStruct(ctypes.Structure):
+    """``ctrl_t`` of adaptive_law.h: the one argument of every entry point."""
+
+    _fields_ = [
+        ("ws", POINTER(c_double)),
+        ("iw", POINTER(c_int64)),
+        ("sig", POINTER(c_double)),
+        ("work", POINTER(c_double)),
+        ("io", c_double * 2),
+    ]
+
+
+_lock = threading.Lock()
+_lib: ctypes.CDLL | None = None
+
+
+def library_path() -> Path:
+    """The compiled law (built unless a current build exists)."""
+    return _cbuild.shared_library("adaptive_law", [SOURCE], [C_DIR], _cbuild.BUILD_DIR / "lib")
+
+
+def lib() -> ctypes.CDLL:
+    """The loaded library, with argument and result types declared (loaded once per process)."""
+    global _lib
+    with _lock:
+        if _lib is None:
+            L = ctypes.CDLL(str(library_path()))
+            L.ctrl_layout.argtypes = [c_int64, c_int64, POINTER(c_int64)]
+            L.ctrl_layout.restype = c_int64
+            for name in ("ctrl_reset", "ctrl_flags", "ctrl_update_p", "ctrl_flush", "ctrl_set_c"):
+                getattr(L, name).restype = None
+            for name in ("ctrl_output_p", "ctrl_lambda_min"):
+                getattr(L, name).restype = c_double
+            # argtypes stay undeclared on the per-step entry points: a ctypes.pointer passes unconverted
+            _lib = L
+    return _lib
+
+
+def c_function_address(name: str) -> int:
+    """Address of an entry point (for native callers such as the co-simulation's run loop)."""
+    return ctypes.cast(getattr(lib(), name), c_void_p).value or 0
 
 
 class Layout:
-    """Offsets of the arrays packed in ws, for n = N + 1 parameters and n0 = order of G0."""
+    """Offsets of the arrays packed in ws, for n = N + 1 parameters and n0 = order of G0 (from C)."""
 
     def __init__(self, n: int, n0: int) -> None:
-        sizes = [
-            ("theta", n), ("x", n), ("chi", n), ("xi0", n0), ("xi", n0), ("c", n), ("gam", n),
-            ("F", n * n0), ("gc", n), ("Phi0", n0 * n0), ("Gam0", n0), ("C0", n0), ("Q", n * (n + 1) // 2),
-            ("g", n), ("t", n), ("t0", n0),
-        ]
         self.n, self.n0 = n, n0
-        self.offset: dict[str, int] = {}
-        self.size: dict[str, int] = {}
-        o = N_SCALARS
-        for name, k in sizes:
-            self.offset[name] = o
-            self.size[name] = k
-            o += k
-        self.total = o
-        self.iw = np.array([n, n0] + [self.offset[name] for name, _ in sizes], dtype=np.int64)
+        self.iw = np.zeros(2 + len(ARRAYS), dtype=np.int64)
+        self.total = int(lib().ctrl_layout(n, n0, self.iw.ctypes.data_as(POINTER(c_int64))))
+        ends = list(self.iw[2:]) + [self.total]
+        self.offset = {name: int(self.iw[2 + k]) for k, name in enumerate(ARRAYS)}
+        self.size = {name: int(ends[k + 1] - ends[k]) for k, name in enumerate(ARRAYS)}
 
     def view(self, ws: np.ndarray, name: str) -> np.ndarray:
         o, k = self.offset[name], self.size[name]
@@ -71,6 +109,13 @@ class Layout:
         return v
 
 
+def bind(ws: np.ndarray, iw: np.ndarray, sig: np.ndarray, work: np.ndarray) -> ctypes._Pointer:
+    """The pre-bound argument of the C entry points (the arrays must outlive it)."""
+    s = CtrlStruct(ws.ctypes.data_as(POINTER(c_double)), iw.ctypes.data_as(POINTER(c_int64)),
+                   sig.ctypes.data_as(POINTER(c_double)), work.ctypes.data_as(POINTER(c_double)))
+    return ctypes.pointer(s)
+
+
 def pack_lower(S: np.ndarray) -> np.ndarray:
     """Lower triangle of a symmetric matrix, row by row (the storage of Q)."""
     return S[np.tril_indices(S.shape[0])]
@@ -80,275 +125,3 @@ def unpack_lower(q: np.ndarray, n: int) -> np.ndarray:
     S = np.zeros((n, n))
     S[np.tril_indices(n)] = q
     return S + np.tril(S, -1).T
-
-
-@njit(cache=True, inline="always", boundscheck=False, fastmath={"reassoc", "contract"})
-def _symv(Q: np.ndarray, n: int, v: np.ndarray, out: np.ndarray) -> None:
-    """out = Q v for Q symmetric in packed lower storage; one sequential pass over Q."""
-    for i in range(n):
-        out[i] = 0.0
-    r = 0
-    for i in range(n):
-        vi = v[i]
-        acc = 0.0
-        for j in range(i):
-            q = Q[r + j]
-            acc += q * v[j]
-            out[j] += q * vi
-        out[i] += acc + Q[r + i] * vi
-        r += i + 1
-
-
-@njit(cache=True, nogil=True, boundscheck=False, fastmath={"reassoc", "contract"})
-def step(ws: np.ndarray, iw: np.ndarray, sig: np.ndarray, y: float) -> None:
-    """One communication step at t_k with measured y(t_k); u(t_k) is in ws[U].
-
-    z_k = y_k - G0[u](t_k);  phi_k = tau0 G0 alpha [z](t_k) (past z only);
-    eps_k = (z_k - theta^T phi_k) / m2_k;  least squares (16) with the floor
-    P = Q + p_min I (Q the pure-LS covariance, so lambda_min(P) >= p_min);
-    optional sigma-modification; projection onto |theta| <= theta_max (18);
-    then all filter states advance by their exact ZOH over [t_k, t_k + h).
-
-    fastmath is limited to re-association and FMA contraction (vectorized sums);
-    results stay deterministic for a given machine and build.
-    """
-    n = iw[I_N]
-    n0 = iw[I_N0]
-    th = ws[iw[I_TH]:iw[I_TH] + n]
-    x = ws[iw[I_X]:iw[I_X] + n]
-    chi = ws[iw[I_CHI]:iw[I_CHI] + n]
-    xi0 = ws[iw[I_XI0]:iw[I_XI0] + n0]
-    xi = ws[iw[I_XI]:iw[I_XI] + n0]
-    c = ws[iw[I_C]:iw[I_C] + n]  # first column of exp(A_L h), reversed
-    gam = ws[iw[I_GAM]:iw[I_GAM] + n]
-    F = ws[iw[I_F]:iw[I_F] + n * n0].reshape((n, n0))
-    gc = ws[iw[I_GC]:iw[I_GC] + n]
-    Phi0 = ws[iw[I_PHI0]:iw[I_PHI0] + n0 * n0].reshape((n0, n0))
-    Gam0 = ws[iw[I_GAM0]:iw[I_GAM0] + n0]
-    C0 = ws[iw[I_C0]:iw[I_C0] + n0]
-    Q = ws[iw[I_Q]:iw[I_Q] + n * (n + 1) // 2]  # packed lower triangle
-    g = ws[iw[I_G]:iw[I_G] + n]
-    tv = ws[iw[I_T]:iw[I_T] + n]
-    t0 = ws[iw[I_T0]:iw[I_T0] + n0]
-
-    u = ws[U]
-    tau0 = ws[TAU0]
-    thmax = ws[THMAX]
-    sig[S_SAT] = 1.0 if (u != 0.0 and abs(ws[U_RAW]) > ws[UMAX]) else 0.0
-    # z = y - G0[u], eq. (10)
-    yh = ws[D0] * u
-    for i in range(n0):
-        yh += C0[i] * xi0[i]
-    z = y - yh
-    m2 = 1.0 + ws[ND]
-    # prediction theta^T phi with phi = tau0 chi (tv holds phi)
-    pred = 0.0
-    phin2 = 0.0
-    for i in range(n):
-        p = tau0 * chi[i]
-        tv[i] = p
-        pred += th[i] * p
-        phin2 += p * p
-    e = z - pred
-
-    adapt = ws[ADAPT] > 0.5
-    thn2 = 0.0
-    if adapt:
-        w = ws[H] / m2
-        pmin = ws[PMIN]
-        # g = Q phi, a = phi^T Q phi
-        _symv(Q, n, tv, g)
-        a = 0.0
-        for i in range(n):
-            a += g[i] * tv[i]
-        beta = w / (1.0 + w * a)
-        # Sherman-Morrison form of Q^-1 <- Q^-1 + w phi phi^T, on the packed lower
-        # triangle: Q is symmetric by construction
-        r = 0
-        for i in range(n):
-            bgi = beta * g[i]
-            for j in range(i + 1):
-                Q[r + j] -= bgi * g[j]
-            r += i + 1
-        # gain w Q+ phi = beta g, plus the floor's normalized share
-        kp = w * pmin / (1.0 + w * pmin * phin2)
-        for i in range(n):
-            g[i] = (beta * g[i] + kp * tv[i]) * e
-        sigma = ws[SIGMA]
-        # trial step and whether it leaves the ball of (18)
-        tn2 = 0.0
-        ndot = 0.0
-        for i in range(n):
-            v = th[i] + g[i]
-            tn2 += v * v
-            ndot += th[i] * g[i]
-        if sigma > 0.0 or tn2 > thmax * thmax:
-            # tv = P theta = Q theta + p_min theta (phi no longer needed)
-            _symv(Q, n, th, tv)
-            thn2 = 0.0
-            for i in range(n):
-                tv[i] += pmin * th[i]
-                thn2 += th[i] * th[i]
-            if sigma > 0.0:
-                hs = ws[H] * sigma
-                ndot = 0.0
-                for i in range(n):
-                    g[i] -= hs * tv[i]
-                    ndot += th[i] * g[i]
-            if thn2 >= thmax * thmax * (1.0 - 1e-9) and ndot > 0.0:
-                # on the boundary with an outward step: remove the P-metric
-                # normal component, grad g = 2 theta (eq. (18))
-                tpt = 0.0
-                for i in range(n):
-                    tpt += th[i] * tv[i]
-                if tpt > 0.0:
-                    f = ndot / tpt
-                    for i in range(n):
-                        g[i] -= f * tv[i]
-        thn2 = 0.0
-        for i in range(n):
-            v = th[i] + g[i]
-            th[i] = v
-            thn2 += v * v
-        if thn2 > thmax * thmax:
-            # a discrete step leaves the ball by O(step^2) (or jumps out): back onto it
-            f = thmax / np.sqrt(thn2)
-            for i in range(n):
-                th[i] *= f
-            thn2 = thmax * thmax
-    else:
-        for i in range(n):
-            thn2 += th[i] * th[i]
-
-    # --- advance the filters over [t_k, t_k + h) (exact ZOH) -----------------------
-    # G0 driven by u: xi0 <- Phi0 xi0 + Gam0 u
-    for i in range(n0):
-        acc = Gam0[i] * u
-        for j in range(n0):
-            acc += Phi0[i, j] * xi0[j]
-        t0[i] = acc
-    for i in range(n0):
-        xi0[i] = t0[i]
-    # Laguerre states of z (x) and of the G0 path (chi):
-    # x <- toeplitz_lower(c) x + gam z, chi <- toeplitz_lower(c) chi + F xi + gc z,
-    # in place from the bottom row up (row i reads only entries j <= i)
-    for i in range(n - 1, -1, -1):
-        ax = gam[i] * z
-        ac = gc[i] * z
-        for j in range(n0):
-            ac += F[i, j] * xi[j]
-        o = n - 1 - i  # c is stored reversed: c[o + j] = first column entry i - j
-        for j in range(i + 1):
-            cij = c[o + j]
-            ax += cij * x[j]
-            ac += cij * chi[j]
-        x[i] = ax
-        chi[i] = ac
-    for i in range(n0):
-        acc = Gam0[i] * z
-        for j in range(n0):
-            acc += Phi0[i, j] * xi[j]
-        t0[i] = acc
-    for i in range(n0):
-        xi[i] = t0[i]
-    # n_d of eq. (17), exact for z held over the step
-    ws[ND] = ws[ND_A] * ws[ND] + ws[ND_B] * z * z
-
-    # next control u = -tau0 theta^T alpha[z] (depends on past z only), saturated
-    acc = 0.0
-    for i in range(n):
-        acc += th[i] * x[i]
-    ur = -tau0 * acc
-    umax = ws[UMAX]
-    ws[U_RAW] = ur
-    ws[U_NEXT] = min(max(ur, -umax), umax)
-
-    sig[S_U] = u
-    sig[S_Z] = z
-    sig[S_EPS] = e / m2
-    sig[S_M2] = m2
-    sig[S_TH] = np.sqrt(thn2)
-    sig[S_Y] = y
-    sig[S_YH] = yh
-    sig[S_PHI] = np.sqrt(phin2)
-    sig[S_AD] = 1.0 if adapt else 0.0
-
-
-@njit(cache=True, nogil=True, boundscheck=False)
-def lambda_min_sym(A: np.ndarray, work: np.ndarray) -> float:
-    """Smallest eigenvalue of the symmetric matrix A (overwritten), single-threaded.
-
-    Householder reduction to tridiagonal form, then bisection on the Sturm
-    sequence count.  Used for covariance monitoring: deterministic and free of
-    the threaded BLAS that a shared machine makes slow.  ``work`` has >= 4 n entries.
-    """
-    n = A.shape[0]
-    d = work[:n]
-    e = work[n:2 * n]
-    v = work[2 * n:3 * n]
-    p = work[3 * n:4 * n]
-    for k in range(n - 2):
-        m = n - k - 1
-        s = 0.0
-        for i in range(m):
-            s += A[k + 1 + i, k] ** 2
-        xnorm = np.sqrt(s)
-        d[k] = A[k, k]
-        if xnorm == 0.0:
-            e[k] = 0.0
-            continue
-        alpha = -xnorm if A[k + 1, k] >= 0 else xnorm
-        for i in range(m):
-            v[i] = A[k + 1 + i, k]
-        v[0] -= alpha
-        vn = 0.0
-        for i in range(m):
-            vn += v[i] * v[i]
-        vn = np.sqrt(vn)
-        e[k] = alpha
-        if vn == 0.0:
-            continue
-        for i in range(m):
-            v[i] /= vn
-        Kv = 0.0
-        for i in range(m):
-            acc = 0.0
-            for j in range(m):
-                acc += A[k + 1 + i, k + 1 + j] * v[j]
-            p[i] = acc
-            Kv += v[i] * acc
-        for i in range(m):
-            p[i] -= Kv * v[i]
-        for i in range(m):
-            for j in range(m):
-                A[k + 1 + i, k + 1 + j] -= 2.0 * (v[i] * p[j] + p[i] * v[j])
-    if n >= 2:
-        d[n - 2] = A[n - 2, n - 2]
-        e[n - 2] = A[n - 1, n - 2]
-    d[n - 1] = A[n - 1, n - 1]
-    # Gershgorin bounds of the tridiagonal matrix
-    lo = np.inf
-    hi = -np.inf
-    for i in range(n):
-        r = (abs(e[i - 1]) if i > 0 else 0.0) + (abs(e[i]) if i < n - 1 else 0.0)
-        lo = min(lo, d[i] - r)
-        hi = max(hi, d[i] + r)
-    scale = max(abs(lo), abs(hi), 1e-300)
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if hi - lo <= 1e-15 * scale or mid == lo or mid == hi:
-            break
-        # number of eigenvalues below mid
-        count = 0
-        q = 1.0
-        for i in range(n):
-            q = d[i] - mid - ((e[i - 1] ** 2) / q if i > 0 else 0.0)
-            if q == 0.0:
-                q = -1e-300 * scale
-            if q < 0.0:
-                count += 1
-        if count >= 1:
-            hi = mid
-        else:
-            lo = mid
-    return 0.5 * (lo + hi)

@@ -62,6 +62,7 @@ lam = 300, control on at 5 s), RMS(y) / RMS(noise) over [6.5, 15] s is
 
 from __future__ import annotations
 
+import ctypes
 from typing import Any
 
 import numpy as np
@@ -141,11 +142,21 @@ class FilterController:
         self._iw = self._lay.iw
         self._ws = np.zeros(self._lay.total)
         self.signal_values = np.zeros(len(self.signal_names))
+        self._work = np.zeros(n * n + 4 * n)   # lambda_min(P) scratch
+        # the one argument of the C law; t and y go through its io field (no conversion per call)
+        self._ptr = K.bind(self._ws, self._iw, self.signal_values, self._work)
+        self._io = self._ptr.contents.io
+        lib = K.lib()
+        self._c_output, self._c_update = lib.ctrl_output_p, lib.ctrl_update_p
+        self._c_reset, self._c_flags, self._c_lmin = lib.ctrl_reset, lib.ctrl_flags, lib.ctrl_lambda_min
+        self._c_set_c, self._c_flush = lib.ctrl_set_c, lib.ctrl_flush
         self._build_filters()
         self._theta0 = np.zeros(n) if theta0 is None else np.asarray(theta0, float).reshape(n).copy()
-        self._active = False
-        self._frozen = False
-        self._auto_on = True
+        self._lay.view(self._ws, "theta0")[:] = self._theta0
+        self._ws[K.ADAPTS] = 1.0 if self.adapts else 0.0
+        self._ws[K.T_ON] = self.t_on
+        self._ws[K.T_FREEZE] = np.inf
+        self._ws[K.RESET_BELOW] = -np.inf
         self.reset()
 
     # --- construction -------------------------------------------------------------
@@ -162,7 +173,7 @@ class FilterController:
         Bc = np.concatenate([B0, self.basis.b() * D0])
         Phic, Gamc = zoh(Ac, Bc, h)
         Phi0, Gam0 = Phic[:n0, :n0], Gamc[:n0]
-        lay.view(ws, "c")[:] = c[::-1]  # reversed: the kernel reads rows contiguously
+        self._c_set_c(self._ptr, np.ascontiguousarray(c).ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
         lay.view(ws, "gam")[:] = gam
         if self.regressor == "cascade":
             lay.view(ws, "F")[:] = Phic[n0:, :n0]
@@ -185,30 +196,19 @@ class FilterController:
         ws[K.PMIN] = 0.0
 
     def reset(self) -> None:
-        """Back to t = 0: all filter states and n_d zero, theta = theta0."""
-        lay, ws = self._lay, self._ws
-        for name in ("x", "chi", "xi0", "xi", "g", "t", "t0"):
-            lay.view(ws, name)[:] = 0.0
-        lay.view(ws, "theta")[:] = self._theta0
-        for slot in (K.U, K.U_NEXT, K.U_RAW, K.ND):
-            ws[slot] = 0.0
-        self.signal_values[:] = 0.0
-        self.signal_values[K.S_M2] = 1.0
-        self.signal_values[K.S_TH] = float(np.linalg.norm(self._theta0))
-        self._k = 0
-        self._set_flags(active=False, frozen=False, auto_on=True)
+        """Back to t = 0: all filter states and n_d zero, theta = theta0 (and Q = P0 - p_min I)."""
+        self._c_reset(self._ptr)
 
     # --- events -------------------------------------------------------------------
     def _set_flags(self, active: bool | None = None, frozen: bool | None = None,
                    auto_on: bool | None = None) -> None:
-        """The one place the event state changes; the kernel adapts iff adapting, active and not frozen."""
-        if active is not None:
-            self._active = active
-        if frozen is not None:
-            self._frozen = frozen
-        if auto_on is not None:
-            self._auto_on = auto_on
-        self._ws[K.ADAPT] = 1.0 if (self.adapts and self._active and not self._frozen) else 0.0
+        """The one place events change the state; the law adapts iff adapting, active and not frozen
+        (``ctrl_flags`` in C, which also applies t_on and t_freeze in ``ctrl_output``)."""
+        ws = self._ws
+        for slot, value in ((K.ACTIVE, active), (K.FROZEN, frozen), (K.AUTO_ON, auto_on)):
+            if value is not None:
+                ws[slot] = 1.0 if value else 0.0
+        self._c_flags(self._ptr)
 
     def enable(self) -> None:
         """Apply the control u (eq. (18)) from now on."""
@@ -220,18 +220,16 @@ class FilterController:
 
     # --- the step -----------------------------------------------------------------
     def output(self, t: float) -> float:
-        """u(t): from samples of z before t only (no direct feedthrough)."""
-        if self._auto_on and t >= self.t_on - 1e-9 * self.h:
-            self._set_flags(active=True, auto_on=False)
-        ws = self._ws
-        u = ws[K.U_NEXT] if self._active else 0.0
-        ws[K.U] = u
-        return u
+        """u(t): from samples of z before t only (no direct feedthrough); switches on at t_on
+        (and the adaptive controller freezes at t_freeze) first."""
+        self._io[0] = t
+        return self._c_output(self._ptr)
 
     def update(self, t: float, y: float) -> None:
-        """Take the measured y(t) (with the u of ``output(t)`` applied) and advance to t + h."""
-        K.step(self._ws, self._iw, self.signal_values, float(y))
-        self._k += 1
+        """Take the measured y(t) (with the u of ``output(t)`` applied) and advance to t + h
+        (the law of eqs. (15)-(18), and every ``monitor_every`` steps lambda_min(P))."""
+        self._io[1] = y
+        self._c_update(self._ptr)
 
     def signals(self) -> dict[str, float]:
         return dict(zip(self.signal_names, self.signal_values.tolist(), strict=True))
@@ -248,11 +246,21 @@ class FilterController:
 
     @property
     def active(self) -> bool:
-        return self._active
+        return bool(self._ws[K.ACTIVE])
 
     @property
     def frozen(self) -> bool:
-        return self._frozen
+        return bool(self._ws[K.FROZEN])
+
+    @property
+    def steps(self) -> int:
+        """Steps taken since the last reset."""
+        return int(self._ws[K.K])
+
+    def native_handle(self) -> int:
+        """Address of this controller's ``ctrl_t`` (for native callers of the C law; valid while
+        the controller lives)."""
+        return ctypes.addressof(self._ptr.contents)
 
 
 class AdaptiveController(FilterController):
@@ -345,55 +353,47 @@ class AdaptiveController(FilterController):
         self.theta_max, self.sigma, self.p_min = float(theta_max), float(sigma), float(p_min)
         self.reset_below = reset_below
         self.t_freeze = t_freeze
-        self._eig_work = np.zeros(4 * n)
+        self.monitor_every = int(monitor_every) if monitor_every else max(1, int(round(1.0 / float(h))))
         super().__init__(G0, h, N=N, lam=lam, delta0=delta0, theta0=theta0, u_max=u_max, t_on=t_on, tau0=tau0,
             regressor=regressor,
         )
-        self.monitor_every = int(monitor_every) if monitor_every else max(1, int(round(1.0 / self.h)))
+
+    def reset(self) -> None:
         ws = self._ws
         ws[K.THMAX] = self.theta_max
         ws[K.SIGMA] = self.sigma
         ws[K.PMIN] = self.p_min
-        self.resets = 0
-
-    def reset(self) -> None:
-        self._lay.view(self._ws, "Q")[:] = K.pack_lower(self.P0 - self.p_min * np.eye(self._lay.n))
+        ws[K.T_FREEZE] = np.inf if self.t_freeze is None else float(self.t_freeze)
+        ws[K.MONITOR_EVERY] = self.monitor_every
+        ws[K.RESET_BELOW] = -np.inf if self.reset_below is None else float(self.reset_below)
+        self._lay.view(ws, "Q0")[:] = K.pack_lower(self.P0 - self.p_min * np.eye(self._lay.n))
         super().reset()
-        self._freeze_pending = self.t_freeze is not None
-        self.signal_values[K.S_LMIN] = self.lambda_min_P()
+
+    def _end_pending_freeze(self) -> None:
+        self._ws[K.FREEZE_PENDING] = 0.0
 
     def freeze(self) -> None:
         """Hold theta and P from now on (the loop becomes LTI)."""
-        self._freeze_pending = False
+        self._end_pending_freeze()
         self._set_flags(frozen=True)
 
     def unfreeze(self) -> None:
         """Adapt again (while active); cancels a pending t_freeze."""
-        self._freeze_pending = False
+        self._end_pending_freeze()
         self._set_flags(frozen=False)
 
-    def output(self, t: float) -> float:
-        if self._freeze_pending and t >= self.t_freeze - 1e-9 * self.h:
-            self.freeze()
-        return super().output(t)
-
-    def update(self, t: float, y: float) -> None:
-        K.step(self._ws, self._iw, self.signal_values, float(y))
-        self._k += 1
-        if self._k % self.monitor_every == 0:
-            lmin = self.lambda_min_P()
-            if self.reset_below is not None and lmin < self.reset_below:
-                self._lay.view(self._ws, "Q")[:] = K.pack_lower(self.P0 - self.p_min * np.eye(self._lay.n))
-                self.resets += 1
-                lmin = self.lambda_min_P()
-            self.signal_values[K.S_LMIN] = lmin
+    @property
+    def resets(self) -> int:
+        """Covariance resets since the last reset()."""
+        return int(self._ws[K.RESETS])
 
     @property
     def P(self) -> np.ndarray:
         """The covariance P = Q + p_min I of eq. (16), Laguerre coordinates (a copy)."""
         n = self._lay.n
+        self._c_flush(self._ptr)   # the law leaves its last rank-1 update pending
         return K.unpack_lower(self._lay.view(self._ws, "Q"), n) + self.p_min * np.eye(n)
 
     def lambda_min_P(self) -> float:
-        """lambda_min(P), by the compiled single-threaded eigen-solver of ``_kernel``."""
-        return float(K.lambda_min_sym(self.P, self._eig_work))
+        """lambda_min(P), by the C law's single-threaded eigen-solver (Householder + bisection)."""
+        return float(self._c_lmin(self._ptr))

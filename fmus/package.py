@@ -19,14 +19,15 @@ import fcntl
 import hashlib
 import os
 import shutil
-import subprocess
 import tempfile
-import threading
 import time
 import zipfile
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from controller._cbuild import CFLAGS, BuildError, compiler, shared_object
+from controller._cbuild import run as _run
 
 from . import modeldesc
 from .modeldesc import ModelInfo, Structure, Variable
@@ -34,8 +35,6 @@ from .modeldesc import ModelInfo, Structure, Variable
 C_DIR = Path(__file__).resolve().parent / "c"
 COMMON_SOURCES = ("fmu_common.c",)
 COMMON_HEADERS = ("fmu_common.h",)
-# -ffp-contract=off: no fused multiply-add, so FMI2 and FMI3 builds (and platforms) round alike
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off", "-Wall", "-Wextra")
 OBJ_DIR = Path(__file__).resolve().parent / "_build" / "obj"
 CONFIG_SOURCE = "fmu_config.c"
 FMI_HEADERS = {
@@ -43,10 +42,6 @@ FMI_HEADERS = {
     3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"),
 }
 _FIXED_DATE = "2026-01-01T00:00:00Z"
-
-
-class BuildError(RuntimeError):
-    """The C compiler is missing or failed; the message says what to do."""
 
 
 @dataclass
@@ -74,13 +69,6 @@ def fmi_header_dir() -> Path:
     if not (d / "fmi2Functions.h").is_file():
         raise BuildError(f"FMI headers not found in {d}: reinstall fmpy (pip install --force-reinstall fmpy)")
     return d
-
-
-def compiler() -> str:
-    cc = os.environ.get("CC", "cc")
-    if shutil.which(cc) is None:
-        raise BuildError(f"C compiler {cc!r} not found: install a C compiler (e.g. gcc) or set CC")
-    return cc
 
 
 def _sources(spec: FmuSpec) -> list[str]:
@@ -151,26 +139,9 @@ def _config_source(spec: FmuSpec, guid: str) -> str:
             f"const int fmu_is_me = {1 if spec.kind == 'me' else 0};\n")
 
 
-def _run(cmd: list[str], what: str) -> None:
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise BuildError(f"compiling {what} failed:\n{' '.join(cmd)}\n{res.stderr}")
-
-
 def _shared_object(src: Path, include_dirs: list[Path]) -> Path:
     """Object file of a source that includes no generated file, compiled once per content."""
-    h = hashlib.sha256()
-    for p in [src, *sorted(p for d in include_dirs for p in d.glob("*.h"))]:
-        h.update(p.name.encode() + b"\0" + p.read_bytes())
-    h.update(repr((os.environ.get("CC", "cc"), CFLAGS)).encode())
-    obj = OBJ_DIR / f"{src.stem}-{h.hexdigest()[:16]}.o"
-    if not obj.is_file():
-        OBJ_DIR.mkdir(parents=True, exist_ok=True)
-        tmp = obj.with_name(obj.name + f".tmp{os.getpid()}-{threading.get_ident()}")
-        includes = [f"-I{d}" for d in include_dirs]
-        _run([compiler(), *CFLAGS, *includes, "-c", str(src), "-o", str(tmp)], src.name)
-        os.replace(tmp, obj)   # atomic: concurrent builders may race to the same object harmlessly
-    return obj
+    return shared_object(src, include_dirs, OBJ_DIR)
 
 
 def _write_zip(src_dir: Path, out: Path) -> None:
