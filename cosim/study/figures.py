@@ -1,6 +1,6 @@
 """The report's figures (matplotlib, Agg backend: no display needed).
 
-One job: turn loaded runs (``cosim.study.report.Run``) into PNG files.  Every
+One job: turn loaded runs (``cosim.study.metrics.Run``) into PNG files.  Every
 function returns the figures it wrote, so a run without, say, controller
 signals simply contributes no adaptation panel.
 """

@@ -54,7 +54,7 @@ PRELOAD = (
     "control",
     "controller.adaptive",
     "cosim.engine.run",
-    "cosim.study.report",
+    "cosim.study.metrics",
 )
 
 
