@@ -66,249 +66,47 @@ class _FmuOp:
 
 
 class Plan:
-    """The compiled step plan of a system: ``run_steps(n0, n1, r) -> r`` and ``final_point(n, r) -> r``."""
+    """The compiled step plan of a system: ``run_steps(n0, n1, r) -> r`` and ``final_point(n, r) -> r``.
+
+    ``Plan(system, recorder)`` plans (``_Builder``: bus slots, FMI calls, recording, lowering to
+    executor runs and Python lines); :meth:`bind` binds the instantiated FMUs and compiles the loop.
+    """
 
     def __init__(self, system: System, recorder: Recorder) -> None:
         self.system = system
         run = system.scenario.run
         self.t0, self.h, self.k = run["start"], run["step"], run["record_every"]
         self.names = list(system.components)
-        comps = system.components
-        ns: dict[str, Any] = {"StepFailure": StepFailure}
-
-        def nonfinite(i: int, names: tuple[tuple[int, str], ...], t: float) -> None:
-            for k, p in names:
-                x = self.bus[k]
-                if x != x or x in (float("inf"), float("-inf")):
-                    raise StepFailure(i, f"non-finite output {p} ({x})", 0, t)
-
-        ns["nonfinite"] = nonfinite
-        self.ns = ns
-        slot: dict[tuple[str, str], int] = {}
-        nslots = [1]  # slot 0 is scratch
-
-        def new_slot() -> int:
-            nslots[0] += 1
-            return nslots[0] - 1
-
-        # groups of consecutive output ports of one component, in evaluation order
-        groups: list[tuple[str, list[str]]] = []
-        for cname, port in system.order:
-            if groups and groups[-1][0] == cname:
-                groups[-1][1].append(port)
-            else:
-                groups.append((cname, [port]))
-        for cname, plist in groups:
-            for p in plist:
-                slot[(cname, p)] = new_slot()
-        delay_slot: dict[tuple[str, str], int] = {}
-        for con in system.connections:
-            if con.delay:
-                delay_slot[con.dst] = new_slot()
-        extra_slot: dict[tuple[str, str], int] = {}
-        for _, cname, port in system.records:
-            c = comps[cname]
-            if isinstance(c, FMUComponent) and port in c.input_ports and (cname, port) not in system.inbound:
-                extra_slot[(cname, port)] = new_slot()
-        self.bus = (c_double * nslots[0])()
-        ns["bus"] = self.bus
-        ns["rec"] = recorder.buf
-        ns["h"] = self.h
-        ns["t0"] = self.t0
-
-        def src_slot(dst: tuple[str, str]) -> int:
-            con = system.inbound[dst]
-            return delay_slot[dst] if con.delay else slot[con.src]
-
-        def src_expr(dst: tuple[str, str]) -> str | None:
-            con = system.inbound.get(dst)
-            if con is None:
-                return None
-            s = f"bus[{delay_slot[dst] if con.delay else slot[con.src]}]"
-            if con.factor != 1.0:
-                s = f"{con.factor!r} * {s}"
-            if con.offset != 0.0:
-                s = f"{s} + {con.offset!r}"
-            return s
-
-        idx = {n: i for i, n in enumerate(self.names)}
-        computed: set[tuple[str, str]] = set()
-        pushed: dict[str, set[str]] = {n: set() for n in self.names}
-        body: list[str | _FmuOp] = []
-
-        def ready(dst: tuple[str, str]) -> bool:
-            con = system.inbound.get(dst)
-            return con is not None and (con.delay or con.src in computed)
-
-        def fmu_call(i: int, c: FMUComponent, fn: str, vr: str, n: int, vals: str) -> str:
-            extra = f", {n}" if c.fmi3 else ""
-            return f"s = {fn}{i}(c{i}, {vr}, {n}, {vals}{extra})"
-
-        def check(i: int, what: str) -> str:
-            return f"if s > 1: raise StepFailure({i}, {what!r}, s, t)"
-
-        def push(cname: str, inputs: list[str], tag: str) -> list[str]:
-            c = comps[cname]
-            i = idx[cname]
-            if not inputs:
-                return []
-            ns[f"vi{i}_{tag}"] = c.vr_array(inputs)
-            ns[f"ui{i}_{tag}"] = (c_double * len(inputs))()
-            lines = [f"ui{i}_{tag}[{j}] = {src_expr((cname, p))}" for j, p in enumerate(inputs)]
-            setter = "fmi3SetFloat64" if c.fmi3 else "fmi2SetReal"
-            pushed[cname].update(inputs)
-            reads = {src_slot((cname, p)) for p in inputs}
-            return [_FmuOp(i, "set", setter, f"vi{i}_{tag}", f"ui{i}_{tag}", len(inputs), lines, reads)]
-
-        for gi, (cname, plist) in enumerate(groups):
-            c = comps[cname]
-            i = idx[cname]
-            if isinstance(c, FMUComponent):
-                todo = [p for p in c.input_ports if p not in pushed[cname] and ready((cname, p))]
-                body += push(cname, todo, f"g{gi}")
-                ns[f"vo{i}_g{gi}"] = c.vr_array(plist)
-                ns[f"po{i}_g{gi}"] = ctypes.cast(
-                    byref(self.bus, slot[(cname, plist[0])] * 8), POINTER(c_double)
-                )
-                getter = "fmi3GetFloat64" if c.fmi3 else "fmi2GetReal"
-                ks = [slot[(cname, p)] for p in plist]
-                ns[f"names{i}_g{gi}"] = tuple(zip(ks, plist, strict=True))
-                body.append(
-                    _FmuOp(i, "get", getter, f"vo{i}_g{gi}", f"po{i}_g{gi}", len(plist), writes=set(ks),
-                           names=f"names{i}_g{gi}")
-                )
-            elif isinstance(c, ScalarBlock):
-                body.append(f"bus[{slot[(cname, plist[0])]}] = cout{i}(t)")
-            else:
-                inputs = list(c.inputs)
-                for j, p in enumerate(inputs):
-                    if ready((cname, p)) and p not in pushed[cname]:
-                        body.append(f"bu{i}[{j}] = {src_expr((cname, p))}")
-                        pushed[cname].add(p)
-                body.append(f"r_ = bout{i}(t, bu{i})")
-                outs = list(c.outputs)
-                for p in plist:
-                    body.append(f"bus[{slot[(cname, p)]}] = r_[{outs.index(p)}]")
-            computed.update((cname, p) for p in plist)
-
-        # 2. remaining inputs (ZOH over the step) and block updates
-        for cname in self.names:
-            c = comps[cname]
-            i = idx[cname]
-            if isinstance(c, FMUComponent):
-                todo = [p for p in c.input_ports if p not in pushed[cname] and (cname, p) in system.inbound]
-                body += push(cname, todo, "z")
-            elif isinstance(c, ScalarBlock):
-                e = src_expr((cname, "y")) or "0.0"
-                body.append(f"cupd{i}(t, {e})")
-            else:
-                for j, p in enumerate(c.inputs):
-                    if p not in pushed[cname] and (cname, p) in system.inbound:
-                        body.append(f"bu{i}[{j}] = {src_expr((cname, p))}")
-                body.append(f"bupd{i}(t, bu{i})")
-        for (cname, port), k in extra_slot.items():
-            c = comps[cname]
-            i = idx[cname]
-            ns[f"vx{i}_{k}"] = c.vr_array([port])
-            ns[f"px{k}"] = ctypes.cast(byref(self.bus, k * 8), POINTER(c_double))
-            body.append(_FmuOp(i, "get", "get input", f"vx{i}_{k}", f"px{k}", 1, writes={k}))
-
-        # 3. record
-        # column-major buffer: column j of row r is rec[j * capacity + r]
-        cap = recorder.capacity
-        rec = ["rec[r] = t"]
-        for j, (_, cname, port) in enumerate(system.records, 1):
-            c = comps[cname]
-            i = idx[cname]
-            if (cname, port) in slot:
-                expr = f"bus[{slot[(cname, port)]}]"
-            elif (cname, port) in extra_slot:
-                expr = f"bus[{extra_slot[(cname, port)]}]"
-            elif port in ports(c)[0]:
-                expr = src_expr((cname, port)) or "0.0"
-            else:  # a controller signal
-                sv = c.signal_values
-                ns[f"sigarr{i}"] = sv  # keep the numpy array alive under the ctypes view
-                ns[f"sig{i}"] = (c_double * len(sv)).from_address(sv.ctypes.data)
-                expr = f"sig{i}[{c.signal_names.index(port)}]"
-            rec.append(f"rec[{j * cap} + r] = {expr}")
-        rec.append("r += 1")
-        delays = [f"bus[{k}] = bus[{slot[system.inbound[dst].src]}]" for dst, k in delay_slot.items()]
-
-        # 4. doStep
-        steps: list[str | _FmuOp] = []
-        for cname in self.names:
-            c = comps[cname]
-            i = idx[cname]
-            if isinstance(c, FMUComponent):
-                steps.append(_FmuOp(i, "do", "fmi3DoStep" if c.fmi3 else "fmi2DoStep"))
-
-        # Co-Simulation FMUs' consecutive calls -> one executor run each; the rest -> ctypes/Python lines
+        self.ns: dict[str, Any] = {"StepFailure": StepFailure, "nonfinite": self._nonfinite}
         self.runs: list[list[_FmuOp]] = []
-
-        def lower(items: list[str | _FmuOp]) -> list[str]:
-            out: list[str] = []
-            run: list[_FmuOp] = []
-
-            def flush() -> None:
-                if run:
-                    k = len(self.runs)
-                    self.runs.append(list(run))
-                    out.extend(x for op in run for x in op.lines)
-                    out.append(f"if (s := do{run[0].comp}(run{k})) >= 0: failed_({k}, s, t)")
-                    run.clear()
-
-            for it in items:
-                if isinstance(it, str):
-                    flush()
-                    out.append(it)
-                    continue
-                c = comps[self.names[it.comp]]
-                if c.kind == "me":
-                    flush()
-                    out.extend(me_lines(it, c))
-                    continue
-                # a run holds one component, and a set whose values come from a get of this run
-                # must wait for it: the buffer lines of a run are executed before the run
-                if run and (run[0].comp != it.comp or it.reads & set().union(*(o.writes for o in run))):
-                    flush()
-                run.append(it)
-            flush()
-            return out
-
-        def me_lines(op: _FmuOp, c: FMUComponent) -> list[str]:
-            i = op.comp
-            if op.kind == "do":
-                return [f"s = do{i}(t, h)", check(i, op.what)]
-            fn = "set" if op.kind == "set" else "get"
-            lines = op.lines + [fmu_call(i, c, fn, op.vr, op.n, op.vals), check(i, op.what)]
-            if op.names:
-                # one test for the whole group: x * 0.0 is 0.0 for finite x, NaN for NaN/inf; the
-                # slow path (also taken if the sum overflows) tests the outputs one by one
-                total = " + ".join(f"bus[{k}]" for k, _ in ns[op.names])
-                lines.append(f"if ({total}) * 0.0 != 0.0: nonfinite({i}, {op.names}, t)")
-            return lines
-
-        body_lines, step_lines = lower(body), lower(steps)
-        self.body, self.rec, self.delays, self.steps = body_lines, rec, delays, step_lines
-        ns["info_"] = (ctypes.c_int * 3)()
-        ns["th_"] = (c_double * 2)(0.0, self.h)  # the executor's t and h; t is stored once per step
-
-        def failed_(k: int, j: int, t: float) -> None:
-            """Raise the StepFailure of op j of executor run k (what the per-call checks raised)."""
-            info = ns["info_"]
-            op = self.runs[k][j]
-            s, why = info[0], info[1]
-            if why == native.FAIL_NONFINITE:
-                slot_k, port = ns[op.names][info[2]]
-                raise StepFailure(op.comp, f"non-finite output {port} ({self.bus[slot_k]})", 0, t)
-            if why == native.FAIL_TERMINATE:
-                raise StepFailure(op.comp, "fmi3DoStep: terminateSimulation", s, t)
-            raise StepFailure(op.comp, op.what, s, t)
-
-        ns["failed_"] = failed_
-        self.slot = slot
+        b = _Builder(self, recorder)
+        b.slots()
+        body = b.outputs() + b.inputs_and_updates() + b.input_reads()
+        self.rec, self.delays = b.record(recorder.capacity), b.delays()
+        self.body, self.steps = b.lower(body), b.lower(b.do_steps())
+        self.ns["info_"] = (ctypes.c_int * 3)()
+        self.ns["th_"] = (c_double * 2)(0.0, self.h)  # the executor's t and h; t is stored once per step
+        self.ns["failed_"] = self._failed
+        self.slot = b.slot
         self.source = ""
+
+    def _nonfinite(self, i: int, names: tuple[tuple[int, str], ...], t: float) -> None:
+        for k, p in names:
+            x = self.bus[k]
+            if x != x or x in (float("inf"), float("-inf")):
+                raise StepFailure(i, f"non-finite output {p} ({x})", 0, t)
+
+    def _failed(self, k: int, j: int, t: float) -> None:
+        """Raise the StepFailure of op j of executor run k (what the per-call checks raised)."""
+        info = self.ns["info_"]
+        op = self.runs[k][j]
+        s, why = info[0], info[1]
+        if why == native.FAIL_NONFINITE:
+            slot_k, port = self.ns[op.names][info[2]]
+            raise StepFailure(op.comp, f"non-finite output {port} ({self.bus[slot_k]})", 0, t)
+        if why == native.FAIL_TERMINATE:
+            raise StepFailure(op.comp, "fmi3DoStep: terminateSimulation", s, t)
+        raise StepFailure(op.comp, op.what, s, t)
 
     def bind(self) -> None:
         """Bind the instantiated FMUs' handles and functions and the blocks' methods; compile the loop."""
@@ -399,6 +197,248 @@ class Plan:
             "",
         ]
         return "\n".join(src)
+
+
+class _Builder:
+    """Plans one system's step, one method per job; used once by ``Plan.__init__``.
+
+    The jobs, in the order ``Plan`` calls them: bus slots (:meth:`slots`), the FMI calls and block
+    calls of a step (:meth:`outputs`, :meth:`inputs_and_updates`, :meth:`input_reads`,
+    :meth:`do_steps`), recording (:meth:`record`, :meth:`delays`) and lowering the planned calls to
+    executor runs and Python lines (:meth:`lower`).  Every buffer the lines use goes into the plan's
+    namespace ``ns`` under the name the lines use.
+    """
+
+    def __init__(self, plan: Plan, recorder: Recorder) -> None:
+        self.plan = plan
+        self.system = plan.system
+        self.comps = plan.system.components
+        self.names = plan.names
+        self.ns = plan.ns
+        self.recorder = recorder
+        self.idx = {n: i for i, n in enumerate(self.names)}
+        self.slot: dict[tuple[str, str], int] = {}  # output port -> bus slot
+        self.delay_slot: dict[tuple[str, str], int] = {}  # input with a one-step delay -> its slot
+        self.extra_slot: dict[tuple[str, str], int] = {}  # recorded unconnected FMU input -> slot
+        self.nslots = 1  # slot 0 is scratch
+        self.computed: set[tuple[str, str]] = set()
+        self.pushed: dict[str, set[str]] = {n: set() for n in self.names}
+        # groups of consecutive output ports of one component, in evaluation order
+        self.groups: list[tuple[str, list[str]]] = []
+        for cname, port in self.system.order:
+            if self.groups and self.groups[-1][0] == cname:
+                self.groups[-1][1].append(port)
+            else:
+                self.groups.append((cname, [port]))
+
+    # --- slots ---------------------------------------------------------------------------
+    def new_slot(self) -> int:
+        self.nslots += 1
+        return self.nslots - 1
+
+    def slots(self) -> None:
+        """A bus slot per output port, per delayed connection and per recorded unconnected FMU input."""
+        system = self.system
+        for cname, plist in self.groups:
+            for p in plist:
+                self.slot[(cname, p)] = self.new_slot()
+        for con in system.connections:
+            if con.delay:
+                self.delay_slot[con.dst] = self.new_slot()
+        for _, cname, port in system.records:
+            c = self.comps[cname]
+            if isinstance(c, FMUComponent) and port in c.input_ports and (cname, port) not in system.inbound:
+                self.extra_slot[(cname, port)] = self.new_slot()
+        plan = self.plan
+        plan.bus = (c_double * self.nslots)()
+        self.ns.update(bus=plan.bus, rec=self.recorder.buf, h=plan.h, t0=plan.t0)
+
+    def src_slot(self, dst: tuple[str, str]) -> int:
+        con = self.system.inbound[dst]
+        return self.delay_slot[dst] if con.delay else self.slot[con.src]
+
+    def src_expr(self, dst: tuple[str, str]) -> str | None:
+        """The Python expression of input ``dst``'s value (SSP linear transformation), None if unconnected."""
+        con = self.system.inbound.get(dst)
+        if con is None:
+            return None
+        s = f"bus[{self.src_slot(dst)}]"
+        if con.factor != 1.0:
+            s = f"{con.factor!r} * {s}"
+        if con.offset != 0.0:
+            s = f"{s} + {con.offset!r}"
+        return s
+
+    def ready(self, dst: tuple[str, str]) -> bool:
+        con = self.system.inbound.get(dst)
+        return con is not None and (con.delay or con.src in self.computed)
+
+    # --- FMI call planning ---------------------------------------------------------------
+    def push(self, cname: str, inputs: list[str], tag: str) -> list[str | _FmuOp]:
+        """The set op of an FMU's ``inputs`` (buffer ``ui<i>_<tag>``), or nothing."""
+        if not inputs:
+            return []
+        c = self.comps[cname]
+        i = self.idx[cname]
+        ns = self.ns
+        ns[f"vi{i}_{tag}"] = c.vr_array(inputs)
+        ns[f"ui{i}_{tag}"] = (c_double * len(inputs))()
+        lines = [f"ui{i}_{tag}[{j}] = {self.src_expr((cname, p))}" for j, p in enumerate(inputs)]
+        setter = "fmi3SetFloat64" if c.fmi3 else "fmi2SetReal"
+        self.pushed[cname].update(inputs)
+        reads = {self.src_slot((cname, p)) for p in inputs}
+        return [_FmuOp(i, "set", setter, f"vi{i}_{tag}", f"ui{i}_{tag}", len(inputs), lines, reads)]
+
+    def outputs(self) -> list[str | _FmuOp]:
+        """Step part 1: the output ports in evaluation order, each FMU's ready inputs pushed first."""
+        body: list[str | _FmuOp] = []
+        ns = self.ns
+        for gi, (cname, plist) in enumerate(self.groups):
+            c = self.comps[cname]
+            i = self.idx[cname]
+            if isinstance(c, FMUComponent):
+                todo = [p for p in c.input_ports if p not in self.pushed[cname] and self.ready((cname, p))]
+                body += self.push(cname, todo, f"g{gi}")
+                ns[f"vo{i}_g{gi}"] = c.vr_array(plist)
+                ns[f"po{i}_g{gi}"] = ctypes.cast(
+                    byref(self.plan.bus, self.slot[(cname, plist[0])] * 8), POINTER(c_double)
+                )
+                getter = "fmi3GetFloat64" if c.fmi3 else "fmi2GetReal"
+                ks = [self.slot[(cname, p)] for p in plist]
+                ns[f"names{i}_g{gi}"] = tuple(zip(ks, plist, strict=True))
+                body.append(
+                    _FmuOp(i, "get", getter, f"vo{i}_g{gi}", f"po{i}_g{gi}", len(plist), writes=set(ks),
+                           names=f"names{i}_g{gi}")
+                )
+            elif isinstance(c, ScalarBlock):
+                body.append(f"bus[{self.slot[(cname, plist[0])]}] = cout{i}(t)")
+            else:
+                for j, p in enumerate(c.inputs):
+                    if self.ready((cname, p)) and p not in self.pushed[cname]:
+                        body.append(f"bu{i}[{j}] = {self.src_expr((cname, p))}")
+                        self.pushed[cname].add(p)
+                body.append(f"r_ = bout{i}(t, bu{i})")
+                outs = list(c.outputs)
+                for p in plist:
+                    body.append(f"bus[{self.slot[(cname, p)]}] = r_[{outs.index(p)}]")
+            self.computed.update((cname, p) for p in plist)
+        return body
+
+    def inputs_and_updates(self) -> list[str | _FmuOp]:
+        """Step part 2: every remaining input (zero-order hold over the step) and the blocks' updates."""
+        body: list[str | _FmuOp] = []
+        for cname in self.names:
+            c = self.comps[cname]
+            i = self.idx[cname]
+            if isinstance(c, FMUComponent):
+                inbound = self.system.inbound
+                todo = [p for p in c.input_ports if p not in self.pushed[cname] and (cname, p) in inbound]
+                body += self.push(cname, todo, "z")
+            elif isinstance(c, ScalarBlock):
+                e = self.src_expr((cname, "y")) or "0.0"
+                body.append(f"cupd{i}(t, {e})")
+            else:
+                for j, p in enumerate(c.inputs):
+                    if p not in self.pushed[cname] and (cname, p) in self.system.inbound:
+                        body.append(f"bu{i}[{j}] = {self.src_expr((cname, p))}")
+                body.append(f"bupd{i}(t, bu{i})")
+        return body
+
+    def input_reads(self) -> list[str | _FmuOp]:
+        """Reads of the recorded FMU inputs that no connection drives (their value is the FMU's)."""
+        body: list[str | _FmuOp] = []
+        for (cname, port), k in self.extra_slot.items():
+            c = self.comps[cname]
+            i = self.idx[cname]
+            self.ns[f"vx{i}_{k}"] = c.vr_array([port])
+            self.ns[f"px{k}"] = ctypes.cast(byref(self.plan.bus, k * 8), POINTER(c_double))
+            body.append(_FmuOp(i, "get", "get input", f"vx{i}_{k}", f"px{k}", 1, writes={k}))
+        return body
+
+    def do_steps(self) -> list[str | _FmuOp]:
+        """Step part 4: doStep every FMU (Model-Exchange: CVode over the step)."""
+        return [
+            _FmuOp(self.idx[cname], "do", "fmi3DoStep" if c.fmi3 else "fmi2DoStep")
+            for cname, c in self.comps.items()
+            if isinstance(c, FMUComponent)
+        ]
+
+    # --- recording -----------------------------------------------------------------------
+    def record(self, cap: int) -> list[str]:
+        """Step part 3: the lines writing one row; column j of row r is ``rec[j * cap + r]``."""
+        rec = ["rec[r] = t"]
+        for j, (_, cname, port) in enumerate(self.system.records, 1):
+            c = self.comps[cname]
+            i = self.idx[cname]
+            if (cname, port) in self.slot:
+                expr = f"bus[{self.slot[(cname, port)]}]"
+            elif (cname, port) in self.extra_slot:
+                expr = f"bus[{self.extra_slot[(cname, port)]}]"
+            elif port in ports(c)[0]:
+                expr = self.src_expr((cname, port)) or "0.0"
+            else:  # a controller signal
+                sv = c.signal_values
+                self.ns[f"sigarr{i}"] = sv  # keep the numpy array alive under the ctypes view
+                self.ns[f"sig{i}"] = (c_double * len(sv)).from_address(sv.ctypes.data)
+                expr = f"sig{i}[{c.signal_names.index(port)}]"
+            rec.append(f"rec[{j * cap} + r] = {expr}")
+        rec.append("r += 1")
+        return rec
+
+    def delays(self) -> list[str]:
+        """Copy each delayed connection's source into its slot, for the next step."""
+        inbound = self.system.inbound
+        return [f"bus[{k}] = bus[{self.slot[inbound[dst].src]}]" for dst, k in self.delay_slot.items()]
+
+    # --- lowering ------------------------------------------------------------------------
+    def lower(self, items: list[str | _FmuOp]) -> list[str]:
+        """Consecutive calls of one Co-Simulation FMU -> one executor run each; the rest -> Python lines."""
+        out: list[str] = []
+        run: list[_FmuOp] = []
+        runs = self.plan.runs
+
+        def flush() -> None:
+            if run:
+                k = len(runs)
+                runs.append(list(run))
+                out.extend(x for op in run for x in op.lines)
+                out.append(f"if (s := do{run[0].comp}(run{k})) >= 0: failed_({k}, s, t)")
+                run.clear()
+
+        for it in items:
+            if isinstance(it, str):
+                flush()
+                out.append(it)
+                continue
+            c = self.comps[self.names[it.comp]]
+            if c.kind == "me":
+                flush()
+                out.extend(self.me_lines(it, c))
+                continue
+            # a run holds one component, and a set whose values come from a get of this run
+            # must wait for it: the buffer lines of a run are executed before the run
+            if run and (run[0].comp != it.comp or it.reads & set().union(*(o.writes for o in run))):
+                flush()
+            run.append(it)
+        flush()
+        return out
+
+    def me_lines(self, op: _FmuOp, c: FMUComponent) -> list[str]:
+        """A Model-Exchange FMU's call as ctypes/Python lines (its doStep integrates in Python)."""
+        i = op.comp
+        check = f"if s > 1: raise StepFailure({i}, {op.what!r}, s, t)"
+        if op.kind == "do":
+            return [f"s = do{i}(t, h)", check]
+        fn = "set" if op.kind == "set" else "get"
+        extra = f", {op.n}" if c.fmi3 else ""
+        lines = op.lines + [f"s = {fn}{i}(c{i}, {op.vr}, {op.n}, {op.vals}{extra})", check]
+        if op.names:
+            # one test for the whole group: x * 0.0 is 0.0 for finite x, NaN for NaN/inf; the
+            # slow path (also taken if the sum overflows) tests the outputs one by one
+            total = " + ".join(f"bus[{k}]" for k, _ in self.ns[op.names])
+            lines.append(f"if ({total}) * 0.0 != 0.0: nonfinite({i}, {op.names}, t)")
+        return lines
+
 
 
 def describe_failure(system: System, names: list[str], exc: StepFailure) -> str:
