@@ -16,7 +16,7 @@ from typing import Any
 from cosim.engine import plugins
 from cosim.engine.errors import UserError
 from cosim.engine.suggest import did_you_mean
-from cosim.study import controllers
+from cosim.study import controllers, mimo_block
 
 
 def check_identify(d: dict[str, Any], source: str) -> None:
@@ -55,6 +55,7 @@ def identify_for_validation(scenario: Any) -> Any:
 def register() -> None:
     """Called once per process by ``cosim.engine.plugins.load``."""
     controllers.register()
+    mimo_block.register()
     plugins.register_table(
         "identify", check=check_identify, prepare=prepare_identify, for_validation=identify_for_validation
     )

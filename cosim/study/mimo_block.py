@@ -1,0 +1,93 @@
+"""The coupled two-axis controller as a block of the engine: ``CoupledAdaptiveController``.
+
+Inputs ``y_x``, ``y_y`` (the measured outputs of both axes), outputs ``u_x``,
+``u_y``, no direct feedthrough (u is computed from past z, as in the SISO
+controller).  Every ``signal_names`` entry of ``controller.mimo`` (z_x, eps_y,
+theta_norm_x, lambda_min_P, ...) can be recorded.  The decentralized
+alternative needs no block of its own: one ``AdaptiveController`` per axis.
+
+Scenario parameters: ``G0`` is the one-axis nominal model (a plant name, a model
+JSON file or ``"identified"``, as for ``AdaptiveController``); ``coupling`` is
+the controller's model of the input cross-coupling c, so that its 2 x 2 G0 is
+diag(G0, G0) [[1, c], [c, 1]] (``fmus.plants.G0_2x2`` for the nominal G0); the
+other parameters are those of ``controller.mimo.CoupledAdaptiveController``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.mimo import CoupledAdaptiveController
+from cosim.engine import plugins
+from cosim.engine.blocks import EVENT_METHODS, call_with_params
+from cosim.engine.errors import UserError
+from cosim.study.controllers import resolve_G0
+from fmus import plants
+
+KIND = "CoupledAdaptiveController"
+
+
+class CoupledControllerBlock:
+    """``controller.mimo.CoupledAdaptiveController`` behind the block protocol (two in, two out)."""
+
+    inputs = ("y_x", "y_y")
+    outputs = ("u_x", "u_y")
+    feedthrough: dict[str, tuple[str, ...]] = {}
+
+    def __init__(self, ctrl: CoupledAdaptiveController) -> None:
+        self.ctrl = ctrl
+        self.signal_names = tuple(ctrl.signal_names)
+        self.signal_values = ctrl.signal_values
+
+    def output(self, t: float, u: list[float]) -> np.ndarray:
+        return self.ctrl.output(t)
+
+    def update(self, t: float, u: list[float]) -> None:
+        self.ctrl.update(t, u)
+
+    def __getattr__(self, name: str) -> Any:
+        # scenario events (freeze, unfreeze, enable, disable) go straight to the controller
+        if name in EVENT_METHODS:
+            return getattr(self.ctrl, name)
+        raise AttributeError(name)
+
+
+def scenario_parameters(G0: str = "NominalPlant3", coupling: float = 0.0, N: int = 50, lam: float = 300.0,
+                        delta0: float = 0.01, P0: Any = 1e6, theta_max: float = 1e3, u_max: Any = np.inf,
+                        p_min: float = 1e-6, t_on: float = 0.0, t_freeze: float | None = None,
+                        monitor_every: int | None = None, tau0: Any = None, theta0: Any = None) -> None:
+    """The block's scenario parameters (for the static checks of sweeps and validate)."""
+
+
+def make_coupled_controller(params: dict[str, Any], h: float, base: Path, where: str,
+                            context: dict[str, Any]) -> CoupledControllerBlock:
+    """The factory registered for ``block = "CoupledAdaptiveController"``."""
+    g0 = resolve_G0(params.pop("G0", "NominalPlant3"), base, where, context.get("identified"))
+    c = params.pop("coupling", 0.0)
+    if not isinstance(c, (int, float)) or not np.isfinite(c):
+        raise UserError(f"{where} key 'parameters.coupling': must be a number (the model's c), got {c!r}.")
+    G0 = plants.diag_times_coupling(g0, g0, float(c))
+    for key in ("P0", "theta0", "u_max", "tau0"):
+        if isinstance(params.get(key), list):
+            params[key] = np.asarray(params[key], float)
+
+    def build(**kw: Any) -> CoupledAdaptiveController:
+        return CoupledAdaptiveController(G0, **kw)
+
+    build.__signature__ = _signature()  # type: ignore[attr-defined]
+    return CoupledControllerBlock(call_with_params(build, params, h, where, KIND))
+
+
+def _signature():
+    import inspect
+
+    sig = inspect.signature(CoupledAdaptiveController)
+    return sig.replace(parameters=[p for n, p in sig.parameters.items() if n != "G0"])
+
+
+def register() -> None:
+    """Register the block kind with the engine (called from ``cosim.study.plugin``)."""
+    plugins.register_block(KIND, make_coupled_controller, signature=scenario_parameters)
