@@ -2,7 +2,7 @@
 
 A two-axis run records ``y_x``, ``y_y`` (measured outputs), ``v_x``, ``v_y`` (the noises) and
 optionally ``u_x``, ``u_y``.  Each axis is viewed as a one-axis run (``y``, ``v``, ``u``) and
-measured by ``cosim.study.report.metrics_of``: RMS(y)/noise per window, convergence after
+measured by ``cosim.study.metrics.metrics_of``: RMS(y)/noise per window, convergence after
 control-on and after the change, with the same definitions as the paper runs.  On top, the
 convergence to the issue's level 1.2 x noise after the change (``convergence_after_change_1.2``).
 """
@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from cosim.engine.errors import UserError
-from cosim.study import report
+from cosim.study import metrics as report
 
 AXES = ("x", "y")
 #: level of the "re-converges" figure: sliding RMS(y) (0.5 s) stays below this multiple of the noise
