@@ -23,6 +23,7 @@ COMMANDS = {
     "paper": ("cosim.commands.paper", "reproduce the paper's Section IV and write the report"),
     "sweep": ("cosim.commands.sweep", "run a parameter study on Dask"),
     "identify": ("cosim.commands.identify", "identify a nominal model G0 from a plant FMU"),
+    "export-ssp": ("cosim.commands.export_ssp", "write a scenario's FMUs and connections as an SSP"),
 }
 
 

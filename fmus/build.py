@@ -16,6 +16,7 @@ from .disturbance import disturbance_spec
 from .lti import MixingParameter, lti_spec
 from .package import FmuSpec
 from .plants import AXES, COUPLING, COUPLING_PATTERN, MIMO_PLANTS, PLANTS
+from .sum import sum_spec
 
 BUILD_DIR = Path(__file__).resolve().parent / "_build"
 
@@ -26,13 +27,14 @@ _PLANT_DESCRIPTIONS = {
     "BeamPlant2x2": ("Two-axis (tip/tilt) beam-steering plant y = diag(G_x, G_y) [[1, c], [c, 1]] u: "
                      "each axis BeamPlant19 (y-axis modes 3 % higher), input cross-coupling c, order 38"),
 }
-NAMES = ("BeamPlant19", "NominalPlant3", "Disturbance", "BeamPlant2x2")
+NAMES = ("BeamPlant19", "NominalPlant3", "Disturbance", "BeamPlant2x2", "Sum2")
 #: (fmi_version, kind) variants built for each name.
 VARIANTS = {
     "BeamPlant19": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
     "NominalPlant3": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
     "Disturbance": ((2, "cs"), (3, "cs")),
     "BeamPlant2x2": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
+    "Sum2": ((2, "cs"), (3, "cs")),
 }
 #: the coupling c of BeamPlant2x2: a fixed parameter, set like any start value before initialization
 _COUPLING = MixingParameter("c", COUPLING_PATTERN, COUPLING, "input cross-coupling of the axes: "
@@ -55,6 +57,8 @@ def spec(name: str, fmi_version: int = 2, kind: str = "cs") -> FmuSpec:
                         input_description=[f"actuator command of the {a} axis" for a in AXES],
                         output_description=[f"beam position of the {a} axis" for a in AXES],
                         mixing=[_COUPLING])
+    if name == "Sum2":
+        return sum_spec(fmi_version)
     return lti_spec(PLANTS[name](), name, fmi_version, kind, description=_PLANT_DESCRIPTIONS[name])
 
 

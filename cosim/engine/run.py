@@ -269,7 +269,7 @@ def _trap_sigterm():
 
 def _apply_event(system: System, ev: dict[str, Any]) -> None:
     if ev["action"] == "set":
-        cname, var = split_ref(ev["target"])
+        cname, var = split_ref(ev["target"], system.components)
         c = system.components[cname]
         if isinstance(c, FMUComponent):
             try:

@@ -58,6 +58,7 @@ TOP_KEYS = {
     "events": list,
     "record": dict,
     "report": dict,
+    "system": dict,
 }
 ACTIONS = ("set", "freeze", "unfreeze", "enable", "disable")
 _TYPE_NAMES = {
@@ -93,7 +94,12 @@ class Scenario:
             if base is not None
             else (Path(source).resolve().parent if source != "<dict>" else Path.cwd())
         )
-        self.data = _validate(copy.deepcopy(data), source)
+        data = copy.deepcopy(data)
+        if isinstance(data, dict) and "system" in data:  # an imported SSP: its components become ours
+            from cosim.engine.ssp import expand_system
+
+            data = expand_system(data, source, self.base)
+        self.data = _validate(data, source)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], source: str = "<dict>", base: Path | None = None) -> Scenario:
@@ -111,8 +117,8 @@ class Scenario:
         For a component, a component key (``fmu``, ``block``, ``fmi_version``, ``kind``) is set directly;
         any other name is a parameter.  Returns ``self``.
         """
-        comp, dot, key = dotted.partition(".")
-        if not dot or not key:
+        comp, key = split_ref(dotted, self.components)
+        if not key:
             raise UserError(f"{self.source}: cannot set {dotted!r}: use component.name (or run.key).")
         d = self.to_dict()
         if comp == "run":
@@ -151,6 +157,10 @@ class Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and structurally validate a TOML scenario file (``UserError`` on any problem)."""
     path = Path(path)
+    from cosim.engine.ssp import is_ssp, scenario_dict
+
+    if is_ssp(path):  # an SSP alone: its system with its default experiment
+        return Scenario(scenario_dict(path), str(path), path.resolve().parent)
     if not path.is_file():
         raise UserError(f"scenario file {str(path)!r} does not exist.")
     try:
@@ -209,8 +219,11 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
         raise UserError(f"{source}: no [components.<name>] table; a scenario needs at least one component.")
     for name, comp in comps.items():
         where = f"{source}: [components.{name}]"
-        if "." in name:
-            raise UserError(f"{where}: component names cannot contain '.'.")
+        # names may contain '.' (an imported SSP's nested systems: "sub.plant"), but no name may be
+        # another's prefix before a '.', so "component.port" references stay unambiguous
+        if any(o.startswith(name + ".") for o in comps):
+            raise UserError(f"{where}: the name is ambiguous next to the component(s) it prefixes or extends "
+                            "with a '.'; rename one of them.")
         if not isinstance(comp, dict):
             raise UserError(f"{where}: must be a table, got {comp!r}.")
         _check_table(comp, COMPONENT_KEYS, where)
@@ -276,6 +289,14 @@ def _split_ref(ref: str, where: str, key: str) -> tuple[str, str]:
     return comp, port
 
 
-def split_ref(ref: str) -> tuple[str, str]:
+def split_ref(ref: str, components=()) -> tuple[str, str]:
+    """``"component.port"`` -> (component, port); the longest name of ``components`` that prefixes
+    ``ref`` before a '.' wins (imported SSP components are named like ``sub.plant``), else the first '.'."""
+    best = ""
+    for name in components:
+        if len(name) > len(best) and ref.startswith(name + "."):
+            best = name
+    if best:
+        return best, ref[len(best) + 1 :]
     comp, _, port = ref.partition(".")
     return comp, port

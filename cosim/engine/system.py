@@ -69,7 +69,7 @@ def ports(comp: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
 
 def canonical(components: dict[str, Any], ref: str) -> tuple[str, str]:
     """``component.port`` with an FMU variable name replaced by its port alias (if it has one)."""
-    cname, port = split_ref(ref)
+    cname, port = split_ref(ref, components)
     c = components.get(cname)
     if isinstance(c, FMUComponent):
         port = c.canon.get(port, port)
@@ -181,7 +181,7 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
     for i, ev in enumerate(scenario.data["events"]):
         where = f"{src}: [[events]] #{i + 1}"
         if ev["action"] == "set":
-            cname, var = split_ref(ev["target"])
+            cname, var = split_ref(ev["target"], components)
             if cname not in components:
                 raise UserError(
                     f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}"
