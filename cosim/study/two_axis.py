@@ -100,3 +100,57 @@ def plot_axes(run_dirs: list[str | Path], out_png: str | Path, width: float = 0.
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
     return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Robustness of the adapted two-axis loops: eq. (8) with sigma_max, Theta frozen at the end of a run
+# --------------------------------------------------------------------------------------------------
+
+
+def run_keeping_controllers(scenario_path: str | Path, out_dir: str | Path,
+                            overrides: dict[str, object] | None = None) -> dict[str, object]:
+    """Run a two-axis scenario in this process and return its controller objects, as adapted at the end.
+
+    In-process on purpose (the controllers' Theta is not a recorded signal): for studies of our
+    own shipped scenarios, not for untrusted FMUs (``cosim run`` isolates those).
+    """
+    from cosim.engine import run as engine_run
+    from cosim.engine.scenario import load_scenario
+    from cosim.engine.system import build_system
+
+    scenario = load_scenario(scenario_path)
+    for key, value in (overrides or {}).items():
+        scenario = scenario.set(key, value)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    system = build_system(scenario, {})
+    try:
+        engine_run.probe_steps(system)
+        res = engine_run._simulate(system, out, False, {})   # the body of run_scenario, system kept
+        if res.status != "ok":
+            raise RuntimeError(f"{scenario_path}: run {res.status}: {res.message}")
+        return {name: c.ctrl for name, c in system.components.items() if hasattr(c, "ctrl")}
+    finally:
+        system.free()
+
+
+def robustness_of_runs(c_plant: float, decentralized: dict[str, object], coupled: object,
+                       c_model: float, omegas: dict[str, list[float]] | None = None) -> pd.DataFrame:
+    """The MIMO (8) table (``controller.mimo_robustness``) of both adapted controllers on BeamPlant2x2.
+
+    ``decentralized`` holds the two SISO controllers (keys ending in ``_x`` and ``_y``), each
+    designed on G0 alone, so its model is diag(G0, G0); the coupled one's model is
+    diag(G0, G0) [[1, c_model], [c_model, 1]].
+    """
+    from controller.mimo_robustness import small_gain_table
+    from fmus import plants
+
+    pair = tuple(decentralized[k] for k in sorted(decentralized))
+    G = lambda w: plants.freqresp2x2(w, c_plant)  # noqa: E731
+    rows = []
+    for label, g0, K in (("decentralized", plants.G0_2x2(0.0), pair),
+                         ("coupled", plants.G0_2x2(c_model), coupled)):
+        t = small_gain_table(g0, G, K, omegas)
+        t.insert(0, "controller", label)
+        rows.append(t)
+    return pd.concat(rows, ignore_index=True)
