@@ -33,6 +33,8 @@ from . import modeldesc
 from .modeldesc import ModelInfo, Structure, Variable
 
 C_DIR = Path(__file__).resolve().parent / "c"
+#: the controller's law (controller/c/) is compiled into the AdaptiveController FMU: one implementation
+LAW_DIR = Path(__file__).resolve().parent.parent / "controller" / "c"
 COMMON_SOURCES = ("fmu_common.c",)
 COMMON_HEADERS = ("fmu_common.h",)
 OBJ_DIR = Path(__file__).resolve().parent / "_build" / "obj"
@@ -80,6 +82,12 @@ def _headers(spec: FmuSpec) -> list[str]:
     return [*COMMON_HEADERS, *spec.model_headers]
 
 
+def source_file(name: str) -> Path:
+    """Where one of our C files lives: fmus/c/, or controller/c/ for the adaptive law."""
+    p = C_DIR / name
+    return p if p.is_file() else LAW_DIR / name
+
+
 def generation_date() -> str:
     epoch = os.environ.get("SOURCE_DATE_EPOCH")
     if epoch:
@@ -100,7 +108,7 @@ def spec_key(spec: FmuSpec) -> str:
     add("spec", repr((spec.name, spec.fmi_version, spec.kind, spec.description, spec.stop_time,
                       spec.step_size, spec.variables, spec.structure)))
     for f in _sources(spec) + _headers(spec):
-        add(f, (C_DIR / f).read_bytes())
+        add(f, source_file(f).read_bytes())
     for name in sorted(spec.generated):
         add(name, spec.generated[name])
     hdr = fmi_header_dir()
@@ -194,7 +202,7 @@ def build(spec: FmuSpec, out: Path, force: bool = False) -> bool:
             src = root / "sources"
             src.mkdir(parents=True)
             for f in _sources(spec) + _headers(spec):
-                shutil.copy2(C_DIR / f, src / f)
+                shutil.copy2(source_file(f), src / f)
             for f in FMI_HEADERS[spec.fmi_version]:
                 shutil.copy2(hdr / f, src / f)
             generated = {**spec.generated, CONFIG_SOURCE: _config_source(spec, guid)}
@@ -214,7 +222,7 @@ def build(spec: FmuSpec, out: Path, force: bool = False) -> bool:
                 if f in generated or any(f'#include "{g}"' in text for g in generated):
                     per_fmu.append(str(src / f))
                 else:
-                    objects.append(str(_shared_object(C_DIR / f, [C_DIR, hdr])))
+                    objects.append(str(_shared_object(source_file(f), [C_DIR, LAW_DIR, hdr])))
             what = f"{spec.name} (FMI {spec.fmi_version}, {spec.kind})"
             _run([compiler(), *CFLAGS, "-shared", f"-I{src}", *per_fmu, *objects, "-o", str(binary), "-lm"],
                  what)

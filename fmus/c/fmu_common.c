@@ -144,6 +144,8 @@ Status fmu_enter_init(Instance *inst, double start_time)
 Status fmu_exit_init(Instance *inst)
 {
     if (fmu_check_phase(inst, "exitInitializationMode", PHASES(PH_INIT))) return ST_ERROR;
+    Status s = model_exit_init(inst);
+    if (s >= ST_ERROR) return s;
     inst->phase = inst->is_me ? PH_EVENT : PH_STEP;
     return ST_OK;
 }

@@ -87,6 +87,7 @@ Status model_set_float64(Instance *inst, unsigned vr, double v);
 Status model_get_int32(Instance *inst, unsigned vr, int32_t *v);
 Status model_set_int32(Instance *inst, unsigned vr, int32_t v);
 Status model_do_step(Instance *inst, double h);         /* state at inst->time -> inst->time + h */
+Status model_exit_init(Instance *inst);                  /* parameters are final: set up what depends on them */
 size_t model_nx(void);                                   /* continuous states (Model Exchange) */
 void model_get_x(Instance *inst, double x[]);
 void model_set_x(Instance *inst, const double x[]);

@@ -179,6 +179,12 @@ static const double *transition(Instance *inst, double h)
     return out;
 }
 
+Status model_exit_init(Instance *inst)
+{
+    (void)inst;   /* nothing depends on the parameters beyond what set() stores */
+    return ST_OK;
+}
+
 Status model_do_step(Instance *inst, double h)
 {
     LtiState *s = inst->state;

@@ -77,6 +77,12 @@ Status model_set_int32(Instance *inst, unsigned vr, int32_t v)
     return fmu_fail(inst, "setInteger: unknown value reference %u", vr);
 }
 
+Status model_exit_init(Instance *inst)
+{
+    (void)inst;   /* nothing depends on the parameters beyond what set() stores */
+    return ST_OK;
+}
+
 Status model_do_step(Instance *inst, double h)
 {
     (void)inst; (void)h;   /* no state */
