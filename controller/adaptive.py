@@ -98,6 +98,8 @@ class FilterController:
 
     signal_names: tuple[str, ...] = K.SIGNAL_NAMES
     adapts: bool = False   # whether theta and P follow the law (16) while active and not frozen
+    #: parameters ``set(name, value)`` may change while running (scenario ``set`` events)
+    settable: tuple[str, ...] = ("delta0", "u_max", "tau0")
 
     def __init__(
         self,
@@ -198,6 +200,27 @@ class FilterController:
     def reset(self) -> None:
         """Back to t = 0: all filter states and n_d zero, theta = theta0 (and Q = P0 - p_min I)."""
         self._c_reset(self._ptr)
+
+    def set(self, name: str, value: float) -> None:
+        """Change a parameter of :attr:`settable` from the next step on; the states are kept.
+
+        ``delta0`` re-derives the normalization filter of eq. (17) (the state n_d is kept).
+        """
+        if name not in self.settable:
+            can = ", ".join(self.settable)
+            raise ValueError(f"{type(self).__name__} cannot set {name!r}; settable: {can}")
+        v = float(value)
+        ok = {"delta0": np.isfinite(v) and v > 0, "u_max": v > 0, "tau0": np.isfinite(v) and v != 0,
+              "theta_max": v > 0, "sigma": np.isfinite(v) and v >= 0}.get(name, True)
+        if not ok:
+            raise ValueError(f"{name} = {value!r} is out of range (see {type(self).__name__}'s docstring)")
+        setattr(self, name, v)
+        ws = self._ws
+        ws[K.ND_A] = np.exp(-self.delta0 * self.h)
+        ws[K.ND_B] = -np.expm1(-self.delta0 * self.h) / self.delta0
+        ws[K.UMAX], ws[K.TAU0] = self.u_max, self.tau0
+        if self.adapts:
+            ws[K.THMAX], ws[K.SIGMA] = self.theta_max, self.sigma
 
     # --- events -------------------------------------------------------------------
     def _set_flags(self, active: bool | None = None, frozen: bool | None = None,
@@ -311,6 +334,7 @@ class AdaptiveController(FilterController):
     """
 
     adapts = True
+    settable = FilterController.settable + ("theta_max", "sigma")
 
     def __init__(
         self,

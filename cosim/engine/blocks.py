@@ -14,8 +14,23 @@ The block protocol (any class, referenced from a scenario as ``"module:Class"``)
 values (for inputs an output feeds through from, they are current when
 ``output`` is called; the others still hold the previous step's values).
 Optional methods ``freeze``, ``unfreeze``, ``enable``, ``disable`` make the
-block a target of those scenario events; ``set(name, value)`` (or a plain
-attribute of that name) makes it a target of ``set`` events.
+block a target of those scenario events.  Optional attributes:
+
+- ``settable = ("k", ...)``: the names ``set`` events may change, applied by
+  the block's ``set(name, value)`` if it has one, else as attributes;
+- ``signal_names = ("e", ...)`` with ``signal_values``, a float64 numpy array
+  of the same length that the block updates *in place*: internal signals the
+  ``[record]`` table can name (the recorder reads the array's memory).
+
+The module is imported with the scenario's folder and its ``[run]
+python_path`` entries (relative to that folder) on ``sys.path``, in the run,
+the validation and every sweep worker alike.  The class must be a class (a
+function such as ``os:system`` is refused without being called).  The
+protocol is checked when the block is built and at the first step: a block
+whose ``output`` returns something other than one finite float per output
+fails the run (exit 1) with the component, the time and what was expected;
+later steps check the recorded and bus values of block outputs once per
+chunk of steps for NaN/inf.
 
 Built-ins: ``Sum``, ``Gain``, ``Delay``.  Installed studies add kinds of their
 own (``cosim.engine.plugins``); the jitter study adds ``AdaptiveController`` and
@@ -24,10 +39,17 @@ own (``cosim.engine.plugins``); the jitter study adds ``AdaptiveController`` and
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import importlib
 import inspect
+import math
+import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from cosim.engine import plugins
 from cosim.engine.errors import UserError
@@ -150,17 +172,7 @@ def make_block(
     elif spec in kinds:
         block = kinds[spec].factory(dict(params), h, base, where, context or {})
     elif ":" in spec:
-        mod_name, _, cls_name = spec.partition(":")
-        try:
-            mod = importlib.import_module(mod_name)
-        except ImportError as exc:
-            raise UserError(f"{where} key 'block': cannot import module {mod_name!r} ({exc}).") from None
-        cls = getattr(mod, cls_name, None)
-        if cls is None:
-            raise UserError(
-                f"{where} key 'block': module {mod_name!r} has no class {cls_name!r}"
-                f"{did_you_mean(cls_name, [n for n in dir(mod) if not n.startswith('_')], False)}"
-            )
+        cls = import_block_class(spec, where)
         block = call_with_params(cls, params, h, where, spec)
     else:
         raise UserError(
@@ -168,13 +180,214 @@ def make_block(
             f"{did_you_mean(spec, list(BUILTIN) + list(kinds), False)} "
             'Use a built-in name or "module:Class".'
         )
-    for attr in ("inputs", "outputs", "output", "update"):
-        if not hasattr(block, attr):
-            raise UserError(
-                f"{where} key 'block': {spec} does not follow the block protocol (no {attr!r}); "
-                "see cosim.engine.blocks for the protocol."
-            )
+    check_protocol(block, spec, where)
     return block
+
+
+def add_import_path(scenario: Any) -> list[str]:
+    """Put the scenario's folder and its ``[run] python_path`` entries first on ``sys.path``.
+
+    Called before the blocks are built (``cosim.engine.system.build_system``), so ``"module:Class"``
+    finds a module next to the scenario in whatever process builds the system: the run's child, the
+    validation, each sweep worker.  Relative ``python_path`` entries are relative to the scenario's
+    folder.  Returns the folders added.
+    """
+    base = Path(scenario.base)
+    folders = [base] + [Path(p) if Path(p).is_absolute() else base / p
+                        for p in scenario.run.get("python_path", [])]
+    added = []
+    for f in reversed(folders):
+        s = str(f.resolve())
+        if s not in sys.path:
+            sys.path.insert(0, s)
+            added.append(s)
+    return added[::-1]
+
+
+def import_block_class(spec: str, where: str) -> type:
+    """The class of ``"module:Class"``; ``UserError`` when it cannot be imported or is not a class.
+
+    Only classes are accepted, and nothing is called here: ``"os:system"`` is refused as a function
+    before its "parameters" could reach it.
+    """
+    mod_name, _, cls_name = spec.partition(":")
+    try:
+        mod = importlib.import_module(mod_name)
+    except ImportError as exc:
+        raise UserError(
+            f"{where} key 'block': cannot import module {mod_name!r} ({exc}). The scenario's folder and "
+            "[run] python_path = [...] (relative to it) are on the import path."
+        ) from None
+    except Exception as exc:  # the module's own code failed while importing: say where
+        raise UserError(
+            f"{where} key 'block': importing module {mod_name!r} failed: {type(exc).__name__}: {exc}"
+            f"{user_frames(exc.__traceback__)}"
+        ) from None
+    cls = getattr(mod, cls_name, None)
+    if cls is None:
+        raise UserError(
+            f"{where} key 'block': module {mod_name!r} has no class {cls_name!r}"
+            f"{did_you_mean(cls_name, [n for n in dir(mod) if not n.startswith('_')], False)}"
+        )
+    if not inspect.isclass(cls):
+        raise UserError(
+            f"{where} key 'block': {spec} is a {type(cls).__name__}, not a class; a block must be a "
+            "class following the block protocol (see cosim.engine.blocks). It was not called."
+        )
+    return cls
+
+
+def _names(value: Any) -> tuple[str, ...] | None:
+    """``value`` as a tuple of distinct strings, or None if it is not one."""
+    if isinstance(value, str) or not isinstance(value, Sequence):
+        return None
+    if not all(isinstance(v, str) for v in value) or len(set(value)) != len(value):
+        return None
+    return tuple(value)
+
+
+def check_protocol(block: Any, spec: str, where: str) -> None:
+    """Check a built block against the block protocol; ``UserError`` saying what is wrong."""
+
+    def bad(what: str) -> UserError:
+        return UserError(f"{where} key 'block': {spec} does not follow the block protocol: {what} "
+                         "(see cosim.engine.blocks).")
+
+    for attr in ("inputs", "outputs"):
+        if not hasattr(block, attr):
+            raise bad(f"no {attr!r} (a tuple of port names)")
+        if _names(getattr(block, attr)) is None:
+            raise bad(f"{attr!r} must be a tuple of distinct strings, got {getattr(block, attr)!r}")
+    for meth in ("output", "update"):
+        if not callable(getattr(block, meth, None)):
+            raise bad(f"no method {meth}(t, u)")
+    ft = getattr(block, "feedthrough", {}) or {}
+    if not isinstance(ft, dict):
+        raise bad(f"'feedthrough' must be a dict output -> inputs, got {ft!r}")
+    for out, ins in ft.items():
+        if out not in block.outputs or _names(ins) is None or not set(ins) <= set(block.inputs):
+            raise bad(f"'feedthrough' entry {out!r}: {ins!r} must map an output to a tuple of its inputs")
+    if hasattr(block, "signal_names"):
+        names = _names(block.signal_names)
+        if names is None:
+            raise bad(f"'signal_names' must be a tuple of distinct strings, got {block.signal_names!r}")
+        vals = getattr(block, "signal_values", None)
+        if not (isinstance(vals, np.ndarray) and vals.dtype == np.float64 and vals.ndim == 1
+                and vals.flags.c_contiguous and vals.size == len(names)):
+            raise bad(
+                f"'signal_values' must be a float64 numpy array of {len(names)} values (one per "
+                f"signal_names entry) updated in place, got {_describe(vals)}; e.g. "
+                "self.signal_values = numpy.zeros(len(self.signal_names))"
+            )
+    if hasattr(block, "settable"):
+        names = _names(block.settable)
+        if names is None:
+            raise bad(f"'settable' must be a tuple of parameter names, got {block.settable!r}")
+        missing = [n for n in names if not hasattr(block, "set") and not hasattr(block, n)]
+        if missing:
+            raise bad(f"'settable' names {missing} but the block has no such attribute and no set()")
+
+
+def settable_names(block: Any) -> tuple[str, ...]:
+    """What ``set`` events may change on a block: its ``settable`` declaration (none without one)."""
+    return tuple(getattr(block, "settable", ()) or ())
+
+
+def set_parameter(block: Any, name: str, value: Any) -> None:
+    """Apply a ``set`` event: the block's ``set(name, value)`` if it has one, else the attribute."""
+    if callable(getattr(block, "set", None)):
+        block.set(name, value)
+    else:
+        setattr(block, name, value)
+
+
+@functools.cache
+def provenance() -> dict[str, str]:
+    """For run.json: this project's version and, when run from a git checkout, its commit."""
+    import subprocess  # noqa: PLC0415
+    from importlib import metadata  # noqa: PLC0415
+
+    out = {}
+    try:
+        out["version"] = metadata.version("jitter-cosim")
+    except metadata.PackageNotFoundError:
+        pass
+    root = Path(__file__).resolve().parents[2]
+    if (root / ".git").exists():
+        try:
+            res = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                                 text=True, timeout=5)
+            if res.returncode == 0:
+                out["git_commit"] = res.stdout.strip()
+                dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "-uno"],
+                                       capture_output=True, text=True, timeout=5).stdout.strip()
+                out["git_dirty"] = bool(dirty)
+        except (OSError, subprocess.TimeoutExpired):
+            pass
+    return out
+
+
+def _describe(x: Any) -> str:
+    """A returned value in a few words: its type and, if short, itself."""
+    text = repr(x)
+    text = text if len(text) <= 60 else text[:57] + "..."
+    return f"{type(x).__name__} {text}"
+
+
+def check_output(value: Any, n: int) -> str | None:
+    """What is wrong with a block's ``output()`` result for ``n`` outputs (None: nothing)."""
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        return f"a sequence of {n} float(s), got {_describe(value)}"
+    if len(value) != n:
+        return f"{n} value(s), one per output, got {len(value)}: {_describe(value)}"
+    for j, x in enumerate(value):
+        try:
+            f = float(x)
+        except (TypeError, ValueError):
+            return f"floats, got {_describe(x)} at position {j}"
+        if not math.isfinite(f):
+            return f"finite values, got {f} at position {j}"
+    return None
+
+
+def user_frames(tb: Any, keep: int = 3) -> str:
+    """The last ``keep`` frames of a traceback outside this package, formatted (empty if none).
+
+    An exception in a user's block shows where in *their* file it happened, not the master's frames.
+    """
+    import traceback  # noqa: PLC0415
+
+    ours = str(Path(__file__).resolve().parents[1])
+    frames = [f for f in traceback.extract_tb(tb)
+              if not f.filename.startswith(("<", ours)) and "importlib" not in f.filename]
+    if not frames:
+        return ""
+    return "\n" + "".join(traceback.format_list(frames[-keep:])).rstrip()
+
+
+def source_hashes(components: dict[str, Any]) -> dict[str, dict[str, str]]:
+    """For run.json: each user block's class and the SHA-256 of its source file.
+
+    Blocks of this project (built-ins, the study's controllers) are covered by the project version and
+    commit instead; FMUs are hashed with their archives.
+    """
+    project = Path(__file__).resolve().parents[2]
+    ours = tuple(str(project / d) for d in ("cosim", "controller", "fmus"))
+    out = {}
+    for name, c in components.items():
+        if not (hasattr(c, "output") and hasattr(c, "inputs")) or type(c) in BUILTIN.values():
+            continue
+        cls = type(getattr(c, "ctrl", c))
+        try:
+            path = inspect.getsourcefile(cls)
+        except TypeError:
+            path = None
+        if not path or not Path(path).is_file() or str(Path(path).resolve()).startswith(ours):
+            continue
+        digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        out[name] = {"class": f"{cls.__module__}:{cls.__qualname__}", "file": str(Path(path).resolve()),
+                     "sha256": digest}
+    return out
 
 
 def feedthrough_of(block: Any) -> dict[str, tuple[str, ...]]:

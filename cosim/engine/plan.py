@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cosim.engine import native
+from cosim.engine.blockcheck import guard
 from cosim.engine.blocks import ScalarBlock
 from cosim.engine.fmu import STATUS, FMUComponent
 from cosim.engine.recorder import Recorder
@@ -131,8 +132,10 @@ class Plan:
             ns[f"run{k}"] = ctypes.pointer(native.Run(ops, len(run), ns["th_"], ns["info_"]))
         self.source = self._source()
         exec(compile(self.source, "<cosim step plan>", "exec"), ns)
-        self.run_steps: Callable[[int, int, int], int] = ns["run_steps"]
-        self.final_point: Callable[[int, int], int] = ns["final_point"]
+        # Python blocks: first step checked, NaN/inf per chunk, their exceptions attributed (blockcheck)
+        self.run_steps: Callable[[int, int, int], int]
+        self.final_point: Callable[[int, int], int]
+        self.run_steps, self.final_point = guard(self, ns["run_steps"], ns["final_point"])
 
     def _ops(self, run: list[_FmuOp]) -> ctypes.Array:
         """The executor's op array of one run (its buffers stay alive in ``ns``)."""
@@ -445,6 +448,8 @@ def describe_failure(system: System, names: list[str], exc: StepFailure) -> str:
     """The failure in words, ending with the FMU's own log messages."""
     cname = names[exc.comp]
     c = system.components[cname]
+    if not isinstance(c, FMUComponent):  # a Python block (cosim.engine.blockcheck): the words are whole
+        return f"component {cname!r} at t = {exc.t:.9g} s: {exc.what}"
     status = STATUS.get(exc.status, exc.status)
     what = exc.what if exc.what.startswith("non-finite") else f"{exc.what} returned {status}"
     log = c.last_log() if isinstance(c, FMUComponent) else ""

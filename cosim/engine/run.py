@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from cosim.engine import plugins
+from cosim.engine.blocks import provenance, set_parameter, source_hashes
 from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.fmu import FMUComponent
 from cosim.engine.plan import Plan, StepFailure, describe_failure
@@ -279,10 +280,13 @@ def _apply_event(system: System, ev: dict[str, Any]) -> None:
                     f"event at t = {ev['time']}: setting {ev['target']} = {ev['value']!r} "
                     f"failed ({exc}){c.last_log()}"
                 ) from None
-        elif hasattr(c, "set"):
-            c.set(var, ev["value"])
         else:
-            setattr(c, var, ev["value"])
+            try:
+                set_parameter(c, var, ev["value"])
+            except Exception as exc:
+                raise SimulationError(
+                    f"event at t = {ev['time']}: setting {ev['target']} = {ev['value']!r} failed: {exc}"
+                ) from None
     else:
         getattr(system.components[ev["target"]], ev["action"])()
 
@@ -325,6 +329,8 @@ def _write_run_json(
         "steps": steps,
         "fmus": fmus,
         "versions": versions(),
+        "project": provenance(),
+        "blocks": source_hashes(system.components),  # SHA-256 of each user block's source file
         "started": started,
         "source": system.scenario.source,
     }

@@ -28,6 +28,8 @@ RUN_KEYS = {
     "step": (NUM, True),
     "record_every": ((int,), False),
     "output": ((str,), False),
+    # folders (relative to the scenario's) put on the import path for "module:Class" blocks
+    "python_path": ((list,), False),
 }
 COMPONENT_KEYS = {
     "fmu": ((str,), False),
@@ -214,6 +216,8 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
         raise UserError(f"{source}: [run] key 'stop': must be later than start ({run['start']}).")
     if run["record_every"] < 1:
         raise UserError(f"{source}: [run] key 'record_every': must be >= 1.")
+    if not all(isinstance(p, str) for p in run.get("python_path", [])):
+        raise UserError(f"{source}: [run] key 'python_path': must be an array of folder names (strings).")
     comps = d.setdefault("components", {})
     if not comps:
         raise UserError(f"{source}: no [components.<name>] table; a scenario needs at least one component.")

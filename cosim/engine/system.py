@@ -17,7 +17,7 @@ from typing import Any
 
 import fmus
 from cosim.engine.archive import check_fmu_archive
-from cosim.engine.blocks import EVENT_METHODS, feedthrough_of, make_block
+from cosim.engine.blocks import EVENT_METHODS, add_import_path, feedthrough_of, make_block, settable_names
 from cosim.engine.errors import UserError
 from cosim.engine.fmu import FMUComponent
 from cosim.engine.scenario import Scenario, split_ref
@@ -112,6 +112,7 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
             f"{src}: [run] key 'step': stop - start = {run['stop'] - run['start']:g} s is not a whole "
             f"number of communication steps of {h:g} s."
         )
+    add_import_path(scenario)  # "module:Class" blocks next to the scenario, in any process
     components: dict[str, Any] = {}
     for name, comp in scenario.components.items():
         where = f"{src}: [components.{name}]"
@@ -194,8 +195,14 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                         "setting it would be overwritten at the next step."
                     )
                 c.check_event_target(var, ev["value"], "target")
-            elif not (hasattr(c, "set") or hasattr(c, var)):
-                raise UserError(f"{where} key 'target': block {cname!r} has no attribute {var!r} to set.")
+            elif var not in settable_names(c):
+                can = settable_names(c)
+                raise UserError(
+                    f"{where} key 'target': block {cname!r} cannot set {var!r}; "
+                    + (f"settable: {', '.join(can)}{did_you_mean(var, can)}" if can else
+                       "it declares nothing settable (a block lists what set events may change in "
+                       "settable = (...))")
+                )
         else:
             cname = ev["target"]
             if cname not in components:

@@ -52,6 +52,14 @@ class ControllerBlock(ScalarBlock):
     def signal_values(self) -> np.ndarray:
         return self.ctrl.signal_values
 
+    @property
+    def settable(self) -> tuple[str, ...]:
+        """The controller's parameters a ``set`` event may change (e.g. ``delta0``)."""
+        return tuple(getattr(self.ctrl, "settable", ()))
+
+    def set(self, name: str, value: float) -> None:
+        self.ctrl.set(name, value)
+
     def freeze(self) -> None:
         self.ctrl.freeze()
 
