@@ -1,0 +1,81 @@
+"""Fig. 5 as an SSP, run by cosim and by another SSP tool (fmpy's simulate_ssp), compared.
+
+    python scenarios/fig5_ssp_crosscheck.py [--stop 40] [--step 1.220703125e-04] [--out runs/fig5_ssp]
+
+Exports scenarios/paper_fig5_fmu.toml (plant, disturbance, Sum2 and AdaptiveController FMUs) with
+the given communication step (also the controller's discretization step h), runs the .ssp with
+``cosim run`` and with ``fmpy.ssp.simulation.simulate_ssp``, and prints how far their y are apart
+before and after the controller switches on (t_on = 5 s) and the RMS of y per window.
+
+Conventions (see tests/test_ssp_fig5.py): fmpy accumulates t += h (the default step is dyadic,
+2^-13 s, so both masters see the same times), labels a row with the start of the step whose
+outputs it holds (its Sum output at row t is y(t)), ignores the SSD's parameter binding (the SSV is
+passed with fmpy's read_ssv), and steps as a Jacobi master, so its controller sees y two steps late.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from fmpy.ssp.simulation import simulate_ssp
+from fmpy.ssp.ssd import read_ssv
+
+from cosim.cli import main
+from cosim.engine.run import run_scenario
+from cosim.engine.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+WINDOWS = {"before": (0.0, 5.0), "transient": (5.0, 6.5), "steady": (6.5, 15.0), "after": (22.0, 40.0)}
+
+
+def crosscheck(stop: float, step: float, out: Path) -> pd.DataFrame:
+    out.mkdir(parents=True, exist_ok=True)
+    ssp = out / "fig5.ssp"
+    sets = ["--set", f"run.step={step!r}", "--set", f"ctrl.h={step!r}", "--set", f"run.stop={stop!r}"]
+    if main(["export-ssp", str(ROOT / "scenarios" / "paper_fig5_fmu.toml"), str(ssp), *sets]) != 0:
+        raise SystemExit(2)
+    tic = time.perf_counter()
+    res = run_scenario(load_scenario(ssp), out_dir=out / "cosim")
+    wall_cosim = time.perf_counter() - tic
+    ours = pd.read_parquet(out / "cosim" / "signals.parquet")
+    tic = time.perf_counter()
+    fm = simulate_ssp(
+        str(ssp),
+        stop_time=stop,
+        step_size=step,
+        parameter_set=read_ssv(str(ssp), resource="resources/parameters.ssv"),
+    )
+    wall_fmpy = time.perf_counter() - tic
+    n = min(len(fm), len(ours) - 1)
+    t = ours["time"].to_numpy()[1:n]
+    y_o, y_f = ours["y"].to_numpy()[1:n], fm["meas.out"][1:n]
+    print(
+        f"cosim: {res.status}, {wall_cosim:.1f} s; fmpy simulate_ssp: {len(fm)} rows, {wall_fmpy:.1f} s; "
+        f"max |t_fmpy - t_cosim| = {np.abs(fm['time'][1:n] - t).max():.3g} s"
+    )
+    rows = []
+    for name, (a, b) in WINDOWS.items():
+        m = (t >= a) & (t < min(b, stop))
+        if m.any():
+            rows.append(
+                {
+                    "window": name,
+                    "rms_y_cosim": np.sqrt(np.mean(y_o[m] ** 2)),
+                    "rms_y_fmpy": np.sqrt(np.mean(y_f[m] ** 2)),
+                    "max_abs_dy": np.abs(y_o[m] - y_f[m]).max(),
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stop", type=float, default=40.0)
+    ap.add_argument("--step", type=float, default=2.0**-13)
+    ap.add_argument("--out", default="runs/fig5_ssp")
+    a = ap.parse_args()
+    print(crosscheck(a.stop, a.step, Path(a.out)).to_string(index=False, float_format=lambda x: f"{x:.6g}"))
