@@ -130,3 +130,22 @@ def test_cosim_run_ssp_alone(tmp_path):
     df = pd.read_parquet(tmp_path / "r" / "signals.parquet")
     assert list(df.columns) == ["time", "dist.d", "sub.plant.y"]  # every output connector, by its SSD name
     assert len(df) == 5001 and df["time"].iloc[-1] == 0.5
+
+
+def test_fmpy_runs_the_nested_system_without_units_or_transformation(tmp_path):
+    """fmpy's simulate_ssp traces the nested system's connectors, but applies neither the mrad -> rad
+    conversion nor the linear transformation (README SSP table): its plant input is d itself, where
+    ours is 0.002 d + 0.5 (test_scenario_imports_ssp_and_adds_blocks)."""
+    from fmpy.ssp.simulation import simulate_ssp
+    from fmpy.ssp.ssd import Parameter, ParameterSet
+
+    ssp = hand.write_ssp(tmp_path / "hand.ssp")
+    pset = ParameterSet(
+        parameters=[
+            Parameter(name="dist.a_1", type="Real", value="2.0"),
+            Parameter(name="dist.omega_1", type="Real", value="12.0"),
+        ]
+    )
+    r = simulate_ssp(str(ssp), stop_time=0.01, step_size=1e-3, parameter_set=pset)
+    assert np.abs(r["dist.d"]).max() > 0.1
+    np.testing.assert_array_equal(r["sub.plant.u"], r["dist.d"])
