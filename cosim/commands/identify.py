@@ -27,8 +27,11 @@ def _band(text: str) -> tuple[float, float]:
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("fmu", help="a built-in FMU name (BeamPlant19, NominalPlant3) or a .fmu file")
-    parser.add_argument("--input", required=True, help="the FMU's input variable the excitation drives")
-    parser.add_argument("--output", required=True, help="the FMU's output variable that is measured")
+    parser.add_argument("--input", required=True, action="append",
+                        help="the FMU's input variable the excitation drives (repeat for a MIMO plant: "
+                             "each input is excited in turn)")
+    parser.add_argument("--output", required=True, action="append",
+                        help="the FMU's output variable that is measured (repeat for a MIMO plant)")
     parser.add_argument("--order", type=int, default=3, help="denominator degree of the model (default 3)")
     parser.add_argument("--rel-degree", default="0",
                         help="numerator degree = order - REL (default 0: proper, like eq. (20)); "
@@ -55,6 +58,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="filter order of the checked controller (default 50)")
     parser.add_argument("--lam", type=float, default=None, help="Laguerre pole of the checked controller")
     parser.add_argument("--out", default=None, help="output folder (default runs/identify_<FMU>)")
+    parser.add_argument("--param", dest="params", action="append", default=[], metavar="NAME=VALUE",
+                        help="set an FMU parameter for the experiment (TOML value syntax; repeatable), "
+                             "e.g. --param c=0.15 for BeamPlant2x2")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -83,8 +89,19 @@ def run(args: argparse.Namespace) -> int:
         comp["fmu"] = str(Path(args.fmu).resolve())
     if args.kind:
         comp["kind"] = args.kind
+    if args.params:
+        from cosim.commands.run import parse_value
+
+        comp["parameters"] = {}
+        for item in args.params:
+            name, eq, value = item.partition("=")
+            if not eq or not name.strip():
+                raise UserError(f"--param {item!r}: expected NAME=VALUE (an FMU parameter).")
+            comp["parameters"][name.strip()] = parse_value(value.strip())
     out = Path(args.out or f"runs/identify_{Path(args.fmu).stem}")
-    ident = identify_plant(comp, args.input, args.output, h=args.step, order=args.order, rel_degree=rel,
+    if len(args.input) > 1 or len(args.output) > 1:
+        return _run_mimo(args, comp, rel, out)
+    ident = identify_plant(comp, args.input[0], args.output[0], h=args.step, order=args.order, rel_degree=rel,
                            band=args.band, measure_band=args.measure_band, periods=args.periods,
                            settle_periods=args.settle_periods, n_lines=args.lines, excitation=args.excitation,
                            rms=args.rms, noise_rms=args.noise_rms, seed=args.seed, out_dir=out,
@@ -99,4 +116,26 @@ def run(args: argparse.Namespace) -> int:
         extra = f" (fails at {row.failing_w} rad/s)" if row.failing_w else ""
         print(f"  eq. {row.equation}: {row.quantity} = {row.value:.4g}: {verdict}{extra}")
     print(f"wrote {ident.paths['model']}, {ident.paths['bode']}, {ident.paths['check_md']}")
+    return 0
+
+
+def _run_mimo(args: argparse.Namespace, comp: dict, rel: int | None, out: Path) -> int:
+    """Several inputs/outputs: one experiment per channel, a fit per channel, the measured coupling."""
+    from cosim.study.identify_mimo import identify_plant_mimo
+
+    doc = identify_plant_mimo(comp, args.input, args.output, h=args.step, order=args.order, rel_degree=rel,
+                              band=args.band, out_dir=out, source=f"cosim identify {args.fmu}",
+                              source_fmu=args.fmu, measure_band=args.measure_band, periods=args.periods,
+                              settle_periods=args.settle_periods, n_lines=args.lines,
+                              excitation=args.excitation, rms=args.rms, noise_rms=args.noise_rms,
+                              seed=args.seed, base=Path.cwd())
+    for i, row in enumerate(doc["fits"]):
+        for j, f in enumerate(row):
+            what = "no measurable response" if f is None else (
+                f"order {f.order}, max rel. error {f.fit_error:.3g}, gain {f.gain:.6g}")
+            print(f"{args.input[j]} -> {args.output[i]}: {what}")
+    for c in doc["coupling"]:
+        print(f"coupling {c['input']} -> {c['output']}: |G/G({c['reference']})| = {c['coupling']:.5g} "
+              f"(range {c['min']:.5g}-{c['max']:.5g} over the fit band)")
+    print(f"wrote {doc['paths']['model']}, {doc['paths']['coupling']}")
     return 0

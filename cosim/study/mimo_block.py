@@ -9,12 +9,15 @@ alternative needs no block of its own: one ``AdaptiveController`` per axis.
 Scenario parameters: ``G0`` is the one-axis nominal model (a plant name, a model
 JSON file or ``"identified"``, as for ``AdaptiveController``); ``coupling`` is
 the controller's model of the input cross-coupling c, so that its 2 x 2 G0 is
-diag(G0, G0) [[1, c], [c, 1]] (``fmus.plants.G0_2x2`` for the nominal G0); the
-other parameters are those of ``controller.mimo.CoupledAdaptiveController``.
+diag(G0, G0) [[1, c], [c, 1]] (``fmus.plants.G0_2x2`` for the nominal G0).  Or
+``G0`` is a 2 x 2 model JSON as ``cosim identify`` writes for two inputs and
+outputs (``model2x2.json``: one fitted model per channel, coupling included).
+The other parameters are those of ``controller.mimo.CoupledAdaptiveController``.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +28,7 @@ from cosim.engine import plugins
 from cosim.engine.blocks import EVENT_METHODS, call_with_params
 from cosim.engine.errors import UserError
 from cosim.study.controllers import resolve_G0
+from cosim.study.identify_mimo import entries_from_json
 from fmus import plants
 
 KIND = "CoupledAdaptiveController"
@@ -55,8 +59,9 @@ class CoupledControllerBlock:
         raise AttributeError(name)
 
 
-def scenario_parameters(G0: str = "NominalPlant3", coupling: float = 0.0, N: int = 50, lam: float = 300.0,
-                        delta0: float = 0.01, P0: Any = 1e6, theta_max: float = 1e3, u_max: Any = np.inf,
+def scenario_parameters(G0: str = "NominalPlant3", coupling: float | None = None, N: int = 50,
+                        lam: float = 300.0, delta0: float = 0.01, P0: Any = 1e6, theta_max: float = 1e3,
+                        u_max: Any = np.inf,
                         p_min: float = 1e-6, t_on: float = 0.0, t_freeze: float | None = None,
                         monitor_every: int | None = None, tau0: Any = None, theta0: Any = None) -> None:
     """The block's scenario parameters (for the static checks of sweeps and validate)."""
@@ -65,11 +70,19 @@ def scenario_parameters(G0: str = "NominalPlant3", coupling: float = 0.0, N: int
 def make_coupled_controller(params: dict[str, Any], h: float, base: Path, where: str,
                             context: dict[str, Any]) -> CoupledControllerBlock:
     """The factory registered for ``block = "CoupledAdaptiveController"``."""
-    g0 = resolve_G0(params.pop("G0", "NominalPlant3"), base, where, context.get("identified"))
-    c = params.pop("coupling", 0.0)
-    if not isinstance(c, (int, float)) or not np.isfinite(c):
+    value = params.pop("G0", "NominalPlant3")
+    c = params.pop("coupling", None)
+    if c is not None and (not isinstance(c, (int, float)) or not np.isfinite(c)):
         raise UserError(f"{where} key 'parameters.coupling': must be a number (the model's c), got {c!r}.")
-    G0 = plants.diag_times_coupling(g0, g0, float(c))
+    model = _two_by_two_json(value, base)
+    if model is not None:
+        if c is not None:
+            raise UserError(f"{where} key 'parameters.coupling': G0 {value!r} is a 2 x 2 model (the coupling "
+                            "is in its entries); remove 'coupling'.")
+        G0 = entries_from_json(model, where)
+    else:
+        g0 = resolve_G0(value, base, where, context.get("identified"))
+        G0 = plants.diag_times_coupling(g0, g0, float(c or 0.0))
     for key in ("P0", "theta0", "u_max", "tau0"):
         if isinstance(params.get(key), list):
             params[key] = np.asarray(params[key], float)
@@ -79,6 +92,18 @@ def make_coupled_controller(params: dict[str, Any], h: float, base: Path, where:
 
     build.__signature__ = _signature()  # type: ignore[attr-defined]
     return CoupledControllerBlock(call_with_params(build, params, h, where, KIND))
+
+
+def _two_by_two_json(value: Any, base: Path) -> dict[str, Any] | None:
+    """The document of a 2 x 2 model JSON (``cosim identify`` with two inputs and outputs), else None."""
+    if not isinstance(value, str) or not value.endswith(".json"):
+        return None
+    path = Path(value) if Path(value).is_absolute() else base / value
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None               # resolve_G0 reports a missing or malformed file
+    return doc if isinstance(doc, dict) and "entries" in doc else None
 
 
 def _signature():
