@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from controller import AdaptiveController
@@ -60,3 +62,17 @@ def test_coupled_controller_frequency_response_is_its_filter_matrix():
             np.testing.assert_allclose(K[:, i, j], ref, rtol=1e-12)
     t = small_gain_table(G0_2x2(0.15), lambda w: freqresp2x2(w, 0.15), ctrl, omegas={"x": [37.3]}, w=W)
     assert list(t["equation"]) == ["(1)", "(3)/(8)", "(4)", "(4)"]
+
+
+def test_adapted_loops_of_the_shipped_scenarios_satisfy_8(tmp_path):
+    """The study path: run both scenarios in-process (short), take the adapted Theta, evaluate (8)."""
+    from cosim.study.two_axis import robustness_of_runs, run_keeping_controllers
+
+    root = Path(__file__).resolve().parent.parent / "scenarios"
+    dec = run_keeping_controllers(root / "two_axis_decentralized.toml", tmp_path / "d", {"run.stop": 6.0})
+    cpl = run_keeping_controllers(root / "two_axis_coupled.toml", tmp_path / "c", {"run.stop": 6.0})
+    assert set(dec) == {"ctrl_x", "ctrl_y"} and set(cpl) == {"ctrl"}
+    assert np.linalg.norm(cpl["ctrl"].theta) > 0 and (tmp_path / "c" / "signals.parquet").is_file()
+    t = robustness_of_runs(0.15, dec, cpl["ctrl"], 0.15, {"x": [37.3], "y": [44.1]})
+    sg = t[t["equation"] == "(3)/(8)"]
+    assert list(sg["controller"]) == ["decentralized", "coupled"] and sg["holds"].all()
