@@ -24,6 +24,7 @@ COMMANDS = {
     "sweep": ("cosim.commands.sweep", "run a parameter study on Dask"),
     "identify": ("cosim.commands.identify", "identify a nominal model G0 from a plant FMU"),
     "export-ssp": ("cosim.commands.export_ssp", "write a scenario's FMUs and connections as an SSP"),
+    "examples": ("cosim.commands.examples", "copy the commented example scenarios into a folder"),
 }
 
 

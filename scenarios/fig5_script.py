@@ -6,6 +6,7 @@ Builds the closed loop of Fig. 1 (BeamPlant19 = G(s) of eq. (1), the Disturbance
 y = G[u] + d, the adaptive controller of eq. (18) on G0 of eq. (20)) as a ``Scenario`` object,
 runs it (Fig. 5: adaptive for all t, three sinusoids added at t = 20 s) and a variant with the
 parameters frozen at t = 15 s (Fig. 4), and compares the RMS of y per time window.
+It uses only the public API (``import cosim``).
 """
 
 from __future__ import annotations
@@ -16,8 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario
+import cosim
 
 SINES = {1: (1.0, 37.3), 2: (0.8, 75.6), 3: (0.6, 111.9), 4: (0.4, 303.5)}  # a_i, omega_i (Sec. IV)
 NEW = {5: (0.7, 53.0), 6: (0.5, 203.0), 7: (0.3, 507.0)}  # added at t = 20 s
@@ -25,14 +25,14 @@ NEW = {5: (0.7, 53.0), 6: (0.5, 203.0), 7: (0.3, 507.0)}  # added at t = 20 s
 
 def fig5_scenario(
     stop: float = 40.0, out: str = "runs/fig5_script", t_on: float = 5.0, t_change: float = 20.0
-) -> Scenario:
+) -> cosim.Scenario:
     """The Fig. 5 system as a plain object; times scale with ``stop`` for short runs."""
     dist = {"v0": 0.05, "noise_period": 1e-4, "seed": 1}
     for i, (a, w) in SINES.items():
         dist[f"a_{i}"], dist[f"omega_{i}"] = a, w
     for i, (a, w) in NEW.items():
         dist[f"a_{i}"], dist[f"omega_{i}"], dist[f"t_on_{i}"] = a, w, t_change
-    return Scenario.from_dict(
+    return cosim.Scenario.from_dict(
         {
             "run": {"name": "fig5_script", "stop": stop, "step": 1e-4, "output": out},
             "components": {
@@ -59,7 +59,7 @@ def rms_table(runs: dict[str, Path], windows: dict[str, tuple[float, float]]) ->
     """RMS of y per run and window, and the attenuation relative to the uncontrolled window (dB)."""
     rows = []
     for name, folder in runs.items():
-        df = pd.read_parquet(folder / "signals.parquet")
+        df = cosim.read_signals(folder)
         for w, (a, b) in windows.items():
             y = df.y[(df.time >= a) & (df.time < b)]
             rows.append({"run": name, "window": w, "rms_y": float(np.sqrt(np.mean(y**2)))})
@@ -73,13 +73,12 @@ def main(stop: float = 40.0, out: str | Path = "runs/fig5_script") -> pd.DataFra
     scale = stop / 40.0
     t_on, t_freeze, t_change = 5.0 * scale, 15.0 * scale, 20.0 * scale
     adaptive = fig5_scenario(stop, str(out / "adaptive"), t_on, t_change)
-    frozen = adaptive.copy()
-    frozen.data["events"] = [{"time": t_freeze, "action": "freeze", "target": "ctrl"}]
-    frozen = Scenario.from_dict(frozen.to_dict())  # re-validated
-    frozen.set("run.output", str(out / "frozen"))
+    frozen = (adaptive.copy()
+              .add_event(time=t_freeze, action="freeze", target="ctrl")  # validated at once
+              .set("run.output", str(out / "frozen")))
     runs = {}
     for name, sc in (("adaptive (Fig. 5)", adaptive), ("frozen at 15 s (Fig. 4)", frozen)):
-        res = run_scenario(sc)
+        res = cosim.simulate(sc)  # in a child process, like `cosim run`
         if res.status != "ok":
             raise SystemExit(f"{name}: {res.status}: {res.message}")
         print(f"{name}: {res.steps} steps in {res.wall_time:.1f} s")

@@ -1,4 +1,7 @@
-"""``cosim paper [--out DIR] [--workers N]``: reproduce Section IV and write the report."""
+"""``cosim paper [--out DIR] [--workers N]``: reproduce Section IV and write the report.
+
+A thin wrapper over :func:`cosim.paper`.
+"""
 
 from __future__ import annotations
 
@@ -15,11 +18,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.study.paper import EXTRA_SCENARIOS, PAPER_SCENARIOS, run_paper  # noqa: PLC0415
+    import cosim
     from cosim.study.report import format_headline, read_headline  # noqa: PLC0415
 
-    names = PAPER_SCENARIOS + (() if args.no_thirdparty else EXTRA_SCENARIOS)
-    runs, html = run_paper(args.out, workers=args.workers, names=names)
+    runs, html = cosim.paper(args.out, workers=args.workers, thirdparty=not args.no_thirdparty)
     print(format_headline(read_headline(args.out, {r.name: r.status for r in runs})))
     for r in runs:
         if r.status != "ok":

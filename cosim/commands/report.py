@@ -1,11 +1,12 @@
-"""``cosim report RUN_DIR... [--out DIR]``: compare run folders in a pandas/HTML report."""
+"""``cosim report RUN_DIR... [--out DIR]``: compare run folders in a pandas/HTML report.
+
+A thin wrapper over :func:`cosim.report`.
+"""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
-
-from cosim.engine.errors import UserError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -15,15 +16,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.study.report import format_headline, load_run, read_headline, write_report  # noqa: PLC0415
+    import cosim
+    from cosim.study.report import format_headline, load_run, read_headline  # noqa: PLC0415
 
-    statuses = {}
-    for d in args.run_dirs:
-        # bad input first, with the folder named, before any figure is drawn
-        statuses[Path(d).name] = load_run(d).status
-    if Path(args.out).exists() and not Path(args.out).is_dir():
-        raise UserError(f"--out {args.out}: exists and is not a folder")
-    html = write_report(args.run_dirs, args.out)
+    html = cosim.report(args.run_dirs, args.out)  # checks every folder before drawing anything
+    statuses = {Path(d).name: load_run(d).status for d in args.run_dirs}
     print(format_headline(read_headline(args.out, statuses)))
     print(f"report: {html}")
     return 0

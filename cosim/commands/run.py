@@ -1,6 +1,6 @@
 """``cosim run SCENARIO [--out DIR] [--set component.name=value ...]``: run one scenario.
 
-The simulation runs in a child process (``cosim.engine.run.run_scenario_isolated``):
+A thin wrapper over :func:`cosim.simulate` (isolated): the simulation runs in a child process:
 an FMU that crashes the process (a segfault in native code) ends the run with
 exit code 1 and a message saying which component and when; what was
 simulated up to then is in the run folder (status ``"crashed"``).
@@ -47,12 +47,11 @@ def apply_sets(scenario, sets: list[str]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.engine.run import run_scenario_isolated
-    from cosim.engine.scenario import load_scenario
+    import cosim
 
-    scenario = load_scenario(args.scenario)
+    scenario = cosim.load_scenario(args.scenario)
     apply_sets(scenario, args.sets)
-    res = run_scenario_isolated(scenario, out_dir=args.out, progress=not args.no_progress)
+    res = cosim.simulate(scenario, out_dir=args.out, isolated=True, progress=not args.no_progress)
     per = res.wall_time / res.steps * 1e6 if res.steps else float("nan")
     line = (
         f"{res.status}: {scenario.name}, {res.steps} steps in {res.wall_time:.2f} s ({per:.1f} us/step) "

@@ -10,6 +10,8 @@ did not (interrupted, or stale: an FMU was rebuilt under the sweep) or, with
 the base scenario has no component or parameter for (checked before any run
 or folder is made, see ``cosim.study.sweep.check``).  ``--retry-failed``
 runs the failed runs again (a failed run otherwise counts as finished).
+
+A thin wrapper over :func:`cosim.sweep`.
 """
 
 from __future__ import annotations
@@ -46,13 +48,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from cosim.study.sweep import load_sweep, run_sweep
+    import cosim
+    from cosim.study.sweep import load_sweep
 
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers must be at least 1 (got {args.workers})")
     sweep = load_sweep(args.sweep)
     out = Path(args.out) if args.out else sweep.output
-    table = run_sweep(
+    table = cosim.sweep(
         sweep,
         out,
         workers=args.workers,

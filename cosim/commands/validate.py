@@ -1,4 +1,7 @@
-"""``cosim validate SCENARIO``: every check of a run (files, variables, graph, step size), no run."""
+"""``cosim validate SCENARIO``: every check of a run (files, variables, graph, step size), no run.
+
+A thin wrapper over :func:`cosim.validate`.
+"""
 
 from __future__ import annotations
 
@@ -13,13 +16,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import cosim
     from cosim.commands.run import apply_sets
-    from cosim.engine.run import validate_scenario
-    from cosim.engine.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = cosim.load_scenario(args.scenario)
     apply_sets(scenario, args.sets)
-    system = validate_scenario(scenario)
+    system = cosim.validate(scenario)
     order = ", ".join(f"{c}.{p}" for c, p in system.order)
     run = scenario.run
     n = round((run["stop"] - run["start"]) / run["step"])

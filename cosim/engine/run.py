@@ -30,7 +30,6 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -41,6 +40,7 @@ from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.fmu import FMUComponent
 from cosim.engine.plan import Plan, StepFailure, describe_failure
 from cosim.engine.recorder import STREAM_SUFFIX, TAIL_SUFFIX, Recorder, recover_signals
+from cosim.engine.result import RunResult
 from cosim.engine.scenario import Scenario, load_scenario, split_ref
 from cosim.engine.system import System, build_system
 
@@ -55,15 +55,6 @@ _plan_hook: Callable[[Plan], None] | None = None
 #: signals meaning the process crashed in native code (as opposed to being stopped from outside)
 CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGABRT, signal.SIGBUS, signal.SIGFPE, signal.SIGILL)
 _PACKAGES = ("fmpy", "numpy", "scipy", "control", "pandas", "pyarrow", "numba", "pythonfmu")
-
-
-@dataclass
-class RunResult:
-    status: str  # "ok" | "failed" | "interrupted" | "crashed" (recover_run, the isolated path)
-    out_dir: Path
-    message: str
-    wall_time: float
-    steps: int
 
 
 def versions() -> dict[str, str]:

@@ -82,11 +82,33 @@ def _tname(types: tuple[type, ...]) -> str:
 class Scenario:
     """A co-simulation scenario: a plain, editable object (build it in code or load it from TOML).
 
-    Use ``Scenario.from_dict(d)`` / ``load_scenario(path)`` to create one,
-    ``set("component.parameter", value)`` to change it and
-    ``cosim.engine.run.run_scenario(scenario)`` to run it.  ``data`` is the
-    validated dict (TOML layout); ``base`` is the folder relative paths
-    (FMU files, model JSON files) are resolved against.
+    Create one with ``cosim.load_scenario(path)`` or ``Scenario.from_dict(d)``;
+    change it with :meth:`set` and :meth:`add_event`, which validate at once
+    and return the scenario, so calls chain; run it with ``cosim.simulate``.
+
+    Parameters
+    ----------
+    data : dict
+        The scenario in the TOML layout (tables ``run``, ``components``,
+        ``connections``, ``events``, ``record``, ``report``); validated (a copy
+        is kept).
+    source : str, default "<dict>"
+        Where it came from, for error messages (a file name).
+    base : path, optional
+        The folder relative paths (FMU files, model JSON files) are resolved
+        against; default: the folder of ``source``, else the current folder.
+
+    Attributes
+    ----------
+    data : dict
+        The validated scenario, defaults filled in.
+    source : str
+    base : pathlib.Path
+
+    Raises
+    ------
+    UserError
+        A structural problem, naming the source, table and key.
     """
 
     def __init__(self, data: dict[str, Any], source: str = "<dict>", base: Path | None = None) -> None:
@@ -105,19 +127,63 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any], source: str = "<dict>", base: Path | None = None) -> Scenario:
+        """A scenario from a dict in the TOML layout (validated).
+
+        Parameters
+        ----------
+        d : dict
+            Tables ``run``, ``components``, ``connections``, ``events``, ``record``, ``report``.
+        source : str, default "<dict>"
+            Name used in error messages.
+        base : path, optional
+            The folder relative paths are resolved against (default: the current folder).
+
+        Returns
+        -------
+        Scenario
+        """
         return cls(d, source, base)
 
     def to_dict(self) -> dict[str, Any]:
+        """A deep copy of the validated scenario dict (TOML layout, defaults filled in).
+
+        Returns
+        -------
+        dict
+        """
         return copy.deepcopy(self.data)
 
     def copy(self) -> Scenario:
+        """An independent copy (same source and base folder).
+
+        Returns
+        -------
+        Scenario
+        """
         return Scenario(self.data, self.source, self.base)
 
     def set(self, dotted: str, value: Any) -> Scenario:
         """Change one value and re-validate: ``"run.stop"``, ``"ctrl.N"``, ``"plant.fmu"``, ``"dist.a_5"``.
 
-        For a component, a component key (``fmu``, ``block``, ``fmi_version``, ``kind``) is set directly;
-        any other name is a parameter.  Returns ``self``.
+        For a component, a component key (``fmu``, ``block``, ``fmi_version``,
+        ``kind``) is set directly; any other name is a parameter.
+
+        Parameters
+        ----------
+        dotted : str
+            ``"run.<key>"`` or ``"<component>.<name>"``.
+        value
+            The new value (a number, string, boolean or list, as in TOML).
+
+        Returns
+        -------
+        Scenario
+            ``self``, so calls chain.
+
+        Raises
+        ------
+        UserError
+            No such component (with a did-you-mean), or the changed scenario is invalid.
         """
         comp, key = split_ref(dotted, self.components)
         if not key:
@@ -139,17 +205,54 @@ class Scenario:
         self.data = _validate(d, self.source)
         return self
 
+    def add_event(self, time: float, action: str, target: str, value: Any = None) -> Scenario:
+        """Add an event (an ``[[events]]`` entry) and re-validate.
+
+        Parameters
+        ----------
+        time : float
+            When, in simulated seconds (within ``[run] start`` .. ``stop``).
+        action : str
+            ``"set"`` (a variable or parameter), ``"freeze"`` / ``"unfreeze"``
+            (stop/resume adapting), ``"enable"`` / ``"disable"`` (a controller).
+        target : str
+            ``"component.variable"`` for ``"set"``, else the component name.
+        value : optional
+            The value for ``"set"``.
+
+        Returns
+        -------
+        Scenario
+            ``self``, so calls chain.
+
+        Raises
+        ------
+        UserError
+            An unknown action (with a did-you-mean), a time outside the run, a
+            ``"set"`` without a value or with a malformed target.
+        """
+        event: dict[str, Any] = {"time": time, "action": action, "target": target}
+        if value is not None:
+            event["value"] = value
+        d = self.to_dict()
+        d.setdefault("events", []).append(event)
+        self.data = _validate(d, self.source)
+        return self
+
     # convenient read access
     @property
     def run(self) -> dict[str, Any]:
+        """The ``[run]`` table (``name``, ``start``, ``stop``, ``step``, ``record_every``, ``output``)."""
         return self.data["run"]
 
     @property
     def name(self) -> str:
+        """The scenario's name (``[run] name``, default: the file name)."""
         return self.run["name"]
 
     @property
     def components(self) -> dict[str, dict[str, Any]]:
+        """Component name -> its table (``fmu`` or ``block``, ``parameters``, ...)."""
         return self.data["components"]
 
     def __repr__(self) -> str:
@@ -157,7 +260,17 @@ class Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and structurally validate a TOML scenario file (``UserError`` on any problem)."""
+    """Read and structurally validate a TOML scenario file (``UserError`` on any problem).
+
+    Parameters
+    ----------
+    path : str or path
+        The scenario file.
+
+    Returns
+    -------
+    Scenario
+    """
     path = Path(path)
     from cosim.engine.ssp import is_ssp, scenario_dict
 

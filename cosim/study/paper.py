@@ -12,14 +12,50 @@ reported.
 
 from __future__ import annotations
 
+import functools
+import importlib.resources
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-#: The folder of the shipped scenario files.
-SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+#: The package the shipped scenario files are data of (the repository's scenarios/ folder).
+SCENARIO_PACKAGE = "scenarios"
+#: The example files `cosim examples` copies (scenarios/ relative): the paper's scenarios, the
+#: sweeps and the scripting example.  The vendor-plant examples are left out: their FMU is
+#: built next to our FMUs (``../fmus/_build``), which a copied folder does not have.
+EXAMPLES = (
+    "paper_fig3.toml",
+    "paper_fig4.toml",
+    "paper_fig5.toml",
+    "nonadaptive_known.toml",
+    "nominal_plant.toml",
+    "sweep_small.toml",
+    "sweep_parameters.toml",
+    "fig5_script.py",
+)
+
+
+@functools.cache
+def shipped_dir() -> Path:
+    """The folder of the shipped scenario files, found as package data (works from a wheel)."""
+    from cosim.engine.errors import UserError  # noqa: PLC0415
+
+    try:
+        root = importlib.resources.files(SCENARIO_PACKAGE)
+    except ModuleNotFoundError:
+        raise UserError(
+            "the shipped scenarios (package 'scenarios') are not installed: reinstall jitter-cosim "
+            "(in a checkout: make setup, or pip install -e .)"
+        ) from None
+    return Path(str(root))
+
+
+def example_files() -> dict[Path, Path]:
+    """What `cosim examples` copies: relative name -> shipped file."""
+    root = shipped_dir()
+    return {Path(name): root / name for name in EXAMPLES}
 
 #: Scenario files of the paper, in report order (Figs 3-5, then the comparisons of Sec. III-A and Thm 2).
 PAPER_SCENARIOS = (
@@ -40,7 +76,7 @@ def _build_vendor_fmu() -> None:
     """The vendor FMU of thirdparty_plant.toml is built by scenarios/thirdparty/build.py, on demand."""
     import importlib.util  # noqa: PLC0415
 
-    spec = importlib.util.spec_from_file_location("_vendor_build", SCENARIO_DIR / "thirdparty" / "build.py")
+    spec = importlib.util.spec_from_file_location("_vendor_build", shipped_dir() / "thirdparty" / "build.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     mod.build_vendor_fmu()
@@ -63,7 +99,7 @@ class PaperRun:
 
 def scenario_path(name: str) -> Path:
     """Path of a shipped scenario file by name (``paper_fig5`` -> scenarios/paper_fig5.toml)."""
-    return SCENARIO_DIR / f"{name}.toml"
+    return shipped_dir() / f"{name}.toml"
 
 
 def _run_one(name: str, path: str, out_dir: str) -> PaperRun:
@@ -112,7 +148,7 @@ def run_paper(
     if workers < 1:
         raise UserError(f"--workers must be at least 1 (got {workers})")
     out = Path(out_dir)
-    sdir = Path(scenario_dir) if scenario_dir is not None else SCENARIO_DIR
+    sdir = Path(scenario_dir) if scenario_dir is not None else shipped_dir()
     missing = [n for n in names if not (sdir / f"{n}.toml").is_file()]
     if missing:
         raise UserError(f"{sdir}: no scenario file for {', '.join(missing)} (expected <name>.toml)")

@@ -1,0 +1,326 @@
+"""The public Python API of ``cosim`` (re-exported by ``cosim/__init__.py``; see its docstring).
+
+Every function here is what one ``cosim`` sub-command does, without the
+printing: the commands in ``cosim.commands`` call these and format the
+result.  Heavy modules (fmpy, scipy, pandas, the study) are imported inside
+the functions, so ``import cosim`` stays fast.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Iterable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from cosim.engine.errors import UserError
+from cosim.engine.scenario import Scenario
+from cosim.engine.scenario import load_scenario as _load_scenario
+
+if TYPE_CHECKING:  # only for the annotations: importing them at run time costs seconds
+    import pandas as pd
+
+    from cosim.engine.result import RunResult
+    from cosim.engine.system import System
+    from cosim.study.paper import PaperRun
+    from cosim.study.sweep import Sweep
+
+PathLike = str | os.PathLike
+
+
+def load_scenario(path: PathLike) -> Scenario:
+    """Read a TOML scenario file and check its structure.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The scenario file (see ``scenarios/paper_fig5.toml``).  Relative
+        paths inside it (FMU files, model JSON files) are resolved against
+        the file's folder.
+
+    Returns
+    -------
+    Scenario
+        An editable scenario: change it with ``Scenario.set`` and
+        ``Scenario.add_event`` (both validate at once and return it).
+
+    Raises
+    ------
+    UserError
+        The file is missing, not TOML, or has an unknown table or key (the
+        message names the file, table and key and suggests the closest name).
+
+    Examples
+    --------
+    >>> sc = cosim.load_scenario("scenarios/paper_fig5.toml").set("ctrl.N", 30)  # doctest: +SKIP
+    """
+    return _load_scenario(path)
+
+
+def _as_scenario(scenario: Scenario | PathLike) -> Scenario:
+    return scenario if isinstance(scenario, Scenario) else _load_scenario(scenario)
+
+
+def validate(scenario: Scenario | PathLike) -> System:
+    """Every check a run makes (FMU archives, variable names, graph, step size), without running.
+
+    Parameters
+    ----------
+    scenario : Scenario or str or path-like
+        A scenario, or the path of a scenario file.
+
+    Returns
+    -------
+    System
+        The checked system: ``components`` (name -> component),
+        ``connections`` and ``order`` (the evaluation order as
+        ``(component, port)`` pairs).  Its FMUs are already released.
+
+    Raises
+    ------
+    UserError
+        The first problem found, naming the file, table and key (or the
+        component and variable) and what to do, with a did-you-mean.
+    """
+    from cosim.engine.run import validate_scenario
+
+    return validate_scenario(_as_scenario(scenario))
+
+
+def simulate(
+    scenario: Scenario | PathLike,
+    out_dir: PathLike | None = None,
+    *,
+    isolated: bool = True,
+    progress: bool = False,
+) -> RunResult:
+    """Run a scenario and write its run folder (``signals.parquet``, ``run.json``).
+
+    A failing simulation does not raise: the result's ``status`` says
+    ``"failed"`` (or ``"crashed"``, ``"interrupted"``), ``message`` says why,
+    and what was simulated up to then is in the run folder.
+
+    Parameters
+    ----------
+    scenario : Scenario or str or path-like
+        A scenario, or the path of a scenario file.
+    out_dir : str or path-like, optional
+        The run folder.  Default: the scenario's ``[run] output``, relative
+        to the current folder.
+    isolated : bool, default True
+        Run in a child process, as ``cosim run`` does, so an FMU that crashes
+        the process (a segfault in native code) ends the run with status
+        ``"crashed"`` instead of ending the caller.  ``False`` runs in this
+        process (faster to start, easier to debug).
+    progress : bool, default False
+        Show a progress bar.
+
+    Returns
+    -------
+    RunResult
+        ``status``, ``out_dir``, ``message``, ``wall_time``, ``steps``;
+        ``signals()`` reads the recorded signals.
+
+    Raises
+    ------
+    UserError
+        Bad input (scenario, FMU, variable name), found before anything runs.
+    """
+    from cosim.engine.run import run_scenario, run_scenario_isolated
+
+    run = run_scenario_isolated if isolated else run_scenario
+    return run(_as_scenario(scenario), out_dir=out_dir, progress=progress)
+
+
+def read_signals(path: PathLike, columns: list[str] | None = None) -> pd.DataFrame:
+    """The signals a run recorded, as a pandas DataFrame.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A run folder (as written by ``simulate`` or ``cosim run``) or its
+        ``signals.parquet`` file.
+    columns : list of str, optional
+        Only these columns (``"time"`` and the ``[record]`` aliases); default all.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per recorded point: ``time`` and one column per alias.
+
+    Raises
+    ------
+    UserError
+        No signals file there, or it cannot be read.
+    """
+    from cosim.engine.recorder import read_signals as _read
+
+    return _read(path, columns)
+
+
+def report(run_dirs: Iterable[PathLike], out_dir: PathLike = "report") -> Path:
+    """Compare run folders: metrics per time window, figures, one HTML page.
+
+    Parameters
+    ----------
+    run_dirs : iterable of str or path-like
+        Run folders written by ``simulate`` or ``cosim run`` (failed runs too:
+        their signals up to the failure are reported).
+    out_dir : str or path-like, default "report"
+        Where ``metrics.csv``, ``summary.md``, ``report.html`` and
+        ``figures/`` go.
+
+    Returns
+    -------
+    pathlib.Path
+        The path of ``report.html``.
+
+    Raises
+    ------
+    UserError
+        A folder is not a run folder (checked for all of them before any
+        figure is drawn), or ``out_dir`` exists and is not a folder.
+    """
+    from cosim.study.report import load_run, write_report
+
+    dirs = [Path(d) for d in run_dirs]
+    if not dirs:
+        raise UserError("report: give at least one run folder")
+    for d in dirs:  # bad input first, with the folder named
+        load_run(d)
+    if Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise UserError(f"--out {out_dir}: exists and is not a folder")
+    return write_report(dirs, out_dir)
+
+
+def sweep(
+    sweep: Sweep | PathLike,
+    out_dir: PathLike | None = None,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = False,
+    report: bool = True,
+    retry_failed: bool = False,
+) -> pd.DataFrame:
+    """Run a parameter study on Dask and return its table.
+
+    Every run is its own child process; finished runs are reused when the
+    sweep is run again (the run hash covers the scenario and the FMU files).
+
+    Parameters
+    ----------
+    sweep : Sweep or str or path-like
+        A sweep file (see ``scenarios/sweep_small.toml``) or a loaded sweep.
+    out_dir : str or path-like, optional
+        The study's folder; default: the sweep's ``output``.
+    workers : int, optional
+        Worker processes of the local Dask cluster (default: one per core).
+    scheduler : str, optional
+        Address of a running Dask scheduler, e.g. ``"tcp://10.0.0.5:8786"``
+        (its workers must share the output folder's file system).
+    progress : bool, default False
+        Show a progress bar over the runs.
+    report : bool, default True
+        Also write ``report.html`` and ``figures/``.
+    retry_failed : bool, default False
+        Run again the runs that failed before (a failed run otherwise counts
+        as finished).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run: ``run``, the swept parameters, ``status``,
+        ``message``, ``wall_time``, ``steps``, ``key``, ``run_dir``, then one
+        column per metric named ``"metric@window"``.  ``attrs["executed"]``
+        and ``attrs["reused"]`` count the runs run and reused.
+
+    Raises
+    ------
+    UserError
+        A bad sweep file, among them a key the base scenario has no
+        component or parameter for (checked before any run).
+    """
+    from cosim.study.sweep import Sweep, load_sweep, run_sweep
+
+    if workers is not None and workers < 1:
+        raise UserError(f"--workers must be at least 1 (got {workers})")
+    spec = sweep if isinstance(sweep, Sweep) else load_sweep(sweep)
+    return run_sweep(spec, Path(out_dir) if out_dir is not None else spec.output, workers=workers,
+                     scheduler=scheduler, progress=progress, report=report, retry_failed=retry_failed)
+
+
+def paper(
+    out_dir: PathLike = "report", *, workers: int = 2, thirdparty: bool = True
+) -> tuple[list[PaperRun], Path]:
+    """Reproduce the paper's Section IV (Figs. 3-5 and the comparisons) and write the report.
+
+    The shipped scenarios run into ``out_dir/runs/<name>/``, each in a child
+    process of its own, ``workers`` at a time; a failed or crashed run is
+    reported as such and the others still complete.
+
+    Parameters
+    ----------
+    out_dir : str or path-like, default "report"
+        Where the runs and the report go.
+    workers : int, default 2
+        Scenarios run in parallel.
+    thirdparty : bool, default True
+        Also run the worked example with a vendor plant FMU
+        (``thirdparty_plant``; needs pythonfmu to build that FMU).
+
+    Returns
+    -------
+    runs : list of PaperRun
+        ``name``, ``status``, ``out_dir``, ``message``, ``wall_time`` per scenario.
+    report : pathlib.Path
+        The path of ``report.html``.
+    """
+    from cosim.study.paper import EXTRA_SCENARIOS, PAPER_SCENARIOS, run_paper
+
+    names = PAPER_SCENARIOS + (EXTRA_SCENARIOS if thirdparty else ())
+    return run_paper(out_dir, workers=workers, names=names)
+
+
+def examples(out_dir: PathLike = "cosim_examples", *, overwrite: bool = False) -> list[Path]:
+    """Copy the commented example scenarios and sweeps into a folder, for you to edit and run.
+
+    Parameters
+    ----------
+    out_dir : str or path-like, default "cosim_examples"
+        The folder (created if needed).
+    overwrite : bool, default False
+        Replace files that are already there (by default an existing file
+        is an error, so edits are never lost).
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+
+    Raises
+    ------
+    UserError
+        ``out_dir`` is a file, or holds a file of the same name (without
+        ``overwrite``).
+    """
+    from cosim.study.paper import example_files
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"{out}: exists and is not a folder")
+    files = example_files()
+    clash = [rel for rel in files if (out / rel).exists()]
+    if clash and not overwrite:
+        raise UserError(f"{out}: already holds {', '.join(map(str, clash[:3]))}"
+                        f"{' ...' if len(clash) > 3 else ''}; choose an empty folder or overwrite")
+    written = []
+    for rel, src in files.items():
+        dst = out / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        with src.open("rb") as fin, open(dst, "wb") as fout:
+            shutil.copyfileobj(fin, fout)
+        written.append(dst)
+    return written
+

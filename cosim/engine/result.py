@@ -1,0 +1,49 @@
+"""How a run ended: :class:`RunResult` (kept free of the run loop's imports, so ``import cosim`` is fast)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass
+class RunResult:
+    """How a run ended and where its folder is (``cosim.simulate``, ``cosim run``).
+
+    Attributes
+    ----------
+    status : str
+        ``"ok"``, ``"failed"`` (an FMU or block error, NaN), ``"interrupted"``
+        (Ctrl-C, SIGTERM) or ``"crashed"`` (the process died; its folder recovered).
+    out_dir : pathlib.Path
+        The run folder: ``signals.parquet`` and ``run.json``.
+    message : str
+        Why the run did not end ``"ok"`` (empty when it did).
+    wall_time : float
+        Wall-clock seconds of the simulation loop.
+    steps : int
+        Communication steps done.
+    """
+
+    status: str  # "ok" | "failed" | "interrupted" | "crashed" (recover_run, the isolated path)
+    out_dir: Path
+    message: str
+    wall_time: float
+    steps: int
+
+    def signals(self, columns: list[str] | None = None):
+        """The recorded signals as a pandas DataFrame (``time`` + one column per ``[record]`` alias).
+
+        Parameters
+        ----------
+        columns : list of str, optional
+            Only these columns; default all.
+
+        Returns
+        -------
+        pandas.DataFrame
+            What the run recorded, up to its end or failure.
+        """
+        from cosim.engine.recorder import read_signals
+
+        return read_signals(self.out_dir, columns)
