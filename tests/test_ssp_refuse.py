@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 import ssp_handmade as hand
 
+import fmus
 from cosim.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -190,3 +191,19 @@ def test_cosim_run_process_refuses_with_exit_2(tmp_path):
     assert p.returncode == 2, p.stderr
     assert "ssd:SignalDictionaries" in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_fmu_archives_get_the_same_zip_bomb_limit(tmp_path):
+    """The limits live in cosim.engine.archive and apply to FMUs as to SSPs (one implementation)."""
+    from cosim.engine.archive import check_fmu_archive
+    from cosim.engine.errors import UserError
+
+    bomb = tmp_path / "bomb.fmu"
+    with zipfile.ZipFile(fmus.fmu_path("NominalPlant3", 2, "cs")) as zin, zipfile.ZipFile(
+        bomb, "w", zipfile.ZIP_DEFLATED
+    ) as zout:
+        for info in zin.infolist():
+            zout.writestr(info, zin.read(info))
+        zout.writestr("resources/zeros.bin", bytes(8 << 20))
+    with pytest.raises(UserError, match="refusing FMU .* compressed over 200:1"):
+        check_fmu_archive(bomb)

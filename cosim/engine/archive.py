@@ -52,6 +52,45 @@ def _unsafe_entry(info: zipfile.ZipInfo) -> str | None:
     return None
 
 
+#: zip-bomb limits for untrusted archives (FMUs, SSPs): a large plant FMU is tens of MB, these leave room
+MAX_ENTRIES = 10_000
+MAX_TOTAL_BYTES = 4 << 30
+MAX_ENTRY_BYTES = 2 << 30
+MAX_RATIO = 200  # uncompressed / compressed, checked for entries over 1 MiB
+
+
+def check_zip_entries(path: Path, infos: list[zipfile.ZipInfo], what: str = "FMU", pre: str = "") -> None:
+    """Refuse an archive whose entries could escape the extraction folder or that is a zip bomb.
+
+    ``what`` names the kind of archive in the message (``"FMU"``, ``"SSP"``); ``pre`` prefixes it.
+    The sizes are the ones the archive declares; extraction reads no more than that.
+    """
+    head = f"{pre}refusing {what} {str(path)!r}"
+    if len(infos) > MAX_ENTRIES:
+        raise UserError(f"{head}: {len(infos)} entries (limit {MAX_ENTRIES}).")
+    total = 0
+    for info in infos:
+        why = _unsafe_entry(info)
+        if why:
+            raise UserError(
+                f"{head}: its entry {info.filename!r} is {why}, which could write outside the extraction "
+                "folder. Ask the vendor for a clean archive."
+            )
+        if info.file_size > MAX_ENTRY_BYTES:
+            raise UserError(
+                f"{head}: entry {info.filename!r} unpacks to {info.file_size} bytes "
+                f"(limit {MAX_ENTRY_BYTES})."
+            )
+        if info.file_size > (1 << 20) and info.file_size > MAX_RATIO * max(1, info.compress_size):
+            raise UserError(
+                f"{head}: entry {info.filename!r} is compressed over {MAX_RATIO}:1 "
+                f"({info.compress_size} -> {info.file_size} bytes), as zip bombs are."
+            )
+        total += info.file_size
+    if total > MAX_TOTAL_BYTES:
+        raise UserError(f"{head}: it unpacks to {total} bytes (limit {MAX_TOTAL_BYTES}).")
+
+
 def sha256_of(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -81,13 +120,7 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
         raise UserError(f"{pre}{str(path)!r} is not an FMU (not a zip archive).")
     with zipfile.ZipFile(path) as z:
         infos = z.infolist()
-        for info in infos:
-            why = _unsafe_entry(info)
-            if why:
-                raise UserError(
-                    f"{pre}refusing FMU {str(path)!r}: its entry {info.filename!r} is {why}, which "
-                    "could write outside the extraction folder. Ask the vendor for a clean archive."
-                )
+        check_zip_entries(path, infos, "FMU", pre)
         names = {i.filename.replace("\\", "/") for i in infos}
     if "modelDescription.xml" not in names:
         raise UserError(f"{pre}{str(path)!r} has no modelDescription.xml at its root; it is not a valid FMU.")

@@ -1,14 +1,15 @@
 """An SSP's files: a checked .ssp archive (untrusted, like an FMU) or an unpacked folder.
 
 ``open_package(path)`` checks an archive before anything is read or unpacked:
-every entry must stay inside the package (no absolute paths, no ``..``, no
-symbolic links, the checks of FMU archives in ``cosim.engine.archive``), the
-archive must not be a zip bomb (entry count, total and per-entry sizes,
-compression ratio), and ``SystemStructure.ssd`` must be at its root (SSP
-chapter 3).  FMUs referenced by the SSD are copied out into a cache folder
-keyed by the archive's SHA-256, so runs and the isolated child process find
-them as ordinary files; an unpacked folder is used in place, and a path that
-leaves it (``..``, a symbolic link pointing out) is refused.
+every entry must stay inside the package and the archive must not be a zip
+bomb (``cosim.engine.archive.check_zip_entries``, the checks of FMU archives:
+no absolute paths, ``..`` or symbolic links; entry count, sizes, compression
+ratio), entries are stored or deflated and not encrypted, and
+``SystemStructure.ssd`` must be at its root (SSP chapter 3).  FMUs referenced
+by the SSD are copied out into a cache folder keyed by the archive's SHA-256,
+so runs and the isolated child process find them as ordinary files; an
+unpacked folder is used in place, and a path that leaves it (``..``, a
+symbolic link pointing out) is refused.
 """
 
 from __future__ import annotations
@@ -19,15 +20,10 @@ import urllib.parse
 import zipfile
 from pathlib import Path, PurePosixPath
 
-from cosim.engine.archive import _unsafe_entry, sha256_of
+from cosim.engine.archive import check_zip_entries, sha256_of
 from cosim.engine.errors import UserError
 
 SSD = "SystemStructure.ssd"
-#: limits against zip bombs (an FMU of a large plant is tens of MB; these leave room for many)
-MAX_ENTRIES = 10_000
-MAX_TOTAL_BYTES = 4 << 30
-MAX_ENTRY_BYTES = 2 << 30
-MAX_RATIO = 200  # uncompressed / compressed, for entries over 1 MiB
 
 
 def cache_dir() -> Path:
@@ -57,40 +53,17 @@ class Package:
             raise UserError(f"{path}: not an SSP (not a zip archive).")
         with zipfile.ZipFile(path) as z:
             infos = z.infolist()
-        if len(infos) > MAX_ENTRIES:
-            raise UserError(f"refusing SSP {str(path)!r}: {len(infos)} entries (limit {MAX_ENTRIES}).")
-        total = 0
-        for info in infos:
-            why = _unsafe_entry(info)
-            if why:
-                raise UserError(
-                    f"refusing SSP {str(path)!r}: its entry {info.filename!r} is {why}, which could write "
-                    "outside the extraction folder. Ask the vendor for a clean archive."
-                )
+        check_zip_entries(path, infos, "SSP")
+        for info in infos:  # SSP chapter 3: no encryption, stored or deflated entries only
             if info.flag_bits & 0x1:
                 raise UserError(
-                    f"refusing SSP {str(path)!r}: entry {info.filename!r} is encrypted (SSP forbids it)."
+                    f"refusing SSP {str(path)!r}: entry {info.filename!r} is encrypted (SSP forbids it)"
                 )
             if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
                 raise UserError(
                     f"refusing SSP {str(path)!r}: entry {info.filename!r} uses compression method "
                     f"{info.compress_type}; SSP allows only stored (0) and deflated (8)."
                 )
-            if info.file_size > MAX_ENTRY_BYTES:
-                raise UserError(
-                    f"refusing SSP {str(path)!r}: entry {info.filename!r} unpacks to {info.file_size} bytes "
-                    f"(limit {MAX_ENTRY_BYTES})."
-                )
-            if info.file_size > (1 << 20) and info.file_size > MAX_RATIO * max(1, info.compress_size):
-                raise UserError(
-                    f"refusing SSP {str(path)!r}: entry {info.filename!r} is compressed over {MAX_RATIO}:1 "
-                    f"({info.compress_size} -> {info.file_size} bytes), as zip bombs are."
-                )
-            total += info.file_size
-        if total > MAX_TOTAL_BYTES:
-            raise UserError(
-                f"refusing SSP {str(path)!r}: it unpacks to {total} bytes (limit {MAX_TOTAL_BYTES})."
-            )
         self.infos = {i.filename.replace("\\", "/"): i for i in infos}
         self.names = set(self.infos)
         if SSD not in self.names:
