@@ -149,3 +149,54 @@ def test_fmpy_runs_the_nested_system_without_units_or_transformation(tmp_path):
     r = simulate_ssp(str(ssp), stop_time=0.01, step_size=1e-3, parameter_set=pset)
     assert np.abs(r["dist.d"]).max() > 0.1
     np.testing.assert_array_equal(r["sub.plant.u"], r["dist.d"])
+
+
+def test_variant_selects_another_ssd(tmp_path):
+    """SSP chapter 3: extra SSDs at the root are variants, chosen by file name or by their name attribute."""
+    var_b = hand.SSD_TEXT.replace('name="handmade"', 'name="slow"').replace(
+        'factor="2.0" offset="0.5"', 'factor="4.0" offset="0.0"'
+    )
+    ssp = hand.write_ssp(tmp_path / "v.ssp", extra={"VarB.ssd": var_b.encode()})
+    assert import_ssp(ssp).connections[0]["factor"] == hand.FACTOR
+    for choice in ("VarB", "VarB.ssd", "slow"):
+        imp = import_ssp(ssp, variant=choice)
+        assert imp.variant == "VarB.ssd" and imp.connections[0]["factor"] == 0.004
+        assert "offset" not in imp.connections[0]
+    with pytest.raises(Exception, match="no SSD variant 'VarC'.*valid names: SystemStructure.ssd, VarB.ssd"):
+        import_ssp(ssp, variant="VarC")
+
+
+def test_system_table_errors_name_the_key(tmp_path):
+    hand.write_ssp(tmp_path / "hand.ssp")
+    with pytest.raises(Exception, match=r"\[system\] key 'spp': unknown key; did you mean 'ssp'"):
+        Scenario({"system": {"spp": "hand.ssp"}}, str(tmp_path / "x.toml"), tmp_path)
+    with pytest.raises(Exception, match="'dist' is a component of the imported SSP"):
+        Scenario(
+            {"system": {"ssp": "hand.ssp"}, "components": {"dist": {"block": "Gain"}}},
+            str(tmp_path / "x.toml"),
+            tmp_path,
+        )
+    # only parameters: they override the SSP's values
+    s = Scenario(
+        {"system": {"ssp": "hand.ssp"}, "components": {"dist": {"parameters": {"a_1": 9.0}}}},
+        str(tmp_path / "x.toml"),
+        tmp_path,
+    )
+    assert s.components["dist"]["parameters"]["a_1"] == 9.0 and s.components["dist"]["fmu"].endswith(".fmu")
+
+
+def test_reexport_of_an_imported_nested_system(tmp_path, capsys):
+    """An imported SSP (nested names, unit conversion folded into the factor) exports and re-imports."""
+    from cosim.cli import main
+
+    hand.write_ssp(tmp_path / "hand.ssp")
+    assert main(["export-ssp", str(tmp_path / "hand.ssp"), str(tmp_path / "flat.ssp")]) == 0
+    read_ssd(str(tmp_path / "flat.ssp"), validate=True)
+    again = import_ssp(tmp_path / "flat.ssp")
+    assert list(again.components) == ["dist", "sub.plant"]
+    assert again.connections == import_ssp(tmp_path / "hand.ssp").connections
+    assert again.components["dist"]["parameters"] == {
+        "a_1": hand.A1,
+        "omega_1": hand.OMEGA1,
+        "phi_1": hand.PHI1,
+    }
