@@ -32,7 +32,8 @@ class Variable:
     vr: int
     causality: str                 # independent | input | output | parameter | local
     variability: str               # continuous | tunable | fixed | discrete
-    type: str = "Float64"          # Float64 (FMI2 Real) | Int32 (FMI2 Integer)
+    type: str = "Float64"          # FMI 3 type name: Float64 (FMI2 Real) | Int32 (FMI2 Integer) | Boolean |
+                                   # String | Enumeration (FMI 2 and 3); Float32, Int8..UInt64 (FMI 3 only)
     description: str = ""
     start: float | int | None = None
     initial: str | None = None
@@ -41,6 +42,8 @@ class Variable:
     max: float | int | None = None
     derivative: int | None = None  # value reference of the state this is the derivative of
     nominal: float | None = None
+    declared_type: str | None = None  # Enumeration: the type's name; its items are in ``items``
+    items: tuple[tuple[str, int], ...] = ()
 
 
 @dataclass
@@ -64,10 +67,41 @@ class ModelInfo:
     generation_date: str
     stop_time: float = 1.0
     step_size: float = 1e-4
+    fixed_internal_step: float | None = None  # FMI 3 CS only
 
 
-def _num(x: float | int) -> str:
+def _num(x: float | int | bool | str) -> str:
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, str):
+        return x
     return str(x) if isinstance(x, int) else repr(float(x))
+
+
+#: FMI 2.0 element of each type (FMI 3 names); the FMI 3-only types have none
+FMI2_TAGS = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": "String",
+             "Enumeration": "Enumeration"}
+
+
+def _type_definitions(variables: list[Variable], indent: str, fmi3: bool) -> list[str]:
+    """TypeDefinitions of the Enumeration variables' declared types."""
+    types: dict[str, tuple[tuple[str, int], ...]] = {}
+    for v in variables:
+        if v.declared_type:
+            types.setdefault(v.declared_type, v.items)
+    if not types:
+        return []
+    lines = [f"{indent}<TypeDefinitions>"]
+    for name, items in types.items():
+        inner = [f"{indent}    <Item{_attrs([('name', n), ('value', k)])}/>" for n, k in items]
+        if fmi3:
+            lines += [f"{indent}  <EnumerationType name={quoteattr(name)}>", *inner,
+                      f"{indent}  </EnumerationType>"]
+        else:
+            lines += [f"{indent}  <SimpleType name={quoteattr(name)}>", f"{indent}   <Enumeration>",
+                      *inner, f"{indent}   </Enumeration>", f"{indent}  </SimpleType>"]
+    lines.append(f"{indent}</TypeDefinitions>")
+    return lines
 
 
 def _attrs(pairs: list[tuple[str, object]]) -> str:
@@ -109,7 +143,8 @@ def _header(version: str, info: ModelInfo, id_attr: str) -> str:
 def _document(version: str, info: ModelInfo, id_attr: str, interface: list[str], variables: list[Variable],
               variable_lines: list[str], structure_lines: list[str]) -> str:
     """The parts both FMI versions share, around the version-specific pieces."""
-    lines = [_header(version, info, id_attr), *interface, *_units_xml(variables, "  "), "  <LogCategories>"]
+    lines = [_header(version, info, id_attr), *interface, *_units_xml(variables, "  "),
+             *_type_definitions(variables, "  ", version.startswith("3")), "  <LogCategories>"]
     lines += [f"    <Category{_attrs([('name', n), ('description', d)])}/>" for n, d in _LOG_CATEGORIES]
     lines += ["  </LogCategories>", _default_experiment(info), "  <ModelVariables>", *variable_lines,
               "  </ModelVariables>", "  <ModelStructure>", *structure_lines, "  </ModelStructure>",
@@ -139,9 +174,10 @@ def fmi2_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -
     for i, v in enumerate(variables, 1):
         sv = _attrs([("name", v.name), ("valueReference", v.vr), ("description", v.description),
                      ("causality", v.causality), ("variability", v.variability), ("initial", v.initial)])
-        tag = "Real" if v.type == "Float64" else "Integer"
+        tag = FMI2_TAGS[v.type]
         deriv = index[v.derivative] if v.derivative is not None else None
-        ta = _attrs([("unit", v.unit if tag == "Real" else None), *_limits(v), ("derivative", deriv)])
+        ta = _attrs([("declaredType", v.declared_type), ("unit", v.unit if tag == "Real" else None),
+                     *_limits(v), ("derivative", deriv)])
         var_lines += [f"    <!-- index {i} -->", f"    <ScalarVariable{sv}>", f"      <{tag}{ta}/>",
                       "    </ScalarVariable>"]
     struct_lines: list[str] = []
@@ -163,17 +199,27 @@ def fmi3_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -
     caps = [("modelIdentifier", info.name)]
     if info.kind == "cs":
         caps.append(("canHandleVariableCommunicationStepSize", "true"))
+    if info.kind == "cs" and info.fixed_internal_step is not None:
+        caps.append(("fixedInternalStepSize", _num(info.fixed_internal_step)))
     caps += [("canGetAndSetFMUState", "true"), ("canSerializeFMUState", "true")]
     if info.kind == "cs":
         caps.append(("hasEventMode", "false"))
     interface = [f"  <{'CoSimulation' if info.kind == 'cs' else 'ModelExchange'}{_attrs(caps)}/>"]
     var_lines = []
     for v in variables:
+        limits = _limits(v)
+        if v.type == "String":  # FMI 3 writes a String's start value as a <Start> element
+            limits = [(k, x) for k, x in limits if k != "start"]
         a = _attrs([("name", v.name), ("valueReference", v.vr), ("description", v.description),
                     ("causality", v.causality), ("variability", v.variability), ("initial", v.initial),
-                    ("unit", v.unit if v.type == "Float64" else None), *_limits(v),
+                    ("declaredType", v.declared_type),
+                    ("unit", v.unit if v.type in ("Float64", "Float32") else None), *limits,
                     ("derivative", v.derivative)])
-        var_lines.append(f"    <{v.type}{a}/>")
+        if v.type == "String" and v.start is not None:
+            start = f"      <Start value={quoteattr(str(v.start))}/>"
+            var_lines += [f"    <String{a}>", start, "    </String>"]
+        else:
+            var_lines.append(f"    <{v.type}{a}/>")
     struct_lines = []
     for tag, items in (("Output", structure.outputs), ("ContinuousStateDerivative", structure.derivatives),
                        ("InitialUnknown", structure.initial_unknowns)):

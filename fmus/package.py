@@ -61,6 +61,7 @@ class FmuSpec:
     generated: dict[str, str] = field(default_factory=dict)  # generated header name -> text
     stop_time: float = 1.0
     step_size: float = 1e-4
+    fixed_internal_step: float | None = None  # FMI 3 CS fixedInternalStepSize (test FMUs)
 
 
 def fmi_header_dir() -> Path:
@@ -107,6 +108,8 @@ def spec_key(spec: FmuSpec) -> str:
     add("tool", modeldesc.GENERATION_TOOL)
     add("spec", repr((spec.name, spec.fmi_version, spec.kind, spec.description, spec.stop_time,
                       spec.step_size, spec.variables, spec.structure)))
+    if spec.fixed_internal_step is not None:
+        add("fixed_internal_step", repr(spec.fixed_internal_step))
     for f in _sources(spec) + _headers(spec):
         add(f, source_file(f).read_bytes())
     for name in sorted(spec.generated):
@@ -136,7 +139,8 @@ def model_description(spec: FmuSpec, guid: str) -> str:
     sources = _sources(spec) + [CONFIG_SOURCE]
     info = ModelInfo(name=spec.name, description=spec.description, guid=guid, kind=spec.kind,
                      source_files=sources, generation_date=generation_date(),
-                     stop_time=spec.stop_time, step_size=spec.step_size)
+                     stop_time=spec.stop_time, step_size=spec.step_size,
+                     fixed_internal_step=spec.fixed_internal_step)
     writer = modeldesc.fmi2_xml if spec.fmi_version == 2 else modeldesc.fmi3_xml
     return writer(info, spec.variables, spec.structure)
 

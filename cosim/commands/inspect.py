@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from cosim.engine.archive import check_fmu_archive
+from cosim.engine.fmu import capability, n_states, shape_text
 
 _CAPS = (
     "canHandleVariableCommunicationStepSize",
@@ -56,19 +57,16 @@ def describe(path: Path) -> str:
             f"{'; '.join(caps) or 'no optional capabilities'}"
         )
     if md.modelExchange is not None:
-        lines.append(
-            f"  continuous states {len(md.derivatives)}, event indicators {md.numberOfEventIndicators}"
-        )
+        lines.append(f"  continuous states {n_states(md)}, event indicators {md.numberOfEventIndicators}")
     deps = {u.variable.name: u.dependencies for u in md.outputs}
     lines.append("")
-    lines.append(
-        f"  {'name':<22} {'causality':<18} {'variability':<11} {'type':<8} {'unit':<8} {'start':<14} "
-        "description"
-    )
     order = {"input": 0, "output": 1, "parameter": 2, "calculatedParameter": 3, "structuralParameter": 4}
+    rows = []
     for v in sorted(md.modelVariables, key=lambda v: (order.get(v.causality, 9), v.valueReference)):
         unit = v.unit or (v.declaredType.unit if getattr(v, "declaredType", None) is not None else "") or ""
-        start = "" if v.start is None else str(v.start)
+        vtype = v.type + (shape_text(md, v) if getattr(v, "dimensions", None) else "")
+        if getattr(v, "declaredType", None) is not None and v.type == "Enumeration":
+            vtype += f"({v.declaredType.name})"
         desc = v.description or ""
         if v.causality == "output" and v.name in deps:
             d = deps[v.name]
@@ -77,11 +75,28 @@ def describe(path: Path) -> str:
                 + ("all inputs" if d is None else (", ".join(x.name for x in d) or "none"))
                 + "]"
             )
-        lines.append(
-            f"  {v.name:<22} {v.causality:<18} {v.variability or '':<11} {v.type:<8} {unit:<8} "
-            f"{start:<14} {desc}"
-        )
+        rows.append((v.name, v.causality or "", v.variability or "", vtype, unit or "—",
+                     _start(md, v), desc))
+    head = ("name", "causality", "variability", "type", "unit", "start", "description")
+    # column widths from the longest entry, so a long name never shifts the columns after it
+    widths = [max(len(r[j]) for r in [head, *rows]) for j in range(len(head) - 1)]
+    for r in [head, *rows]:
+        lines.append("  " + " ".join(f"{x:<{w}}" for x, w in zip(r, widths, strict=False)) + " " + r[-1])
+    lines.append("")
+    lines.append("  cosim can run it as " + "; ".join(capability(info)))
     return "\n".join(lines)
+
+
+def _start(md, v) -> str:
+    """The start value, an array's with its shape ([2x3] 1 2 3 ...), "—" when there is none."""
+    if v.start is None:
+        return "—"
+    text = str(v.start)
+    if getattr(v, "dimensions", None):
+        vals = text.split()
+        shown = " ".join(vals[:6]) + (" ..." if len(vals) > 6 else "")
+        return f"{shape_text(md, v)} {shown}"
+    return text if len(text) <= 24 else text[:21] + "..."
 
 
 def run(args: argparse.Namespace) -> int:

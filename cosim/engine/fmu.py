@@ -16,7 +16,23 @@ from __future__ import annotations
 import collections
 import ctypes
 import shutil
-from ctypes import byref, c_bool, c_double, c_uint, c_uint32
+from ctypes import (
+    byref,
+    c_bool,
+    c_char_p,
+    c_double,
+    c_float,
+    c_int,
+    c_int8,
+    c_int16,
+    c_int32,
+    c_int64,
+    c_uint,
+    c_uint8,
+    c_uint16,
+    c_uint32,
+    c_uint64,
+)
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +56,34 @@ _INT_TYPES = (
     "UInt64",
     "Enumeration",
 )
+#: FMI 2 type names fmpy reports -> the FMI 3 name cosim uses for every port type
+_CANON = {"Real": "Float64", "Integer": "Int32"}
+FLOAT_TYPES = ("Float64", "Float32")
+INT_TYPES = _INT_TYPES
+#: the types a port can have; Binary and Clock are refused with a reason (``port_type``)
+PORT_TYPES = FLOAT_TYPES + INT_TYPES + ("Boolean", "String")
+#: C type of each port type in the FMI 3 API (Enumeration is read and written as Int64)
+_CTYPES3 = {
+    "Float64": c_double, "Float32": c_float, "Int8": c_int8, "UInt8": c_uint8, "Int16": c_int16,
+    "UInt16": c_uint16, "Int32": c_int32, "UInt32": c_uint32, "Int64": c_int64, "UInt64": c_uint64,
+    "Enumeration": c_int64, "Boolean": c_bool, "String": c_char_p,
+}  # fmt: skip
+#: FMI 2: Real, Integer (also Enumeration), Boolean (an int), String
+_CTYPES2 = {
+    "Float64": c_double, "Int32": c_int32, "Enumeration": c_int32, "Boolean": c_int, "String": c_char_p,
+}  # fmt: skip
+#: value range of each integer type (FMI 2 Enumeration is an Integer, FMI 3's an Int64)
+INT_RANGE = {
+    "Int8": (-(2**7), 2**7 - 1), "UInt8": (0, 2**8 - 1), "Int16": (-(2**15), 2**15 - 1),
+    "UInt16": (0, 2**16 - 1), "Int32": (-(2**31), 2**31 - 1), "UInt32": (0, 2**32 - 1),
+    "Int64": (-(2**63), 2**63 - 1), "UInt64": (0, 2**64 - 1), "Enumeration": (-(2**63), 2**63 - 1),
+}  # fmt: skip
+_REFUSED_TYPES = {
+    "Clock": "Clock variables activate model partitions (FMI 3 Scheduled Execution and clocked "
+    "Co-Simulation), which cosim does not run: the master has no clock ticks to give or take",
+    "Binary": "Binary variables are opaque byte strings: cosim neither connects nor records them "
+    "(set them as parameters in the FMU's own tooling)",
+}
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 _LOG_LINES = 50
 #: Model-Exchange integration: CVode (BDF) relative tolerance, and abstol = nominal * ME_RTOL * ME_ABS_SCALE
@@ -146,14 +190,47 @@ class FMUComponent:
     def is_real(self, port: str) -> bool:
         return self.variables[self.port_var[port]].type in REAL_TYPES
 
+    def port_type(self, port: str, where: str = "") -> str:
+        """The port's FMI 3 type name (FMI 2 Real/Integer as Float64/Int32); Binary and Clock refused."""
+        var = self.variables[self.port_var.get(port, port)]
+        t = _CANON.get(var.type, var.type)
+        if getattr(var, "dimensions", None):
+            raise UserError(
+                f"{where or self.where}: {port!r} is an FMI 3 array variable {shape_text(self.md, var)}: "
+                "cosim exchanges, records and sets scalar variables only (arrays are not implemented)."
+            )
+        if t in _REFUSED_TYPES:
+            raise UserError(f"{where or self.where}: {port!r} is a {t} variable: {_REFUSED_TYPES[t]}.")
+        return t
+
+    def ctype(self, vtype: str) -> Any:
+        """The C type of a value of ``vtype`` in this FMU's FMI version."""
+        return (_CTYPES3 if self.fmi3 else _CTYPES2)[vtype]
+
+    def fn_name(self, kind: str, vtype: str) -> str:
+        """The FMI function that gets (``kind="get"``) or sets a value of ``vtype``."""
+        verb = "Get" if kind == "get" else "Set"
+        if self.fmi3:
+            return f"fmi3{verb}{'Int64' if vtype == 'Enumeration' else vtype}"
+        suffix = {"Float64": "Real", "Int32": "Integer", "Enumeration": "Integer"}.get(vtype, vtype)
+        return f"fmi2{verb}{suffix}"
+
+    def raw_fn(self, kind: str, vtype: str) -> Any:
+        """The ctypes function of :meth:`fn_name` (after :meth:`instantiate`)."""
+        return self.fmu._functions[self.fn_name(kind, vtype)]
+
+    def unit(self, port: str) -> str | None:
+        return getattr(self.variables[self.port_var.get(port, port)], "unit", None)
+
     def vr(self, port_or_var: str) -> int:
         return self.variables[self.port_var.get(port_or_var, port_or_var)].valueReference
 
-    def _check_settable(self, vname: str, value: Any, key: str, initial: bool) -> None:
+    def _check_settable(self, vname: str, value: Any, key: str, initial: bool, where: str = "") -> None:
+        where = where or self.where
         var = self.variables.get(vname)
         if var is None:
             raise UserError(
-                f"{self.where} key {key!r}: the FMU has no variable {vname!r}"
+                f"{where} key {key!r}: the FMU has no variable {vname!r}"
                 f"{did_you_mean(vname, list(self.variables))}"
             )
         if var.type in REAL_TYPES or var.type == "Float32":
@@ -165,12 +242,31 @@ class FMUComponent:
         elif var.type == "Boolean":
             ok = isinstance(value, bool)
             want = "true or false"
+        elif var.type == "String":
+            ok = isinstance(value, str)
+            want = "a string"
         else:
             ok, want = False, f"a supported type (cosim sets numbers and booleans, not {var.type})"
         if not ok:
             raise UserError(
-                f"{self.where} key {key!r}: variable {vname!r} is {var.type}, so the value must be "
+                f"{where} key {key!r}: variable {vname!r} is {var.type}, so the value must be "
                 f"{want}, got {value!r}."
+            )
+        ct = _CANON.get(var.type, var.type)
+        if ct in INT_RANGE and ct != "Enumeration":
+            lo, hi = INT_RANGE[ct]
+            if not lo <= value <= hi:
+                raise UserError(
+                    f"{where} key {key!r}: {value} is outside the range of {var.type} "
+                    f"variable {vname!r} [{lo}, {hi}]."
+                )
+        dt = getattr(var, "declaredType", None)
+        items = getattr(dt, "items", None) if var.type == "Enumeration" else None
+        if items and value not in [int(it.value) for it in items]:
+            named = ", ".join(f"{it.value} ({it.name})" for it in items)
+            raise UserError(
+                f"{where} key {key!r}: {value} is not an item of enumeration {dt.name!r} "
+                f"of variable {vname!r}: one of {named}."
             )
         if initial:
             settable = var.causality in ("parameter", "input") or (
@@ -185,12 +281,12 @@ class FMUComponent:
         if not settable:
             when = "before the run" if initial else "during the run (needs an input or a tunable parameter)"
             raise UserError(
-                f"{self.where} key {key!r}: variable {vname!r} (causality {var.causality}, variability "
+                f"{where} key {key!r}: variable {vname!r} (causality {var.causality}, variability "
                 f"{var.variability}) cannot be set {when}."
             )
 
-    def check_event_target(self, vname: str, value: Any, key: str) -> None:
-        self._check_settable(self.port_var.get(vname, vname), value, key, initial=False)
+    def check_event_target(self, vname: str, value: Any, key: str, where: str = "") -> None:
+        self._check_settable(self.port_var.get(vname, vname), value, key, initial=False, where=where)
 
     def check_step(self, h: float) -> None:
         """Refuse a communication step the FMU's declared capabilities rule out."""
@@ -297,6 +393,8 @@ class FMUComponent:
             setter(vr, [int(value)])
         elif var.type == "Boolean":
             fmu.setBoolean(vr, [bool(value)])
+        elif var.type == "String":
+            fmu.setString(vr, [str(value)])
 
     def _prepare_raw(self) -> None:
         f = self.fmu._functions
@@ -313,6 +411,43 @@ class FMUComponent:
             self.raw_set, self.raw_get, self.raw_do = f["fmi2SetReal"], f["fmi2GetReal"], f.get("fmi2DoStep")
             self.do_args = ()
         self.handle = self.fmu.component
+
+    def probe(self, start: float, stop: float, h: float, ports: list[str]) -> None:
+        """Instantiate a throw-away twin with this component's parameters, read ``ports`` once, one step.
+
+        What ``cosim validate`` runs for each FMU (in a child process: see ``cosim.engine.run``): any
+        failure a run would hit at its first step is raised here as ``UserError`` (exit 2).
+        """
+        twin = FMUComponent(self.name, self.info, self.kind, None, None, self.parameters, self.where)
+        twin.port_var, twin.canon = self.port_var, self.canon
+        try:
+            twin.instantiate(start, stop, instance_name=f"{self.name}_probe")
+            for port in ports:
+                vtype = twin.port_type(port)
+                getter = getattr(twin.fmu, "g" + twin.fn_name("get", vtype)[5:])
+                try:
+                    getter([twin.vr(port)])
+                except Exception as exc:
+                    raise UserError(
+                        f"{self.where}: reading {port!r} ({vtype}) at t = {start:g} s fails: "
+                        f"{exc}{twin.last_log()}"
+                    ) from None
+            if twin.kind == "cs":
+                args = (True, *twin.do_args) if twin.fmi3 else (1,)
+                s = twin.raw_do(twin.handle, start, h, *args)
+            else:
+                s = twin.do_step(start, h)
+            if s > 1:
+                raise UserError(
+                    f"{self.where}: the FMU refuses the communication step [run] step = {h:g} s "
+                    f"(fmiDoStep returned status {s}){twin.last_log()}. Choose a step size it accepts."
+                )
+        except SimulationError as exc:
+            raise UserError(
+                f"{self.where}: the FMU cannot be initialized with these parameters: {exc}"
+            ) from None
+        finally:
+            twin.free()
 
     def vr_array(self, ports: list[str]) -> ctypes.Array:
         arr = (self.vr_type * max(1, len(ports)))()
@@ -345,6 +480,15 @@ class FMUComponent:
     def _init_me(self, start: float) -> None:
         from fmpy.sundials import CVodeSolver
 
+        class _Solver(CVodeSolver):
+            """fmpy's CVodeSolver, freed only if its constructor got as far as creating the solver."""
+
+            def __del__(self) -> None:
+                # an initialization that fails before CVodeCreate leaves no cvode_mem: fmpy's __del__
+                # would print an AttributeError after cosim's own message
+                if getattr(self, "cvode_mem", None) is not None:
+                    super().__del__()
+
         fmu, md = self.fmu, self.md
         if self.fmi3:
             while True:
@@ -357,7 +501,7 @@ class FMUComponent:
                 if not info[0]:
                     break
         fmu.enterContinuousTimeMode()
-        nx = len(md.derivatives)
+        nx = n_states(md)  # array states count with their dimensions
         self.nx = nx
 
         class _NoInput:
@@ -374,7 +518,7 @@ class FMUComponent:
             for j in range(n):
                 px[j] *= ME_ABS_SCALE
 
-        self.solver = CVodeSolver(
+        self.solver = _Solver(
             nx=nx,
             nz=0,
             get_x=fmu.getContinuousStates,
@@ -401,6 +545,55 @@ class FMUComponent:
             self.log.append(f"[Error] integration failed: {exc}")
             return 3
         return 0
+
+
+def shape_of(md: Any, var: Any) -> tuple[int, ...]:
+    """The shape of an FMI 3 array variable from its Dimensions (a structural parameter's start value)."""
+    by_vr = {v.valueReference: v for v in md.modelVariables}
+    dims = []
+    for d in getattr(var, "dimensions", None) or ():
+        if d.start is not None:
+            dims.append(int(d.start))
+        else:
+            ref = d.variable or by_vr.get(d.valueReference)
+            dims.append(int(ref.start) if ref is not None and ref.start is not None else 0)
+    return tuple(dims)
+
+
+def shape_text(md: Any, var: Any) -> str:
+    return "[" + "x".join(str(n) for n in shape_of(md, var)) + "]"
+
+
+def n_states(md: Any) -> int:
+    """Number of continuous states: the derivatives' elements (an array derivative counts all of them)."""
+    n = 0
+    for d in md.derivatives:
+        k = 1
+        for m in shape_of(md, d.variable):
+            k *= m
+        n += k
+    return n
+
+
+def capability(info: ArchiveInfo) -> list[str]:
+    """Whether cosim runs the FMU as Co-Simulation and as Model Exchange, and if not, why (one line each)."""
+    md = info.model_description
+    clocks = [v.name for v in md.modelVariables if v.type == "Clock"]
+    out = []
+    ifaces = (("cs", "Co-Simulation", md.coSimulation), ("me", "Model Exchange", md.modelExchange))
+    for kind, label, iface in ifaces:
+        if iface is None:
+            why = "the FMU does not offer it"
+        elif kind not in info.kinds:
+            why = "no binary for this platform"
+        elif clocks:
+            why = f"it has Clock variables ({', '.join(clocks[:3])}), which cosim does not drive"
+        elif kind == "me" and md.numberOfEventIndicators:
+            why = f"it has {md.numberOfEventIndicators} event indicators (state events are not implemented)"
+        else:
+            why = ""
+        out.append(f"{label}: {'yes' if not why else 'no, ' + why}")
+    return out
 
 
 def _txt(b: bytes | None) -> str:

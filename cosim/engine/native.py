@@ -28,6 +28,8 @@ SOURCE = Path(__file__).resolve().parent / "c" / "exec.c"
 SET2, GET2, DO2, SET3, GET3, DO3 = range(6)
 #: failure reasons in info[1], as in exec.c
 FAIL_STATUS, FAIL_NONFINITE, FAIL_TERMINATE = range(3)
+#: check_finite of a get of Float32 values (1: Float64), as in exec.c
+FINITE_FLOAT32 = 2
 
 
 class Op(ctypes.Structure):

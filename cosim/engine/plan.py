@@ -29,6 +29,7 @@ compiled plan still names the one component it calls (crash attribution,
 from __future__ import annotations
 
 import ctypes
+import math
 from collections.abc import Callable
 from ctypes import POINTER, byref, c_double, c_void_p
 from dataclasses import dataclass, field
@@ -37,7 +38,7 @@ from typing import Any
 from cosim.engine import native
 from cosim.engine.blockcheck import guard
 from cosim.engine.blocks import ScalarBlock
-from cosim.engine.fmu import STATUS, FMUComponent
+from cosim.engine.fmu import INT_RANGE, STATUS, FMUComponent
 from cosim.engine.recorder import Recorder
 from cosim.engine.system import System, ports
 
@@ -61,9 +62,10 @@ class _FmuOp:
     vals: str = ""  # ns name of the value buffer (set) or of the pointer into the bus (get)
     n: int = 0
     lines: list[str] = field(default_factory=list)  # set: the Python lines filling the buffer
-    reads: set[int] = field(default_factory=set)  # set: bus slots those lines read
-    writes: set[int] = field(default_factory=set)  # get: bus slots written
-    names: str = ""  # get with a finiteness check: ns name of ((slot, port), ...)
+    reads: set[int | str] = field(default_factory=set)  # set: bus slots / typed buffers those lines read
+    writes: set[int | str] = field(default_factory=set)  # get: bus slots / typed buffer written
+    names: str = ""  # get with a finiteness check: ns name of ((slot or index, port), ...)
+    vtype: str = "Float64"  # the values' FMI 3 type (its own fmi3Get*/fmi2Get* function)
 
 
 class Plan:
@@ -80,6 +82,7 @@ class Plan:
         self.names = list(system.components)
         self.ns: dict[str, Any] = {"StepFailure": StepFailure, "nonfinite": self._nonfinite}
         self.runs: list[list[_FmuOp]] = []
+        self.me_exec: set[int] = set()  # Model-Exchange FMUs whose typed gets/sets use the executor
         b = _Builder(self, recorder)
         b.slots()
         body = b.outputs() + b.inputs_and_updates() + b.input_reads()
@@ -104,7 +107,8 @@ class Plan:
         s, why = info[0], info[1]
         if why == native.FAIL_NONFINITE:
             slot_k, port = self.ns[op.names][info[2]]
-            raise StepFailure(op.comp, f"non-finite output {port} ({self.bus[slot_k]})", 0, t)
+            x = self.ns[op.vals][slot_k] if op.vtype == "Float32" else self.bus[slot_k]
+            raise StepFailure(op.comp, f"non-finite output {port} ({x})", 0, t)
         if why == native.FAIL_TERMINATE:
             raise StepFailure(op.comp, "fmi3DoStep: terminateSimulation", s, t)
         raise StepFailure(op.comp, op.what, s, t)
@@ -118,6 +122,8 @@ class Plan:
                 if c.kind == "me":
                     ns[f"c{i}"], ns[f"set{i}"], ns[f"get{i}"] = c.handle, c.raw_set, c.raw_get
                     ns[f"do{i}"] = c.do_step
+                    if i in self.me_exec:  # its calls of the other types
+                        ns[f"ex{i}"] = native.run_ops()
                 else:  # every call of this FMU goes through the executor
                     ns[f"do{i}"] = native.run_ops()
             elif isinstance(c, ScalarBlock):
@@ -145,9 +151,15 @@ class Plan:
             c = self.system.components[self.names[op.comp]]
             base = {"set": native.SET2, "get": native.GET2, "do": native.DO2}[op.kind]
             o.kind = base + (3 if c.fmi3 else 0)
-            o.fn = ctypes.cast({"set": c.raw_set, "get": c.raw_get, "do": c.raw_do}[op.kind], c_void_p)
+            if op.kind == "do":
+                fn = c.raw_do
+            elif op.vtype == "Float64":
+                fn = c.raw_set if op.kind == "set" else c.raw_get
+            else:  # same call shape as Float64 (vr, n, values[, n]), the type's own function
+                fn = c.raw_fn(op.kind, op.vtype)
+            o.fn = ctypes.cast(fn, c_void_p)
             o.inst = c.handle
-            o.check_finite = bool(op.names)
+            o.check_finite = (native.FINITE_FLOAT32 if op.vtype == "Float32" else 1) if op.names else 0
             if op.kind != "do":
                 o.vr = ctypes.addressof(ns[op.vr])
                 o.n = op.n
@@ -210,6 +222,11 @@ class _Builder:
     :meth:`do_steps`), recording (:meth:`record`, :meth:`delays`) and lowering the planned calls to
     executor runs and Python lines (:meth:`lower`).  Every buffer the lines use goes into the plan's
     namespace ``ns`` under the name the lines use.
+
+    Only the FMU outputs a connection or a record uses are read.  Float64 values live in the bus
+    (``bus[k]``, one contiguous run of slots per get); a port of another type is read and written
+    with its own FMI function into a buffer of its C type (``ot<i>_g<group>_<type>[j]``), read
+    where it is used, converted by the connection rules of ``cosim.engine.system.check_types``.
     """
 
     def __init__(self, plan: Plan, recorder: Recorder) -> None:
@@ -220,15 +237,22 @@ class _Builder:
         self.ns = plan.ns
         self.recorder = recorder
         self.idx = {n: i for i, n in enumerate(self.names)}
-        self.slot: dict[tuple[str, str], int] = {}  # output port -> bus slot
+        self.slot: dict[tuple[str, str], int] = {}  # Float64 output port -> bus slot
         self.delay_slot: dict[tuple[str, str], int] = {}  # input with a one-step delay -> its slot
         self.extra_slot: dict[tuple[str, str], int] = {}  # recorded unconnected FMU input -> slot
+        self.value_of: dict[tuple[str, str], str] = {}  # computed output -> expression of its value
+        self.key_of: dict[tuple[str, str], int | str] = {}  # ... -> its bus slot or typed buffer
         self.nslots = 1  # slot 0 is scratch
         self.computed: set[tuple[str, str]] = set()
         self.pushed: dict[str, set[str]] = {n: set() for n in self.names}
-        # groups of consecutive output ports of one component, in evaluation order
+        system = self.system
+        used = {con.src for con in system.connections} | {(c, p) for _, c, p in system.records}
+        # groups of consecutive output ports of one component, in evaluation order; an FMU's
+        # outputs that nothing uses are not read
         self.groups: list[tuple[str, list[str]]] = []
-        for cname, port in self.system.order:
+        for cname, port in system.order:
+            if isinstance(self.comps[cname], FMUComponent) and (cname, port) not in used:
+                continue
             if self.groups and self.groups[-1][0] == cname:
                 self.groups[-1][1].append(port)
             else:
@@ -239,12 +263,17 @@ class _Builder:
         self.nslots += 1
         return self.nslots - 1
 
+    def is_float64(self, cname: str, port: str) -> bool:
+        return self.system.port_type(cname, port) == "Float64"
+
     def slots(self) -> None:
-        """A bus slot per output port, per delayed connection and per recorded unconnected FMU input."""
+        """A bus slot per Float64 output port, per delayed connection and per recorded unconnected input."""
         system = self.system
         for cname, plist in self.groups:
             for p in plist:
-                self.slot[(cname, p)] = self.new_slot()
+                if self.is_float64(cname, p):
+                    self.slot[(cname, p)] = k = self.new_slot()
+                    self.value_of[(cname, p)], self.key_of[(cname, p)] = f"bus[{k}]", k
         for con in system.connections:
             if con.delay:
                 self.delay_slot[con.dst] = self.new_slot()
@@ -256,20 +285,28 @@ class _Builder:
         plan.bus = (c_double * self.nslots)()
         self.ns.update(bus=plan.bus, rec=self.recorder.buf, h=plan.h, t0=plan.t0)
 
-    def src_slot(self, dst: tuple[str, str]) -> int:
+    def src_key(self, dst: tuple[str, str]) -> int | str:
         con = self.system.inbound[dst]
-        return self.delay_slot[dst] if con.delay else self.slot[con.src]
+        return self.delay_slot[dst] if con.delay else self.key_of[con.src]
 
     def src_expr(self, dst: tuple[str, str]) -> str | None:
-        """The Python expression of input ``dst``'s value (SSP linear transformation), None if unconnected."""
+        """The Python expression of input ``dst``'s value (SSP linear transformation, then the cast)."""
         con = self.system.inbound.get(dst)
         if con is None:
             return None
-        s = f"bus[{self.src_slot(dst)}]"
+        s = f"bus[{self.delay_slot[dst]}]" if con.delay else self.value_of[con.src]
+        if con.src_type == "String":
+            return s
+        if con.src_type != "Float64" and con.dst_type == "Float64":
+            s = f"float({s})"  # exact: Integer/Enumeration/Boolean/Float32 into a double
         if con.factor != 1.0:
             s = f"{con.factor!r} * {s}"
         if con.offset != 0.0:
             s = f"{s} + {con.offset!r}"
+        if con.cast is not None and con.dst_type in INT_RANGE:
+            lo, hi = INT_RANGE[con.dst_type]
+            self.ns[f"cast_{con.cast}"] = _CASTS[con.cast]
+            s = f"cast_{con.cast}({s}, {lo}, {hi})"
         return s
 
     def ready(self, dst: tuple[str, str]) -> bool:
@@ -278,43 +315,74 @@ class _Builder:
 
     # --- FMI call planning ---------------------------------------------------------------
     def push(self, cname: str, inputs: list[str], tag: str) -> list[str | _FmuOp]:
-        """The set op of an FMU's ``inputs`` (buffer ``ui<i>_<tag>``), or nothing."""
+        """The set ops of an FMU's ``inputs``: Float64 ones into buffer ``ui<i>_<tag>``, others by type."""
         if not inputs:
             return []
         c = self.comps[cname]
         i = self.idx[cname]
         ns = self.ns
-        ns[f"vi{i}_{tag}"] = c.vr_array(inputs)
-        ns[f"ui{i}_{tag}"] = (c_double * len(inputs))()
-        lines = [f"ui{i}_{tag}[{j}] = {self.src_expr((cname, p))}" for j, p in enumerate(inputs)]
-        setter = "fmi3SetFloat64" if c.fmi3 else "fmi2SetReal"
+        ops: list[str | _FmuOp] = []
         self.pushed[cname].update(inputs)
-        reads = {self.src_slot((cname, p)) for p in inputs}
-        return [_FmuOp(i, "set", setter, f"vi{i}_{tag}", f"ui{i}_{tag}", len(inputs), lines, reads)]
+        for vtype, ps in _by_type(c, inputs):
+            if vtype == "Float64":
+                vr, buf = f"vi{i}_{tag}", f"ui{i}_{tag}"
+                ns[buf] = (c_double * len(ps))()
+                setter = "fmi3SetFloat64" if c.fmi3 else "fmi2SetReal"
+            else:
+                vr, buf = f"wi{i}_{tag}_{vtype}", f"wu{i}_{tag}_{vtype}"
+                ns[buf] = (c.ctype(vtype) * len(ps))()
+                setter = c.fn_name("set", vtype)
+            ns[vr] = c.vr_array(ps)
+            lines = [f"{buf}[{j}] = {self.src_expr((cname, p))}" for j, p in enumerate(ps)]
+            reads = {self.src_key((cname, p)) for p in ps}
+            ops.append(_FmuOp(i, "set", setter, vr, buf, len(ps), lines, reads, vtype=vtype))
+        return ops
+
+    def fmu_gets(self, cname: str, plist: list[str], gi: int) -> list[str | _FmuOp]:
+        """Get ops of one group of an FMU's used outputs: Float64 into the bus, each other type by itself."""
+        c = self.comps[cname]
+        i = self.idx[cname]
+        ns = self.ns
+        ops: list[str | _FmuOp] = []
+        for vtype, ps in _by_type(c, plist):
+            if vtype == "Float64":
+                ns[f"vo{i}_g{gi}"] = c.vr_array(ps)
+                ns[f"po{i}_g{gi}"] = ctypes.cast(
+                    byref(self.plan.bus, self.slot[(cname, ps[0])] * 8), POINTER(c_double)
+                )
+                getter = "fmi3GetFloat64" if c.fmi3 else "fmi2GetReal"
+                ks = [self.slot[(cname, p)] for p in ps]
+                ns[f"names{i}_g{gi}"] = tuple(zip(ks, ps, strict=True))
+                ops.append(
+                    _FmuOp(i, "get", getter, f"vo{i}_g{gi}", f"po{i}_g{gi}", len(ps), writes=set(ks),
+                           names=f"names{i}_g{gi}")
+                )
+                continue
+            vr, buf = f"wo{i}_g{gi}_{vtype}", f"ot{i}_g{gi}_{vtype}"
+            ns[vr], ns[buf] = c.vr_array(ps), (c.ctype(vtype) * len(ps))()
+            names = ""
+            if vtype == "Float32":
+                names = f"names{i}_g{gi}_{vtype}"
+                ns[names] = tuple(enumerate(ps))
+            for j, p in enumerate(ps):
+                self.value_of[(cname, p)], self.key_of[(cname, p)] = f"{buf}[{j}]", buf
+            ops.append(_FmuOp(i, "get", c.fn_name("get", vtype), vr, buf, len(ps), writes={buf}, names=names,
+                              vtype=vtype))
+        return ops
 
     def outputs(self) -> list[str | _FmuOp]:
         """Step part 1: the output ports in evaluation order, each FMU's ready inputs pushed first."""
         body: list[str | _FmuOp] = []
-        ns = self.ns
         for gi, (cname, plist) in enumerate(self.groups):
             c = self.comps[cname]
             i = self.idx[cname]
             if isinstance(c, FMUComponent):
                 todo = [p for p in c.input_ports if p not in self.pushed[cname] and self.ready((cname, p))]
                 body += self.push(cname, todo, f"g{gi}")
-                ns[f"vo{i}_g{gi}"] = c.vr_array(plist)
-                ns[f"po{i}_g{gi}"] = ctypes.cast(
-                    byref(self.plan.bus, self.slot[(cname, plist[0])] * 8), POINTER(c_double)
-                )
-                getter = "fmi3GetFloat64" if c.fmi3 else "fmi2GetReal"
-                ks = [self.slot[(cname, p)] for p in plist]
-                ns[f"names{i}_g{gi}"] = tuple(zip(ks, plist, strict=True))
-                body.append(
-                    _FmuOp(i, "get", getter, f"vo{i}_g{gi}", f"po{i}_g{gi}", len(plist), writes=set(ks),
-                           names=f"names{i}_g{gi}")
-                )
+                body += self.fmu_gets(cname, plist, gi)
             elif isinstance(c, ScalarBlock):
-                body.append(f"bus[{self.slot[(cname, plist[0])]}] = cout{i}(t)")
+                k = self.slot[(cname, plist[0])]
+                body.append(f"bus[{k}] = cout{i}(t)")
             else:
                 for j, p in enumerate(c.inputs):
                     if self.ready((cname, p)) and p not in self.pushed[cname]:
@@ -353,9 +421,17 @@ class _Builder:
         for (cname, port), k in self.extra_slot.items():
             c = self.comps[cname]
             i = self.idx[cname]
+            vtype = c.port_type(port)
             self.ns[f"vx{i}_{k}"] = c.vr_array([port])
-            self.ns[f"px{k}"] = ctypes.cast(byref(self.plan.bus, k * 8), POINTER(c_double))
-            body.append(_FmuOp(i, "get", "get input", f"vx{i}_{k}", f"px{k}", 1, writes={k}))
+            if vtype == "Float64":
+                self.ns[f"px{k}"] = ctypes.cast(byref(self.plan.bus, k * 8), POINTER(c_double))
+                self.value_of[(cname, port)] = f"bus[{k}]"
+                body.append(_FmuOp(i, "get", "get input", f"vx{i}_{k}", f"px{k}", 1, writes={k}))
+            else:
+                self.ns[f"px{k}"] = (c.ctype(vtype) * 1)()
+                self.value_of[(cname, port)] = f"px{k}[0]"
+                body.append(_FmuOp(i, "get", c.fn_name("get", vtype), f"vx{i}_{k}", f"px{k}", 1,
+                                   writes={f"px{k}"}, vtype=vtype))
         return body
 
     def do_steps(self) -> list[str | _FmuOp]:
@@ -368,15 +444,20 @@ class _Builder:
 
     # --- recording -----------------------------------------------------------------------
     def record(self, cap: int) -> list[str]:
-        """Step part 3: the lines writing one row; column j of row r is ``rec[j * cap + r]``."""
+        """Step part 3: the lines writing one row; column j of row r is ``rec[j * cap + r]``.
+
+        Integer and Boolean columns are written through the recorder's int64 / uint64 views of the
+        same buffer (``reci`` / ``recu``), String columns as codes of the recorder's string table.
+        """
         rec = ["rec[r] = t"]
+        rec_buf = {"f": "rec", "i": "reci", "u": "recu", "s": "reci"}
         for j, (_, cname, port) in enumerate(self.system.records, 1):
             c = self.comps[cname]
             i = self.idx[cname]
-            if (cname, port) in self.slot:
-                expr = f"bus[{self.slot[(cname, port)]}]"
+            if (cname, port) in self.value_of and (cname, port) not in self.extra_slot:
+                expr = self.value_of[(cname, port)]
             elif (cname, port) in self.extra_slot:
-                expr = f"bus[{self.extra_slot[(cname, port)]}]"
+                expr = self.value_of[(cname, port)]
             elif port in ports(c)[0]:
                 expr = self.src_expr((cname, port)) or "0.0"
             else:  # a controller signal
@@ -384,7 +465,13 @@ class _Builder:
                 self.ns[f"sigarr{i}"] = sv  # keep the numpy array alive under the ctypes view
                 self.ns[f"sig{i}"] = (c_double * len(sv)).from_address(sv.ctypes.data)
                 expr = f"sig{i}[{c.signal_names.index(port)}]"
-            rec.append(f"rec[{j * cap} + r] = {expr}")
+            store = self.recorder.storage[j]
+            if store != "f":
+                self.ns.update(reci=self.recorder.buf_i64, recu=self.recorder.buf_u64)
+            if store == "s":
+                self.ns["strcode_"] = self.recorder.string_code
+                expr = f"strcode_({expr})"
+            rec.append(f"{rec_buf[store]}[{j * cap} + r] = {expr}")
         rec.append("r += 1")
         return rec
 
@@ -395,7 +482,11 @@ class _Builder:
 
     # --- lowering ------------------------------------------------------------------------
     def lower(self, items: list[str | _FmuOp]) -> list[str]:
-        """Consecutive calls of one Co-Simulation FMU -> one executor run each; the rest -> Python lines."""
+        """Consecutive calls of one FMU -> one executor run each; the rest -> Python lines.
+
+        A Model-Exchange FMU's Float64 calls and its doStep stay ctypes/Python lines (its doStep
+        integrates in Python); its calls of the other types go through the executor (``ex<i>``).
+        """
         out: list[str] = []
         run: list[_FmuOp] = []
         runs = self.plan.runs
@@ -404,8 +495,10 @@ class _Builder:
             if run:
                 k = len(runs)
                 runs.append(list(run))
+                i = run[0].comp
+                call = "ex" if self.comps[self.names[i]].kind == "me" else "do"
                 out.extend(x for op in run for x in op.lines)
-                out.append(f"if (s := do{run[0].comp}(run{k})) >= 0: failed_({k}, s, t)")
+                out.append(f"if (s := {call}{i}(run{k})) >= 0: failed_({k}, s, t)")
                 run.clear()
 
         for it in items:
@@ -414,10 +507,12 @@ class _Builder:
                 out.append(it)
                 continue
             c = self.comps[self.names[it.comp]]
-            if c.kind == "me":
+            if c.kind == "me" and (it.kind == "do" or it.vtype == "Float64"):
                 flush()
                 out.extend(self.me_lines(it, c))
                 continue
+            if c.kind == "me":
+                self.plan.me_exec.add(it.comp)
             # a run holds one component, and a set whose values come from a get of this run
             # must wait for it: the buffer lines of a run are executed before the run
             if run and (run[0].comp != it.comp or it.reads & set().union(*(o.writes for o in run))):
@@ -427,7 +522,7 @@ class _Builder:
         return out
 
     def me_lines(self, op: _FmuOp, c: FMUComponent) -> list[str]:
-        """A Model-Exchange FMU's call as ctypes/Python lines (its doStep integrates in Python)."""
+        """A Model-Exchange FMU's Float64 call as ctypes/Python lines (its doStep integrates in Python)."""
         i = op.comp
         check = f"if s > 1: raise StepFailure({i}, {op.what!r}, s, t)"
         if op.kind == "do":
@@ -442,6 +537,38 @@ class _Builder:
             lines.append(f"if ({total}) * 0.0 != 0.0: nonfinite({i}, {op.names}, t)")
         return lines
 
+
+def _by_type(c: FMUComponent, port_list: list[str]) -> list[tuple[str, list[str]]]:
+    """``port_list`` split by port type, Float64 first, then the types in order of appearance."""
+    groups: dict[str, list[str]] = {"Float64": []}
+    for p in port_list:
+        groups.setdefault(c.port_type(p), []).append(p)
+    return [(t, ps) for t, ps in groups.items() if ps]
+
+
+def _round_half_away(x: float) -> int:
+    return int(math.floor(abs(x) + 0.5)) * (1 if x >= 0 else -1)
+
+
+def _caster(fn: Callable[[float], int], name: str) -> Callable[[float, int, int], int]:
+    def cast(x: float, lo: int, hi: int) -> int:
+        if x != x or x in (math.inf, -math.inf):
+            raise ValueError(f"cast = {name!r}: cannot convert {x} into an integer input")
+        k = fn(x)
+        if not lo <= k <= hi:
+            raise ValueError(f"cast = {name!r}: {x} -> {k} is outside the input's range [{lo}, {hi}]")
+        return k
+
+    return cast
+
+
+#: the connection casts into integer inputs (``cosim.engine.system.CASTS``), range-checked
+_CASTS = {
+    "round": _caster(_round_half_away, "round"),
+    "floor": _caster(math.floor, "floor"),
+    "ceil": _caster(math.ceil, "ceil"),
+    "trunc": _caster(math.trunc, "trunc"),
+}
 
 
 def describe_failure(system: System, names: list[str], exc: StepFailure) -> str:

@@ -21,6 +21,7 @@ batches of the stream, then the rows of the tail that come after them.
 from __future__ import annotations
 
 import ctypes
+import json
 import mmap
 import os
 import time
@@ -34,6 +35,58 @@ import pyarrow.parquet as pq
 #: Suffixes of the working files next to ``signals.parquet`` while a run is going.
 STREAM_SUFFIX = ".arrows"
 TAIL_SUFFIX = ".tail"
+#: the string table of String columns (one JSON string a line, code k = line k), while a run is going
+STRINGS_SUFFIX = ".strings"
+
+#: FMI 3 port type -> (Arrow column type, storage in the 8-byte cells of the buffer: f = double,
+#: i = int64, u = uint64, s = int64 code into the string table)
+COLUMN_TYPES: dict[str, tuple[pa.DataType, str]] = {
+    "Float64": (pa.float64(), "f"),
+    "Float32": (pa.float32(), "f"),
+    "Boolean": (pa.bool_(), "i"),
+    "UInt64": (pa.uint64(), "u"),
+    "String": (pa.string(), "s"),
+    **{t: (pa.int64(), "i") for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64",
+                                      "Enumeration")},
+}
+
+
+def _storage(field: pa.Field) -> str:
+    t = field.type
+    if pa.types.is_string(t):
+        return "s"
+    if pa.types.is_uint64(t):
+        return "u"
+    if pa.types.is_integer(t) or pa.types.is_boolean(t):
+        return "i"
+    return "f"
+
+
+def _column(cells: np.ndarray, field: pa.Field, strings: list[str | None]) -> pa.Array:
+    """One column from its 8-byte cells (a float64 array viewed as the column's storage)."""
+    store = _storage(field)
+    if store == "f":
+        x = cells if pa.types.is_float64(field.type) else cells.astype(np.float32)
+        return pa.array(x, type=field.type)
+    ints = cells.view(np.uint64 if store == "u" else np.int64)
+    if store == "s":
+        return pa.array([strings[k] if 0 <= k < len(strings) else None for k in ints.tolist()], pa.string())
+    if pa.types.is_boolean(field.type):
+        return pa.array(ints != 0)
+    return pa.array(ints, type=field.type)
+
+
+def _read_strings(path: Path) -> list[str | None]:
+    """The string table of a run (code 0 is a missing string)."""
+    out: list[str | None] = [None]
+    try:
+        with open(path, encoding="utf-8") as f:
+            for line in f:
+                if line.endswith("\n"):  # a torn last line (the writer died) is dropped
+                    out.append(json.loads(line))
+    except (OSError, ValueError):
+        pass
+    return out
 
 
 class Recorder:
@@ -46,6 +99,11 @@ class Recorder:
         suffixes ``.arrows`` (the stream) and ``.tail`` (the buffer).
     aliases
         Column names after ``time``, in order.
+    types, units
+        Per alias: the port's FMI 3 type (``COLUMN_TYPES``; default Float64) and unit (kept in the
+        column's metadata as ``unit``).  Integer and Boolean values are stored exactly in the
+        buffer's 8-byte cells through int64/uint64 views (``buf_i64``, ``buf_u64``), strings as
+        codes of a string table (:meth:`string_code`).
     capacity
         Rows per buffer (and per Parquet row group).
     flush_every
@@ -54,16 +112,34 @@ class Recorder:
     """
 
     def __init__(
-        self, path: str | Path, aliases: list[str], capacity: int = 16384, flush_every: float = 1.0
+        self,
+        path: str | Path,
+        aliases: list[str],
+        capacity: int = 16384,
+        flush_every: float = 1.0,
+        types: list[str] | None = None,
+        units: list[str | None] | None = None,
     ) -> None:
         self.path = Path(path)
         self.stream_path = self.path.with_suffix(STREAM_SUFFIX)
         self.tail_path = self.path.with_suffix(TAIL_SUFFIX)
+        self.strings_path = self.path.with_suffix(STRINGS_SUFFIX)
         self.columns = ["time", *aliases]
         self.ncols = len(self.columns)
         self.capacity = int(capacity)
         self.flush_every = float(flush_every)
-        self.schema = pa.schema([(c, pa.float64()) for c in self.columns])
+        types = ["Float64", *(types or ["Float64"] * len(aliases))]
+        units = [None, *(units or [None] * len(aliases))]
+        fields = []
+        for c, t, u in zip(self.columns, types, units, strict=True):
+            meta = {"unit": u} if u else None
+            fields.append(pa.field(c, COLUMN_TYPES[t][0], metadata=meta))
+        self.schema = pa.schema(fields)
+        #: per column: how its cells are stored (f, i, u, s; ``COLUMN_TYPES``)
+        self.storage = [COLUMN_TYPES[t][1] for t in types]
+        self.strings: list[str | None] = [None]
+        self._codes: dict[bytes | None, int] = {None: 0}
+        self._strings_fd: int | None = None
         # the stream (with its schema) first: a reader of the tail needs the column names
         self.sink: pa.OSFile | None = pa.OSFile(str(self.stream_path), "wb")
         self.writer: pa.ipc.RecordBatchStreamWriter | None = pa.ipc.new_stream(self.sink, self.schema)
@@ -76,12 +152,30 @@ class Recorder:
         finally:
             os.close(fd)
         self.buf = (ctypes.c_double * (self.capacity * self.ncols)).from_buffer(self._map)
+        self.buf_i64 = (ctypes.c_int64 * (self.capacity * self.ncols)).from_buffer(self._map)
+        self.buf_u64 = (ctypes.c_uint64 * (self.capacity * self.ncols)).from_buffer(self._map)
         # column-major: each signal is one contiguous column, handed to Arrow without reshuffling
         self.view = np.frombuffer(self.buf, dtype=np.float64).reshape(self.ncols, self.capacity)
         # NaN times mark never-written rows (a reader of the tail stops at the first one)
         self.view[0, :] = np.nan
         self.rows = 0  # rows written to the stream so far
         self.last_flush = time.perf_counter()
+
+    def string_code(self, value: bytes | None) -> int:
+        """The code of a recorded string (an FMU's ``char *`` as bytes); a new one is appended to the table.
+
+        The table file is written with ``os.write`` before the code is used, so it is on disk
+        (page cache) whenever a row holding the code is, also when the process dies.
+        """
+        k = self._codes.get(value)
+        if k is None:
+            text = value.decode("utf-8", "replace")
+            if self._strings_fd is None:
+                self._strings_fd = os.open(self.strings_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            os.write(self._strings_fd, (json.dumps(text) + "\n").encode())
+            k = self._codes[value] = len(self.strings)
+            self.strings.append(text)
+        return k
 
     def due(self) -> bool:
         """True when the last flush is more than ``flush_every`` seconds ago."""
@@ -93,7 +187,8 @@ class Recorder:
         if nrows <= 0 or self.writer is None:
             return
         # no copies: the batch is serialized into the file before write_batch returns
-        arrays = [pa.array(self.view[j, :nrows]) for j in range(self.ncols)]
+        view, schema = self.view, self.schema
+        arrays = [_column(view[j, :nrows], schema.field(j), self.strings) for j in range(self.ncols)]
         self.writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self.schema))
         self.sink.flush()
         self.rows += nrows
@@ -107,8 +202,11 @@ class Recorder:
         self.writer = self.sink = None
         _, batches = read_stream(self.stream_path)
         write_parquet(self.path, self.schema, batches, self.capacity)
+        if self._strings_fd is not None:
+            os.close(self._strings_fd)
+            self._strings_fd = None
         # the map stays valid (the compiled plan may still reference it) after the file is gone
-        for p in (self.stream_path, self.tail_path):
+        for p in (self.stream_path, self.tail_path, self.strings_path):
             p.unlink(missing_ok=True)
 
 
@@ -143,7 +241,9 @@ def read_stream(path: Path) -> tuple[pa.Schema | None, Iterator[pa.RecordBatch]]
     return reader.schema, batches()
 
 
-def read_tail(path: Path, schema: pa.Schema, after: float) -> pa.RecordBatch | None:
+def read_tail(
+    path: Path, schema: pa.Schema, after: float, strings: list[str | None] | None = None
+) -> pa.RecordBatch | None:
     """The rows of a tail buffer recorded after time ``after`` (NaN: none yet).
 
     The buffer holds the rows since the last flush at the front, then older
@@ -167,7 +267,9 @@ def read_tail(path: Path, schema: pa.Schema, after: float) -> pa.RecordBatch | N
     n = int(np.argmin(ok)) if not ok.all() else t.size
     if n == 0:
         return None
-    return pa.RecordBatch.from_arrays([pa.array(view[j, :n].copy()) for j in range(ncols)], schema=schema)
+    strings = strings or [None]
+    cols = [_column(view[j, :n].copy(), schema.field(j), strings) for j in range(ncols)]
+    return pa.RecordBatch.from_arrays(cols, schema=schema)
 
 
 def write_parquet(path: Path, schema: pa.Schema, batches: Iterable[pa.RecordBatch], capacity: int) -> int:
@@ -225,13 +327,14 @@ def recover_signals(path: str | Path, schema: pa.Schema | None = None) -> int | 
             if b.num_rows:
                 last = float(b.column(0)[-1].as_py())
             yield b
-        rest = read_tail(tail, schema, last)  # the rows after the last flush
+        # the rows after the last flush
+        rest = read_tail(tail, schema, last, _read_strings(path.with_suffix(STRINGS_SUFFIX)))
         if rest is not None:
             yield rest
 
     rows = write_parquet(path, schema, batches(), max(1, capacity))
     # a conversion the dead process had begun leaves its temporary file
-    for p in (stream, tail, *path.parent.glob(f".{path.name}.*.tmp")):
+    for p in (stream, tail, path.with_suffix(STRINGS_SUFFIX), *path.parent.glob(f".{path.name}.*.tmp")):
         p.unlink(missing_ok=True)
     return rows
 

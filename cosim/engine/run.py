@@ -117,40 +117,36 @@ def validate_scenario(scenario: Scenario | str | Path) -> System:
             scenario = table.for_validation(scenario)
     system = build_system(scenario)
     try:
-        probe_steps(system)
+        probe_steps(system, model_exchange=True)
     finally:
         system.free()
     return system
 
 
-def probe_steps(system: System) -> None:
-    """Ask each Co-Simulation FMU (a separate, throw-away instance) to take one step of size h.
+def probe_steps(system: System, model_exchange: bool = False) -> None:
+    """Probe each FMU with a throw-away twin: its parameters, the ports the run reads, one step of h.
 
     FMI 2.0 has no attribute that declares the step sizes an FMU accepts, so
-    the honest check is to try: an FMU that refuses h with error/discard is
-    reported as bad input (exit 2) before the run starts.
+    the honest check is to try: an FMU that refuses h with error/discard, or
+    fails to initialize or to give a port the run uses, is reported as bad
+    input (exit 2) before the run starts (``FMUComponent.probe``).  Model-Exchange
+    FMUs are probed only when ``model_exchange`` (``cosim validate``): a run
+    integrates them itself.
     """
     run = system.scenario.run
+    used: dict[str, list[str]] = {}
+    for con in system.connections:
+        used.setdefault(con.src[0], []).append(con.src[1])
+    for _, cname, port in system.records:
+        used.setdefault(cname, []).append(port)
     for name, c in system.fmus().items():
-        if c.kind != "cs" or getattr(c.md.coSimulation, "canBeInstantiatedOnlyOncePerProcess", False):
-            continue  # ME steps are the master's; a once-per-process FMU cannot have a throw-away twin
-        probe = FMUComponent(name, c.info, "cs", None, None, c.parameters, c.where)
-        try:
-            probe.instantiate(run["start"], run["stop"], instance_name=f"{name}_probe")
-            args = (True, *probe.do_args) if probe.fmi3 else (1,)
-            s = probe.raw_do(probe.handle, run["start"], run["step"], *args)
-            if s > 1:
-                raise UserError(
-                    f"{c.where}: the FMU refuses the communication step [run] step = {run['step']:g} s "
-                    f"(fmiDoStep returned status {s}){probe.last_log()}. Choose a step size it "
-                    "accepts."
-                )
-        except SimulationError as exc:
-            raise UserError(
-                f"{c.where}: the FMU cannot be initialized with these parameters: {exc}"
-            ) from None
-        finally:
-            probe.free()
+        if c.kind == "me" and not model_exchange:
+            continue
+        if getattr(c.md.coSimulation if c.kind == "cs" else c.md.modelExchange,
+                   "canBeInstantiatedOnlyOncePerProcess", False):
+            continue  # a once-per-process FMU cannot have a throw-away twin
+        ports = [p for p in dict.fromkeys(used.get(name, [])) if p in c.output_ports or p in c.input_ports]
+        c.probe(run["start"], run["stop"], run["step"], ports)
 
 
 def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]) -> RunResult:
@@ -162,7 +158,10 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
     started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     # run.json first: a process that dies from here on leaves a folder recover_run understands
     _write_run_json(out, system, "running", "", 0.0, 0, started, context)
-    recorder = Recorder(out / "signals.parquet", aliases)
+    columns = system.record_columns()  # each recorded port's type and unit
+    recorder = Recorder(
+        out / "signals.parquet", aliases, types=[t for _, t, _ in columns], units=[u for _, _, u in columns]
+    )
     plan = Plan(system, recorder)
     events: dict[int, list[dict[str, Any]]] = {}
     for ev in scenario.data["events"]:
@@ -334,7 +333,7 @@ def _write_run_json(
 #: faulthandler's native traceback of a crashed child, in the run folder (first line: the plan's lines)
 CRASH_LOG = "crash.log"
 _PLAN_LINES = "cosim plan lines: "
-_PLAN_CALL = re.compile(r"\b(?:set|get|do|cout|cupd|bout|bupd)(\d+)\(")
+_PLAN_CALL = re.compile(r"\b(?:set|get|do|ex|cout|cupd|bout|bupd)(\d+)\(")
 _PLAN_FRAME = re.compile(r'File "<cosim step plan>", line (\d+)')
 
 

@@ -46,6 +46,7 @@ CONNECTION_KEYS = {
     "factor": (NUM, False),
     "offset": (NUM, False),
     "delay": ((bool,), False),
+    "cast": ((str,), False),  # Real -> integer input: round | floor | ceil | trunc (cosim.engine.system)
 }
 EVENT_KEYS = {
     "time": (NUM, True),

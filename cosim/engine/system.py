@@ -19,7 +19,7 @@ import fmus
 from cosim.engine.archive import check_fmu_archive
 from cosim.engine.blocks import EVENT_METHODS, add_import_path, feedthrough_of, make_block, settable_names
 from cosim.engine.errors import UserError
-from cosim.engine.fmu import FMUComponent
+from cosim.engine.fmu import FLOAT_TYPES, INT_TYPES, FMUComponent
 from cosim.engine.scenario import Scenario, split_ref
 from cosim.engine.suggest import did_you_mean
 
@@ -33,6 +33,61 @@ class Connection:
     factor: float = 1.0
     offset: float = 0.0
     delay: bool = False
+    cast: str | None = None  # Real -> integer: "round" (half away from zero) | "floor" | "ceil" | "trunc"
+    src_type: str = "Float64"  # FMI 3 type names; blocks exchange Float64
+    dst_type: str = "Float64"
+
+
+#: the ``cast`` values of a connection into an integer (or Float32) input
+CASTS = ("round", "floor", "ceil", "trunc")
+
+
+def check_types(src_type: str, dst_type: str, con: dict[str, Any], where: str) -> None:
+    """The connection rules between port types; a refusal names the rule.
+
+    Same type: always.  Integer, Enumeration, Boolean or Float32 -> Float64: exact (integers beyond
+    2**53 round to the nearest double).  Float -> integer types, integer -> another integer type and
+    Float64 -> Float32: only with an explicit ``cast`` (range-checked each step).  A factor or offset
+    needs a Float64 destination or a cast.  Anything else (String with another type, anything ->
+    Boolean) is refused.
+    """
+    cast = con.get("cast")
+    if cast is not None and cast not in CASTS:
+        raise UserError(
+            f"{where} key 'cast': {cast!r} is not a cast{did_you_mean(cast, CASTS)} "
+            f"(one of {', '.join(CASTS)})."
+        )
+    numeric = FLOAT_TYPES + INT_TYPES
+    flow = f"{con['from']} ({src_type}) -> {con['to']} ({dst_type})"
+    if src_type == dst_type:
+        ok = cast is None or dst_type in numeric
+    elif dst_type == "Float64":
+        ok = src_type in numeric + ("Boolean",)
+    elif dst_type in INT_TYPES + ("Float32",):
+        if src_type in numeric and cast is None:
+            raise UserError(
+                f"{where}: {flow} converts a number into a {dst_type}; say how with "
+                f'cast = "round" | "floor" | "ceil" | "trunc" on this connection.'
+            )
+        ok = src_type in numeric
+    else:
+        ok = False
+    if not ok:
+        raise UserError(
+            f"{where}: {flow}: cosim connects equal types, Integer/Enumeration/Boolean/Float32 into "
+            "Float64 (exact), and numbers into integer or Float32 inputs with an explicit cast; "
+            f"{src_type} into {dst_type} is none of these."
+        )
+    scaled = con.get("factor", 1.0) != 1.0 or con.get("offset", 0.0) != 0.0
+    if scaled and dst_type != "Float64" and cast is None:
+        raise UserError(
+            f"{where}: a factor or offset into the {dst_type} input {con['to']} needs a cast "
+            '(cast = "round" | "floor" | "ceil" | "trunc").'
+        )
+    if con.get("delay") and (src_type != "Float64" or dst_type != "Float64"):
+        raise UserError(
+            f"{where} key 'delay': one-step delays are exchanged as Float64 only; {flow} is not."
+        )
 
 
 class System:
@@ -52,6 +107,22 @@ class System:
         self.inbound = {c.dst: c for c in connections}
         #: (alias, component, port) of the [record] table, ports in canonical form
         self.records = [(a, *canonical(components, r)) for a, r in scenario.data["record"].items()]
+
+    def port_type(self, cname: str, port: str) -> str:
+        """The FMI 3 type name of a port or signal (blocks and controller signals: Float64)."""
+        c = self.components[cname]
+        if isinstance(c, FMUComponent):
+            return c.port_type(port)
+        return "Float64"
+
+    def record_columns(self) -> list[tuple[str, str, str | None]]:
+        """(alias, port type, unit) of each recorded signal, for the recorder's column types."""
+        out = []
+        for alias, cname, port in self.records:
+            c = self.components[cname]
+            unit = c.unit(port) if isinstance(c, FMUComponent) else None
+            out.append((alias, self.port_type(cname, port), unit))
+        return out
 
     def fmus(self) -> dict[str, FMUComponent]:
         return {n: c for n, c in self.components.items() if isinstance(c, FMUComponent)}
@@ -150,12 +221,13 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                 f"{did_you_mean(port, valid)}"
             )
         c = components[cname]
-        if isinstance(c, FMUComponent) and not c.is_real(port):
-            raise UserError(
-                f"{where} key {key!r}: {ref} is not a Real/Float64 variable; only real signals are "
-                "exchanged between components."
-            )
+        if isinstance(c, FMUComponent):
+            c.port_type(port, f"{where} key {key!r}")  # Binary and Clock refused with the reason
         return cname, port
+
+    def type_of(ref: tuple[str, str]) -> str:
+        c = components[ref[0]]
+        return c.port_type(ref[1]) if isinstance(c, FMUComponent) else "Float64"
 
     connections: list[Connection] = []
     seen: dict[tuple[str, str], int] = {}
@@ -169,6 +241,8 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                 f"#{seen[d] + 1}; an input takes exactly one connection (add a Sum block to combine)."
             )
         seen[d] = i
+        st, dt = type_of(s), type_of(d)
+        check_types(st, dt, con, where)
         connections.append(
             Connection(
                 s,
@@ -176,6 +250,9 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                 float(con.get("factor", 1.0)),
                 float(con.get("offset", 0.0)),
                 bool(con.get("delay", False)),
+                con.get("cast"),
+                st,
+                dt,
             )
         )
 
@@ -194,7 +271,7 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                         f"{where} key 'target': input {ev['target']} is driven by a connection; "
                         "setting it would be overwritten at the next step."
                     )
-                c.check_event_target(var, ev["value"], "target")
+                c.check_event_target(var, ev["value"], "value", where)
             elif var not in settable_names(c):
                 can = settable_names(c)
                 raise UserError(
@@ -229,8 +306,8 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                 f"{where} key {alias!r}: component {cname!r} has no port or signal {port!r}"
                 f"{did_you_mean(port, valid)}"
             )
-        if isinstance(c, FMUComponent) and not c.is_real(port):
-            raise UserError(f"{where} key {alias!r}: {ref} is not a Real/Float64 variable.")
+        if isinstance(c, FMUComponent):
+            c.port_type(port, f"{where} key {alias!r}")
     order = evaluation_order(components, connections, src)
     return System(scenario, components, connections, order)
 

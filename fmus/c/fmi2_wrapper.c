@@ -3,6 +3,8 @@
 #include "fmi2Functions.h"
 #include "fmu_common.h"
 
+#include <stdbool.h>
+
 #include <stddef.h>
 
 #define INST ((Instance *)c)
@@ -91,14 +93,18 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[])
 {
-    (void)vr; (void)value;
-    return nvr ? unsupported(c, "fmi2GetBoolean") : fmi2OK;
+    for (size_t i = 0; i < nvr; i++) {  /* fmi2Boolean is an int, the model's is a bool */
+        bool b = false;
+        Status s = fmu_get_typed(INST, VT_BOOL, &vr[i], 1, &b);
+        if (s >= ST_ERROR) RET(s);
+        value[i] = b ? fmi2True : fmi2False;
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
-    (void)vr; (void)value;
-    return nvr ? unsupported(c, "fmi2GetString") : fmi2OK;
+    RET(fmu_get_typed(INST, VT_STRING, vr, nvr, (void *)value));
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[])
@@ -113,14 +119,17 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[])
 {
-    (void)vr; (void)value;
-    return nvr ? unsupported(c, "fmi2SetBoolean") : fmi2OK;
+    for (size_t i = 0; i < nvr; i++) {
+        bool b = value[i] != fmi2False;
+        Status s = fmu_set_typed(INST, VT_BOOL, &vr[i], 1, &b);
+        if (s >= ST_ERROR) RET(s);
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[])
 {
-    (void)vr; (void)value;
-    return nvr ? unsupported(c, "fmi2SetString") : fmi2OK;
+    RET(fmu_set_typed(INST, VT_STRING, vr, nvr, (const void *)value));
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *s) { RET(fmu_get_state(INST, (void **)s)); }

@@ -132,33 +132,34 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, VRS, const fmi3Int32 values[], si
     RET(fmu_set_int32(INST, vr, nvr, values));
 }
 
-#define NO_GETTER(T, NAME) \
+#define TYPED_GETTER(T, NAME, VT) \
     fmi3Status NAME(fmi3Instance instance, VRS, T values[], size_t nValues) \
-    { (void)values; (void)nValues; NO_VARIABLES(#NAME); }
-#define NO_SETTER(T, NAME) \
+    { (void)nValues; RET(fmu_get_typed(INST, VT, vr, nvr, (void *)values)); }
+#define TYPED_SETTER(T, NAME, VT) \
     fmi3Status NAME(fmi3Instance instance, VRS, const T values[], size_t nValues) \
-    { (void)values; (void)nValues; NO_VARIABLES(#NAME); }
+    { (void)nValues; RET(fmu_set_typed(INST, VT, vr, nvr, (const void *)values)); }
 
-NO_GETTER(fmi3Float32, fmi3GetFloat32)
-NO_GETTER(fmi3Int8, fmi3GetInt8)
-NO_GETTER(fmi3UInt8, fmi3GetUInt8)
-NO_GETTER(fmi3Int16, fmi3GetInt16)
-NO_GETTER(fmi3UInt16, fmi3GetUInt16)
-NO_GETTER(fmi3UInt32, fmi3GetUInt32)
-NO_GETTER(fmi3Int64, fmi3GetInt64)
-NO_GETTER(fmi3UInt64, fmi3GetUInt64)
-NO_GETTER(fmi3Boolean, fmi3GetBoolean)
-NO_GETTER(fmi3String, fmi3GetString)
-NO_SETTER(fmi3Float32, fmi3SetFloat32)
-NO_SETTER(fmi3Int8, fmi3SetInt8)
-NO_SETTER(fmi3UInt8, fmi3SetUInt8)
-NO_SETTER(fmi3Int16, fmi3SetInt16)
-NO_SETTER(fmi3UInt16, fmi3SetUInt16)
-NO_SETTER(fmi3UInt32, fmi3SetUInt32)
-NO_SETTER(fmi3Int64, fmi3SetInt64)
-NO_SETTER(fmi3UInt64, fmi3SetUInt64)
-NO_SETTER(fmi3Boolean, fmi3SetBoolean)
-NO_SETTER(fmi3String, fmi3SetString)
+/* fmi3Boolean is C99 bool, fmi3String const char *: the model's own representations */
+TYPED_GETTER(fmi3Float32, fmi3GetFloat32, VT_FLOAT32)
+TYPED_GETTER(fmi3Int8, fmi3GetInt8, VT_INT8)
+TYPED_GETTER(fmi3UInt8, fmi3GetUInt8, VT_UINT8)
+TYPED_GETTER(fmi3Int16, fmi3GetInt16, VT_INT16)
+TYPED_GETTER(fmi3UInt16, fmi3GetUInt16, VT_UINT16)
+TYPED_GETTER(fmi3UInt32, fmi3GetUInt32, VT_UINT32)
+TYPED_GETTER(fmi3Int64, fmi3GetInt64, VT_INT64)
+TYPED_GETTER(fmi3UInt64, fmi3GetUInt64, VT_UINT64)
+TYPED_GETTER(fmi3Boolean, fmi3GetBoolean, VT_BOOL)
+TYPED_GETTER(fmi3String, fmi3GetString, VT_STRING)
+TYPED_SETTER(fmi3Float32, fmi3SetFloat32, VT_FLOAT32)
+TYPED_SETTER(fmi3Int8, fmi3SetInt8, VT_INT8)
+TYPED_SETTER(fmi3UInt8, fmi3SetUInt8, VT_UINT8)
+TYPED_SETTER(fmi3Int16, fmi3SetInt16, VT_INT16)
+TYPED_SETTER(fmi3UInt16, fmi3SetUInt16, VT_UINT16)
+TYPED_SETTER(fmi3UInt32, fmi3SetUInt32, VT_UINT32)
+TYPED_SETTER(fmi3Int64, fmi3SetInt64, VT_INT64)
+TYPED_SETTER(fmi3UInt64, fmi3SetUInt64, VT_UINT64)
+TYPED_SETTER(fmi3Boolean, fmi3SetBoolean, VT_BOOL)
+TYPED_SETTER(fmi3String, fmi3SetString, VT_STRING)
 
 fmi3Status fmi3GetBinary(fmi3Instance instance, VRS, size_t valueSizes[], fmi3Binary values[], size_t nValues)
 {

@@ -2,6 +2,8 @@
  * state handling shared by the FMI 2.0 and FMI 3.0 wrappers of all models. */
 #include "fmu_common.h"
 
+#include <stdbool.h>
+
 #include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
@@ -235,6 +237,41 @@ Status fmu_set_int32(Instance *inst, const unsigned vr[], size_t n, const int32_
                         PHASES(PH_INSTANTIATED, PH_INIT, PH_STEP, PH_EVENT, PH_CONTINUOUS))) return ST_ERROR;
     for (size_t i = 0; i < n; i++)
         if (model_set_int32(inst, vr[i], v[i]) >= ST_ERROR) return ST_ERROR;
+    return ST_OK;
+}
+
+static const char *const TYPE_NAMES[] = {"Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64",
+                                         "UInt64", "Boolean", "String"};
+static const size_t TYPE_SIZES[] = {sizeof(float), 1, 1, 2, 2, 4, 8, 8, sizeof(bool), sizeof(const char *)};
+
+__attribute__((weak)) Status model_get_typed(Instance *inst, VarType type, unsigned vr, void *value)
+{
+    (void)value;
+    return fmu_fail(inst, "get%s: no %s variable with value reference %u", TYPE_NAMES[type], TYPE_NAMES[type], vr);
+}
+
+__attribute__((weak)) Status model_set_typed(Instance *inst, VarType type, unsigned vr, const void *value)
+{
+    (void)value;
+    return fmu_fail(inst, "set%s: no %s variable with value reference %u", TYPE_NAMES[type], TYPE_NAMES[type], vr);
+}
+
+Status fmu_get_typed(Instance *inst, VarType type, const unsigned vr[], size_t n, void *v)
+{
+    if (!inst) return ST_ERROR;
+    char *p = v;
+    for (size_t i = 0; i < n; i++)
+        if (model_get_typed(inst, type, vr[i], p + i * TYPE_SIZES[type]) >= ST_ERROR) return ST_ERROR;
+    return ST_OK;
+}
+
+Status fmu_set_typed(Instance *inst, VarType type, const unsigned vr[], size_t n, const void *v)
+{
+    if (fmu_check_phase(inst, "set", PHASES(PH_INSTANTIATED, PH_INIT, PH_STEP, PH_EVENT, PH_CONTINUOUS)))
+        return ST_ERROR;
+    const char *p = v;
+    for (size_t i = 0; i < n; i++)
+        if (model_set_typed(inst, type, vr[i], p + i * TYPE_SIZES[type]) >= ST_ERROR) return ST_ERROR;
     return ST_OK;
 }
 

@@ -64,6 +64,13 @@ Status fmu_get_float64(Instance *inst, const unsigned vr[], size_t n, double v[]
 Status fmu_set_float64(Instance *inst, const unsigned vr[], size_t n, const double v[]);
 Status fmu_get_int32(Instance *inst, const unsigned vr[], size_t n, int32_t v[]);
 Status fmu_set_int32(Instance *inst, const unsigned vr[], size_t n, const int32_t v[]);
+/* Variables of the other FMI types (FMI 3 Float32, Int8..UInt64, Boolean, String; FMI 2 Boolean and
+ * String): v is an array of the type's C representation (bool for VT_BOOL, const char * for VT_STRING). */
+typedef enum {
+    VT_FLOAT32, VT_INT8, VT_UINT8, VT_INT16, VT_UINT16, VT_UINT32, VT_INT64, VT_UINT64, VT_BOOL, VT_STRING
+} VarType;
+Status fmu_get_typed(Instance *inst, VarType type, const unsigned vr[], size_t n, void *v);
+Status fmu_set_typed(Instance *inst, VarType type, const unsigned vr[], size_t n, const void *v);
 Status fmu_get_state(Instance *inst, void **saved);
 Status fmu_set_state(Instance *inst, const void *saved);
 Status fmu_free_state(Instance *inst, void **saved);
@@ -86,6 +93,10 @@ Status model_get_float64(Instance *inst, unsigned vr, double *v);
 Status model_set_float64(Instance *inst, unsigned vr, double v);
 Status model_get_int32(Instance *inst, unsigned vr, int32_t *v);
 Status model_set_int32(Instance *inst, unsigned vr, int32_t v);
+/* Optional (weak defaults in fmu_common.c refuse every value reference): one value of another type;
+ * *value is the type's C representation; a string stays owned by the model until its next call. */
+Status model_get_typed(Instance *inst, VarType type, unsigned vr, void *value);
+Status model_set_typed(Instance *inst, VarType type, unsigned vr, const void *value);
 Status model_do_step(Instance *inst, double h);         /* state at inst->time -> inst->time + h */
 Status model_exit_init(Instance *inst);                  /* parameters are final: set up what depends on them */
 size_t model_nx(void);                                   /* continuous states (Model Exchange) */

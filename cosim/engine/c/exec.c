@@ -1,8 +1,10 @@
 /* The step executor of cosim.master: a contiguous run of FMU operations in one foreign call.
  *
- * The compiled step plan (cosim/master.py) hands each run as an array of op_t: the FMU's own
+ * The compiled step plan (cosim/engine/plan.py) hands each run as an array of op_t: the FMU's own
  * fmi2SetReal / fmi2GetReal / fmi2DoStep (FMI 3: fmi3SetFloat64 / fmi3GetFloat64 / fmi3DoStep)
- * function pointer, its instance, the value references and the value buffer.  Every status is
+ * function pointer (or the setter/getter of another type: fmi2GetInteger/Boolean/String, fmi3GetInt8
+ * ... fmi3GetString share the call shape (instance, vr, nvr, values[, nValues]), so SET and GET run
+ * them with vals pointing to a buffer of the type), its instance, the value references and the value buffer.  Every status is
  * checked, and the outputs of a get marked check_finite are tested for NaN/inf, in the same
  * order as the Python loop did; the first failure stops the run and is reported by op index.
  */
@@ -15,6 +17,8 @@
 
 enum { SET2 = 0, GET2 = 1, DO2 = 2, SET3 = 3, GET3 = 4, DO3 = 5 };
 enum { FAIL_STATUS = 0, FAIL_NONFINITE = 1, FAIL_TERMINATE = 2 };
+/* check_finite: 1 = the values are doubles, FINITE_FLOAT32 = floats (fmi3GetFloat32) */
+enum { FINITE_FLOAT32 = 2 };
 
 typedef int (*set2_t)(void *, const unsigned int *, size_t, const double *);
 typedef int (*get2_t)(void *, const unsigned int *, size_t, double *);
@@ -25,7 +29,7 @@ typedef int (*do3_t)(void *, double, double, bool, bool *, bool *, bool *, doubl
 
 typedef struct {
     int kind;          /* SET2 ... DO3 */
-    int check_finite;  /* GET*: fail if an output is NaN or infinite */
+    int check_finite;  /* GET*: fail if an output is NaN or infinite (1: doubles, FINITE_FLOAT32: floats) */
     void *fn;          /* the FMU's function */
     void *inst;        /* its instance handle */
     const void *vr;    /* value references (unsigned int for FMI 2, uint32_t for FMI 3) */
@@ -74,7 +78,16 @@ EXPORT int cosim_run_ops(const run_t *r) {
             info[1] = FAIL_TERMINATE;
             return k;
         }
-        if (o->check_finite) {
+        if (o->check_finite == FINITE_FLOAT32) {
+            const float *v = (const float *)(const void *)o->vals;
+            for (size_t j = 0; j < o->n; j++) {
+                if (!isfinite(v[j])) {
+                    info[1] = FAIL_NONFINITE;
+                    info[2] = (int)j;
+                    return k;
+                }
+            }
+        } else if (o->check_finite) {
             for (size_t j = 0; j < o->n; j++) {
                 if (!isfinite(o->vals[j])) {
                     info[1] = FAIL_NONFINITE;

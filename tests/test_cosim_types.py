@@ -1,0 +1,183 @@
+"""Every FMI variable type as a port (issue 12, item 1), on the project's own TypedPorts test FMU.
+
+fmus/c/test_types.c (built by tests/testfmus.py with fmus.package) has inputs and outputs of every
+type of its FMI version.  Each run goes through ``run_scenario`` and is compared with
+``fmpy.simulate_fmu`` on the same time grid, sample for sample, and with the model's formulas.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+import testfmus
+from fmpy import simulate_fmu
+
+from cosim.engine.errors import UserError
+from cosim.engine.run import run_scenario
+from cosim.engine.scenario import Scenario
+from cosim.engine.system import build_system
+
+H, STOP = 0.1, 1.0
+
+
+@pytest.fixture(scope="module", params=[2, 3])
+def fmu(request) -> tuple[int, str]:
+    return request.param, str(testfmus.types_fmu(request.param))
+
+
+def scenario(out: Path, components, connections=(), record=None, events=()) -> Scenario:
+    return Scenario.from_dict({
+        "run": {"name": "types", "stop": STOP, "step": H, "output": str(out)},
+        "components": components, "connections": list(connections), "events": list(events),
+        "record": record or {},
+    })
+
+
+def run(sc: Scenario) -> pd.DataFrame:
+    res = run_scenario(sc)
+    assert res.status == "ok", res.message
+    return pd.read_parquet(res.out_dir / "signals.parquet")
+
+
+def test_typed_outputs_match_fmpy_sample_for_sample(fmu, tmp_path):
+    v, path = fmu
+    params = {"k0": 5, "tag": "Q", "gain": 0.25}
+    starts = {"k_in": 3, "b_in": True, "s_in": "xy", "e_in": 2}
+    outs = ["count", "k_out", "b_out", "flag", "mode", "e_out", "y"]
+    if v == 3:
+        outs += ["f32_out", "int8_out", "uint16_out", "int64_out", "uint64_out"]
+        starts.update(f32_in=1.5, int8_in=120, uint16_in=65530, int64_in=-(2**62), uint64_in=2**64 - 3)
+    comp = {"fmu": path, "parameters": {**params, **starts}}
+    df = run(scenario(tmp_path, {"p": comp}, record={o: f"p.{o}" for o in [*outs, "label"]}))
+    ref = simulate_fmu(path, stop_time=STOP, step_size=H, output_interval=H, output=outs,
+                       start_values={**params, **starts})
+    np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"])  # same grid, no one-step shift
+    for o in outs:
+        np.testing.assert_array_equal(df[o].to_numpy(), ref[o], err_msg=o)
+    # the types survive into signals.parquet (int64 / bool / float32 / string columns)
+    schema = pq.read_schema(tmp_path / "signals.parquet")
+    assert str(schema.field("count").type) == "int64" and str(schema.field("flag").type) == "bool"
+    assert str(schema.field("label").type) == "string"
+    assert schema.field("y").metadata == {b"unit": b"rad"}
+    if v == 3:
+        assert str(schema.field("f32_out").type) == "float"
+        assert str(schema.field("uint64_out").type) == "uint64"
+        assert df["uint64_out"].iloc[3] == (2**64 - 3 + 5 + 3) % 2**64  # wrapped in the FMU, exact here
+        assert df["int8_out"].iloc[0] == 125 and df["int8_out"].iloc[3] == -128
+    # fmpy does not record strings: the label is checked against the model's formula
+    count = df["count"].to_numpy()
+    assert list(df["label"]) == [f"Qxy:{k}" for k in count]
+
+
+def test_typed_connections_carry_every_type(fmu, tmp_path):
+    """src outputs -> dst inputs of the same type, Integer/Boolean -> Real, a String, an event."""
+    v, path = fmu
+    cons = [("src.count", "dst.k_in"), ("src.flag", "dst.b_in"), ("src.label", "dst.s_in"),
+            ("src.mode", "dst.e_in"), ("src.count", "dst.u"), ("src.flag", "g.in")]
+    rec = {"count": "src.count", "flag": "src.flag", "mode": "src.mode", "k_out": "dst.k_out",
+           "b_out": "dst.b_out", "dlabel": "dst.label", "e_out": "dst.e_out", "dy": "dst.y", "g": "g.out"}
+    if v == 3:
+        cons += [("src.f32_out", "dst.f32_in"), ("src.uint64_out", "dst.uint64_in")]
+        rec.update(f32="dst.f32_out", u64="dst.uint64_out")
+    comps = {"src": {"fmu": path, "parameters": {"k0": 5, "tag": "Q"}}, "dst": {"fmu": path},
+             "g": {"block": "Gain", "parameters": {"k": 2.0}}}
+    ev = [{"time": 0.3, "action": "set", "target": "src.s_in", "value": "zz"}]
+    df = run(scenario(tmp_path, comps, [{"from": a, "to": b} for a, b in cons], rec, ev))
+    count, steps = df["count"].to_numpy(), np.arange(len(df))
+    np.testing.assert_array_equal(count, 5 + steps)
+    np.testing.assert_array_equal(df["k_out"], 2 * count + steps)  # feedthrough in the same step
+    np.testing.assert_array_equal(df["b_out"], ~df["flag"].to_numpy())
+    np.testing.assert_array_equal(df["e_out"], df["mode"])
+    np.testing.assert_array_equal(df["dy"], count + count + df["flag"].astype(int) + df["mode"])
+    np.testing.assert_array_equal(df["g"], 2.0 * df["flag"].astype(float))
+    s_in = ["a" if t < 0.3 - 1e-9 else "zz" for t in df["time"]]
+    assert list(df["dlabel"]) == [f"TQ{s}:{k}:{n}" for s, k, n in zip(s_in, count, steps, strict=True)]
+    if v == 3:
+        np.testing.assert_array_equal(df["f32"], (0.5 * (0.0 + count) + steps).astype(np.float32))
+        np.testing.assert_array_equal(df["u64"], (count + steps).astype(np.uint64))
+
+
+def test_only_used_outputs_are_read(fmu, tmp_path):
+    """A plant with String/Boolean/Integer outputs runs when only its Real output is used."""
+    _, path = fmu
+    df = run(scenario(tmp_path, {"p": {"fmu": path, "parameters": {"gain": 1.0}}}, record={"y": "p.y"}))
+    np.testing.assert_allclose(df["y"], 1.0 + np.arange(len(df)))
+
+
+def test_real_to_integer_needs_a_cast(fmu, tmp_path):
+    _, path = fmu
+    comps = {"src": {"fmu": path, "parameters": {"gain": 0.5}}, "dst": {"fmu": path}}
+    con = {"from": "src.y", "to": "dst.k_in"}
+    refused = r"\[\[connections\]\] #1: src.y \(Float64\) -> dst.k_in \(Int32\).*cast"
+    with pytest.raises(UserError, match=refused):
+        build_system(scenario(tmp_path, comps, [con]))
+    rec = {"y": "src.y", "k_out": "dst.k_out"}
+    for cast, f in (("floor", np.floor), ("ceil", np.ceil), ("trunc", np.trunc)):
+        df = run(scenario(tmp_path / cast, comps, [{**con, "cast": cast}], rec))
+        np.testing.assert_array_equal(df["k_out"], 2 * f(df["y"]).astype(int) + np.arange(len(df)))
+    df = run(scenario(tmp_path / "round", comps, [{**con, "cast": "round"}], rec))
+    # round half away from zero: 1.5 -> 2, 2.5 -> 3 (not Python's banker's rounding)
+    np.testing.assert_array_equal(df["k_out"], 2 * np.floor(df["y"] + 0.5).astype(int) + np.arange(len(df)))
+
+
+@pytest.mark.parametrize(
+    ("con", "match"),
+    [
+        ({"from": "src.label", "to": "dst.k_in"}, r"String into Int32 is none of these"),
+        ({"from": "src.y", "to": "dst.b_in"}, r"Float64 into Boolean is none of these"),
+        ({"from": "src.count", "to": "dst.s_in"}, r"Int32 into String is none of these"),
+        ({"from": "src.count", "to": "dst.k_in", "factor": 2.0}, r"factor or offset .* needs a cast"),
+        ({"from": "src.y", "to": "dst.k_in", "cast": "nearest"}, r"key 'cast': 'nearest' is not a cast"),
+        ({"from": "src.count", "to": "dst.k_in", "delay": True}, r"key 'delay'"),
+    ],
+)
+def test_incompatible_connections_refused(fmu, tmp_path, con, match):
+    _, path = fmu
+    comps = {"src": {"fmu": path}, "dst": {"fmu": path}}
+    with pytest.raises(UserError, match=match):
+        build_system(scenario(tmp_path, comps, [con]))
+
+
+@pytest.mark.parametrize(
+    ("target", "value", "match"),
+    [
+        ("p.k_in", 1.5, r"\[\[events\]\] #1 key 'value': variable 'k_in' is (Int32|Integer)"),
+        ("p.b_in", 1, r"\[\[events\]\] #1 key 'value': variable 'b_in' is Boolean"),
+        ("p.s_in", 3, r"\[\[events\]\] #1 key 'value': variable 's_in' is String"),
+        ("p.e_in", 7, r"\[\[events\]\] #1 key 'value': 7 is not an item of enumeration 'Mode'"),
+    ],
+)
+def test_event_values_of_the_wrong_type_refused(fmu, tmp_path, target, value, match):
+    _, path = fmu
+    ev = [{"time": 0.5, "action": "set", "target": target, "value": value}]
+    with pytest.raises(UserError, match=match):
+        build_system(scenario(tmp_path, {"p": {"fmu": path}}, events=ev))
+
+
+def test_parameters_of_the_wrong_type_refused(fmu, tmp_path):
+    _, path = fmu
+    with pytest.raises(UserError, match=r"key 'parameters.tag': variable 'tag' is String"):
+        build_system(scenario(tmp_path, {"p": {"fmu": path, "parameters": {"tag": 1}}}))
+    with pytest.raises(UserError, match=r"outside the range of .*'k0'"):
+        build_system(scenario(tmp_path, {"p": {"fmu": path, "parameters": {"k0": 2**40}}}))
+
+
+def test_inspect_shows_types_missing_starts_and_the_verdict(fmu):
+    from cosim.commands.inspect import describe
+
+    v, path = fmu
+    lines = describe(Path(path)).splitlines()
+    head = next(ln for ln in lines if ln.split()[:2] == ["name", "causality"])
+    rows = [ln for ln in lines[lines.index(head) + 1:] if ln.strip()][:-1]
+    # every column starts where its heading does, whatever the names' lengths
+    for col in ("causality", "type", "start"):
+        x = head.index(col)
+        assert all(r[x - 1] == " " and r[x] != " " for r in rows), col
+    mode = next(r for r in rows if r.split()[0] == "mode")
+    assert "Enumeration(Mode)" in mode and mode.split()[4:6] == ["\u2014", "\u2014"]  # no unit, no start
+    verdict = "cosim can run it as Co-Simulation: yes; Model Exchange: no, the FMU does not offer it"
+    assert lines[-1].strip() == verdict

@@ -1,0 +1,98 @@
+"""Test FMUs made by the project itself (issue 12): one per master feature, built with fmus.package.
+
+Each spec uses the project's FMI wrappers and common core (fmus/c/) with a test model file
+``fmus/c/test_*.c``; archives go to ``fmus/_build/test/fmi<v>_<kind>/<name>.fmu`` and are rebuilt
+only when their content hash changes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fmus import package
+from fmus.modeldesc import Structure, Variable
+
+BUILD = Path(package.__file__).resolve().parent / "_build" / "test"
+
+MODE_ITEMS = (("low", 1), ("mid", 2), ("high", 3))
+#: FMI 3 integer widths of the types FMU: (type, input vr, output vr)
+WIDTHS = tuple((t, 30 + j, 40 + j) for j, t in enumerate(("Int8", "UInt8", "Int16", "UInt16", "UInt32",
+                                                           "Int64", "UInt64")))
+
+
+def types_spec(fmi_version: int) -> package.FmuSpec:
+    """TypedPorts (fmus/c/test_types.c): inputs and outputs of every FMI type of the version."""
+    fmi3 = fmi_version == 3
+    enum = {"declared_type": "Mode", "items": MODE_ITEMS}
+    v = [
+        Variable("time", 0, "independent", "continuous", description="simulation time", unit="s"),
+        Variable("u", 1, "input", "continuous", "Float64", "real input", start=0.0),
+        Variable("k_in", 2, "input", "discrete", "Int32", "integer input", start=0),
+        Variable("b_in", 3, "input", "discrete", "Boolean", "boolean input", start=False),
+        Variable("s_in", 4, "input", "discrete", "String", "string input", start="a"),
+        Variable("e_in", 5, "input", "discrete", "Enumeration", "enumeration input", start=1, **enum),
+        Variable("count", 10, "output", "discrete", "Int32", "k0 + steps taken while enabled"),
+        Variable("k_out", 11, "output", "discrete", "Int32", "2 k_in + count"),
+        Variable("b_out", 12, "output", "discrete", "Boolean", "not b_in"),
+        Variable("flag", 13, "output", "discrete", "Boolean", "count is odd"),
+        Variable("label", 14, "output", "discrete", "String", "tag + s_in + ':' + count"),
+        Variable("mode", 15, "output", "discrete", "Enumeration", "1 + count mod 3", **enum),
+        Variable("e_out", 16, "output", "discrete", "Enumeration", "e_in", **enum),
+        Variable("y", 17, "output", "continuous", "Float64", "u + k_in + b_in + e_in + gain count",
+                 unit="rad"),
+        Variable("k0", 50, "parameter", "fixed", "Int32", "first count", start=0),
+        Variable("tag", 51, "parameter", "fixed", "String", "label prefix", start="T"),
+        Variable("enabled", 52, "parameter", "tunable", "Boolean", "count steps", start=True),
+        Variable("gain", 53, "parameter", "tunable", "Float64", "gain of count in y", start=0.0),
+    ]
+    outs = [(10, []), (11, [2]), (12, [3]), (13, []), (14, [4]), (15, []), (16, [5]), (17, [1, 2, 3, 5])]
+    if fmi3:
+        v += [Variable("f32_in", 20, "input", "continuous", "Float32", "float32 input", start=0.0),
+              Variable("f32_out", 21, "output", "continuous", "Float32", "0.5 f32_in + count", unit="rad")]
+        outs.append((21, [20]))
+        for t, vin, vout in WIDTHS:
+            w = t.lower()
+            v += [Variable(f"{w}_in", vin, "input", "discrete", t, f"{t} input", start=0),
+                  Variable(f"{w}_out", vout, "output", "discrete", t, f"{w}_in + count (wrapping)")]
+            outs.append((vout, [vin]))
+    return package.FmuSpec(
+        name="TypedPorts", fmi_version=fmi_version, kind="cs",
+        description="Test FMU: a port of every FMI variable type (fmus/c/test_types.c)",
+        model_sources=("test_types.c",), model_headers=(), variables=v,
+        structure=Structure(outputs=outs), stop_time=1.0, step_size=0.1)
+
+
+def build(spec: package.FmuSpec) -> Path:
+    """The archive of ``spec`` (built unless current)."""
+    out = BUILD / f"fmi{spec.fmi_version}_{spec.kind}" / f"{spec.name}.fmu"
+    package.build(spec, out)
+    return out
+
+
+def types_fmu(fmi_version: int) -> Path:
+    return build(types_spec(fmi_version))
+
+
+def steps_spec(fmi_version: int, fixed_internal_step: float | None = None) -> package.FmuSpec:
+    """StepSizes (fmus/c/test_steps.c): y = integral of u by Euler in internal steps; step limits."""
+    v = [
+        Variable("time", 0, "independent", "continuous", description="simulation time", unit="s"),
+        Variable("u", 1, "input", "continuous", "Float64", "rate", start=0.0),
+        Variable("y", 2, "output", "continuous", "Float64", "integral of u (Euler)"),
+        Variable("steps", 3, "output", "discrete", "Int32", "internal steps taken"),
+        Variable("internal_step", 4, "parameter", "fixed", "Float64", "fixed internal step (0: doStep's)",
+                 start=fixed_internal_step or 0.0, unit="s"),
+        Variable("max_step", 5, "parameter", "fixed", "Float64", "largest doStep accepted (0: any)",
+                 start=0.0, unit="s"),
+    ]
+    name = "FixedStep" if fixed_internal_step else "StepSizes"
+    return package.FmuSpec(
+        name=name, fmi_version=fmi_version, kind="cs",
+        description="Test FMU: internal step and step limits (fmus/c/test_steps.c)",
+        model_sources=("test_steps.c",), model_headers=(), variables=v,
+        structure=Structure(outputs=[(2, []), (3, [])]), stop_time=1.0, step_size=0.1,
+        fixed_internal_step=fixed_internal_step if fmi_version == 3 else None)
+
+
+def steps_fmu(fmi_version: int, fixed_internal_step: float | None = None) -> Path:
+    return build(steps_spec(fmi_version, fixed_internal_step))
