@@ -89,6 +89,12 @@ Status model_do_step(Instance *inst, double h)
     return ST_OK;
 }
 
+Status model_exit_init(Instance *inst)
+{
+    (void)inst;  /* nothing derives from the parameters */
+    return ST_OK;
+}
+
 void model_get_x(Instance *inst, double x[]) { (void)inst; (void)x; }
 void model_set_x(Instance *inst, const double x[]) { (void)inst; (void)x; }
 void model_get_dx(Instance *inst, double dx[]) { (void)inst; (void)dx; }
