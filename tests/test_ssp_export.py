@@ -187,3 +187,11 @@ def test_fmpy_ignores_linear_transformation_cross_checked(tmp_path, capsys):
     )
     ours = _run(scen.set("run.record_every", 1), tmp_path / "lt")
     np.testing.assert_array_equal(ours["u"], 0.5 * ours["ds"].to_numpy() + 0.1)
+
+
+def test_unknown_parameter_is_a_user_error(tmp_path, capsys):
+    toml = tmp_path / "bad.toml"
+    toml.write_text(OPEN_LOOP.replace("seed = 7 }", "seed = 7, omgea_1 = 3.0 }"))
+    assert main(["export-ssp", str(toml), str(tmp_path / "bad.ssp")]) == 2
+    err = capsys.readouterr().err
+    assert "parameters.omgea_1" in err and "Traceback" not in err

@@ -200,3 +200,15 @@ def test_reexport_of_an_imported_nested_system(tmp_path, capsys):
         "omega_1": hand.OMEGA1,
         "phi_1": hand.PHI1,
     }
+
+
+def test_unit_carried_through_a_system_connector_without_unit(tmp_path):
+    """sub.u_in declares no unit: the value keeps d's mrad through it, the linear transformation
+    applies in mrad, and the conversion to rad happens at plant.u: u = 0.001 (2 d + 0.5)."""
+    ssd = hand.SSD_TEXT.replace(
+        '<ssd:Connector name="u_in" kind="input"><ssc:Real unit="rad"/>',
+        '<ssd:Connector name="u_in" kind="input"><ssc:Real/>',
+    )
+    assert ssd != hand.SSD_TEXT
+    con = import_ssp(hand.write_ssp(tmp_path / "carry.ssp", ssd=ssd)).connections[0]
+    assert (con["factor"], con["offset"]) == (0.001 * 2.0, 0.001 * 0.5)

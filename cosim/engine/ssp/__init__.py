@@ -95,7 +95,10 @@ def expand_system(d: dict[str, Any], source: str, base: Path) -> dict[str, Any]:
             )
         merged[name] = c
     d["components"] = merged
-    d["connections"] = imp.connections + list(d.get("connections", []))
+    for key, extra in (("connections", imp.connections), ("events", imp.events)):
+        mine = d.get(key, [])
+        if isinstance(mine, list):  # anything else is reported by the scenario's own validation
+            d[key] = extra + mine
     run = d.setdefault("run", {})
     if isinstance(run, dict):
         for key, value in imp.run.items():
@@ -110,7 +113,6 @@ def expand_system(d: dict[str, Any], source: str, base: Path) -> dict[str, Any]:
             )
     if "record" not in d:
         d["record"] = dict(imp.record)
-    d["events"] = imp.events + list(d.get("events", []))
     d["system"] = {
         "ssp": str(path),
         "ssv": [str(p) for p in ssv],

@@ -94,7 +94,7 @@ class Component(Element):
 @dataclass
 class System(Element):
     elements: dict[str, Element] = field(default_factory=dict)
-    flows: list[tuple[Connector, Connector, tuple[float, float], Node]] = field(default_factory=list)
+    flows: list[tuple[Connector, Connector, Any, Node]] = field(default_factory=list)  # (src, dst, hop, node)
 
 
 @dataclass
@@ -389,7 +389,7 @@ class Reader:
             )
         return owner.connectors[conn]
 
-    def connection(self, c: Node, s: System) -> tuple[Connector, Connector, tuple[float, float], Node]:
+    def connection(self, c: Node, s: System) -> tuple[Connector, Connector, Any, Node]:
         for key in ("startIndices", "endIndices"):
             if c.get(key) is not None:
                 raise c.refuse(f"{key}: connections of array elements are not supported.")
@@ -420,12 +420,6 @@ class Reader:
                     f"{_label(x, s)} is {x.type}: cosim exchanges only Real signals between components."
                 )
         suppress = _bool(c.get("suppressUnitConversion", "false"), c, "suppressUnitConversion")
-        conv = U.IDENTITY if suppress else U.conversion(src.unit, dst.unit)
-        if conv is None:
-            raise c.refuse(
-                f"cannot convert unit {src.unit.name!r} of {_label(src, s)} to {dst.unit.name!r} of "
-                f"{_label(dst, s)}: different base units. Fix the units or set suppressUnitConversion."
-            )
         lt = U.IDENTITY
         for t in c.children:
             if t.tag in ("ssc:LinearTransformation", "ssd:LinearTransformation"):
@@ -440,20 +434,13 @@ class Reader:
                 )
             elif t.tag not in _IGNORED:
                 raise t.refuse("is not supported by cosim's SSP import.")
-        # a carried unit: a system connector without its own unit passes the value through unchanged
-        if (
-            dst.unit is None
-            and src.unit is not None
-            and dst.owner is not None
-            and isinstance(dst.owner, System)
-        ):
-            dst.unit = src.unit
-        return src, dst, U.compose(conv, lt), c
+        # the unit conversion depends on the whole path through system connectors: see trace()
+        return src, dst, (lt, suppress), c
 
     def connections(self, top: System) -> list[dict[str, Any]]:
         """Leaf-to-leaf connections: flows through system connectors traced and their maps composed."""
-        inbound: dict[int, tuple[Connector, tuple[float, float], Node]] = {}
-        flows: list[tuple[Connector, Connector, tuple[float, float], Node]] = []
+        inbound: dict[int, tuple[Connector, Any, Node]] = {}
+        flows: list[tuple[Connector, Connector, Any, Node]] = []
 
         def collect(s: System) -> None:
             for src, dst, m, node in s.flows:
@@ -488,25 +475,46 @@ class Reader:
         return out
 
     def trace(self, dst: Connector, inbound) -> tuple[Connector | None, tuple[float, float]]:
-        m = U.IDENTITY
+        """The component output feeding ``dst`` and the affine map along the way.
+
+        Each hop converts the value from the unit it carries to the unit of the connector it reaches
+        (a connector without a unit passes it on unchanged), unless the hop suppresses unit
+        conversion, then applies the hop's linear transformation (SSD: Connection).
+        """
+        chain = []
         seen = set()
         while True:
             entry = inbound.get(id(dst))
             if entry is None:
-                return None, m
+                return None, U.IDENTITY
             src, hop, node = entry
-            m = U.compose(hop, m)
+            chain.append((src, dst, hop, node))
             if isinstance(src.owner, Component):
                 if src.kind not in ("output",):
                     raise node.refuse(
                         f"{src.name!r} of {src.owner.name!r} is {src.kind}: only outputs feed inputs "
                         "during a run in cosim."
                     )
-                return src, m
+                break
             if id(src) in seen:
                 raise node.refuse("is part of a loop of system connectors.")
             seen.add(id(src))
             dst = src
+        chain.reverse()
+        m, unit = U.IDENTITY, chain[0][0].unit
+        for a, b, (lt, suppress), node in chain:
+            conv = U.IDENTITY
+            if b.unit is not None:
+                conv = U.IDENTITY if suppress else U.conversion(unit, b.unit)
+                if conv is None:
+                    raise node.refuse(
+                        f"cannot convert unit {unit.name!r} of {a.owner.name}.{a.name} to {b.unit.name!r} "
+                        f"of {b.owner.name}.{b.name}: different base units. Fix the units or set "
+                        "suppressUnitConversion."
+                    )
+                unit = b.unit
+            m = U.compose(m, U.compose(conv, lt))
+        return chain[0][0], m
 
     # --- parameters --------------------------------------------------------------------
     def bind(self, e: Element, depth: int) -> None:

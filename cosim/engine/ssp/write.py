@@ -178,7 +178,12 @@ def export_ssp(scenario: Scenario, out: str | Path) -> ExportReport:
     for name, e in entries.items():
         variables = {v.name: v for v in e.info.model_description.modelVariables}
         for pname, value in e.parameters.items():
-            var = variables[e.port_var.get(pname, pname)]
+            var = variables.get(e.port_var.get(pname, pname))
+            if var is None:
+                raise UserError(
+                    f"{src}: [components.{name}] key 'parameters.{pname}': the FMU has no such variable; "
+                    "run cosim validate first."
+                )
             parameters.append((f"{name}.{var.name}", var.type, value))
 
     ssd = _ssd(scenario, entries, connectors, conns, bool(parameters), records, events)
