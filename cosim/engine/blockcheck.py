@@ -14,7 +14,7 @@ cost microseconds per step, so :func:`guard` checks in three cheap places:
 3. an exception raised in a block's code becomes a failure naming the
    component, the method, and the last frames of the user's own file.
 
-Each becomes a :class:`cosim.engine.plan.StepFailure`, which the run reports
+Each becomes a :class:`cosim.engine.errors.StepFailure`, which the run reports
 as failed (exit 1) with the rows recorded up to then kept.
 """
 
@@ -22,14 +22,16 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from cosim.engine.blocks import ScalarBlock, check_output, user_frames
+from cosim.engine.errors import StepFailure
 
-if TYPE_CHECKING:
-    from cosim.engine.plan import Plan
+#: the compiled step plan (cosim.engine.plan.Plan), which calls this module: not imported, so the two
+#: modules form no cycle (tests/test_layers.py)
+Plan = Any
 
 _CALL = re.compile(r"\b(cout|cupd|bout|bupd)(\d+)\(")
 _METHOD = {"cout": "output(t)", "cupd": "update(t, y)", "bout": "output(t, u)", "bupd": "update(t, u)"}
@@ -38,8 +40,6 @@ PROTOCOL = "block protocol: cosim.engine.blocks"
 
 def _wrap_output(plan: Plan, i: int, block: Any, scalar: bool) -> Callable:
     """``block``'s output method, checked: raise StepFailure on anything but finite floats."""
-    from cosim.engine.plan import StepFailure  # noqa: PLC0415 - plan imports this module
-
     name = type(block).__name__
     if scalar:
         fn = block.output_scalar
@@ -127,8 +127,6 @@ class _Guard:
 
     def _check(self, r0: int, r: int, n: int) -> None:
         """One vectorized isfinite over this chunk's recorded block outputs and the block output slots."""
-        from cosim.engine.plan import StepFailure  # noqa: PLC0415
-
         if self.col_idx.size and r > r0:
             chunk = self.rec[self.col_idx, r0:r]
             if not np.isfinite(chunk).all():
@@ -151,8 +149,6 @@ class _Guard:
 
     def _blame_block(self, exc: Any) -> Any:
         """An FMU that failed on a non-finite input a block produced: the block is at fault, say so."""
-        from cosim.engine.plan import StepFailure  # noqa: PLC0415
-
         if exc.comp in self.blocks or not self.slot_idx.size:
             return exc
         bad = np.flatnonzero(~np.isfinite(self.bus[self.slot_idx]))
@@ -175,8 +171,6 @@ class _Guard:
 
     def _from_exception(self, exc: Exception) -> BaseException:
         """An exception raised in a block's code -> StepFailure naming the component and its frames."""
-        from cosim.engine.plan import StepFailure  # noqa: PLC0415
-
         if isinstance(exc, StepFailure):
             return self._blame_block(exc)
         lines = self.plan.source.splitlines()

@@ -15,3 +15,15 @@ class UserError(Exception):
 
 class SimulationError(Exception):
     """A run failed while simulating; the message carries the FMU's own log."""
+
+
+class StepFailure(Exception):
+    """Raised inside the compiled step plan (``cosim.engine.plan``); carries where and why.
+
+    The run turns it into status ``"failed"`` with a message naming the
+    component (``comp`` is its index in the plan), what failed and when.
+    """
+
+    def __init__(self, comp: int, what: str, status: int, t: float) -> None:
+        super().__init__(comp, what, status, t)
+        self.comp, self.what, self.status, self.t = comp, what, status, t

@@ -38,17 +38,10 @@ from typing import Any
 from cosim.engine import native
 from cosim.engine.blockcheck import guard
 from cosim.engine.blocks import ScalarBlock
+from cosim.engine.errors import StepFailure  # noqa: F401 - raised by the plan; imported from here too
 from cosim.engine.fmu import INT_RANGE, STATUS, FMUComponent
 from cosim.engine.recorder import Recorder
 from cosim.engine.system import System, ports
-
-
-class StepFailure(Exception):
-    """Raised inside the compiled loop; carries where and why."""
-
-    def __init__(self, comp: int, what: str, status: int, t: float) -> None:
-        super().__init__(comp, what, status, t)
-        self.comp, self.what, self.status, self.t = comp, what, status, t
 
 
 @dataclass

@@ -24,15 +24,11 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 
 from cosim.engine.errors import UserError
-
-if TYPE_CHECKING:
-    from cosim.study.robustness import Robustness
 
 #: Width of the sliding RMS window used for the convergence time (s).
 CONVERGENCE_WIDTH = 0.5
@@ -378,13 +374,16 @@ def _run_level_metrics(run: Run) -> dict[str, float]:
     return out
 
 
-def metrics_of(run: Run, rob: Robustness | None = None) -> pd.DataFrame:
-    """Tidy metrics (run, window, metric, value) of a loaded run; see :func:`run_metrics`."""
-    whole = _run_level_metrics(run)
-    if rob is not None:
-        from cosim.study.robustness import robustness_metrics  # noqa: PLC0415
+def metrics_of(run: Run, extra: dict[str, float] | None = None) -> pd.DataFrame:
+    """Tidy metrics (run, window, metric, value) of a loaded run; see :func:`run_metrics`.
 
-        whole.update(robustness_metrics(rob))
+    ``extra``: more whole-run figures for window ``run``, e.g. the robustness
+    figures ``cosim.study.robustness.robustness_metrics(robustness_of(run))``
+    (computed there: this module does not import the robustness layer built on it).
+    """
+    whole = _run_level_metrics(run)
+    if extra:
+        whole.update(extra)
     noise = whole.get("noise_rms", math.nan)
     rows = [(run.name, RUN_WINDOW, k, v) for k, v in whole.items()]
     for wname, (a, b) in run.windows.items():
@@ -392,19 +391,15 @@ def metrics_of(run: Run, rob: Robustness | None = None) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["run", "window", "metric", "value"])
 
 
-def run_metrics(run_dir: str | Path, robustness: bool = False) -> pd.DataFrame:
+def run_metrics(run_dir: str | Path) -> pd.DataFrame:
     """Tidy metrics table of one run folder: columns ``run``, ``window``, ``metric``, ``value``.
 
     Windows come from the scenario's ``[report].windows`` (default: before
     control, transient, steady state, after the change at 20 s) plus the
-    pseudo-window ``run`` for whole-run figures (noise RMS, convergence times
-    after each onset and, with ``robustness=True``, the figures of
-    :func:`robustness_of`, which cost a convex design of a few seconds).
+    pseudo-window ``run`` for whole-run figures (noise RMS, convergence
+    times after each onset).  The robustness figures, which cost a convex
+    design of a few seconds, are ``cosim.study.robustness``'s:
+    ``metrics_of(run, robustness_metrics(robustness_of(run)))``.
     """
-    run = load_run(run_dir)
-    if not robustness:
-        return metrics_of(run)
-    from cosim.study.robustness import robustness_of  # noqa: PLC0415 - a convex design: only on request
-
-    return metrics_of(run, robustness_of(run))
+    return metrics_of(load_run(run_dir))
 

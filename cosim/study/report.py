@@ -202,7 +202,7 @@ def write_report(run_dirs, out_dir: str | Path, failures: dict[str, str] | None 
             notes.append(f"{run.name}: no robustness figures (they need a plant and a G0 of fmus.plants "
                          "and an adaptive or theta* controller)")
         try:
-            frames.append(metrics_of(run, rob))
+            frames.append(metrics_of(run, robustness_metrics(rob) if rob is not None else None))
         except Exception as exc:  # one bad run must not take the whole report down
             failures[run.name] = f"metrics failed: {exc}"
     metrics = (

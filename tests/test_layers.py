@@ -1,0 +1,230 @@
+"""The import graph of cosim/, controller/ and fmus/ obeys ARCHITECTURE.md, and has no cycle.
+
+Every ``import`` and ``from ... import`` is an edge, wherever it stands: at
+module level, inside functions and under ``if TYPE_CHECKING:``, because an
+import placed in a function is a dependency all the same.  The allowed edges
+are read from the fenced ``layers`` table of ARCHITECTURE.md, so the document
+and this test cannot drift apart.  The checker is run on a copy of the tree
+with a forbidden import (and a cycle) injected, to show that it fails.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+import shutil
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("cosim", "controller", "fmus")
+
+
+def read_layers(architecture: Path) -> dict[str, tuple[str, ...]]:
+    """The ``layers`` table of ARCHITECTURE.md: layer -> the modules (prefixes) it may import."""
+    m = re.search(r"^```layers\n(.*?)^```", architecture.read_text(), re.M | re.S)
+    assert m, f"{architecture}: no ```layers block"
+    layers = {}
+    for line in m.group(1).splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            layer, *allowed = line.replace("->", " ").split()
+            layers[layer] = tuple(allowed)
+    return layers
+
+
+def module_name(root: Path, path: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def modules(root: Path) -> dict[str, Path]:
+    """Dotted name -> file, for every Python file of our packages (build output excluded)."""
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((root / pkg).rglob("*.py")):
+            if "_build" in path.parts or "__pycache__" in path.parts:
+                continue
+            out[module_name(root, path)] = path
+    return out
+
+
+def _resolve(name: str, known: dict[str, Path]) -> str | None:
+    """The longest known module that ``name`` is or lies in (None: not ours)."""
+    while name:
+        if name in known:
+            return name
+        name = name.rpartition(".")[0]
+    return None
+
+
+def imports(root: Path) -> dict[str, list[tuple[str, int]]]:
+    """Module -> [(imported module of ours, line)], counting every import statement in the file."""
+    known = modules(root)
+    graph: dict[str, list[tuple[str, int]]] = {}
+    for mod, path in known.items():
+        package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
+        edges = []
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")
+                    base = base[: len(base) - node.level + 1]
+                    src = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    src = node.module or ""
+                # `from pkg import mod` imports the module pkg.mod; `from mod import name` imports mod
+                targets = [f"{src}.{a.name}" if f"{src}.{a.name}" in known else src for a in node.names]
+            for t in targets:
+                r = _resolve(t, known)
+                if r is not None and r != mod:
+                    edges.append((r, node.lineno))
+        graph[mod] = edges
+    return graph
+
+
+def layer_of(mod: str, layers: dict[str, tuple[str, ...]]) -> str:
+    best = [name for name in layers if mod == name or mod.startswith(name + ".")]
+    assert best, f"module {mod} is in no layer of ARCHITECTURE.md"
+    return max(best, key=len)
+
+
+def _within(mod: str, prefix: str) -> bool:
+    return mod == prefix or mod.startswith(prefix + ".")
+
+
+def forbidden_edges(root: Path, layers: dict[str, tuple[str, ...]]) -> list[str]:
+    """Imports that the layers table does not allow, as ``file:line: a -> b (layer x may import ...)``."""
+    known = modules(root)
+    out = []
+    for mod, edges in imports(root).items():
+        layer = layer_of(mod, layers)
+        for target, line in edges:
+            if not any(_within(target, allowed) for allowed in layers[layer]):
+                rel = known[mod].relative_to(root)
+                out.append(f"{rel}:{line}: {mod} -> {target} (layer {layer} may import only "
+                           f"{', '.join(layers[layer])})")
+    return out
+
+
+def cycles(root: Path) -> list[list[str]]:
+    """One cycle path (a -> b -> ... -> a) per strongly connected component of more than one module."""
+    graph = {m: sorted({t for t, _ in e}) for m, e in imports(root).items()}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    comps: list[list[str]] = []
+
+    def strong(v: str) -> None:  # Tarjan
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                strong(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                comps.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            strong(v)
+    paths = []
+    for comp in comps:  # a shortest way back to the start, to show the cycle
+        start, members = comp[0], set(comp)
+        prev: dict[str, str] = {}
+        todo, seen = [start], {start}
+        while todo:
+            v = todo.pop(0)
+            for w in graph[v]:
+                if w == start:
+                    path = [start]
+                    while v != start:
+                        path.insert(1, v)
+                        v = prev[v]
+                    paths.append([*path, start])
+                    todo = []
+                    break
+                if w in members and w not in seen:
+                    seen.add(w)
+                    prev[w] = v
+                    todo.append(w)
+    return paths
+
+
+LAYERS = read_layers(ROOT / "ARCHITECTURE.md")
+
+
+def test_every_module_is_in_a_layer():
+    for mod in modules(ROOT):
+        layer_of(mod, LAYERS)
+
+
+def test_imports_follow_architecture_md():
+    bad = forbidden_edges(ROOT, LAYERS)
+    assert bad == [], "imports ARCHITECTURE.md does not allow:\n" + "\n".join(bad)
+
+
+def test_no_import_cycles():
+    found = cycles(ROOT)
+    assert found == [], "import cycles:\n" + "\n".join(" -> ".join(c) for c in found)
+
+
+def test_imports_inside_functions_and_type_checking_count():
+    graph = imports(ROOT)
+    # cosim.commands.run imports cosim inside run(); cosim.api imports the engine's run loop
+    # in functions and under TYPE_CHECKING only
+    assert any(t == "cosim" for t, _ in graph["cosim.commands.run"])
+    api = {t for t, _ in graph["cosim.api"]}
+    assert {"cosim.engine.run", "cosim.study.paper", "cosim.engine.system"} <= api
+    assert any(t == "fmus.package" for t, _ in graph["fmus.build"])  # relative: from . import package
+
+
+def _copy_tree(tmp: Path) -> Path:
+    for pkg in PACKAGES:
+        shutil.copytree(ROOT / pkg, tmp / pkg, ignore=shutil.ignore_patterns("_build", "__pycache__", "*.so"))
+    return tmp
+
+
+def _inject(path: Path, code: str) -> None:
+    path.write_text(path.read_text() + "\n\n" + code + "\n")
+
+
+def test_checker_fails_on_a_forbidden_import_in_a_function(tmp_path):
+    root = _copy_tree(tmp_path)
+    assert forbidden_edges(root, LAYERS) == [] and cycles(root) == []
+    _inject(root / "cosim" / "engine" / "system.py",
+            "def _sneaky():\n    from cosim.study.report import write_report\n    return write_report")
+    _inject(root / "controller" / "sections.py",
+            "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import fmus.plants")
+    bad = sorted(forbidden_edges(root, LAYERS))
+    assert len(bad) == 2, bad
+    assert bad[0].startswith("controller/sections.py:") and "controller.sections -> fmus.plants" in bad[0]
+    assert bad[1].startswith("cosim/engine/system.py:")
+    assert "cosim.engine.system -> cosim.study.report" in bad[1]
+    assert "layer cosim.engine may import only cosim.engine, fmus" in bad[1]
+
+
+def test_checker_fails_on_a_cycle_and_shows_it(tmp_path):
+    root = _copy_tree(tmp_path)
+    # allowed edges (both in the engine), but round: errors -> suggest -> errors
+    _inject(root / "cosim" / "engine" / "errors.py", "def _f():\n    from cosim.engine import suggest\n")
+    _inject(root / "cosim" / "engine" / "suggest.py",
+            "def _g():\n    from cosim.engine.errors import UserError\n")
+    assert forbidden_edges(root, LAYERS) == []
+    assert cycles(root) == [["cosim.engine.errors", "cosim.engine.suggest", "cosim.engine.errors"]]
