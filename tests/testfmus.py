@@ -91,6 +91,7 @@ def steps_spec(fmi_version: int, fixed_internal_step: float | None = None) -> pa
         description="Test FMU: internal step and step limits (fmus/c/test_steps.c)",
         model_sources=("test_steps.c",), model_headers=(), variables=v,
         structure=Structure(outputs=[(2, []), (3, [])]), stop_time=1.0, step_size=0.1,
+        generated={"test_steps_config.h": f"#define INTERNAL_STEP_START {fixed_internal_step or 0.0!r}\n"},
         fixed_internal_step=fixed_internal_step if fmi_version == 3 else None)
 
 

@@ -145,6 +145,9 @@ class FMUComponent:
         self.fmu = None
         self._unzip: Path | None = None
         self.vr_type = c_uint32 if self.fmi3 else c_uint
+        #: own communication step (``resolve_step``): every ``every``-th master step, or ``substeps`` per step
+        self.step: float | None = None
+        self.every, self.substeps = 1, 1
 
         in_vars = [v.name for v in self.md.modelVariables if v.causality == "input"]
         out_vars = [v.name for v in self.md.modelVariables if v.causality == "output"]
@@ -288,17 +291,64 @@ class FMUComponent:
     def check_event_target(self, vname: str, value: Any, key: str, where: str = "") -> None:
         self._check_settable(self.port_var.get(vname, vname), value, key, initial=False, where=where)
 
-    def check_step(self, h: float) -> None:
-        """Refuse a communication step the FMU's declared capabilities rule out."""
-        cs = self.md.coSimulation
-        if self.kind == "cs" and cs is not None and getattr(cs, "fixedInternalStepSize", None):
-            hi = float(cs.fixedInternalStepSize)
-            n = round(h / hi)
-            if n < 1 or abs(n * hi - h) > 1e-9 * h:
-                raise UserError(
-                    f"{self.where}: the FMU has a fixed internal step of {hi:g} s, so the communication "
-                    f"step [run] step = {h:g} must be a whole multiple of it."
+    def resolve_step(self, h: float, step: float | None = None, span: float | None = None) -> str | None:
+        """This FMU's own communication step (``[components.X] step``) against the master's ``h``.
+
+        A whole multiple m of h: the FMU steps every m-th master step (``every = m``), its inputs and
+        outputs held in between.  A whole divisor h/m: it takes m sub-steps per master step
+        (``substeps = m``) with its inputs held.  Default: h, or the FMU's ``fixedInternalStepSize``
+        when that is coarser than h (the returned one-line note says so).  Its step must be a whole
+        multiple of ``fixedInternalStepSize``.  Anything else raises ``UserError`` naming both steps.
+        """
+        cs = self.md.coSimulation if self.kind == "cs" else None
+        fixed = getattr(cs, "fixedInternalStepSize", None) if cs is not None else None
+        hi = float(fixed) if fixed else None
+        note = None
+        what = "the component's step"
+        if step is None:
+            if hi is not None and hi > h * (1 + 1e-9):
+                step, what = hi, "the FMU's fixedInternalStepSize (its default step)"
+                note = (
+                    f"{self.where}: stepped every {hi:g} s, the FMU's fixedInternalStepSize (master step "
+                    f"{h:g} s; inputs and outputs held in between); set step = ... to choose"
                 )
+            else:
+                step = h
+        step = float(step)
+        key = f"{self.where} key 'step'"
+        if not step > 0:
+            raise UserError(f"{key}: must be a positive number of seconds, got {step!r}.")
+        ratio = step / h if step >= h else h / step
+        m = round(ratio)
+        if m < 1 or abs(m - ratio) > 1e-9 * ratio:
+            raise UserError(
+                f"{key}: {what} {step:g} s is neither a whole multiple nor a whole divisor "
+                f"of the master step [run] step = {h:g} s; choose e.g. {max(1, m) * h:g} s or "
+                f"{h / max(1, m):g} s."
+            )
+        every, substeps = (m, 1) if step >= h else (1, m)
+        if self.kind == "me" and substeps > 1:
+            raise UserError(
+                f"{key}: a Model-Exchange FMU is integrated by CVode with its own error-controlled steps; "
+                f"a step {step:g} s finer than the master's {h:g} s means nothing for it (remove 'step')."
+            )
+        if span is not None and every > 1:
+            n = span / step
+            if abs(n - round(n)) > 1e-6 * max(1.0, n):
+                raise UserError(
+                    f"{key}: stop - start = {span:g} s is not a whole number of this component's steps "
+                    f"of {step:g} s."
+                )
+        if hi is not None:
+            k = round(step / hi)
+            if k < 1 or abs(k * hi - step) > 1e-9 * step:
+                raise UserError(
+                    f"{self.where}: the FMU has a fixed internal step of {hi:g} s, so its communication "
+                    f"step ({step:g} s; [run] step = {h:g} s) must be a whole multiple of it: set "
+                    f"step = {max(1, k) * hi:g} on the component or choose another [run] step."
+                )
+        self.step, self.every, self.substeps = step, every, substeps
+        return note
 
     # --- life cycle ------------------------------------------------------------------
     def instantiate(self, start: float, stop: float, instance_name: str | None = None) -> None:
@@ -420,6 +470,7 @@ class FMUComponent:
         """
         twin = FMUComponent(self.name, self.info, self.kind, None, None, self.parameters, self.where)
         twin.port_var, twin.canon = self.port_var, self.canon
+        h = self.step or h
         try:
             twin.instantiate(start, stop, instance_name=f"{self.name}_probe")
             for port in ports:

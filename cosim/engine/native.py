@@ -45,6 +45,8 @@ class Op(ctypes.Structure):
         ("vals", POINTER(c_double)),
         ("out3", POINTER(c_bool)),
         ("last3", POINTER(c_double)),
+        ("hop", c_double),
+        ("nsub", c_int),
     ]
 
 

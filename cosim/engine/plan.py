@@ -157,7 +157,9 @@ class Plan:
                 o.vr = ctypes.addressof(ns[op.vr])
                 o.n = op.n
                 o.vals = ctypes.cast(ns[op.vals], POINTER(c_double))
-            elif c.fmi3:
+            if op.kind == "do" and (c.every > 1 or c.substeps > 1):
+                o.hop, o.nsub = c.step, c.substeps
+            if op.kind == "do" and c.fmi3:
                 flags, last = (ctypes.c_bool * 3)(), c_double()
                 self._keep += [flags, last]
                 o.out3 = ctypes.cast(flags, POINTER(ctypes.c_bool))
@@ -490,8 +492,9 @@ class _Builder:
                 runs.append(list(run))
                 i = run[0].comp
                 call = "ex" if self.comps[self.names[i]].kind == "me" else "do"
-                out.extend(x for op in run for x in op.lines)
-                out.append(f"if (s := {call}{i}(run{k})) >= 0: failed_({k}, s, t)")
+                lines = [x for op in run for x in op.lines]
+                lines.append(f"if (s := {call}{i}(run{k})) >= 0: failed_({k}, s, t)")
+                out.extend(self.every(i, lines))
                 run.clear()
 
         for it in items:
@@ -502,7 +505,7 @@ class _Builder:
             c = self.comps[self.names[it.comp]]
             if c.kind == "me" and (it.kind == "do" or it.vtype == "Float64"):
                 flush()
-                out.extend(self.me_lines(it, c))
+                out.extend(self.every(it.comp, self.me_lines(it, c)))
                 continue
             if c.kind == "me":
                 self.plan.me_exec.add(it.comp)
@@ -514,12 +517,19 @@ class _Builder:
         flush()
         return out
 
+    def every(self, i: int, lines: list[str]) -> list[str]:
+        """``lines`` of component i, run only at its own steps when it steps every m-th master step."""
+        m = self.comps[self.names[i]].every
+        if m <= 1:
+            return lines
+        return [f"if n % {m} == 0:", *("    " + x for x in lines)]
+
     def me_lines(self, op: _FmuOp, c: FMUComponent) -> list[str]:
         """A Model-Exchange FMU's Float64 call as ctypes/Python lines (its doStep integrates in Python)."""
         i = op.comp
         check = f"if s > 1: raise StepFailure({i}, {op.what!r}, s, t)"
         if op.kind == "do":
-            return [f"s = do{i}(t, h)", check]
+            return [f"s = do{i}(t, {'h' if c.every == 1 else repr(c.step)})", check]
         fn = "set" if op.kind == "set" else "get"
         extra = f", {op.n}" if c.fmi3 else ""
         lines = op.lines + [f"s = {fn}{i}(c{i}, {op.vr}, {op.n}, {op.vals}{extra})", check]

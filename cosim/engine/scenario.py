@@ -39,6 +39,7 @@ COMPONENT_KEYS = {
     "inputs": ((dict,), False),
     "outputs": ((dict,), False),
     "parameters": ((dict,), False),
+    "step": (NUM, False),  # an FMU's own communication step (cosim.engine.fmu.FMUComponent.resolve_step)
 }
 CONNECTION_KEYS = {
     "from": ((str,), True),

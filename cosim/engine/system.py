@@ -11,6 +11,7 @@ explicit ``delay = true`` on one of its connections breaks it.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -199,9 +200,11 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                 comp["parameters"],
                 where,
             )
-            c.check_step(h)
+            note = c.resolve_step(h, comp.get("step"), run["stop"] - run["start"])
+            if note:
+                print(f"note: {note}", file=sys.stderr)
         else:
-            for key in ("inputs", "outputs", "fmi_version", "kind"):
+            for key in ("inputs", "outputs", "fmi_version", "kind", "step"):
                 if key in comp:
                     raise UserError(f"{where} key {key!r}: only FMU components take {key!r}.")
             c = make_block(comp["block"], comp["parameters"], h, scenario.base, where, context)

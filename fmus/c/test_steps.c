@@ -8,6 +8,7 @@
  * as a stiff vendor model that needs small steps is.
  */
 #include "fmu_common.h"
+#include "test_steps_config.h"  /* generated: INTERNAL_STEP_START, the internal_step parameter's start */
 
 #include <math.h>
 #include <string.h>
@@ -27,6 +28,7 @@ void model_reset(Instance *inst)
 {
     StepsState *s = inst->state;
     memset(s, 0, sizeof *s);
+    s->internal_step = INTERNAL_STEP_START;
 }
 
 Status model_get_float64(Instance *inst, unsigned vr, double *v)

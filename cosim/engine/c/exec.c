@@ -37,6 +37,8 @@ typedef struct {
     double *vals;      /* SET: values to push; GET: where the outputs go */
     bool *out3;        /* DO3: eventHandlingNeeded, terminateSimulation, earlyReturn */
     double *last3;     /* DO3: lastSuccessfulTime */
+    double hop;        /* DO*: the FMU's own step if > 0 (a component step), else the run's h */
+    int nsub;          /* DO*: sub-steps of hop per call (a step finer than the master's), 1 if < 2 */
 } op_t;
 
 /* One run: a single pointer argument, because ctypes' per-argument conversion costs more than
@@ -63,10 +65,23 @@ EXPORT int cosim_run_ops(const run_t *r) {
         switch (o->kind) {
         case SET2: s = ((set2_t)o->fn)(o->inst, o->vr, o->n, o->vals); break;
         case GET2: s = ((get2_t)o->fn)(o->inst, o->vr, o->n, o->vals); break;
-        case DO2: s = ((do2_t)o->fn)(o->inst, t, h, 1); break;
+        case DO2: case DO3: {
+            /* a component step: hop instead of h, nsub sub-steps at t + j hop with the inputs held */
+            const double hh = o->hop > 0 ? o->hop : h;
+            const int ns = o->nsub > 1 ? o->nsub : 1;
+            for (int j = 0; j < ns && s <= 1; j++) {
+                const double tj = t + j * hh;
+                if (o->kind == DO2) {
+                    s = ((do2_t)o->fn)(o->inst, tj, hh, 1);
+                } else {
+                    s = ((do3_t)o->fn)(o->inst, tj, hh, true, &o->out3[0], &o->out3[1], &o->out3[2], o->last3);
+                    if (o->out3[1]) break;
+                }
+            }
+            break;
+        }
         case SET3: s = ((set3_t)o->fn)(o->inst, o->vr, o->n, o->vals, o->n); break;
         case GET3: s = ((get3_t)o->fn)(o->inst, o->vr, o->n, o->vals, o->n); break;
-        case DO3: s = ((do3_t)o->fn)(o->inst, t, h, true, &o->out3[0], &o->out3[1], &o->out3[2], o->last3); break;
         default: s = 4; break;
         }
         info[0] = s;
