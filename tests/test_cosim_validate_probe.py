@@ -1,0 +1,52 @@
+"""``validate`` is ok if and only if the run gets past its first step (issue 12, item 5).
+
+For each test FMU setup, ``validate_scenario`` (which probes a throw-away twin of every FMU: its
+parameters, the ports the run reads, one step of its own size) is compared with the run itself
+started without that probe: both fail, or both get past t = start.
+"""
+
+from __future__ import annotations
+
+import pytest
+import testfmus
+
+from cosim.engine import run as engine_run
+from cosim.engine.errors import UserError
+from cosim.engine.run import validate_scenario
+from cosim.engine.scenario import Scenario
+from cosim.engine.system import build_system
+
+
+def _cases():
+    t2, t3 = str(testfmus.types_fmu(2)), str(testfmus.types_fmu(3))
+    s2, f2 = str(testfmus.steps_fmu(2)), str(testfmus.steps_fmu(2, 0.1))
+    stiff = {"u": 1.0, "max_step": 1e-5}
+    return [
+        ("types2 only y", {"fmu": t2}, 0.1, {"y": "p.y"}, True),
+        ("types3 every type", {"fmu": t3}, 0.1, {"c": "p.count", "s": "p.label", "f": "p.f32_out"}, True),
+        ("stiff at 1e-4", {"fmu": s2, "parameters": stiff}, 1e-4, {"y": "p.y"}, False),
+        ("stiff sub-stepped", {"fmu": s2, "parameters": stiff, "step": 1e-5}, 1e-4, {"y": "p.y"}, True),
+        ("fixed 0.1 (FMI 2) at 0.01", {"fmu": f2}, 0.01, {"y": "p.y"}, False),
+        ("fixed 0.1 (FMI 2) with step", {"fmu": f2, "step": 0.1}, 0.01, {"y": "p.y"}, True),
+        ("ME plant", {"fmu": "NominalPlant3", "kind": "me"}, 1e-4, {"y": "p.y"}, True),
+    ]
+
+
+@pytest.mark.parametrize("case", _cases(), ids=lambda c: c[0])
+def test_validate_ok_iff_the_first_step_passes(tmp_path, case):
+    _, plant, h, record, expected = case
+
+    def sc(out):
+        return Scenario.from_dict({"run": {"stop": 10 * h, "step": h, "output": str(out)},
+                                   "components": {"p": plant}, "record": record})
+
+    try:
+        validate_scenario(sc(tmp_path / "v"))
+        valid = True
+    except UserError:
+        valid = False
+    system = build_system(sc(tmp_path / "r"))
+    (tmp_path / "r").mkdir()
+    res = engine_run._simulate(system, tmp_path / "r", False, {})  # no probe: the run itself
+    assert valid == expected
+    assert valid == (res.steps > 0), (res.status, res.message)
