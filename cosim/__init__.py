@@ -39,6 +39,7 @@ except _metadata.PackageNotFoundError:  # a checkout that was never installed
     __version__ = "0+unknown"
 
 # --- comparing runs: the compare/plot/export helpers are added here ---------------------------------
+from cosim.api import compare, export_csv, plot  # noqa: E402
 
 __all__ = [
     # scenarios
@@ -58,5 +59,8 @@ __all__ = [
     "UserError",
     "SimulationError",
     # comparing runs (see the marked place above)
+    "compare",
+    "plot",
+    "export_csv",
 ]
 

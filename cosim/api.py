@@ -159,7 +159,16 @@ def read_signals(path: PathLike, columns: list[str] | None = None) -> pd.DataFra
     return _read(path, columns)
 
 
-def report(run_dirs: Iterable[PathLike], out_dir: PathLike = "report") -> Path:
+def report(
+    run_dirs: Iterable[PathLike],
+    out_dir: PathLike = "report",
+    *,
+    signal: str | None = None,
+    windows=None,
+    robustness: bool = True,
+    figures: bool = True,
+    progress=None,
+) -> Path:
     """Compare run folders: metrics per time window, figures, one HTML page.
 
     Parameters
@@ -170,6 +179,17 @@ def report(run_dirs: Iterable[PathLike], out_dir: PathLike = "report") -> Path:
     out_dir : str or path-like, default "report"
         Where ``metrics.csv``, ``summary.md``, ``report.html`` and
         ``figures/`` go.
+    signal : str, optional
+        The recorded output to measure (default: each scenario's ``[report] signal``, else ``y``).
+    windows : dict or list, optional
+        Time windows, ``{"steady": (6.5, 15)}`` or ``["2:10"]``; default: each scenario's
+        ``[report] windows``, else derived from its events.  Clipped to each run.
+    robustness : bool, default True
+        Include the theta* robustness figures where they apply (a convex design per design).
+    figures : bool, default True
+        Draw the figures.
+    progress : callable, optional
+        Called with a line of text before each step of the report.
 
     Returns
     -------
@@ -191,7 +211,8 @@ def report(run_dirs: Iterable[PathLike], out_dir: PathLike = "report") -> Path:
         load_run(d)
     if Path(out_dir).exists() and not Path(out_dir).is_dir():
         raise UserError(f"--out {out_dir}: exists and is not a folder")
-    return write_report(dirs, out_dir)
+    return write_report(dirs, out_dir, signal=signal, windows=windows, robustness=robustness,
+                        figures=figures, progress=progress)
 
 
 def sweep(
@@ -252,7 +273,7 @@ def sweep(
 
 
 def paper(
-    out_dir: PathLike = "report", *, workers: int = 2, thirdparty: bool = True
+    out_dir: PathLike = "report", *, workers: int = 2, thirdparty: bool = True, progress=None
 ) -> tuple[list[PaperRun], Path]:
     """Reproduce the paper's Section IV (Figs. 3-5 and the comparisons) and write the report.
 
@@ -269,6 +290,8 @@ def paper(
     thirdparty : bool, default True
         Also run the worked example with a vendor plant FMU
         (``thirdparty_plant``; needs pythonfmu to build that FMU).
+    progress : callable, optional
+        Called with a line of text as each run ends and for each step of the report.
 
     Returns
     -------
@@ -280,7 +303,95 @@ def paper(
     from cosim.study.paper import EXTRA_SCENARIOS, PAPER_SCENARIOS, run_paper
 
     names = PAPER_SCENARIOS + (EXTRA_SCENARIOS if thirdparty else ())
-    return run_paper(out_dir, workers=workers, names=names)
+    return run_paper(out_dir, workers=workers, names=names, progress=progress)
+
+
+def compare(runs, signal: str | None = None, windows=None, reference: str | None = None,
+            robustness: bool = False) -> pd.DataFrame:
+    """Metrics of any runs in one tidy DataFrame, with the parameters that differ as columns.
+
+    One row per (run, window, metric, frequency); pivot it with pandas, no string parsing::
+
+        df = cosim.compare(["runs/n10", "runs/n50"], signal="los")
+        wide = df[df.frequency.isna()].pivot_table(index="ctrl.N", columns=["window", "metric"],
+                                                   values="value")
+
+    Parameters
+    ----------
+    runs : str, path-like or iterable of them
+        Run folders written by ``simulate`` or ``cosim run``.
+    signal : str, optional
+        The recorded output to measure (default: each scenario's ``[report] signal``, else ``y``);
+        the metrics named ``y_*`` are of it.
+    windows : dict or list, optional
+        ``{"steady": (6.5, 15)}``, ``[(2, 10)]`` or ``["2:10"]``; default: each scenario's
+        ``[report] windows``, else derived from its markers and events.  Clipped to each run.
+    reference : str, optional
+        The disturbance the attenuation is measured against (default ``d``).
+    robustness : bool, default False
+        Add the robustness figures (``G0KDm_inf``, ``S_peak``, ``bound9``, ``cond19_lhs``) where
+        the plant and G0 are ours.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``run``, one per differing scenario parameter (e.g. ``ctrl.N``), then ``window,
+        t_start, t_end, metric, frequency, value, unit``.  ``attrs["warnings"]`` lists runs whose
+        recorded names do not fit (each also issued as a warning saying how to name them).
+    """
+    from cosim.study.compare import compare as _compare
+
+    return _compare(runs, signal=signal, windows=windows, reference=reference, robustness=robustness)
+
+
+def plot(runs, signals=("y",), out: PathLike = "plot.png", window=None) -> Path:
+    """Overlay recorded signals of runs on one time axis (one panel per signal) and save a PNG.
+
+    Parameters
+    ----------
+    runs : str, path-like or iterable of them
+        Run folders.
+    signals : sequence of str, default ("y",)
+        Recorded aliases, one panel each.
+    out : str or path-like, default "plot.png"
+        The PNG file to write.
+    window : tuple or str, optional
+        ``(a, b)`` or ``"a:b"`` in seconds.
+
+    Returns
+    -------
+    pathlib.Path
+        The PNG written.
+    """
+    from cosim.study.compare import load_runs, parse_window
+    from cosim.study.figures import plot_overlay
+
+    span = parse_window(window)[0] if window is not None else None
+    return plot_overlay(load_runs(runs), list(signals), Path(out), span).path
+
+
+def export_csv(run: PathLike, out: PathLike | None = None, signals=None, window=None) -> Path:
+    """Write a run's recorded signals as CSV (full double precision).
+
+    Parameters
+    ----------
+    run : str or path-like
+        A run folder.
+    out : str or path-like, optional
+        The CSV file (default: ``signals.csv`` in the run folder).
+    signals : sequence of str, optional
+        Only these aliases (default: all).
+    window : tuple or str, optional
+        ``(a, b)`` or ``"a:b"`` in seconds.
+
+    Returns
+    -------
+    pathlib.Path
+        The CSV written.
+    """
+    from cosim.study.compare import export_csv as _export
+
+    return _export(run, out, signals, window)
 
 
 def examples(out_dir: PathLike = "cosim_examples", *, overwrite: bool = False) -> list[Path]:

@@ -56,7 +56,10 @@ def fig5_scenario(
 
 
 def rms_table(runs: dict[str, Path], windows: dict[str, tuple[float, float]]) -> pd.DataFrame:
-    """RMS of y per run and window, and the attenuation relative to the uncontrolled window (dB)."""
+    """RMS of y per run and window, and the attenuation relative to the uncontrolled window.
+
+    Attenuation is positive dB when RMS(y) went down, 20 log10(RMS before / RMS), as in the report.
+    """
     rows = []
     for name, folder in runs.items():
         df = cosim.read_signals(folder)
@@ -65,7 +68,7 @@ def rms_table(runs: dict[str, Path], windows: dict[str, tuple[float, float]]) ->
             rows.append({"run": name, "window": w, "rms_y": float(np.sqrt(np.mean(y**2)))})
     table = pd.DataFrame(rows).pivot(index="window", columns="run", values="rms_y").loc[list(windows)]
     ref = table.loc[list(windows)[0]]
-    return pd.concat({"rms_y": table, "atten_dB": 20 * np.log10(table / ref)}, axis=1)
+    return pd.concat({"rms_y": table, "atten_dB": 20 * np.log10(ref / table)}, axis=1)
 
 
 def main(stop: float = 40.0, out: str | Path = "runs/fig5_script") -> pd.DataFrame:

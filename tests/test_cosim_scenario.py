@@ -229,6 +229,10 @@ def test_fig5_script_runs_and_compares(tmp_path):
     assert a["before control"] == f["before control"]  # identical until the freeze
     assert a["adapted"] < 0.5 * a["before control"]
     assert a["after the change"] < f["after the change"]  # adapting beats frozen after the change
+    # attenuation is positive dB where RMS(y) went down, as everywhere else (issue 14)
+    att = table["atten_dB"]["adaptive (Fig. 5)"]
+    assert att["before control"] == 0.0 and att["adapted"] == pytest.approx(20 * np.log10(
+        a["before control"] / a["adapted"])) and att["adapted"] > 6.0
 
 
 def test_fixed_controller_block_rejects_known_sinusoids(tmp_path):

@@ -15,8 +15,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from cosim.study.metrics import RUN_WINDOW
 from cosim.study.paper import DEFAULT_SCENARIOS, PAPER_SCENARIOS, run_paper, scenario_path
-from cosim.study.report import RUN_WINDOW, attenuation_metric
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -32,8 +32,13 @@ def paper(tmp_path_factory):
     return out, done, metrics
 
 
-def value(metrics: pd.DataFrame, run: str, window: str, metric: str) -> float:
-    sel = metrics[(metrics["run"] == run) & (metrics["window"] == window) & (metrics["metric"] == metric)]
+def value(metrics: pd.DataFrame, run: str, window: str, metric: str, frequency: float | None = None) -> float:
+    """One value of metrics.csv; ``t_start``/``t_end`` read the window's bounds."""
+    sel = metrics[(metrics["run"] == run) & (metrics["window"] == window)]
+    if metric in ("t_start", "t_end"):
+        return float(sel[metric].iloc[0])
+    sel = sel[sel["metric"] == metric]
+    sel = sel[sel["frequency"].isna()] if frequency is None else sel[sel["frequency"] == frequency]
     assert len(sel) == 1, f"no {metric} for {run}/{window}"
     return float(sel["value"].iloc[0])
 
@@ -91,7 +96,7 @@ def test_fixed_theta_star_rejects_the_known_frequencies(paper):
     _, _, m = paper
     assert value(m, "nonadaptive_known", "steady", "t_start") == 10.0
     for w in (37.3, 75.6, 111.9, 303.5):
-        assert value(m, "nonadaptive_known", "steady", attenuation_metric(w)) >= 40.0
+        assert value(m, "nonadaptive_known", "steady", "atten_dB", w) >= 40.0
 
 
 def test_nominal_plant_is_at_least_as_good_as_fig5(paper):
@@ -110,8 +115,8 @@ def test_report_carries_the_robustness_figures(paper):
     # theta* of the adaptive runs; condition (8) holds for the eq. (7) design on BeamPlant19
     out, _, m = paper
     for run in PAPER_SCENARIOS:
-        assert value(m, run, RUN_WINDOW, "robust (3)/(8) ||G0 K Delta_m||_inf") < 1.0
-    assert value(m, "nominal_plant", RUN_WINDOW, "robust (1) max |Delta_m(jw)|") < 1e-12
+        assert value(m, run, RUN_WINDOW, "G0KDm_inf") < 1.0
+    assert value(m, "nominal_plant", RUN_WINDOW, "Dm_max") < 1e-12
     assert "Robustness figures" in (out / "report.html").read_text()
 
 

@@ -6,7 +6,6 @@ the paper's real runs are checked in tests/test_paper.py.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import re
@@ -20,7 +19,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cosim.study.report import RUN_WINDOW, attenuation_metric, load_run, run_metrics, write_report
+from cosim.study.metrics import COLUMNS, RUN_WINDOW, load_run, run_metrics
+from cosim.study.report import write_report
 
 H = 5e-4
 W = [37.3, 75.6, 111.9, 303.5]
@@ -88,7 +88,8 @@ def report(tmp_path_factory):
 def test_metrics_csv_holds_every_run_and_window(report):
     out, _, runs = report
     m = pd.read_csv(out / "metrics.csv")
-    assert list(m.columns) == ["run", "window", "metric", "value"]
+    assert list(m.columns) == COLUMNS == ["run", "window", "t_start", "t_end", "metric", "frequency", "value",
+                                          "unit"]
     assert set(m["run"]) == {"adaptive", "frozen", "crashed"}
     for name in ("adaptive", "frozen"):
         assert set(m[m["run"] == name]["window"]) == {RUN_WINDOW, "before", "transient", "steady", "after"}
@@ -100,13 +101,24 @@ def test_metric_values_match_an_independent_computation(report):
     m = run_metrics(runs[0])
     s = pd.read_parquet(runs[0] / "signals.parquet")
 
-    def val(window, metric):
-        return float(m[(m["window"] == window) & (m["metric"] == metric)]["value"].iloc[0])
+    def val(window, metric, frequency=None):
+        sel = (m["window"] == window) & (m["metric"] == metric)
+        sel &= m["frequency"].isna() if frequency is None else m["frequency"] == frequency
+        assert sel.sum() == 1, (window, metric, frequency)
+        return float(m[sel]["value"].iloc[0])
 
     steady = s[(s["time"] >= 6.5) & (s["time"] < 15.0)]
     assert val("steady", "y_rms") == pytest.approx(math.sqrt(np.mean(steady["y"] ** 2)), rel=1e-12)
     assert val("steady", "y_peak") == pytest.approx(steady["y"].abs().max(), rel=1e-12)
     assert val(RUN_WINDOW, "noise_rms") == pytest.approx(math.sqrt(np.mean(s["v"] ** 2)), rel=1e-12)
+    # every ratio divides by the noise RMS of its own window (issue 14: one meaning per metric)
+    noise_steady = math.sqrt(np.mean(steady["v"] ** 2))
+    assert val("steady", "noise_rms") == pytest.approx(noise_steady, rel=1e-12)
+    ratio = val("steady", "y_rms") / noise_steady
+    assert val("steady", "y_rms_over_noise") == pytest.approx(ratio, rel=1e-12)
+    row = m[(m["window"] == "steady")].iloc[0]
+    assert (row["t_start"], row["t_end"]) == (6.5, 15.0)
+    assert set(m[m["metric"] == "atten_dB"]["unit"]) == {"dB"}
     # y holds exactly 1 % of each sinusoid in steady state: 40 dB, up to the noise in the fit,
     # whose standard error per amplitude is noise_rms * sqrt(2 / n): allow 4 of them
     def tol(amplitude, window):
@@ -114,11 +126,11 @@ def test_metric_values_match_an_independent_computation(report):
         return 20 * math.log10(1 + 4 * 0.05 / math.sqrt(3) * math.sqrt(2 / n) / (0.01 * amplitude))
 
     for w, a in zip(W, [1.0, 0.8, 0.6, 0.4], strict=True):
-        assert val("steady", attenuation_metric(w)) == pytest.approx(40.0, abs=tol(a, (6.5, 15.0)))
-        assert val("before", attenuation_metric(w)) == pytest.approx(0.0, abs=1e-9)
+        assert val("steady", "atten_dB", w) == pytest.approx(40.0, abs=tol(a, (6.5, 15.0)))
+        assert val("before", "atten_dB", w) == pytest.approx(0.0, abs=1e-9)
     for w, a in zip(W_NEW, [0.7, 0.5, 0.3], strict=True):
-        assert math.isnan(val("steady", attenuation_metric(w)))       # not yet switched on
-        assert val("after", attenuation_metric(w)) == pytest.approx(40.0, abs=tol(a, (22.0, 30.0)))
+        assert math.isnan(val("steady", "atten_dB", w))       # not yet switched on
+        assert val("after", "atten_dB", w) == pytest.approx(40.0, abs=tol(a, (22.0, 30.0)))
     # the gain reaches 1 % at t = 6.0 s and at 21.0 s after the change: y is then noise + 1 %
     assert 0.7 < val(RUN_WINDOW, "convergence_after_control_on") < 1.0
     assert 0.7 < val(RUN_WINDOW, "convergence_after_change") < 1.0
@@ -139,8 +151,8 @@ def test_every_figure_is_a_non_empty_png(report):
     figs = sorted((out / "figures").glob("*.png"))
     names = {f.name for f in figs}
     assert {"y_adaptive.png", "y_frozen.png", "y_all.png", "adaptation.png", "spectra.png"} <= names
-    if importlib.util.find_spec("fmus.bode") is not None:
-        assert "bode_fig2.png" in names
+    # these runs name no plant: the Fig. 2 Bode plot (BeamPlant19 and G0) does not apply to them
+    assert "bode_fig2.png" not in names
     for f in figs:
         width, height = _png_size(f)
         assert width >= 300 and height >= 200
@@ -218,3 +230,38 @@ def test_a_folder_without_signals_is_a_user_error(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(UserError, match="signals.parquet"):
         load_run(tmp_path / "empty")
+
+
+def test_metrics_csv_pivots_to_a_wide_table_without_string_parsing(report):
+    """One row per (run, window), one column per (metric, frequency): pandas alone, no name parsing."""
+    out, _, _ = report
+    m = pd.read_csv(out / "metrics.csv")
+    wide = m.pivot_table(index=["run", "window"], columns=["metric", "frequency"], values="value",
+                         dropna=False)
+    assert wide.loc[("adaptive", "steady"), ("atten_dB", 37.3)] == pytest.approx(40.0, abs=0.5)
+    # frequency-free metrics sit under NaN: select them by metric alone
+    flat = m[m["frequency"].isna()].pivot_table(index=["run", "window"], columns="metric", values="value")
+    assert flat.loc[("adaptive", "steady"), "y_rms_over_noise"] < 1.1
+    assert flat.loc[("frozen", "after"), "y_rms_over_noise"] > 5
+    # each (run, window, metric, frequency) once
+    assert not m.duplicated(["run", "window", "metric", "frequency"]).any()
+
+
+def test_windows_and_markers_are_clipped_to_each_run(report):
+    out, _, runs = report
+    crashed = load_run(runs[2])  # stops at 12 s: no "after" window, no change marker at 20 s
+    assert crashed.windows["steady"] == (6.5, crashed.stop + 0.5 * H)
+    assert "after" not in crashed.windows and "change" not in crashed.markers
+    m = pd.read_csv(out / "metrics.csv")
+    c = m[m["run"] == "crashed"]
+    assert (c["t_end"] <= 12.0).all() and "after" not in set(c["window"])
+
+
+def test_identical_curves_are_collapsed_and_every_figure_has_a_legend(tmp_path):
+    from cosim.study.figures import _distinct_curves
+
+    a = load_run(write_run(tmp_path / "a", True, stop=8.0))
+    b = load_run(write_run(tmp_path / "b", True, stop=8.0))
+    c = load_run(write_run(tmp_path / "c", False, stop=9.0))
+    curves = _distinct_curves([a, b, c], "theta_norm")
+    assert [names for names, _, _ in curves] == [["a", "b"], ["c"]]

@@ -319,7 +319,7 @@ def test_robustness_figures_join_the_table_once_per_run(tmp_path):
     }
     sweep = Sweep.from_dict(d, source="robust.toml", root=SCEN)
     table = run_sweep(sweep, tmp_path, workers=1, progress=False, report=False)
-    col = "robust (19) theta_bar_max ||tau0 alpha||_1 ||G0 Delta_m||_1@run"
+    col = "cond19_lhs@run"
     assert col in table.columns
     direct = robustness_metrics(robustness_of(load_run(tmp_path / table.loc[0, "run_dir"])))
     assert table[col].tolist() == [direct[col.removesuffix("@run")]] * 2  # same design, both seeds

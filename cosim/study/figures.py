@@ -66,22 +66,29 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
+def _ylabel(run, role: str = "y") -> str:
+    alias, unit = run.alias(role), run.unit(role)
+    return f"{alias} ({unit})" if unit else alias
+
+
 def plot_output(run, path: Path) -> Figure:
     """y(t) of one run with control onset, freeze and the 20 s change marked (as Figs 3-5)."""
     fig, ax = plt.subplots(figsize=(9, 3.2))
     t, y = envelope(run.t, run.col("y"))
-    ax.plot(t, y, lw=0.5, color="tab:blue", label="y")
+    ax.plot(t, y, lw=0.5, color="tab:blue", label=run.alias("y"))
     _mark(ax, run.markers, labels=True)
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("y")
-    ax.set_title(f"{run.name}: measured output y = G[u] + d, eq. (1)")
+    ax.set_ylabel(_ylabel(run))
+    title = "measured output y = G[u] + d, eq. (1)" if run.alias("y") == "y" else f"output {run.alias('y')}"
+    ax.set_title(f"{run.name}: {title}")
     ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     marks = ", ".join(f"{MARKER_STYLE.get(k, ('', '', k))[2]} at {v:g} s" for k, v in run.markers.items())
-    return Figure(path, f"{run.name}: output y against time" + (f" ({marks})." if marks else "."))
+    return Figure(path, f"{run.name}: output {run.alias('y')} against time"
+                  + (f" ({marks})." if marks else "."))
 
 
 def plot_outputs_together(runs, path: Path) -> Figure:
@@ -90,17 +97,17 @@ def plot_outputs_together(runs, path: Path) -> Figure:
     ymax = max(float(np.max(np.abs(r.col("y")))) for r in runs)
     for ax, run in zip(axes[:, 0], runs, strict=True):
         t, y = envelope(run.t, run.col("y"))
-        ax.plot(t, y, lw=0.5, color="tab:blue")
-        _mark(ax, run.markers, labels=False)
+        ax.plot(t, y, lw=0.5, color="tab:blue", label=f"{run.name}: {run.alias('y')}")
+        _mark(ax, run.markers, labels=True)  # each panel its own legend: its run and its markers
         ax.set_ylim(-1.05 * ymax, 1.05 * ymax)
-        ax.set_ylabel(run.name, fontsize=8)
+        ax.set_ylabel(_ylabel(run), fontsize=8)
+        ax.legend(loc="upper right", fontsize=7, ncol=4)
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time (s)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
-    return Figure(path, "Output y of every run on the same scale (dashed: control on, dotted: freeze, "
-                  "dash-dot: new sinusoids).")
+    return Figure(path, "Output of every run on the same scale, one panel per run with its markers.")
 
 
 def plot_adaptation(runs, path: Path) -> Figure | None:
@@ -110,13 +117,14 @@ def plot_adaptation(runs, path: Path) -> Figure | None:
         return None
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
     styles = ("-", "--", ":", "-.")  # runs often coincide until their events: keep each visible
-    for k, run in enumerate(runs):
-        style = {"lw": 1.6 - 0.3 * (k % 4), "ls": styles[k % 4], "label": run.name}
-        if run.has("theta_norm"):
-            a1.plot(*envelope(run.t, run.col("theta_norm")), **style)
-        if run.has("lambda_min_P"):
-            t, lam = envelope(run.t, run.col("lambda_min_P"))
-            a2.semilogy(t, np.where(lam > 0, lam, np.nan), **style)
+    for ax, sig, log in ((a1, "theta_norm", False), (a2, "lambda_min_P", True)):
+        for k, (names, t, x) in enumerate(_distinct_curves([r for r in runs if r.has(sig)], sig)):
+            t, x = envelope(t, x)
+            style = {"lw": 1.6 - 0.3 * (k % 4), "ls": styles[k % 4], "label": ", ".join(names)}
+            if log:
+                ax.semilogy(t, np.where(x > 0, x, np.nan), **style)
+            else:
+                ax.plot(t, x, **style)
     a1.set_ylabel(r"$|\hat\theta|$")
     a2.set_ylabel(r"$\lambda_{min}(P)$")
     a2.set_xlabel("time (s)")
@@ -127,7 +135,22 @@ def plot_adaptation(runs, path: Path) -> Figure | None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Figure(path, "Norm of the parameter estimate and smallest eigenvalue of the covariance P "
-                  "(the covariance monitoring of Sec. III-B keeps it above a floor).")
+                  "(the covariance monitoring of Sec. III-B keeps it above a floor); runs whose curves "
+                  "are identical share one line.")
+
+
+def _distinct_curves(runs, sig: str) -> list[tuple[list[str], np.ndarray, np.ndarray]]:
+    """(run names, t, x) per distinct recording of ``sig``: identical curves collapse into one line."""
+    out: list[tuple[list[str], np.ndarray, np.ndarray]] = []
+    for run in runs:
+        t, x = run.t, run.col(sig)
+        for names, t2, x2 in out:
+            if t2.shape == t.shape and np.array_equal(t2, t) and np.array_equal(x2, x, equal_nan=True):
+                names.append(run.name)
+                break
+        else:
+            out.append(([run.name], t, x))
+    return out
 
 
 def amplitude_spectrum(t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -189,20 +212,76 @@ def plot_bode(path: Path) -> Figure | None:
                   "eq. (20).")
 
 
-def make_figures(runs, fig_dir: Path) -> list[Figure]:
-    """Write every figure of the report into ``fig_dir``; return them in report order."""
+def uses_fig2_models(run) -> bool:
+    """Whether the run is about the plant pair of Fig. 2: BeamPlant19 controlled with G0 = NominalPlant3."""
+    comps = (run.scenario.get("components", {}) or {}).values()
+    plant = any(c.get("fmu") == "BeamPlant19" for c in comps)
+    g0 = any(str(c.get("block", "")).endswith("Controller")
+             and (c.get("parameters", {}) or {}).get("G0", "NominalPlant3") == "NominalPlant3" for c in comps)
+    return plant and g0
+
+
+def make_figures(runs, fig_dir: Path, progress=None) -> list[Figure]:
+    """Write every figure of the report into ``fig_dir``; return them in report order.
+
+    Study-specific figures appear only where they apply: the adaptation panel for runs that
+    record the controller's signals, the Fig. 2 Bode plot when a run uses its two models.
+    ``progress`` (optional) is called with a line of text per figure.
+    """
     fig_dir = Path(fig_dir)
     out: list[Figure] = []
     with_y = [r for r in runs if r.has("y") and len(r.signals)]
-    for run in with_y:
-        out.append(plot_output(run, fig_dir / f"y_{_safe(run.name)}.png"))
+    todo = [(f"output of {r.name}", lambda r=r: plot_output(r, fig_dir / f"y_{_safe(r.name)}.png"))
+            for r in with_y]
     if len(with_y) > 1:
-        out.append(plot_outputs_together(with_y, fig_dir / "y_all.png"))
-    for fig in (
-        plot_adaptation(with_y, fig_dir / "adaptation.png"),
-        plot_spectra(with_y, fig_dir / "spectra.png"),
-        plot_bode(fig_dir / "bode_fig2.png"),
-    ):
+        todo.append(("outputs together", lambda: plot_outputs_together(with_y, fig_dir / "y_all.png")))
+    todo += [("adaptation", lambda: plot_adaptation(with_y, fig_dir / "adaptation.png")),
+             ("spectra", lambda: plot_spectra(with_y, fig_dir / "spectra.png"))]
+    if any(uses_fig2_models(r) for r in runs):
+        todo.append(("Fig. 2 Bode plot", lambda: plot_bode(fig_dir / "bode_fig2.png")))
+    for k, (what, draw) in enumerate(todo, 1):
+        if progress is not None:
+            progress(f"figure {k}/{len(todo)}: {what}")
+        fig = draw()
         if fig is not None:
             out.append(fig)
     return out
+
+
+def plot_overlay(runs, signals, path: Path, window: tuple[float, float] | None = None) -> Figure:
+    """Any recorded signals of any runs on one time axis: one panel per signal, every run overlaid.
+
+    ``signals`` are aliases (a role such as ``y`` maps to each run's ``[report] signal``); a run
+    that did not record one is left out of that panel.  Units come from the recording.
+    """
+    signals = list(signals)
+    fig, axes = plt.subplots(len(signals), 1, figsize=(9, 2.6 * len(signals) + 0.6), sharex=True,
+                             squeeze=False)
+    styles = ("-", "--", ":", "-.")
+    for ax, sig in zip(axes[:, 0], signals, strict=True):
+        units = set()
+        for k, run in enumerate(runs):
+            if not run.has(sig):
+                continue
+            t, x = run.t, run.col(sig)
+            if window is not None:
+                sel = (t >= window[0]) & (t <= window[1])
+                t, x = t[sel], x[sel]
+            t, x = envelope(t, x)
+            ax.plot(t, x, lw=0.7, ls=styles[(k // 10) % 4], label=f"{run.name}: {run.alias(sig)}")
+            units.add(run.unit(sig))
+        unit = next(iter(units)) if len(units) == 1 else ""
+        ax.set_ylabel(f"{sig} ({unit})" if unit else sig)
+        ax.grid(alpha=0.3)
+        if ax.get_lines():
+            ax.legend(fontsize=7, loc="upper right")
+        else:
+            ax.text(0.5, 0.5, f"no run recorded {sig!r}", transform=ax.transAxes, ha="center")
+    axes[-1, 0].set_xlabel("time (s)")
+    if window is not None:
+        axes[-1, 0].set_xlim(*window)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    names = ", ".join(r.name for r in runs)
+    return Figure(Path(path), f"{', '.join(signals)} of {names} against time.")

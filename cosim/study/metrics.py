@@ -24,6 +24,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -187,10 +188,22 @@ def time_in_saturation(t: np.ndarray, saturated: np.ndarray) -> float:
 # Run folders
 # --------------------------------------------------------------------------------------------------
 
+#: Columns of every tidy metrics table (metrics.csv, compare.csv): one row per (run, window, metric,
+#: frequency); ``frequency`` (rad/s) is NaN for metrics that have none, ``unit`` may be empty.
+COLUMNS = ["run", "window", "t_start", "t_end", "metric", "frequency", "value", "unit"]
+#: Default aliases of the signals the metrics read (the scenario's [report] table can rename them).
+ROLES = {"signal": "y", "reference": "d", "noise": "v", "control": "u", "saturated": "saturated"}
+
 
 @dataclass
 class Run:
-    """A run folder, loaded: signals, run.json and what the report needs from them."""
+    """A run folder, loaded: signals, run.json and what the metrics need from them.
+
+    ``signal`` is the alias of the output under study (y of eq. (1) by default),
+    ``reference`` that of the disturbance it is compared with (d), ``noise``
+    that of the noise alone (v); metrics named ``y_*`` are of ``signal``.
+    ``windows`` and ``markers`` are clipped to the recorded time span.
+    """
 
     name: str
     path: Path
@@ -199,6 +212,8 @@ class Run:
     windows: dict[str, tuple[float, float]] = field(default_factory=dict)
     frequencies: list[float] = field(default_factory=list)
     markers: dict[str, float] = field(default_factory=dict)
+    roles: dict[str, str] = field(default_factory=lambda: dict(ROLES))
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def status(self) -> str:
@@ -208,11 +223,43 @@ class Run:
     def t(self) -> np.ndarray:
         return self.signals["time"].to_numpy()
 
+    @property
+    def start(self) -> float:
+        return float(self.t[0]) if len(self.signals) else 0.0
+
+    @property
+    def stop(self) -> float:
+        return float(self.t[-1]) if len(self.signals) else 0.0
+
+    @property
+    def scenario(self) -> dict:
+        return self.info.get("scenario", {}) or {}
+
     def has(self, alias: str) -> bool:
-        return alias in self.signals.columns
+        """Whether ``alias`` (or the signal playing role ``alias``, e.g. "y") was recorded."""
+        return self.alias(alias) in self.signals.columns
+
+    def alias(self, name: str) -> str:
+        """The recorded column of a role ("y" -> the [report] signal, "d" -> reference, ...)."""
+        for role, default in ROLES.items():
+            if name == default:
+                return self.roles.get(role, default)
+        return name
 
     def col(self, alias: str) -> np.ndarray:
-        return self.signals[alias].to_numpy(dtype=float)
+        return self.signals[self.alias(alias)].to_numpy(dtype=float)
+
+    def unit(self, alias: str) -> str:
+        """The unit of a recorded signal: Parquet field metadata, else run.json ``units``, else ""."""
+        return units_of(self).get(self.alias(alias), "")
+
+
+def units_of(run: Run) -> dict[str, str]:
+    """Unit per recorded column, as far as the recording says (empty where it does not)."""
+    units = dict(run.info.get("units", {}) or {})
+    meta = run.signals.attrs.get("units", {})
+    units.update(meta)
+    return units
 
 
 def _components(scenario: dict) -> dict:
@@ -224,8 +271,12 @@ def _block_kind(comp: dict) -> str:
     return str(comp.get("block", comp.get("fmu", "")))
 
 
+def _is_disturbance(kind: str) -> bool:
+    return kind == "Disturbance" or Path(kind).stem == "Disturbance"
+
+
 def _find_marker_defaults(scenario: dict, start: float) -> dict[str, float]:
-    """Markers read off the scenario itself: controller t_on/t_freeze, freeze events, late sinusoids."""
+    """Markers read off the scenario itself: controller t_on/t_freeze, its events, late sinusoids."""
     markers: dict[str, float] = {}
     for comp in _components(scenario).values():
         kind = _block_kind(comp)
@@ -235,7 +286,7 @@ def _find_marker_defaults(scenario: dict, start: float) -> dict[str, float]:
                 markers.setdefault("control_on", float(params["t_on"]))
             if params.get("t_freeze") is not None:
                 markers.setdefault("freeze", float(params["t_freeze"]))
-        if Path(kind).stem == "Disturbance" or kind == "Disturbance":
+        if _is_disturbance(kind):
             late = [
                 float(v)
                 for k, v in params.items()
@@ -249,6 +300,8 @@ def _find_marker_defaults(scenario: dict, start: float) -> dict[str, float]:
             markers.setdefault("freeze", float(ev["time"]))
         elif action == "enable":
             markers.setdefault("control_on", float(ev["time"]))
+        elif action == "set":
+            markers.setdefault("change", float(ev["time"]))
     return markers
 
 
@@ -256,8 +309,7 @@ def _find_frequencies(scenario: dict) -> list[float]:
     """Disturbance frequencies omega_i of eq. (2) from the Disturbance component's parameters."""
     out: list[float] = []
     for comp in _components(scenario).values():
-        kind = _block_kind(comp)
-        if not (kind == "Disturbance" or Path(kind).stem == "Disturbance"):
+        if not _is_disturbance(_block_kind(comp)):
             continue
         params = comp.get("parameters", {}) or {}
         for k, v in params.items():
@@ -267,21 +319,104 @@ def _find_frequencies(scenario: dict) -> list[float]:
 
 
 def _default_windows(start: float, stop: float, markers: dict[str, float]) -> dict[str, tuple[float, float]]:
-    """Windows of Section IV when the scenario gives none: before / transient / steady / after."""
+    """Windows of Section IV derived from the markers: before / transient / steady / after.
+
+    Without markers the whole run is one window ``steady`` after a transient of
+    15 % of the run (at most 1.5 s, the paper's); ``after`` starts 2 s after a change.
+    """
     on = markers.get("control_on", start)
-    change = markers.get("change", 20.0 if stop > 20.0 else stop)
+    change = markers.get("change", stop)
+    settle = min(1.5, 0.15 * (stop - on)) if stop > on else 0.0
     windows = {}
     if on > start:
         windows["before"] = (start, on)
-    windows["transient"] = (on, min(on + 1.5, stop))
-    windows["steady"] = (min(on + 1.5, stop), min(markers.get("freeze", change), change))
+    windows["transient"] = (on, min(on + settle, stop))
+    windows["steady"] = (min(on + settle, stop), min(markers.get("freeze", change), change))
     if stop > change + 2.0:
         windows["after"] = (change + 2.0, stop)
     return windows
 
 
-def load_run(run_dir: str | Path) -> Run:
-    """Read a run folder; raise ``UserError`` naming the folder when it is not one."""
+def clip_windows(windows: dict[str, tuple[float, float]], start: float, stop: float,
+                 end_inclusive: float | None = None) -> dict[str, tuple[float, float]]:
+    """Windows intersected with the run's time span ``[start, stop]``; empty ones dropped."""
+    out = {}
+    for name, (a, b) in windows.items():
+        a2, b2 = max(float(a), start), min(float(b), stop if end_inclusive is None else end_inclusive)
+        if b2 > a2:
+            out[name] = (a2, b2)
+    return out
+
+
+def parse_windows(spec: Any) -> dict[str, tuple[float, float]]:
+    """Windows from a dict ``{name: (a, b)}``, a list of pairs or of ``"a:b"`` strings (named "a:b")."""
+    if spec is None:
+        return {}
+    if isinstance(spec, dict):
+        items = list(spec.items())
+    else:
+        items = []
+        for w in spec:
+            if isinstance(w, str):
+                a, sep, b = w.partition(":")
+                try:
+                    pair = (float(a), float(b))
+                except ValueError:
+                    raise UserError(f"window {w!r}: expected START:END in seconds, e.g. 2:10") from None
+                if not sep:
+                    raise UserError(f"window {w!r}: expected START:END in seconds, e.g. 2:10")
+                items.append((w, pair))
+            else:
+                a, b = w
+                items.append((f"{float(a):g}:{float(b):g}", (a, b)))
+    out = {}
+    for name, (a, b) in items:
+        a, b = float(a), float(b)
+        if not (math.isfinite(a) and math.isfinite(b) and b > a):
+            raise UserError(f"window {name!r}: needs START < END, got [{a:g}, {b:g}]")
+        out[str(name)] = (a, b)
+    return out
+
+
+def _missing_warning(run: Run) -> str | None:
+    """One line saying which signals a run lacks for the metrics, and how to name them."""
+    cols = [c for c in run.signals.columns if c != "time"]
+    missing = []
+    y = run.roles["signal"]
+    if y not in cols:
+        guess = [c for c in cols if c not in set(run.roles.values())]
+        how = (f'[report] signal = "{guess[0]}" in the scenario (or --signal {guess[0]})' if guess
+               else '[report] signal = "<alias>"')
+        missing.append(f"no output signal {y!r} (its metrics are left out); name it with {how}")
+    for role, key, what in (("noise", "noise", "y_rms_over_noise and convergence times"),
+                            ("reference", "reference", "attenuation")):
+        alias = run.roles[role]
+        if alias not in cols and run.roles["signal"] in cols:
+            missing.append(f"no {role} {alias!r} (so no {what}; [report] {key} = \"<alias>\" names it)")
+    if not missing:
+        return None
+    return f"{run.name}: " + "; ".join(missing) + f"; recorded: {', '.join(cols) or 'nothing'}"
+
+
+def load_run(
+    run_dir: str | Path,
+    signal: str | None = None,
+    windows: Any = None,
+    reference: str | None = None,
+) -> Run:
+    """Read a run folder; raise ``UserError`` naming the folder when it is not one.
+
+    Parameters
+    ----------
+    run_dir
+        A folder written by ``cosim run`` (signals.parquet, run.json).
+    signal, reference
+        Aliases of the output under study and of the disturbance it is compared with; default: the
+        scenario's ``[report] signal`` / ``reference``, else ``y`` and ``d``.
+    windows
+        Time windows (see :func:`parse_windows`); default: the scenario's ``[report] windows``, else
+        derived from its markers and events.  Clipped to the run either way.
+    """
     path = Path(run_dir)
     sig = path / "signals.parquet"
     meta = path / "run.json"
@@ -296,7 +431,14 @@ def load_run(run_dir: str | Path) -> Run:
         except json.JSONDecodeError as exc:
             raise UserError(f"{meta}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
     try:
-        signals = pd.read_parquet(sig)
+        import pyarrow.parquet as pq  # noqa: PLC0415
+
+        table = pq.read_table(sig)
+        signals = table.to_pandas()
+        units = {f.name: f.metadata[b"unit"].decode() for f in table.schema
+                 if f.metadata and b"unit" in f.metadata}
+        if units:
+            signals.attrs["units"] = units
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise UserError(f"{sig}: cannot be read as Parquet ({exc})") from None
     if "time" not in signals.columns:
@@ -306,14 +448,32 @@ def load_run(run_dir: str | Path) -> Run:
     start = float(t[0]) if t.size else 0.0
     stop = float(t[-1]) if t.size else 0.0
     hints = scenario.get("report", {}) or {}
+    roles = dict(ROLES)
+    for role in ROLES:
+        if isinstance(hints.get(role), str):
+            roles[role] = hints[role]
+    if signal:
+        roles["signal"] = signal
+    if reference:
+        roles["reference"] = reference
     markers = _find_marker_defaults(scenario, start)
     markers.update({k: float(v) for k, v in (hints.get("markers", {}) or {}).items()})
-    if "windows" in hints:
-        windows = {k: (float(a), float(b)) for k, (a, b) in hints["windows"].items()}
+    markers = {k: v for k, v in markers.items() if start < v <= stop}
+    if windows is not None:
+        wins = parse_windows(windows)
+    elif "windows" in hints:
+        wins = {k: (float(a), float(b)) for k, (a, b) in hints["windows"].items()}
     else:
-        windows = _default_windows(start, stop, markers)
+        wins = _default_windows(start, stop, markers)
+    h = float((scenario.get("run", {}) or {}).get("step", 0.0) or 0.0)
+    # windows are [a, b): one that ends at the run's stop time takes the last point too
+    wins = clip_windows(wins, start, stop, stop + 0.5 * h if h else stop)
     freqs = [float(w) for w in hints.get("frequencies", [])] or _find_frequencies(scenario)
-    return Run(path.name, path, signals, info, windows, freqs, markers)
+    run = Run(path.name, path, signals, info, wins, freqs, markers, roles)
+    warning = _missing_warning(run)
+    if warning:
+        run.warnings.append(warning)
+    return run
 
 
 def _window_slice(run: Run, a: float, b: float) -> np.ndarray:
@@ -322,84 +482,111 @@ def _window_slice(run: Run, a: float, b: float) -> np.ndarray:
 
 
 def attenuation_metric(w: float) -> str:
-    """Name of the attenuation metric at frequency ``w`` (rad/s), e.g. ``atten_dB[37.3]``."""
+    """Former wide name of the attenuation at ``w`` (rad/s), ``atten_dB[37.3]``: the sweep table's columns.
+
+    In the tidy tables the metric is ``atten_dB`` and ``w`` sits in the ``frequency`` column.
+    """
     return f"atten_dB[{w:g}]"
 
 
-def window_metrics(run: Run, a: float, b: float, noise_rms: float) -> dict[str, float]:
-    """Metrics of one run over the time window ``[a, b)``."""
+#: metric -> unit (a signal's unit where the recording gives one: "{y}", "{u}", "{v}")
+UNITS = {
+    "y_rms": "{y}", "y_peak": "{y}", "u_rms": "{u}", "u_peak": "{u}", "noise_rms": "{v}",
+    "y_rms_over_noise": "", "saturation_time": "s", "atten_dB": "dB",
+    "convergence_after_control_on": "s", "convergence_after_change": "s",
+}
+
+
+def window_metrics(run: Run, a: float, b: float) -> list[tuple[str, float, float]]:
+    """Metrics of one run over the time window ``[a, b)``: (metric, frequency or NaN, value).
+
+    Every ratio uses the noise RMS of the *same* window.
+    """
     sel = _window_slice(run, a, b)
     t = run.t[sel]
-    out: dict[str, float] = {"t_start": a, "t_end": b}
+    nan = math.nan
+    out: list[tuple[str, float, float]] = []
     if t.size == 0:
         return out
+    noise = rms(run.col("v")[sel]) if run.has("v") else nan
     if run.has("y"):
         y = run.col("y")[sel]
-        out["y_rms"] = rms(y)
-        out["y_peak"] = peak(y)
-        if np.isfinite(noise_rms) and noise_rms > 0:
-            out["y_rms_over_noise"] = out["y_rms"] / noise_rms
+        out += [("y_rms", nan, rms(y)), ("y_peak", nan, peak(y))]
+        if np.isfinite(noise) and noise > 0:
+            out.append(("y_rms_over_noise", nan, rms(y) / noise))
     if run.has("u"):
         u = run.col("u")[sel]
-        out["u_rms"] = rms(u)
-        out["u_peak"] = peak(u)
-    if run.has("v"):
-        out["noise_rms"] = rms(run.col("v")[sel])
+        out += [("u_rms", nan, rms(u)), ("u_peak", nan, peak(u))]
+    if np.isfinite(noise):
+        out.append(("noise_rms", nan, noise))
     if run.has("saturated"):
-        out["saturation_time"] = time_in_saturation(t, run.col("saturated")[sel])
+        out.append(("saturation_time", nan, time_in_saturation(t, run.col("saturated")[sel])))
     if run.has("y") and run.has("d") and run.frequencies and t.size > 2 * len(run.frequencies) + 1:
         att = attenuation_db(t, run.col("y")[sel], run.col("d")[sel], run.frequencies)
-        for w, val in zip(run.frequencies, att, strict=True):
-            out[attenuation_metric(w)] = float(val)
+        out += [("atten_dB", float(w), float(v)) for w, v in zip(run.frequencies, att, strict=True)]
     return out
 
 
-
-def _run_level_metrics(run: Run) -> dict[str, float]:
-    out: dict[str, float] = {}
-    noise = rms(run.col("v")) if run.has("v") else math.nan
-    if np.isfinite(noise):
-        out["noise_rms"] = noise
-    out["wall_time"] = float(run.info.get("wall_time", math.nan) or math.nan)
-    out["steps"] = float(run.info.get("steps", math.nan) or math.nan)
-    if run.has("y") and np.isfinite(noise):
+def _run_level_metrics(run: Run) -> list[tuple[str, float, float]]:
+    """Whole-run metrics: noise RMS, convergence time after each onset, time in saturation."""
+    nan = math.nan
+    out: list[tuple[str, float, float]] = []
+    if run.has("v"):
+        out.append(("noise_rms", nan, rms(run.col("v"))))
+    if run.has("y") and run.has("v"):
+        t = run.t
         onsets = sorted((run.markers[k], k) for k in ONSET_MARKERS if k in run.markers)
         for i, (t0, name) in enumerate(onsets):
             until = onsets[i + 1][0] if i + 1 < len(onsets) else None
-            out[f"convergence_after_{name}"] = convergence_time(
-                run.t, run.col("y"), t0, CONVERGENCE_FACTOR * noise, until=until
-            )
+            # the threshold: the noise level over the same span the convergence is judged on
+            sel = (t >= t0) & (t <= (until if until is not None else t[-1]))
+            noise = rms(run.col("v")[sel])
+            out.append((f"convergence_after_{name}", nan, convergence_time(
+                t, run.col("y"), t0, CONVERGENCE_FACTOR * noise, until=until)))
     if run.has("saturated"):
-        out["saturation_time"] = time_in_saturation(run.t, run.col("saturated"))
+        out.append(("saturation_time", nan, time_in_saturation(run.t, run.col("saturated"))))
     return out
 
 
+def _unit(run: Run, metric: str) -> str:
+    u = UNITS.get(metric, "")
+    if u.startswith("{"):
+        return run.unit(u[1:-1])
+    return u
+
+
 def metrics_of(run: Run, extra: dict[str, float] | None = None) -> pd.DataFrame:
-    """Tidy metrics (run, window, metric, value) of a loaded run; see :func:`run_metrics`.
+    """Tidy metrics of a loaded run (columns :data:`COLUMNS`); see :func:`run_metrics`.
 
     ``extra``: more whole-run figures for window ``run``, e.g. the robustness
     figures ``cosim.study.robustness.robustness_metrics(robustness_of(run))``
     (computed there: this module does not import the robustness layer built on it).
     """
-    whole = _run_level_metrics(run)
-    if extra:
-        whole.update(extra)
-    noise = whole.get("noise_rms", math.nan)
-    rows = [(run.name, RUN_WINDOW, k, v) for k, v in whole.items()]
+    rows = [(run.name, RUN_WINDOW, run.start, run.stop, m, f, v, _unit(run, m))
+            for m, f, v in _run_level_metrics(run)]
+    rows += [(run.name, RUN_WINDOW, run.start, run.stop, m, math.nan, float(v), "")
+             for m, v in (extra or {}).items()]
     for wname, (a, b) in run.windows.items():
-        rows += [(run.name, wname, k, v) for k, v in window_metrics(run, a, b, noise).items()]
-    return pd.DataFrame(rows, columns=["run", "window", "metric", "value"])
+        rows += [(run.name, wname, a, b, m, f, v, _unit(run, m)) for m, f, v in window_metrics(run, a, b)]
+    return pd.DataFrame(rows, columns=COLUMNS)
 
 
-def run_metrics(run_dir: str | Path) -> pd.DataFrame:
-    """Tidy metrics table of one run folder: columns ``run``, ``window``, ``metric``, ``value``.
+def run_metrics(run_dir: str | Path, **load: Any) -> pd.DataFrame:
+    """Tidy metrics table of one run folder: columns :data:`COLUMNS`, one row per metric and frequency.
 
-    Windows come from the scenario's ``[report].windows`` (default: before
-    control, transient, steady state, after the change at 20 s) plus the
-    pseudo-window ``run`` for whole-run figures (noise RMS, convergence
-    times after each onset).  The robustness figures, which cost a convex
-    design of a few seconds, are ``cosim.study.robustness``'s:
+    Windows come from the scenario's ``[report].windows`` (default: derived
+    from its markers and events: before control, transient, steady state,
+    after a change), clipped to the run, plus the pseudo-window ``run`` for
+    whole-run figures (noise RMS, convergence times after each onset).
+    ``load`` goes to :func:`load_run` (``signal``, ``windows``,
+    ``reference``).  The robustness figures, which cost a convex design of a
+    few seconds, are ``cosim.study.robustness``'s:
     ``metrics_of(run, robustness_metrics(robustness_of(run)))``.
-    """
-    return metrics_of(load_run(run_dir))
 
+    A wide table without string parsing::
+
+        m = run_metrics("runs/paper_fig5")
+        m.pivot_table(index=["run", "window"], columns=["metric", "frequency"], values="value",
+                      dropna=False)
+    """
+    return metrics_of(load_run(run_dir, **load))

@@ -16,6 +16,7 @@ import functools
 import importlib.resources
 import time
 import traceback
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,6 +123,7 @@ def run_paper(
     workers: int = 2,
     names: tuple[str, ...] | list[str] = DEFAULT_SCENARIOS,
     scenario_dir: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> tuple[list[PaperRun], Path]:
     """Run the paper's scenarios in parallel and write the report into ``out_dir``.
 
@@ -136,6 +138,8 @@ def run_paper(
         Scenario names (files ``<scenario_dir>/<name>.toml``).
     scenario_dir : path, optional
         Where the scenario files are; default: the shipped ``scenarios/``.
+    progress : callable, optional
+        Called with a line of text as each run starts and ends and for each step of the report.
 
     Returns
     -------
@@ -161,6 +165,8 @@ def run_paper(
             except Exception as exc:  # its run will fail with a clear "missing FMU"; say why here
                 results[n] = PaperRun(n, "failed", out / "runs" / n, f"preparing {n} failed: {exc}", 0.0)
     todo = [n for n in names if n not in results]
+    say = progress or (lambda text: None)
+    say(f"running {len(todo)} scenarios, {max(1, min(workers, len(todo)))} at a time: {', '.join(todo)}")
     # threads only wait: each run is a process of its own, so a crash in one leaves the others alone
     with ThreadPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:
         futures = {
@@ -172,8 +178,11 @@ def run_paper(
                 results[n] = fut.result()
             except Exception as exc:
                 results[n] = PaperRun(n, "failed", out / "runs" / n, str(exc), 0.0)
+            r = results[n]
+            say(f"{n}: {r.status} in {r.wall_time:.1f} s ({len(results)}/{len(names)} done)")
     runs = [results[n] for n in names]
     readable = [r.out_dir for r in runs if (r.out_dir / "signals.parquet").is_file()]
     failures = {r.name: r.message for r in runs if not (r.out_dir / "signals.parquet").is_file()}
-    report = write_report(readable, out, failures=failures)
+    say("writing the report")
+    report = write_report(readable, out, failures=failures, progress=progress)
     return runs, report

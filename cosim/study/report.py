@@ -14,7 +14,9 @@ from __future__ import annotations
 import base64
 import html
 import math
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -24,6 +26,7 @@ from cosim.engine.errors import UserError
 # The metric and robustness names stay importable from here (they lived in this module before the
 # split; cosim.study.sweep and user scripts import them).
 from cosim.study.metrics import (  # noqa: F401
+    COLUMNS,
     CONVERGENCE_FACTOR,
     CONVERGENCE_WIDTH,
     ONSET_MARKERS,
@@ -72,7 +75,7 @@ def headline_table(metrics: pd.DataFrame, statuses: dict[str, str] | None = None
         for title, window, metric in HEADLINE:
             mw = m[m["window"] == window]
             if metric == "min_atten":
-                vals = mw[mw["metric"].str.startswith("atten_dB[")]["value"].dropna()
+                vals = mw[mw["metric"] == "atten_dB"]["value"].dropna()
                 row[title] = float(vals.min()) if len(vals) else math.nan
             elif metric == "u_peak_max":
                 vals = m[m["metric"] == "u_peak"]["value"].dropna()
@@ -94,15 +97,30 @@ def format_headline(table: pd.DataFrame) -> str:
     return table.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.4g}")
 
 
+def metric_label(metric: str, frequency: float) -> str:
+    """A column title for people: the metric, and its frequency where it has one."""
+    return metric if frequency != frequency else f"{metric} @ {frequency:g} rad/s"
+
+
 def pivot_window(metrics: pd.DataFrame, window: str) -> pd.DataFrame:
-    """Runs as rows, metrics as columns, for one window (first-seen metric order kept)."""
+    """Runs as rows, metrics (with their frequency) as columns, for one window; first-seen order kept."""
     m = metrics[metrics["window"] == window]
     if m.empty:
         return pd.DataFrame()
-    order = list(dict.fromkeys(m["metric"]))
-    table = m.pivot_table(index="run", columns="metric", values="value", aggfunc="first", dropna=False)
+    labels = [metric_label(a, f) for a, f in zip(m["metric"], m["frequency"], strict=True)]
+    m = m.assign(label=labels)
+    order = list(dict.fromkeys(labels))
+    table = m.pivot_table(index="run", columns="label", values="value", aggfunc="first", dropna=False)
     runs = list(dict.fromkeys(m["run"]))
-    return table.reindex(index=runs, columns=order)
+    table = table.reindex(index=runs, columns=order)
+    table.columns.name = None
+    return table
+
+
+def window_spans(metrics: pd.DataFrame, window: str) -> str:
+    """The window's time span(s) over the runs, e.g. ``[6.5, 15) s``."""
+    m = metrics[metrics["window"] == window][["t_start", "t_end"]].drop_duplicates()
+    return ", ".join(f"[{a:g}, {b:g}) s" for a, b in m.itertuples(index=False))
 
 
 def _fmt(v: object) -> str:
@@ -127,9 +145,21 @@ def markdown_table(df: pd.DataFrame, index: bool = True) -> str:
 
 
 def _html_table(df: pd.DataFrame, index: bool = True) -> str:
+    """A table in its own horizontally scrolling box, one header row (the index becomes a column)."""
     if df.empty:
         return "<p><em>(no data)</em></p>"
-    return df.to_html(index=index, na_rep="—", float_format=_fmt, border=0, classes="metrics")
+    if index:
+        df = df.reset_index().rename(columns={"index": df.index.name or "run"})
+    df = df.copy()
+    df.columns.name = None
+    table = df.to_html(index=False, na_rep="—", float_format=_fmt, border=0, classes="metrics")
+    return f'<div class="scroll">{table}</div>'
+
+
+def _inline_code(text: str) -> str:
+    """HTML-escape ``text`` and turn Markdown `code` spans into <code> elements."""
+    parts = html.escape(text).split("`")
+    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -137,12 +167,20 @@ def _html_table(df: pd.DataFrame, index: bool = True) -> str:
 # --------------------------------------------------------------------------------------------------
 
 _CSS = """
-body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em; color: #222; }
-table.metrics { border-collapse: collapse; font-size: 0.85em; margin: 0.5em 0 1.5em; }
-table.metrics th, table.metrics td { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: right; }
-table.metrics th { background: #f3f3f3; }
+* { box-sizing: border-box; }
+body { font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em; color: #222;
+       overflow-wrap: anywhere; }
+.scroll { max-width: 100%; overflow-x: auto; margin: 0.5em 0 1.5em; }
+table.metrics { border-collapse: collapse; font-size: 0.85em; }
+table.metrics th, table.metrics td { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: right;
+       overflow-wrap: normal; }
+table.metrics th { background: #f3f3f3; vertical-align: bottom; }
+table.metrics td:first-child, table.metrics th:first-child { text-align: left; white-space: nowrap; }
 .failed { color: #b00; font-weight: bold; }
-figure { margin: 1em 0 2em; } figure img { max-width: 100%; } figcaption { font-size: 0.9em; color: #444; }
+.warn { color: #8a5300; }
+details { margin: 0.5em 0; } summary { cursor: pointer; font-weight: 600; }
+figure { margin: 1em 0 2em; } figure img { max-width: 100%; height: auto; }
+figcaption { font-size: 0.9em; color: #444; }
 code { background: #f5f5f5; padding: 0 0.2em; }
 """
 
@@ -157,59 +195,74 @@ def _unique_names(runs: list[Run]) -> None:
             seen[run.name] = 1
 
 
-def write_report(run_dirs, out_dir: str | Path, failures: dict[str, str] | None = None) -> Path:
+def _say(progress: Callable[[str], None] | None, text: str) -> None:
+    if progress is not None:
+        progress(text)
+
+
+def write_report(
+    run_dirs,
+    out_dir: str | Path,
+    failures: dict[str, str] | None = None,
+    *,
+    signal: str | None = None,
+    windows: Any = None,
+    reference: str | None = None,
+    robustness: bool = True,
+    figures: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> Path:
     """Write the report comparing ``run_dirs`` into ``out_dir``; return the path of report.html.
 
-    Files: ``metrics.csv`` (tidy: run, window, metric, value), ``summary.md``
-    (Markdown pivot tables), ``report.html`` (one standalone page, figures
-    embedded as base64 PNG) and ``figures/*.png``.
+    Files: ``metrics.csv`` (tidy: :data:`cosim.study.metrics.COLUMNS`),
+    ``summary.md`` (Markdown pivot tables), ``report.html`` (one standalone
+    page, figures embedded as base64 PNG) and ``figures/*.png``.
 
     A run folder whose run.json says ``failed`` is still reported (its
     signals up to the failure are on disk); ``failures`` names runs that left
     no readable folder at all, with their error message, so the report lists
-    them instead of silently dropping them.
+    them instead of silently dropping them.  ``signal``, ``windows`` and
+    ``reference`` go to :func:`cosim.study.metrics.load_run`; ``robustness``
+    and ``figures`` switch those parts off; ``progress`` is called with a
+    line of text before each step.
     """
-    from cosim.study import figures  # noqa: PLC0415 - matplotlib only when a report is written
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     failures = dict(failures or {})
     runs: list[Run] = []
+    run_dirs = list(run_dirs)
+    _say(progress, f"reading {len(run_dirs)} run folder(s)")
     for d in run_dirs:
         try:
-            runs.append(load_run(d))
+            runs.append(load_run(d, signal=signal, windows=windows, reference=reference))
         except UserError as exc:
             failures[Path(d).name] = str(exc)
     if not runs and not failures:
         raise UserError("cosim report: no run folders given")
     _unique_names(runs)
+    warnings = [w for r in runs for w in r.warnings]
 
     frames = []
     robust: list[Robustness] = []
     notes: list[str] = []
-    for run in runs:
-        try:
-            rob = robustness_of(run)
-        except Exception as exc:  # a figure we cannot compute is left out and said so, never faked
-            rob = None
-            notes.append(f"{run.name}: robustness figures not computed ({type(exc).__name__}: {exc})")
+    for k, run in enumerate(runs, 1):
+        rob = None
+        if robustness:
+            _say(progress, f"robustness figures {k}/{len(runs)} ({run.name})")
+            try:
+                rob = robustness_of(run)
+            except Exception as exc:  # a figure we cannot compute is left out and said so, never faked
+                notes.append(f"{run.name}: robustness figures not computed ({type(exc).__name__}: {exc})")
         if rob is not None:
             if all(r is not rob for r in robust):
                 rob.runs = []
                 robust.append(rob)
             rob.runs.append(run.name)
-        elif not any(n.startswith(run.name + ":") for n in notes):
-            notes.append(f"{run.name}: no robustness figures (they need a plant and a G0 of fmus.plants "
-                         "and an adaptive or theta* controller)")
         try:
             frames.append(metrics_of(run, robustness_metrics(rob) if rob is not None else None))
         except Exception as exc:  # one bad run must not take the whole report down
             failures[run.name] = f"metrics failed: {exc}"
-    metrics = (
-        pd.concat(frames, ignore_index=True)
-        if frames
-        else pd.DataFrame(columns=["run", "window", "metric", "value"])
-    )
+    metrics = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=COLUMNS)
     metrics.to_csv(out / "metrics.csv", index=False, float_format="%.10g")
 
     statuses = {r.name: r.status for r in runs}
@@ -230,37 +283,48 @@ def write_report(run_dirs, out_dir: str | Path, failures: dict[str, str] | None 
         ]
     )
     headline = headline_table(metrics, statuses)
-    windows = [w for w in dict.fromkeys(metrics["window"]) if w != RUN_WINDOW]
+    windows_seen = [w for w in dict.fromkeys(metrics["window"]) if w != RUN_WINDOW]
 
     fig_dir = out / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    figs = figures.make_figures(runs, fig_dir)
+    figs = []
+    if figures:
+        from cosim.study import figures as fig_mod  # noqa: PLC0415 - matplotlib only when drawing
 
-    summary = _summary_md(runs_table, headline, metrics, windows, figs, out, robust, notes)
-    (out / "summary.md").write_text(summary)
+        fig_dir.mkdir(exist_ok=True)
+        figs = fig_mod.make_figures(runs, fig_dir, progress=progress)
+    _say(progress, "writing metrics.csv, summary.md and report.html")
+    parts = (runs_table, headline, metrics, windows_seen, figs, robust, notes, warnings)
+    (out / "summary.md").write_text(_summary_md(out, *parts))
     html_path = out / "report.html"
-    html_path.write_text(_report_html(runs_table, headline, metrics, windows, figs, robust, notes))
+    html_path.write_text(_report_html(*parts))
     return html_path
 
 
 def _robustness_frame(rob: Robustness) -> pd.DataFrame:
+    from cosim.study.robustness import metric_name  # noqa: PLC0415
+
     t = rob.table.copy()
+    t.insert(0, "metric", [metric_name(e, q) for e, q in zip(t["equation"], t["quantity"], strict=True)])
     t["holds"] = t["holds"].map({True: "yes", False: "NO"}).fillna("")
     return t
 
 
-def _summary_md(runs_table, headline, metrics, windows, figs, out: Path, robust, notes) -> str:
-    parts = ["# Jitter-suppression report\n", "## Runs\n", markdown_table(runs_table, index=False)]
-    parts += ["\n## Headline metrics\n", markdown_table(headline, index=False)]
+def _summary_md(out: Path, runs_table, headline, metrics, windows, figs, robust, notes, warnings) -> str:
+    parts = ["# Run report\n", "## Headline metrics\n", markdown_table(headline, index=False)]
+    parts += ["\n## Runs\n", markdown_table(runs_table, index=False)]
+    parts += [f"\n- warning: {w}\n" for w in warnings]
     parts += ["\n## Whole run\n", markdown_table(pivot_window(metrics, RUN_WINDOW))]
     for w in windows:
-        parts += [f"\n## Window `{w}`\n", markdown_table(pivot_window(metrics, w))]
-    parts.append("\n## Robustness figures (controller.robustness)\n")
+        parts += [f"\n## Window `{w}` ({window_spans(metrics, w)})\n",
+                  markdown_table(pivot_window(metrics, w))]
+    if robust:
+        parts.append("\n## Robustness figures (controller.robustness)\n")
     for rob in robust:
         parts += [f"\n**{rob.label}** (runs: {', '.join(rob.runs)})\n\n",
                   markdown_table(_robustness_frame(rob), index=False)]
     parts += [f"\n- {n}\n" for n in notes]
-    parts.append("\n## Figures\n")
+    if figs:
+        parts.append("\n## Figures\n")
     for fig in figs:
         parts.append(f"\n![{fig.caption}]({fig.path.relative_to(out).as_posix()})\n\n{fig.caption}\n")
     parts.append("\n" + _NOTES_MD)
@@ -270,11 +334,13 @@ def _summary_md(runs_table, headline, metrics, windows, figs, out: Path, robust,
 _NOTES_MD = (
     "## How the figures are measured\n\n"
     "- RMS and peak over each window `[t_start, t_end)`; `noise_rms` is the RMS of the recorded noise v "
-    "of eq. (2).\n"
-    "- `atten_dB[w]`: 20 log10(|D(w)|/|Y(w)|), amplitudes from a joint least-squares sinusoid fit "
-    "(lock-in) of d and y at the known frequencies over the window; empty where d has no such component.\n"
+    "of eq. (2) over the same window, and `y_rms_over_noise` divides by it.\n"
+    "- `atten_dB` at each `frequency` w: 20 log10(|D(w)|/|Y(w)|) > 0 when y holds less of the sinusoid than "
+    "d, amplitudes from a joint least-squares sinusoid fit (lock-in) of d and y at the known frequencies "
+    "over the window; empty where d has no such component.\n"
     "- `convergence_after_X`: seconds after marker X from which the RMS of y over every following 0.5 s "
-    f"window stays below {CONVERGENCE_FACTOR} x noise RMS (until the next onset); empty if never.\n"
+    f"window stays below {CONVERGENCE_FACTOR} x the noise RMS of that span (until the next onset); "
+    "empty if never.\n"
 )
 
 
@@ -282,31 +348,40 @@ def _embed_png(path: Path) -> str:
     return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
-def _report_html(runs_table, headline, metrics, windows, figs, robust, notes) -> str:
+def _report_html(runs_table, headline, metrics, windows, figs, robust, notes, warnings) -> str:
     esc = html.escape
-    body = ["<h1>Jitter-suppression report</h1>", "<h2>Runs</h2>"]
-    rt = runs_table.copy()
-    body.append(_html_table(rt, index=False).replace("<td>failed</td>", '<td class="failed">failed</td>'))
-    body += ["<h2>Headline metrics</h2>", _html_table(headline, index=False)]
-    body += ["<h2>Whole run</h2>", _html_table(pivot_window(metrics, RUN_WINDOW))]
-    for w in windows:
-        body += [f"<h2>Window <code>{esc(w)}</code></h2>", _html_table(pivot_window(metrics, w))]
-    body.append("<h2>Robustness figures (<code>controller.robustness</code>)</h2>")
-    for rob in robust:
-        body += [f"<p><strong>{esc(rob.label)}</strong> (runs: {esc(', '.join(rob.runs))})</p>",
-                 _html_table(_robustness_frame(rob), index=False)]
-    if notes:
-        body.append("<ul>" + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>")
-    body.append("<h2>Figures</h2>")
+    body = ["<h1>Run report</h1>", "<h2>Headline metrics</h2>", _html_table(headline, index=False)]
+    runs_html = _html_table(runs_table, index=False)
+    body.append(runs_html.replace("<td>failed</td>", '<td class="failed">failed</td>'))
+    if warnings:
+        body.append("<ul>" + "".join(f'<li class="warn">{esc(w)}</li>' for w in warnings) + "</ul>")
+    if figs:
+        body.append("<h2>Figures</h2>")
     for fig in figs:
         body.append(
             f'<figure><img alt="{esc(fig.caption)}" src="{_embed_png(fig.path)}">'
             f"<figcaption>{esc(fig.caption)}</figcaption></figure>"
         )
-    notes = "".join(f"<li>{esc(line[2:])}</li>" for line in _NOTES_MD.splitlines() if line.startswith("- "))
-    body.append(f"<h2>How the figures are measured</h2><ul>{notes}</ul>")
+    body.append("<h2>Details</h2>")
+    body.append("<details><summary>Whole run</summary>" + _html_table(pivot_window(metrics, RUN_WINDOW))
+                + "</details>")
+    for w in windows:
+        body.append(f"<details><summary>Window <code>{esc(w)}</code> ({esc(window_spans(metrics, w))})"
+                    f"</summary>{_html_table(pivot_window(metrics, w))}</details>")
+    if robust or notes:
+        items = "".join(
+            f"<p><strong>{esc(rob.label)}</strong> (runs: {esc(', '.join(rob.runs))})</p>"
+            + _html_table(_robustness_frame(rob), index=False) for rob in robust)
+        if notes:
+            items += "<ul>" + "".join(f"<li>{esc(n)}</li>" for n in notes) + "</ul>"
+        body.append("<details><summary>Robustness figures (<code>controller.robustness</code>)</summary>"
+                    f"{items}</details>")
+    how = "".join(f"<li>{_inline_code(line[2:])}</li>"
+                  for line in _NOTES_MD.splitlines() if line.startswith("- "))
+    body.append(f"<details><summary>How the figures are measured</summary><ul>{how}</ul></details>")
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        "<title>Jitter-suppression report</title>"
+        '<meta name="viewport" content="width=device-width, initial-scale=1">'
+        "<title>Run report</title>"
         f"<style>{_CSS}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n"
     )

@@ -120,7 +120,26 @@ def _robustness_table(plant, g0, N, lam, rho, freqs, v0, h) -> tuple[pd.DataFram
     return table, float(shift)
 
 
+#: (equation, quantity) of ``controller.robustness.robustness_table`` -> the metric's plain name
+METRIC_NAMES = {
+    ("(1)", "max |Delta_m(jw)|"): "Dm_max",
+    ("(3)/(8)", "||G0 K Delta_m||_inf"): "G0KDm_inf",
+    ("(4)", "max |S(jw)|"): "S_peak",
+    ("(4)", "max |S(jw_i)|"): "S_at_w_i",
+    ("LTI loop", "max Re(closed-loop pole)"): "cl_pole_re_max",
+    ("(9)", "||S||_1 v0 (bound on limsup |y|)"): "bound9",
+    ("(19)", "theta_bar_max ||tau0 alpha||_1 ||G0 Delta_m||_1"): "cond19_lhs",
+}
+#: the robustness metrics by plain name -> what they are (for tables and the sweep's plots)
+DESCRIPTIONS = {v: f"{eq} {q}" for (eq, q), v in METRIC_NAMES.items()}
+
+
+def metric_name(equation: str, quantity: str) -> str:
+    """The plain metric name of a robustness-table row (``G0KDm_inf`` for eq. (3)/(8), ...)."""
+    return METRIC_NAMES.get((equation, quantity), f"robust {equation} {quantity}")
+
+
 def robustness_metrics(rob: Robustness) -> dict[str, float]:
-    """The table's values as tidy metrics ``robust (eq) quantity``."""
-    return {f"robust {r.equation} {r.quantity}": float(r.value) for r in rob.table.itertuples()}
+    """The table's values as metrics with plain names (:data:`METRIC_NAMES`)."""
+    return {metric_name(r.equation, r.quantity): float(r.value) for r in rob.table.itertuples()}
 

@@ -82,16 +82,19 @@ def read_result(run_dir: Path, key: str, retry_failed: bool = False) -> dict[str
 
 
 def run_metrics_flat(run_dir: Path) -> dict[str, float]:
-    """``cosim.study.report.run_metrics`` pivoted to one flat dict, ``"metric@window" -> value``."""
-    from cosim.study.report import run_metrics
+    """``cosim.study.metrics.run_metrics`` as one flat dict for the sweep's wide table:
+    ``"metric@window"`` (``"atten_dB[37.3]@steady"`` for a metric at a frequency) -> value."""
+    from cosim.study.metrics import attenuation_metric, run_metrics
 
     tidy = run_metrics(run_dir)
     out: dict[str, float] = {}
-    for window, metric, value in zip(tidy["window"], tidy["metric"], tidy["value"], strict=True):
+    for window, metric, freq, value in zip(tidy["window"], tidy["metric"], tidy["frequency"], tidy["value"],
+                                           strict=True):
+        name = metric if freq != freq else attenuation_metric(float(freq)).replace("atten_dB", metric)
         try:
-            out[f"{metric}@{window}"] = float(value)
+            out[f"{name}@{window}"] = float(value)
         except (TypeError, ValueError):
-            out[f"{metric}@{window}"] = float("nan")
+            out[f"{name}@{window}"] = float("nan")
     return out
 
 
@@ -103,7 +106,8 @@ def robustness_task(run_dir: str) -> dict[str, Any]:
     run folder, in the worker process itself (no FMU is loaded here), whose
     cache shares one design between the runs that have the same.
     """
-    from cosim.study.report import load_run, robustness_metrics, robustness_of
+    from cosim.study.metrics import load_run
+    from cosim.study.robustness import robustness_metrics, robustness_of
 
     marker = Path(run_dir) / MARKER
     res = json.loads(marker.read_text())

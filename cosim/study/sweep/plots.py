@@ -5,9 +5,10 @@ figures and one standalone HTML page in the style of ``cosim.study.report``.  Fo
 each metric, one figure with a panel per swept numeric parameter; the other
 swept parameters (except the seed) tell the lines apart, and repetitions over
 seeds are shown as their mean with the min-max range.  Robustness figures of
-``controller.robustness`` that the report computes (``robust (eq) ...``
-metrics, with ``[report] robustness = true`` in the sweep file) are plotted
-the same way; the left side of condition (19) always, with its limit 1.
+``controller.robustness`` that the report computes (``G0KDm_inf``,
+``S_peak``, ``bound9``, ``cond19_lhs``, ... of ``cosim.study.robustness``,
+with ``[report] robustness = true`` in the sweep file) are plotted the same
+way; the left side of condition (19) always, with its limit 1.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ DEFAULT_METRICS = (
 )
 #: Titles for the metrics people look at first.
 TITLES = {
-    "robust (19) theta_bar_max ||tau0 alpha||_1 ||G0 Delta_m||_1@run": "left side of condition (19)",
+    "cond19_lhs@run": "left side of condition (19)",
     "y_rms_over_noise@steady": "steady-state RMS(y) / noise RMS",
     "y_rms@steady": "steady-state RMS(y)",
     "convergence_after_control_on@run": "convergence time after control on (s)",
@@ -54,15 +55,22 @@ def _numeric(s: pd.Series) -> bool:
 
 
 def is_condition19(metric: str) -> bool:
-    """The left side of eq. (19), as ``cosim.study.report`` names it (``robust (19) ...``)."""
-    return metric.startswith("robust") and "(19)" in metric
+    """The left side of eq. (19), as ``cosim.study.robustness`` names it (``cond19_lhs``)."""
+    return metric.partition("@")[0] == "cond19_lhs"
+
+
+def is_robustness(metric: str) -> bool:
+    """A robustness figure of ``cosim.study.robustness`` (``G0KDm_inf@run``, ...)."""
+    from cosim.study.robustness import DESCRIPTIONS  # noqa: PLC0415
+
+    return metric.partition("@")[0] in DESCRIPTIONS
 
 
 def plotted_metrics(table: pd.DataFrame, wanted: list[str] | None = None) -> list[str]:
     """Metric columns to plot: the ones asked for (else the defaults and every robustness figure),
     and always the left side of condition (19) when the table has it."""
     names = list(wanted) if wanted else list(DEFAULT_METRICS)
-    robust = [c for c in table.columns if str(c).startswith("robust")]
+    robust = [c for c in table.columns if is_robustness(str(c))]
     names += robust if not wanted else [c for c in robust if is_condition19(c)]
     return [m for m in dict.fromkeys(names) if m in table.columns and np.isfinite(table[m]).any()]
 
