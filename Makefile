@@ -6,7 +6,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup fmus paper test lint bench clean
+.PHONY: setup fmus paper test lint bench clean browser
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +22,14 @@ fmus: setup
 paper: fmus
 	$(BIN)/cosim paper --out report
 
-test: fmus
+# chromium + chromium-driver for tests/test_report_browser.py, where we may install them (root and
+# apt-get); elsewhere that test skips and says why
+browser:
+	@command -v chromedriver >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 \
+	  && apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver \
+	  >/dev/null; } || echo "make: chromium/chromium-driver not installed; the headless-browser test will skip"
+
+test: fmus browser
 	$(BIN)/python -m pytest -q
 
 lint: setup
