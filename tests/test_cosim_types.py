@@ -181,3 +181,49 @@ def test_inspect_shows_types_missing_starts_and_the_verdict(fmu):
     assert "Enumeration(Mode)" in mode and mode.split()[4:6] == ["\u2014", "\u2014"]  # no unit, no start
     verdict = "cosim can run it as Co-Simulation: yes; Model Exchange: no, the FMU does not offer it"
     assert lines[-1].strip() == verdict
+
+
+def test_typed_runs_are_read_and_reported(fmu, tmp_path):
+    """read_signals gives the typed columns; cosim report takes a run with them."""
+    import cosim
+
+    v, path = fmu
+    rec = {"count": "p.count", "flag": "p.flag", "label": "p.label", "y": "p.y"}
+    run(scenario(tmp_path / "run", {"p": {"fmu": path}}, record=rec))
+    df = cosim.read_signals(tmp_path / "run")
+    assert str(df["count"].dtype) == "int64" and str(df["flag"].dtype) == "bool"
+    assert list(df["label"][:2]) == ["Ta:0", "Ta:1"]
+    html = cosim.report([tmp_path / "run"], tmp_path / "report")
+    assert Path(html).exists()
+
+
+def test_typed_columns_survive_a_crash(tmp_path):
+    """Rows of int64 / uint64 / bool / float32 / string columns come back from the stream and the tail."""
+    from cosim.engine.recorder import Recorder, recover_signals
+
+    path = tmp_path / "signals.parquet"
+    types = ["Int32", "UInt64", "Boolean", "Float32", "String"]
+    rec = Recorder(path, ["k", "u", "b", "f", "s"], capacity=4, types=types, units=[None, None, None, "m", None])
+    cap = rec.capacity
+
+    def row(r, n):
+        rec.buf[r] = 0.1 * n
+        rec.buf_i64[cap + r] = -n
+        rec.buf_u64[2 * cap + r] = 2**64 - 1 - n
+        rec.buf_i64[3 * cap + r] = n % 2
+        rec.buf[4 * cap + r] = n + 0.5
+        rec.buf_i64[5 * cap + r] = rec.string_code(f"s{n % 3}".encode())
+
+    for n in range(4):
+        row(n, n)
+    rec.flush(4)
+    for n in range(4, 6):  # in the tail only: the process "dies" here, never closing the recorder
+        row(n - 4, n)
+    assert recover_signals(path) == 6
+    t = pq.read_table(path)
+    assert [str(x) for x in t.schema.types] == ["double", "int64", "uint64", "bool", "float", "string"]
+    assert t.schema.field("f").metadata == {b"unit": b"m"}
+    assert t.column("k").to_pylist() == [0, -1, -2, -3, -4, -5]
+    assert t.column("u").to_pylist()[-1] == 2**64 - 6
+    assert t.column("b").to_pylist() == [False, True] * 3
+    assert t.column("s").to_pylist() == ["s0", "s1", "s2", "s0", "s1", "s2"]
