@@ -203,7 +203,8 @@ def test_typed_columns_survive_a_crash(tmp_path):
 
     path = tmp_path / "signals.parquet"
     types = ["Int32", "UInt64", "Boolean", "Float32", "String"]
-    rec = Recorder(path, ["k", "u", "b", "f", "s"], capacity=4, types=types, units=[None, None, None, "m", None])
+    units = [None, None, None, "m", None]
+    rec = Recorder(path, ["k", "u", "b", "f", "s"], capacity=4, types=types, units=units)
     cap = rec.capacity
 
     def row(r, n):
