@@ -285,6 +285,11 @@ class FilterController:
         the controller lives)."""
         return ctypes.addressof(self._ptr.contents)
 
+    def native_functions(self) -> tuple[int, int, int]:
+        """(address of ``double ctrl_output(ctrl_t*, double t)``, of ``void ctrl_update(ctrl_t*, double y)``,
+        this controller's ``ctrl_t*``): what ``output`` and ``update`` call, for a native caller."""
+        return K.c_function_address("ctrl_output"), K.c_function_address("ctrl_update"), self.native_handle()
+
 
 class AdaptiveController(FilterController):
     """Robust adaptive filter of eq. (18): pure least squares (16), normalization (17),

@@ -38,6 +38,8 @@ from cosim.engine import plugins
 from cosim.engine.blocks import provenance, set_parameter, source_hashes
 from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.fmu import FMUComponent
+from cosim.engine.native_loop import crashed_component as _native_crashed_component
+from cosim.engine.native_loop import make_plan
 from cosim.engine.plan import Plan, StepFailure, describe_failure
 from cosim.engine.recorder import STREAM_SUFFIX, TAIL_SUFFIX, Recorder, recover_signals
 from cosim.engine.result import RunResult
@@ -162,7 +164,9 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
     recorder = Recorder(
         out / "signals.parquet", aliases, types=[t for _, t, _ in columns], units=[u for _, _, u in columns]
     )
-    plan = Plan(system, recorder)
+    plan, not_native = make_plan(system, recorder)   # the C loop where every part has a native form
+    context.setdefault("run_json", {}).update(engine=plan.engine if hasattr(plan, "engine") else "python",
+                                              **({"engine_note": not_native} if not_native else {}))
     events: dict[int, list[dict[str, Any]]] = {}
     for ev in scenario.data["events"]:
         events.setdefault(int(round((ev["time"] - t0) / h)), []).append(ev)
@@ -241,6 +245,8 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
             recorder.flush(r)
         finally:
             recorder.close()
+            if hasattr(plan, "close"):
+                plan.close()
         system.free()
     wall = time.perf_counter() - tic
     _write_run_json(out, system, status, message, wall, n_done, started, context)
@@ -428,7 +434,8 @@ def recover_run(
     t0, h = float(run.get("start", 0.0)), run.get("step")
     steps = int(round((t_last - t0) / h)) if t_last is not None and h else 0
     log = run_dir / CRASH_LOG
-    comp = _crashed_component(log)
+    comp = _crashed_component(log) or _native_crashed_component(signals)
+    signals.with_suffix(".where").unlink(missing_ok=True)
     when = f"t ≈ {t_last:.9g} s" if t_last is not None else "the start, before the first recorded point"
     if signum is not None and signum in [int(s) for s in CRASH_SIGNALS]:
         if comp is None:

@@ -30,6 +30,7 @@ RUN_KEYS = {
     "output": ((str,), False),
     # folders (relative to the scenario's) put on the import path for "module:Class" blocks
     "python_path": ((list,), False),
+    "engine": ((str,), False),   # "native" | "python" (default: native where possible)
 }
 COMPONENT_KEYS = {
     "fmu": ((str,), False),
@@ -333,6 +334,10 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
         raise UserError(f"{source}: [run] key 'record_every': must be >= 1.")
     if not all(isinstance(p, str) for p in run.get("python_path", [])):
         raise UserError(f"{source}: [run] key 'python_path': must be an array of folder names (strings).")
+    if run.get("engine", "native") not in ("native", "python"):
+        raise UserError(
+            f"{source}: [run] key 'engine': must be \"native\" or \"python\", got {run['engine']!r}."
+        )
     comps = d.setdefault("components", {})
     if not comps:
         raise UserError(f"{source}: no [components.<name>] table; a scenario needs at least one component.")

@@ -59,6 +59,9 @@ class ControllerBlock(ScalarBlock):
 
     def set(self, name: str, value: float) -> None:
         self.ctrl.set(name, value)
+    def native_scalar(self) -> tuple[int, int, int]:
+        """The controller's C law for the native run loop: (output function, update function, handle)."""
+        return self.ctrl.native_functions()
 
     def freeze(self) -> None:
         self.ctrl.freeze()
