@@ -9,6 +9,7 @@ interrupt tests of tests/test_cosim_crash.py run on the native path too (native 
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -16,60 +17,43 @@ import pandas as pd
 import pytest
 
 from cosim.engine.errors import UserError
-from cosim.engine.native_loop import NativePlan, NotNative
-from cosim.engine.recorder import Recorder
 from cosim.engine.run import run_scenario
 from cosim.engine.scenario import Scenario, load_scenario
-from cosim.engine.system import build_system
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 BAD = Path(__file__).resolve().parent / "bad_scenarios"
-sys.path.insert(0, str(ROOT / "scenarios" / "thirdparty"))
-from build import build_pythonfmu  # noqa: E402
 
 FULL = ("paper_fig3", "paper_fig4", "paper_fig5", "nonadaptive_known", "nominal_plant")
 SHIPPED = sorted(p.stem for p in SCENARIOS.glob("*.toml") if not p.stem.startswith("sweep"))
 
 
-def native_form(scenario: Scenario, tmp_path: Path) -> str:
-    """'' if the scenario runs natively, else why not."""
-    system = build_system(scenario, {})
-    rec = Recorder(tmp_path / "probe" / "signals.parquet", list(scenario.data["record"]))
-    try:
-        NativePlan(system, rec)
-        return ""
-    except NotNative as exc:
-        return str(exc)
-    finally:
-        rec.close()
-        system.free()
-
-
-def both(scenario: Scenario, tmp_path: Path) -> tuple[pd.DataFrame, pd.DataFrame, list]:
-    frames, results = [], []
+def both(scenario: Scenario, tmp_path: Path) -> tuple[pd.DataFrame, pd.DataFrame, list, str]:
+    """Run with engine = python and = native; the frames, results, and why not native ('' if native)."""
+    frames, results, note = [], [], ""
     for engine in ("python", "native"):
         s = Scenario.from_dict(scenario.to_dict(), source=scenario.source)
         s.data["run"]["engine"] = engine
         res = run_scenario(s, tmp_path / engine)
         doc = json.loads((tmp_path / engine / "run.json").read_text())
-        assert doc["engine"] == engine
+        if engine == "native" and doc["engine"] != "native":
+            note = doc["engine_note"]
+        else:
+            assert doc["engine"] == engine
         results.append(res)
         frames.append(pd.read_parquet(tmp_path / engine / "signals.parquet"))
-    return frames[0], frames[1], results
+    return frames[0], frames[1], results, note
 
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_native_equals_python_bit_for_bit(name, tmp_path):
     scenario = load_scenario(SCENARIOS / f"{name}.toml")
-    (tmp_path / "probe").mkdir()
-    why = native_form(scenario, tmp_path)
-    if why:
-        assert name.startswith("two_axis"), f"{name} should run natively: {why}"
-        pytest.skip(f"no native form: {why}")
     if name not in FULL:
         scenario.data["run"]["stop"] = min(scenario.data["run"]["stop"], scenario.data["run"]["start"] + 0.5)
-    a, b, (ra, rb) = both(scenario, tmp_path)
+    a, b, (ra, rb), why = both(scenario, tmp_path)
+    if why:   # the coupled two-axis controller is a Python (numba) block: no native form
+        assert name.startswith("two_axis") and "no native form" in why, f"{name} should run natively: {why}"
+        pytest.skip(f"no native form: {why}")
     assert ra.status == rb.status == "ok", (ra.message, rb.message)
     assert ra.steps == rb.steps
     assert len(a) == int(round((scenario.run["stop"] - scenario.run["start"]) / scenario.run["step"])) + 1
@@ -78,8 +62,13 @@ def test_native_equals_python_bit_for_bit(name, tmp_path):
 
 @pytest.fixture(scope="module")
 def faulty(tmp_path_factory) -> Path:
+    """The failing pythonfmu plant, built in a fresh process: once a pythonfmu FMU has run in this
+    process (thirdparty_plant), its extracted copy of pythonfmu shadows the builder's."""
     d = tmp_path_factory.mktemp("faulty")
-    build_pythonfmu(BAD / "faulty_plant.py", d, "faulty")
+    code = (f"import sys; sys.path.insert(0, {str(ROOT / 'scenarios' / 'thirdparty')!r}); "
+            f"from build import build_pythonfmu; from pathlib import Path; "
+            f"build_pythonfmu(Path({str(BAD / 'faulty_plant.py')!r}), Path({str(d)!r}), 'faulty')")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
     return d / "faulty.fmu"
 
 
@@ -92,8 +81,8 @@ def test_failures_have_the_same_message_and_rows(mode, faulty, tmp_path):
         "connections": [{"from": "src.d", "to": "plant.u"}],
         "record": {"y": "plant.y", "d": "src.d"},
     }
-    a, b, (ra, rb) = both(Scenario.from_dict(d), tmp_path)
-    assert ra.status == rb.status == "failed"
+    a, b, (ra, rb), why = both(Scenario.from_dict(d), tmp_path)
+    assert not why and ra.status == rb.status == "failed"
     assert ra.message == rb.message and "component 'plant' at t = 0.02" in ra.message
     assert ra.steps == rb.steps and a.equals(b)
 
