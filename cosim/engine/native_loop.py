@@ -34,6 +34,7 @@ from typing import Any
 
 from controller import _cbuild
 from cosim.engine import native
+from cosim.engine.blockcheck import guard
 from cosim.engine.blocks import Delay, Gain, Sum
 from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.fmu import FMUComponent
@@ -121,7 +122,8 @@ def _addr(arr: Any, index: int = 0) -> Any:
 
 
 class NativePlan:
-    """A :class:`Plan` run by loop.c: ``run_steps(n0, n1, r) -> r`` and ``final_point(n, r) -> r``.
+    """A :class:`Plan` run by loop.c: ``run_steps(n0, n1, r) -> r`` and ``final_point(n, r) -> r``
+    (set by :meth:`bind`, with the Python plan's block checks around them).
 
     Raises :class:`NotNative` (with the reason) if a line of the plan has no native form.
     """
@@ -284,6 +286,9 @@ class NativePlan:
         self._ptr = ctypes.pointer(L)
         lib = library()
         self._steps, self._final = lib.cosim_native_steps, lib.cosim_native_final
+        # the Python plan's block checks around the loop (first step checked in Python, NaN/inf per
+        # chunk, failures blamed on the block that produced a non-finite value): same semantics
+        self.run_steps, self.final_point = guard(self.py, self._native_steps, self._native_final)
 
     def _open_where(self) -> tuple[mmap.mmap, Any]:
         """signals.where: an int64 (the component being called, -1 none) and the component names."""
@@ -309,6 +314,9 @@ class NativePlan:
     def _call(self, fn: Any, n0: int, n1: int, r: int) -> int:
         L = self._loop
         L.n0, L.n1, L.r, L.n = n0, n1, r, n0
+        for i, b in self._blocks.items():   # a step the guard ran in Python may have moved a Delay
+            if isinstance(b, Delay):
+                self._state[i][0] = b.state
         try:
             failed = fn(self._ptr)
         except BaseException as exc:   # an interrupt delivered as the call returns
@@ -326,10 +334,10 @@ class NativePlan:
                 raise
         return L.r
 
-    def run_steps(self, n0: int, n1: int, r: int) -> int:
+    def _native_steps(self, n0: int, n1: int, r: int) -> int:
         return self._call(self._steps, n0, n1, r)
 
-    def final_point(self, n: int, r: int) -> int:
+    def _native_final(self, n: int, r: int) -> int:
         return self._call(self._final, n, n, r)
 
 
