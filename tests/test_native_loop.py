@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 from cosim.engine.errors import UserError
-from cosim.engine.run import run_scenario
+from cosim.engine.run import run_scenario, run_scenario_isolated
 from cosim.engine.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,13 +28,16 @@ FULL = ("paper_fig3", "paper_fig4", "paper_fig5", "nonadaptive_known", "nominal_
 SHIPPED = sorted(p.stem for p in SCENARIOS.glob("*.toml") if not p.stem.startswith("sweep"))
 
 
-def both(scenario: Scenario, tmp_path: Path) -> tuple[pd.DataFrame, pd.DataFrame, list, str]:
-    """Run with engine = python and = native; the frames, results, and why not native ('' if native)."""
+def both(scenario: Scenario, tmp_path: Path, isolated: bool = False) -> tuple[pd.DataFrame, pd.DataFrame, list, str]:  # noqa: E501
+    """Run with engine = python and = native; the frames, results, and why not native ('' if native).
+
+    ``isolated``: in a child process (a pythonfmu FMU run in this process shadows pythonfmu's builder
+    for the tests that build one later)."""
     frames, results, note = [], [], ""
     for engine in ("python", "native"):
         s = Scenario.from_dict(scenario.to_dict(), source=scenario.source)
         s.data["run"]["engine"] = engine
-        res = run_scenario(s, tmp_path / engine)
+        res = (run_scenario_isolated if isolated else run_scenario)(s, tmp_path / engine)
         doc = json.loads((tmp_path / engine / "run.json").read_text())
         if engine == "native" and doc["engine"] != "native":
             note = doc["engine_note"]
@@ -50,7 +53,7 @@ def test_native_equals_python_bit_for_bit(name, tmp_path):
     scenario = load_scenario(SCENARIOS / f"{name}.toml")
     if name not in FULL:
         scenario.data["run"]["stop"] = min(scenario.data["run"]["stop"], scenario.data["run"]["start"] + 0.5)
-    a, b, (ra, rb), why = both(scenario, tmp_path)
+    a, b, (ra, rb), why = both(scenario, tmp_path, isolated=name.startswith("thirdparty"))
     if why:   # the coupled two-axis controller is a Python (numba) block: no native form
         assert name.startswith("two_axis") and "no native form" in why, f"{name} should run natively: {why}"
         pytest.skip(f"no native form: {why}")
@@ -81,7 +84,7 @@ def test_failures_have_the_same_message_and_rows(mode, faulty, tmp_path):
         "connections": [{"from": "src.d", "to": "plant.u"}],
         "record": {"y": "plant.y", "d": "src.d"},
     }
-    a, b, (ra, rb), why = both(Scenario.from_dict(d), tmp_path)
+    a, b, (ra, rb), why = both(Scenario.from_dict(d), tmp_path, isolated=True)
     assert not why and ra.status == rb.status == "failed"
     assert ra.message == rb.message and "component 'plant' at t = 0.02" in ra.message
     assert ra.steps == rb.steps and a.equals(b)
