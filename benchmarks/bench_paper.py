@@ -54,6 +54,16 @@ def paper_dict(record: dict[str, str] | None = None) -> dict[str, Any]:
     return d
 
 
+ENGINES = ("native", "python")
+
+
+def with_engine(d: dict[str, Any], engine: str) -> dict[str, Any]:
+    """Copy of a scenario dict run by the native loop or the Python step plan (``[run] engine``)."""
+    out = copy.deepcopy(d)
+    out["run"]["engine"] = engine
+    return out
+
+
 def variant(d: dict[str, Any], stop: float | None = None, **ctrl: Any) -> dict[str, Any]:
     """Copy of a scenario dict with another stop time and/or controller parameters."""
     out = copy.deepcopy(d)
@@ -213,7 +223,7 @@ def controller_us_per_step(d: dict[str, Any], steps: int, repeats: int = 3) -> f
     return min(median_time(once, repeats)[1])
 
 
-def _peer_rows(results: list, case: str, ref_us: float, master_us: float | None,
+def _peer_rows(results: list, case: str, ref_us: float, masters: dict[str, float],
                n_fmus: int) -> list[Row]:
     rows: list[Row] = []
     bench = "peers"
@@ -223,11 +233,12 @@ def _peer_rows(results: list, case: str, ref_us: float, master_us: float | None,
             continue
         rows.append(Row(bench, case, r.peer, r.us_per_step, "µs/step", r.us_per_step / ref_us,
                         "raw ctypes (d)", how=f"{r.how}; {r.us_per_fmu_step:.2f} µs per FMU per step"))
-    if master_us is not None:
-        rows.append(Row(bench, case, "our master (run_scenario)", master_us, "µs/step", master_us / ref_us,
-                        "raw ctypes (d)", "≤ 1.5 × raw", master_us / ref_us <= 1.5,
-                        f"cosim.engine.run.run_scenario, recording every step to Parquet; "
-                        f"{master_us / n_fmus:.2f} µs per FMU per step; difference of two run lengths"))
+    for engine, master_us in masters.items():
+        rows.append(Row(bench, case, f"our master, {engine} (run_scenario)", master_us, "µs/step",
+                        master_us / ref_us, "raw ctypes (d)", "≤ 1.5 × raw", master_us / ref_us <= 1.5,
+                        f"cosim.engine.run.run_scenario, [run] engine = {engine!r}, recording every step "
+                        f"to Parquet; {master_us / n_fmus:.2f} µs per FMU per step; difference of two "
+                        "run lengths"))
         for family, target in (("ecospy (c)", "≤ ecospy"), ("fmpy FMU2Slave (a)", "< fmpy"),
                                ("libcosim (b)", "< libcosim")):
             # Against the fastest way we found to drive each peer: the fairest comparison.
@@ -237,8 +248,12 @@ def _peer_rows(results: list, case: str, ref_us: float, master_us: float | None,
             best = min(runs, key=lambda r: r.us_per_step)
             ratio = master_us / best.us_per_step
             ok = ratio <= 1.0 if target.startswith("≤") else ratio < 1.0
-            rows.append(Row(bench, case, f"our master vs {family}", ratio, "×", target=target, met=ok,
-                            how=f"µs/step ratio to {best.peer} (its fastest driving), same FMUs, same run"))
+            rows.append(Row(bench, case, f"our master, {engine}, vs {family}", ratio, "×", target=target,
+                            met=ok, how=f"µs/step ratio to {best.peer} (its fastest driving), same FMUs, "
+                                        "same run"))
+    if len(masters) == 2:
+        rows.append(Row(bench, case, "native vs Python step plan", masters["native"] / masters["python"], "×",
+                        how="µs/step ratio of the two engines of our master, same run"))
     return rows
 
 
@@ -268,10 +283,12 @@ def peer_rows(d: dict[str, Any], steps: int, repeats: int, quick: bool) -> tuple
         fm = next(r for r in merged if not isinstance(r, tuple) and r.peer.startswith("fmpy"))
         if not np.isclose(raw.y_sum, fm.y_sum, rtol=1e-9, atol=1e-9):
             raise RuntimeError(f"raw and fmpy loops disagree on {case}: {raw.y_sum} vs {fm.y_sum}")
-        master = master_us_per_step(scen, steps, repeats=max(1, repeats))
-        rows += _peer_rows(merged, case, raw.us_per_step, master, spec.n_fmus)
+        masters = {e: master_us_per_step(with_engine(scen, e), steps, repeats=max(1, repeats))
+                   for e in ENGINES}
+        rows += _peer_rows(merged, case, raw.us_per_step, masters, spec.n_fmus)
         ref[case + ": raw"] = raw.us_per_step
-        ref[case + ": master"] = master
+        for e, us in masters.items():
+            ref[f"{case}: master {e}"] = us
     return rows, ref
 
 
@@ -334,33 +351,42 @@ def main(quick: bool = False) -> Any:
     repeats = 1 if quick else 5
     steps_peer = 10_000 if quick else 40_000
 
-    # 1. the paper run as specified (quick: a 4 s slice of it).
+    # 1. the paper run as specified (quick: a 4 s slice of it), by both engines.
     paper = d if not quick else variant(d, stop=4.0)
     sim_s = float(paper["run"]["stop"]) - float(paper["run"].get("start", 0.0))
-    cold = run_dict(variant(paper, stop=0.01))  # first run of the process: imports, JIT compile
-    med, walls = median_time(lambda: run_dict(paper), repeats)
-    med_cpu, _ = median_time(lambda: run_dict(paper, "cpu"), repeats)
-    rtf = sim_s / med
-    rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d", "wall time", med, "s",
-                    how="cosim.engine.run.run_scenario, whole call; runs: "
-                        + ", ".join(f"{w:.2f}" for w in walls) + " s"))
-    rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d", "real-time factor", rtf,
-                    "sim s / wall s", target="≥ 10", met=rtf >= 10,
-                    how=f"median of {len(walls)} after one short warm-up run; "
-                        f"{med / (sim_s / H) * 1e6:.2f} µs per step all included"))
-    rows.append(Row("paper", f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d",
-                    "real-time factor from CPU time", sim_s / med_cpu, "sim s / CPU s", target="≥ 10",
-                    met=sim_s / med_cpu >= 10,
-                    how=f"median of {repeats}: what the run costs on an idle core"))
+    cold = run_dict(variant(paper, stop=0.01))  # first run of the process: imports, C builds
+    case = f"paper_fig5, {sim_s:g} s, h=1e-4, N=50, record y,u,d"
+    walls_by: dict[str, float] = {}
+    for engine in ENGINES:
+        pe = with_engine(paper, engine)
+        med, walls = median_time(lambda pe=pe: run_dict(pe), repeats)
+        med_cpu, _ = median_time(lambda pe=pe: run_dict(pe, "cpu"), repeats)
+        walls_by[engine] = med
+        rtf = sim_s / med
+        target = 40 if engine == "native" else 10
+        rows.append(Row("paper", f"{case}, {engine}", "wall time", med, "s",
+                        target="≤ 1.0 s" if engine == "native" else "",
+                        met=(med <= 1.0) if engine == "native" else None,
+                        how=f"cosim.engine.run.run_scenario, [run] engine = {engine!r}, whole call; runs: "
+                            + ", ".join(f"{w:.2f}" for w in walls) + " s"))
+        rows.append(Row("paper", f"{case}, {engine}", "real-time factor", rtf, "sim s / wall s",
+                        target=f"≥ {target}", met=rtf >= target,
+                        how=f"median of {len(walls)} after one short warm-up run; "
+                            f"{med / (sim_s / H) * 1e6:.2f} µs per step all included"))
+        rows.append(Row("paper", f"{case}, {engine}", "real-time factor from CPU time", sim_s / med_cpu,
+                        "sim s / CPU s", target=f"≥ {target}", met=sim_s / med_cpu >= target,
+                        how=f"median of {repeats}: what the run costs on an idle core"))
+    rows.append(Row("paper", case, "wall time, native / Python", walls_by["native"] / walls_by["python"], "×",
+                    how="ratio of the two medians above, same process run"))
     rows.append(Row("paper", "first 0.01 s run of a fresh process", "wall time", cold, "s",
-                    how="imports, FMU loading and the controller kernel's one-time JIT compile"))
+                    how="imports, FMU loading, the C libraries' load (built once per content)"))
     if not quick:
         # The shipped file records ten signals; measure it once as shipped.
         from cosim.engine.scenario import load_scenario
 
         shipped = load_scenario(PAPER_TOML).to_dict()
         w = run_dict(shipped)
-        rows.append(Row("paper", "paper_fig5 as shipped (10 recorded signals)", "real-time factor",
+        rows.append(Row("paper", "paper_fig5 as shipped (10 recorded signals), native", "real-time factor",
                         sim_s / w, "sim s / wall s", target="≥ 10", met=sim_s / w >= 10,
                         how=f"one run, {w:.2f} s wall"))
 
@@ -368,26 +394,43 @@ def main(quick: bool = False) -> Any:
     prow, ref = peer_rows(d, steps_peer, repeats, quick)
     ctrl_us = controller_us_per_step(variant(d, t_on=0.0), steps_peer, repeats)
     fmu_us = ref["FMUs only, u = d: raw"]
-    closed_us = ref["closed loop, N=50: master"]
-    closed_norec = master_us_per_step(with_record_every(variant(d, t_on=0.0), 1000), steps_peer, repeats)
-    open_norec = master_us_per_step(with_record_every(open_loop(d), 1000), steps_peer, repeats)
-    parts = [
-        ("FMU calls (get d, set u, get y, 2 doStep)", fmu_us,
-         "raw ctypes loop on the same two FMUs, u = d"),
-        ("master overhead around the FMU calls", open_norec - fmu_us,
-         "master open loop recording every 1000th point, minus the raw loop"),
-        ("controller output+update (N=50)", ctrl_us, "AdaptiveController alone on a paper-like y"),
-        ("recording t, y, u, d every step", closed_us - closed_norec,
-         "master closed loop recording every point minus every 1000th"),
-        ("Sum block, controller wrapper, bus (the rest)", closed_norec - open_norec - ctrl_us,
-         "closed minus open loop (both every 1000th point), minus the controller alone"),
-    ]
-    case = "paper system, µs per step, by differences of measured runs"
-    for name, us, how in parts:
-        rows.append(Row("breakdown", case, name, us, "µs/step", us / closed_us, "master closed loop",
-                        how=how))
-    rows.append(Row("breakdown", case, "master closed loop (total)", closed_us, "µs/step", 1.0,
-                    "master closed loop", how="run_scenario, record y,u,d every step"))
+    for engine in ENGINES:
+        closed_us = ref[f"closed loop, N=50: master {engine}"]
+        closed_norec = master_us_per_step(with_engine(with_record_every(variant(d, t_on=0.0), 1000), engine),
+                                          steps_peer, repeats)
+        open_norec = master_us_per_step(with_engine(with_record_every(open_loop(d), 1000), engine),
+                                        steps_peer, repeats)
+        ctrl_how = ("AdaptiveController.output + update from Python on a paper-like y (the native loop calls "
+                    "the same C functions without the Python calls, so its share is smaller)")
+        if engine == "python":
+            parts = [
+                ("FMU calls (get d, set u, get y, 2 doStep)", fmu_us,
+                 "raw ctypes loop on the same two FMUs, u = d"),
+                ("master overhead around the FMU calls", open_norec - fmu_us,
+                 "master open loop recording every 1000th point, minus the raw loop"),
+                ("controller output+update (N=50), from Python", ctrl_us, ctrl_how),
+                ("recording t, y, u, d every step", closed_us - closed_norec,
+                 "master closed loop recording every point minus every 1000th"),
+                ("Sum block, controller wrapper, bus (the rest)", closed_norec - open_norec - ctrl_us,
+                 "closed minus open loop (both every 1000th point), minus the controller from Python"),
+            ]
+        else:   # everything runs in one C loop: split it by differences of native runs only
+            parts = [
+                ("FMU calls and loop, FMUs only (u = d)", open_norec,
+                 "native open loop recording every 1000th point (the raw ctypes loop on the same calls: "
+                 f"{fmu_us:.2f} µs, Python-side call overhead included)"),
+                ("controller (C law, N=50) + Sum block", closed_norec - open_norec,
+                 "native closed minus open loop, both recording every 1000th point"),
+                ("recording t, y, u, d every step", closed_us - closed_norec,
+                 "native closed loop recording every point minus every 1000th"),
+            ]
+        case = f"paper system, {engine} engine, µs per step, by differences of measured runs"
+        for name, us, how in parts:
+            rows.append(Row("breakdown", case, name, us, "µs/step", us / closed_us, "master closed loop",
+                            how=how))
+        rows.append(Row("breakdown", case, "master closed loop (total)", closed_us, "µs/step", 1.0,
+                        "master closed loop", how=f"run_scenario, [run] engine = {engine!r}, "
+                                                  "record y,u,d every step"))
     rows += prow
     rows += profile_rows(d, 5_000 if quick else 20_000)
     return frame(rows)

@@ -82,10 +82,12 @@ def n_rows(d: dict[str, Any], quick: bool) -> list[Row]:
         c_us = BP.controller_us_per_step(BP.variant(d, t_on=0.0, N=n), steps_ctrl, repeats=repeats)
         rows.append(Row("scaling N", f"N={n}", "controller output+update", c_us, "µs/step",
                         how="AdaptiveController alone, paper-like y"))
-        m_us = BP.master_us_per_step(BP.variant(d, t_on=0.0, N=n), steps_master, repeats=repeats)
-        rows.append(Row("scaling N", f"N={n}", "paper system through the master", m_us, "µs/step",
-                        how="run_scenario, BeamPlant19 + Disturbance, record y,u,d; "
-                            "difference of two lengths"))
+        for engine in BP.ENGINES:
+            scen = BP.with_engine(BP.variant(d, t_on=0.0, N=n), engine)
+            m_us = BP.master_us_per_step(scen, steps_master, repeats=repeats)
+            rows.append(Row("scaling N", f"N={n}", f"paper system through the master, {engine}", m_us,
+                            "µs/step", how="run_scenario, BeamPlant19 + Disturbance, record y,u,d; "
+                                           "difference of two lengths"))
     return rows
 
 
@@ -100,9 +102,11 @@ def order_rows(d: dict[str, Any], quick: bool) -> list[Row]:
                         "µs/step", how="set u, get y, doStep; build_lti_fmu cascade of sections"))
         sc = copy.deepcopy(d)
         sc["components"]["plant"] = {"fmu": str(path)}
-        m_us = BP.master_us_per_step(BP.variant(sc, t_on=0.0), steps // 2, repeats=1 if quick else 3)
-        rows.append(Row("scaling order", f"order {order}", "paper closed loop through the master", m_us,
-                        "µs/step", how="plant replaced; Disturbance + AdaptiveController N=50"))
+        for engine in BP.ENGINES:
+            scen = BP.with_engine(BP.variant(sc, t_on=0.0), engine)
+            m_us = BP.master_us_per_step(scen, steps // 2, repeats=1 if quick else 3)
+            rows.append(Row("scaling order", f"order {order}", f"paper closed loop, master, {engine}", m_us,
+                            "µs/step", how="plant replaced; Disturbance + AdaptiveController N=50"))
     return rows
 
 
