@@ -228,3 +228,47 @@ def test_typed_columns_survive_a_crash(tmp_path):
     assert t.column("u").to_pylist()[-1] == 2**64 - 6
     assert t.column("b").to_pylist() == [False, True] * 3
     assert t.column("s").to_pylist() == ["s0", "s1", "s2", "s0", "s1", "s2"]
+
+
+ARRAY_MD = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="Arr"
+    instantiationToken="{00000000-0000-0000-0000-000000000001}">
+  <ModelExchange modelIdentifier="Arr"/>
+  <ModelVariables>
+    <Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>
+    <UInt64 name="n" valueReference="1" causality="structuralParameter" variability="fixed" start="3"/>
+    <Float64 name="x" valueReference="2" causality="local" variability="continuous" initial="exact"
+             start="1 2 3"><Dimension valueReference="1"/></Float64>
+    <Float64 name="der(x)" valueReference="3" causality="local" variability="continuous" derivative="2">
+      <Dimension valueReference="1"/></Float64>
+    <Float64 name="A" valueReference="4" causality="parameter" variability="fixed"
+             start="1 0 0 0 1 0 0 0 1"><Dimension start="3"/><Dimension start="3"/></Float64>
+    <Float64 name="y" valueReference="5" causality="output" variability="continuous">
+      <Dimension start="2"/></Float64>
+  </ModelVariables>
+  <ModelStructure>
+    <Output valueReference="5"/>
+    <ContinuousStateDerivative valueReference="3"/>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def test_inspect_counts_array_states_and_shows_shapes(tmp_path):
+    """An FMI 3 ME FMU with a 3-element state array: 3 continuous states, shapes shown, arrays refused."""
+    import zipfile
+
+    from cosim.commands.inspect import describe
+    from cosim.engine.archive import binary_dir
+
+    path = tmp_path / "Arr.fmu"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("modelDescription.xml", ARRAY_MD)
+        z.writestr(f"binaries/{binary_dir()['3']}/Arr.so", b"not loaded by inspect")
+    text = describe(path)
+    assert "continuous states 3, event indicators 0" in text  # not len(derivatives) == 1
+    row = {ln.split()[0]: ln for ln in text.splitlines()[1:] if ln.startswith("  ") and ln.split()}
+    assert "Float64[3x3]" in row["A"] and "[3x3] 1 0 0 0 1 0 ..." in row["A"]
+    assert "Float64[3]" in row["x"] and "[3] 1 2 3" in row["x"]
+    with pytest.raises(UserError, match=r"'y' is an FMI 3 array variable \[2\].*scalar variables only"):
+        build_system(scenario(tmp_path, {"p": {"fmu": str(path), "kind": "me"}}, record={"y": "p.y"}))
