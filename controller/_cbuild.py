@@ -23,8 +23,26 @@ from pathlib import Path
 # -ffp-contract=off: no fused multiply-add, so every build (FMI 2/3, FMU or in-process, any
 # x86-64/ARM level) rounds alike; no -ffast-math anywhere: the order of every sum is the source's
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off", "-Wall", "-Wextra")
+
+
+def build_dir(package_dir: Path, name: str) -> Path:
+    """Where a package's build products go: ``<package>/_build`` when that can be written.
+
+    In a checkout or a virtual environment it can; an installation the user
+    cannot write to (a system-wide ``pip install``) builds into a per-user
+    cache instead: ``$COSIM_CACHE`` (or ``$XDG_CACHE_HOME``/``~/.cache`` +
+    ``/cosim``) ``/build/<name>``.  Builds are keyed by content either way.
+    """
+    local = Path(package_dir) / "_build"
+    if os.access(local if local.exists() else package_dir, os.W_OK):
+        return local
+    cache = os.environ.get("COSIM_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "cosim")
+    return Path(cache) / "build" / name
+
+
 #: default place of objects and libraries built in-process (git-ignored)
-BUILD_DIR = Path(__file__).resolve().parent / "_build"
+BUILD_DIR = build_dir(Path(__file__).resolve().parent, "controller")
 OBJ_DIR = BUILD_DIR / "obj"
 
 

@@ -23,6 +23,7 @@ blocks, identification, paper, metrics, sweeps), ``controller`` (the adaptive
 law) and ``fmus`` (our FMUs from C).  ARCHITECTURE.md says who may import whom.
 """
 
+import sys
 from importlib import metadata as _metadata
 
 from cosim import _moved
@@ -31,7 +32,7 @@ from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.result import RunResult
 from cosim.engine.scenario import Scenario
 
-_moved.install()
+_moved.install(sys.modules[__name__])
 
 try:
     __version__ = _metadata.version("jitter-cosim")

@@ -11,6 +11,7 @@ import importlib
 import importlib.abc
 import importlib.util
 import sys
+import types
 import warnings
 
 #: old dotted path -> new dotted path
@@ -60,6 +61,27 @@ class MovedModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
         return importlib.util.find_spec(new).loader.get_code(new)
 
 
-def install() -> None:
+class Package(types.ModuleType):
+    """The ``cosim`` package's module type: an old path never replaces a public API name.
+
+    ``import cosim.report`` (the old module path) makes the import system set
+    the attribute ``cosim.report`` to the module, which would hide the function
+    ``cosim.report``; the same holds for ``cosim.sweep`` and ``cosim.paper``.
+    Those assignments are dropped: the old module is still in ``sys.modules``
+    (so ``import cosim.report as r`` and ``from cosim.report import x`` work),
+    while ``cosim.report(...)`` stays the API.
+    """
+
+    def __setattr__(self, name: str, value) -> None:
+        if (isinstance(value, types.ModuleType) and f"{self.__name__}.{name}" in MOVED
+                and name in self.__dict__.get("__all__", ())):
+            return
+        super().__setattr__(name, value)
+
+
+def install(package: types.ModuleType | None = None) -> None:
+    """Make the old paths importable; with ``package`` (``cosim``), protect its API names from them."""
+    if package is not None:
+        package.__class__ = Package
     if not any(isinstance(f, MovedModules) for f in sys.meta_path):
         sys.meta_path.append(MovedModules())

@@ -19,7 +19,7 @@ from .package import FmuSpec
 from .plants import AXES, COUPLING, COUPLING_PATTERN, MIMO_PLANTS, PLANTS
 from .sum import sum_spec
 
-BUILD_DIR = Path(__file__).resolve().parent / "_build"
+BUILD_DIR = package.BUILD_ROOT
 
 _PLANT_DESCRIPTIONS = {
     "BeamPlant19": ("Full-order beam-steering plant G(s) = G0 P4 M1..M6 of eq. (1), order 19, "

@@ -41,7 +41,7 @@ from .plants import Section, cascade
 
 VR_TIME, VR_U, VR_Y, VR_X0 = 0, 1, 2, 1000
 VR_P0 = 500          # mixing parameters: 500, 501, ...
-LTI_BUILD_DIR = Path(__file__).resolve().parent / "_build" / "lti"
+LTI_BUILD_DIR = package.BUILD_ROOT / "lti"
 
 LtiModel = control.StateSpace | control.TransferFunction | Sequence[Section]
 #: p x m matrix of cascades: rows of entries, each a list of sections or None (zero)
