@@ -31,12 +31,45 @@ COMMANDS = {
 }
 
 
+#: what `cosim --help` says first, for people (the module docstring above is for developers)
+DESCRIPTION = """\
+Co-simulate FMUs (FMI 2.0/3.0, Co-Simulation and Model Exchange) with Python blocks such as the
+adaptive jitter-suppression controller, and compare the runs in pandas reports."""
+
+EPILOG = """\
+examples:
+  cosim paper --out report                          reproduce the paper's Section IV
+  cosim validate scenarios/paper_fig5.toml          check a scenario without running it
+  cosim run scenarios/paper_fig5.toml --set ctrl.N=30 --out runs/n30
+  cosim compare runs/n30 runs/paper_fig5 --out cmp  metrics of both runs in one table (compare.csv)
+  cosim plot runs/n30 runs/paper_fig5 --signals y,u --window 4:8
+  cosim report runs/* --out report                  HTML report with figures
+  cosim sweep scenarios/sweep_small.toml --workers 2
+  cosim inspect BeamPlant19                         an FMU's variables and capabilities
+
+exit codes: 0 ok, 1 a run failed (results so far on disk), 2 bad input, 130 interrupted.
+`cosim COMMAND --help` describes each command."""
+
+
+def _version() -> str:
+    import cosim  # noqa: PLC0415
+
+    return f"cosim {cosim.__version__}"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="cosim", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = argparse.ArgumentParser(prog="cosim", description=DESCRIPTION, epilog=EPILOG,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=_version(), help="show the version and exit")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     for name, (module, help_) in COMMANDS.items():
-        p = sub.add_parser(name, help=help_)
         mod = importlib.import_module(module)
+        # the command's description: its module docstring after the usage line
+        doc = (mod.__doc__ or "").strip().split("\n", 1)
+        detail = doc[1].strip() if len(doc) > 1 else ""
+        p = sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + "."
+                           + (f"\n\n{detail}" if detail else ""),
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
         mod.configure(p)
         p.set_defaults(_run=mod.run)
     return parser
@@ -45,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command is None:  # bare `cosim`: the help, not an error
+        parser.print_help()
+        return 0
     try:
         return int(args._run(args) or 0)
     except UserError as exc:

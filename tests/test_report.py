@@ -250,7 +250,7 @@ def test_metrics_csv_pivots_to_a_wide_table_without_string_parsing(report):
 def test_windows_and_markers_are_clipped_to_each_run(report):
     out, _, runs = report
     crashed = load_run(runs[2])  # stops at 12 s: no "after" window, no change marker at 20 s
-    assert crashed.windows["steady"] == (6.5, crashed.stop + 0.5 * H)
+    assert crashed.windows["steady"] == (6.5, crashed.stop)
     assert "after" not in crashed.windows and "change" not in crashed.markers
     m = pd.read_csv(out / "metrics.csv")
     c = m[m["run"] == "crashed"]

@@ -44,11 +44,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--periods", type=int, default=4, help="periods averaged (default 4)")
     parser.add_argument("--settle-periods", type=int, default=1, help="periods discarded first (default 1)")
     parser.add_argument("--lines", type=int, default=600, help="excited frequency lines (default 600)")
-    parser.add_argument("--excitation", choices=("multisine", "chirp"), default="multisine")
+    parser.add_argument("--excitation", choices=("multisine", "chirp"), default="multisine",
+                        help="the input signal: a low-crest-factor multisine (default; exact lines, "
+                        "periods averaged) or a linear chirp over the band")
     parser.add_argument("--rms", type=float, default=1.0, help="excitation RMS (default 1)")
     parser.add_argument("--noise-rms", type=float, default=0.0,
                         help="added measurement noise RMS (default 0)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0,
+                        help="random seed of the multisine phases and the measurement noise (default 0)")
     parser.add_argument("--kind", choices=("cs", "me"), default=None,
                         help="use the Co-Simulation or Model-Exchange binary")
     parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="for built-in FMUs")

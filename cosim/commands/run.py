@@ -46,17 +46,46 @@ def apply_sets(scenario, sets: list[str]) -> None:
         scenario.set(key.strip(), parse_value(value.strip()))
 
 
+def summary_line(scenario, res) -> str:
+    """One line: status, steps, simulated time, wall time of the command and of the loop, real-time
+    factor, the loop's cost per step (no imports, FMU loading or plan compiling in it) and, when the
+    run recorded the output y (or its ``[report] signal``), RMS(y) over the last window."""
+    import json  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    from cosim.commands import STARTED  # noqa: PLC0415
+
+    total = time.perf_counter() - STARTED
+    try:
+        loop = float(json.loads((res.out_dir / "run.json").read_text()).get("loop_time", res.wall_time))
+    except (OSError, ValueError):
+        loop = res.wall_time
+    simulated = res.steps * scenario.run["step"]
+    per = loop / res.steps * 1e6 if res.steps else float("nan")
+    rtf = simulated / total if total > 0 else float("nan")
+    text = (f"{res.status}: {scenario.name}, {res.steps} steps ({simulated:.4g} s simulated) in "
+            f"{total:.2f} s (loop {loop:.2f} s, {per:.2f} us/step, real-time factor {rtf:.3g})")
+    try:
+        from cosim.study.metrics import load_run, rms  # noqa: PLC0415
+
+        r = load_run(res.out_dir)
+        if r.has("y") and r.windows:
+            name, (a, b) = list(r.windows.items())[-1]
+            sel = (r.t >= a) & (r.t < b)
+            if sel.any():
+                text += f"; RMS({r.alias('y')}) {rms(r.col('y')[sel]):.4g} over {name} [{a:g}, {b:g}) s"
+    except Exception:  # noqa: BLE001 - the summary must never hide the run's own outcome
+        pass
+    return text + f" -> {res.out_dir}"
+
+
 def run(args: argparse.Namespace) -> int:
     import cosim
 
     scenario = cosim.load_scenario(args.scenario)
     apply_sets(scenario, args.sets)
     res = cosim.simulate(scenario, out_dir=args.out, isolated=True, progress=not args.no_progress)
-    per = res.wall_time / res.steps * 1e6 if res.steps else float("nan")
-    line = (
-        f"{res.status}: {scenario.name}, {res.steps} steps in {res.wall_time:.2f} s ({per:.1f} us/step) "
-        f"-> {res.out_dir}"
-    )
+    line = summary_line(scenario, res)
     if res.status == "ok":
         print(line)
         return 0

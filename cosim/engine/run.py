@@ -41,6 +41,7 @@ from cosim.engine.fmu import FMUComponent
 from cosim.engine.native_loop import crashed_component as _native_crashed_component
 from cosim.engine.native_loop import make_plan
 from cosim.engine.plan import Plan, StepFailure, describe_failure
+from cosim.engine.progress import SimProgress
 from cosim.engine.recorder import STREAM_SUFFIX, TAIL_SUFFIX, Recorder, recover_signals
 from cosim.engine.result import RunResult
 from cosim.engine.scenario import Scenario, load_scenario, split_ref
@@ -173,6 +174,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
     status, message, n_done = "ok", "", 0
     tic = time.perf_counter()
     bar = None
+    loop_time = 0.0  # inside the compiled loop only: the per-step cost, without loading or compiling
     r = 0
     old_term = _trap_sigterm()
     try:
@@ -182,9 +184,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
         if _plan_hook is not None:
             _plan_hook(plan)
         if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=n_total, unit="step", unit_scale=True, leave=False, disable=None)
+            bar = SimProgress(t0, run["stop"], scenario.name)
         cap = recorder.capacity
         chunk = 1000  # grows to _CHUNK within a few calls when the FMUs are fast
         n = 0
@@ -210,13 +210,14 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
             c0 = time.perf_counter()
             r = plan.run_steps(n, n1, r)
             dt = time.perf_counter() - c0
+            loop_time += dt
             # chunk boundaries do not change results (the loop is the same), only how often we look up
             if dt > _CHUNK_WALL and chunk > 64:
                 chunk //= 2
             elif dt < 0.2 * _CHUNK_WALL and chunk < _CHUNK and n1 - n == chunk:
                 chunk = min(_CHUNK, 2 * chunk)
             if bar is not None:
-                bar.update(n1 - n)
+                bar.update(t0 + n1 * h)
             n = n1
             n_done = n
             if r >= cap or (r and recorder.due()):
@@ -249,7 +250,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
                 plan.close()
         system.free()
     wall = time.perf_counter() - tic
-    _write_run_json(out, system, status, message, wall, n_done, started, context)
+    _write_run_json(out, system, status, message, wall, n_done, started, context, {"loop_time": loop_time})
     return RunResult(status, out, message, wall, n_done)
 
 
@@ -306,6 +307,7 @@ def _write_run_json(
     steps: int,
     started: str,
     context: dict[str, Any],
+    extra: dict[str, Any] | None = None,
 ) -> None:
     fmus = {
         n: {
@@ -330,6 +332,7 @@ def _write_run_json(
         "started": started,
         "source": system.scenario.source,
     }
+    doc.update(extra or {})
     doc.update(context.get("run_json", {}))  # what the tables' hooks want on record
     (out / "run.json").write_text(json.dumps(doc, indent=2))
 

@@ -337,12 +337,12 @@ def _default_windows(start: float, stop: float, markers: dict[str, float]) -> di
     return windows
 
 
-def clip_windows(windows: dict[str, tuple[float, float]], start: float, stop: float,
-                 end_inclusive: float | None = None) -> dict[str, tuple[float, float]]:
+def clip_windows(windows: dict[str, tuple[float, float]], start: float,
+                 stop: float) -> dict[str, tuple[float, float]]:
     """Windows intersected with the run's time span ``[start, stop]``; empty ones dropped."""
     out = {}
     for name, (a, b) in windows.items():
-        a2, b2 = max(float(a), start), min(float(b), stop if end_inclusive is None else end_inclusive)
+        a2, b2 = max(float(a), start), min(float(b), stop)
         if b2 > a2:
             out[name] = (a2, b2)
     return out
@@ -465,9 +465,7 @@ def load_run(
         wins = {k: (float(a), float(b)) for k, (a, b) in hints["windows"].items()}
     else:
         wins = _default_windows(start, stop, markers)
-    h = float((scenario.get("run", {}) or {}).get("step", 0.0) or 0.0)
-    # windows are [a, b): one that ends at the run's stop time takes the last point too
-    wins = clip_windows(wins, start, stop, stop + 0.5 * h if h else stop)
+    wins = clip_windows(wins, start, stop)  # [a, b): a window cut at the run's end leaves its last point
     freqs = [float(w) for w in hints.get("frequencies", [])] or _find_frequencies(scenario)
     run = Run(path.name, path, signals, info, wins, freqs, markers, roles)
     warning = _missing_warning(run)
