@@ -1,22 +1,20 @@
-"""The step executor: ``cosim/c/exec.c`` compiled on demand and loaded through ctypes.
+"""The step executor: ``cosim/engine/c/exec.c`` compiled on demand and loaded through ctypes.
 
 One foreign call runs a contiguous group of FMU operations (set inputs, get
 outputs, doStep) of the compiled step plan (``cosim.engine.plan``) through the FMU
 libraries' own function pointers, so a communication step costs one Python ->
 C transition per group instead of one per FMI call.
 
-The shared library is built with the FMU build's compiler helper
-(``fmus.package``: same compiler and flags, object cached by content) and
-linked into ``fmus/_build/exec/exec-<hash>.so``; the hash covers the source,
-compiler and flags, and the link goes to a temporary name first and is moved
-into place with ``os.replace``, so concurrent runs never load a half-written
-file.
+The shared library is built with the project's one compile helper
+(``controller._cbuild``: the FMUs' compiler and flags, objects cached by content)
+into ``fmus/_build/exec/exec-<hash>.so``; the hash covers the source, compiler
+and flags, and every product is written to a temporary name and moved into place
+with ``os.replace``, so concurrent runs never load a half-written file.
 """
 
 from __future__ import annotations
 
 import ctypes
-import os
 import threading
 from ctypes import POINTER, c_bool, c_double, c_int, c_size_t, c_void_p
 from pathlib import Path
@@ -72,17 +70,10 @@ def build_dir() -> Path:
 
 
 def library_path() -> Path:
-    """Build the executor unless a current build exists; its path."""
-    from fmus import package
+    """Build the executor unless a current build exists; its path (``exec-<content hash>.so``)."""
+    from controller import _cbuild
 
-    obj = package._shared_object(SOURCE, [SOURCE.parent])  # content-keyed, atomic
-    so = build_dir() / f"{obj.stem}.so"
-    if not so.is_file():
-        so.parent.mkdir(parents=True, exist_ok=True)
-        tmp = so.with_name(so.name + f".tmp{os.getpid()}-{threading.get_ident()}")
-        package._run([package.compiler(), "-shared", str(obj), "-o", str(tmp), "-lm"], SOURCE.name)
-        os.replace(tmp, so)
-    return so
+    return _cbuild.shared_library("exec", [SOURCE], [SOURCE.parent], build_dir())
 
 
 def run_ops() -> ctypes._CFuncPtr:
@@ -94,7 +85,7 @@ def run_ops() -> ctypes._CFuncPtr:
     global _run_ops
     with _lock:
         if _run_ops is None:
-            from fmus.package import BuildError
+            from controller._cbuild import BuildError
 
             try:
                 lib = ctypes.CDLL(str(library_path()))
