@@ -241,7 +241,7 @@ EXPORT double ctrl_output(ctrl_t *c, double t)
 /* lambda_min of the symmetric n x n matrix A (row-major, overwritten): Householder reduction to
  * tridiagonal form, then bisection on the Sturm count.  work: 4 n doubles.  Deterministic and
  * free of threaded BLAS (a shared machine makes that slow). */
-static double lambda_min_sym(double *A, int n, double *work)
+HOT static double lambda_min_sym(double *A, int n, double *work)
 {
     double *d = work, *e = work + n, *v = work + 2 * n, *p = work + 3 * n;
 #define AT(i, j) A[(size_t)(i) * n + (j)]
@@ -264,16 +264,23 @@ static double lambda_min_sym(double *A, int n, double *work)
         e[k] = alpha;
         if (vn == 0.0) continue;
         for (int i = 0; i < m; i++) v[i] /= vn;
+        /* p = K v, Kv = v^T K v, then K <- K - 2 (v p^T + p v^T): rows are contiguous, so both run
+         * on vectors (dot() fixes the order of the sums; the update is elementwise) */
         double Kv = 0.0;
         for (int i = 0; i < m; i++) {
-            double acc = 0.0;
-            for (int j = 0; j < m; j++) acc += AT(k + 1 + i, k + 1 + j) * v[j];
+            const double acc = dot(&AT(k + 1 + i, k + 1), v, m);
             p[i] = acc;
             Kv += v[i] * acc;
         }
         for (int i = 0; i < m; i++) p[i] -= Kv * v[i];
-        for (int i = 0; i < m; i++)
-            for (int j = 0; j < m; j++) AT(k + 1 + i, k + 1 + j) -= 2.0 * (v[i] * p[j] + p[i] * v[j]);
+        for (int i = 0; i < m; i++) {
+            double *row = &AT(k + 1 + i, k + 1);
+            const double vi = v[i], pi = p[i];
+            int j = 0;
+            for (; j + 4 <= m; j += 4)
+                st(row + j, ld(row + j) - 2.0 * (ld(p + j) * vi + ld(v + j) * pi));
+            for (; j < m; j++) row[j] -= 2.0 * (vi * p[j] + pi * v[j]);
+        }
     }
     if (n >= 2) {
         d[n - 2] = AT(n - 2, n - 2);
