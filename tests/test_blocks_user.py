@@ -173,6 +173,10 @@ def test_python_path_and_provenance(folder: Path) -> None:
     src = folder / "study" / "lib" / "my_blocks.py"
     assert blocks["ctrl"]["sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
     assert blocks["ctrl"]["class"] == "my_blocks:FixedGain"
+    from importlib import metadata
+
+    assert doc["project"]["version"] == metadata.version("jitter-cosim")
+    assert len(doc["project"]["git_commit"]) == 40  # the tests run from a checkout
 
 
 def test_without_the_path_the_message_says_how(folder: Path) -> None:

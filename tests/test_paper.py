@@ -47,6 +47,10 @@ def test_cosim_paper_completes_every_run(paper):
     out, done, metrics = paper
     assert done.returncode == 0, done.stdout + done.stderr
     assert "report.html" in done.stdout
+    # it says what it is doing (issue 14): each run as it ends, then each step of the report
+    assert "cosim paper: running 6 scenarios" in done.stderr
+    assert "cosim paper: writing the report" in done.stderr
+    assert "cosim paper: figure" in done.stderr
     for name in DEFAULT_SCENARIOS:
         assert name in done.stdout
         assert (out / "runs" / name / "signals.parquet").is_file()

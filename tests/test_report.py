@@ -197,6 +197,10 @@ def test_html_parses_and_references_only_embedded_or_existing_files(report):
         assert (out / ref).exists(), ref
     n_pngs = len(list((out / "figures").glob("*.png")))
     assert text.count('src="data:image/png;base64,') == n_pngs
+    # one header row per table (the pivots used to get a stray second one) and no Markdown backticks
+    assert text.count("<thead>") == len(re.findall(r"<thead>\s*<tr[^>]*>.*?</tr>\s*</thead>", text, re.S))
+    body = re.sub(r'src="data:[^"]*"', "", text)
+    assert "`" not in body and "<details>" in body
 
 
 def test_summary_links_existing_figures_and_lists_failures(report):
@@ -217,6 +221,11 @@ def test_cli_report_and_its_bad_input(report, tmp_path):
     assert done.returncode == 0, done.stderr
     assert "adaptive" in done.stdout and "report.html" in done.stdout
     assert (tmp_path / "r" / "report.html").is_file()
+    assert "cosim report: robustness figures 1/2" in done.stderr and "cosim report: figure" in done.stderr
+    quick = subprocess.run(cmd[:-1] + [str(tmp_path / "q"), "--no-figures", "--no-robustness"],
+                           capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert quick.returncode == 0, quick.stderr
+    assert not (tmp_path / "q" / "figures").exists() and "robustness figures" not in quick.stderr
 
     bad = subprocess.run([sys.executable, "-m", "cosim.cli", "report", str(tmp_path / "nope")],
                          capture_output=True, text=True, cwd=REPO, timeout=120)

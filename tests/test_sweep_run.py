@@ -81,6 +81,8 @@ def test_sweep_table_one_row_per_run_with_metrics(reference):
     ] == [{k: v for k, v in p.items()} for p in sw.points()]
     assert (table["steps"] == 5000).all()
     assert table["key"].is_unique
+    # each figure once: run facts are columns, not also metrics (no wall_time@run, steps@run)
+    assert not [c for c in table.columns if c.partition("@")[0] in ("wall_time", "steps") and "@" in c]
     # the metrics are those cosim.study.report computes from each run's own folder
     from cosim.study.report import run_metrics
 
