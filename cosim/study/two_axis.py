@@ -42,8 +42,10 @@ def axis_metrics(run_dir: str | Path) -> pd.DataFrame:
         noise = report.rms(one.col("v")) if one.has("v") else np.nan
         if "change" in one.markers and np.isfinite(noise):
             t = report.convergence_time(one.t, one.col("y"), one.markers["change"], RECONVERGE_FACTOR * noise)
-            m = pd.concat([m, pd.DataFrame([(one.name, report.RUN_WINDOW, "convergence_after_change_1.2", t)],
-                                           columns=m.columns)], ignore_index=True)
+            row = {"run": one.name, "window": report.RUN_WINDOW, "metric": "convergence_after_change_1.2",
+                   "value": t, "unit": "s"}
+            m = pd.concat([m, pd.DataFrame([{k: v for k, v in row.items() if k in m.columns}])],
+                          ignore_index=True)
         m.insert(1, "axis", axis)
         frames.append(m)
     return pd.concat(frames, ignore_index=True)
