@@ -7,11 +7,16 @@ bit-reproducible):
    FMU, push the inputs whose sources are already current (``fmi2SetReal`` /
    ``fmi3SetFloat64``) and pull its outputs (``fmi2GetReal`` /
    ``fmi3GetFloat64``) straight into the signal bus; for a block, call
-   ``output(t, u)``; e.g. controller u, then plant y (D != 0), then y + d;
+   ``output(t, u)``; e.g. controller u, then plant y (D != 0), then y + d.
+   Only the outputs a connection or a record uses are read; ports of the other
+   FMI types (Integer, Boolean, String, Enumeration, Float32, Int8..UInt64) are
+   read and written with their own functions into buffers of their C type;
 2. push every remaining input (zero-order hold over the step) and call each
    block's ``update(t, u)`` (the controller's adaptive law, eq. (16)-(18));
 3. record every k-th point; copy one-step-delay connections;
-4. ``doStep(t_n, h)`` every FMU (Model-Exchange: CVode over [t_n, t_n + h]).
+4. ``doStep(t_n, h)`` every FMU (Model-Exchange: CVode over [t_n, t_n + h]); an FMU
+   with its own step (``[components.X] step``) steps every m-th step with m h, or
+   takes m sub-steps of h / m, its inputs held.
 
 The plan is generated as Python source with every buffer, value-reference
 array and ctypes function bound to a local name, so the loop does no name
