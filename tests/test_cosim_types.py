@@ -272,3 +272,16 @@ def test_inspect_counts_array_states_and_shows_shapes(tmp_path):
     assert "Float64[3]" in row["x"] and "[3] 1 2 3" in row["x"]
     with pytest.raises(UserError, match=r"'y' is an FMI 3 array variable \[2\].*scalar variables only"):
         build_system(scenario(tmp_path, {"p": {"fmu": str(path), "kind": "me"}}, record={"y": "p.y"}))
+
+
+def test_validate_lists_only_the_ports_a_step_reads(fmu, tmp_path):
+    import subprocess
+    import sys
+
+    _, path = fmu
+    toml = tmp_path / "s.toml"
+    toml.write_text(f'[run]\nstop = 1.0\nstep = 0.1\n[components.p]\nfmu = "{path}"\n[record]\ny = "p.y"\n')
+    r = subprocess.run([sys.executable, "-m", "cosim.cli", "validate", str(toml)], capture_output=True,
+                       text=True, cwd=Path(__file__).resolve().parents[1])
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.rstrip().endswith("evaluation order: p.y"), r.stdout

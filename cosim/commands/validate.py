@@ -22,7 +22,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = cosim.load_scenario(args.scenario)
     apply_sets(scenario, args.sets)
     system = cosim.validate(scenario)
-    order = ", ".join(f"{c}.{p}" for c, p in system.order)
+    order = ", ".join(f"{c}.{p}" for c, p in system.read_order())  # the ports a step reads
     run = scenario.run
     n = round((run["stop"] - run["start"]) / run["step"])
     print(

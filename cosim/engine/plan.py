@@ -245,14 +245,10 @@ class _Builder:
         self.nslots = 1  # slot 0 is scratch
         self.computed: set[tuple[str, str]] = set()
         self.pushed: dict[str, set[str]] = {n: set() for n in self.names}
-        system = self.system
-        used = {con.src for con in system.connections} | {(c, p) for _, c, p in system.records}
         # groups of consecutive output ports of one component, in evaluation order; an FMU's
         # outputs that nothing uses are not read
         self.groups: list[tuple[str, list[str]]] = []
-        for cname, port in system.order:
-            if isinstance(self.comps[cname], FMUComponent) and (cname, port) not in used:
-                continue
+        for cname, port in self.system.read_order():
             if self.groups and self.groups[-1][0] == cname:
                 self.groups[-1][1].append(port)
             else:

@@ -109,6 +109,12 @@ class System:
         #: (alias, component, port) of the [record] table, ports in canonical form
         self.records = [(a, *canonical(components, r)) for a, r in scenario.data["record"].items()]
 
+    def read_order(self) -> list[tuple[str, str]]:
+        """``order`` without the FMU outputs that no connection or record uses: what a step reads."""
+        used = {con.src for con in self.connections} | {(c, p) for _, c, p in self.records}
+        fmus = self.fmus()
+        return [(c, p) for c, p in self.order if c not in fmus or (c, p) in used]
+
     def port_type(self, cname: str, port: str) -> str:
         """The FMI 3 type name of a port or signal (blocks and controller signals: Float64)."""
         c = self.components[cname]
