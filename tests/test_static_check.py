@@ -176,3 +176,24 @@ def test_cli_misspelt_parameter_exits_2_without_traceback_or_run_folder(tmp_path
     assert f"{study}: [grid] 'dist.omgea_1'" in res.stderr and "did you mean 'omega_1'?" in res.stderr
     assert "Traceback" not in res.stderr
     assert not out.exists()
+
+
+def test_user_block_parameters_are_read_without_running_the_module(tmp_path):
+    """The sweep's check reads a user block's constructor from source: its module's code never runs."""
+    marker = tmp_path / "ran"
+    (tmp_path / "myblk.py").write_text(
+        "import pathlib\n"
+        f"pathlib.Path({str(marker)!r}).write_text('module code ran')\n"
+        "class Blk:\n"
+        "    inputs = ('in',)\n"
+        "    outputs = ('out',)\n"
+        "    def __init__(self, h, gain=1.0, *, offset=0.0):\n"
+        "        pass\n"
+        "class Open:\n"
+        "    def __init__(self, **kw):\n"
+        "        pass\n"
+    )
+    assert block_parameters("myblk:Blk", [tmp_path]) == ("myblk:Blk", ["h", "gain", "offset"])
+    assert block_parameters("myblk:Open", [tmp_path])[1] is None  # **kwargs: any name
+    assert block_parameters("myblk:Missing", [tmp_path])[1] is None
+    assert not marker.exists()

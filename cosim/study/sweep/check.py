@@ -23,9 +23,10 @@ product of only the axes that touch ``fmu``, ``block``, ``fmi_version`` or
 
 from __future__ import annotations
 
-import importlib
+import ast
 import inspect
 import itertools
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -76,6 +77,8 @@ def check_sweep(sweep: Sweep, base: Scenario) -> None:
                 f"{comp!r}{did_you_mean(comp, [*comps, 'run'])}"
             )
     archives: dict[Path, ArchiveInfo] = {}
+    base_dir = Path(base.base)
+    search = [base_dir, *(base_dir / q for q in base.run.get("python_path", []))]  # as blocks.add_import_path
     for table, key, values in addressed:  # the FMUs first: the parameters are looked up in them
         comp, _, name = key.partition(".")
         if comp == "run" or name != "fmu":
@@ -89,7 +92,8 @@ def check_sweep(sweep: Sweep, base: Scenario) -> None:
         if comp == "run" or name in SPEC_KEYS:
             continue  # fmi_version, kind, block: Scenario.set and the runs check their values
         for spec in _definitions(sweep, comp, comps[comp]):
-            check_parameter(comp, spec, name, values, base.base, f"{src}: [{table}] {key!r}", archives)
+            check_parameter(comp, spec, name, values, base.base, f"{src}: [{table}] {key!r}", archives,
+                            search)
 
 
 def _definitions(sweep: Sweep, comp: str, spec: dict[str, Any]) -> list[dict[str, Any]]:
@@ -135,6 +139,7 @@ def check_parameter(
     base_dir: Path,
     where: str,
     archives: dict[Path, ArchiveInfo] | None = None,
+    search: Sequence[str | Path] = (),
 ) -> None:
     """Refuse parameter ``name`` of component ``comp`` (defined by ``spec``) as the master would.
 
@@ -168,20 +173,24 @@ def check_parameter(
             except UserError as exc:
                 raise UserError(f"{where} = {value!r}: {exc}") from None
         return
-    label, names = block_parameters(str(spec["block"]))
+    label, names = block_parameters(str(spec["block"]), search)
     if names is not None and name not in names:
         raise UserError(
             f"{where}: component {comp!r} ({label}) has no parameter {name!r}{did_you_mean(name, names)}"
         )
 
 
-def block_parameters(block: str) -> tuple[str, list[str] | None]:
+def block_parameters(block: str, search: Sequence[str | Path] = ()) -> tuple[str, list[str] | None]:
     """(label, constructor parameter names) of a scenario's ``block = ...``; None: any name (or unknown).
 
     Mirrors ``cosim.engine.blocks.make_block``: a controller gets ``G0`` (which
-    ``make_block`` resolves and passes positionally) besides its keywords.
-    A block that cannot be looked at here (an unknown name, a module this
-    process cannot import) gives None: the run reports it with its own message.
+    ``make_block`` resolves and passes positionally) besides its keywords.  A
+    user block (``"module:Class"``) is read from its source with ``ast``, never
+    imported: the sweep process runs no user code.  ``search`` lists folders
+    looked in before ``sys.path`` (the scenario's folder and ``[run]
+    python_path``).  A block that cannot be looked at here (an unknown name, a
+    module not found, a class whose constructor it cannot see) gives None: the
+    run reports it with its own message.
     """
     if block in blocks.BUILTIN:
         return f"block {block}", _signature_names(blocks.BUILTIN[block])
@@ -192,11 +201,40 @@ def block_parameters(block: str) -> tuple[str, list[str] | None]:
     mod_name, colon, cls_name = block.partition(":")
     if not colon:
         return block, None
+    return block, _source_init_names(mod_name, cls_name, search)
+
+
+def _module_file(mod_name: str, search: Sequence[str | Path]) -> Path | None:
+    """The source file of ``mod_name`` on ``search`` + ``sys.path``, found without importing anything."""
+    parts = mod_name.split(".")
+    for folder in [*search, *sys.path]:
+        base = Path(folder or ".").joinpath(*parts)
+        for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+            if candidate.is_file():
+                return candidate
+    return None
+
+
+def _source_init_names(mod_name: str, cls_name: str, search: Sequence[str | Path]) -> list[str] | None:
+    path = _module_file(mod_name, search)
+    if path is None:
+        return None
     try:
-        cls = getattr(importlib.import_module(mod_name), cls_name, None)
-    except Exception:  # noqa: BLE001 - whatever its import does wrong, the run says so with context
-        cls = None
-    return block, None if cls is None else _signature_names(cls)
+        tree = ast.parse(path.read_bytes(), str(path))
+    except (SyntaxError, ValueError, OSError):
+        return None  # the run reports it, with the module's own error
+    cls = next((n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls_name), None)
+    if cls is None:
+        return None
+    init = next((n for n in cls.body if isinstance(n, ast.FunctionDef) and n.name == "__init__"), None)
+    if init is None:
+        # no constructor of its own: object's takes no parameters; a base class's cannot be seen here
+        return [] if not cls.bases else None
+    a = init.args
+    if a.kwarg is not None:
+        return None
+    positional = [x.arg for x in (*a.posonlyargs, *a.args)][1:]  # without self
+    return positional + [x.arg for x in a.kwonlyargs]
 
 
 def _signature_names(cls: Any) -> list[str] | None:
