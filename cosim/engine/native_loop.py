@@ -47,7 +47,7 @@ SOURCE = Path(__file__).resolve().parent / "c" / "loop.c"
 WHERE_SUFFIX = ".where"
 ENGINES = ("native", "python")
 
-I_MOVE, I_REC, I_REC_T, I_RINC, I_EXEC, I_COUT, I_CUPD, I_SUM, I_GAIN, I_NOP = range(10)
+I_MOVE, I_REC, I_REC_T, I_RINC, I_EXEC, I_COUT, I_CUPD, I_SUM, I_GAIN, I_NOP, I_IF_N = range(11)
 HAS_FACTOR, HAS_OFFSET, IS_CONST = 1, 2, 4
 
 
@@ -243,6 +243,8 @@ class NativePlan:
                 self._value(x, m["e"])
             elif not (_EXPR.match(m["e"]) or _SIG.match(m["e"]) or m["e"] == "0.0"):
                 raise NotNative(f"recorded expression {m['e']!r}")
+        elif line == "if n:":  # the Jacobi exchange (cosim.engine.plan): its block skipped at step 0
+            x.kind = I_IF_N
         elif line == "r += 1":
             x.kind = I_RINC
         elif m := _MOVE_BUS.match(line):
@@ -261,7 +263,17 @@ class NativePlan:
     def _plan_lines(self, check_only: bool) -> list[ctypes.Array]:
         arrays = []
         for lines in self._parts:
-            ins = [self._translate(line, check_only) for line in lines]
+            ins: list[Ins] = []
+            cond: Ins | None = None  # the "if n:" whose block is being read (a: its length)
+            for line in lines:
+                if cond is not None and line.startswith("    "):
+                    if not _MOVE_BUS.match(line[4:]):
+                        raise NotNative(f"step-plan line {line.strip()!r}")
+                    cond.a += 1
+                    ins.append(self._translate(line[4:], check_only))
+                    continue
+                ins.append(self._translate(line, check_only))
+                cond = ins[-1] if ins[-1].kind == I_IF_N else None
             arrays.append((Ins * max(1, len(ins)))(*ins))
         return arrays
 

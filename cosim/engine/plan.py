@@ -18,6 +18,14 @@ bit-reproducible):
    with its own step (``[components.X] step``) steps every m-th step with m h, or
    takes m sub-steps of h / m, its inputs held.
 
+``[run] schedule = "jacobi"`` (fmpy's ``simulate_ssp``): every connection has a slot holding its
+source's value at the last communication point (as a ``delay = true`` one does); part 1 reads
+every output from the inputs held over the previous step (set again from the slots), then all
+slots take the sources' outputs at t_n at once (the exchange), then part 2 sets every input from
+its slot.  So each input over [t_n, t_n + h] is its source's output at t_n, computed before any
+input of t_n was set.  The first exchange is at t_1: over the first step every source's value is
+0.0 (then factor/offset), as fmpy's connectors start at 0.0.
+
 The plan is generated as Python source with every buffer, value-reference
 array and ctypes function bound to a local name, so the loop does no name
 lookups, no dict access and no allocation per step.  Consecutive FMI calls of
@@ -83,8 +91,13 @@ class Plan:
         self.me_exec: set[int] = set()  # Model-Exchange FMUs whose typed gets/sets use the executor
         b = _Builder(self, recorder)
         b.slots()
-        body = b.outputs() + b.inputs_and_updates() + b.input_reads()
-        self.rec, self.delays = b.record(recorder.capacity), b.delays()
+        jacobi = run.get("schedule") == "jacobi"  # every connection is delayed (System)
+        body = b.outputs()
+        if jacobi and system.connections:  # the exchange, then every input set again from its slot
+            body += ["if n:", *("    " + x for x in b.delays())]
+            b.pushed = {n: set() for n in self.names}
+        body += b.inputs_and_updates() + b.input_reads()
+        self.rec, self.delays = b.record(recorder.capacity), [] if jacobi else b.delays()
         self.body, self.steps = b.lower(body), b.lower(b.do_steps())
         self.ns["info_"] = (ctypes.c_int * 3)()
         self.ns["th_"] = (c_double * 2)(0.0, self.h)  # the executor's t and h; t is stored once per step

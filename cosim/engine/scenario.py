@@ -31,7 +31,10 @@ RUN_KEYS = {
     # folders (relative to the scenario's) put on the import path for "module:Class" blocks
     "python_path": ((list,), False),
     "engine": ((str,), False),   # "native" | "python" (default: native where possible)
+    # "gauss-seidel" (default: outputs in feedthrough order within a step) | "jacobi" (cosim.engine.plan)
+    "schedule": ((str,), False),
 }
+SCHEDULES = ("gauss-seidel", "jacobi")
 COMPONENT_KEYS = {
     "fmu": ((str,), False),
     "block": ((str,), False),
@@ -337,6 +340,11 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
     if run.get("engine", "native") not in ("native", "python"):
         raise UserError(
             f"{source}: [run] key 'engine': must be \"native\" or \"python\", got {run['engine']!r}."
+        )
+    if run.get("schedule", SCHEDULES[0]) not in SCHEDULES:
+        raise UserError(
+            f"{source}: [run] key 'schedule': must be \"gauss-seidel\" or \"jacobi\", got {run['schedule']!r}"
+            f"{did_you_mean(str(run['schedule']), SCHEDULES)}"
         )
     comps = d.setdefault("components", {})
     if not comps:

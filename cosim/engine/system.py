@@ -238,6 +238,9 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
         c = components[ref[0]]
         return c.port_type(ref[1]) if isinstance(c, FMUComponent) else "Float64"
 
+    # Jacobi: every connection exchanges at the communication points (cosim.engine.plan), so none
+    # feeds through within a step: the plan treats each as a one-step delay slot, no algebraic loops
+    jacobi = run.get("schedule") == "jacobi"
     connections: list[Connection] = []
     seen: dict[tuple[str, str], int] = {}
     for i, con in enumerate(scenario.data["connections"]):
@@ -252,13 +255,23 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
         seen[d] = i
         st, dt = type_of(s), type_of(d)
         check_types(st, dt, con, where)
+        if jacobi and (con.get("delay") or st != "Float64" or dt != "Float64"):
+            why = (
+                'delay = true has no meaning of its own there: remove it, or use schedule = "gauss-seidel".'
+                if con.get("delay")
+                else f"{con['from']} ({st}) -> {con['to']} ({dt}) is not Float64 -> Float64."
+            )
+            raise UserError(
+                f'{where}: with [run] schedule = "jacobi" every connection already exchanges its value at '
+                f"the communication points, as Float64; {why}"
+            )
         connections.append(
             Connection(
                 s,
                 d,
                 float(con.get("factor", 1.0)),
                 float(con.get("offset", 0.0)),
-                bool(con.get("delay", False)),
+                bool(con.get("delay", False)) or jacobi,
                 con.get("cast"),
                 st,
                 dt,

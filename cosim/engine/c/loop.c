@@ -26,7 +26,8 @@ enum {
     I_CUPD = 6,    /* upd(handle, value(src)) */
     I_SUM = 7,     /* *dst = sum_j signs[j] * src[j], j < a, from 0.0 */
     I_GAIN = 8,    /* *dst = f * src[0] */
-    I_NOP = 9
+    I_NOP = 9,
+    I_IF_N = 10    /* at step 0, skip the next a instructions (the Jacobi exchange of plan.py) */
 };
 enum { HAS_FACTOR = 1, HAS_OFFSET = 2, IS_CONST = 4 };
 
@@ -67,7 +68,7 @@ static inline double value(const ins_t *x)
 }
 
 /* Run one part of the step; returns 0, or 1 after an executor failure (L->fail_*). */
-static int part(loop_t *L, int which, double t, int64_t *r)
+static int part(loop_t *L, int which, int64_t n, double t, int64_t *r)
 {
     const ins_t *x = L->part[which];
     const int32_t m = L->count[which];
@@ -97,6 +98,12 @@ static int part(loop_t *L, int which, double t, int64_t *r)
             break;
         }
         case I_GAIN: *x->dst = x->f * x->src[0]; break;
+        case I_IF_N:
+            if (n == 0) {
+                i += x->a;
+                x += x->a;
+            }
+            break;
         default: break;
         }
     }
@@ -110,7 +117,8 @@ EXPORT int cosim_native_steps(loop_t *L)
     for (int64_t n = L->n0; n < L->n1; n++) {
         const double t = L->t0 + (double)n * L->h;
         L->th[0] = t;
-        if (part(L, 0, t, &r) || (n % L->k == 0 && part(L, 1, t, &r)) || part(L, 2, t, &r) || part(L, 3, t, &r)) {
+        if (part(L, 0, n, t, &r) || (n % L->k == 0 && part(L, 1, n, t, &r)) || part(L, 2, n, t, &r)
+            || part(L, 3, n, t, &r)) {
             L->n = n;
             L->r = r;
             *L->where = -1;
@@ -130,7 +138,7 @@ EXPORT int cosim_native_final(loop_t *L)
     const double t = L->t0 + (double)L->n0 * L->h;
     L->th[0] = t;
     L->n = L->n0;
-    const int failed = part(L, 0, t, &r) || part(L, 1, t, &r);
+    const int failed = part(L, 0, L->n0, t, &r) || part(L, 1, L->n0, t, &r);
     L->r = r;
     *L->where = -1;
     return failed;
