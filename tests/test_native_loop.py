@@ -48,8 +48,19 @@ def both(scenario: Scenario, tmp_path: Path, isolated: bool = False) -> tuple[pd
     return frames[0], frames[1], results, note
 
 
+@pytest.fixture(scope="module")
+def vendor_fmu_built() -> None:
+    """The thirdparty_* scenarios reference the pythonfmu vendor plant: build it (cached) in a fresh
+    process, so a fresh checkout does not depend on another test having built it first."""
+    code = (f"import sys; sys.path.insert(0, {str(SCENARIOS / 'thirdparty')!r}); "
+            "from build import build_vendor_fmu; build_vendor_fmu()")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
+
+
 @pytest.mark.parametrize("name", SHIPPED)
-def test_native_equals_python_bit_for_bit(name, tmp_path):
+def test_native_equals_python_bit_for_bit(name, tmp_path, request):
+    if name.startswith("thirdparty"):
+        request.getfixturevalue("vendor_fmu_built")
     scenario = load_scenario(SCENARIOS / f"{name}.toml")
     if name not in FULL:
         scenario.data["run"]["stop"] = min(scenario.data["run"]["stop"], scenario.data["run"]["start"] + 0.5)
