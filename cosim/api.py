@@ -94,6 +94,7 @@ def simulate(
     *,
     isolated: bool = True,
     progress: bool = False,
+    timeout: float | None = None,
 ) -> RunResult:
     """Run a scenario and write its run folder (``signals.parquet``, ``run.json``).
 
@@ -115,6 +116,9 @@ def simulate(
         process (faster to start, easier to debug).
     progress : bool, default False
         Show a progress bar.
+    timeout : float, optional
+        Seconds (isolated runs only; default ``[run] timeout``): a longer run
+        is stopped with status ``"timed out"``, its rows kept.
 
     Returns
     -------
@@ -129,8 +133,12 @@ def simulate(
     """
     from cosim.engine.run import run_scenario, run_scenario_isolated
 
-    run = run_scenario_isolated if isolated else run_scenario
-    return run(_as_scenario(scenario), out_dir=out_dir, progress=progress)
+    if isolated:
+        sc = _as_scenario(scenario)
+        return run_scenario_isolated(sc, out_dir=out_dir, progress=progress, timeout=timeout)
+    if timeout is not None:
+        raise UserError("simulate: a timeout needs isolated=True (a run in this process cannot be stopped)")
+    return run_scenario(_as_scenario(scenario), out_dir=out_dir, progress=progress)
 
 
 def read_signals(path: PathLike, columns: list[str] | None = None) -> pd.DataFrame:

@@ -25,8 +25,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import cosim
     from cosim.commands.compare import say  # noqa: PLC0415
+    from cosim.engine.runfolder import recover_if_dead  # noqa: PLC0415
     from cosim.study.report import format_headline, load_run, read_headline  # noqa: PLC0415
 
+    for d in args.run_dirs:
+        recover_if_dead(d)  # a folder left "running" by a dead process becomes a readable one first
     html = cosim.report(args.run_dirs, args.out, signal=args.signal, windows=args.windows,
                         robustness=not args.no_robustness, figures=not args.no_figures,
                         progress=say("report"))  # checks every folder before drawing anything

@@ -9,6 +9,7 @@ simulated up to then is in the run folder (status ``"crashed"``).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import tomllib
 from typing import Any
@@ -28,6 +29,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="run folder (default: the scenario's [run] output)")
     add_set_option(parser, "change a parameter (TOML value syntax; repeatable), e.g. --set ctrl.N=30")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="stop a run that takes longer (status 'timed out', exit 1, rows kept); default [run] timeout",
+    )
 
 
 def parse_value(text: str) -> Any:
@@ -84,7 +92,11 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = cosim.load_scenario(args.scenario)
     apply_sets(scenario, args.sets)
-    res = cosim.simulate(scenario, out_dir=args.out, isolated=True, progress=not args.no_progress)
+    if args.timeout is not None and not (args.timeout > 0 and math.isfinite(args.timeout)):
+        raise UserError(f"--timeout {args.timeout}: must be a positive number of seconds.")
+    res = cosim.simulate(
+        scenario, out_dir=args.out, isolated=True, progress=not args.no_progress, timeout=args.timeout
+    )
     line = summary_line(scenario, res)
     if res.status == "ok":
         print(line)
@@ -94,6 +106,9 @@ def run(args: argparse.Namespace) -> int:
     print(line, file=sys.stderr)
     if res.status == "crashed":
         print(f"simulation crashed: {res.message}", file=sys.stderr)
+        return 1
+    if res.status == "timed out":
+        print(f"simulation timed out: {res.message}", file=sys.stderr)
         return 1
     print(f"simulation {res.status}: {res.message}", file=sys.stderr)
     return 130 if res.status == "interrupted" else 1

@@ -21,12 +21,15 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = cosim.load_scenario(args.scenario)
     apply_sets(scenario, args.sets)
-    system = cosim.validate(scenario)
-    order = ", ".join(f"{c}.{p}" for c, p in system.read_order())  # the ports a step reads
+    from cosim.engine.isolate import validate_isolated  # noqa: PLC0415
+
+    # FMUs and blocks are loaded in a child process only: a crash or hang there is reported, not suffered
+    summary = validate_isolated(scenario)
+    order = ", ".join(summary["order"])  # the ports a step reads
     run = scenario.run
     n = round((run["stop"] - run["start"]) / run["step"])
     print(
-        f"ok: {scenario.source}: {len(system.components)} components, {len(system.connections)} connections, "
+        f"ok: {scenario.source}: {summary['components']} components, {summary['connections']} connections, "
         f"{n} steps of {run['step']:g} s; evaluation order: {order}"
     )
     return 0

@@ -1,92 +1,224 @@
-"""The child side of :func:`cosim.engine.run.run_scenario_isolated`.
+"""The child side of :mod:`cosim.engine.isolate`: where FMUs and user blocks run.
 
-Invoked as ``python -m cosim.engine.child RESULT_FD``.
+``python -m cosim.engine.child REQUEST RESULT``
+    Reads the pickled request (``{"op": "run" | "validate", "scenario", ...,
+    "sys_path", "cwd"}``), runs it and writes a pickled ``(kind, value)`` to
+    ``RESULT`` (atomically): ``("result", RunResult or a validation
+    summary)``, or the error to raise in the parent (``"UserError"``,
+    ``"SimulationError"``, ``"KeyboardInterrupt"``, ``"error"`` with a
+    traceback).  No result file means the process died; the parent then
+    recovers the run folder.
+``python -m cosim.engine.child --server MODULE...``
+    The fork server: imports the modules once, then forks one child per
+    request line on stdin (``{"request", "result", "tmp", "log"}``) and
+    replies ``{"pid": n}`` and then ``{"rc": code}`` on stdout.
 
-Reads a pickled ``{"scenario", "out", "progress", "sys_path"}`` from stdin,
-runs :func:`cosim.engine.run.run_scenario` and writes a pickled ``(kind, value)``
-to the file descriptor ``RESULT_FD``: ``("result", RunResult)``, or the
-error to raise in the parent (``"UserError"``, ``"SimulationError"``,
-``"KeyboardInterrupt"``, ``"error"`` with a traceback).  Nothing written
-means the process died; the parent then calls :func:`cosim.engine.run.recover_run`.
-
-While it runs, ``faulthandler`` writes a native crash's Python traceback to
-``crash.log`` in the run folder, after one line mapping the compiled step
-plan's line numbers to components; ``recover_run`` reads both to name the
-component whose FMU crashed.  A run that ends normally removes the file.
+Every child dies with its parent (``PR_SET_PDEATHSIG``; a spawned child also
+watches its stdin pipe).  While it runs, ``faulthandler`` writes a native
+crash's Python traceback to ``crash.log`` (in the run folder; in the child's
+temporary folder when validating) after lines naming the component being
+called; the parent reads them to name the component whose FMU crashed.
 """
 
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import json
 import os
 import pickle
 import signal
 import sys
+import tempfile
+import threading
 import traceback
 from pathlib import Path
 from typing import Any
 
+_PR_SET_PDEATHSIG = 1
+#: SIGINTs seen (the first interrupts the run; later ones are ignored so the run folder is written whole)
+_SEEN: list[int] = []
+
+
+def die_with_parent(parent: int) -> None:
+    """Be killed when ``parent`` ends (Linux); exit at once if it already has."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _watch_stdin() -> None:
+    """End of stdin means the parent is gone (where PR_SET_PDEATHSIG does not exist)."""
+
+    def watch() -> None:
+        try:
+            while os.read(0, 4096):
+                pass
+        except OSError:
+            pass
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    threading.Thread(target=watch, name="cosim-parent-watch", daemon=True).start()
+
 
 def _one_interrupt() -> None:
-    """The first SIGINT interrupts the run; later ones are ignored so the run folder is written whole.
+    """The first SIGINT interrupts the run; later ones are ignored.
 
-    Ctrl-C in a terminal reaches the child twice: from the terminal and
-    forwarded by the parent.
+    Ctrl-C in a terminal reaches the child twice: from the terminal and from
+    the supervising parent.
     """
-    seen = []
 
     def handler(signum, frame):
-        if not seen:
-            seen.append(signum)
+        if not _SEEN:
+            _SEEN.append(signum)
             raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, handler)
 
 
-def _outcome(payload: dict[str, Any]) -> tuple[str, Any]:
+def _setup(tmp: str) -> None:
+    _one_interrupt()
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    os.environ["TMPDIR"] = tmp
+    tempfile.tempdir = tmp  # extracted FMUs go to the folder the parent removes, whatever happens
+
+
+def _outcome(req: dict[str, Any], tmp: Path) -> tuple[str, Any]:
     from cosim.engine import run as cosim_run
+    from cosim.engine import runfolder
     from cosim.engine.errors import SimulationError, UserError
 
-    out = Path(payload["out"])
-    out.mkdir(parents=True, exist_ok=True)
-    log_path = out / cosim_run.CRASH_LOG
-    log = open(log_path, "a")  # noqa: SIM115 - must stay open until the process ends or the run does
-    faulthandler.enable(file=log, all_threads=False)
-
-    def plan_lines(plan) -> None:
-        log.write(cosim_run._PLAN_LINES + json.dumps(cosim_run.plan_owners(plan)) + "\n")
-        log.flush()
-
-    cosim_run._plan_hook = plan_lines
+    if req["op"] == "run":
+        folder = Path(req["out"])
+        folder.mkdir(parents=True, exist_ok=True)
+    else:
+        folder = tmp
+    log_path = folder / runfolder.CRASH_LOG
     try:
-        res = cosim_run.run_scenario(payload["scenario"], out_dir=out, progress=payload["progress"])
-        return "result", res
+        log = open(log_path, "a")  # noqa: SIM115 - must stay open until the process ends or the run does
+    except OSError:
+        log = None
+    if log is not None:
+        faulthandler.enable(file=log, all_threads=False)
+
+        def note(text: str) -> None:
+            try:
+                log.write(text)
+                log.flush()
+            except OSError:
+                pass
+
+        cosim_run._plan_hook = lambda plan: note(runfolder.plan_line(plan))
+        cosim_run._component_hook = lambda name: note(runfolder.component_line(name))
+    try:
+        if req["op"] == "run":
+            return "result", cosim_run.run_scenario(
+                req["scenario"], out_dir=folder, progress=req["progress"], lock=False
+            )
+        system = cosim_run.validate_scenario(req["scenario"])
+        return "result", {
+            "components": len(system.components),
+            "connections": len(system.connections),
+            "order": [f"{c}.{p}" for c, p in system.read_order()],  # the ports a step reads
+        }
     except UserError as exc:
         return "UserError", str(exc)
     except SimulationError as exc:
         return "SimulationError", str(exc)
     except KeyboardInterrupt as exc:
-        return "KeyboardInterrupt", str(exc)
+        return "KeyboardInterrupt", str(exc) or "interrupted"
     except Exception:  # a bug: the parent reports it as a failure with the traceback
         return "error", traceback.format_exc()
     finally:
-        faulthandler.disable()
-        log.close()
-        log_path.unlink(missing_ok=True)
+        if log is not None:
+            faulthandler.disable()
+            log.close()
+            log_path.unlink(missing_ok=True)
 
 
-def main() -> int:
-    _one_interrupt()
-    fd = int(sys.argv[1])
-    os.set_inheritable(fd, False)  # a process an FMU starts must not hold the parent's read open
-    payload = pickle.loads(sys.stdin.buffer.read())
-    sys.path[:] = payload["sys_path"]  # the parent's: blocks given as "module:Class" import the same
-    outcome = _outcome(payload)
-    with os.fdopen(fd, "wb") as f:
+def serve(request: str, result: str, tmp: str) -> int:
+    """Run one request and write its outcome; the body of every child."""
+    with open(request, "rb") as f:
+        req = pickle.load(f)
+    sys.path[:] = req["sys_path"]  # the parent's: blocks given as "module:Class" import the same
+    try:
+        os.chdir(req["cwd"])
+    except OSError:
+        pass
+    outcome = _outcome(req, Path(tmp))
+    part = f"{result}.part"
+    with open(part, "wb") as f:
         pickle.dump(outcome, f)
+    os.replace(part, result)
     return 0
 
 
+def server_main(preload: list[str]) -> int:
+    """The fork server (see the module doc)."""
+    die_with_parent(int(os.environ.get("COSIM_PARENT_PID", os.getppid())))
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the supervisor decides; its children handle it
+    for name in ["cosim.engine.run", *preload]:
+        try:
+            __import__(name)
+        except Exception:  # noqa: BLE001 - a module that fails here fails in the run, with its message
+            pass
+    out = sys.stdout.buffer
+    me = os.getpid()
+    for line in sys.stdin.buffer:
+        req = json.loads(line)
+        pid = os.fork()
+        if pid == 0:  # the run's own process
+            code = 1
+            try:
+                die_with_parent(me)
+                devnull = os.open(os.devnull, os.O_RDONLY)
+                os.dup2(devnull, 0)
+                if req["log"]:
+                    fd = os.open(req["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+                    os.dup2(fd, 1)
+                    os.dup2(fd, 2)
+                    os.close(fd)
+                _setup(req["tmp"])
+                code = serve(req["request"], req["result"], req["tmp"])
+            except BaseException:  # noqa: BLE001 - report anything, then leave without running atexit hooks
+                traceback.print_exc()
+            finally:
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(code)
+        if not _reply(out, {"pid": pid}):  # the supervisor is gone: still reap the child
+            os.waitpid(pid, 0)
+            break
+        status = os.waitpid(pid, 0)[1]
+        if not _reply(out, {"rc": os.waitstatus_to_exitcode(status)}):
+            break
+    return 0
+
+
+def _reply(out: Any, msg: dict[str, Any]) -> bool:
+    try:
+        out.write(json.dumps(msg).encode() + b"\n")
+        out.flush()
+    except BrokenPipeError:
+        return False
+    return True
+
+
+def main(argv: list[str]) -> int:
+    if argv and argv[0] == "--server":
+        return server_main(argv[1:])
+    die_with_parent(int(os.environ.get("COSIM_PARENT_PID", os.getppid())))
+    _watch_stdin()
+    request, result = argv[0], argv[1]
+    tmp = str(Path(result).parent)
+    _setup(tmp)
+    return serve(request, result, tmp)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))

@@ -20,10 +20,14 @@ batches of the stream, then the rows of the tail that come after them.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import io
 import json
 import mmap
 import os
+import signal
+import threading
 import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
@@ -32,11 +36,49 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-#: Suffixes of the working files next to ``signals.parquet`` while a run is going.
-STREAM_SUFFIX = ".arrows"
-TAIL_SUFFIX = ".tail"
-#: the string table of String columns (one JSON string a line, code k = line k), while a run is going
-STRINGS_SUFFIX = ".strings"
+from cosim.engine.errors import SimulationError
+from cosim.engine.runfolder import SIGNALS, STREAM_SUFFIX, STRINGS_SUFFIX, TAIL_SUFFIX, disk_error
+
+#: above this many bytes of stream, a full disk leaves the working files as they are (see close())
+_IN_MEMORY_MAX = 1 << 30
+
+
+@contextlib.contextmanager
+def _disk(path: Path) -> Iterator[None]:
+    """A full disk while writing ``path`` becomes one SimulationError naming it."""
+    try:
+        yield
+    except OSError as exc:
+        err = disk_error(exc, path)
+        if err is None:
+            raise
+        raise err from None
+
+
+@contextlib.contextmanager
+def deferred_signals() -> Iterator[None]:
+    """Hold SIGINT/SIGTERM back until the block is done, then deliver them (main thread only).
+
+    A flush must write its batch *and* record that it did, or not write it:
+    an interrupt between the two would make the final flush write the batch
+    a second time.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+
+    def hold(signum, frame):
+        pending.append(signum)
+
+    old = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        for s in dict.fromkeys(pending):
+            signal.raise_signal(s)  # the restored handler runs now, after the state is consistent
 
 #: FMI 3 port type -> (Arrow column type, storage in the 8-byte cells of the buffer: f = double,
 #: i = int64, u = uint64, s = int64 code into the string table)
@@ -141,16 +183,22 @@ class Recorder:
         self._codes: dict[bytes | None, int] = {None: 0}
         self._strings_fd: int | None = None
         # the stream (with its schema) first: a reader of the tail needs the column names
-        self.sink: pa.OSFile | None = pa.OSFile(str(self.stream_path), "wb")
-        self.writer: pa.ipc.RecordBatchStreamWriter | None = pa.ipc.new_stream(self.sink, self.schema)
-        self.sink.flush()
+        with _disk(self.stream_path):
+            self.sink: pa.OSFile | None = pa.OSFile(str(self.stream_path), "wb")
+            self.writer: pa.ipc.RecordBatchStreamWriter | None = pa.ipc.new_stream(self.sink, self.schema)
+            self.sink.flush()
         nbytes = self.capacity * self.ncols * 8
-        fd = os.open(self.tail_path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
-        try:
-            os.ftruncate(fd, nbytes)
-            self._map = mmap.mmap(fd, nbytes)  # MAP_SHARED: written pages belong to the file
-        finally:
-            os.close(fd)
+        with _disk(self.tail_path):
+            fd = os.open(self.tail_path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+            try:
+                # blocks allocated now: a full disk fails here, not as SIGBUS on a write into the map
+                if hasattr(os, "posix_fallocate"):
+                    os.posix_fallocate(fd, 0, nbytes)
+                else:
+                    os.ftruncate(fd, nbytes)
+                self._map = mmap.mmap(fd, nbytes)  # MAP_SHARED: written pages belong to the file
+            finally:
+                os.close(fd)
         self.buf = (ctypes.c_double * (self.capacity * self.ncols)).from_buffer(self._map)
         self.buf_i64 = (ctypes.c_int64 * (self.capacity * self.ncols)).from_buffer(self._map)
         self.buf_u64 = (ctypes.c_uint64 * (self.capacity * self.ncols)).from_buffer(self._map)
@@ -159,6 +207,7 @@ class Recorder:
         # NaN times mark never-written rows (a reader of the tail stops at the first one)
         self.view[0, :] = np.nan
         self.rows = 0  # rows written to the stream so far
+        self.last_time = float("-inf")  # time of the last row in the stream
         self.last_flush = time.perf_counter()
 
     def string_code(self, value: bytes | None) -> int:
@@ -182,32 +231,98 @@ class Recorder:
         return time.perf_counter() - self.last_flush > self.flush_every
 
     def flush(self, nrows: int) -> None:
-        """Append the first ``nrows`` buffered rows to the stream as one record batch."""
+        """Append the first ``nrows`` buffered rows to the stream as one record batch.
+
+        Idempotent: rows already in the stream (by time, which only grows) are
+        skipped, so calling it again with the same ``nrows`` (the loop's final
+        flush after an interrupted one) writes nothing twice.  Signals are
+        held back while it runs (:func:`deferred_signals`).
+        """
         self.last_flush = time.perf_counter()
         if nrows <= 0 or self.writer is None:
             return
-        # no copies: the batch is serialized into the file before write_batch returns
-        view, schema = self.view, self.schema
-        arrays = [_column(view[j, :nrows], schema.field(j), self.strings) for j in range(self.ncols)]
-        self.writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self.schema))
-        self.sink.flush()
-        self.rows += nrows
+        with deferred_signals():
+            view, schema = self.view, self.schema
+            times = view[0, :nrows]
+            first = 0
+            if times[0] <= self.last_time:
+                first = int(np.searchsorted(times, self.last_time, side="right"))
+            if first >= nrows:
+                return
+            # no copies: the batch is serialized into the file before write_batch returns
+            arrays = [_column(view[j, first:nrows], schema.field(j), self.strings) for j in range(self.ncols)]
+            with _disk(self.stream_path):
+                self.writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self.schema))
+                self.sink.flush()
+            self.rows += nrows - first
+            self.last_time = float(times[nrows - 1])
 
     def close(self) -> None:
         """End the stream, convert it into ``path`` (Parquet) and remove the working files."""
         if self.writer is None:
             return
-        self.writer.close()
-        self.sink.close()
-        self.writer = self.sink = None
-        _, batches = read_stream(self.stream_path)
-        write_parquet(self.path, self.schema, batches, self.capacity)
+        writer, sink, self.writer, self.sink = self.writer, self.sink, None, None
+        full = None
+        try:
+            with _disk(self.stream_path):
+                writer.close()
+        except SimulationError as exc:
+            full = exc
+        with contextlib.suppress(OSError):
+            sink.close()
         if self._strings_fd is not None:
             os.close(self._strings_fd)
             self._strings_fd = None
+        try:
+            _, batches = read_stream(self.stream_path)
+            with _disk(self.path):
+                write_parquet(self.path, self.schema, batches, self.capacity)
+        except SimulationError as exc:
+            full = full or exc
+            self._close_on_full_disk()
+            raise full from None
         # the map stays valid (the compiled plan may still reference it) after the file is gone
         for p in (self.stream_path, self.tail_path, self.strings_path):
             p.unlink(missing_ok=True)
+        if full is not None:
+            raise full
+
+    def _close_on_full_disk(self) -> None:
+        """No room for signals.parquet next to the stream: build it in memory, then swap the files.
+
+        The Parquet file is smaller than the stream and tail it replaces
+        (compressed), so once they are gone it fits.  A stream too large for
+        memory is left as it is (``recover_signals`` converts it once there is
+        room again).
+        """
+        for p in self.path.parent.glob(f".{self.path.name}.*.tmp"):
+            p.unlink(missing_ok=True)
+        try:
+            if self.stream_path.stat().st_size > _IN_MEMORY_MAX:
+                return
+        except OSError:
+            return
+        _, streamed = read_stream(self.stream_path)
+        batches = [b for b in streamed if b.num_rows]
+        last = float(batches[-1].column(0)[-1].as_py()) if batches else float("nan")
+        rest = read_tail(self.tail_path, self.schema, last, self.strings)  # rows the failed flush missed
+        if rest is not None:
+            batches.append(rest)
+        buf = io.BytesIO()
+        write_parquet(buf, self.schema, batches, self.capacity)
+        self.stream_path.unlink(missing_ok=True)
+        self.tail_path.unlink(missing_ok=True)
+        try:
+            with open(self.path, "wb") as f:
+                f.write(buf.getbuffer())
+        except OSError:  # still no room: put the rows back as a stream, which fitted before
+            self.path.unlink(missing_ok=True)
+            with contextlib.suppress(OSError), pa.OSFile(str(self.stream_path), "wb") as sink:
+                with pa.ipc.new_stream(sink, self.schema) as w:
+                    for b in batches:
+                        w.write_batch(b)
+            return
+        self.strings_path.unlink(missing_ok=True)
 
 
 def read_stream(path: Path) -> tuple[pa.Schema | None, Iterator[pa.RecordBatch]]:
@@ -278,7 +393,8 @@ def write_parquet(path: Path, schema: pa.Schema, batches: Iterable[pa.RecordBatc
     Each row group is one contiguous chunk, so the file's bytes depend only on
     the rows, not on how the stream was batched (a flush forced by wall time).
     """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    in_memory = isinstance(path, io.BytesIO)
+    tmp = path if in_memory else path.with_name(f".{path.name}.{os.getpid()}.tmp")
     total = 0
     with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
         pending: list[pa.RecordBatch] = []
@@ -300,7 +416,8 @@ def write_parquet(path: Path, schema: pa.Schema, batches: Iterable[pa.RecordBatc
                 emit(capacity)
         if npend:
             emit(npend)
-    os.replace(tmp, path)
+    if not in_memory:
+        os.replace(tmp, path)
     return total
 
 
@@ -337,10 +454,6 @@ def recover_signals(path: str | Path, schema: pa.Schema | None = None) -> int | 
     for p in (stream, tail, path.with_suffix(STRINGS_SUFFIX), *path.parent.glob(f".{path.name}.*.tmp")):
         p.unlink(missing_ok=True)
     return rows
-
-
-#: The signals file of a run folder.
-SIGNALS = "signals.parquet"
 
 
 def read_signals(path: str | os.PathLike, columns: list[str] | None = None):

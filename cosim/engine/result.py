@@ -14,7 +14,7 @@ class RunResult:
     ----------
     status : str
         ``"ok"``, ``"failed"`` (an FMU or block error, NaN), ``"interrupted"``
-        (Ctrl-C, SIGTERM) or ``"crashed"`` (the process died; its folder recovered).
+        (Ctrl-C, SIGTERM), ``"timed out"`` or ``"crashed"`` (the process died; its folder recovered).
     out_dir : pathlib.Path
         The run folder: ``signals.parquet`` and ``run.json``.
     message : str
@@ -23,13 +23,16 @@ class RunResult:
         Wall-clock seconds of the simulation loop.
     steps : int
         Communication steps done.
+    signum : int or None
+        The signal that ended the run's process, when it died of one.
     """
 
-    status: str  # "ok" | "failed" | "interrupted" | "crashed" (recover_run, the isolated path)
+    status: str  # "ok" | "failed" | "interrupted" | "timed out" | "crashed" (the isolated path)
     out_dir: Path
     message: str
     wall_time: float
     steps: int
+    signum: int | None = None
 
     def signals(self, columns: list[str] | None = None):
         """The recorded signals as a pandas DataFrame (``time`` + one column per ``[record]`` alias).

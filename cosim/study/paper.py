@@ -1,8 +1,8 @@
 """Reproduce the paper's Section IV: run its scenarios in worker processes, then write the report.
 
 ``run_paper(out_dir)`` runs every scenario of :data:`PAPER_SCENARIOS` into
-``out_dir/runs/<name>/`` (each run a child process of its own,
-``cosim.engine.run.run_scenario_isolated``, ``workers`` at a time: the runs are
+``out_dir/runs/<name>/`` (each run a supervised child process of its own,
+``cosim.engine.isolate.run_isolated``, ``workers`` at a time: the runs are
 independent and CPU-bound) and writes the report comparing them into
 ``out_dir``.  One failed run (a simulation failure, bad input) is recorded
 as failed, one whose FMU crashed the process as crashed (its folder
@@ -107,10 +107,10 @@ def _run_one(name: str, path: str, out_dir: str) -> PaperRun:
     """One scenario in a child process of its own; never raises (a failure is an outcome)."""
     t0 = time.perf_counter()
     try:
-        from cosim.engine.run import run_scenario_isolated  # noqa: PLC0415
+        from cosim.engine.isolate import run_isolated  # noqa: PLC0415
         from cosim.engine.scenario import load_scenario  # noqa: PLC0415
 
-        result = run_scenario_isolated(load_scenario(path), out_dir=out_dir, progress=False)
+        result = run_isolated(load_scenario(path), out_dir=out_dir, progress=False)
         return PaperRun(name, str(result.status), Path(result.out_dir), str(result.message or ""),
                         float(result.wall_time))
     except Exception as exc:  # bad input or a bug: report it, keep the other runs going
@@ -168,18 +168,28 @@ def run_paper(
     say = progress or (lambda text: None)
     say(f"running {len(todo)} scenarios, {max(1, min(workers, len(todo)))} at a time: {', '.join(todo)}")
     # threads only wait: each run is a process of its own, so a crash in one leaves the others alone
+    from cosim.engine import isolate  # noqa: PLC0415
+
+    isolate.clear_stop()
     with ThreadPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:
         futures = {
             pool.submit(_run_one, n, str(sdir / f"{n}.toml"), str(out / "runs" / n)): n for n in todo
         }
-        for fut in as_completed(futures):
-            n = futures[fut]
-            try:
-                results[n] = fut.result()
-            except Exception as exc:
-                results[n] = PaperRun(n, "failed", out / "runs" / n, str(exc), 0.0)
-            r = results[n]
-            say(f"{n}: {r.status} in {r.wall_time:.1f} s ({len(results)}/{len(names)} done)")
+        try:
+            for fut in as_completed(futures):
+                n = futures[fut]
+                try:
+                    results[n] = fut.result()
+                except Exception as exc:
+                    results[n] = PaperRun(n, "failed", out / "runs" / n, str(exc), 0.0)
+                r = results[n]
+                say(f"{n}: {r.status} in {r.wall_time:.1f} s ({len(results)}/{len(names)} done)")
+        except KeyboardInterrupt:
+            # the waiting threads cannot see the signal: ask their children to stop (killed after a grace)
+            isolate.request_stop()
+            for f in futures:
+                f.cancel()
+            raise
     runs = [results[n] for n in names]
     readable = [r.out_dir for r in runs if (r.out_dir / "signals.parquet").is_file()]
     failures = {r.name: r.message for r in runs if not (r.out_dir / "signals.parquet").is_file()}

@@ -10,6 +10,7 @@ from typing import Any
 
 import pandas as pd
 
+from cosim.engine import runfolder
 from cosim.engine.errors import UserError
 from cosim.study.sweep.execute import execute_run, read_result, robustness_task
 from cosim.study.sweep.expand import RunSpec, expand
@@ -96,13 +97,28 @@ def run_sweep(
     sweep = sweep_path_or_obj if isinstance(sweep_path_or_obj, Sweep) else load_sweep(sweep_path_or_obj)
     out = Path(out_dir if out_dir is not None else sweep.output).resolve()
     specs = expand(sweep, out)  # a bad sweep stops here, before the study folder exists
-    out.mkdir(parents=True, exist_ok=True)
+    with runfolder.locked(out, "sweep folder"):  # a second sweep into it exits 2, naming the holder
+        return _run_locked(sweep, out, specs, workers, scheduler, progress, report, retry_failed)
+
+
+def _run_locked(
+    sweep: Sweep,
+    out: Path,
+    specs: list[RunSpec],
+    workers: int | None,
+    scheduler: str | None,
+    progress: bool,
+    report: bool,
+    retry_failed: bool,
+) -> pd.DataFrame:
     results: dict[str, dict[str, Any]] = {}
     pending: dict[str, RunSpec] = {}
     for s in specs:
         if s.key in results or s.key in pending:
             continue
         done = read_result(s.run_dir(out), s.key, retry_failed)
+        if done is None:
+            runfolder.recover_if_dead(s.run_dir(out))  # left "running" by a killed sweep: readable again
         if done is not None:
             results[s.key] = done
         else:

@@ -1,0 +1,517 @@
+"""Run and validate scenarios in a child process, supervised: the one isolation mechanism.
+
+Native FMU code and user blocks never run in the caller's process.
+``cosim run``, ``cosim validate``, ``cosim paper`` and every sweep run go
+through :func:`run_isolated` / :func:`validate_isolated`, so they share every
+behaviour below.
+
+The child
+    ``spawn`` (default): a fresh ``python -m cosim.engine.child``.  ``fork``:
+    a *fork server* (one per calling thread) that imports the simulation stack
+    once and forks a child per run; for sweeps of short runs, where the
+    imports (about 1.7 s) would cost more than the run.  Either way the child
+    dies with its parent (``PR_SET_PDEATHSIG`` on Linux, plus a pipe watch for
+    a spawned child): no orphan is possible.
+Supervision
+    SIGINT/SIGTERM to the parent (or :func:`request_stop` from another
+    thread) asks the child to stop (SIGINT); a child that has not ended
+    :data:`GRACE` seconds later is killed.  A run longer than ``timeout``
+    seconds (``[run] timeout``, ``cosim run --timeout``) is stopped the same
+    way.  Whatever the child did meanwhile (an FMU that crashes while it is
+    shut down, one that turns the interrupt into an error), the run's status
+    is ``interrupted`` or ``timed out`` and the rows recorded up to then are
+    in ``signals.parquet``.
+Leftovers
+    The child's temporary folder (extracted FMUs, the request and result
+    files) is removed when it ends, however it ends; folders of dead
+    processes found at start are removed too (:func:`sweep_stale_tmp`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import pickle
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from cosim.engine import runfolder
+from cosim.engine.errors import SimulationError, UserError
+from cosim.engine.result import RunResult
+
+#: seconds a child asked to stop gets before it is killed
+GRACE = 2.0
+#: prefixes of temporary folders (``<prefix><pid>_...``), so that those of dead processes can be found
+TMP_PREFIXES = ("cosim_run_", "cosim_fmu_")
+#: the folder holding this package, for the child process's import path
+_ROOT = Path(__file__).resolve().parents[2]
+#: set by request_stop(): every supervised child of this process is asked to stop
+_STOP = threading.Event()
+_POLL = 0.05
+
+
+def request_stop() -> None:
+    """Ask every running child of this process to stop (e.g. from the main thread on Ctrl-C)."""
+    _STOP.set()
+
+
+def clear_stop() -> None:
+    _STOP.clear()
+
+
+# --- temporary folders -----------------------------------------------------------------------------
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def sweep_stale_tmp(tmp: str | None = None) -> list[Path]:
+    """Remove the temporary folders that processes now dead left in TMPDIR; returns them."""
+    removed = []
+    base = Path(tmp or tempfile.gettempdir())
+    try:
+        entries = list(base.iterdir())
+    except OSError:
+        return removed
+    for p in entries:
+        for prefix in TMP_PREFIXES:
+            if not p.name.startswith(prefix):
+                continue
+            pid = p.name[len(prefix):].split("_", 1)[0]
+            if pid.isdigit() and not _alive(int(pid)) and p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+                removed.append(p)
+    return removed
+
+
+def child_env(tmp: Path) -> dict[str, str]:
+    """Environment of a child: this package importable, its own TMPDIR, one thread per run."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_ROOT), env.get("PYTHONPATH")) if p)
+    env["TMPDIR"] = str(tmp)
+    env["COSIM_PARENT_PID"] = str(os.getpid())
+    return env
+
+
+# --- the child handles -----------------------------------------------------------------------------
+
+
+class _Spawned:
+    """A ``python -m cosim.engine.child`` process."""
+
+    def __init__(self, request: Path, result: Path, tmp: Path, log: Path | None, threads: int | None) -> None:
+        env = child_env(tmp)
+        if threads:
+            for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+                env[var] = str(threads)
+        out = open(log, "w") if log is not None else None  # noqa: SIM115 - closed in wait()
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "cosim.engine.child", str(request), str(result)],
+                stdin=subprocess.PIPE,  # the child watches it: end of file = this process is gone
+                stdout=out,
+                stderr=subprocess.STDOUT if out is not None else None,
+                env=env,
+            )
+        finally:
+            if out is not None:
+                out.close()
+        self.pid = self.proc.pid
+
+    def wait(self, timeout: float) -> int | None:
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def signal(self, signum: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            self.proc.send_signal(signum)
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.proc.stdin.close()
+
+
+class _Server:
+    """A fork server: a Python process that imports ``preload`` once and forks one child per request."""
+
+    def __init__(self, preload: tuple[str, ...], threads: int | None) -> None:
+        self.tmp = Path(tempfile.mkdtemp(prefix=f"cosim_run_{os.getpid()}_server_"))
+        env = child_env(self.tmp)
+        if threads:
+            for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+                env[var] = str(threads)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "cosim.engine.child", "--server", *preload],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env=env,
+            bufsize=0,
+        )
+        self.buf = b""
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def line(self, timeout: float | None) -> dict[str, Any] | None:
+        """Next reply, or None after ``timeout`` s; raises EOFError when the server died."""
+        fd = self.proc.stdout.fileno()
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while b"\n" not in self.buf:
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            ready, _, _ = select.select([fd], [], [], wait)
+            if not ready:
+                return None
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                raise EOFError("fork server ended")
+            self.buf += chunk
+        line, self.buf = self.buf.split(b"\n", 1)
+        return json.loads(line)
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError):
+            self.proc.stdin.close()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout=5)
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+class _Forked:
+    """A child forked by a :class:`_Server`."""
+
+    def __init__(self, server: _Server, request: Path, result: Path, tmp: Path, log: Path | None) -> None:
+        self.server = server
+        msg = {"request": str(request), "result": str(result), "tmp": str(tmp), "log": str(log or "")}
+        server.proc.stdin.write(json.dumps(msg).encode() + b"\n")
+        reply = server.line(None)
+        self.pid = int(reply["pid"])
+        self.rc: int | None = None
+
+    def wait(self, timeout: float) -> int | None:
+        if self.rc is None:
+            try:
+                reply = self.server.line(timeout)
+            except EOFError:  # the server was killed from outside: so was its child
+                self.rc = -int(signal.SIGKILL)
+                return self.rc
+            if reply is not None:
+                self.rc = int(reply["rc"])
+        return self.rc
+
+    def signal(self, signum: int) -> None:
+        if self.rc is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signum)
+
+    def close(self) -> None:
+        pass
+
+
+_SERVERS = threading.local()
+
+
+def _server(preload: tuple[str, ...], threads: int | None) -> _Server:
+    server = getattr(_SERVERS, "server", None)
+    if server is None or not server.alive():
+        server = _SERVERS.server = _Server(preload, threads)
+    return server
+
+
+def isolation_mode() -> str:
+    """``fork`` or ``spawn`` for sweeps (``COSIM_SWEEP_ISOLATION``; fork where the OS has it)."""
+    mode = os.environ.get("COSIM_SWEEP_ISOLATION", "fork" if hasattr(os, "fork") else "spawn")
+    if mode not in ("fork", "spawn"):
+        raise UserError(f"COSIM_SWEEP_ISOLATION={mode!r}: use 'fork' or 'spawn'")
+    return mode
+
+
+# --- supervision -----------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _stop_on_signals(flag: threading.Event):
+    """In the main thread, SIGINT/SIGTERM set ``flag`` (the supervisor then stops the child)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        flag.set()
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+class Outcome:
+    """How a supervised child ended: its reply (if any), its exit code and why it was stopped."""
+
+    def __init__(
+        self, reply: tuple[str, Any] | None, rc: int, stopped: str | None, wall: float, component: str | None
+    ) -> None:
+        self.reply = reply
+        self.component = component  # named by the child's crash log in its temporary folder
+        self.rc = rc
+        self.stopped = stopped  # None | "interrupted" | "timed out"
+        self.wall = wall
+
+
+def _supervise(
+    op: dict[str, Any],
+    timeout: float | None,
+    log: Path | None,
+    mode: str,
+    preload: tuple[str, ...],
+    threads: int | None,
+) -> Outcome:
+    """Run ``op`` in a child; stop it on a signal, :func:`request_stop` or ``timeout``.
+
+    Never raises for what the child does; its temporary folder is removed however it ends.
+    """
+    sweep_stale_tmp()
+    tmp = Path(tempfile.mkdtemp(prefix=f"cosim_run_{os.getpid()}_"))
+    request, result = tmp / "request.pickle", tmp / "result.pickle"
+    try:
+        with open(request, "wb") as f:
+            pickle.dump({**op, "sys_path": list(sys.path), "cwd": os.getcwd()}, f)
+        flag = threading.Event()
+        tic = time.perf_counter()
+        with _stop_on_signals(flag):
+            if mode == "fork":
+                try:
+                    child: _Spawned | _Forked = _Forked(_server(preload, threads), request, result, tmp, log)
+                except (EOFError, BrokenPipeError, OSError):
+                    _SERVERS.server = None  # a dead server: start a new one, once
+                    child = _Forked(_server(preload, threads), request, result, tmp, log)
+            else:
+                child = _Spawned(request, result, tmp, log, threads)
+            stopped, asked, killed = None, 0.0, False
+            deadline = None if timeout is None else time.monotonic() + timeout
+            try:
+                while True:
+                    rc = child.wait(_POLL)
+                    if rc is not None:
+                        break
+                    t = time.monotonic()
+                    if stopped is None:
+                        if flag.is_set() or _STOP.is_set():
+                            stopped = "interrupted"
+                        elif deadline is not None and t > deadline:
+                            stopped = "timed out"
+                        if stopped is not None:
+                            child.signal(signal.SIGINT if stopped == "interrupted" else signal.SIGTERM)
+                            asked = t
+                    elif not killed and t - asked > GRACE:
+                        child.signal(signal.SIGKILL)  # it ignored the request: a hung native call
+                        killed = True
+            except BaseException:
+                child.signal(signal.SIGKILL)
+                child.wait(30)
+                raise
+            finally:
+                child.close()
+        wall = time.perf_counter() - tic
+        reply = None
+        try:
+            with open(result, "rb") as f:
+                reply = pickle.load(f)
+        except (OSError, EOFError, pickle.UnpicklingError):
+            pass
+        component = runfolder.crashed_component(tmp / runfolder.CRASH_LOG)
+        return Outcome(reply, rc, stopped, wall, component)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+# --- runs ------------------------------------------------------------------------------------------
+
+
+def run_isolated(
+    scenario: Any,
+    out_dir: str | Path | None = None,
+    progress: bool = False,
+    timeout: float | None = None,
+    log: str | Path | None = None,
+    mode: str = "spawn",
+    preload: tuple[str, ...] = (),
+    threads: int | None = None,
+    lock: bool = True,
+) -> RunResult:
+    """:func:`cosim.engine.run.run_scenario` in a supervised child process.
+
+    Parameters
+    ----------
+    scenario
+        A ``Scenario`` or a scenario file.
+    out_dir
+        The run folder (default ``[run] output``); locked for the whole run (a
+        second run into it is refused, exit 2).
+    progress
+        The child's progress bar (it inherits stderr).
+    timeout
+        Seconds; default ``[run] timeout``.  A longer run ends ``timed out``.
+    log
+        File for the child's stdout/stderr (default: inherited).
+    mode
+        ``"spawn"`` or ``"fork"`` (a fork server per calling thread, see the module doc).
+    preload
+        Modules the fork server imports once.
+    threads
+        Threads per numeric library in the child (sweeps: 1, the parallelism is across runs).
+    lock
+        Take the folder's lock (False: the caller holds it).
+
+    Returns
+    -------
+    RunResult; ``UserError`` and ``SimulationError`` of the child are raised
+    here as they would be in process.  A child that dies leaves its folder to
+    :func:`cosim.engine.runfolder.recover_run` (status ``crashed``).
+    """
+    from cosim.engine.run import run_folder  # noqa: PLC0415 - run imports this module
+    from cosim.engine.scenario import Scenario, load_scenario  # noqa: PLC0415
+
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
+    if timeout is None:
+        timeout = scenario.run.get("timeout")
+    if lock:
+        with runfolder.locked(run_folder(scenario, out_dir)) as out:
+            return run_isolated(scenario, out, progress, timeout, log, mode, preload, threads, lock=False)
+    out = runfolder.prepare_folder(run_folder(scenario, out_dir))
+    runfolder.remove_working_files(out)
+    op = {"op": "run", "scenario": scenario, "out": str(out), "progress": progress}
+    res = _supervise(op, timeout, Path(log) if log else None, mode, preload, threads)
+    return _run_result(scenario, out, res, timeout)
+
+
+def _run_result(scenario: Any, out: Path, res: Outcome, timeout: float | None) -> RunResult:
+    """The run's result from how its child ended; the folder always ends up saying the same."""
+    kind, value = res.reply if res.reply is not None else (None, None)
+    if res.stopped is not None:
+        why = "interrupted" if res.stopped == "interrupted" else f"timed out after {timeout:g} s"
+        if kind == "result" and value.status == res.stopped:
+            return value
+        if kind == "result" and value.status in ("interrupted", "failed", "crashed"):
+            # stopped on request, whatever the FMU did while it was shut down: say what happened
+            return _restate(out, value, res.stopped, why)
+        rec = runfolder.recover_run(out, wall_time=res.wall, status=res.stopped, reason=why)
+        if rec is not None:
+            return rec
+        if kind == "result":
+            return _restate(out, value, res.stopped, why)
+        return _early_end(scenario, out, res.stopped, f"{why} before the simulation started", res.wall)
+    if kind == "result":
+        return value
+    if kind == "UserError":
+        raise UserError(value)
+    if kind == "SimulationError":
+        raise SimulationError(value)
+    if kind == "KeyboardInterrupt":  # interrupted from outside this process (the child alone)
+        rec = runfolder.recover_run(out, wall_time=res.wall, status="interrupted", reason="interrupted")
+        return rec or _early_end(scenario, out, "interrupted", "interrupted before the simulation started",
+                                 res.wall)
+    if kind == "error":
+        raise SimulationError(f"the run process failed: {value}")
+    rc = res.rc
+    rec = runfolder.recover_run(out, -rc if rc < 0 else None, rc if rc >= 0 else None, res.wall)
+    if rec is not None:
+        return rec
+    doc = runfolder.read_run_json(out)
+    if doc.get("status") not in (None, "running"):  # died after its folder was complete: that is the result
+        return RunResult(doc["status"], out, doc.get("message", ""), doc.get("wall_time", res.wall),
+                         doc.get("steps", 0))
+    how = f"by {runfolder.signal_name(-rc)}" if rc < 0 else f"with exit code {rc}"
+    comp = runfolder.crashed_component(out / runfolder.CRASH_LOG)
+    where = f" (loading component {comp!r})" if comp else " (loading the FMUs)"
+    log = out / runfolder.CRASH_LOG
+    native = f" (native traceback in {log})" if log.exists() and log.stat().st_size else ""
+    message = f"the run process died {how} before the simulation started{where}{native}"
+    return _early_end(scenario, out, "crashed", message, res.wall)
+
+
+def _restate(out: Path, value: RunResult, status: str, why: str) -> RunResult:
+    doc = runfolder.read_run_json(out)
+    t = None
+    if value.steps:
+        run = doc.get("scenario", {}).get("run", {})
+        t = float(run.get("start", 0.0)) + value.steps * float(run.get("step", 0.0))
+    when = f" at t = {t:.9g} s" if t is not None else ""
+    message = f"{why}{when}; results so far kept in {out / runfolder.SIGNALS}"
+    if doc:
+        doc.update(status=status, message=message)
+        with contextlib.suppress(OSError):
+            runfolder.write_run_json(out, doc)
+    return RunResult(status, out, message, value.wall_time, value.steps)
+
+
+def _early_end(scenario: Any, out: Path, status: str, message: str, wall: float) -> RunResult:
+    """run.json of a run whose child ended before it wrote one."""
+    doc = {
+        "scenario": scenario.to_dict(),
+        "status": status,
+        "message": message,
+        "wall_time": wall,
+        "steps": 0,
+        "fmus": {},
+        "versions": runfolder.versions(),
+        "started": runfolder.now(),
+        "source": scenario.source,
+    }
+    with contextlib.suppress(OSError):
+        runfolder.write_run_json(out, doc)
+    return RunResult(status, out, message, wall, 0)
+
+
+# --- validation ------------------------------------------------------------------------------------
+
+
+def validate_isolated(scenario: Any, timeout: float | None = None) -> dict[str, Any]:
+    """:func:`cosim.engine.run.validate_scenario` in a supervised child; a summary of the system.
+
+    Returns ``{"components": n, "connections": n, "order": ["comp.port", ...]}``.
+    Bad input raises ``UserError`` (exit 2); a crash of native code raises
+    ``SimulationError`` naming the component (exit 1); Ctrl-C raises
+    ``KeyboardInterrupt`` (exit 130), also when an FMU hangs in its first step.
+    """
+    res = _supervise({"op": "validate", "scenario": scenario}, timeout, None, "spawn", (), None)
+    kind, value = res.reply if res.reply is not None else (None, None)
+    if res.stopped == "interrupted":
+        raise KeyboardInterrupt("validation interrupted")
+    if res.stopped == "timed out":
+        raise SimulationError(f"validation timed out after {timeout:g} s")
+    if kind == "result":
+        return value
+    if kind == "UserError":
+        raise UserError(value)
+    if kind == "SimulationError":
+        raise SimulationError(value)
+    if kind == "KeyboardInterrupt":
+        raise KeyboardInterrupt(value)
+    if kind == "error":
+        raise SimulationError(f"the validation process failed: {value}")
+    rc = res.rc
+    comp = res.component
+    how = runfolder.signal_name(-rc) if rc < 0 else f"exit code {rc}"
+    who = f"the FMU of component {comp!r}" if comp else "native code"
+    raise SimulationError(f"{who} crashed the process ({how}) while validating {scenario.source}")

@@ -1,0 +1,473 @@
+"""The run folder: the one module that names, writes, locks and recovers its files.
+
+A run folder holds ``run.json`` (the scenario, status, message, provenance),
+``signals.parquet`` and, while a run is going, the recorder's working files
+``signals.arrows`` / ``signals.tail``, the isolated child's ``crash.log`` and
+the lock file ``.cosim.lock``.  Their names are the constants below and
+nowhere else.
+
+* Every JSON file is written atomically (:func:`write_json_atomic`): a reader
+  sees the old file or the whole new one, never half, also on a full disk.
+* :class:`FolderLock` is an ``fcntl.flock`` on the lock file, held by the
+  process that writes the folder; a second run into the same folder exits 2
+  naming the folder and the holder's PID.  The kernel drops the lock when
+  its holder dies, however it dies, so "running" without a holder means dead.
+* :func:`recover_run` turns the folder of a dead run into a normal one (status
+  ``crashed``, ``interrupted`` or ``timed out``) from what reached the disk;
+  :func:`recover_if_dead` does that for any reader that finds such a folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import errno
+import fcntl
+import json
+import math
+import os
+import platform
+import re
+import signal
+import sys
+from collections.abc import Iterator
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from cosim.engine.errors import SimulationError, UserError
+from cosim.engine.result import RunResult
+
+RUN_JSON = "run.json"
+SIGNALS = "signals.parquet"
+#: the recorder's working files (``cosim.engine.recorder`` derives them from SIGNALS with these suffixes)
+STREAM_SUFFIX = ".arrows"
+TAIL_SUFFIX = ".tail"
+#: the string table of String columns (one JSON string a line, code k = line k), while a run is going
+STRINGS_SUFFIX = ".strings"
+STREAM = "signals" + STREAM_SUFFIX
+TAIL = "signals" + TAIL_SUFFIX
+STRINGS = "signals" + STRINGS_SUFFIX
+#: faulthandler's native traceback of a crashed child (first lines: which component was being called)
+CRASH_LOG = "crash.log"
+#: the lock file (hidden: a finished folder lists run.json and signals.parquet only)
+LOCK = ".cosim.lock"
+#: signals meaning the process crashed in native code (as opposed to being stopped from outside)
+CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGABRT, signal.SIGBUS, signal.SIGFPE, signal.SIGILL)
+
+_PACKAGES = ("fmpy", "numpy", "scipy", "control", "pandas", "pyarrow", "numba", "pythonfmu")
+_PLAN_LINES = "cosim plan lines: "
+_COMPONENT = "cosim component: "
+_PLAN_CALL = re.compile(r"\b(?:set|get|do|ex|cout|cupd|bout|bupd)(\d+)\(")
+_PLAN_FRAME = re.compile(r'File "<cosim step plan>", line (\d+)')
+
+
+def versions() -> dict[str, str]:
+    """Python, platform and the versions of the packages a run depends on (for run.json)."""
+    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    for p in _PACKAGES:
+        try:
+            out[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+# --- writing ---------------------------------------------------------------------------------------
+
+
+def disk_error(exc: OSError, path: str | os.PathLike) -> SimulationError | None:
+    """The one message of a full disk or quota, naming the file; None for other errors."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return SimulationError(f"no space left on device while writing {path}")
+    return None
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int = 2) -> None:
+    """Write JSON so that a reader sees the old file or the whole new one, never half.
+
+    The temporary file is removed whatever happens (a full disk raises the
+    ``OSError`` after cleaning up).
+    """
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    text = json.dumps(obj, indent=indent, default=str)
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+
+
+def jsonable(x: Any) -> Any:
+    """Non-finite floats as strings ("inf", "nan"): run.json stays strict JSON."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return str(x)
+    if isinstance(x, dict):
+        return {k: jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [jsonable(v) for v in x]
+    return x
+
+
+def read_run_json(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """``run.json`` as a dict; ``{}`` when missing or unreadable."""
+    try:
+        doc = json.loads((Path(run_dir) / RUN_JSON).read_text())
+    except (OSError, ValueError):
+        return {}
+    return doc if isinstance(doc, dict) else {}
+
+
+def write_run_json(run_dir: str | os.PathLike, doc: dict[str, Any]) -> None:
+    """``run.json``, atomically, strict JSON (non-finite numbers as strings)."""
+    write_json_atomic(Path(run_dir) / RUN_JSON, jsonable(doc))
+
+
+def now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def remove_working_files(run_dir: str | os.PathLike) -> None:
+    """Remove what a previous run left in the folder (the caller holds its lock)."""
+    d = Path(run_dir)
+    for name in (STREAM, TAIL, STRINGS, CRASH_LOG):
+        with contextlib.suppress(OSError):
+            (d / name).unlink()
+    for p in d.glob(".*.tmp"):
+        with contextlib.suppress(OSError):
+            p.unlink()
+
+
+# --- the lock --------------------------------------------------------------------------------------
+
+
+class FolderLock:
+    """An exclusive ``flock`` on ``<folder>/.cosim.lock``; the file holds the holder's PID.
+
+    The file is removed on release.  A process that opened the old file
+    before that finds, once it holds the lock, that the path now names
+    another file (or none) and tries again, so two holders are impossible.
+    The descriptor is not inherited by child processes.
+    """
+
+    def __init__(self, folder: str | os.PathLike, what: str = "run folder") -> None:
+        self.folder = Path(folder)
+        self.path = self.folder / LOCK
+        self.what = what
+        self.fd: int | None = None
+
+    def acquire(self) -> FolderLock:
+        for _ in range(100):
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _read_pid(fd)
+                os.close(fd)
+                who = f"process {holder}" if holder else "another process"
+                raise UserError(
+                    f"{self.what} {self.folder} is in use by another cosim run ({who} holds "
+                    f"{self.path}); wait for it to finish or choose another --out."
+                ) from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:  # released and removed under us: lock the new file
+                os.close(fd)
+                continue
+            try:
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()}\n".encode())
+            except OSError:
+                pass  # a full disk: the lock holds without the PID in it
+            self.fd = fd
+            return self
+        raise UserError(f"{self.what} {self.folder}: cannot take the lock {self.path}")
+
+    def release(self) -> None:
+        fd, self.fd = self.fd, None
+        if fd is None:
+            return
+        with contextlib.suppress(OSError):
+            self.path.unlink()
+        os.close(fd)
+
+    def __enter__(self) -> FolderLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _read_pid(fd: int) -> int | None:
+    try:
+        text = os.pread(fd, 32, 0).decode().strip()
+        return int(text) if text else None
+    except (OSError, ValueError):
+        return None
+
+
+def is_locked(folder: str | os.PathLike) -> bool:
+    """True when a live process holds the folder's lock."""
+    path = Path(folder) / LOCK
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
+
+
+def prepare_folder(folder: str | os.PathLike) -> Path:
+    """Create the run folder, with a message naming ``--out`` when it cannot be (exit 2)."""
+    out = Path(folder)
+    for p in (out, *out.parents):
+        if p.exists() and not p.is_dir():
+            raise UserError(
+                f"--out {out}: {p} is a file, not a folder; choose another output folder."
+            )
+        if p.exists():
+            break
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except PermissionError:
+        raise UserError(f"--out {out}: permission denied; choose a folder you can write to.") from None
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot create the folder ({exc.strerror}).") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UserError(f"--out {out}: the folder is not writable; choose a folder you can write to.")
+    return out
+
+
+@contextlib.contextmanager
+def locked(folder: str | os.PathLike, what: str = "run folder") -> Iterator[Path]:
+    """Create ``folder`` and hold its lock for the ``with`` block."""
+    out = prepare_folder(folder)
+    with FolderLock(out, what):
+        yield out
+
+
+# --- crash logs ------------------------------------------------------------------------------------
+
+
+def plan_owners(plan: Any) -> dict[int, str]:
+    """Line number of the compiled step plan -> the component whose function that line calls."""
+    owners = {}
+    for no, line in enumerate(plan.source.splitlines(), 1):
+        m = _PLAN_CALL.search(line)
+        if m:
+            owners[no] = plan.names[int(m.group(1))]
+    return owners
+
+
+def plan_line(plan: Any) -> str:
+    """The crash log's line mapping plan lines to components."""
+    return _PLAN_LINES + json.dumps(plan_owners(plan)) + "\n"
+
+
+def component_line(name: str) -> str:
+    """The crash log's line naming the component about to be called outside the plan (loading, probing)."""
+    return _COMPONENT + name + "\n"
+
+
+def crashed_component(log: Path) -> str | None:
+    """The component whose call was running when the process died, from crash.log (or None)."""
+    try:
+        text = log.read_text(errors="replace")
+    except OSError:
+        return None
+    owners: dict[str, str] = {}
+    current = None
+    for line in text.splitlines():
+        if line.startswith(_PLAN_LINES):
+            try:
+                owners = json.loads(line[len(_PLAN_LINES):])
+            except ValueError:
+                owners = {}
+        elif line.startswith(_COMPONENT):
+            current = line[len(_COMPONENT):].strip() or None
+    m = _PLAN_FRAME.search(text)  # faulthandler prints the most recent call first
+    if m and m.group(1) in owners:
+        return owners[m.group(1)]
+    return current
+
+
+def signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+# --- recovery --------------------------------------------------------------------------------------
+
+
+def recover_run(
+    run_dir: str | Path,
+    signum: int | None = None,
+    exit_code: int | None = None,
+    wall_time: float | None = None,
+    status: str = "crashed",
+    reason: str | None = None,
+) -> RunResult | None:
+    """Make the folder of a run whose process died a normal run folder.
+
+    What the recorder's working files hold (the complete batches of
+    ``signals.arrows``, then the rows of ``signals.tail`` after them) becomes
+    ``signals.parquet``; ``run.json`` gets ``status`` (default ``"crashed"``)
+    and a message naming ``reason``, else the signal (``signum``) or exit code
+    if known, the component whose FMU was being called (from ``crash.log``,
+    written by the isolated child) and the time up to which results are kept.
+
+    Parameters
+    ----------
+    run_dir
+        The run folder.
+    signum, exit_code
+        How the process ended, if known (``-returncode`` of a child killed by a signal).
+    wall_time
+        The run's wall time, if known; default: from ``started`` to the last write.
+    status, reason
+        The status to record and what happened ("timed out after 5 s"); default: from the signal.
+
+    Returns
+    -------
+    The run's result, or None when the folder is not that of a dead run (no
+    working files and ``run.json`` not ``"running"``): nothing is changed then.
+    A full disk does not make it raise: the message then says what could not
+    be written.
+    """
+    from cosim.engine.recorder import recover_signals  # noqa: PLC0415 - pyarrow only when needed
+
+    run_dir = Path(run_dir)
+    signals = run_dir / SIGNALS
+    working = [run_dir / STREAM, run_dir / TAIL]
+    doc = read_run_json(run_dir)
+    if doc.get("status") != "running" and not any(p.exists() for p in working):
+        return None
+    scen = doc.get("scenario", {})
+    record = list(scen.get("record", {}))
+    schema = None
+    if record:
+        import pyarrow as pa  # noqa: PLC0415
+
+        schema = pa.schema([(c, pa.float64()) for c in ["time", *record]])
+    disk = ""
+    try:
+        recover_signals(signals, schema)
+    except OSError as exc:
+        if disk_error(exc, signals) is None:
+            raise
+        disk = f"; no space left on device while writing {signals}"
+        for p in (run_dir.glob(f".{SIGNALS}.*.tmp")):
+            with contextlib.suppress(OSError):
+                p.unlink()
+    t_last = _last_time(signals) if not disk else _last_time_working(run_dir, schema)
+    run = scen.get("run", {})
+    t0, h = float(run.get("start", 0.0)), run.get("step")
+    steps = int(round((t_last - t0) / h)) if t_last is not None and h else 0
+    log = run_dir / CRASH_LOG
+    from cosim.engine.native_loop import crashed_component as native_component  # noqa: PLC0415
+
+    comp = crashed_component(log) or native_component(signals)  # the C loop notes its component
+    signals.with_suffix(".where").unlink(missing_ok=True)
+    when = f"t ≈ {t_last:.9g} s" if t_last is not None else "the start, before the first recorded point"
+    if reason is not None:
+        what = f"{reason} at {when}"
+    elif signum is not None and signum in [int(s) for s in CRASH_SIGNALS]:
+        if comp is None:
+            who = "native code"
+        else:
+            who = f"the FMU of component {comp!r}" if comp in doc.get("fmus", {}) else f"component {comp!r}"
+        what = f"{who} crashed the process ({signal_name(signum)}) at {when}"
+    elif signum is not None:
+        what = f"the run process was killed by {signal_name(signum)} at {when}"
+    elif exit_code is not None:
+        what = f"the run process exited with code {exit_code} at {when}"
+    else:
+        what = f"the run process died at {when}"
+    if disk:
+        kept = f"the recorded rows are in {run_dir / STREAM} and {run_dir / TAIL}{disk}"
+    elif t_last is not None:
+        kept = f"results up to t = {t_last:.9g} s kept in {signals}"
+    else:
+        kept = "nothing was recorded"
+    native = f" (native traceback in {log})" if log.exists() and log.stat().st_size else ""
+    message = f"{what}; {kept}{native}"
+    if wall_time is None:
+        try:
+            began = _dt.datetime.fromisoformat(doc["started"]).timestamp()
+            wall_time = max(0.0, max(p.stat().st_mtime for p in run_dir.iterdir()) - began)
+        except (KeyError, ValueError, OSError):
+            wall_time = float("nan")
+    doc.update(status=status, message=message, wall_time=wall_time, steps=steps)
+    if (run_dir / LOCK).exists() and not is_locked(run_dir):  # the dead process's lock file
+        with contextlib.suppress(OSError):
+            (run_dir / LOCK).unlink()
+    try:
+        write_run_json(run_dir, doc)
+    except OSError as exc:
+        if disk_error(exc, run_dir / RUN_JSON) is None:
+            raise
+        message += f"; no space left on device while writing {run_dir / RUN_JSON}"
+    return RunResult(status, run_dir, message, wall_time, steps, signum)
+
+
+def _last_time(signals: Path) -> float | None:
+    if not signals.exists():
+        return None
+    import pyarrow.parquet as pq  # noqa: PLC0415
+
+    try:
+        times = pq.read_table(signals, columns=["time"]).column(0)
+    except (OSError, ValueError):
+        return None
+    return float(times[-1].as_py()) if len(times) else None
+
+
+def _last_time_working(run_dir: Path, schema: Any) -> float | None:
+    """The last recorded time from the working files (when they could not be converted)."""
+    from cosim.engine.recorder import read_stream, read_tail  # noqa: PLC0415
+
+    found, batches = read_stream(run_dir / STREAM)
+    last = float("nan")
+    for b in batches:
+        if b.num_rows:
+            last = float(b.column(0)[-1].as_py())
+    schema = found or schema
+    if schema is not None:
+        rest = read_tail(run_dir / TAIL, schema, last)
+        if rest is not None:
+            last = float(rest.column(0)[-1].as_py())
+    return None if last != last else last
+
+
+def recover_if_dead(run_dir: str | os.PathLike) -> RunResult | None:
+    """Recover a folder left "running" by a process that is gone; None when there is nothing to do.
+
+    Any reader of run folders calls this first (``cosim report``, a run into
+    the folder, the sweep): a live run holds the lock and is left alone.
+    """
+    run_dir = Path(run_dir)
+    doc = read_run_json(run_dir)
+    if doc.get("status") != "running" and not (run_dir / STREAM).exists():
+        return None
+    try:
+        lock = FolderLock(run_dir).acquire()
+    except (UserError, OSError):
+        return None  # alive (or not ours to write)
+    try:
+        return recover_run(run_dir)
+    finally:
+        lock.release()
