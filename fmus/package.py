@@ -85,10 +85,16 @@ def _headers(spec: FmuSpec) -> list[str]:
     return [*COMMON_HEADERS, *spec.model_headers]
 
 
+#: further folders of model sources, searched after fmus/c/ (the test suite's deliberately faulty FMUs)
+EXTRA_SOURCE_DIRS: list[Path] = []
+
+
 def source_file(name: str) -> Path:
-    """Where one of our C files lives: fmus/c/, or controller/c/ for the adaptive law."""
-    p = C_DIR / name
-    return p if p.is_file() else LAW_DIR / name
+    """Where one of our C files lives: fmus/c/, an extra source folder, or controller/c/ for the law."""
+    for d in (C_DIR, *EXTRA_SOURCE_DIRS):
+        if (d / name).is_file():
+            return d / name
+    return LAW_DIR / name
 
 
 def generation_date() -> str:

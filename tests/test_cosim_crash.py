@@ -185,7 +185,8 @@ def test_sigint_keeps_results_status_interrupted(tmp_path, to):
     assert doc["status"] == "interrupted"
     df = pd.read_parquet(out / "signals.parquet")
     # step n is recorded, or not, depending on where in it the interrupt lands
-    assert len(df) in (doc["steps"], doc["steps"] + 1) and len(df) > 16384
+    # (>=: an interrupt that lands inside the first flush is held until the batch is on record)
+    assert len(df) in (doc["steps"], doc["steps"] + 1) and len(df) >= 16384
     np.testing.assert_allclose(df.time.values, np.arange(len(df)) * H, rtol=0, atol=1e-9)
     assert sorted(p.name for p in out.iterdir()) == ["run.json", "signals.parquet"]
 

@@ -2,8 +2,24 @@
 
 An FMU is a zip file from a vendor.  Before we unpack it or ``dlopen`` its
 binary we refuse entries that would land outside the extraction folder
-(``../x``, absolute paths, symbolic links) and archives that carry no binary
-for this platform, with a message that says what is wrong and what to do.
+(``../x``, absolute paths, symbolic links), archives that carry no binary
+for this platform, and zip bombs, with a message that says what is wrong and
+what to do.
+
+Zip-bomb limits (:func:`limits`), settable through the environment:
+
+===============================  =========  ==========================================
+variable                         default    refuses
+===============================  =========  ==========================================
+``COSIM_ARCHIVE_MAX_ENTRIES``    10000      more entries than this
+``COSIM_ARCHIVE_MAX_BYTES``      4 GiB      more unpacked bytes in all (declared sizes)
+``COSIM_ARCHIVE_MAX_ENTRY``      2 GiB      an entry unpacking to more than this
+``COSIM_ARCHIVE_MAX_RATIO``      200        an entry over 1 MiB compressed more than this
+===============================  =========  ==========================================
+
+The declared sizes are checked before anything is written; while extracting,
+an entry that unpacks to more than it declared stops the extraction, and
+the half-extracted folder is removed (exit 2, nothing left on disk).
 """
 
 from __future__ import annotations
@@ -53,10 +69,29 @@ def _unsafe_entry(info: zipfile.ZipInfo) -> str | None:
 
 
 #: zip-bomb limits for untrusted archives (FMUs, SSPs): a large plant FMU is tens of MB, these leave room
+#: (defaults; the environment variables of the module doc override them, see limits())
 MAX_ENTRIES = 10_000
 MAX_TOTAL_BYTES = 4 << 30
 MAX_ENTRY_BYTES = 2 << 30
 MAX_RATIO = 200  # uncompressed / compressed, checked for entries over 1 MiB
+_LIMIT_ENV = {
+    "entries": ("COSIM_ARCHIVE_MAX_ENTRIES", MAX_ENTRIES),
+    "total": ("COSIM_ARCHIVE_MAX_BYTES", MAX_TOTAL_BYTES),
+    "entry": ("COSIM_ARCHIVE_MAX_ENTRY", MAX_ENTRY_BYTES),
+    "ratio": ("COSIM_ARCHIVE_MAX_RATIO", MAX_RATIO),
+}
+
+
+def limits() -> dict[str, int]:
+    """The zip-bomb limits in force: the defaults, or the environment's ``COSIM_ARCHIVE_MAX_*``."""
+    out = {}
+    for key, (var, default) in _LIMIT_ENV.items():
+        text = os.environ.get(var)
+        try:
+            out[key] = int(text) if text else default
+        except ValueError:
+            raise UserError(f"{var}={text!r}: must be a whole number") from None
+    return out
 
 
 def check_zip_entries(path: Path, infos: list[zipfile.ZipInfo], what: str = "FMU", pre: str = "") -> None:
@@ -66,8 +101,10 @@ def check_zip_entries(path: Path, infos: list[zipfile.ZipInfo], what: str = "FMU
     The sizes are the ones the archive declares; extraction reads no more than that.
     """
     head = f"{pre}refusing {what} {str(path)!r}"
-    if len(infos) > MAX_ENTRIES:
-        raise UserError(f"{head}: {len(infos)} entries (limit {MAX_ENTRIES}).")
+    lim = limits()
+    max_entries, max_total, max_entry, max_ratio = lim["entries"], lim["total"], lim["entry"], lim["ratio"]
+    if len(infos) > max_entries:
+        raise UserError(f"{head}: {len(infos)} entries (limit {max_entries}, COSIM_ARCHIVE_MAX_ENTRIES).")
     total = 0
     for info in infos:
         why = _unsafe_entry(info)
@@ -76,19 +113,20 @@ def check_zip_entries(path: Path, infos: list[zipfile.ZipInfo], what: str = "FMU
                 f"{head}: its entry {info.filename!r} is {why}, which could write outside the extraction "
                 "folder. Ask the vendor for a clean archive."
             )
-        if info.file_size > MAX_ENTRY_BYTES:
+        if info.file_size > max_entry:
             raise UserError(
                 f"{head}: entry {info.filename!r} unpacks to {info.file_size} bytes "
-                f"(limit {MAX_ENTRY_BYTES})."
+                f"(limit {max_entry}, COSIM_ARCHIVE_MAX_ENTRY)."
             )
-        if info.file_size > (1 << 20) and info.file_size > MAX_RATIO * max(1, info.compress_size):
+        if info.file_size > (1 << 20) and info.file_size > max_ratio * max(1, info.compress_size):
             raise UserError(
-                f"{head}: entry {info.filename!r} is compressed over {MAX_RATIO}:1 "
-                f"({info.compress_size} -> {info.file_size} bytes), as zip bombs are."
+                f"{head}: entry {info.filename!r} is compressed over {max_ratio}:1 "
+                f"({info.compress_size} -> {info.file_size} bytes), as zip bombs are "
+                "(limit COSIM_ARCHIVE_MAX_RATIO)."
             )
         total += info.file_size
-    if total > MAX_TOTAL_BYTES:
-        raise UserError(f"{head}: it unpacks to {total} bytes (limit {MAX_TOTAL_BYTES}).")
+    if total > max_total:
+        raise UserError(f"{head}: it unpacks to {total} bytes (limit {max_total}, COSIM_ARCHIVE_MAX_BYTES).")
 
 
 def sha256_of(path: Path) -> str:
@@ -111,17 +149,37 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
     """
     path = Path(path)
     pre = f"{where}: " if where else ""
-    if not path.is_file():
+    if path.is_dir():
+        raise UserError(
+            f"{pre}{str(path)!r} is a folder, not an FMU file; an FMU is one zip archive "
+            "(an unpacked FMU cannot be used: pack it, or give the .fmu file)."
+        )
+    if not path.exists():
         raise UserError(
             f"{pre}FMU file {str(path)!r} does not exist; check the path (relative paths are "
             "resolved against the scenario file's folder) or build it first."
         )
+    try:
+        with open(path, "rb") as f:
+            f.read(4)
+    except OSError as exc:
+        raise UserError(f"{pre}FMU file {str(path)!r} cannot be read: {exc.strerror}.") from None
     if not zipfile.is_zipfile(path):
         raise UserError(f"{pre}{str(path)!r} is not an FMU (not a zip archive).")
-    with zipfile.ZipFile(path) as z:
-        infos = z.infolist()
-        check_zip_entries(path, infos, "FMU", pre)
-        names = {i.filename.replace("\\", "/") for i in infos}
+    try:
+        with zipfile.ZipFile(path) as z:
+            infos = z.infolist()
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise UserError(f"{pre}{str(path)!r} is a damaged zip archive: {exc}") from None
+    check_zip_entries(path, infos, "FMU", pre)
+    all_names = [i.filename.replace("\\", "/") for i in infos]
+    names = set(all_names)
+    dup = sorted({n for n in all_names if all_names.count(n) > 1}) if len(names) < len(all_names) else []
+    if dup:
+        raise UserError(
+            f"{pre}refusing FMU {str(path)!r}: it holds {dup[0]!r} {all_names.count(dup[0])} times; "
+            "an archive must name each file once. Ask the vendor for a clean archive."
+        )
     if "modelDescription.xml" not in names:
         raise UserError(f"{pre}{str(path)!r} has no modelDescription.xml at its root; it is not a valid FMU.")
     try:
@@ -158,12 +216,45 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
 
 
 def extract_checked(info: ArchiveInfo) -> Path:
-    """Unpack a checked archive into a fresh temporary folder (entries were vetted)."""
-    target = Path(tempfile.mkdtemp(prefix="cosim_fmu_"))
+    """Unpack a checked archive into a fresh temporary folder (entries and declared sizes were vetted).
+
+    Each entry is copied in chunks and counted: one that unpacks to more than
+    it declares (a zip bomb lying in its headers) stops the extraction with
+    ``UserError``, and the folder is removed, as on any other failure.  The
+    folder's name carries this process's PID, so that the folders of a
+    process that died are recognised and removed later
+    (``cosim.engine.isolate.sweep_stale_tmp``).
+    """
+    target = Path(tempfile.mkdtemp(prefix=f"cosim_fmu_{os.getpid()}_"))
     try:
         with zipfile.ZipFile(info.path) as z:
-            z.extractall(target)
-    except Exception:
+            for entry in z.infolist():
+                _extract_entry(z, entry, target, info.path)
+    except zipfile.BadZipFile as exc:
+        shutil.rmtree(target, ignore_errors=True)
+        raise UserError(f"refusing FMU {str(info.path)!r}: damaged while extracting ({exc}).") from None
+    except BaseException:
         shutil.rmtree(target, ignore_errors=True)
         raise
     return target
+
+
+def _extract_entry(z: zipfile.ZipFile, entry: zipfile.ZipInfo, target: Path, path: Path) -> None:
+    dest = target.joinpath(*PurePosixPath(entry.filename.replace("\\", "/")).parts)
+    if entry.is_dir():
+        dest.mkdir(parents=True, exist_ok=True)
+        return
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    written = 0
+    with z.open(entry) as src, open(dest, "wb") as out:
+        while chunk := src.read(1 << 20):
+            written += len(chunk)
+            if written > entry.file_size:
+                raise UserError(
+                    f"refusing FMU {str(path)!r}: entry {entry.filename!r} unpacks to more than the "
+                    f"{entry.file_size} bytes it declares, as zip bombs do; extraction stopped."
+                )
+            out.write(chunk)
+    mode = (entry.external_attr >> 16) & 0o777
+    if mode:
+        os.chmod(dest, mode)

@@ -89,8 +89,11 @@ def _setup(tmp: str) -> None:
 
 
 def _outcome(req: dict[str, Any], tmp: Path) -> tuple[str, Any]:
-    from cosim.engine import run as cosim_run
-    from cosim.engine import runfolder
+    try:
+        from cosim.engine import run as cosim_run
+        from cosim.engine import runfolder
+    except KeyboardInterrupt:  # Ctrl-C while the simulation stack is still being imported
+        return "KeyboardInterrupt", "interrupted"
     from cosim.engine.errors import SimulationError, UserError
 
     if req["op"] == "run":

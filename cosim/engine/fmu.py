@@ -263,6 +263,8 @@ class FMUComponent:
                     f"{where} key {key!r}: {value} is outside the range of {var.type} "
                     f"variable {vname!r} [{lo}, {hi}]."
                 )
+        if ct in INT_RANGE or var.type in REAL_TYPES or var.type == "Float32":
+            _check_declared_range(var, value, f"{where} key {key!r}")
         dt = getattr(var, "declaredType", None)
         items = getattr(dt, "items", None) if var.type == "Enumeration" else None
         if items and value not in [int(it.value) for it in items]:
@@ -356,6 +358,9 @@ class FMUComponent:
         try:
             self._unzip = extract_checked(self.info)
             self._load(instance_name)
+        except UserError:  # the archive is refused while extracting (a zip bomb): bad input, exit 2
+            self.free()
+            raise
         except Exception as exc:  # fmpy raises plain Exceptions (missing symbol, instantiate returned NULL)
             msg = self.last_log()
             fmu, self.fmu = self.fmu, None
@@ -645,6 +650,26 @@ def capability(info: ArchiveInfo) -> list[str]:
             why = ""
         out.append(f"{label}: {'yes' if not why else 'no, ' + why}")
     return out
+
+
+def _check_declared_range(var: Any, value: float | int, where: str) -> None:
+    """Refuse a value outside the variable's declared ``min``/``max`` (``UserError``, exit 2)."""
+    for attr, word in (("min", "below"), ("max", "above")):
+        text = getattr(var, attr, None)
+        if text is None:
+            dt = getattr(var, "declaredType", None)
+            text = getattr(dt, attr, None) if dt is not None else None
+        if text is None:
+            continue
+        try:
+            bound = float(text)
+        except (TypeError, ValueError):
+            continue
+        if (value < bound) if attr == "min" else (value > bound):
+            raise UserError(
+                f"{where}: {value} is {word} its declared {attr} {text} (variable {var.name!r}); "
+                f"choose a value within the FMU's range."
+            )
 
 
 def _txt(b: bytes | None) -> str:

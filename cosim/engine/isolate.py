@@ -445,7 +445,9 @@ def _run_result(scenario: Any, out: Path, res: Outcome, timeout: float | None) -
     comp = runfolder.crashed_component(out / runfolder.CRASH_LOG)
     where = f" (loading component {comp!r})" if comp else " (loading the FMUs)"
     log = out / runfolder.CRASH_LOG
-    native = f" (native traceback in {log})" if log.exists() and log.stat().st_size else ""
+    native = f" (native traceback in {log})" if runfolder.has_traceback(log) else ""
+    if not native:
+        log.unlink(missing_ok=True)
     message = f"the run process died {how} before the simulation started{where}{native}"
     return _early_end(scenario, out, "crashed", message, res.wall)
 

@@ -188,7 +188,7 @@ class Recorder:
             self.writer: pa.ipc.RecordBatchStreamWriter | None = pa.ipc.new_stream(self.sink, self.schema)
             self.sink.flush()
         nbytes = self.capacity * self.ncols * 8
-        with _disk(self.tail_path):
+        with _disk(self.tail_path), self._cleanup_on_error():
             fd = os.open(self.tail_path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
             try:
                 # blocks allocated now: a full disk fails here, not as SIGBUS on a write into the map
@@ -209,6 +209,19 @@ class Recorder:
         self.rows = 0  # rows written to the stream so far
         self.last_time = float("-inf")  # time of the last row in the stream
         self.last_flush = time.perf_counter()
+
+    @contextlib.contextmanager
+    def _cleanup_on_error(self) -> Iterator[None]:
+        """A recorder that could not be set up (a full disk) leaves no working files behind."""
+        try:
+            yield
+        except BaseException:
+            with contextlib.suppress(OSError):
+                self.sink.close()
+            self.writer = self.sink = None
+            for p in (self.stream_path, self.tail_path):
+                p.unlink(missing_ok=True)
+            raise
 
     def string_code(self, value: bytes | None) -> int:
         """The code of a recorded string (an FMU's ``char *`` as bytes); a new one is appended to the table.
@@ -310,8 +323,12 @@ class Recorder:
             batches.append(rest)
         buf = io.BytesIO()
         write_parquet(buf, self.schema, batches, self.capacity)
-        self.stream_path.unlink(missing_ok=True)
-        self.tail_path.unlink(missing_ok=True)
+        # truncated before they are removed: a descriptor the failed close left open, or the map
+        # (numpy/ctypes views pin it), would keep their blocks; nothing reads them after the run's end
+        for p in (self.stream_path, self.tail_path):
+            with contextlib.suppress(OSError):
+                os.truncate(p, 0)
+            p.unlink(missing_ok=True)
         try:
             with open(self.path, "wb") as f:
                 f.write(buf.getbuffer())

@@ -123,9 +123,44 @@ def read_run_json(run_dir: str | os.PathLike) -> dict[str, Any]:
     return doc if isinstance(doc, dict) else {}
 
 
+#: blank space kept at the end of a "running" run.json: the final one can overwrite it on a full disk
+_RESERVE = 16384
+
+
 def write_run_json(run_dir: str | os.PathLike, doc: dict[str, Any]) -> None:
-    """``run.json``, atomically, strict JSON (non-finite numbers as strings)."""
-    write_json_atomic(Path(run_dir) / RUN_JSON, jsonable(doc))
+    """``run.json``, atomically, strict JSON (non-finite numbers as strings).
+
+    A ``"running"`` record ends in blank space (JSON allows it) so that, when
+    the disk is full at the end of the run and the atomic write finds no room,
+    the final record overwrites it in place: the folder never stays "running".
+    """
+    path = Path(run_dir) / RUN_JSON
+    doc = jsonable(doc)
+    text = json.dumps(doc, indent=2)
+    if doc.get("status") == "running":
+        text += " " * _RESERVE + "\n"
+    try:
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "w") as f:
+                f.write(text)
+            os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise
+    except OSError as exc:
+        if disk_error(exc, path) is None or not path.exists():
+            raise
+        data = text.encode()
+        if len(data) > path.stat().st_size:
+            raise
+        fd = os.open(path, os.O_WRONLY)
+        try:
+            os.pwrite(fd, data, 0)
+            os.ftruncate(fd, len(data))
+        finally:
+            os.close(fd)
 
 
 def now() -> str:
@@ -403,7 +438,10 @@ def recover_run(
         kept = f"results up to t = {t_last:.9g} s kept in {signals}"
     else:
         kept = "nothing was recorded"
-    native = f" (native traceback in {log})" if log.exists() and log.stat().st_size else ""
+    native = f" (native traceback in {log})" if has_traceback(log) else ""
+    if not native:  # only our notes of which component was called: nothing for the vendor
+        with contextlib.suppress(OSError):
+            log.unlink()
     message = f"{what}; {kept}{native}"
     if wall_time is None:
         try:
@@ -422,6 +460,15 @@ def recover_run(
             raise
         message += f"; no space left on device while writing {run_dir / RUN_JSON}"
     return RunResult(status, run_dir, message, wall_time, steps, signum)
+
+
+def has_traceback(log: Path) -> bool:
+    """True when the crash log holds faulthandler's traceback (not just the component notes)."""
+    try:
+        text = log.read_text(errors="replace")
+    except OSError:
+        return False
+    return any(not ln.startswith((_PLAN_LINES, _COMPONENT)) and ln.strip() for ln in text.splitlines())
 
 
 def _last_time(signals: Path) -> float | None:

@@ -33,8 +33,16 @@ RUN_KEYS = {
     "engine": ((str,), False),   # "native" | "python" (default: native where possible)
     # "gauss-seidel" (default: outputs in feedthrough order within a step) | "jacobi" (cosim.engine.plan)
     "schedule": ((str,), False),
+    # seconds after which the run is stopped (status "timed out", rows kept)
+    "timeout": (NUM, False),
+    # more than MAX_STEPS communication steps are refused unless this is true
+    "allow_long": ((bool,), False),
 }
 SCHEDULES = ("gauss-seidel", "jacobi")
+#: a run of more steps than this needs ``[run] allow_long = true`` (a typo such as step = 1e-300)
+MAX_STEPS = 10**10
+#: longest run name in bytes (it names the run folder: a file-name component)
+MAX_NAME_BYTES = 255
 COMPONENT_KEYS = {
     "fmu": ((str,), False),
     "block": ((str,), False),
@@ -282,14 +290,57 @@ def load_scenario(path: str | Path) -> Scenario:
 
     if is_ssp(path):  # an SSP alone: its system with its default experiment
         return Scenario(scenario_dict(path), str(path), path.resolve().parent)
-    if not path.is_file():
-        raise UserError(f"scenario file {str(path)!r} does not exist.")
+    data = read_toml(path, "scenario file")
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
+        return Scenario(data, str(path), path.resolve().parent)
+    except RecursionError:
+        raise UserError(f"{path}: tables or arrays nested too deeply to be a scenario.") from None
+
+
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """A TOML file as a dict; ``UserError`` naming the file for every way reading it can fail.
+
+    Parameters
+    ----------
+    path
+        The file.
+    what
+        What it should be ("scenario file", "sweep file"), for the messages.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise UserError(f"{what} {str(path)!r} is a folder, not a file.")
+    if not path.exists():
+        raise UserError(f"{what} {str(path)!r} does not exist.")
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise UserError(f"{what} {str(path)!r} cannot be read: {exc.strerror}.") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise UserError(
+            f"{path}: not a text file (byte {exc.start} is not UTF-8); a {what} is TOML text."
+        ) from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: not valid TOML: {exc}.") from None
-    return Scenario(data, str(path), path.resolve().parent)
+    except RecursionError:
+        raise UserError(f"{path}: tables or arrays nested too deeply.") from None
+
+
+def _check_name(name: str, source: str) -> None:
+    """A run name names its folder: one file-name component, not too long, no path."""
+    where = f"{source}: [run] key 'name'"
+    if not name or name in (".", "..") or "/" in name or "\\" in name or "\0" in name:
+        raise UserError(
+            f"{where}: {name!r} must be a plain name (no '/', '\\' or '..'); it names the run folder."
+        )
+    if len(name.encode()) > MAX_NAME_BYTES:
+        raise UserError(
+            f"{where}: {len(name)} characters is too long for a folder name (at most {MAX_NAME_BYTES} bytes)."
+        )
 
 
 def _check_table(tbl: dict[str, Any], spec: dict[str, tuple[tuple[type, ...], bool]], where: str) -> None:
@@ -326,7 +377,18 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
     run.setdefault("start", 0.0)
     run.setdefault("record_every", 1)
     run.setdefault("output", f"runs/{run['name']}")
-    run["start"], run["stop"], run["step"] = float(run["start"]), float(run["stop"]), float(run["step"])
+    _check_name(run["name"], source)
+    try:
+        run["start"], run["stop"], run["step"] = float(run["start"]), float(run["stop"]), float(run["step"])
+    except OverflowError:  # an integer beyond any float
+        raise UserError(f"{source}: [run] start, stop and step must be finite numbers of seconds.") from None
+    for key in ("start", "stop", "step"):
+        if not math.isfinite(run[key]):
+            raise UserError(
+                f"{source}: [run] key {key!r}: must be a finite number of seconds, got {run[key]}."
+            )
+    if "timeout" in run and not (math.isfinite(run["timeout"]) and run["timeout"] > 0):
+        raise UserError(f"{source}: [run] key 'timeout': must be a positive number of seconds.")
     if run["step"] <= 0:
         raise UserError(
             f"{source}: [run] key 'step': the communication step must be > 0, got {run['step']!r}."
@@ -335,6 +397,12 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
         raise UserError(f"{source}: [run] key 'stop': must be later than start ({run['start']}).")
     if run["record_every"] < 1:
         raise UserError(f"{source}: [run] key 'record_every': must be >= 1.")
+    steps = (run["stop"] - run["start"]) / run["step"]
+    if not (steps <= MAX_STEPS or run.get("allow_long", False)):
+        raise UserError(
+            f"{source}: [run] key 'step': {run['step']:g} s makes {steps:.3g} communication steps, more "
+            f"than {MAX_STEPS:.0e}; check step and stop, or set [run] allow_long = true."
+        )
     if not all(isinstance(p, str) for p in run.get("python_path", [])):
         raise UserError(f"{source}: [run] key 'python_path': must be an array of folder names (strings).")
     if run.get("engine", "native") not in ("native", "python"):

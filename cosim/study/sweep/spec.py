@@ -93,7 +93,6 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -171,14 +170,14 @@ class Sweep:
 
 def load_sweep(path: str | os.PathLike) -> Sweep:
     """Read and validate a sweep file; errors name the file, table and key."""
+    from cosim.engine.scenario import read_toml  # noqa: PLC0415
+
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: sweep file not found")
+    d = read_toml(path, "sweep file")  # binary, unreadable, nested too deeply: a message, exit 2
     try:
-        d = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{path}: not valid TOML: {exc}") from None
-    return Sweep.from_dict(d, source=str(path), root=path.resolve().parent)
+        return Sweep.from_dict(d, source=str(path), root=path.resolve().parent)
+    except RecursionError:
+        raise UserError(f"{path}: tables or arrays nested too deeply to be a sweep.") from None
 
 
 def _is_scalar(v: Any) -> bool:
