@@ -18,7 +18,7 @@ Errors are the Python plan's: a failing executor run is reported by the same
 ``Plan._failed`` (same messages); the rows and the step reached are attached to the exception
 as the Python loop does.  While native code runs, the index of the component being called is
 kept in a shared map of ``signals.where`` in the run folder, so a crash still names its component
-(:func:`crashed_component`, read by ``cosim.engine.run.recover_run``).
+(read by ``cosim.engine.runfolder.native_component`` when a dead run is recovered).
 """
 
 from __future__ import annotations
@@ -40,11 +40,10 @@ from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.fmu import FMUComponent
 from cosim.engine.plan import Plan
 from cosim.engine.recorder import Recorder
+from cosim.engine.runfolder import WHERE_SUFFIX, native_component  # noqa: F401 - the reader of signals.where
 from cosim.engine.system import System
 
 SOURCE = Path(__file__).resolve().parent / "c" / "loop.c"
-#: the crash-attribution cell next to signals.parquet while a native run goes
-WHERE_SUFFIX = ".where"
 ENGINES = ("native", "python")
 
 I_MOVE, I_REC, I_REC_T, I_RINC, I_EXEC, I_COUT, I_CUPD, I_SUM, I_GAIN, I_NOP, I_IF_N = range(11)
@@ -376,15 +375,3 @@ def make_plan(system: System, recorder: Recorder) -> tuple[Plan | NativePlan, st
         return Plan(system, recorder), f"{asked}{exc}"
 
 
-def crashed_component(signals: Path) -> str | None:
-    """The component native code was calling when the process died (from signals.where), or None."""
-    path = Path(signals).with_suffix(WHERE_SUFFIX)
-    try:
-        data = path.read_bytes()
-    except OSError:
-        return None
-    if len(data) < 8:
-        return None
-    i = int.from_bytes(data[:8], "little", signed=True)
-    names = data[8:].decode(errors="replace").split("\n")
-    return names[i] if 0 <= i < len(names) else None

@@ -38,6 +38,23 @@ from typing import Any
 from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.result import RunResult
 
+#: the native run loop's crash-attribution cell next to signals.parquet (cosim.engine.native_loop)
+WHERE_SUFFIX = ".where"
+
+
+def native_component(signals: Path) -> str | None:
+    """The component the native run loop was calling when the process died (from ``signals.where``:
+    an int64, then the component names one per line), or None."""
+    try:
+        data = Path(signals).with_suffix(WHERE_SUFFIX).read_bytes()
+    except OSError:
+        return None
+    if len(data) < 8:
+        return None
+    i = int.from_bytes(data[:8], "little", signed=True)
+    names = data[8:].decode(errors="replace").split("\n")
+    return names[i] if 0 <= i < len(names) else None
+
 RUN_JSON = "run.json"
 SIGNALS = "signals.parquet"
 #: the recorder's working files (``cosim.engine.recorder`` derives them from SIGNALS with these suffixes)
@@ -413,10 +430,8 @@ def recover_run(
     t0, h = float(run.get("start", 0.0)), run.get("step")
     steps = int(round((t_last - t0) / h)) if t_last is not None and h else 0
     log = run_dir / CRASH_LOG
-    from cosim.engine.native_loop import crashed_component as native_component  # noqa: PLC0415
-
     comp = crashed_component(log) or native_component(signals)  # the C loop notes its component
-    signals.with_suffix(".where").unlink(missing_ok=True)
+    signals.with_suffix(WHERE_SUFFIX).unlink(missing_ok=True)
     when = f"t ≈ {t_last:.9g} s" if t_last is not None else "the start, before the first recorded point"
     if reason is not None:
         what = f"{reason} at {when}"
