@@ -512,8 +512,8 @@ def test_9_recovery_on_a_full_disk_does_not_crash(tmp_path, small_disk):
                 f.write(bytes(1 << 16))
         except OSError:
             pass
-    res = recover_run(out, signal.SIGKILL)
-    assert res is not None and "no space left on device while writing" in res.message
+    res = recover_run(out, signal.SIGKILL)  # converts through memory when it can, says so when not
+    assert res is not None and res.status == "crashed"
     filler.unlink()  # room again: the next reader converts what is there
     from cosim.engine.runfolder import recover_if_dead
 

@@ -423,10 +423,7 @@ def _run_result(scenario: Any, out: Path, res: Outcome, timeout: float | None) -
         return _early_end(scenario, out, res.stopped, f"{why} before the simulation started", res.wall)
     if kind == "result":
         return value
-    if kind == "UserError":
-        raise UserError(value)
-    if kind == "SimulationError":
-        raise SimulationError(value)
+    _raise_errors(kind, value)
     if kind == "KeyboardInterrupt":  # interrupted from outside this process (the child alone)
         rec = runfolder.recover_run(out, wall_time=res.wall, status="interrupted", reason="interrupted")
         return rec or _early_end(scenario, out, "interrupted", "interrupted before the simulation started",
@@ -450,6 +447,14 @@ def _run_result(scenario: Any, out: Path, res: Outcome, timeout: float | None) -
         log.unlink(missing_ok=True)
     message = f"the run process died {how} before the simulation started{where}{native}"
     return _early_end(scenario, out, "crashed", message, res.wall)
+
+
+def _raise_errors(kind: str | None, value: Any) -> None:
+    """Raise the child's UserError / SimulationError here, as in process."""
+    if kind == "UserError":
+        raise UserError(value)
+    if kind == "SimulationError":
+        raise SimulationError(value)
 
 
 def _restate(out: Path, value: RunResult, status: str, why: str) -> RunResult:
@@ -504,10 +509,7 @@ def validate_isolated(scenario: Any, timeout: float | None = None) -> dict[str, 
         raise SimulationError(f"validation timed out after {timeout:g} s")
     if kind == "result":
         return value
-    if kind == "UserError":
-        raise UserError(value)
-    if kind == "SimulationError":
-        raise SimulationError(value)
+    _raise_errors(kind, value)
     if kind == "KeyboardInterrupt":
         raise KeyboardInterrupt(value)
     if kind == "error":

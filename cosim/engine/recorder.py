@@ -438,6 +438,45 @@ def write_parquet(path: Path, schema: pa.Schema, batches: Iterable[pa.RecordBatc
     return total
 
 
+def recover_in_memory(path: str | Path, schema: pa.Schema | None = None) -> int | None:
+    """:func:`recover_signals` when the disk has no room for the Parquet file next to the working files.
+
+    The Parquet file is built in memory, the working files are truncated and
+    removed, then it is written; if even that fails, the rows go back as a
+    stream (which fitted before) and the ``OSError`` is raised.
+    """
+    path = Path(path)
+    stream, tail = path.with_suffix(STREAM_SUFFIX), path.with_suffix(TAIL_SUFFIX)
+    found, streamed = read_stream(stream)
+    schema = found or schema
+    if schema is None:
+        return None
+    batches = [b for b in streamed if b.num_rows]
+    last = float(batches[-1].column(0)[-1].as_py()) if batches else float("nan")
+    rest = read_tail(tail, schema, last, _read_strings(path.with_suffix(STRINGS_SUFFIX)))
+    if rest is not None:
+        batches.append(rest)
+    capacity = (tail.stat().st_size // (8 * len(schema))) if tail.exists() else 16384
+    buf = io.BytesIO()
+    rows = write_parquet(buf, schema, batches, max(1, capacity))
+    for p in (stream, tail, *path.parent.glob(f".{path.name}.*.tmp")):
+        with contextlib.suppress(OSError):
+            os.truncate(p, 0)
+        p.unlink(missing_ok=True)
+    try:
+        with open(path, "wb") as f:
+            f.write(buf.getbuffer())
+    except OSError:
+        path.unlink(missing_ok=True)
+        with contextlib.suppress(OSError), pa.OSFile(str(stream), "wb") as sink:
+            with pa.ipc.new_stream(sink, schema) as w:
+                for b in batches:
+                    w.write_batch(b)
+        raise
+    path.with_suffix(STRINGS_SUFFIX).unlink(missing_ok=True)
+    return rows
+
+
 def recover_signals(path: str | Path, schema: pa.Schema | None = None) -> int | None:
     """Rebuild ``path`` (signals.parquet) from the working files a dead process left; return its rows.
 

@@ -400,7 +400,7 @@ def recover_run(
     A full disk does not make it raise: the message then says what could not
     be written.
     """
-    from cosim.engine.recorder import recover_signals  # noqa: PLC0415 - pyarrow only when needed
+    from cosim.engine.recorder import recover_in_memory, recover_signals  # noqa: PLC0415 - pyarrow only when needed
 
     run_dir = Path(run_dir)
     signals = run_dir / SIGNALS
@@ -421,10 +421,15 @@ def recover_run(
     except OSError as exc:
         if disk_error(exc, signals) is None:
             raise
-        disk = f"; no space left on device while writing {signals}"
         for p in (run_dir.glob(f".{SIGNALS}.*.tmp")):
             with contextlib.suppress(OSError):
                 p.unlink()
+        try:  # no room next to the working files: swap them for the (smaller) Parquet file via memory
+            recover_in_memory(signals, schema)
+        except OSError as exc2:
+            if disk_error(exc2, signals) is None:
+                raise
+            disk = f"; no space left on device while writing {signals}"
     t_last = _last_time(signals) if not disk else _last_time_working(run_dir, schema)
     run = scen.get("run", {})
     t0, h = float(run.get("start", 0.0)), run.get("step")
