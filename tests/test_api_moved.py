@@ -2,9 +2,11 @@
 
 Every entry of ``cosim._moved.MOVED`` imports, in a fresh process, as the
 very module at its new path, with a DeprecationWarning; ``python -m
-cosim.run_child`` runs an isolated run; the sweep's run-server and run-child
-code strings as the old release wrote them (``from cosim.sweep_exec import
-...``) run a real run.  Three old paths share their name with a public API
+cosim.run_child`` runs an isolated run.  (The sweep's own run server of
+``cosim.sweep_exec`` is gone: sweeps now isolate their runs through
+``cosim.engine.isolate`` like every other run, so its code strings have
+nothing left to start; the module path itself still imports.)  Three old paths
+share their name with a public API
 function (``cosim.report``, ``cosim.sweep``, ``cosim.paper``): importing the
 old module must not replace the function.
 """
@@ -12,7 +14,6 @@ old module must not replace the function.
 from __future__ import annotations
 
 import json
-import os
 import pickle
 import subprocess
 import sys
@@ -23,8 +24,6 @@ import cosim
 from cosim._moved import MOVED
 
 ROOT = Path(__file__).resolve().parents[1]
-OLD_SERVER_CODE = "import sys; from cosim.sweep_exec import server_main; sys.exit(server_main())"
-OLD_CHILD_CODE = "import sys; from cosim.sweep_exec import child_main; sys.exit(child_main(sys.argv[1]))"
 
 
 def gain_scenario(out: Path) -> dict:
@@ -78,39 +77,20 @@ def test_api_names_survive_an_old_import_in_this_process():
 
 
 def test_python_m_cosim_run_child_runs_an_isolated_run(tmp_path):
+    """The old module path still runs the isolated child (with the child's current protocol)."""
     out = tmp_path / "run"
-    payload = pickle.dumps({"scenario": cosim.Scenario.from_dict(gain_scenario(out)), "out": str(out),
-                            "progress": False, "sys_path": list(sys.path)})
-    rfd, wfd = os.pipe()
-    proc = subprocess.Popen([sys.executable, "-m", "cosim.run_child", str(wfd)], stdin=subprocess.PIPE,
-                            pass_fds=(wfd,), stderr=subprocess.PIPE, cwd=tmp_path)
-    os.close(wfd)
-    _, err = proc.communicate(payload)
-    with os.fdopen(rfd, "rb") as f:
-        kind, res = pickle.loads(f.read())
+    request, result = tmp_path / "request.pkl", tmp_path / "result.pkl"
+    request.write_bytes(pickle.dumps({"op": "run", "scenario": cosim.Scenario.from_dict(gain_scenario(out)),
+                                      "out": str(out), "progress": False, "sys_path": list(sys.path),
+                                      "cwd": str(tmp_path)}))
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.run_child", str(request), str(result)],
+                            stdin=subprocess.PIPE, stderr=subprocess.PIPE, cwd=tmp_path)
+    # stdin stays open while the child runs: its end means "the parent is gone"
+    err = proc.stderr.read()
+    proc.wait(timeout=300)
+    proc.stdin.close()
     assert proc.returncode == 0, err
+    kind, res = pickle.loads(result.read_bytes())
     assert kind == "result" and res.status == "ok", res
     y = cosim.read_signals(out)["y"]
     assert len(y) == 11 and abs(y.iloc[-1]) > 0  # 2 x the disturbance, 11 points
-
-
-def test_old_sweep_server_and_child_code_strings_run_a_run(tmp_path):
-    spec = tmp_path / "spec.json"
-    run_dir = tmp_path / "r0"
-    spec.write_text(json.dumps({"run_dir": str(run_dir), "key": "k0", "index": 0,
-                                "scenario": gain_scenario(run_dir), "source": "<dict>"}))
-    # the child code string alone
-    p = subprocess.run([sys.executable, "-c", OLD_CHILD_CODE, str(spec)], capture_output=True, text=True,
-                       cwd=tmp_path)
-    assert p.returncode == 0, p.stderr
-    marker = json.loads((run_dir / "sweep_result.json").read_text())
-    assert marker["status"] == "ok" and marker["key"] == "k0", marker
-    # the server code string: one request line, it forks the run and replies pid then rc
-    (run_dir / "sweep_result.json").unlink()
-    req = json.dumps({"spec": str(spec), "log": str(tmp_path / "run.log"), "cwd": str(tmp_path)})
-    p = subprocess.run([sys.executable, "-c", OLD_SERVER_CODE], input=req + "\n", capture_output=True,
-                       text=True, cwd=tmp_path)
-    assert p.returncode == 0, p.stderr
-    replies = [json.loads(line) for line in p.stdout.splitlines()]
-    assert [list(r) for r in replies] == [["pid"], ["rc"]] and replies[1]["rc"] == 0, replies
-    assert json.loads((run_dir / "sweep_result.json").read_text())["status"] == "ok"

@@ -8,6 +8,9 @@ discard, produced NaN, crashed).  The CLI prints the message and exits 1; the
 results simulated so far are already on disk.
 """
 
+import errno
+import os
+
 
 class UserError(Exception):
     """Bad input; the message names the file, table/key or variable and what to do."""
@@ -27,3 +30,10 @@ class StepFailure(Exception):
     def __init__(self, comp: int, what: str, status: int, t: float) -> None:
         super().__init__(comp, what, status, t)
         self.comp, self.what, self.status, self.t = comp, what, status, t
+
+
+def disk_error(exc: OSError, path: str | os.PathLike) -> SimulationError | None:
+    """The one message of a full disk or quota, naming the file; None for other errors."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return SimulationError(f"no space left on device while writing {path}")
+    return None

@@ -388,7 +388,6 @@ def run_isolated(
     here as they would be in process.  A child that dies leaves its folder to
     :func:`cosim.engine.runfolder.recover_run` (status ``crashed``).
     """
-    from cosim.engine.run import run_folder  # noqa: PLC0415 - run imports this module
     from cosim.engine.scenario import Scenario, load_scenario  # noqa: PLC0415
 
     if not isinstance(scenario, Scenario):
@@ -396,9 +395,9 @@ def run_isolated(
     if timeout is None:
         timeout = scenario.run.get("timeout")
     if lock:
-        with runfolder.locked(run_folder(scenario, out_dir)) as out:
+        with runfolder.locked(runfolder.run_folder(scenario, out_dir)) as out:
             return run_isolated(scenario, out, progress, timeout, log, mode, preload, threads, lock=False)
-    out = runfolder.prepare_folder(run_folder(scenario, out_dir))
+    out = runfolder.prepare_folder(runfolder.run_folder(scenario, out_dir))
     runfolder.remove_working_files(out)
     op = {"op": "run", "scenario": scenario, "out": str(out), "progress": progress}
     res = _supervise(op, timeout, Path(log) if log else None, mode, preload, threads)

@@ -36,8 +36,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from cosim.engine.errors import SimulationError
-from cosim.engine.runfolder import SIGNALS, STREAM_SUFFIX, STRINGS_SUFFIX, TAIL_SUFFIX, disk_error
+from cosim.engine.errors import SimulationError, disk_error
+from cosim.engine.names import SIGNALS, STREAM_SUFFIX, STRINGS_SUFFIX, TAIL_SUFFIX
 
 #: above this many bytes of stream, a full disk leaves the working files as they are (see close())
 _IN_MEMORY_MAX = 1 << 30

@@ -21,10 +21,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from cosim.engine import events as manipulator
 from cosim.engine import plugins, runfolder
-from cosim.engine.blocks import provenance, set_parameter, source_hashes
+from cosim.engine.blocks import provenance, source_hashes
 from cosim.engine.errors import SimulationError
-from cosim.engine.fmu import FMUComponent
 from cosim.engine.isolate import run_isolated
 from cosim.engine.native_loop import make_plan
 from cosim.engine.plan import Plan, StepFailure, describe_failure
@@ -36,9 +36,10 @@ from cosim.engine.runfolder import (  # noqa: F401 - re-exported: the old home o
     CRASH_SIGNALS,
     plan_owners,
     recover_run,
+    run_folder,
     versions,
 )
-from cosim.engine.scenario import Scenario, load_scenario, split_ref
+from cosim.engine.scenario import Scenario, load_scenario
 from cosim.engine.system import System, build_system
 
 #: most steps per call into the compiled loop between progress updates (fewer for slow FMUs)
@@ -86,7 +87,7 @@ def run_scenario(
         with runfolder.locked(run_folder(scenario, out_dir)) as out:
             runfolder.remove_working_files(out)
             return run_scenario(scenario, out, progress, lock=False)
-    out = runfolder.prepare_folder(run_folder(scenario, out_dir))
+    out = runfolder.prepare_folder(runfolder.run_folder(scenario, out_dir))
     context = _prepare(scenario, out)
     system = build_system(scenario, context)
     try:
@@ -94,11 +95,6 @@ def run_scenario(
         return _simulate(system, out, progress, context)
     finally:
         system.free()
-
-
-def run_folder(scenario: Scenario, out_dir: str | Path | None = None) -> Path:
-    """The run folder: ``out_dir``, else ``[run] output`` (relative to the current directory)."""
-    return Path(out_dir if out_dir is not None else scenario.run["output"])
 
 
 def validate_scenario(scenario: Scenario | str | Path) -> System:
@@ -170,9 +166,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
     plan, not_native = make_plan(system, recorder)   # the C loop where every part has a native form
     context.setdefault("run_json", {}).update(engine=plan.engine if hasattr(plan, "engine") else "python",
                                               **({"engine_note": not_native} if not_native else {}))
-    events: dict[int, list[dict[str, Any]]] = {}
-    for ev in scenario.data["events"]:
-        events.setdefault(int(round((ev["time"] - t0) / h)), []).append(ev)
+    events = manipulator.schedule(scenario.data["events"], t0, h)
     status, message, n_done = "ok", "", 0
     bar = None
     loop_time = 0.0  # inside the compiled loop only: the per-step cost, without loading or compiling
@@ -194,7 +188,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
         stops = sorted(set(events) | {n_total})
         while n <= n_total:
             for ev in events.get(n, ()):
-                _apply_event(system, ev)
+                manipulator.apply(system, ev)
             if n == n_total:
                 if r >= cap:
                     recorder.flush(r)
@@ -278,29 +272,6 @@ def _trap_sigterm():
         raise KeyboardInterrupt("SIGTERM")
 
     return signal.signal(signal.SIGTERM, handler)
-
-
-def _apply_event(system: System, ev: dict[str, Any]) -> None:
-    if ev["action"] == "set":
-        cname, var = split_ref(ev["target"], system.components)
-        c = system.components[cname]
-        if isinstance(c, FMUComponent):
-            try:
-                c.set_value(var, ev["value"])
-            except Exception as exc:
-                raise SimulationError(
-                    f"event at t = {ev['time']}: setting {ev['target']} = {ev['value']!r} "
-                    f"failed ({exc}){c.last_log()}"
-                ) from None
-        else:
-            try:
-                set_parameter(c, var, ev["value"])
-            except Exception as exc:
-                raise SimulationError(
-                    f"event at t = {ev['time']}: setting {ev['target']} = {ev['value']!r} failed: {exc}"
-                ) from None
-    else:
-        getattr(system.components[ev["target"]], ev["action"])()
 
 
 def _write_run_json(

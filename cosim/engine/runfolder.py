@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import errno
 import fcntl
 import json
 import math
@@ -35,7 +34,19 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from cosim.engine.errors import SimulationError, UserError
+from cosim.engine.errors import SimulationError, UserError, disk_error  # noqa: F401 - re-exported
+
+# the file names of a run folder (one place: cosim.engine.names), re-exported as this module's
+from cosim.engine.names import (  # noqa: F401
+    RUN_JSON,
+    SIGNALS,
+    STREAM,
+    STREAM_SUFFIX,
+    STRINGS,
+    STRINGS_SUFFIX,
+    TAIL,
+    TAIL_SUFFIX,
+)
 from cosim.engine.result import RunResult
 
 #: the native run loop's crash-attribution cell next to signals.parquet (cosim.engine.native_loop)
@@ -55,16 +66,6 @@ def native_component(signals: Path) -> str | None:
     names = data[8:].decode(errors="replace").split("\n")
     return names[i] if 0 <= i < len(names) else None
 
-RUN_JSON = "run.json"
-SIGNALS = "signals.parquet"
-#: the recorder's working files (``cosim.engine.recorder`` derives them from SIGNALS with these suffixes)
-STREAM_SUFFIX = ".arrows"
-TAIL_SUFFIX = ".tail"
-#: the string table of String columns (one JSON string a line, code k = line k), while a run is going
-STRINGS_SUFFIX = ".strings"
-STREAM = "signals" + STREAM_SUFFIX
-TAIL = "signals" + TAIL_SUFFIX
-STRINGS = "signals" + STRINGS_SUFFIX
 #: faulthandler's native traceback of a crashed child (first lines: which component was being called)
 CRASH_LOG = "crash.log"
 #: the lock file (hidden: a finished folder lists run.json and signals.parquet only)
@@ -93,11 +94,9 @@ def versions() -> dict[str, str]:
 # --- writing ---------------------------------------------------------------------------------------
 
 
-def disk_error(exc: OSError, path: str | os.PathLike) -> SimulationError | None:
-    """The one message of a full disk or quota, naming the file; None for other errors."""
-    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
-        return SimulationError(f"no space left on device while writing {path}")
-    return None
+def run_folder(scenario: Any, out_dir: str | os.PathLike | None = None) -> Path:
+    """The run folder: ``out_dir``, else ``[run] output`` (relative to the current directory)."""
+    return Path(out_dir if out_dir is not None else scenario.run["output"])
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int = 2) -> None:
