@@ -7,6 +7,7 @@ started without that probe: both fail, or both get past t = start.
 
 from __future__ import annotations
 
+import faults
 import pytest
 import testfmus
 
@@ -29,6 +30,33 @@ def _cases():
         ("fixed 0.1 (FMI 2) at 0.01", {"fmu": f2}, 0.01, {"y": "p.y"}, False),
         ("fixed 0.1 (FMI 2) with step", {"fmu": f2, "step": 0.1}, 0.01, {"y": "p.y"}, True),
         ("ME plant", {"fmu": "NominalPlant3", "kind": "me"}, 1e-4, {"y": "p.y"}, True),
+    ] + _builtin_cases() + _faulty_cases()
+
+
+def _builtin_cases():
+    """Every FMU the project ships, as CS (both FMI versions) and ME where it has one."""
+    cases = []
+    outputs = (("BeamPlant19", "y"), ("Disturbance", "d"), ("Sum2", "out"), ("BeamPlant2x2", "y_x"))
+    for fmi in (2, 3):
+        for name, out in outputs:
+            plant = {"fmu": name, "fmi_version": fmi}
+            cases.append((f"{name} FMI {fmi}", plant, 1e-4, {"y": f"p.{out}"}, True))
+        cases.append((f"BeamPlant19 ME FMI {fmi}", {"fmu": "BeamPlant19", "fmi_version": fmi, "kind": "me"},
+                      1e-4, {"y": "p.y"}, True))
+        # the controller FMU needs its design parameters: without them initialization fails
+        cases.append((f"AdaptiveController bare FMI {fmi}", {"fmu": "AdaptiveController", "fmi_version": fmi},
+                      1e-4, {"u": "p.u"}, False))
+    return cases
+
+
+def _faulty_cases():
+    """Native faults that are safe in this process: a non-finite output at the first or a later step."""
+    fz = str(faults.faulty_fmu(testfmus.BUILD / "faulty", 2))
+    at_first, at_6th = {"mode": 3, "at": 0.0}, {"mode": 3, "at": 5e-4}
+    return [
+        ("faulty well-behaved", {"fmu": fz}, 1e-4, {"y": "p.y"}, True),
+        ("faulty inf at the first step", {"fmu": fz, "parameters": at_first}, 1e-4, {"y": "p.y"}, False),
+        ("faulty inf at step 6", {"fmu": fz, "parameters": at_6th}, 1e-4, {"y": "p.y"}, True),
     ]
 
 
@@ -49,4 +77,6 @@ def test_validate_ok_iff_the_first_step_passes(tmp_path, case):
     (tmp_path / "r").mkdir()
     res = engine_run._simulate(system, tmp_path / "r", False, {})  # no probe: the run itself
     assert valid == expected
-    assert valid == (res.steps > 0), (res.status, res.message)
+    # a failure found after step k leaves k rows: past the first step means ok, or failed later
+    past_first_step = res.status == "ok" or res.steps > 1
+    assert valid == past_first_step, (res.status, res.steps, res.message)

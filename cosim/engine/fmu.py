@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import collections
 import ctypes
+import math
 import shutil
 from ctypes import (
     byref,
@@ -478,16 +479,7 @@ class FMUComponent:
         h = self.step or h
         try:
             twin.instantiate(start, stop, instance_name=f"{self.name}_probe")
-            for port in ports:
-                vtype = twin.port_type(port)
-                getter = getattr(twin.fmu, "g" + twin.fn_name("get", vtype)[5:])
-                try:
-                    getter([twin.vr(port)])
-                except Exception as exc:
-                    raise UserError(
-                        f"{self.where}: reading {port!r} ({vtype}) at t = {start:g} s fails: "
-                        f"{exc}{twin.last_log()}"
-                    ) from None
+            twin._probe_read(ports, start, self.where)
             if twin.kind == "cs":
                 args = (True, *twin.do_args) if twin.fmi3 else (1,)
                 s = twin.raw_do(twin.handle, start, h, *args)
@@ -498,12 +490,31 @@ class FMUComponent:
                     f"{self.where}: the FMU refuses the communication step [run] step = {h:g} s "
                     f"(fmiDoStep returned status {s}){twin.last_log()}. Choose a step size it accepts."
                 )
+            # the run checks every output after its first step: a non-finite one would fail it there
+            twin._probe_read(ports, start + h, self.where)
         except SimulationError as exc:
             raise UserError(
                 f"{self.where}: the FMU cannot be initialized with these parameters: {exc}"
             ) from None
         finally:
             twin.free()
+
+    def _probe_read(self, ports: list[str], t: float, where: str) -> None:
+        """Read each port once with its own FMI function; floats must be finite (the run's check)."""
+        for port in ports:
+            vtype = self.port_type(port)
+            getter = getattr(self.fmu, "g" + self.fn_name("get", vtype)[5:])
+            try:
+                values = getter([self.vr(port)])
+            except Exception as exc:
+                raise UserError(
+                    f"{where}: reading {port!r} ({vtype}) at t = {t:g} s fails: {exc}{self.last_log()}"
+                ) from None
+            if vtype in FLOAT_TYPES and not all(math.isfinite(v) for v in values):
+                raise UserError(
+                    f"{where}: output {port!r} is {values[0]} at t = {t:g} s, after one step; "
+                    f"check the FMU's parameters and inputs{self.last_log()}."
+                )
 
     def vr_array(self, ports: list[str]) -> ctypes.Array:
         arr = (self.vr_type * max(1, len(ports)))()
