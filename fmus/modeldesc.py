@@ -25,12 +25,20 @@ UNITS: dict[str, dict[str, int]] = {
 
 
 @dataclass(frozen=True)
+class Dimension:
+    """One FMI 3 ``<Dimension>`` of an array: a fixed ``start`` or a structural parameter's ``vr``."""
+
+    start: int | None = None
+    vr: int | None = None
+
+
+@dataclass(frozen=True)
 class Variable:
     """One model variable, described once for both FMI versions."""
 
     name: str
     vr: int
-    causality: str                 # independent | input | output | parameter | local
+    causality: str                 # independent | input | output | parameter | local | structuralParameter
     variability: str               # continuous | tunable | fixed | discrete
     type: str = "Float64"          # FMI 3 type name: Float64 (FMI2 Real) | Int32 (FMI2 Integer) | Boolean |
                                    # String | Enumeration (FMI 2 and 3); Float32, Int8..UInt64 (FMI 3 only)
@@ -44,6 +52,7 @@ class Variable:
     nominal: float | None = None
     declared_type: str | None = None  # Enumeration: the type's name; its items are in ``items``
     items: tuple[tuple[str, int], ...] = ()
+    dimensions: tuple[Dimension, ...] = ()  # FMI 3 arrays (start: the elements, row-major, as a tuple)
 
 
 @dataclass
@@ -70,7 +79,9 @@ class ModelInfo:
     fixed_internal_step: float | None = None  # FMI 3 CS only
 
 
-def _num(x: float | int | bool | str) -> str:
+def _num(x: float | int | bool | str | tuple) -> str:
+    if isinstance(x, tuple):  # an FMI 3 array's start values, space separated
+        return " ".join(_num(e) for e in x)
     if isinstance(x, bool):
         return "true" if x else "false"
     if isinstance(x, str):
@@ -218,6 +229,10 @@ def fmi3_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -
         if v.type == "String" and v.start is not None:
             start = f"      <Start value={quoteattr(str(v.start))}/>"
             var_lines += [f"    <String{a}>", start, "    </String>"]
+        elif v.dimensions:
+            dims = [f"      <Dimension{_attrs([('start', d.start), ('valueReference', d.vr)])}/>"
+                    for d in v.dimensions]
+            var_lines += [f"    <{v.type}{a}>", *dims, f"    </{v.type}>"]
         else:
             var_lines.append(f"    <{v.type}{a}/>")
     struct_lines = []

@@ -82,7 +82,8 @@ def _sources(spec: FmuSpec) -> list[str]:
 
 
 def _headers(spec: FmuSpec) -> list[str]:
-    return [*COMMON_HEADERS, *spec.model_headers]
+    fmi3 = ("fmi3_arrays.h",) if spec.fmi_version == 3 else ()  # the FMI 3 wrapper's array hooks
+    return [*COMMON_HEADERS, *fmi3, *spec.model_headers]
 
 
 #: further folders of model sources, searched after fmus/c/ (the test suite's deliberately faulty FMUs)

@@ -255,7 +255,7 @@ ARRAY_MD = """<?xml version="1.0" encoding="UTF-8"?>
 
 
 def test_inspect_counts_array_states_and_shows_shapes(tmp_path):
-    """An FMI 3 ME FMU with a 3-element state array: 3 continuous states, shapes shown, arrays refused."""
+    """An FMI 3 ME FMU with a 3-element state array: 3 continuous states, shapes shown, arrays as ports."""
     import zipfile
 
     from cosim.commands.inspect import describe
@@ -270,8 +270,9 @@ def test_inspect_counts_array_states_and_shows_shapes(tmp_path):
     row = {ln.split()[0]: ln for ln in text.splitlines()[1:] if ln.startswith("  ") and ln.split()}
     assert "Float64[3x3]" in row["A"] and "[3x3] 1 0 0 0 1 0 ..." in row["A"]
     assert "Float64[3]" in row["x"] and "[3] 1 2 3" in row["x"]
-    with pytest.raises(UserError, match=r"'y' is an FMI 3 array variable \[2\].*scalar variables only"):
-        build_system(scenario(tmp_path, {"p": {"fmu": str(path), "kind": "me"}}, record={"y": "p.y"}))
+    # arrays are ports since issue 12 item 2: y is recorded as its elements (tests/test_cosim_arrays.py)
+    system = build_system(scenario(tmp_path, {"p": {"fmu": str(path), "kind": "me"}}, record={"y": "p.y"}))
+    assert [r[0] for r in system.records] == ["y[1]", "y[2]"]
 
 
 def test_validate_lists_only_the_ports_a_step_reads(fmu, tmp_path):

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fmus import package
-from fmus.modeldesc import Structure, Variable
+from fmus.modeldesc import Dimension, Structure, Variable
 
 BUILD = Path(package.__file__).resolve().parent / "_build" / "test"
 
@@ -97,3 +97,55 @@ def steps_spec(fmi_version: int, fixed_internal_step: float | None = None) -> pa
 
 def steps_fmu(fmi_version: int, fixed_internal_step: float | None = None) -> Path:
     return build(steps_spec(fmi_version, fixed_internal_step))
+
+
+#: ArraySS start values (the numbers of fmus/c/test_array_ss.c): n = 3 states, m = 2 inputs, r = 2 outputs
+ARRAY_SS_START = {
+    "n": 3, "m": 2, "r": 2,
+    "A": ((-1.0, 2.0, 0.0), (-2.0, -1.0, 0.5), (0.0, 0.0, -3.0)),
+    "B": ((1.0, 0.0), (0.0, 1.0), (0.5, -0.5)),
+    "C": ((1.0, 0.0, 1.0), (0.0, 1.0, -1.0)),
+    "D": ((0.0, 0.0), (0.1, 0.0)),
+    "x0": (1.0, -0.5, 0.25),
+}
+#: ArraySS's bounds (fmus/c/test_array_ss.c): n <= 64, m, r <= 16
+ARRAY_SS_NMAX, ARRAY_SS_IOMAX = 64, 16
+
+
+def array_ss_spec() -> package.FmuSpec:
+    """ArraySS (fmus/c/test_array_ss.c): FMI 3 array state space, structural n, m, r, exact ZOH steps."""
+    st = ARRAY_SS_START
+    n, m, r = Dimension(vr=10), Dimension(vr=11), Dimension(vr=12)
+
+    def flat(a):
+        return tuple(x for row in a for x in row) if isinstance(a[0], tuple) else tuple(a)
+
+    def struct(name, vr, what):
+        return Variable(name, vr, "structuralParameter", "fixed", "UInt64", what, start=st[name], min=1)
+
+    def matrix(name, vr, dims, what):
+        return Variable(name, vr, "parameter", "fixed", "Float64", what, start=flat(st[name]),
+                        dimensions=dims)
+
+    v = [
+        Variable("time", 0, "independent", "continuous", description="simulation time", unit="s"),
+        Variable("u", 1, "input", "continuous", "Float64", "inputs", start=(0.0,) * st["m"], dimensions=(m,)),
+        Variable("y", 2, "output", "continuous", "Float64", "outputs C x + D u", dimensions=(r,)),
+        struct("n", 10, "number of states"),
+        struct("m", 11, "number of inputs"),
+        struct("r", 12, "number of outputs"),
+        matrix("A", 20, (n, n), "state matrix"),
+        matrix("B", 21, (n, m), "input matrix"),
+        matrix("C", 22, (r, n), "output matrix"),
+        matrix("D", 23, (r, m), "feedthrough matrix"),
+        matrix("x0", 24, (n,), "initial state"),
+    ]
+    return package.FmuSpec(
+        name="ArraySS", fmi_version=3, kind="cs",
+        description="Test FMU: array state space with structural parameters (fmus/c/test_array_ss.c)",
+        model_sources=("test_array_ss.c", "expm.c"), model_headers=("expm.h",), variables=v,
+        structure=Structure(outputs=[(2, [1])]), stop_time=1.0, step_size=0.01)
+
+
+def array_ss_fmu() -> Path:
+    return build(array_ss_spec())

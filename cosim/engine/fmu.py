@@ -16,6 +16,7 @@ from __future__ import annotations
 import collections
 import ctypes
 import math
+import re
 import shutil
 from ctypes import (
     byref,
@@ -142,6 +143,16 @@ class FMUComponent:
             )
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.parameters = dict(parameters or {})
+        # structural parameters first: the arrays' shapes follow their values (Configuration Mode)
+        self.structural = {v.name for v in self.md.modelVariables if v.causality == "structuralParameter"}
+        self.shapes: dict[str, tuple[int, ...]] = {}
+        for pname in sorted(self.parameters, key=lambda n: n not in self.structural):
+            if pname in self.structural:
+                self._check_settable(pname, self.parameters[pname], f"parameters.{pname}", initial=True)
+        #: variable name -> shape of each FMI 3 array variable, after the scenario's structural parameters
+        self.shapes = {
+            v.name: self._shape(v) for v in self.md.modelVariables if getattr(v, "dimensions", None)
+        }
         self.log: collections.deque[str] = collections.deque(maxlen=_LOG_LINES)
         self.fmu = None
         self._unzip: Path | None = None
@@ -155,6 +166,10 @@ class FMUComponent:
         self.port_var: dict[str, str] = {}  # port name (alias or variable name) -> variable name
         for n in in_vars + out_vars:
             self.port_var[n] = n
+        #: an array port's element (``y[2]``, ``A[1,3]``) -> its 0-based row-major index in the array
+        self.elem_index: dict[str, int] = {}
+        #: array port name (alias or variable name) -> its element ports, row-major
+        self.whole: dict[str, list[str]] = {}
         for table, mapping, allowed in (
             ("inputs", inputs or {}, in_vars),
             ("outputs", outputs or {}, out_vars),
@@ -172,8 +187,26 @@ class FMUComponent:
         for alias, var in list((inputs or {}).items()) + list((outputs or {}).items()):
             alias_of.setdefault(var, alias)
         self.canon = {p: alias_of.get(v, v) for p, v in self.port_var.items()}
-        self.input_ports = tuple(alias_of.get(v, v) for v in in_vars)
-        self.output_ports = tuple(alias_of.get(v, v) for v in out_vars)
+        # an array variable is exchanged as its elements, each one port (1-based, as FMI writes them)
+        for p, v in list(self.port_var.items()):
+            if v in self.shapes:
+                del self.port_var[p]
+                names = _element_names(p, self.shapes[v])
+                self.whole[p] = [f"{self.canon[p]}{e[len(p):]}" for e in names]
+                for k, e in enumerate(names):
+                    self.port_var[e], self.elem_index[e] = v, k
+                    self.canon[e] = self.whole[p][k]
+                del self.canon[p]
+
+        def expanded(vs: list[str]) -> tuple[str, ...]:
+            out: list[str] = []
+            for v in vs:
+                p = alias_of.get(v, v)
+                out += self.whole.get(p, [p])
+            return tuple(out)
+
+        self.input_ports = expanded(in_vars)
+        self.output_ports = expanded(out_vars)
         # FMI ModelStructure: an output without a dependencies list depends on every input.
         deps: dict[str, set[str]] = {}
         for u in self.md.outputs:
@@ -183,7 +216,43 @@ class FMUComponent:
                 deps[u.variable.name] = {d.name for d in u.dependencies if d.causality == "input"}
         self._deps = deps
         for pname, value in self.parameters.items():
-            self._check_settable(pname, value, f"parameters.{pname}", initial=True)
+            if pname not in self.structural:
+                self._check_settable(pname, value, f"parameters.{pname}", initial=True)
+
+    def _shape(self, var: Any) -> tuple[int, ...]:
+        """``shape_of`` with the scenario's structural parameter values."""
+        given = {
+            self.variables[n].valueReference: v for n, v in self.parameters.items() if n in self.structural
+        }
+        shape = shape_of(self.md, var, given)
+        if any(k < 1 for k in shape):
+            raise UserError(
+                f"{self.where}: array variable {var.name!r} would have shape {_shape_str(shape)}; "
+                "every dimension must be at least 1 (check the structural parameters)."
+            )
+        return shape
+
+    def expand(self, port: str, where: str = "", key: str = "") -> list[str]:
+        """The element ports of ``port``: an array's all (row-major), an element or a scalar itself.
+
+        An element outside the array (``y[0]``, ``y[r + 1]``) is a ``UserError`` naming ``key``.
+        """
+        if port in self.whole:
+            return list(self.whole[port])
+        m = _ELEMENT.match(port)
+        if m and m["base"] in self.whole and port not in self.port_var:
+            var = self.port_var[self.whole[m["base"]][0]]
+            shape = self.shapes[var]
+            raise UserError(
+                f"{where or self.where} key {key!r}: {port!r} is not an element of array {m['base']!r} "
+                f"of shape {_shape_str(shape)}: elements are 1-based, {m['base']}[1] .. "
+                f"{m['base']}[{','.join(str(k) for k in shape)}]."
+            )
+        return [self.canon.get(port, port)]
+
+    def array_of(self, port: str) -> str | None:
+        """The array variable an element port belongs to (None for a scalar port)."""
+        return self.port_var.get(port) if port in self.elem_index else None
 
     # --- structure -------------------------------------------------------------------
     def feedthrough(self, out_port: str) -> tuple[str, ...]:
@@ -198,11 +267,6 @@ class FMUComponent:
         """The port's FMI 3 type name (FMI 2 Real/Integer as Float64/Int32); Binary and Clock refused."""
         var = self.variables[self.port_var.get(port, port)]
         t = _CANON.get(var.type, var.type)
-        if getattr(var, "dimensions", None):
-            raise UserError(
-                f"{where or self.where}: {port!r} is an FMI 3 array variable {shape_text(self.md, var)}: "
-                "cosim exchanges, records and sets scalar variables only (arrays are not implemented)."
-            )
         if t in _REFUSED_TYPES:
             raise UserError(f"{where or self.where}: {port!r} is a {t} variable: {_REFUSED_TYPES[t]}.")
         return t
@@ -237,6 +301,63 @@ class FMUComponent:
                 f"{where} key {key!r}: the FMU has no variable {vname!r}"
                 f"{did_you_mean(vname, list(self.variables))}"
             )
+        if vname in self.shapes:  # an FMI 3 array: a TOML array, nested or flat (row-major)
+            for k, x in enumerate(self._flat_value(var, value, key, where)):
+                self._check_scalar(var, x, f"{key}[{k + 1}]", where)
+        else:
+            self._check_scalar(var, value, key, where)
+        if initial:
+            settable = var.causality in ("parameter", "input", "structuralParameter") or (
+                var.variability != "constant"
+                and var.initial in (None, "exact", "approx")
+                and var.start is not None
+            )
+        else:
+            settable = var.causality == "input" or (
+                var.causality == "parameter" and var.variability == "tunable"
+            )
+        if not settable:
+            when = "before the run" if initial else "during the run (needs an input or a tunable parameter)"
+            raise UserError(
+                f"{where} key {key!r}: variable {vname!r} (causality {var.causality}, variability "
+                f"{var.variability}) cannot be set {when}."
+            )
+
+    def _flat_value(self, var: Any, value: Any, key: str, where: str) -> list[Any]:
+        """An array parameter's value as its elements, row-major; a wrong shape names both shapes."""
+        shape = self.shapes[var.name]
+        dims = " x ".join(
+            str(d.start) if d.start is not None else (d.variable.name if d.variable is not None else "?")
+            for d in var.dimensions
+        )
+
+        def shape_of_value(x: Any) -> tuple[int, ...] | None:
+            if not isinstance(x, list | tuple):
+                return ()
+            subs = [shape_of_value(e) for e in x]
+            if not subs:
+                return (0,)
+            return (len(x), *subs[0]) if all(sh == subs[0] for sh in subs) and subs[0] is not None else None
+
+        got = shape_of_value(value)
+        n = math.prod(shape)
+        if got == shape:
+            flat = _flatten(value)
+        elif got is not None and len(got) == 1 and got[0] == n:
+            flat = list(value)
+        else:
+            what = "a ragged array" if got is None else (
+                f"a scalar {value!r}" if got == () else f"an array of shape {_shape_str(got)}")
+            raise UserError(
+                f"{where} key {key!r}: variable {var.name!r} is a {var.type} array of shape "
+                f"{_shape_str(shape)} ({dims}), got {what}; give a TOML array of that shape or its "
+                f"{n} elements flat in row-major order."
+            )
+        return flat
+
+    def _check_scalar(self, var: Any, value: Any, key: str, where: str) -> None:
+        """One value (or array element) against the variable's type, range and enumeration items."""
+        vname = var.name
         if var.type in REAL_TYPES or var.type == "Float32":
             ok = isinstance(value, int | float) and not isinstance(value, bool)
             want = "a number"
@@ -274,25 +395,15 @@ class FMUComponent:
                 f"{where} key {key!r}: {value} is not an item of enumeration {dt.name!r} "
                 f"of variable {vname!r}: one of {named}."
             )
-        if initial:
-            settable = var.causality in ("parameter", "input") or (
-                var.variability != "constant"
-                and var.initial in (None, "exact", "approx")
-                and var.start is not None
-            )
-        else:
-            settable = var.causality == "input" or (
-                var.causality == "parameter" and var.variability == "tunable"
-            )
-        if not settable:
-            when = "before the run" if initial else "during the run (needs an input or a tunable parameter)"
-            raise UserError(
-                f"{where} key {key!r}: variable {vname!r} (causality {var.causality}, variability "
-                f"{var.variability}) cannot be set {when}."
-            )
 
     def check_event_target(self, vname: str, value: Any, key: str, where: str = "") -> None:
-        self._check_settable(self.port_var.get(vname, vname), value, key, initial=False, where=where)
+        if vname in self.elem_index:
+            raise UserError(
+                f"{where or self.where} key 'target': {vname!r} is one element of an array; a set event "
+                f"sets the whole array {self.port_var[vname]!r} (its value a TOML array)."
+            )
+        var = self.port_var[self.whole[vname][0]] if vname in self.whole else self.port_var.get(vname, vname)
+        self._check_settable(var, value, key, initial=False, where=where)
 
     def resolve_step(self, h: float, step: float | None = None, span: float | None = None) -> str | None:
         """This FMU's own communication step (``[components.X] step``) against the master's ``h``.
@@ -417,8 +528,15 @@ class FMUComponent:
         try:
             if not self.fmi3:
                 fmu.setupExperiment(startTime=start)
+            structural = [n for n in self.parameters if n in self.structural]
+            if structural:  # FMI 3 Configuration Mode: the dimensions follow these values
+                fmu.enterConfigurationMode()
+                for vname in structural:
+                    self.set_value(vname, self.parameters[vname])
+                fmu.exitConfigurationMode()
             for vname, value in self.parameters.items():
-                self.set_value(vname, value)
+                if vname not in self.structural:
+                    self.set_value(vname, value)
             if self.fmi3:
                 fmu.enterInitializationMode(startTime=start)
             else:
@@ -433,24 +551,28 @@ class FMUComponent:
 
     def set_value(self, vname: str, value: Any) -> None:
         """Set a variable by name through fmpy (start values and events, not the hot loop)."""
+        if vname in self.whole:
+            vname = self.port_var[self.whole[vname][0]]
         var = self.variables[self.port_var.get(vname, vname)]
         vr = [var.valueReference]
+        # an array takes all its elements at once, row-major (fmi3Set* with nValues = its size)
+        values = _flatten(value) if var.name in self.shapes else [value]
         fmu = self.fmu
         if var.type in REAL_TYPES:
-            (fmu.setFloat64 if self.fmi3 else fmu.setReal)(vr, [float(value)])
+            (fmu.setFloat64 if self.fmi3 else fmu.setReal)(vr, [float(x) for x in values])
         elif var.type == "Float32":
-            fmu.setFloat32(vr, [float(value)])
+            fmu.setFloat32(vr, [float(x) for x in values])
         elif var.type in _INT_TYPES:
             setter = (
                 getattr(fmu, f"set{var.type}")
                 if self.fmi3 and var.type != "Enumeration"
                 else (fmu.setInt64 if self.fmi3 else fmu.setInteger)
             )
-            setter(vr, [int(value)])
+            setter(vr, [int(x) for x in values])
         elif var.type == "Boolean":
-            fmu.setBoolean(vr, [bool(value)])
+            fmu.setBoolean(vr, [bool(x) for x in values])
         elif var.type == "String":
-            fmu.setString(vr, [str(value)])
+            fmu.setString(vr, [str(x) for x in values])
 
     def _prepare_raw(self) -> None:
         f = self.fmu._functions
@@ -504,8 +626,10 @@ class FMUComponent:
         for port in ports:
             vtype = self.port_type(port)
             getter = getattr(self.fmu, "g" + self.fn_name("get", vtype)[5:])
+            var = self.port_var.get(port, port)
+            size = [math.prod(self.shapes[var])] if var in self.shapes else []  # an array: all elements
             try:
-                values = getter([self.vr(port)])
+                values = getter([self.vr(port)], *size)
             except Exception as exc:
                 raise UserError(
                     f"{where}: reading {port!r} ({vtype}) at t = {t:g} s fails: {exc}{self.last_log()}"
@@ -517,10 +641,56 @@ class FMUComponent:
                 )
 
     def vr_array(self, ports: list[str]) -> ctypes.Array:
-        arr = (self.vr_type * max(1, len(ports)))()
-        for i, p in enumerate(ports):
-            arr[i] = self.vr(p)
+        """The value references of ``ports``, an array's elements as its one value reference.
+
+        The elements of an array must be listed all, in row-major order (``whole_arrays``): an FMI 3
+        get/set of an array's value reference moves all its elements; ``len()`` of the result is
+        then the call's nValueReferences, ``len(ports)`` its nValues.
+        """
+        vrs: list[int] = []
+        k = 0
+        while k < len(ports):
+            p = ports[k]
+            var = self.array_of(p)
+            if var is not None:
+                n = math.prod(self.shapes[var])
+                if [self.elem_index.get(q) for q in ports[k : k + n]] != list(range(n)) or any(
+                    self.port_var[q] != var for q in ports[k : k + n]
+                ):
+                    raise RuntimeError(f"{self.name}: array {var!r} not whole and in order: {ports}")
+                k += n
+            else:
+                k += 1
+            vrs.append(self.vr(p))
+        arr = (self.vr_type * max(1, len(vrs)))()
+        for i, v in enumerate(vrs):
+            arr[i] = v
         return arr
+
+    def whole_arrays(self, ports: list[str]) -> list[str]:
+        """``ports`` with every array any element of which is listed completed to all its elements
+        (in row-major order, where its first element was listed)."""
+        out: list[str] = []
+        done: set[str] = set()
+        for p in ports:
+            var = self.array_of(p)
+            if var is None:
+                out.append(p)
+            elif var not in done:
+                done.add(var)
+                base = next(b for b, es in self.whole.items() if p in es)
+                out += self.whole[base]
+        return out
+
+    def start_of(self, port: str) -> float:
+        """The value an unconnected element of an array input keeps (its parameter or start value)."""
+        var = self.variables[self.port_var[port]]
+        value = self.parameters.get(var.name)
+        if value is not None:
+            return float(self._flat_value(var, value, var.name, self.where)[self.elem_index[port]])
+        starts = str(var.start).split() if var.start is not None else []
+        k = self.elem_index[port]
+        return float(starts[k]) if k < len(starts) else 0.0
 
     def last_log(self) -> str:
         if not self.log:
@@ -614,17 +784,40 @@ class FMUComponent:
         return 0
 
 
-def shape_of(md: Any, var: Any) -> tuple[int, ...]:
-    """The shape of an FMI 3 array variable from its Dimensions (a structural parameter's start value)."""
+def shape_of(md: Any, var: Any, structural: dict[int, int] | None = None) -> tuple[int, ...]:
+    """The shape of an FMI 3 array variable from its Dimensions: a fixed start, or a structural
+    parameter's value (``structural``: value reference -> the scenario's value) or start value."""
     by_vr = {v.valueReference: v for v in md.modelVariables}
     dims = []
     for d in getattr(var, "dimensions", None) or ():
         if d.start is not None:
             dims.append(int(d.start))
+        elif structural and d.valueReference in structural:
+            dims.append(int(structural[d.valueReference]))
         else:
             ref = d.variable or by_vr.get(d.valueReference)
             dims.append(int(ref.start) if ref is not None and ref.start is not None else 0)
     return tuple(dims)
+
+
+_ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>[0-9, ]*)\]$")
+
+
+def _element_names(base: str, shape: tuple[int, ...]) -> list[str]:
+    """``base[i]`` / ``base[i,j]`` for every element, 1-based, row-major."""
+    import itertools
+
+    return [f"{base}[{','.join(str(i + 1) for i in idx)}]" for idx in itertools.product(*map(range, shape))]
+
+
+def _shape_str(shape: tuple[int, ...]) -> str:
+    return "[" + "x".join(str(n) for n in shape) + "]"
+
+
+def _flatten(value: Any) -> list[Any]:
+    if isinstance(value, list | tuple):
+        return [x for e in value for x in _flatten(e)]
+    return [value]
 
 
 def shape_text(md: Any, var: Any) -> str:

@@ -45,6 +45,7 @@ class Op(ctypes.Structure):
         ("last3", POINTER(c_double)),
         ("hop", c_double),
         ("nsub", c_int),
+        ("nvr", c_size_t),
     ]
 
 

@@ -72,6 +72,7 @@ class _FmuOp:
     writes: set[int | str] = field(default_factory=set)  # get: bus slots / typed buffer written
     names: str = ""  # get with a finiteness check: ns name of ((slot or index, port), ...)
     vtype: str = "Float64"  # the values' FMI 3 type (its own fmi3Get*/fmi2Get* function)
+    nvr: int = 0  # number of value references if not n (an FMI 3 array: one reference, all its elements)
 
 
 class Plan:
@@ -174,6 +175,7 @@ class Plan:
             if op.kind != "do":
                 o.vr = ctypes.addressof(ns[op.vr])
                 o.n = op.n
+                o.nvr = op.nvr or op.n
                 o.vals = ctypes.cast(ns[op.vals], POINTER(c_double))
             if op.kind == "do" and (c.every > 1 or c.substeps > 1):
                 o.hop, o.nsub = c.step, c.substeps
@@ -331,6 +333,7 @@ class _Builder:
         i = self.idx[cname]
         ns = self.ns
         ops: list[str | _FmuOp] = []
+        inputs = c.whole_arrays(inputs)  # an array input is set whole; unconnected elements keep their start
         self.pushed[cname].update(inputs)
         for vtype, ps in _by_type(c, inputs):
             if vtype == "Float64":
@@ -342,9 +345,15 @@ class _Builder:
                 ns[buf] = (c.ctype(vtype) * len(ps))()
                 setter = c.fn_name("set", vtype)
             ns[vr] = c.vr_array(ps)
-            lines = [f"{buf}[{j}] = {self.src_expr((cname, p))}" for j, p in enumerate(ps)]
-            reads = {self.src_key((cname, p)) for p in ps}
-            ops.append(_FmuOp(i, "set", setter, vr, buf, len(ps), lines, reads, vtype=vtype))
+            lines, reads = [], set()
+            for j, p in enumerate(ps):
+                if (cname, p) in self.system.inbound:
+                    lines.append(f"{buf}[{j}] = {self.src_expr((cname, p))}")
+                    reads.add(self.src_key((cname, p)))
+                else:  # an unconnected element of an array input
+                    x = c.start_of(p)
+                    ns[buf][j] = x if vtype in ("Float64", "Float32") else int(x)
+            ops.append(_FmuOp(i, "set", setter, vr, buf, len(ps), lines, reads, vtype=vtype, nvr=len(ns[vr])))
         return ops
 
     def fmu_gets(self, cname: str, plist: list[str], gi: int) -> list[str | _FmuOp]:
@@ -364,7 +373,7 @@ class _Builder:
                 ns[f"names{i}_g{gi}"] = tuple(zip(ks, ps, strict=True))
                 ops.append(
                     _FmuOp(i, "get", getter, f"vo{i}_g{gi}", f"po{i}_g{gi}", len(ps), writes=set(ks),
-                           names=f"names{i}_g{gi}")
+                           names=f"names{i}_g{gi}", nvr=len(ns[f"vo{i}_g{gi}"]))
                 )
                 continue
             vr, buf = f"wo{i}_g{gi}_{vtype}", f"ot{i}_g{gi}_{vtype}"
@@ -376,7 +385,7 @@ class _Builder:
             for j, p in enumerate(ps):
                 self.value_of[(cname, p)], self.key_of[(cname, p)] = f"{buf}[{j}]", buf
             ops.append(_FmuOp(i, "get", c.fn_name("get", vtype), vr, buf, len(ps), writes={buf}, names=names,
-                              vtype=vtype))
+                              vtype=vtype, nvr=len(ns[vr])))
         return ops
 
     def outputs(self) -> list[str | _FmuOp]:
@@ -387,7 +396,7 @@ class _Builder:
             i = self.idx[cname]
             if isinstance(c, FMUComponent):
                 todo = [p for p in c.input_ports if p not in self.pushed[cname] and self.ready((cname, p))]
-                body += self.push(cname, todo, f"g{gi}")
+                body += self.push(cname, self.whole_ready(c, cname, todo), f"g{gi}")
                 body += self.fmu_gets(cname, plist, gi)
             elif isinstance(c, ScalarBlock):
                 k = self.slot[(cname, plist[0])]
@@ -403,6 +412,13 @@ class _Builder:
                     body.append(f"bus[{self.slot[(cname, p)]}] = r_[{outs.index(p)}]")
             self.computed.update((cname, p) for p in plist)
         return body
+
+    def whole_ready(self, c: FMUComponent, cname: str, todo: list[str]) -> list[str]:
+        """``todo`` without the elements of arrays that have a connected element not ready yet
+        (an array input is set whole, once all its connected elements are current)."""
+        late = {c.array_of(p) for p in c.input_ports
+                if c.array_of(p) and (cname, p) in self.system.inbound and not self.ready((cname, p))}
+        return [p for p in todo if c.array_of(p) is None or c.array_of(p) not in late]
 
     def inputs_and_updates(self) -> list[str | _FmuOp]:
         """Step part 2: every remaining input (zero-order hold over the step) and the blocks' updates."""
@@ -546,7 +562,7 @@ class _Builder:
             return [f"s = do{i}(t, {'h' if c.every == 1 else repr(c.step)})", check]
         fn = "set" if op.kind == "set" else "get"
         extra = f", {op.n}" if c.fmi3 else ""
-        lines = op.lines + [f"s = {fn}{i}(c{i}, {op.vr}, {op.n}, {op.vals}{extra})", check]
+        lines = op.lines + [f"s = {fn}{i}(c{i}, {op.vr}, {op.nvr or op.n}, {op.vals}{extra})", check]
         if op.names:
             # one test for the whole group: x * 0.0 is 0.0 for finite x, NaN for NaN/inf; the
             # slow path (also taken if the sum overflows) tests the outputs one by one

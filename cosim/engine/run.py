@@ -145,7 +145,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
     run = scenario.run
     t0, h, k = run["start"], run["step"], run["record_every"]
     n_total = int(round((run["stop"] - t0) / h))
-    aliases = list(scenario.data["record"])
+    aliases = [a for a, _, _ in system.records]  # an array records a column per element
     started = runfolder.now()
     tic = time.perf_counter()
     try:

@@ -106,14 +106,35 @@ class System:
         self.connections = connections
         self.order = order  # output ports in evaluation order
         self.inbound = {c.dst: c for c in connections}
-        #: (alias, component, port) of the [record] table, ports in canonical form
-        self.records = [(a, *canonical(components, r)) for a, r in scenario.data["record"].items()]
+        #: (alias, component, port) of the [record] table, ports in canonical form; a whole array
+        #: is one column per element, ``alias[1]``, ``alias[2]``, ...
+        self.records = [
+            rec for a, r in scenario.data["record"].items() for rec in record_columns_of(components, a, r)
+        ]
 
     def read_order(self) -> list[tuple[str, str]]:
-        """``order`` without the FMU outputs that no connection or record uses: what a step reads."""
+        """``order`` without the FMU outputs that no connection or record uses: what a step reads.
+
+        An FMI 3 array output is read whole (one get of its value reference gives every element),
+        its elements together where the first one is in ``order``.
+        """
         used = {con.src for con in self.connections} | {(c, p) for _, c, p in self.records}
         fmus = self.fmus()
-        return [(c, p) for c, p in self.order if c not in fmus or (c, p) in used]
+        arrays = {(c, fmus[c].array_of(p)) for c, p in used if c in fmus and fmus[c].array_of(p)}
+        out: list[tuple[str, str]] = []
+        done: set[tuple[str, str]] = set()
+        for c, p in self.order:
+            if c not in fmus:
+                out.append((c, p))
+                continue
+            var = fmus[c].array_of(p)
+            if var is None:
+                if (c, p) in used:
+                    out.append((c, p))
+            elif (c, var) in arrays and (c, var) not in done:
+                done.add((c, var))
+                out += [(c, q) for q in fmus[c].whole_arrays([p])]
+        return out
 
     def port_type(self, cname: str, port: str) -> str:
         """The FMI 3 type name of a port or signal (blocks and controller signals: Float64)."""
@@ -152,6 +173,24 @@ def canonical(components: dict[str, Any], ref: str) -> tuple[str, str]:
     if isinstance(c, FMUComponent):
         port = c.canon.get(port, port)
     return cname, port
+
+
+def record_columns_of(components: dict[str, Any], alias: str, ref: str) -> list[tuple[str, str, str]]:
+    """The (column, component, port) of one ``[record]`` entry: an array is a column per element."""
+    cname, port = canonical(components, ref)
+    c = components.get(cname)
+    if isinstance(c, FMUComponent) and port in c.whole:
+        return [(f"{alias}{e[len(port):]}", cname, e) for e in c.whole[port]]
+    return [(alias, cname, port)]
+
+
+def expand_ref(components: dict[str, Any], ref: str, where: str, key: str) -> list[tuple[str, str]]:
+    """A connection end as element ports: a whole array all its elements, an element or scalar one."""
+    cname, port = split_ref(ref, components)
+    c = components.get(cname)
+    if isinstance(c, FMUComponent):
+        return [(cname, p) for p in c.expand(port, where, key)]
+    return [(cname, port)]
 
 
 def feedthrough(comp: Any, out_port: str) -> tuple[str, ...]:
@@ -243,10 +282,22 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
     jacobi = run.get("schedule") == "jacobi"
     connections: list[Connection] = []
     seen: dict[tuple[str, str], int] = {}
+    pairs: list[tuple[int, dict[str, Any], tuple[str, str], tuple[str, str]]] = []
     for i, con in enumerate(scenario.data["connections"]):
         where = f"{src}: [[connections]] #{i + 1}"
-        s = port_ref(con["from"], where, "from", "output")
-        d = port_ref(con["to"], where, "to", "input")
+        ss = expand_ref(components, con["from"], where, "from")
+        ds = expand_ref(components, con["to"], where, "to")
+        if len(ss) != len(ds):  # whole -> whole of equal size, element or scalar -> element or scalar
+            raise UserError(
+                f"{where}: {con['from']} has {len(ss)} element(s) but {con['to']} has {len(ds)}; "
+                "connect arrays of equal size, or one element (y[k], 1-based) to a scalar or element."
+            )
+        for s_ref, d_ref in zip(ss, ds, strict=True):
+            pairs.append((i, con, s_ref, d_ref))
+    for i, con, s_ref, d_ref in pairs:
+        where = f"{src}: [[connections]] #{i + 1}"
+        s = port_ref(f"{s_ref[0]}.{s_ref[1]}", where, "from", "output")
+        d = port_ref(f"{d_ref[0]}.{d_ref[1]}", where, "to", "input")
         if d in seen:
             raise UserError(
                 f"{where} key 'to': input {con['to']} is already connected by [[connections]] "
@@ -288,7 +339,7 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                 )
             c = components[cname]
             if isinstance(c, FMUComponent):
-                if (cname, c.canon.get(var, var)) in seen:
+                if any((cname, p) in seen for p in c.expand(var, where, "target")):
                     raise UserError(
                         f"{where} key 'target': input {ev['target']} is driven by a connection; "
                         "setting it would be overwritten at the next step."
@@ -323,13 +374,22 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
         c = components[cname]
         ins, outs = ports(c)
         valid = list(outs) + list(ins) + list(getattr(c, "signal_names", ()))
+        if isinstance(c, FMUComponent):
+            valid += list(c.whole)
+            c.expand(port, where, alias)  # an element outside its array is named
         if port not in valid:
             raise UserError(
                 f"{where} key {alias!r}: component {cname!r} has no port or signal {port!r}"
                 f"{did_you_mean(port, valid)}"
             )
         if isinstance(c, FMUComponent):
-            c.port_type(port, f"{where} key {alias!r}")
+            for _, _, p in record_columns_of(components, alias, ref):
+                c.port_type(p, f"{where} key {alias!r}")
+                if c.array_of(p) and p in c.input_ports and (cname, p) not in seen:
+                    raise UserError(
+                        f"{where} key {alias!r}: {ref} is an element of an array input that no connection "
+                        "drives; record array inputs that are connected (or record their source)."
+                    )
     order = evaluation_order(components, connections, src)
     return System(scenario, components, connections, order)
 

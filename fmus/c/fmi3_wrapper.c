@@ -2,7 +2,9 @@
  * thin layer over fmu_common.c.  Model specifics live in the model file. */
 #include "fmi3Functions.h"
 #include "fmu_common.h"
+#include "fmi3_arrays.h"
 
+#include <math.h>
 #include <stddef.h>
 
 #define INST ((Instance *)instance)
@@ -108,15 +110,56 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance) { RET(fmu_enter_event_mode(
 fmi3Status fmi3Terminate(fmi3Instance instance) { RET(fmu_terminate(INST)); }
 fmi3Status fmi3Reset(fmi3Instance instance) { RET(fmu_reset(INST)); }
 
+/* Float64 values of vr[0..nvr-1] in order, an array variable contributing all its elements
+ * (row-major): the model's arrays (fmi3_arrays.h) copied element by element, scalars as before. */
+static fmi3Status float64_values(Instance *inst, const fmi3ValueReference vr[], size_t nvr, double *get,
+                                 const double *set, size_t nValues)
+{
+    const char *fname = get ? "fmi3GetFloat64" : "fmi3SetFloat64";
+    if (!inst) return fmi3Error;
+    if (set && fmu_check_phase(inst, fname, PHASES(PH_INSTANTIATED, PH_INIT, PH_STEP, PH_EVENT, PH_CONTINUOUS)))
+        return fmi3Error;
+    size_t k = 0;
+    for (size_t i = 0; i < nvr; i++) {
+        double *p = NULL;
+        size_t n = 1;
+        int a = model_array_float64(inst, vr[i], set != NULL, &p, &n);
+        if (a < 0) return fmi3Error;
+        if (k + (a ? n : 1) > nValues)
+            RET(fmu_fail(inst, "%s: nValues = %zu is less than the values of the %zu value references", fname,
+                         nValues, nvr));
+        if (!a) {
+            Status s = get ? fmu_get_float64(inst, &vr[i], 1, &get[k]) : fmu_set_float64(inst, &vr[i], 1, &set[k]);
+            if (s >= ST_ERROR) return (fmi3Status)s;
+            k++;
+            continue;
+        }
+        for (size_t j = 0; j < n; j++, k++) {
+            if (get) {
+                get[k] = p[j];
+            } else if (!isfinite(set[k])) {
+                RET(fmu_fail(inst, "%s: value reference %u element %zu: value %g is not finite", fname, vr[i],
+                             j + 1, set[k]));
+            } else {
+                p[j] = set[k];
+            }
+        }
+    }
+    if (k != nValues)
+        RET(fmu_fail(inst, "%s: nValues = %zu but the %zu value references have %zu values", fname, nValues,
+                     nvr, k));
+    return fmi3OK;
+}
+
 fmi3Status fmi3GetFloat64(fmi3Instance instance, VRS, fmi3Float64 values[], size_t nValues)
 {
-    (void)nValues;
+    if (model_array_float64) return float64_values(INST, vr, nvr, values, NULL, nValues);
     RET(fmu_get_float64(INST, vr, nvr, values));
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, VRS, const fmi3Float64 values[], size_t nValues)
 {
-    (void)nValues;
+    if (model_array_float64) return float64_values(INST, vr, nvr, NULL, values, nValues);
     RET(fmu_set_float64(INST, vr, nvr, values));
 }
 
@@ -242,14 +285,20 @@ fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueRefere
     return unsupported(instance, "fmi3GetAdjointDerivative");
 }
 
+/* Configuration Mode: between instantiation and initialization, for models with structural
+ * parameters (model_configuration of fmi3_arrays.h); the instance stays in its instantiated phase. */
 fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance)
 {
-    return unsupported(instance, "fmi3EnterConfigurationMode");
+    if (!model_configuration) return unsupported(instance, "fmi3EnterConfigurationMode");
+    if (fmu_check_phase(INST, "fmi3EnterConfigurationMode", PHASES(PH_INSTANTIATED))) return fmi3Error;
+    RET(model_configuration(INST, 1));
 }
 
 fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance)
 {
-    return unsupported(instance, "fmi3ExitConfigurationMode");
+    if (!model_configuration) return unsupported(instance, "fmi3ExitConfigurationMode");
+    if (fmu_check_phase(INST, "fmi3ExitConfigurationMode", PHASES(PH_INSTANTIATED))) return fmi3Error;
+    RET(model_configuration(INST, 0));
 }
 
 fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, VRS, fmi3Float64 intervals[],

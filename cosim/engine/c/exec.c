@@ -39,6 +39,8 @@ typedef struct {
     double *last3;     /* DO3: lastSuccessfulTime */
     double hop;        /* DO*: the FMU's own step if > 0 (a component step), else the run's h */
     int nsub;          /* DO*: sub-steps of hop per call (a step finer than the master's), 1 if < 2 */
+    size_t nvr;        /* SET3/GET3: number of value references (n values: an array's reference moves all
+                          its elements) */
 } op_t;
 
 /* One run: a single pointer argument, because ctypes' per-argument conversion costs more than
@@ -80,8 +82,8 @@ EXPORT int cosim_run_ops(const run_t *r) {
             }
             break;
         }
-        case SET3: s = ((set3_t)o->fn)(o->inst, o->vr, o->n, o->vals, o->n); break;
-        case GET3: s = ((get3_t)o->fn)(o->inst, o->vr, o->n, o->vals, o->n); break;
+        case SET3: s = ((set3_t)o->fn)(o->inst, o->vr, o->nvr, o->vals, o->n); break;
+        case GET3: s = ((get3_t)o->fn)(o->inst, o->vr, o->nvr, o->vals, o->n); break;
         default: s = 4; break;
         }
         info[0] = s;

@@ -1,0 +1,153 @@
+"""FMI 3 arrays (issue 12, item 2) on the project's own ArraySS test FMU (fmus/c/test_array_ss.c).
+
+ArraySS is x' = A x + B u, y = C x + D u with structural parameters n, m, r (set in Configuration
+Mode) and array parameters A[n,n], B[n,m], C[r,n], D[r,m], x0[n], array input u[m] and output
+y[r], stepped by exact zero-order hold.  The runs go through ``run_scenario`` / the CLI and are
+compared with ``fmpy.simulate_fmu`` (which sets array start values, but neither structural
+parameters nor array inputs) and, for the rest, with an independent scipy ZOH computation.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import testfmus
+from fmpy import simulate_fmu
+from scipy.linalg import expm
+
+from cosim.engine.run import run_scenario
+from cosim.engine.scenario import Scenario
+
+H, STOP = 0.01, 1.0
+ST = testfmus.ARRAY_SS_START
+
+
+@pytest.fixture(scope="module")
+def fmu() -> str:
+    return str(testfmus.array_ss_fmu())
+
+
+def scenario(out: Path, components, connections=(), record=None, stop=STOP, h=H) -> Scenario:
+    return Scenario.from_dict({
+        "run": {"name": "arrays", "stop": stop, "step": h, "output": str(out)},
+        "components": components, "connections": list(connections), "record": record or {},
+    })
+
+
+def run(sc: Scenario) -> pd.DataFrame:
+    res = run_scenario(sc)
+    assert res.status == "ok", res.message
+    return pd.read_parquet(res.out_dir / "signals.parquet")
+
+
+def zoh(A, B, C, D, x0, u, h):
+    """y_k = C x_k + D u_k, x_{k+1} = Ad x_k + Bd u_k with [[Ad, Bd], [0, I]] = expm([[A, B], [0, 0]] h)."""
+    A, B, C, D = map(np.atleast_2d, (A, B, C, D))
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = expm(M * h)
+    Ad, Bd = E[:n, :n], E[:n, n:]
+    x = np.array(x0, float)
+    ys = []
+    for uk in u:
+        ys.append(C @ x + D @ uk)
+        x = Ad @ x + Bd @ uk
+    return np.array(ys)
+
+
+def test_start_values_match_fmpy_sample_for_sample(fmu, tmp_path):
+    """Default shapes (n = 3, m = 2, r = 2), array start values set by both masters."""
+    params = {"u": [1.0, -0.5], "x0": [0.5, 0.0, -1.0], "D": [[0.0, 0.2], [0.1, 0.0]]}
+    df = run(scenario(tmp_path, {"p": {"fmu": fmu, "parameters": params}}, record={"y": "p.y"}))
+    flat = {k: [x for row in v for x in row] if isinstance(v[0], list) else v for k, v in params.items()}
+    ref = simulate_fmu(fmu, stop_time=STOP, step_size=H, output_interval=H, output=["y"], start_values=flat)
+    assert list(df.columns) == ["time", "y[1]", "y[2]"]
+    np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"])  # same grid, no one-step shift
+    np.testing.assert_array_equal(df["y[1]"].to_numpy(), ref["y"][:, 0])
+    np.testing.assert_array_equal(df["y[2]"].to_numpy(), ref["y"][:, 1])
+    # and both are the exact ZOH response
+    u = np.tile(params["u"], (len(df), 1))
+    y = zoh(ST["A"], ST["B"], ST["C"], np.array(params["D"]), params["x0"], u, H)
+    np.testing.assert_allclose(df[["y[1]", "y[2]"]].to_numpy(), y, rtol=1e-12, atol=1e-13)
+
+
+def stable(n: int, m: int, r: int, seed: int):
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    A -= (np.max(np.linalg.eigvals(A).real) + 1.0) * np.eye(n)  # shift the eigenvalues left of -1
+    return A, rng.normal(size=(n, m)), rng.normal(size=(r, n)), rng.normal(size=(r, m)), rng.normal(size=n)
+
+
+def test_structural_parameters_size_the_arrays_elements_connected(fmu, tmp_path):
+    """n = 5, m = 2, r = 3 set in Configuration Mode; scalar -> element inputs, element and whole records."""
+    A, B, C, D, x0 = stable(5, 2, 3, seed=7)
+    plant = {"fmu": fmu, "parameters": {"n": 5, "m": 2, "r": 3, "A": A.tolist(), "B": B.ravel().tolist(),
+                                        "C": C.tolist(), "D": D.tolist(), "x0": x0.tolist()}}
+    d1 = {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 7.0, "v0": 0.0}}
+    d2 = {"fmu": "Disturbance", "parameters": {"a_1": 0.5, "omega_1": 3.0, "phi_1": 1.0, "v0": 0.0}}
+    cons = [{"from": "d1.d", "to": "plant.u[1]"}, {"from": "d2.d", "to": "plant.u[2]"}]
+    rec = {"y": "plant.y", "y2": "plant.y[2]", "u": "plant.u"}
+    df = run(scenario(tmp_path, {"d1": d1, "d2": d2, "plant": plant}, cons, rec))
+    assert list(df.columns) == ["time", "y[1]", "y[2]", "y[3]", "y2", "u[1]", "u[2]"]
+    u = df[["u[1]", "u[2]"]].to_numpy()
+    assert np.ptp(u[:, 0]) > 1.0 and np.ptp(u[:, 1]) > 0.5  # the inputs reach the array
+    y = zoh(A, B, C, D, x0, u, H)
+    np.testing.assert_allclose(df[["y[1]", "y[2]", "y[3]"]].to_numpy(), y, rtol=1e-11, atol=1e-12)
+    np.testing.assert_array_equal(df["y2"].to_numpy(), df["y[2]"].to_numpy())
+
+
+def test_whole_array_connection_and_element_to_scalar(fmu, tmp_path):
+    """first.y (r = 2) -> second.u (m = 2) whole; second.y[1] -> a Gain block (element -> scalar)."""
+    A1, B1, C1, D1, x1 = stable(3, 2, 2, seed=1)
+    A2, B2, C2, D2, x2 = stable(4, 2, 2, seed=2)
+
+    def comp(A, B, C, D, x0):
+        n, m = B.shape
+        return {"fmu": fmu, "parameters": {"n": n, "m": m, "r": C.shape[0], "A": A.tolist(), "B": B.tolist(),
+                                           "C": C.tolist(), "D": D.tolist(), "x0": x0.tolist()}}
+
+    first = comp(A1, B1, C1, D1, x1)
+    first["parameters"]["u"] = [1.0, -2.0]
+    cons = [{"from": "first.y", "to": "second.u"}, {"from": "second.y[1]", "to": "g.in"}]
+    comps = {"first": first, "second": comp(A2, B2, C2, D2, x2),
+             "g": {"block": "Gain", "parameters": {"k": 2.0}}}
+    df = run(scenario(tmp_path, comps, cons, {"y1": "first.y", "y2": "second.y", "g": "g.out"}))
+    y1 = zoh(A1, B1, C1, D1, x1, np.tile([1.0, -2.0], (len(df), 1)), H)
+    np.testing.assert_allclose(df[["y1[1]", "y1[2]"]].to_numpy(), y1, rtol=1e-11, atol=1e-12)
+    y2 = zoh(A2, B2, C2, D2, x2, y1, H)
+    np.testing.assert_allclose(df[["y2[1]", "y2[2]"]].to_numpy(), y2, rtol=1e-11, atol=1e-12)
+    np.testing.assert_array_equal(df["g"].to_numpy(), 2.0 * df["y2[1]"].to_numpy())
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "cosim.cli", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def test_wrong_shape_exits_2_naming_the_key_and_both_shapes(fmu, tmp_path):
+    sc = write(tmp_path / "s.toml", f"""
+[run]
+stop = 0.1
+step = 0.01
+[components.plant]
+fmu = "{fmu}"
+parameters = {{ n = 2, A = [[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]] }}
+[record]
+y = "plant.y"
+""")
+    for cmd in ("validate", "run"):
+        p = cli(cmd, str(sc))
+        assert p.returncode == 2, p.stderr
+        assert "parameters.A" in p.stderr and "[2x2]" in p.stderr and "[2x3]" in p.stderr, p.stderr
+        assert "Traceback" not in p.stderr
