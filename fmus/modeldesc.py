@@ -62,6 +62,9 @@ class Structure:
     outputs: list[tuple[int, list[int] | None]] = field(default_factory=list)
     derivatives: list[tuple[int, list[int] | None]] = field(default_factory=list)
     initial_unknowns: list[tuple[int, list[int] | None]] = field(default_factory=list)
+    #: Model Exchange event indicators (value references of local continuous Float64 variables):
+    #: FMI 2 writes their number (numberOfEventIndicators), FMI 3 one <EventIndicator> each
+    event_indicators: list[tuple[int, list[int] | None]] = field(default_factory=list)
 
 
 @dataclass
@@ -77,6 +80,7 @@ class ModelInfo:
     stop_time: float = 1.0
     step_size: float = 1e-4
     fixed_internal_step: float | None = None  # FMI 3 CS only
+    step_events: bool = False  # ME: completedIntegratorStep may ask for event mode (FMI 3 declares it)
 
 
 def _num(x: float | int | bool | str | tuple) -> str:
@@ -142,19 +146,19 @@ def _default_experiment(info: ModelInfo) -> str:
     return f"  <DefaultExperiment{_attrs(pairs)}/>"
 
 
-def _header(version: str, info: ModelInfo, id_attr: str) -> str:
+def _header(version: str, info: ModelInfo, id_attr: str, n_indicators: int = 0) -> str:
     return ('<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription'
             + _attrs([("fmiVersion", version), ("modelName", info.name), (id_attr, info.guid),
                       ("description", info.description), ("generationTool", GENERATION_TOOL),
                       ("generationDateAndTime", info.generation_date),
                       ("variableNamingConvention", "flat")])
-            + (' numberOfEventIndicators="0"' if version == "2.0" else "") + ">")
+            + (f' numberOfEventIndicators="{n_indicators}"' if version == "2.0" else "") + ">")
 
 
 def _document(version: str, info: ModelInfo, id_attr: str, interface: list[str], variables: list[Variable],
-              variable_lines: list[str], structure_lines: list[str]) -> str:
+              variable_lines: list[str], structure_lines: list[str], n_indicators: int = 0) -> str:
     """The parts both FMI versions share, around the version-specific pieces."""
-    lines = [_header(version, info, id_attr), *interface, *_units_xml(variables, "  "),
+    lines = [_header(version, info, id_attr, n_indicators), *interface, *_units_xml(variables, "  "),
              *_type_definitions(variables, "  ", version.startswith("3")), "  <LogCategories>"]
     lines += [f"    <Category{_attrs([('name', n), ('description', d)])}/>" for n, d in _LOG_CATEGORIES]
     lines += ["  </LogCategories>", _default_experiment(info), "  <ModelVariables>", *variable_lines,
@@ -202,7 +206,8 @@ def fmi2_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -
             attr = f' index="{index[vr]}"' + ("" if dep is None else f' dependencies="{dep}"')
             struct_lines.append(f"      <Unknown{attr}/>")
         struct_lines.append(f"    </{section}>")
-    return _document("2.0", info, "guid", interface, variables, var_lines, struct_lines)
+    return _document("2.0", info, "guid", interface, variables, var_lines, struct_lines,
+                     len(structure.event_indicators))
 
 
 def fmi3_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -> str:
@@ -213,6 +218,8 @@ def fmi3_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -
     if info.kind == "cs" and info.fixed_internal_step is not None:
         caps.append(("fixedInternalStepSize", _num(info.fixed_internal_step)))
     caps += [("canGetAndSetFMUState", "true"), ("canSerializeFMUState", "true")]
+    if info.kind == "me" and info.step_events:  # FMI 3's default is false: the importer may skip the call
+        caps.append(("needsCompletedIntegratorStep", "true"))
     if info.kind == "cs":
         caps.append(("hasEventMode", "false"))
     interface = [f"  <{'CoSimulation' if info.kind == 'cs' else 'ModelExchange'}{_attrs(caps)}/>"]
@@ -237,7 +244,8 @@ def fmi3_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -
             var_lines.append(f"    <{v.type}{a}/>")
     struct_lines = []
     for tag, items in (("Output", structure.outputs), ("ContinuousStateDerivative", structure.derivatives),
-                       ("InitialUnknown", structure.initial_unknowns)):
+                       ("InitialUnknown", structure.initial_unknowns),
+                       ("EventIndicator", structure.event_indicators)):
         for vr, deps in items:
             dep = "" if deps is None else f' dependencies="{" ".join(str(d) for d in sorted(deps))}"'
             struct_lines.append(f'    <{tag} valueReference="{vr}"{dep}/>')

@@ -64,6 +64,7 @@ class FmuSpec:
     stop_time: float = 1.0
     step_size: float = 1e-4
     fixed_internal_step: float | None = None  # FMI 3 CS fixedInternalStepSize (test FMUs)
+    step_events: bool = False  # ME: completedIntegratorStep may ask for event mode (test FMUs)
 
 
 def fmi_header_dir() -> Path:
@@ -119,6 +120,8 @@ def spec_key(spec: FmuSpec) -> str:
                       spec.step_size, spec.variables, spec.structure)))
     if spec.fixed_internal_step is not None:
         add("fixed_internal_step", repr(spec.fixed_internal_step))
+    if spec.step_events:
+        add("step_events", "1")
     for f in _sources(spec) + _headers(spec):
         add(f, source_file(f).read_bytes())
     for name in sorted(spec.generated):
@@ -149,7 +152,7 @@ def model_description(spec: FmuSpec, guid: str) -> str:
     info = ModelInfo(name=spec.name, description=spec.description, guid=guid, kind=spec.kind,
                      source_files=sources, generation_date=generation_date(),
                      stop_time=spec.stop_time, step_size=spec.step_size,
-                     fixed_internal_step=spec.fixed_internal_step)
+                     fixed_internal_step=spec.fixed_internal_step, step_events=spec.step_events)
     writer = modeldesc.fmi2_xml if spec.fmi_version == 2 else modeldesc.fmi3_xml
     return writer(info, spec.variables, spec.structure)
 

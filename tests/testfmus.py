@@ -149,3 +149,96 @@ def array_ss_spec() -> package.FmuSpec:
 
 def array_ss_fmu() -> Path:
     return build(array_ss_spec())
+
+
+# --- Model Exchange with events (fmus/c/test_bounce.c, test_staircase.c, test_quantizer.c) ---------
+
+
+def _me_spec(name: str, fmi_version: int, source: str, description: str, variables: list[Variable],
+             structure: Structure, stop_time: float, step_size: float, step_events: bool = False
+             ) -> package.FmuSpec:
+    return package.FmuSpec(
+        name=name, fmi_version=fmi_version, kind="me", description=description,
+        model_sources=(source,), model_headers=(), variables=variables, structure=structure,
+        stop_time=stop_time, step_size=step_size, step_events=step_events)
+
+
+def bounce_spec(fmi_version: int) -> package.FmuSpec:
+    """BouncingMass (fmus/c/test_bounce.c): a state event from the indicator z = h; terminateSimulation
+    at the ``max_bounces``-th bounce (0: never)."""
+    v = [
+        Variable("time", 0, "independent", "continuous", description="simulation time", unit="s"),
+        Variable("h", 1, "output", "continuous", "Float64", "height above the floor"),
+        Variable("v", 2, "output", "continuous", "Float64", "velocity (up)", derivative=1),
+        Variable("der(v)", 3, "local", "continuous", "Float64", "acceleration", derivative=2),
+        Variable("z", 4, "local", "continuous", "Float64", "event indicator: h (1 at rest)"),
+        Variable("bounces", 5, "output", "discrete", "Int32", "impacts so far"),
+        Variable("h0", 10, "parameter", "fixed", "Float64", "initial height", start=1.0),
+        Variable("v0", 11, "parameter", "fixed", "Float64", "initial velocity", start=0.0),
+        Variable("g", 12, "parameter", "fixed", "Float64", "gravity", start=9.81),
+        Variable("e", 13, "parameter", "fixed", "Float64", "coefficient of restitution", start=0.7,
+                 min=0.0, max=1.0),
+        Variable("v_min", 14, "parameter", "fixed", "Float64", "slowest rebound (else at rest)",
+                 start=0.1),
+        Variable("max_bounces", 15, "parameter", "fixed", "Int32",
+                 "terminateSimulation at this bounce (0: never)", start=0),
+    ]
+    structure = Structure(outputs=[(1, []), (2, []), (5, [])], derivatives=[(2, None), (3, None)],
+                          initial_unknowns=[(1, None), (2, None), (3, None), (5, None)],
+                          event_indicators=[(4, None)])
+    return _me_spec("BouncingMass", fmi_version, "test_bounce.c",
+                    "Test FMU: a bouncing mass, state event z = h (fmus/c/test_bounce.c)", v, structure,
+                    3.0, 0.01)
+
+
+def staircase_spec(fmi_version: int) -> package.FmuSpec:
+    """Staircase (fmus/c/test_staircase.c): y steps by 1 every T s (time events), area' = y + u."""
+    v = [
+        Variable("time", 0, "independent", "continuous", description="simulation time", unit="s"),
+        Variable("u", 1, "input", "continuous", "Float64", "added to the area's rate", start=0.0),
+        Variable("y", 2, "output", "discrete", "Float64", "y0 + steps taken"),
+        Variable("area", 3, "output", "continuous", "Float64", "integral of y + u"),
+        Variable("der(area)", 4, "local", "continuous", "Float64", "y + u", derivative=3),
+        Variable("k", 5, "output", "discrete", "Int32", "steps taken"),
+        Variable("T", 10, "parameter", "fixed", "Float64", "period of the steps", start=0.25, unit="s"),
+        Variable("y0", 11, "parameter", "fixed", "Float64", "first level", start=0.0),
+    ]
+    structure = Structure(outputs=[(2, []), (3, []), (5, [])], derivatives=[(4, None)],
+                          initial_unknowns=[(2, None), (3, None), (4, None), (5, None)])
+    return _me_spec("Staircase", fmi_version, "test_staircase.c",
+                    "Test FMU: a staircase, time events every T (fmus/c/test_staircase.c)", v, structure,
+                    2.0, 0.01)
+
+
+def quantizer_spec(fmi_version: int) -> package.FmuSpec:
+    """Quantizer (fmus/c/test_quantizer.c): x' = a cos(omega t) + u; q = quantized x, updated in
+    step events (completedIntegratorStep asks for event mode once |x - q| >= quantum)."""
+    v = [
+        Variable("time", 0, "independent", "continuous", description="simulation time", unit="s"),
+        Variable("u", 1, "input", "continuous", "Float64", "added to x's rate", start=0.0),
+        Variable("x", 2, "output", "continuous", "Float64", "the continuous state"),
+        Variable("der(x)", 3, "local", "continuous", "Float64", "a cos(omega t) + u", derivative=2),
+        Variable("q", 4, "output", "discrete", "Float64", "x quantized at the integrator's steps"),
+        Variable("updates", 5, "output", "discrete", "Int32", "step events that changed q"),
+        Variable("a", 10, "parameter", "fixed", "Float64", "amplitude of x's rate", start=1.0),
+        Variable("omega", 11, "parameter", "fixed", "Float64", "angular frequency", start=3.141592653589793,
+                 unit="rad/s"),
+        Variable("quantum", 12, "parameter", "fixed", "Float64", "quantization step", start=0.1),
+    ]
+    structure = Structure(outputs=[(2, []), (4, []), (5, [])], derivatives=[(3, None)],
+                          initial_unknowns=[(2, None), (3, None), (4, None), (5, None)])
+    return _me_spec("Quantizer", fmi_version, "test_quantizer.c",
+                    "Test FMU: a quantizer, step events (fmus/c/test_quantizer.c)", v, structure, 2.0, 0.01,
+                    step_events=True)
+
+
+def bounce_fmu(fmi_version: int) -> Path:
+    return build(bounce_spec(fmi_version))
+
+
+def staircase_fmu(fmi_version: int) -> Path:
+    return build(staircase_spec(fmi_version))
+
+
+def quantizer_fmu(fmi_version: int) -> Path:
+    return build(quantizer_spec(fmi_version))

@@ -98,8 +98,10 @@ def run(args: argparse.Namespace) -> int:
         scenario, out_dir=args.out, isolated=True, progress=not args.no_progress, timeout=args.timeout
     )
     line = summary_line(scenario, res)
-    if res.status == "ok":
+    if res.status in ("ok", "terminated"):  # terminated: the model ended the run (terminateSimulation)
         print(line)
+        if res.status == "terminated":
+            print(f"simulation terminated by the model: {res.message}")
         return 0
     if res.status == "crashed" and sys.stderr.isatty():  # the dead child's progress bar is still on the line
         sys.stderr.write("\r\x1b[K")

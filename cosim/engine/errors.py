@@ -20,6 +20,18 @@ class SimulationError(Exception):
     """A run failed while simulating; the message carries the FMU's own log."""
 
 
+class Terminated(Exception):
+    """An FMU asked to end the simulation (``terminateSimulation``): a normal end, not a failure.
+
+    Raised inside the step plan by a Model-Exchange FMU's step; the run ends with status
+    ``"terminated"``, its rows up to the last communication point kept (CLI exit 0).
+    """
+
+    def __init__(self, component: str, t: float) -> None:
+        super().__init__(component, t)
+        self.component, self.t = component, t
+
+
 class StepFailure(Exception):
     """Raised inside the compiled step plan (``cosim.engine.plan``); carries where and why.
 

@@ -9,6 +9,27 @@ so the compiled step plan (``cosim.engine.plan``) calls C directly.
 Model-Exchange FMUs get a ``do_step(t, h)`` that integrates the FMU's
 derivatives over one communication step with fmpy's CVode (BDF, error
 controlled), inputs held constant (zero-order hold) over the step.
+
+Events of Model-Exchange FMUs (FMI 2 and 3), handled inside ``do_step``, so an
+event that falls inside a communication step [t, t + h] never moves the grid:
+
+* **state events**: CVode's root finding on the FMU's event indicators stops the
+  integration where an indicator changes sign (and an indicator whose sign the
+  master's new inputs at t flipped is an event at t);
+* **time events**: the ``nextEventTime`` of the last event iteration bounds the
+  integration; within 1e-12 s of t + h it is handled at t + h;
+* **step events**: ``completedIntegratorStep`` (called wherever an integration
+  piece ends) asking for event mode.
+
+At an event the inputs stay held (the values set at t), the FMU goes to event
+mode, ``newDiscreteStates`` / ``updateDiscreteStates`` is repeated until it needs
+no further update (the event iteration), back to continuous-time mode, and
+CVode restarts from the FMU's states (new values if
+``valuesOfContinuousStatesChanged``, new nominals); the integration resumes to
+the next event or t + h.  Outputs are read at the communication points only
+(not at the events).  ``terminateSimulation`` from an event iteration or
+``completedIntegratorStep`` raises ``cosim.engine.errors.Terminated``: the run
+ends with status ``"terminated"``, its rows up to t kept.
 """
 
 from __future__ import annotations
@@ -42,7 +63,7 @@ from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2CallbackFunctions, fmi2CallbackL
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from cosim.engine.archive import ArchiveInfo, extract_checked
-from cosim.engine.errors import SimulationError, UserError
+from cosim.engine.errors import SimulationError, Terminated, UserError
 from cosim.engine.suggest import did_you_mean
 
 REAL_TYPES = ("Real", "Float64")
@@ -91,6 +112,11 @@ _LOG_LINES = 50
 #: Model-Exchange integration: CVode (BDF) relative tolerance, and abstol = nominal * ME_RTOL * ME_ABS_SCALE
 ME_RTOL = 1e-10
 ME_ABS_SCALE = 1e-4
+#: an event iteration that needs more discrete-state updates than this is a modelling error (chattering)
+ME_MAX_EVENT_ITERATIONS = 100
+#: events (time events, integration pieces) this close to a communication point are at it, in seconds:
+#: CVode cannot step across a gap of rounding size
+ME_TIME_TOL = 1e-12
 
 
 class FMUComponent:
@@ -136,11 +162,6 @@ class FMUComponent:
                 f"this platform (it offers {have}); remove 'kind' or set it to {info.kinds[0]!r}."
             )
         self.kind = kind
-        if kind == "me" and self.md.numberOfEventIndicators:
-            raise UserError(
-                f"{self.where}: Model-Exchange FMU {str(info.path)!r} has event indicators; cosim "
-                "integrates continuous-only ME FMUs. Use its Co-Simulation build."
-            )
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.parameters = dict(parameters or {})
         # structural parameters first: the arrays' shapes follow their values (Configuration Mode)
@@ -606,7 +627,10 @@ class FMUComponent:
                 args = (True, *twin.do_args) if twin.fmi3 else (1,)
                 s = twin.raw_do(twin.handle, start, h, *args)
             else:
-                s = twin.do_step(start, h)
+                try:
+                    s = twin.do_step(start, h)
+                except Terminated:  # the model ends the run in its first step: a normal end
+                    s = 0
             if s > 1:
                 raise UserError(
                     f"{self.where}: the FMU refuses the communication step [run] step = {h:g} s "
@@ -727,19 +751,13 @@ class FMUComponent:
                     super().__del__()
 
         fmu, md = self.fmu, self.md
-        if self.fmi3:
-            while True:
-                r = fmu.updateDiscreteStates()
-                if not r[0]:
-                    break
-        else:
-            while True:
-                info = fmu.newDiscreteStates()
-                if not info[0]:
-                    break
+        self.next_event: float | None = None  # nextEventTime of the last event iteration
+        if self._event_iteration():
+            raise RuntimeError("the model requested terminateSimulation during its initial event iteration")
         fmu.enterContinuousTimeMode()
         nx = n_states(md)  # array states count with their dimensions
         self.nx = nx
+        self.nz = int(md.numberOfEventIndicators or 0)
 
         class _NoInput:
             @staticmethod
@@ -757,7 +775,7 @@ class FMUComponent:
 
         self.solver = _Solver(
             nx=nx,
-            nz=0,
+            nz=self.nz,
             get_x=fmu.getContinuousStates,
             set_x=fmu.setContinuousStates,
             get_dx=get_dx,
@@ -769,19 +787,91 @@ class FMUComponent:
             relativeTolerance=ME_RTOL,
             maxNumSteps=100000,
         )
+        if self.nz:  # the indicators at the end of the last step: their signs, to see input events
+            self._z = (c_double * self.nz)()
+            fmu.getEventIndicators(self._z, self.nz)
+            self._z_end = [z > 0 for z in self._z]
+
+    def _event_iteration(self) -> bool:
+        """Update the discrete states until the FMU needs no further update (FMU in event mode).
+
+        Keeps ``nextEventTime`` in ``self.next_event``; returns whether the FMU asked to terminate.
+        """
+        update = self.fmu.updateDiscreteStates if self.fmi3 else self.fmu.newDiscreteStates
+        for _ in range(ME_MAX_EVENT_ITERATIONS):
+            need, terminate, _nominals, _values, defined, t_next = update()
+            if terminate:
+                return True
+            if not need:
+                self.next_event = float(t_next) if defined else None
+                return False
+        raise RuntimeError(
+            f"the event iteration did not converge: newDiscreteStatesNeeded after "
+            f"{ME_MAX_EVENT_ITERATIONS} updates (a chattering model?)"
+        )
+
+    def _handle_event(self, t: float) -> None:
+        """One event at t: event mode, the event iteration, continuous-time mode, CVode restarted at t.
+
+        The restart re-reads the states and their nominals in any case, which is what
+        ``valuesOfContinuousStatesChanged`` / ``nominalsOfContinuousStatesChanged`` ask for (and
+        the derivatives may jump at any event, so a multistep method must not extrapolate across).
+        """
+        fmu = self.fmu
+        fmu.enterEventMode()
+        if self._event_iteration():
+            raise Terminated(self.name, t)
+        fmu.enterContinuousTimeMode()
+        self.solver.reset(t)
 
     def do_step(self, t: float, h: float) -> int:
-        """One communication step of a Model-Exchange FMU: inputs held (ZOH), CVode integrates t -> t+h."""
+        """One communication step of a Model-Exchange FMU: inputs held (ZOH), CVode integrates t -> t+h,
+        stopping at each event inside the step to handle it (see the module docstring)."""
         try:
-            # the inputs jumped at t: restart the multistep method instead of extrapolating across the jump
-            self.solver.reset(t)
-            self.solver.step(t, t + h)
-            self.fmu.setTime(t + h)
-            self.fmu.completedIntegratorStep()
+            self._integrate(t, t + h)
+        except Terminated:
+            raise
         except Exception as exc:
             self.log.append(f"[Error] integration failed: {exc}")
             return 3
         return 0
+
+    def _integrate(self, t: float, end: float) -> None:
+        fmu, solver = self.fmu, self.solver
+        if self.nz:  # new inputs at t may have moved an indicator across zero: an event at t
+            fmu.getEventIndicators(self._z, self.nz)
+            if [z > 0 for z in self._z] != self._z_end:
+                self._handle_event(t)
+        # the inputs jumped at t: restart the multistep method instead of extrapolating across the jump
+        solver.reset(t)
+        at_t = 0  # events in a row without time moving on
+        while True:
+            te = self.next_event
+            if te is not None and te < t - ME_TIME_TOL:
+                raise RuntimeError(f"the FMU's nextEventTime {te:.17g} s is before its time {t:.17g} s")
+            timed = te is not None and te <= end + ME_TIME_TOL
+            stop = te if timed and te < end - ME_TIME_TOL else end
+            state_event, t0 = False, t
+            if stop - t > ME_TIME_TOL:
+                state_event, _, t = solver.step(t, stop)
+            else:  # a gap of rounding size (a time event just before the communication point)
+                t = max(stop, t)
+            at_t = at_t + 1 if t - t0 <= ME_TIME_TOL else 0
+            if at_t > ME_MAX_EVENT_ITERATIONS:
+                raise RuntimeError(f"{at_t} events at t = {t:.17g} s without time moving on (chattering?)")
+            fmu.setTime(t)
+            step_event, terminate = fmu.completedIntegratorStep()
+            if terminate:
+                raise Terminated(self.name, t)
+            if state_event or step_event or (timed and t >= stop - ME_TIME_TOL):
+                self._handle_event(t)
+            if t >= end - ME_TIME_TOL:
+                break
+        if t != end:
+            fmu.setTime(end)
+        if self.nz:
+            fmu.getEventIndicators(self._z, self.nz)
+            self._z_end = [z > 0 for z in self._z]
 
 
 def shape_of(md: Any, var: Any, structural: dict[int, int] | None = None) -> tuple[int, ...]:
@@ -848,8 +938,6 @@ def capability(info: ArchiveInfo) -> list[str]:
             why = "no binary for this platform"
         elif clocks:
             why = f"it has Clock variables ({', '.join(clocks[:3])}), which cosim does not drive"
-        elif kind == "me" and md.numberOfEventIndicators:
-            why = f"it has {md.numberOfEventIndicators} event indicators (state events are not implemented)"
         else:
             why = ""
         out.append(f"{label}: {'yes' if not why else 'no, ' + why}")

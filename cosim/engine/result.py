@@ -14,7 +14,9 @@ class RunResult:
     ----------
     status : str
         ``"ok"``, ``"failed"`` (an FMU or block error, NaN), ``"interrupted"``
-        (Ctrl-C, SIGTERM), ``"timed out"`` or ``"crashed"`` (the process died; its folder recovered).
+        (Ctrl-C, SIGTERM), ``"timed out"``, ``"crashed"`` (the process died; its folder recovered) or
+        ``"terminated"`` (an FMU asked to end the simulation, terminateSimulation: a normal end, rows
+        up to the last communication point kept).
     out_dir : pathlib.Path
         The run folder: ``signals.parquet`` and ``run.json``.
     message : str
@@ -27,7 +29,7 @@ class RunResult:
         The signal that ended the run's process, when it died of one.
     """
 
-    status: str  # "ok" | "failed" | "interrupted" | "timed out" | "crashed" (the isolated path)
+    status: str  # "ok" | "terminated" | "failed" | "interrupted" | "timed out" | "crashed" (isolated path)
     out_dir: Path
     message: str
     wall_time: float

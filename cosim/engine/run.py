@@ -24,7 +24,7 @@ from typing import Any
 from cosim.engine import events as manipulator
 from cosim.engine import plugins, runfolder
 from cosim.engine.blocks import provenance, source_hashes
-from cosim.engine.errors import SimulationError
+from cosim.engine.errors import SimulationError, Terminated
 from cosim.engine.isolate import run_isolated
 from cosim.engine.native_loop import make_plan
 from cosim.engine.plan import Plan, StepFailure, describe_failure
@@ -171,6 +171,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
     bar = None
     loop_time = 0.0  # inside the compiled loop only: the per-step cost, without loading or compiling
     r = 0
+    c0 = None  # when the running chunk of steps started
     old_term = _trap_sigterm()
     try:
         for name, c in system.fmus().items():
@@ -220,6 +221,14 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
             if r >= cap or (r and recorder.due()):
                 recorder.flush(r)
                 r = 0
+    except Terminated as exc:  # the model ended the run (terminateSimulation): a normal end, rows kept
+        r = getattr(exc, "cosim_rows", r)
+        n_done = getattr(exc, "cosim_step", n_done)
+        status = "terminated"
+        if c0 is not None:  # the chunk the model ended counts as loop time
+            loop_time += time.perf_counter() - c0
+        message = (f"component {exc.component!r} requested terminateSimulation at t = {exc.t:.9g} s; "
+                   f"recorded up to t = {t0 + n_done * h:.9g} s")
     except StepFailure as exc:
         r = getattr(exc, "cosim_rows", r)
         n_done = getattr(exc, "cosim_step", n_done)

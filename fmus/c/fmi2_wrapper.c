@@ -167,14 +167,16 @@ fmi2Status fmi2EnterEventMode(fmi2Component c) { RET(fmu_enter_event_mode(INST, 
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *info)
 {
-    if (fmu_check_phase(INST, "fmi2NewDiscreteStates", PHASES(PH_EVENT))) return fmi2Error;
-    info->newDiscreteStatesNeeded = fmi2False;
-    info->terminateSimulation = fmi2False;
-    info->nominalsOfContinuousStatesChanged = fmi2False;
-    info->valuesOfContinuousStatesChanged = fmi2False;
-    info->nextEventTimeDefined = fmi2False;
-    info->nextEventTime = 0.0;
-    return fmi2OK;
+    EventInfo e;
+    Status s = fmu_update_discrete(INST, "fmi2NewDiscreteStates", &e);
+    if (s >= ST_ERROR) RET(s);
+    info->newDiscreteStatesNeeded = e.discrete_states_need_update ? fmi2True : fmi2False;
+    info->terminateSimulation = e.terminate ? fmi2True : fmi2False;
+    info->nominalsOfContinuousStatesChanged = e.nominals_changed ? fmi2True : fmi2False;
+    info->valuesOfContinuousStatesChanged = e.values_changed ? fmi2True : fmi2False;
+    info->nextEventTimeDefined = e.next_event_time_defined ? fmi2True : fmi2False;
+    info->nextEventTime = e.next_event_time;
+    RET(s);
 }
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c)
@@ -200,11 +202,7 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size
     RET(fmu_get_nominals(INST, x, nx));
 }
 
-fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t nz)
-{
-    (void)z;
-    return nz ? unsupported(c, "event indicators") : fmi2OK;
-}
+fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real z[], size_t nz) { RET(fmu_get_z(INST, z, nz)); }
 
 /* ---- Co-Simulation ---- */
 

@@ -363,14 +363,16 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime)
 {
-    if (fmu_check_phase(INST, "fmi3UpdateDiscreteStates", PHASES(PH_EVENT))) return fmi3Error;
-    *discreteStatesNeedUpdate = fmi3False;
-    *terminateSimulation = fmi3False;
-    *nominalsOfContinuousStatesChanged = fmi3False;
-    *valuesOfContinuousStatesChanged = fmi3False;
-    *nextEventTimeDefined = fmi3False;
-    *nextEventTime = 0.0;
-    return fmi3OK;
+    EventInfo e;
+    Status s = fmu_update_discrete(INST, "fmi3UpdateDiscreteStates", &e);
+    if (s >= ST_ERROR) RET(s);
+    *discreteStatesNeedUpdate = e.discrete_states_need_update != 0;
+    *terminateSimulation = e.terminate != 0;
+    *nominalsOfContinuousStatesChanged = e.nominals_changed != 0;
+    *valuesOfContinuousStatesChanged = e.values_changed != 0;
+    *nextEventTimeDefined = e.next_event_time_defined != 0;
+    *nextEventTime = e.next_event_time;
+    RET(s);
 }
 
 /* ---- Model Exchange ---- */
@@ -405,8 +407,7 @@ fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 
 
 fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 z[], size_t nz)
 {
-    (void)z;
-    return nz ? unsupported(instance, "event indicators") : fmi3OK;
+    RET(fmu_get_z(INST, z, nz));
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 x[], size_t nx) { RET(fmu_get_x(INST, x, nx)); }
@@ -419,7 +420,7 @@ fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *n)
 {
     if (!instance) return fmi3Error;
-    *n = 0;
+    *n = model_nz();
     return fmi3OK;
 }
 

@@ -173,12 +173,13 @@ Status fmu_enter_continuous_mode(Instance *inst, const char *fname)
     return ST_OK;
 }
 
-/* Our models have no state events: the integrator never has to stop. */
+/* A model without step events never asks the integrator to stop (the weak default below). */
 Status fmu_completed_integrator_step(Instance *inst, const char *fname, int *enter_event, int *terminate)
 {
     if (fmu_check_phase(inst, fname, PHASES(PH_CONTINUOUS))) return ST_ERROR;
     *enter_event = 0;
     *terminate = 0;
+    model_completed_step(inst, enter_event, terminate);
     return ST_OK;
 }
 
@@ -377,4 +378,38 @@ Status fmu_get_nominals(Instance *inst, double x[], size_t nx)
     if (fmu_check_nx(inst, "getNominalsOfContinuousStates", nx)) return ST_ERROR;
     model_get_nominals(x);
     return ST_OK;
+}
+
+/* ---- events: weak defaults for models without any (no indicators, no time or step events) ---- */
+
+__attribute__((weak)) size_t model_nz(void) { return 0; }
+__attribute__((weak)) void model_get_z(Instance *inst, double z[]) { (void)inst; (void)z; }
+
+__attribute__((weak)) Status model_update_discrete(Instance *inst, EventInfo *info)
+{
+    (void)inst; (void)info;
+    return ST_OK;
+}
+
+__attribute__((weak)) void model_completed_step(Instance *inst, int *enter_event, int *terminate)
+{
+    (void)inst; (void)enter_event; (void)terminate;
+}
+
+Status fmu_get_z(Instance *inst, double z[], size_t nz)
+{
+    if (!inst) return ST_ERROR;
+    if (nz != model_nz())
+        return fmu_fail(inst, "getEventIndicators: nz=%zu but the model has %zu event indicators", nz, model_nz());
+    if (nz) model_get_z(inst, z);
+    return ST_OK;
+}
+
+Status fmu_update_discrete(Instance *inst, const char *fname, EventInfo *info)
+{
+    if (fmu_check_phase(inst, fname, PHASES(PH_EVENT))) return ST_ERROR;
+    memset(info, 0, sizeof *info);
+    Status s = model_update_discrete(inst, info);
+    if (s >= ST_ERROR) inst->phase = PH_ERROR;
+    return s;
 }

@@ -84,6 +84,18 @@ Status fmu_set_x(Instance *inst, const double x[], size_t nx);
 Status fmu_get_dx(Instance *inst, double dx[], size_t nx);
 Status fmu_get_nominals(Instance *inst, double x[], size_t nx);
 Status fmu_check_nx(Instance *inst, const char *fname, size_t nx);
+/* Events (Model Exchange): the eventInfo of fmi2NewDiscreteStates / the out-arguments of
+ * fmi3UpdateDiscreteStates, in one version-independent struct (all zero = nothing happened). */
+typedef struct {
+    int discrete_states_need_update;  /* newDiscreteStatesNeeded / discreteStatesNeedUpdate */
+    int terminate;                    /* terminateSimulation */
+    int nominals_changed;             /* nominalsOfContinuousStatesChanged */
+    int values_changed;               /* valuesOfContinuousStatesChanged */
+    int next_event_time_defined;
+    double next_event_time;
+} EventInfo;
+Status fmu_get_z(Instance *inst, double z[], size_t nz);
+Status fmu_update_discrete(Instance *inst, const char *fname, EventInfo *info);
 
 /* ---- the model interface, implemented once per model ---- */
 size_t model_state_size(void);
@@ -104,5 +116,12 @@ void model_get_x(Instance *inst, double x[]);
 void model_set_x(Instance *inst, const double x[]);
 void model_get_dx(Instance *inst, double dx[]);
 void model_get_nominals(double x[]);                      /* typical magnitudes of x (solver tolerances) */
+/* Optional events (weak defaults in fmu_common.c: no event indicators, no time or step events, so
+ * the existing models are unchanged).  model_update_discrete runs in event mode at inst->time (also
+ * right after initialization) with *info zeroed; model_completed_step after each integrator step. */
+size_t model_nz(void);                                    /* event indicators */
+void model_get_z(Instance *inst, double z[]);
+Status model_update_discrete(Instance *inst, EventInfo *info);
+void model_completed_step(Instance *inst, int *enter_event, int *terminate);
 
 #endif

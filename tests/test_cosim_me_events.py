@@ -1,0 +1,220 @@
+"""Model Exchange with events (issue 12, item 3) on the project's own ME test FMUs, FMI 2 and 3.
+
+* BouncingMass (fmus/c/test_bounce.c): a state event from the indicator z = h, v := -e v at impact,
+  terminateSimulation at the ``max_bounces``-th bounce;
+* Staircase (fmus/c/test_staircase.c): time events, y steps by 1 every T s (nextEventTime);
+* Quantizer (fmus/c/test_quantizer.c): step events, completedIntegratorStep asks for event mode.
+
+Each run is cross-checked against ``fmpy.simulate_fmu`` (ME, CVode) on the same output grid
+(output_interval = the communication step): the time columns are the same (no one-step shift) and
+the FMI cross-check rule holds (a tube of +-10 % of the reference's range, at most 10 % of the samples
+outside).  Independently of fmpy: the bounce times and heights of the analytic ballistic solution,
+the staircase's values and area at every communication point, the quantizer's rule replayed on its
+analytic state, and terminateSimulation -> status ``terminated`` with the rows on disk.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import test_cosim_validate_probe as probe
+import testfmus
+from fmpy import simulate_fmu
+from fmpy.validation import validate_fmu
+
+from cosim.engine.archive import check_fmu_archive
+from cosim.engine.fmu import capability
+from cosim.engine.run import run_scenario
+from cosim.engine.scenario import Scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+H = 0.01  # communication step = fmpy's output interval
+G, E, H0, V_MIN = 9.81, 0.7, 1.0, 0.1  # BouncingMass defaults
+
+
+def scenario(out: Path, fmu: Path, record: dict, stop: float, parameters: dict | None = None) -> Scenario:
+    return Scenario.from_dict({
+        "run": {"name": "events", "stop": stop, "step": H, "output": str(out)},
+        "components": {"p": {"fmu": str(fmu), "parameters": parameters or {}}},
+        "record": record,
+    })
+
+
+def run(out: Path, fmu: Path, record: dict, stop: float, parameters: dict | None = None,
+        status: str = "ok") -> pd.DataFrame:
+    res = run_scenario(scenario(out, fmu, record, stop, parameters))
+    assert res.status == status, res.message
+    return pd.read_parquet(res.out_dir / "signals.parquet")
+
+
+def reference(fmu: Path, names: list[str], stop: float, parameters: dict | None = None, rtol: float = 1e-5):
+    return simulate_fmu(str(fmu), stop_time=stop, output_interval=H, record_events=False, output=names,
+                        start_values=parameters or {}, relative_tolerance=rtol)
+
+
+def assert_cross_check(df: pd.DataFrame, ref, columns: dict[str, str]) -> None:
+    """Same time grid, and the FMI cross-check tube: +-10 % of the reference's range, <= 10 % outside."""
+    np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"])  # no one-step shift
+    for alias, name in columns.items():
+        x, r = df[alias].to_numpy(dtype=float), np.asarray(ref[name], dtype=float)
+        outside = np.abs(x - r) > 0.1 * max(np.ptp(r), 1e-12)
+        assert outside.mean() <= 0.1, (name, outside.mean())
+
+
+def bounce_times(n: int, h0: float = H0, g: float = G, e: float = E) -> np.ndarray:
+    """Impact times of the ballistic solution: t1 = sqrt(2 h0 / g), then flights of 2 e^k v1 / g."""
+    v1 = math.sqrt(2 * g * h0)
+    flights = [2 * e**k * v1 / g for k in range(1, n)]
+    return math.sqrt(2 * h0 / g) + np.concatenate([[0.0], np.cumsum(flights)])
+
+
+def ballistic_height(t: np.ndarray, impacts: np.ndarray, h0: float = H0, g: float = G, e: float = E):
+    """h(t) of the ballistic solution between the impacts (rest after the last one)."""
+    v1 = math.sqrt(2 * g * h0)
+    h = np.empty_like(t)
+    for j, tj in enumerate(t):
+        k = int(np.searchsorted(impacts, tj, side="right"))  # impacts so far
+        if k == 0:
+            h[j] = h0 - g * tj**2 / 2
+        elif k == len(impacts):
+            h[j] = 0.0
+        else:
+            s, v = tj - impacts[k - 1], e**k * v1
+            h[j] = v * s - g * s**2 / 2
+    return h
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_bouncing_mass_state_events(tmp_path, fmi):
+    """State events: impacts where z = h crosses zero, located by CVode inside the steps."""
+    fmu = testfmus.bounce_fmu(fmi)
+    assert validate_fmu(str(fmu)) == []  # fmpy's schema and rule validation of our modelDescription.xml
+    df = run(tmp_path, fmu, {"h": "p.h", "v": "p.v", "n": "p.bounces"}, 3.0)
+    t = df["time"].to_numpy()
+    assert len(t) == 301
+    ref = reference(fmu, ["h", "v", "bounces"], 3.0)
+    assert_cross_check(df, ref, {"h": "h", "v": "v", "n": "bounces"})
+    tight = reference(fmu, ["h", "v", "bounces"], 3.0, rtol=1e-9)
+    np.testing.assert_allclose(df["h"], tight["h"], atol=1e-5)
+    np.testing.assert_array_equal(df["n"], tight["bounces"])
+    # the analytic solution: rebound speeds e^k v1 until one is below v_min (11 bounces here)
+    v1 = math.sqrt(2 * G * H0)
+    n_bounces = next(k for k in range(1, 100) if E**k * v1 < V_MIN)
+    impacts = bounce_times(n_bounces)
+    assert df["n"].iloc[-1] == n_bounces == 11
+    near = np.min(np.abs(t[:, None] - impacts[None, :]), axis=1) < 1e-9
+    np.testing.assert_array_equal(df["n"].to_numpy()[~near], np.searchsorted(impacts, t[~near], side="right"))
+    np.testing.assert_allclose(df["h"], ballistic_height(t, impacts), atol=1e-7)
+    assert (df["h"] >= -1e-9).all()  # never below the floor at a communication point
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_terminate_simulation_ends_the_run_terminated_with_its_rows(tmp_path, fmi):
+    """max_bounces = 3: the model asks to terminate at the 3rd impact; the rows up to then are kept."""
+    fmu = testfmus.bounce_fmu(fmi)
+    t3 = bounce_times(3)[-1]
+    res = run_scenario(scenario(tmp_path, fmu, {"h": "p.h", "n": "p.bounces"}, 3.0, {"max_bounces": 3}))
+    assert res.status == "terminated", res.message
+    said = re.search(r"requested terminateSimulation at t = (\S+) s", res.message)
+    assert said and float(said.group(1)) == pytest.approx(t3, abs=1e-6)  # the impact, found by CVode
+    doc = json.loads((tmp_path / "run.json").read_text())
+    assert doc["status"] == "terminated" and doc["steps"] == res.steps == math.floor(t3 / H)
+    df = res.signals()  # readable, through the public reader
+    t = df["time"].to_numpy()
+    assert t[-1] == pytest.approx(math.floor(t3 / H) * H, abs=1e-12) and t[-1] <= t3
+    assert df["n"].iloc[-1] == 2  # the 3rd impact is after the last communication point
+    ref = reference(fmu, ["h", "bounces"], 3.0, {"max_bounces": 3})
+    assert_cross_check(df, ref, {"h": "h", "n": "bounces"})  # fmpy stops at the same sample
+
+
+def test_cli_exit_code_of_a_terminated_run_is_0(tmp_path):
+    """`cosim run` of a run the model terminated: exit 0, the status and the reason on stdout."""
+    path = tmp_path / "bounce.toml"
+    path.write_text(
+        f'[run]\nname = "bounce"\nstop = 3.0\nstep = {H}\noutput = "{tmp_path / "out"}"\n'
+        f'[components.p]\nfmu = "{testfmus.bounce_fmu(2)}"\nparameters = {{ max_bounces = 2 }}\n'
+        '[record]\nh = "p.h"\n')
+    p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(path), "--no-progress"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith("terminated: bounce") and "requested terminateSimulation" in p.stdout
+    assert json.loads((tmp_path / "out" / "run.json").read_text())["status"] == "terminated"
+    t2 = bounce_times(2)[-1]
+    assert pd.read_parquet(tmp_path / "out" / "signals.parquet")["time"].iloc[-1] <= t2
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("period", [0.25, 0.123])  # events on the grid / inside the steps
+def test_staircase_time_events(tmp_path, fmi, period):
+    """Time events: y = floor(t / T) at every communication point; the area proves the integrator
+    stopped at each event inside a step (integrating across it would smear the corner)."""
+    fmu = testfmus.staircase_fmu(fmi)
+    assert validate_fmu(str(fmu)) == []
+    df = run(tmp_path, fmu, {"y": "p.y", "a": "p.area", "k": "p.k"}, 2.0, {"T": period})
+    t = df["time"].to_numpy()
+    k = np.floor(t / period + 1e-9)  # steps taken by t (an event at a communication point is handled)
+    np.testing.assert_array_equal(df["y"].to_numpy(), k)
+    np.testing.assert_array_equal(df["k"].to_numpy(), k)
+    area = period * k * (k - 1) / 2 + k * (t - k * period)  # integral of the staircase
+    np.testing.assert_allclose(df["a"].to_numpy(), area, rtol=0, atol=1e-9)
+    ref = reference(fmu, ["y", "area", "k"], 2.0, {"T": period})
+    assert_cross_check(df, ref, {"y": "y", "a": "area", "k": "k"})
+    np.testing.assert_array_equal(df["y"].to_numpy(), ref["y"])  # discrete: the same values
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_quantizer_step_events(tmp_path, fmi):
+    """Step events: q is re-quantized when completedIntegratorStep finds |x - q| >= quantum."""
+    fmu = testfmus.quantizer_fmu(fmi)
+    assert validate_fmu(str(fmu)) == []
+    df = run(tmp_path, fmu, {"x": "p.x", "q": "p.q", "n": "p.updates"}, 2.0)
+    t, x, q = df["time"].to_numpy(), df["x"].to_numpy(), df["q"].to_numpy()
+    np.testing.assert_allclose(x, np.sin(np.pi * t) / np.pi, rtol=0, atol=1e-8)  # x' = cos(pi t)
+    # the rule replayed: the integrator's steps end at the communication points, so q follows x there
+    qq, expected = 0.0, []
+    for xi in x:
+        if abs(xi - qq) >= 0.1:
+            qq = 0.1 * round(xi / 0.1)
+        expected.append(qq)
+    np.testing.assert_array_equal(q, expected)
+    assert np.all(np.abs(x - q) < 0.1) and df["n"].iloc[-1] >= 10
+    ref = reference(fmu, ["x", "q", "updates"], 2.0)
+    assert_cross_check(df, ref, {"x": "x", "q": "q"})
+
+
+def test_inspect_says_me_with_events_can_run():
+    """`cosim inspect`'s closing verdict: an ME FMU with event indicators now runs."""
+    for fmi in (2, 3):
+        info = check_fmu_archive(testfmus.bounce_fmu(fmi))
+        assert info.model_description.numberOfEventIndicators == 1
+        assert capability(info) == ["Co-Simulation: no, the FMU does not offer it", "Model Exchange: yes"]
+
+
+def _validate_cases():
+    b2, b3 = testfmus.bounce_fmu(2), testfmus.bounce_fmu(3)
+    s2, q3 = testfmus.staircase_fmu(2), testfmus.quantizer_fmu(3)
+    return [
+        ("bounce FMI 2", {"fmu": str(b2)}, H, {"h": "p.h"}, True),
+        ("bounce FMI 3 terminating", {"fmu": str(b3), "parameters": {"max_bounces": 1}}, 0.1, {"h": "p.h"},
+         True),
+        ("bounce v_min < 0 refused by the FMU", {"fmu": str(b3), "parameters": {"v_min": -1.0}}, H,
+         {"h": "p.h"}, False),
+        ("staircase", {"fmu": str(s2), "parameters": {"T": 0.005}}, H, {"y": "p.y"}, True),
+        ("staircase T = 0 refused by the FMU", {"fmu": str(s2), "parameters": {"T": 0.0}}, H, {"y": "p.y"},
+         False),
+        ("quantizer", {"fmu": str(q3)}, H, {"q": "p.q", "n": "p.updates"}, True),
+    ]
+
+
+@pytest.mark.parametrize("case", _validate_cases(), ids=lambda c: c[0])
+def test_validate_ok_iff_the_first_step_passes(tmp_path, case):
+    """`cosim validate` is ok iff the run gets past its first step (the probe test's own check)."""
+    probe.test_validate_ok_iff_the_first_step_passes(tmp_path, case)
