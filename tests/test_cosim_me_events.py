@@ -30,6 +30,7 @@ import testfmus
 from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
+import cosim
 from cosim.engine.archive import check_fmu_archive
 from cosim.engine.fmu import capability
 from cosim.engine.run import run_scenario
@@ -135,20 +136,35 @@ def test_terminate_simulation_ends_the_run_terminated_with_its_rows(tmp_path, fm
     assert_cross_check(df, ref, {"h": "h", "n": "bounces"})  # fmpy stops at the same sample
 
 
-def test_cli_exit_code_of_a_terminated_run_is_0(tmp_path):
-    """`cosim run` of a run the model terminated: exit 0, the status and the reason on stdout."""
-    path = tmp_path / "bounce.toml"
-    path.write_text(
-        f'[run]\nname = "bounce"\nstop = 3.0\nstep = {H}\noutput = "{tmp_path / "out"}"\n'
-        f'[components.p]\nfmu = "{testfmus.bounce_fmu(2)}"\nparameters = {{ max_bounces = 2 }}\n'
-        '[record]\nh = "p.h"\n')
+#: the user's way, one FMU each: (id, FMU builder, parameters, outputs, stop, status)
+CLI_CASES = [
+    ("BouncingMass FMI 2 terminating", lambda: testfmus.bounce_fmu(2), {"max_bounces": 2}, ["h", "v"], 3.0,
+     "terminated"),
+    ("Staircase FMI 3", lambda: testfmus.staircase_fmu(3), {"T": 0.123}, ["y", "area"], 2.0, "ok"),
+    ("Quantizer FMI 2", lambda: testfmus.quantizer_fmu(2), {}, ["x", "q"], 2.0, "ok"),
+]
+
+
+@pytest.mark.parametrize("case", CLI_CASES, ids=lambda c: c[0])
+def test_cosim_run_of_each_event_fmu_matches_fmpy(tmp_path, case):
+    """`cosim run` (its child process) on a scenario file, read back with cosim.read_signals, against
+    fmpy on the same grid.  A run the model terminated exits 0 with the reason on stdout."""
+    _, build, params, outputs, stop, status = case
+    fmu = build()
+    par = ", ".join(f"{k} = {v!r}" for k, v in params.items())
+    rec = "\n".join(f'{o} = "p.{o}"' for o in outputs)
+    path = tmp_path / "one.toml"
+    path.write_text(f'[run]\nname = "one"\nstop = {stop}\nstep = {H}\noutput = "{tmp_path / "out"}"\n'
+                    f'[components.p]\nfmu = "{fmu}"\nparameters = {{ {par} }}\n[record]\n{rec}\n')
     p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(path), "--no-progress"], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
-    assert p.stdout.startswith("terminated: bounce") and "requested terminateSimulation" in p.stdout
-    assert json.loads((tmp_path / "out" / "run.json").read_text())["status"] == "terminated"
-    t2 = bounce_times(2)[-1]
-    assert pd.read_parquet(tmp_path / "out" / "signals.parquet")["time"].iloc[-1] <= t2
+    assert p.stdout.startswith(f"{status}: one")
+    assert json.loads((tmp_path / "out" / "run.json").read_text())["status"] == status
+    if status == "terminated":
+        assert "requested terminateSimulation" in p.stdout
+    df = cosim.read_signals(tmp_path / "out")
+    assert_cross_check(df, reference(fmu, outputs, stop, params), {o: o for o in outputs})
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
