@@ -380,6 +380,21 @@ Status fmu_get_nominals(Instance *inst, double x[], size_t nx)
     return ST_OK;
 }
 
+/* ---- weak defaults of the model interface: a Model-Exchange-only model has no doStep, a model
+ * without settable Int32 variables refuses every value reference ---- */
+
+__attribute__((weak)) Status model_do_step(Instance *inst, double h)
+{
+    (void)h;
+    return fmu_fail(inst, "doStep: %s is a Model-Exchange model", fmu_identifier);
+}
+
+__attribute__((weak)) Status model_set_int32(Instance *inst, unsigned vr, int32_t v)
+{
+    (void)v;
+    return fmu_fail(inst, "setInt32: no settable Int32 variable with value reference %u", vr);
+}
+
 /* ---- events: weak defaults for models without any (no indicators, no time or step events) ---- */
 
 __attribute__((weak)) size_t model_nz(void) { return 0; }

@@ -104,12 +104,13 @@ void model_reset(Instance *inst);                        /* start values into in
 Status model_get_float64(Instance *inst, unsigned vr, double *v);
 Status model_set_float64(Instance *inst, unsigned vr, double v);
 Status model_get_int32(Instance *inst, unsigned vr, int32_t *v);
-Status model_set_int32(Instance *inst, unsigned vr, int32_t v);
+Status model_set_int32(Instance *inst, unsigned vr, int32_t v);  /* weak default: refuses */
 /* Optional (weak defaults in fmu_common.c refuse every value reference): one value of another type;
  * *value is the type's C representation; a string stays owned by the model until its next call. */
 Status model_get_typed(Instance *inst, VarType type, unsigned vr, void *value);
 Status model_set_typed(Instance *inst, VarType type, unsigned vr, const void *value);
-Status model_do_step(Instance *inst, double h);         /* state at inst->time -> inst->time + h */
+Status model_do_step(Instance *inst, double h);         /* state at inst->time -> inst->time + h
+                                                           * (weak default: refused, for ME-only models) */
 Status model_exit_init(Instance *inst);                  /* parameters are final: set up what depends on them */
 size_t model_nx(void);                                   /* continuous states (Model Exchange) */
 void model_get_x(Instance *inst, double x[]);

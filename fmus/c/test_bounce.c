@@ -90,12 +90,6 @@ Status model_set_int32(Instance *inst, unsigned vr, int32_t v)
     return fmu_fail(inst, "setInt32: value reference %u cannot be set now", vr);
 }
 
-Status model_do_step(Instance *inst, double h)
-{
-    (void)h;
-    return fmu_fail(inst, "doStep: BouncingMass is a Model-Exchange FMU");
-}
-
 Status model_exit_init(Instance *inst)
 {
     Bounce *b = inst->state;

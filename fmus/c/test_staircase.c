@@ -66,18 +66,6 @@ Status model_get_int32(Instance *inst, unsigned vr, int32_t *v)
     return fmu_fail(inst, "getInt32: unknown value reference %u", vr);
 }
 
-Status model_set_int32(Instance *inst, unsigned vr, int32_t v)
-{
-    (void)v;
-    return fmu_fail(inst, "setInt32: unknown value reference %u", vr);
-}
-
-Status model_do_step(Instance *inst, double h)
-{
-    (void)h;
-    return fmu_fail(inst, "doStep: Staircase is a Model-Exchange FMU");
-}
-
 Status model_exit_init(Instance *inst)
 {
     Stairs *s = inst->state;
