@@ -226,16 +226,16 @@ def fmi3_xml(info: ModelInfo, variables: list[Variable], structure: Structure) -
     var_lines = []
     for v in variables:
         limits = _limits(v)
-        if v.type == "String":  # FMI 3 writes a String's start value as a <Start> element
+        if v.type in ("String", "Binary"):  # FMI 3 writes their start values as <Start> elements
             limits = [(k, x) for k, x in limits if k != "start"]
         a = _attrs([("name", v.name), ("valueReference", v.vr), ("description", v.description),
                     ("causality", v.causality), ("variability", v.variability), ("initial", v.initial),
                     ("declaredType", v.declared_type),
                     ("unit", v.unit if v.type in ("Float64", "Float32") else None), *limits,
                     ("derivative", v.derivative)])
-        if v.type == "String" and v.start is not None:
-            start = f"      <Start value={quoteattr(str(v.start))}/>"
-            var_lines += [f"    <String{a}>", start, "    </String>"]
+        if v.type in ("String", "Binary") and v.start is not None:
+            start = f"      <Start value={quoteattr(str(v.start))}/>"  # Binary: xs:hexBinary text
+            var_lines += [f"    <{v.type}{a}>", start, f"    </{v.type}>"]
         elif v.dimensions:
             dims = [f"      <Dimension{_attrs([('start', d.start), ('valueReference', d.vr)])}/>"
                     for d in v.dimensions]

@@ -286,3 +286,79 @@ def test_validate_lists_only_the_ports_a_step_reads(fmu, tmp_path):
                        text=True, cwd=Path(__file__).resolve().parents[1])
     assert r.returncode == 0, r.stderr
     assert r.stdout.rstrip().endswith("evaluation order: p.y"), r.stdout
+
+
+# --- FMI 3 Binary -------------------------------------------------------------------------------
+def _fmpy_binary_reference(path: str, bin_in: bytes, steps: int) -> list[bytes]:
+    """bin_out at each communication point, driven through fmpy's own FMU3Slave (an independent loop)."""
+    import fmpy
+    from fmpy import read_model_description
+    from fmpy.fmi3 import FMU3Slave
+
+    md = read_model_description(path)
+    fmu = FMU3Slave(guid=md.guid, unzipDirectory=fmpy.extract(path),
+                    modelIdentifier=md.coSimulation.modelIdentifier)
+    fmu.instantiate()
+    fmu.enterInitializationMode()
+    fmu.setBinary([60], [bin_in])
+    fmu.exitInitializationMode()
+    out = []
+    for k in range(steps + 1):
+        out.append(fmu.getBinary([61])[0])
+        fmu.doStep(k * H, H)
+    fmu.terminate()
+    fmu.freeInstance()
+    return out
+
+
+def test_binary_ports_connect_record_and_set(tmp_path):
+    """FMI 3 Binary: a parameter in hex, a connection, a set event, binary columns; checked against fmpy."""
+    import cosim
+
+    path = str(testfmus.types_fmu(3))
+    comps = {"a": {"fmu": path, "parameters": {"bin_in": "0x0102"}}, "b": {"fmu": path}}
+    con = [{"from": "a.bin_out", "to": "b.bin_in"}]
+    ev = [{"time": 0.55, "action": "set", "target": "a.bin_in", "value": "ff00"}]
+    rec = {"ain": "a.bin_in", "aout": "a.bin_out", "bout": "b.bin_out", "count": "a.count"}
+    df = run(scenario(tmp_path / "run", comps, con, rec, ev))
+    assert str(pq.read_schema(tmp_path / "run" / "signals.parquet").field("aout").type) == "binary"
+    ref = _fmpy_binary_reference(path, b"\x01\x02", 5)
+    assert list(df["aout"][:6]) == ref  # same samples, no one-step shift
+    count = df["count"].to_numpy()
+    after = df["time"].to_numpy() > 0.55
+    for k, (ain, aout, bout) in enumerate(zip(df["ain"], df["aout"], df["bout"], strict=True)):
+        want_in = b"\xff\x00" if after[k] else b"\x01\x02"
+        assert ain == want_in and aout == want_in + bytes([count[k] % 256])
+        assert bout == aout + bytes([count[k] % 256])  # b echoes what a sent in the same step
+    signals = cosim.read_signals(tmp_path / "run")
+    assert signals["aout"].iloc[0] == b"\x01\x02\x00"
+    assert Path(cosim.report([tmp_path / "run"], tmp_path / "report")).exists()
+
+
+@pytest.mark.parametrize(
+    ("comps", "con", "match"),
+    [
+        ({"p": {"parameters": {"bin_in": "xyz"}}}, [],
+         r"key 'parameters.bin_in': variable 'bin_in' is Binary, so the value must be hexadecimal digits"),
+        ({"src": {}, "dst": {}}, [{"from": "src.bin_out", "to": "dst.u"}], r"Binary into Float64 is none"),
+        ({"src": {}, "dst": {}}, [{"from": "src.label", "to": "dst.bin_in"}], r"String into Binary is none"),
+        ({"src": {}, "dst": {}}, [{"from": "src.bin_out", "to": "dst.bin_in", "factor": 2.0}],
+         r"a factor or offset applies to numbers"),
+    ],
+)
+def test_binary_refusals(tmp_path, comps, con, match):
+    path = str(testfmus.types_fmu(3))
+    comps = {k: {"fmu": path, **v} for k, v in comps.items()}
+    with pytest.raises(UserError, match=match):
+        build_system(scenario(tmp_path, comps, con))
+
+
+def test_binary_too_long_for_the_fmu_fails_validate(tmp_path):
+    """The FMU refuses a 65-byte value: validate says so (exit 2 in the CLI), naming the FMU's message."""
+    from cosim.engine.run import validate_scenario
+
+    path = str(testfmus.types_fmu(3))
+    comps = {"p": {"fmu": path, "parameters": {"bin_in": "00" * 65}}}
+    sc = scenario(tmp_path, comps, record={"o": "p.bin_out"})
+    with pytest.raises(UserError, match=r"bin_in takes at most 64 bytes, got 65"):
+        validate_scenario(sc)

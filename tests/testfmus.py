@@ -55,6 +55,9 @@ def types_spec(fmi_version: int) -> package.FmuSpec:
             v += [Variable(f"{w}_in", vin, "input", "discrete", t, f"{t} input", start=0),
                   Variable(f"{w}_out", vout, "output", "discrete", t, f"{w}_in + count (wrapping)")]
             outs.append((vout, [vin]))
+        v += [Variable("bin_in", 60, "input", "discrete", "Binary", "binary input", start="cafe"),
+              Variable("bin_out", 61, "output", "discrete", "Binary", "bin_in + one byte count mod 256")]
+        outs.append((61, [60]))
     return package.FmuSpec(
         name="TypedPorts", fmi_version=fmi_version, kind="cs",
         description="Test FMU: a port of every FMI variable type (fmus/c/test_types.c)",

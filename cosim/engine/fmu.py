@@ -55,6 +55,7 @@ from ctypes import (
     c_uint16,
     c_uint32,
     c_uint64,
+    c_void_p,
 )
 from pathlib import Path
 from typing import Any
@@ -83,13 +84,13 @@ _INT_TYPES = (
 _CANON = {"Real": "Float64", "Integer": "Int32"}
 FLOAT_TYPES = ("Float64", "Float32")
 INT_TYPES = _INT_TYPES
-#: the types a port can have; Binary and Clock are refused with a reason (``port_type``)
-PORT_TYPES = FLOAT_TYPES + INT_TYPES + ("Boolean", "String")
+#: the types a port can have; Clock is refused with a reason (``port_type``)
+PORT_TYPES = FLOAT_TYPES + INT_TYPES + ("Boolean", "String", "Binary")
 #: C type of each port type in the FMI 3 API (Enumeration is read and written as Int64)
 _CTYPES3 = {
     "Float64": c_double, "Float32": c_float, "Int8": c_int8, "UInt8": c_uint8, "Int16": c_int16,
     "UInt16": c_uint16, "Int32": c_int32, "UInt32": c_uint32, "Int64": c_int64, "UInt64": c_uint64,
-    "Enumeration": c_int64, "Boolean": c_bool, "String": c_char_p,
+    "Enumeration": c_int64, "Boolean": c_bool, "String": c_char_p, "Binary": c_void_p,
 }  # fmt: skip
 #: FMI 2: Real, Integer (also Enumeration), Boolean (an int), String
 _CTYPES2 = {
@@ -104,8 +105,6 @@ INT_RANGE = {
 _REFUSED_TYPES = {
     "Clock": "Clock variables activate model partitions (FMI 3 Scheduled Execution and clocked "
     "Co-Simulation), which cosim does not run: the master has no clock ticks to give or take",
-    "Binary": "Binary variables are opaque byte strings: cosim neither connects nor records them "
-    "(set them as parameters in the FMU's own tooling)",
 }
 STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 _LOG_LINES = 50
@@ -285,11 +284,16 @@ class FMUComponent:
         return self.variables[self.port_var[port]].type in REAL_TYPES
 
     def port_type(self, port: str, where: str = "") -> str:
-        """The port's FMI 3 type name (FMI 2 Real/Integer as Float64/Int32); Binary and Clock refused."""
+        """The port's FMI 3 type name (FMI 2 Real/Integer as Float64/Int32); Clock and Binary arrays refused."""
         var = self.variables[self.port_var.get(port, port)]
         t = _CANON.get(var.type, var.type)
         if t in _REFUSED_TYPES:
             raise UserError(f"{where or self.where}: {port!r} is a {t} variable: {_REFUSED_TYPES[t]}.")
+        if t == "Binary" and getattr(var, "dimensions", None):
+            raise UserError(
+                f"{where or self.where}: {port!r} is an element of a Binary array: cosim exchanges Binary "
+                "scalars only (each value has its own size)."
+            )
         return t
 
     def ctype(self, vtype: str) -> Any:
@@ -391,6 +395,9 @@ class FMUComponent:
         elif var.type == "String":
             ok = isinstance(value, str)
             want = "a string"
+        elif var.type == "Binary":
+            ok = isinstance(value, bytes) or (isinstance(value, str) and _hex_bytes(value) is not None)
+            want = 'hexadecimal digits in a string, two per byte, as FMI writes Binary values (e.g. "cafe")'
         else:
             ok, want = False, f"a supported type (cosim sets numbers and booleans, not {var.type})"
         if not ok:
@@ -594,6 +601,8 @@ class FMUComponent:
             fmu.setBoolean(vr, [bool(x) for x in values])
         elif var.type == "String":
             fmu.setString(vr, [str(x) for x in values])
+        elif var.type == "Binary":
+            fmu.setBinary(vr, [x if isinstance(x, bytes) else _hex_bytes(x) for x in values])
 
     def _prepare_raw(self) -> None:
         f = self.fmu._functions
@@ -962,6 +971,15 @@ def _check_declared_range(var: Any, value: float | int, where: str) -> None:
                 f"{where}: {value} is {word} its declared {attr} {text} (variable {var.name!r}); "
                 f"choose a value within the FMU's range."
             )
+
+
+def _hex_bytes(text: str) -> bytes | None:
+    """The bytes of a Binary value written in hexadecimal (``"cafe"``, ``"0xCAFE"``); None if it is not."""
+    digits = text[2:] if text[:2] in ("0x", "0X") else text
+    try:
+        return bytes.fromhex(digits) if " " not in digits else None
+    except ValueError:
+        return None
 
 
 def _txt(b: bytes | None) -> str:

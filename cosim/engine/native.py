@@ -22,8 +22,8 @@ from pathlib import Path
 from cosim.engine.errors import SimulationError
 
 SOURCE = Path(__file__).resolve().parent / "c" / "exec.c"
-#: op kinds, as in exec.c
-SET2, GET2, DO2, SET3, GET3, DO3 = range(6)
+#: op kinds, as in exec.c (SETB3 / GETB3: fmi3SetBinary / fmi3GetBinary, with value sizes)
+SET2, GET2, DO2, SET3, GET3, DO3, SETB3, GETB3 = range(8)
 #: failure reasons in info[1], as in exec.c
 FAIL_STATUS, FAIL_NONFINITE, FAIL_TERMINATE = range(3)
 #: check_finite of a get of Float32 values (1: Float64), as in exec.c
@@ -46,6 +46,7 @@ class Op(ctypes.Structure):
         ("hop", c_double),
         ("nsub", c_int),
         ("nvr", c_size_t),
+        ("sizes", POINTER(c_size_t)),
     ]
 
 

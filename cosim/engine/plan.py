@@ -73,6 +73,7 @@ class _FmuOp:
     names: str = ""  # get with a finiteness check: ns name of ((slot or index, port), ...)
     vtype: str = "Float64"  # the values' FMI 3 type (its own fmi3Get*/fmi2Get* function)
     nvr: int = 0  # number of value references if not n (an FMI 3 array: one reference, all its elements)
+    sizes: str = ""  # Binary: ns name of the value-size array (fmi3GetBinary / fmi3SetBinary)
 
 
 class Plan:
@@ -163,6 +164,9 @@ class Plan:
             c = self.system.components[self.names[op.comp]]
             base = {"set": native.SET2, "get": native.GET2, "do": native.DO2}[op.kind]
             o.kind = base + (3 if c.fmi3 else 0)
+            if op.vtype == "Binary":  # (vr, n, sizes, values, n): a call shape of its own
+                o.kind = native.SETB3 if op.kind == "set" else native.GETB3
+                o.sizes = ctypes.cast(ns[op.sizes], POINTER(ctypes.c_size_t))
             if op.kind == "do":
                 fn = c.raw_do
             elif op.vtype == "Float64":
@@ -306,7 +310,7 @@ class _Builder:
         if con is None:
             return None
         s = f"bus[{self.delay_slot[dst]}]" if con.delay else self.value_of[con.src]
-        if con.src_type == "String":
+        if con.src_type in ("String", "Binary"):
             return s
         if con.src_type != "Float64" and con.dst_type == "Float64":
             s = f"float({s})"  # exact: Integer/Enumeration/Boolean/Float32 into a double
@@ -336,6 +340,9 @@ class _Builder:
         inputs = c.whole_arrays(inputs)  # an array input is set whole; unconnected elements keep their start
         self.pushed[cname].update(inputs)
         for vtype, ps in _by_type(c, inputs):
+            if vtype == "Binary":
+                ops.append(self.binary_set(cname, ps, tag))
+                continue
             if vtype == "Float64":
                 vr, buf = f"vi{i}_{tag}", f"ui{i}_{tag}"
                 ns[buf] = (c_double * len(ps))()
@@ -356,6 +363,34 @@ class _Builder:
             ops.append(_FmuOp(i, "set", setter, vr, buf, len(ps), lines, reads, vtype=vtype, nvr=len(ns[vr])))
         return ops
 
+    def binary_set(self, cname: str, ps: list[str], tag: str) -> _FmuOp:
+        """fmi3SetBinary of ``ps``: each value's bytes and size, the bytes kept alive by the buffer."""
+        c, i, ns = self.comps[cname], self.idx[cname], self.ns
+        vr, buf, sz = f"wi{i}_{tag}_Binary", f"wu{i}_{tag}_Binary", f"wz{i}_{tag}_Binary"
+        n = len(ps)
+        ns[vr], ns[buf], ns[sz] = c.vr_array(ps), (ctypes.c_char_p * n)(), (ctypes.c_size_t * n)()
+        lines = []
+        for j, p in enumerate(ps):
+            lines += [f"b_ = {self.src_expr((cname, p))}", f"{buf}[{j}] = b_", f"{sz}[{j}] = len(b_)"]
+        reads = {self.src_key((cname, p)) for p in ps}
+        return _FmuOp(i, "set", "fmi3SetBinary", vr, buf, len(ps), lines, reads, vtype="Binary", sizes=sz)
+
+    def binary_get(self, cname: str, ps: list[str], name: str) -> list[str | _FmuOp]:
+        """fmi3GetBinary of ``ps``, then each value copied into a bytes object (``ob<name>[j]``).
+
+        The FMU's pointers are valid only until its next call, so the copy is made at once.
+        """
+        c, i, ns = self.comps[cname], self.idx[cname], self.ns
+        vr, buf, sz, got = f"wo{name}_Binary", f"ot{name}_Binary", f"oz{name}_Binary", f"ob{name}_Binary"
+        n = len(ps)
+        ns[vr], ns[buf], ns[sz] = c.vr_array(ps), (c_void_p * n)(), (ctypes.c_size_t * n)()
+        ns[got] = [b""] * n
+        ns["string_at_"] = ctypes.string_at
+        for j, p in enumerate(ps):
+            self.value_of[(cname, p)], self.key_of[(cname, p)] = f"{got}[{j}]", got
+        op = _FmuOp(i, "get", "fmi3GetBinary", vr, buf, n, writes={got}, vtype="Binary", sizes=sz)
+        return [op, *(f"{got}[{j}] = string_at_({buf}[{j}] or 0, {sz}[{j}])" for j in range(n))]
+
     def fmu_gets(self, cname: str, plist: list[str], gi: int) -> list[str | _FmuOp]:
         """Get ops of one group of an FMU's used outputs: Float64 into the bus, each other type by itself."""
         c = self.comps[cname]
@@ -375,6 +410,9 @@ class _Builder:
                     _FmuOp(i, "get", getter, f"vo{i}_g{gi}", f"po{i}_g{gi}", len(ps), writes=set(ks),
                            names=f"names{i}_g{gi}", nvr=len(ns[f"vo{i}_g{gi}"]))
                 )
+                continue
+            if vtype == "Binary":
+                ops += self.binary_get(cname, ps, f"{i}_g{gi}")
                 continue
             vr, buf = f"wo{i}_g{gi}_{vtype}", f"ot{i}_g{gi}_{vtype}"
             ns[vr], ns[buf] = c.vr_array(ps), (c.ctype(vtype) * len(ps))()
@@ -452,6 +490,8 @@ class _Builder:
                 self.ns[f"px{k}"] = ctypes.cast(byref(self.plan.bus, k * 8), POINTER(c_double))
                 self.value_of[(cname, port)] = f"bus[{k}]"
                 body.append(_FmuOp(i, "get", "get input", f"vx{i}_{k}", f"px{k}", 1, writes={k}))
+            elif vtype == "Binary":
+                body += self.binary_get(cname, [port], f"{i}_x{k}")
             else:
                 self.ns[f"px{k}"] = (c.ctype(vtype) * 1)()
                 self.value_of[(cname, port)] = f"px{k}[0]"
@@ -475,7 +515,7 @@ class _Builder:
         same buffer (``reci`` / ``recu``), String columns as codes of the recorder's string table.
         """
         rec = ["rec[r] = t"]
-        rec_buf = {"f": "rec", "i": "reci", "u": "recu", "s": "reci"}
+        rec_buf = {"f": "rec", "i": "reci", "u": "recu", "s": "reci", "b": "reci"}
         for j, (_, cname, port) in enumerate(self.system.records, 1):
             c = self.comps[cname]
             i = self.idx[cname]
@@ -496,6 +536,9 @@ class _Builder:
             if store == "s":
                 self.ns["strcode_"] = self.recorder.string_code
                 expr = f"strcode_({expr})"
+            elif store == "b":
+                self.ns["bincode_"] = self.recorder.binary_code
+                expr = f"bincode_({expr})"
             rec.append(f"{rec_buf[store]}[{j * cap} + r] = {expr}")
         rec.append("r += 1")
         return rec

@@ -31,6 +31,7 @@ import threading
 import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -81,13 +82,14 @@ def deferred_signals() -> Iterator[None]:
             signal.raise_signal(s)  # the restored handler runs now, after the state is consistent
 
 #: FMI 3 port type -> (Arrow column type, storage in the 8-byte cells of the buffer: f = double,
-#: i = int64, u = uint64, s = int64 code into the string table)
+#: i = int64, u = uint64, s = int64 code into the string table, b = the same for Binary values)
 COLUMN_TYPES: dict[str, tuple[pa.DataType, str]] = {
     "Float64": (pa.float64(), "f"),
     "Float32": (pa.float32(), "f"),
     "Boolean": (pa.bool_(), "i"),
     "UInt64": (pa.uint64(), "u"),
     "String": (pa.string(), "s"),
+    "Binary": (pa.binary(), "b"),
     **{t: (pa.int64(), "i") for t in ("Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64",
                                       "Enumeration")},
 }
@@ -97,6 +99,8 @@ def _storage(field: pa.Field) -> str:
     t = field.type
     if pa.types.is_string(t):
         return "s"
+    if pa.types.is_binary(t):
+        return "b"
     if pa.types.is_uint64(t):
         return "u"
     if pa.types.is_integer(t) or pa.types.is_boolean(t):
@@ -104,28 +108,29 @@ def _storage(field: pa.Field) -> str:
     return "f"
 
 
-def _column(cells: np.ndarray, field: pa.Field, strings: list[str | None]) -> pa.Array:
+def _column(cells: np.ndarray, field: pa.Field, strings: list[str | bytes | None]) -> pa.Array:
     """One column from its 8-byte cells (a float64 array viewed as the column's storage)."""
     store = _storage(field)
     if store == "f":
         x = cells if pa.types.is_float64(field.type) else cells.astype(np.float32)
         return pa.array(x, type=field.type)
     ints = cells.view(np.uint64 if store == "u" else np.int64)
-    if store == "s":
-        return pa.array([strings[k] if 0 <= k < len(strings) else None for k in ints.tolist()], pa.string())
+    if store in ("s", "b"):
+        return pa.array([strings[k] if 0 <= k < len(strings) else None for k in ints.tolist()], field.type)
     if pa.types.is_boolean(field.type):
         return pa.array(ints != 0)
     return pa.array(ints, type=field.type)
 
 
-def _read_strings(path: Path) -> list[str | None]:
-    """The string table of a run (code 0 is a missing string)."""
-    out: list[str | None] = [None]
+def _read_strings(path: Path) -> list[str | bytes | None]:
+    """The string table of a run (code 0 is a missing string); Binary values are ``{"hex": ...}``."""
+    out: list[str | bytes | None] = [None]
     try:
         with open(path, encoding="utf-8") as f:
             for line in f:
                 if line.endswith("\n"):  # a torn last line (the writer died) is dropped
-                    out.append(json.loads(line))
+                    x = json.loads(line)
+                    out.append(bytes.fromhex(x["hex"]) if isinstance(x, dict) else x)
     except (OSError, ValueError):
         pass
     return out
@@ -179,8 +184,8 @@ class Recorder:
         self.schema = pa.schema(fields)
         #: per column: how its cells are stored (f, i, u, s; ``COLUMN_TYPES``)
         self.storage = [COLUMN_TYPES[t][1] for t in types]
-        self.strings: list[str | None] = [None]
-        self._codes: dict[bytes | None, int] = {None: 0}
+        self.strings: list[str | bytes | None] = [None]
+        self._codes: dict[Any, int] = {None: 0}  # bytes of a string, ("b", bytes) of a Binary value
         self._strings_fd: int | None = None
         # the stream (with its schema) first: a reader of the tail needs the column names
         with _disk(self.stream_path):
@@ -232,12 +237,22 @@ class Recorder:
         k = self._codes.get(value)
         if k is None:
             text = value.decode("utf-8", "replace")
-            if self._strings_fd is None:
-                self._strings_fd = os.open(self.strings_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-            os.write(self._strings_fd, (json.dumps(text) + "\n").encode())
-            k = self._codes[value] = len(self.strings)
-            self.strings.append(text)
+            k = self._codes[value] = self._append(text, text)
         return k
+
+    def binary_code(self, value: bytes) -> int:
+        """The code of a recorded Binary value, in the same table as strings (as ``{"hex": ...}``)."""
+        k = self._codes.get(("b", value))
+        if k is None:
+            k = self._codes[("b", value)] = self._append({"hex": value.hex()}, value)
+        return k
+
+    def _append(self, entry: str | dict, value: str | bytes) -> int:
+        if self._strings_fd is None:
+            self._strings_fd = os.open(self.strings_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        os.write(self._strings_fd, (json.dumps(entry) + "\n").encode())
+        self.strings.append(value)
+        return len(self.strings) - 1
 
     def due(self) -> bool:
         """True when the last flush is more than ``flush_every`` seconds ago."""
@@ -374,7 +389,7 @@ def read_stream(path: Path) -> tuple[pa.Schema | None, Iterator[pa.RecordBatch]]
 
 
 def read_tail(
-    path: Path, schema: pa.Schema, after: float, strings: list[str | None] | None = None
+    path: Path, schema: pa.Schema, after: float, strings: list[str | bytes | None] | None = None
 ) -> pa.RecordBatch | None:
     """The rows of a tail buffer recorded after time ``after`` (NaN: none yet).
 

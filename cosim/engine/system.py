@@ -49,8 +49,8 @@ def check_types(src_type: str, dst_type: str, con: dict[str, Any], where: str) -
     Same type: always.  Integer, Enumeration, Boolean or Float32 -> Float64: exact (integers beyond
     2**53 round to the nearest double).  Float -> integer types, integer -> another integer type and
     Float64 -> Float32: only with an explicit ``cast`` (range-checked each step).  A factor or offset
-    needs a Float64 destination or a cast.  Anything else (String with another type, anything ->
-    Boolean) is refused.
+    needs a Float64 destination or a cast.  Anything else (String or Binary with another type,
+    anything -> Boolean) is refused.
     """
     cast = con.get("cast")
     if cast is not None and cast not in CASTS:
@@ -80,6 +80,8 @@ def check_types(src_type: str, dst_type: str, con: dict[str, Any], where: str) -
             f"{src_type} into {dst_type} is none of these."
         )
     scaled = con.get("factor", 1.0) != 1.0 or con.get("offset", 0.0) != 0.0
+    if scaled and dst_type in ("String", "Binary"):
+        raise UserError(f"{where}: a factor or offset applies to numbers; {flow} carries {dst_type} values.")
     if scaled and dst_type != "Float64" and cast is None:
         raise UserError(
             f"{where}: a factor or offset into the {dst_type} input {con['to']} needs a cast "
@@ -270,7 +272,7 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
             )
         c = components[cname]
         if isinstance(c, FMUComponent):
-            c.port_type(port, f"{where} key {key!r}")  # Binary and Clock refused with the reason
+            c.port_type(port, f"{where} key {key!r}")  # Clock refused with the reason
         return cname, port
 
     def type_of(ref: tuple[str, str]) -> str:

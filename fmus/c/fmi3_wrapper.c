@@ -204,17 +204,30 @@ TYPED_SETTER(fmi3UInt64, fmi3SetUInt64, VT_UINT64)
 TYPED_SETTER(fmi3Boolean, fmi3SetBoolean, VT_BOOL)
 TYPED_SETTER(fmi3String, fmi3SetString, VT_STRING)
 
+/* Binary values travel as (pointer, size) pairs: one BinaryValue per variable in the core */
 fmi3Status fmi3GetBinary(fmi3Instance instance, VRS, size_t valueSizes[], fmi3Binary values[], size_t nValues)
 {
-    (void)valueSizes; (void)values; (void)nValues;
-    NO_VARIABLES("fmi3GetBinary");
+    (void)nValues;
+    for (size_t i = 0; i < nvr; i++) {
+        BinaryValue b = {NULL, 0};
+        Status s = fmu_get_typed(INST, VT_BINARY, &vr[i], 1, &b);
+        if (s >= ST_ERROR) RET(s);
+        values[i] = b.data;
+        valueSizes[i] = b.size;
+    }
+    return fmi3OK;
 }
 
 fmi3Status fmi3SetBinary(fmi3Instance instance, VRS, const size_t valueSizes[], const fmi3Binary values[],
                          size_t nValues)
 {
-    (void)valueSizes; (void)values; (void)nValues;
-    NO_VARIABLES("fmi3SetBinary");
+    (void)nValues;
+    for (size_t i = 0; i < nvr; i++) {
+        const BinaryValue b = {values[i], valueSizes[i]};
+        Status s = fmu_set_typed(INST, VT_BINARY, &vr[i], 1, &b);
+        if (s >= ST_ERROR) RET(s);
+    }
+    return fmi3OK;
 }
 
 fmi3Status fmi3GetClock(fmi3Instance instance, VRS, fmi3Clock values[])

@@ -242,8 +242,9 @@ Status fmu_set_int32(Instance *inst, const unsigned vr[], size_t n, const int32_
 }
 
 static const char *const TYPE_NAMES[] = {"Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64",
-                                         "UInt64", "Boolean", "String"};
-static const size_t TYPE_SIZES[] = {sizeof(float), 1, 1, 2, 2, 4, 8, 8, sizeof(bool), sizeof(const char *)};
+                                         "UInt64", "Boolean", "String", "Binary"};
+static const size_t TYPE_SIZES[] = {sizeof(float), 1, 1, 2, 2, 4, 8, 8, sizeof(bool), sizeof(const char *),
+                                    sizeof(BinaryValue)};
 
 __attribute__((weak)) Status model_get_typed(Instance *inst, VarType type, unsigned vr, void *value)
 {

@@ -67,8 +67,15 @@ Status fmu_set_int32(Instance *inst, const unsigned vr[], size_t n, const int32_
 /* Variables of the other FMI types (FMI 3 Float32, Int8..UInt64, Boolean, String; FMI 2 Boolean and
  * String): v is an array of the type's C representation (bool for VT_BOOL, const char * for VT_STRING). */
 typedef enum {
-    VT_FLOAT32, VT_INT8, VT_UINT8, VT_INT16, VT_UINT16, VT_UINT32, VT_INT64, VT_UINT64, VT_BOOL, VT_STRING
+    VT_FLOAT32, VT_INT8, VT_UINT8, VT_INT16, VT_UINT16, VT_UINT32, VT_INT64, VT_UINT64, VT_BOOL, VT_STRING,
+    VT_BINARY
 } VarType;
+/* One FMI 3 Binary value (VT_BINARY): the bytes and their count.  A got value must stay valid until
+ * the next call into the instance, as fmi3GetBinary requires; a set value is copied by the model. */
+typedef struct {
+    const uint8_t *data;
+    size_t size;
+} BinaryValue;
 Status fmu_get_typed(Instance *inst, VarType type, const unsigned vr[], size_t n, void *v);
 Status fmu_set_typed(Instance *inst, VarType type, const unsigned vr[], size_t n, const void *v);
 Status fmu_get_state(Instance *inst, void **saved);

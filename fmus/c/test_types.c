@@ -10,7 +10,9 @@
  *   mode   = 1 + count mod 3,  e_out = e_in                     (Enumeration: FMI 2 Integer, FMI 3 Int64)
  *   y      = u + k_in + b_in + e_in + gain * count              (Float64)
  *   FMI 3 only: f32_out = 0.5 f32_in + count (Float32); <w>_out = <w>_in + count for w in
- *   Int8, UInt8, Int16, UInt16, UInt32, Int64, UInt64 (wrapping in the type, as C does).
+ *   Int8, UInt8, Int16, UInt16, UInt32, Int64, UInt64 (wrapping in the type, as C does);
+ *   bin_out = the bytes of bin_in followed by one byte count mod 256 (Binary, bin_in at most
+ *   BIN_MAX bytes, start 0xCA 0xFE).
  */
 #include "fmu_common.h"
 
@@ -22,9 +24,10 @@ enum {
     VR_U = 1, VR_K_IN = 2, VR_B_IN = 3, VR_S_IN = 4, VR_E_IN = 5,
     VR_COUNT = 10, VR_K_OUT = 11, VR_B_OUT = 12, VR_FLAG = 13, VR_LABEL = 14, VR_MODE = 15, VR_E_OUT = 16,
     VR_Y = 17, VR_F32_IN = 20, VR_F32_OUT = 21, VR_W_IN = 30, VR_W_OUT = 40, NW = 7,
-    VR_K0 = 50, VR_TAG = 51, VR_ENABLED = 52, VR_GAIN = 53
+    VR_K0 = 50, VR_TAG = 51, VR_ENABLED = 52, VR_GAIN = 53, VR_BIN_IN = 60, VR_BIN_OUT = 61
 };
 #define STR_MAX 64
+#define BIN_MAX 64
 
 typedef struct {
     double u, gain;
@@ -34,6 +37,8 @@ typedef struct {
     float f32_in;
     int8_t i8; uint8_t u8; int16_t i16; uint16_t u16; uint32_t u32; int64_t i64; uint64_t u64;
     char s_in[STR_MAX], tag[STR_MAX], label[2 * STR_MAX + 16];
+    uint8_t bin_in[BIN_MAX], bin_out[BIN_MAX + 1];
+    size_t bin_n;
 } TypesState;
 
 size_t model_state_size(void) { return sizeof(TypesState); }
@@ -48,6 +53,9 @@ void model_reset(Instance *inst)
     s->enabled = true;
     strcpy(s->s_in, "a");
     strcpy(s->tag, "T");
+    s->bin_in[0] = 0xCA;
+    s->bin_in[1] = 0xFE;
+    s->bin_n = 2;
 }
 
 static int32_t count(const TypesState *s) { return s->k0 + s->steps; }
@@ -150,6 +158,18 @@ Status model_get_typed(Instance *inst, VarType type, unsigned vr, void *value)
         if (vr == VR_W_IN + 6) { *(uint64_t *)value = s->u64; return ST_OK; }
         if (vr == VR_W_OUT + 6) { *(uint64_t *)value = s->u64 + (uint64_t)n; return ST_OK; }
         break;
+    case VT_BINARY: {
+        BinaryValue *b = value;
+        if (vr == VR_BIN_IN) { b->data = s->bin_in; b->size = s->bin_n; return ST_OK; }
+        if (vr == VR_BIN_OUT) {
+            memcpy(s->bin_out, s->bin_in, s->bin_n);
+            s->bin_out[s->bin_n] = (uint8_t)n;
+            b->data = s->bin_out;
+            b->size = s->bin_n + 1;
+            return ST_OK;
+        }
+        break;
+    }
     default:
         break;
     }
@@ -183,6 +203,15 @@ Status model_set_typed(Instance *inst, VarType type, unsigned vr, const void *va
     case VT_UINT16: if (vr == VR_W_IN + 3) { s->u16 = *(const uint16_t *)value; return ST_OK; } break;
     case VT_UINT32: if (vr == VR_W_IN + 4) { s->u32 = *(const uint32_t *)value; return ST_OK; } break;
     case VT_UINT64: if (vr == VR_W_IN + 6) { s->u64 = *(const uint64_t *)value; return ST_OK; } break;
+    case VT_BINARY: {
+        const BinaryValue *b = value;
+        if (vr != VR_BIN_IN) break;
+        if (b->size > BIN_MAX || (b->size && !b->data))
+            return fmu_fail(inst, "setBinary: bin_in takes at most %d bytes, got %zu", BIN_MAX, b->size);
+        if (b->size) memcpy(s->bin_in, b->data, b->size);
+        s->bin_n = b->size;
+        return ST_OK;
+    }
     default: break;
     }
     return fmu_fail(inst, "set: no variable of type %d with value reference %u", (int)type, vr);

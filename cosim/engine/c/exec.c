@@ -4,7 +4,8 @@
  * fmi2SetReal / fmi2GetReal / fmi2DoStep (FMI 3: fmi3SetFloat64 / fmi3GetFloat64 / fmi3DoStep)
  * function pointer (or the setter/getter of another type: fmi2GetInteger/Boolean/String, fmi3GetInt8
  * ... fmi3GetString share the call shape (instance, vr, nvr, values[, nValues]), so SET and GET run
- * them with vals pointing to a buffer of the type), its instance, the value references and the value buffer.  Every status is
+ * them with vals pointing to a buffer of the type; fmi3GetBinary / fmi3SetBinary take a value-size array
+ * as well: GETB3 / SETB3, vals an array of byte pointers), its instance, the value references and the value buffer.  Every status is
  * checked, and the outputs of a get marked check_finite are tested for NaN/inf, in the same
  * order as the Python loop did; the first failure stops the run and is reported by op index.
  */
@@ -15,7 +16,7 @@
 
 #define EXPORT __attribute__((visibility("default")))
 
-enum { SET2 = 0, GET2 = 1, DO2 = 2, SET3 = 3, GET3 = 4, DO3 = 5 };
+enum { SET2 = 0, GET2 = 1, DO2 = 2, SET3 = 3, GET3 = 4, DO3 = 5, SETB3 = 6, GETB3 = 7 };
 enum { FAIL_STATUS = 0, FAIL_NONFINITE = 1, FAIL_TERMINATE = 2 };
 /* check_finite: 1 = the values are doubles, FINITE_FLOAT32 = floats (fmi3GetFloat32) */
 enum { FINITE_FLOAT32 = 2 };
@@ -26,9 +27,11 @@ typedef int (*do2_t)(void *, double, double, int);
 typedef int (*set3_t)(void *, const uint32_t *, size_t, const double *, size_t);
 typedef int (*get3_t)(void *, const uint32_t *, size_t, double *, size_t);
 typedef int (*do3_t)(void *, double, double, bool, bool *, bool *, bool *, double *);
+typedef int (*setb3_t)(void *, const uint32_t *, size_t, const size_t *, const void *const *, size_t);
+typedef int (*getb3_t)(void *, const uint32_t *, size_t, size_t *, const void **, size_t);
 
 typedef struct {
-    int kind;          /* SET2 ... DO3 */
+    int kind;          /* SET2 ... GETB3 */
     int check_finite;  /* GET*: fail if an output is NaN or infinite (1: doubles, FINITE_FLOAT32: floats) */
     void *fn;          /* the FMU's function */
     void *inst;        /* its instance handle */
@@ -41,6 +44,7 @@ typedef struct {
     int nsub;          /* DO*: sub-steps of hop per call (a step finer than the master's), 1 if < 2 */
     size_t nvr;        /* SET3/GET3: number of value references (n values: an array's reference moves all
                           its elements) */
+    size_t *sizes;     /* SETB3 / GETB3: the values' sizes in bytes */
 } op_t;
 
 /* One run: a single pointer argument, because ctypes' per-argument conversion costs more than
@@ -84,6 +88,10 @@ EXPORT int cosim_run_ops(const run_t *r) {
         }
         case SET3: s = ((set3_t)o->fn)(o->inst, o->vr, o->nvr, o->vals, o->n); break;
         case GET3: s = ((get3_t)o->fn)(o->inst, o->vr, o->nvr, o->vals, o->n); break;
+        case SETB3:
+            s = ((setb3_t)o->fn)(o->inst, o->vr, o->n, o->sizes, (const void *const *)(void *)o->vals, o->n);
+            break;
+        case GETB3: s = ((getb3_t)o->fn)(o->inst, o->vr, o->n, o->sizes, (const void **)(void *)o->vals, o->n); break;
         default: s = 4; break;
         }
         info[0] = s;
