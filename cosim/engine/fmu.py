@@ -284,7 +284,7 @@ class FMUComponent:
         return self.variables[self.port_var[port]].type in REAL_TYPES
 
     def port_type(self, port: str, where: str = "") -> str:
-        """The port's FMI 3 type name (FMI 2 Real/Integer as Float64/Int32); Clock and Binary arrays refused."""
+        """The port's FMI 3 type name (FMI 2 Real/Integer as Float64/Int32); Clock, Binary arrays refused."""
         var = self.variables[self.port_var.get(port, port)]
         t = _CANON.get(var.type, var.type)
         if t in _REFUSED_TYPES:
