@@ -3,7 +3,9 @@
 * BouncingMass (fmus/c/test_bounce.c): a state event from the indicator z = h, v := -e v at impact,
   terminateSimulation at the ``max_bounces``-th bounce;
 * Staircase (fmus/c/test_staircase.c): time events, y steps by 1 every T s (nextEventTime);
-* Quantizer (fmus/c/test_quantizer.c): step events, completedIntegratorStep asks for event mode.
+* Quantizer (fmus/c/test_quantizer.c): step events, completedIntegratorStep asks for event mode;
+* Saturation (fmus/c/test_saturation.c): indicators that depend on the input, so a new input at a
+  communication point can be an event there.
 
 Each run is cross-checked against ``fmpy.simulate_fmu`` (ME, CVode) on the same output grid
 (output_interval = the communication step): the time columns are the same (no one-step shift) and
@@ -206,6 +208,61 @@ def test_quantizer_step_events(tmp_path, fmi):
     assert_cross_check(df, ref, {"x": "x", "q": "q"})
 
 
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_inputs_that_flip_an_indicator_are_an_event_before_outputs_are_read(tmp_path, fmi):
+    """Saturation (indicators u - u_max, u - u_min, its mode a discrete state): `set` events jump u
+    across the limits at communication points.  Each jump is an event there, handled before y is
+    read, as fmpy handles the same input table's discontinuities (its input events)."""
+    fmu = testfmus.saturation_fmu(fmi)
+    assert validate_fmu(str(fmu)) == []
+    jumps = [(0.5, 2.0), (1.0, -3.0), (1.5, 0.3)]
+    sc = Scenario.from_dict({
+        "run": {"name": "sat", "stop": 2.0, "step": H, "output": str(tmp_path)},
+        "components": {"p": {"fmu": str(fmu), "parameters": {"u": 0.5}}},
+        "events": [{"time": t, "action": "set", "target": "p.u", "value": u} for t, u in jumps],
+        "record": {"u": "p.u", "y": "p.y", "x": "p.x", "mode": "p.mode"},
+    })
+    res = run_scenario(sc)
+    assert res.status == "ok", res.message
+    df = res.signals()
+    table = [(0.0, 0.5)]
+    for t, u in jumps:
+        table += [(t, table[-1][1]), (t, u)]
+    table.append((2.0, table[-1][1]))
+    signal = np.array(table, dtype=[("time", float), ("u", float)])
+    ref = simulate_fmu(str(fmu), stop_time=2.0, output_interval=H, record_events=False, input=signal,
+                       output=["u", "y", "x", "mode"])
+    assert_cross_check(df, ref, {"y": "y", "x": "x", "mode": "mode"})
+    np.testing.assert_array_equal(df["y"].to_numpy(), ref["y"])  # the jump samples too: post-event
+    np.testing.assert_array_equal(df["mode"].to_numpy(), ref["mode"])
+    t, u = df["time"].to_numpy(), df["u"].to_numpy()
+    np.testing.assert_array_equal(df["y"].to_numpy(), np.clip(u, -1.0, 1.0))
+    x = np.concatenate([[0.0], np.cumsum(np.clip(u, -1.0, 1.0)[:-1] * H)])  # y held over each step
+    np.testing.assert_allclose(df["x"].to_numpy(), x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(df["x"].to_numpy(), ref["x"], rtol=0, atol=1e-9)
+
+
+def test_a_connected_input_that_flips_an_indicator(tmp_path):
+    """The Staircase's y (steps of 1 every 0.25 s) into the Saturation's u (u_max = 2.5): from the
+    3rd step on the mode is +1 and y = 2.5, at every communication point (the plan's set is checked)."""
+    sc = Scenario.from_dict({
+        "run": {"name": "chain", "stop": 2.0, "step": H, "output": str(tmp_path)},
+        "components": {"s": {"fmu": str(testfmus.staircase_fmu(3)), "parameters": {"T": 0.25}},
+                       "p": {"fmu": str(testfmus.saturation_fmu(2)), "parameters": {"u_max": 2.5}}},
+        "connections": [{"from": "s.y", "to": "p.u"}],
+        "record": {"k": "s.y", "y": "p.y", "mode": "p.mode", "x": "p.x"},
+    })
+    res = run_scenario(sc)
+    assert res.status == "ok", res.message
+    df = res.signals()
+    k = np.floor(df["time"].to_numpy() / 0.25 + 1e-9)
+    np.testing.assert_array_equal(df["k"].to_numpy(), k)
+    np.testing.assert_array_equal(df["y"].to_numpy(), np.minimum(k, 2.5))
+    np.testing.assert_array_equal(df["mode"].to_numpy(), (k > 2.5).astype(int))
+    x = np.concatenate([[0.0], np.cumsum(np.minimum(k, 2.5)[:-1] * H)])
+    np.testing.assert_allclose(df["x"].to_numpy(), x, rtol=0, atol=1e-9)
+
+
 def test_inspect_says_me_with_events_can_run():
     """`cosim inspect`'s closing verdict: an ME FMU with event indicators now runs."""
     for fmi in (2, 3):
@@ -227,6 +284,10 @@ def _validate_cases():
         ("staircase T = 0 refused by the FMU", {"fmu": str(s2), "parameters": {"T": 0.0}}, H, {"y": "p.y"},
          False),
         ("quantizer", {"fmu": str(q3)}, H, {"q": "p.q", "n": "p.updates"}, True),
+        ("saturation", {"fmu": str(testfmus.saturation_fmu(3)), "parameters": {"u": 5.0}}, H,
+         {"y": "p.y", "m": "p.mode"}, True),
+        ("saturation u_min above u_max refused by the FMU",
+         {"fmu": str(testfmus.saturation_fmu(2)), "parameters": {"u_min": 2.0}}, H, {"y": "p.y"}, False),
     ]
 
 

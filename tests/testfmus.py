@@ -245,3 +245,30 @@ def staircase_fmu(fmi_version: int) -> Path:
 
 def quantizer_fmu(fmi_version: int) -> Path:
     return build(quantizer_spec(fmi_version))
+
+
+def saturation_spec(fmi_version: int) -> package.FmuSpec:
+    """Saturation (fmus/c/test_saturation.c): y = u limited to [u_min, u_max], its mode a discrete
+    state changed in events only; the event indicators u - u_max, u - u_min depend on the input."""
+    v = [
+        Variable("time", 0, "independent", "continuous", description="simulation time", unit="s"),
+        Variable("u", 1, "input", "continuous", "Float64", "input", start=0.0),
+        Variable("y", 2, "output", "continuous", "Float64", "u limited by the mode"),
+        Variable("x", 3, "output", "continuous", "Float64", "integral of y"),
+        Variable("der(x)", 4, "local", "continuous", "Float64", "y", derivative=3),
+        Variable("mode", 5, "output", "discrete", "Int32", "+1 above u_max, -1 below u_min, else 0"),
+        Variable("z1", 6, "local", "continuous", "Float64", "event indicator u - u_max"),
+        Variable("z2", 7, "local", "continuous", "Float64", "event indicator u - u_min"),
+        Variable("u_max", 10, "parameter", "fixed", "Float64", "upper limit", start=1.0),
+        Variable("u_min", 11, "parameter", "fixed", "Float64", "lower limit", start=-1.0),
+    ]
+    structure = Structure(outputs=[(2, [1]), (3, []), (5, [])], derivatives=[(4, None)],
+                          initial_unknowns=[(2, None), (3, None), (4, None), (5, None)],
+                          event_indicators=[(6, None), (7, None)])
+    return _me_spec("Saturation", fmi_version, "test_saturation.c",
+                    "Test FMU: a saturation with input-dependent event indicators (fmus/c/test_saturation.c)",
+                    v, structure, 2.0, 0.01)
+
+
+def saturation_fmu(fmi_version: int) -> Path:
+    return build(saturation_spec(fmi_version))

@@ -14,8 +14,9 @@ Events of Model-Exchange FMUs (FMI 2 and 3), handled inside ``do_step``, so an
 event that falls inside a communication step [t, t + h] never moves the grid:
 
 * **state events**: CVode's root finding on the FMU's event indicators stops the
-  integration where an indicator changes sign (and an indicator whose sign the
-  master's new inputs at t flipped is an event at t);
+  integration where an indicator changes sign; an indicator whose sign new inputs
+  flipped (the step plan's sets, a ``set`` event) is an event at t, handled right
+  after the set, before any output is read (``input_event``);
 * **time events**: the ``nextEventTime`` of the last event iteration bounds the
   integration; within 1e-12 s of t + h it is handled at t + h;
 * **step events**: ``completedIntegratorStep`` (called wherever an integration
@@ -161,6 +162,8 @@ class FMUComponent:
                 f"this platform (it offers {have}); remove 'kind' or set it to {info.kinds[0]!r}."
             )
         self.kind = kind
+        #: Model Exchange: event indicators (their sign changes are state events)
+        self.nz = int(self.md.numberOfEventIndicators or 0) if kind == "me" else 0
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.parameters = dict(parameters or {})
         # structural parameters first: the arrays' shapes follow their values (Configuration Mode)
@@ -603,6 +606,8 @@ class FMUComponent:
             fmu.setString(vr, [str(x) for x in values])
         elif var.type == "Binary":
             fmu.setBinary(vr, [x if isinstance(x, bytes) else _hex_bytes(x) for x in values])
+        if self.nz and getattr(self, "solver", None) is not None:  # a `set` event while running
+            self._input_event(self.t_now)
 
     def _prepare_raw(self) -> None:
         f = self.fmu._functions
@@ -766,7 +771,6 @@ class FMUComponent:
         fmu.enterContinuousTimeMode()
         nx = n_states(md)  # array states count with their dimensions
         self.nx = nx
-        self.nz = int(md.numberOfEventIndicators or 0)
 
         class _NoInput:
             @staticmethod
@@ -796,6 +800,7 @@ class FMUComponent:
             relativeTolerance=ME_RTOL,
             maxNumSteps=100000,
         )
+        self.t_now = start  # the FMU's time between steps (``set`` events happen there)
         if self.nz:  # the indicators at the end of the last step: their signs, to see input events
             self._z = (c_double * self.nz)()
             fmu.getEventIndicators(self._z, self.nz)
@@ -845,12 +850,35 @@ class FMUComponent:
             return 3
         return 0
 
+    def input_event(self, t: float) -> int:
+        """After new inputs at t (the step plan's sets, a ``set`` event): an indicator they moved
+        across zero is an event at t, handled now, so that outputs read next are after it.
+
+        Returns an FMI status like ``do_step`` (``Terminated`` propagates).
+        """
+        try:
+            self._input_event(t)
+        except Terminated:
+            raise
+        except Exception as exc:
+            self.log.append(f"[Error] event at new inputs failed: {exc}")
+            return 3
+        return 0
+
+    def _input_event(self, t: float) -> None:
+        fmu = self.fmu
+        fmu.getEventIndicators(self._z, self.nz)
+        signs = [z > 0 for z in self._z]
+        if signs != self._z_end:
+            self._handle_event(t)
+            fmu.getEventIndicators(self._z, self.nz)  # the event may move the indicators (hysteresis)
+            signs = [z > 0 for z in self._z]
+        self._z_end = signs
+
     def _integrate(self, t: float, end: float) -> None:
         fmu, solver = self.fmu, self.solver
-        if self.nz:  # new inputs at t may have moved an indicator across zero: an event at t
-            fmu.getEventIndicators(self._z, self.nz)
-            if [z > 0 for z in self._z] != self._z_end:
-                self._handle_event(t)
+        if self.nz:  # inputs set since the plan's check (typed ports through the executor)
+            self._input_event(t)
         # the inputs jumped at t: restart the multistep method instead of extrapolating across the jump
         solver.reset(t)
         at_t = 0  # events in a row without time moving on
@@ -878,6 +906,7 @@ class FMUComponent:
                 break
         if t != end:
             fmu.setTime(end)
+        self.t_now = end
         if self.nz:
             fmu.getEventIndicators(self._z, self.nz)
             self._z_end = [z > 0 for z in self._z]

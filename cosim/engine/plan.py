@@ -135,6 +135,8 @@ class Plan:
                 if c.kind == "me":
                     ns[f"c{i}"], ns[f"set{i}"], ns[f"get{i}"] = c.handle, c.raw_set, c.raw_get
                     ns[f"do{i}"] = c.do_step
+                    if c.nz:  # new inputs may flip an event indicator: the event before any output is read
+                        ns[f"ev{i}"] = c.input_event
                     if i in self.me_exec:  # its calls of the other types
                         ns[f"ex{i}"] = native.run_ops()
                 else:  # every call of this FMU goes through the executor
@@ -606,6 +608,8 @@ class _Builder:
         fn = "set" if op.kind == "set" else "get"
         extra = f", {op.n}" if c.fmi3 else ""
         lines = op.lines + [f"s = {fn}{i}(c{i}, {op.vr}, {op.nvr or op.n}, {op.vals}{extra})", check]
+        if op.kind == "set" and c.nz:
+            lines += [f"s = ev{i}(t)", f"if s > 1: raise StepFailure({i}, 'event at new inputs', s, t)"]
         if op.names:
             # one test for the whole group: x * 0.0 is 0.0 for finite x, NaN for NaN/inf; the
             # slow path (also taken if the sum overflows) tests the outputs one by one
