@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from scenario_text import LOOP_CONNECTIONS
 
 BLOCKS = '''
 import numpy as np
@@ -99,18 +100,7 @@ def scenario(block: str, stop: float = 0.1, record_u: bool = True, extra: str = 
         [components.ctrl]
         block = "{block}"
 
-        [[connections]]
-        from = "ctrl.u"
-        to = "plant.u"
-        [[connections]]
-        from = "plant.y"
-        to = "meas.in1"
-        [[connections]]
-        from = "dist.d"
-        to = "meas.in2"
-        [[connections]]
-        from = "meas.out"
-        to = "ctrl.y"
+        {LOOP_CONNECTIONS}
 
         [record]
         y = "meas.out"

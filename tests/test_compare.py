@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scenario_text import LOOP_CONNECTIONS
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "scenarios" / "thirdparty"))
@@ -45,18 +46,7 @@ def vendor_scenario(fmu: Path, n: int) -> str:
         block = "AdaptiveController"
         parameters = {{ N = {n}, t_on = 1.0 }}
 
-        [[connections]]
-        from = "ctrl.u"
-        to = "plant.u"
-        [[connections]]
-        from = "plant.y"
-        to = "meas.in1"
-        [[connections]]
-        from = "dist.d"
-        to = "meas.in2"
-        [[connections]]
-        from = "meas.out"
-        to = "ctrl.y"
+        {LOOP_CONNECTIONS}
 
         [record]
         los = "meas.out"

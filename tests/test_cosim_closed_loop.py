@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scenario_text import LOOP_CONNECTIONS
 from scipy.linalg import expm
 
 from controller.adaptive import AdaptiveController
@@ -56,22 +57,7 @@ parameters = {{ signs = [1.0, 1.0] }}
 block = "AdaptiveController"
 parameters = {{ G0 = "NominalPlant3", N = {CTRL["N"]}, delta0 = {CTRL["delta0"]}, t_on = {T_ON} }}
 
-[[connections]]
-from = "ctrl.u"
-to = "plant.u"
-
-[[connections]]
-from = "plant.y"
-to = "meas.in1"
-
-[[connections]]
-from = "dist.d"
-to = "meas.in2"
-
-[[connections]]
-from = "meas.out"
-to = "ctrl.y"
-
+{LOOP_CONNECTIONS}
 [record]
 y = "meas.out"
 u = "ctrl.u"
