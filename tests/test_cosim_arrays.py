@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 import testfmus
 from fmpy import simulate_fmu
@@ -68,6 +69,8 @@ def test_start_values_match_fmpy_sample_for_sample(fmu, tmp_path):
     flat = {k: [x for row in v for x in row] if isinstance(v[0], list) else v for k, v in params.items()}
     ref = simulate_fmu(fmu, stop_time=STOP, step_size=H, output_interval=H, output=["y"], start_values=flat)
     assert list(df.columns) == ["time", "y[1]", "y[2]"]
+    schema = pq.read_schema(tmp_path / "signals.parquet")  # each element column keeps the FMU's unit
+    assert schema.field("y[1]").metadata == {b"unit": b"rad"} == schema.field("y[2]").metadata
     np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"])  # same grid, no one-step shift
     np.testing.assert_array_equal(df["y[1]"].to_numpy(), ref["y"][:, 0])
     np.testing.assert_array_equal(df["y[2]"].to_numpy(), ref["y"][:, 1])
@@ -151,3 +154,109 @@ y = "plant.y"
         assert p.returncode == 2, p.stderr
         assert "parameters.A" in p.stderr and "[2x2]" in p.stderr and "[2x3]" in p.stderr, p.stderr
         assert "Traceback" not in p.stderr
+
+
+def test_array_ss_as_the_papers_plant_rejects_to_the_noise(fmu, tmp_path):
+    """Done means (issue 12): scenarios/paper_fig5.toml with the plant swapped for ArraySS, its A, B,
+    C, D set in the scenario file (TOML arrays) to the cascade realization of the 19th-order plant
+    G = G0 (1 + Delta_m) (fmus.plants.beam_sections, which BeamPlant19 realizes), 10 s: steady
+    RMS(y) <= 1.15 x noise RMS over [6.5, 10] s; the plant's output equals BeamPlant19's on the same
+    input (both in the loop, fed by ctrl.u)."""
+    import tomllib
+
+    from faults import write_toml
+
+    from controller.sections import cascade
+    from cosim.study.metrics import run_metrics
+    from fmus.plants import beam_sections
+
+    g = cascade(beam_sections())  # series cascade of the small sections: well conditioned
+    A, B, C, D = (np.asarray(x, float) for x in (g.A, g.B, g.C, g.D))
+    assert A.shape == (19, 19) and np.max(np.abs(A)) < 1e6  # entries ~ the sections' frequencies
+    repo = Path(__file__).resolve().parents[1]
+    d = tomllib.loads((repo / "scenarios" / "paper_fig5.toml").read_text())
+    d["run"].update(stop=10.0, output=str(tmp_path / "run"))
+    d["components"]["plant"] = {"fmu": fmu, "parameters": {
+        "n": 19, "m": 1, "r": 1, "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist(),
+        "x0": [0.0] * 19}}
+    d["components"]["ref"] = {"fmu": "BeamPlant19", "fmi_version": 2}
+    for con in d["connections"]:
+        if con["to"] == "plant.u":
+            con["to"] = "plant.u"        # whole array of size m = 1 <- scalar
+        if con["from"] == "plant.y":
+            con["from"] = "plant.y[1]"   # one element -> scalar
+    d["connections"].append({"from": "ctrl.u", "to": "ref.u"})
+    d["record"].update(y_plant="plant.y", y_ref="ref.y")
+    sc = write_toml(d, tmp_path / "fig5_arrayss.toml")
+    with open(sc, "a") as fh:
+        fh.write("[report]\nwindows = { before = [0.0, 5.0], transient = [5.0, 6.5], "
+                 "steady = [6.5, 10.0] }\n")
+    p = cli("run", str(sc))
+    assert p.returncode == 0, p.stderr
+    df = pd.read_parquet(tmp_path / "run" / "signals.parquet")
+    assert df["time"].iloc[-1] == pytest.approx(10.0) and len(df) == 100_001
+    m = run_metrics(tmp_path / "run")
+    sel = m[(m["window"] == "steady") & (m["metric"] == "y_rms_over_noise")]
+    ratio = float(sel["value"].iloc[0])
+    # the same figure computed here from the columns
+    w = (df["time"] >= 6.5) & (df["time"] < 10.0)
+    mine = np.sqrt(np.mean(df["y"][w] ** 2)) / np.sqrt(np.mean(df["v"][w] ** 2))
+    assert ratio == pytest.approx(mine, rel=1e-9)
+    print(f"steady RMS(y) / noise RMS = {ratio:.4f}")
+    assert ratio <= 1.15, ratio
+    before = df["time"] < 5.0
+    assert np.sqrt(np.mean(df["y"][before] ** 2)) > 10 * np.sqrt(np.mean(df["v"][before] ** 2))  # it had work
+    # the array plant and BeamPlant19 realize the same G: same output on the same input
+    y, yr = df["y_plant[1]"].to_numpy(), df["y_ref"].to_numpy()
+    print(f"max |y_ArraySS - y_BeamPlant19| = {np.max(np.abs(y - yr)):.3g} (max |y| {np.max(np.abs(yr)):.3g})"
+          )
+    assert np.max(np.abs(y - yr)) <= 1e-12 * np.max(np.abs(yr)), np.max(np.abs(y - yr))
+    run_json = __import__("json").loads((tmp_path / "run" / "run.json").read_text())
+    assert run_json["engine"] == "native", run_json.get("engine_note")  # arrays keep the C loop
+
+
+BAD = [
+    # (case, extra TOML, words the message must contain)
+    ("wrong shape", 'parameters = { A = [1.0, 2.0] }\n[record]\ny = "p.y"',
+     ["parameters.A", "[3x3]", "[2]"]),
+    ("scalar for an array", 'parameters = { x0 = 1.0 }\n[record]\ny = "p.y"', ["parameters.x0", "[3]"]),
+    ("structural 0", 'parameters = { n = 0 }\n[record]\ny = "p.y"', ["parameters.n", "at least 1"]),
+    ("structural not an integer", 'parameters = { m = 1.5 }\n[record]\ny = "p.y"',
+     ["parameters.m", "integer"]),
+    ("structural above the FMU's bound", 'parameters = { r = 17 }\n[record]\ny = "p.y"',
+     ["fmi3ExitConfigurationMode", "r = 17"]),
+    ("element 0", '[record]\ny = "p.y[0]"', ["'y'", "y[0]", "1-based", "y[2]"]),
+    ("element r + 1", 'parameters = { r = 3 }\n[record]\ny = "p.y[4]"', ["y[4]", "y[3]"]),
+    ("connection size mismatch", '[components.q]\nfmu = "{fmu}"\nparameters = {{ m = 3 }}\n'
+     '[[connections]]\nfrom = "p.y"\nto = "q.u"\n[record]\ny = "q.y"', ["#1", "2 element", "3"]),
+    ("element set by an event", '[[events]]\ntime = 0.05\naction = "set"\ntarget = "p.u[1]"\nvalue = 1.0\n'
+     '[record]\ny = "p.y"', ["[[events]] #1", "whole array"]),
+]
+
+
+@pytest.mark.parametrize("case", BAD, ids=[c[0] for c in BAD])
+def test_bad_array_input_exits_2_in_validate_and_run(fmu, tmp_path, case):
+    """validate says no (exit 2, a message naming the key) exactly where the run cannot start."""
+    _, extra, words = case
+    sc = write(tmp_path / "s.toml", f'[run]\nstop = 0.1\nstep = 0.01\noutput = "{tmp_path / "out"}"\n'
+               f'[components.p]\nfmu = "{fmu}"\n' + extra.replace("{fmu}", fmu).replace("{{", "{")
+               .replace("}}", "}") + "\n")
+    for cmd in ("validate", "run"):
+        p = cli(cmd, str(sc))
+        assert p.returncode == 2, (cmd, p.stdout, p.stderr)
+        assert "Traceback" not in p.stderr
+        for w in words:
+            assert w in p.stderr, (cmd, w, p.stderr)
+
+
+def test_inspect_shows_structural_parameters_and_shapes(fmu):
+    from cosim.commands.inspect import describe
+
+    text = describe(Path(fmu))
+    row = {ln.split()[0]: ln for ln in text.splitlines() if ln.startswith("  ") and ln.split()}
+    assert "Float64[3x3](n,n)" in row["A"] and "[3x3] -1.0 2.0 0.0" in row["A"]
+    assert "Float64[2x3](r,n)" in row["C"] and "Float64[2](r)" in row["y"]
+    assert "structuralParameter" in row["n"]
+    assert "structural parameters n = 3, m = 2, r = 2" in text and "Configuration Mode" in text
+    verdict = text.splitlines()[-1]
+    assert verdict.endswith("can run it as Co-Simulation: yes; Model Exchange: no, the FMU does not offer it")

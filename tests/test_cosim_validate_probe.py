@@ -30,7 +30,24 @@ def _cases():
         ("fixed 0.1 (FMI 2) at 0.01", {"fmu": f2}, 0.01, {"y": "p.y"}, False),
         ("fixed 0.1 (FMI 2) with step", {"fmu": f2, "step": 0.1}, 0.01, {"y": "p.y"}, True),
         ("ME plant", {"fmu": "NominalPlant3", "kind": "me"}, 1e-4, {"y": "p.y"}, True),
-    ] + _builtin_cases() + _faulty_cases()
+    ] + _builtin_cases() + _faulty_cases() + _array_cases()
+
+
+def _array_cases():
+    """ArraySS (FMI 3 arrays, structural parameters): the FMU itself refuses n > 64 and a NaN start.
+
+    Bad input that the scenario check already refuses (a wrong shape, y[0], a size mismatch) is in
+    tests/test_cosim_arrays.py: validate and run both exit 2 there."""
+    a = str(testfmus.array_ss_fmu())
+    n = testfmus.ARRAY_SS_NMAX
+    return [
+        ("ArraySS whole y", {"fmu": a}, 0.01, {"y": "p.y"}, True),
+        ("ArraySS n = 6, m = r = 1", {"fmu": a, "parameters": {"n": 6, "m": 1, "r": 1}}, 0.01,
+         {"y": "p.y[1]"}, True),
+        (f"ArraySS n = {n + 1}", {"fmu": a, "parameters": {"n": n + 1}}, 0.01, {"y": "p.y"}, False),
+        ("ArraySS NaN in x0", {"fmu": a, "parameters": {"x0": [0.0, float("nan"), 0.0]}}, 0.01, {"y": "p.y"},
+         False),
+    ]
 
 
 def _builtin_cases():

@@ -132,8 +132,9 @@ def array_ss_spec() -> package.FmuSpec:
 
     v = [
         Variable("time", 0, "independent", "continuous", description="simulation time", unit="s"),
-        Variable("u", 1, "input", "continuous", "Float64", "inputs", start=(0.0,) * st["m"], dimensions=(m,)),
-        Variable("y", 2, "output", "continuous", "Float64", "outputs C x + D u", dimensions=(r,)),
+        Variable("u", 1, "input", "continuous", "Float64", "inputs", start=(0.0,) * st["m"], dimensions=(m,),
+                 unit="rad"),
+        Variable("y", 2, "output", "continuous", "Float64", "outputs C x + D u", dimensions=(r,), unit="rad"),
         struct("n", 10, "number of states"),
         struct("m", 11, "number of inputs"),
         struct("r", 12, "number of outputs"),

@@ -64,7 +64,7 @@ def describe(path: Path) -> str:
     rows = []
     for v in sorted(md.modelVariables, key=lambda v: (order.get(v.causality, 9), v.valueReference)):
         unit = v.unit or (v.declaredType.unit if getattr(v, "declaredType", None) is not None else "") or ""
-        vtype = v.type + (shape_text(md, v) if getattr(v, "dimensions", None) else "")
+        vtype = v.type + (shape_text(md, v) + _dims_by_name(md, v) if getattr(v, "dimensions", None) else "")
         if getattr(v, "declaredType", None) is not None and v.type == "Enumeration":
             vtype += f"({v.declaredType.name})"
         desc = v.description or ""
@@ -83,8 +83,20 @@ def describe(path: Path) -> str:
     for r in [head, *rows]:
         lines.append("  " + " ".join(f"{x:<{w}}" for x, w in zip(r, widths, strict=False)) + " " + r[-1])
     lines.append("")
+    structural = [v for v in md.modelVariables if v.causality == "structuralParameter"]
+    if structural:
+        named = ", ".join(f"{v.name} = {v.start}" for v in structural)
+        lines.append(f"  structural parameters {named}: set them in [components.X] parameters; cosim sets "
+                     "them in Configuration Mode and the arrays take the shapes they give")
     lines.append("  cosim can run it as " + "; ".join(capability(info)))
     return "\n".join(lines)
+
+
+def _dims_by_name(md, v) -> str:
+    """``(n,n)``: the structural parameters an array's shape follows ("" when all are fixed)."""
+    by_vr = {x.valueReference: x.name for x in md.modelVariables}
+    names = [str(d.start) if d.start is not None else by_vr.get(d.valueReference, "?") for d in v.dimensions]
+    return "" if all(d.start is not None for d in v.dimensions) else f"({','.join(names)})"
 
 
 def _start(md, v) -> str:

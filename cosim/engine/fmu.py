@@ -248,11 +248,15 @@ class FMUComponent:
             self.variables[n].valueReference: v for n, v in self.parameters.items() if n in self.structural
         }
         shape = shape_of(self.md, var, given)
-        if any(k < 1 for k in shape):
-            raise UserError(
-                f"{self.where}: array variable {var.name!r} would have shape {_shape_str(shape)}; "
-                "every dimension must be at least 1 (check the structural parameters)."
-            )
+        for d, k in zip(var.dimensions, shape, strict=True):
+            if k < 1:
+                ref = self.md.modelVariables and next(
+                    (v.name for v in self.md.modelVariables if v.valueReference == d.valueReference), None)
+                key = f" key 'parameters.{ref}'" if d.start is None and ref in self.parameters else ""
+                raise UserError(
+                    f"{self.where}{key}: array variable {var.name!r} would have shape {_shape_str(shape)}; "
+                    f"every dimension must be at least 1{f' ({ref} = {k})' if d.start is None else ''}."
+                )
         return shape
 
     def expand(self, port: str, where: str = "", key: str = "") -> list[str]:
