@@ -106,7 +106,7 @@ def test_bouncing_mass_state_events(tmp_path, fmi):
     ref = reference(fmu, ["h", "v", "bounces"], 3.0)
     assert_cross_check(df, ref, {"h": "h", "v": "v", "n": "bounces"})
     tight = reference(fmu, ["h", "v", "bounces"], 3.0, rtol=1e-9)
-    np.testing.assert_allclose(df["h"], tight["h"], atol=1e-5)
+    np.testing.assert_allclose(df["h"], tight["h"], atol=1e-6)
     np.testing.assert_array_equal(df["n"], tight["bounces"])
     # the analytic solution: rebound speeds e^k v1 until one is below v_min (11 bounces here)
     v1 = math.sqrt(2 * G * H0)
@@ -144,6 +144,7 @@ CLI_CASES = [
      "terminated"),
     ("Staircase FMI 3", lambda: testfmus.staircase_fmu(3), {"T": 0.123}, ["y", "area"], 2.0, "ok"),
     ("Quantizer FMI 2", lambda: testfmus.quantizer_fmu(2), {}, ["x", "q"], 2.0, "ok"),
+    ("Saturation FMI 3", lambda: testfmus.saturation_fmu(3), {"u": 5.0}, ["y", "x", "mode"], 1.0, "ok"),
 ]
 
 
