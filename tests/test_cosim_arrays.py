@@ -80,6 +80,32 @@ def test_start_values_match_fmpy_sample_for_sample(fmu, tmp_path):
     np.testing.assert_allclose(df[["y[1]", "y[2]"]].to_numpy(), y, rtol=1e-12, atol=1e-13)
 
 
+def test_array_inputs_match_fmpy_sample_for_sample(fmu, tmp_path):
+    """Two scalar sources into u[1], u[2]; fmpy is given the recorded u as an array input signal.
+
+    With D = 0 the outputs agree bit for bit.  With feedthrough they differ by exactly D (u_k+1 - u_k):
+    fmpy samples y at t_k+1 before it applies u(t_k+1); cosim's y(t_k+1) is C x_k+1 + D u_k+1."""
+    d1 = {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 7.0, "v0": 0.0}}
+    d2 = {"fmu": "Disturbance", "parameters": {"a_1": 0.5, "omega_1": 3.0, "phi_1": 1.0, "v0": 0.0}}
+    cons = [{"from": "d1.d", "to": "p.u[1]"}, {"from": "d2.d", "to": "p.u[2]"}]
+    for D in ([[0.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.1, 0.0]]):
+        p = {"fmu": fmu, "parameters": {"D": D}}
+        comps = {"d1": d1, "d2": d2, "p": p}
+        df = run(scenario(tmp_path / str(D[1][0]), comps, cons, {"y": "p.y", "u": "p.u"}))
+        u = df[["u[1]", "u[2]"]].to_numpy()
+        sig = np.zeros(len(df), dtype=[("time", float), ("u", float, (2,))])
+        sig["time"], sig["u"] = df["time"], u
+        ref = simulate_fmu(fmu, stop_time=STOP, step_size=H, output_interval=H, output=["y"], input=sig,
+                           start_values={"D": [x for row in D for x in row]})
+        np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"])
+        y = df[["y[1]", "y[2]"]].to_numpy()
+        if D[1][0] == 0.0:
+            np.testing.assert_array_equal(y, ref["y"])
+        else:
+            lag = np.vstack([np.zeros((1, 2)), (np.array(D) @ np.diff(u, axis=0).T).T])
+            np.testing.assert_allclose(y - ref["y"], lag, rtol=0, atol=1e-15)
+
+
 def stable(n: int, m: int, r: int, seed: int):
     rng = np.random.default_rng(seed)
     A = rng.normal(size=(n, n))
@@ -260,3 +286,43 @@ def test_inspect_shows_structural_parameters_and_shapes(fmu):
     assert "structural parameters n = 3, m = 2, r = 2" in text and "Configuration Mode" in text
     verdict = text.splitlines()[-1]
     assert verdict.endswith("can run it as Co-Simulation: yes; Model Exchange: no, the FMU does not offer it")
+
+
+ME_MD = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="Arr" instantiationToken="{x}">
+  <ModelExchange modelIdentifier="Arr"/>
+  <ModelVariables>
+    <Float64 name="time" valueReference="0" causality="independent" variability="continuous"/>
+    <UInt64 name="n" valueReference="1" causality="structuralParameter" variability="fixed" start="3"/>
+    <Float64 name="x" valueReference="2" causality="local" variability="continuous" initial="exact"
+             start="0 0 0">
+      <Dimension valueReference="1"/>
+    </Float64>
+    <Float64 name="der(x)" valueReference="3" causality="local" variability="continuous" derivative="2">
+      <Dimension valueReference="1"/>
+    </Float64>
+    <Float64 name="z" valueReference="4" causality="local" variability="continuous" initial="exact" start="0">
+      <Dimension start="2"/>
+    </Float64>
+    <Float64 name="der(z)" valueReference="5" causality="local" variability="continuous" derivative="4">
+      <Dimension start="2"/>
+    </Float64>
+  </ModelVariables>
+  <ModelStructure>
+    <ContinuousStateDerivative valueReference="3"/>
+    <ContinuousStateDerivative valueReference="5"/>
+  </ModelStructure>
+</fmiModelDescription>
+"""
+
+
+def test_continuous_states_follow_the_structural_parameters(tmp_path):
+    """The ME state count (CVode's nx) is the derivatives' elements after the scenario's n."""
+    from fmpy import read_model_description
+
+    from cosim.engine.fmu import n_states
+
+    (tmp_path / "modelDescription.xml").write_text(ME_MD)
+    md = read_model_description(str(tmp_path / "modelDescription.xml"), validate=False)
+    assert n_states(md) == 3 + 2
+    assert n_states(md, {1: 7}) == 7 + 2

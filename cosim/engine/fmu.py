@@ -242,12 +242,14 @@ class FMUComponent:
             if pname not in self.structural:
                 self._check_settable(pname, value, f"parameters.{pname}", initial=True)
 
+    def _structural_values(self) -> dict[int, int]:
+        """Value reference -> the scenario's value of each structural parameter it sets."""
+        given = self.parameters.items()
+        return {self.variables[n].valueReference: v for n, v in given if n in self.structural}
+
     def _shape(self, var: Any) -> tuple[int, ...]:
         """``shape_of`` with the scenario's structural parameter values."""
-        given = {
-            self.variables[n].valueReference: v for n, v in self.parameters.items() if n in self.structural
-        }
-        shape = shape_of(self.md, var, given)
+        shape = shape_of(self.md, var, self._structural_values())
         for d, k in zip(var.dimensions, shape, strict=True):
             if k < 1:
                 ref = self.md.modelVariables and next(
@@ -773,7 +775,7 @@ class FMUComponent:
         if self._event_iteration():
             raise RuntimeError("the model requested terminateSimulation during its initial event iteration")
         fmu.enterContinuousTimeMode()
-        nx = n_states(md)  # array states count with their dimensions
+        nx = n_states(md, self._structural_values())  # array states count with their dimensions
         self.nx = nx
 
         class _NoInput:
@@ -956,12 +958,13 @@ def shape_text(md: Any, var: Any) -> str:
     return "[" + "x".join(str(n) for n in shape_of(md, var)) + "]"
 
 
-def n_states(md: Any) -> int:
-    """Number of continuous states: the derivatives' elements (an array derivative counts all of them)."""
+def n_states(md: Any, structural: dict[int, int] | None = None) -> int:
+    """Number of continuous states: the derivatives' elements (an array derivative counts all of them,
+    its shape after the ``structural`` parameter values, value reference -> value, if given)."""
     n = 0
     for d in md.derivatives:
         k = 1
-        for m in shape_of(md, d.variable):
+        for m in shape_of(md, d.variable, structural):
             k *= m
         n += k
     return n
