@@ -326,3 +326,35 @@ def test_continuous_states_follow_the_structural_parameters(tmp_path):
     md = read_model_description(str(tmp_path / "modelDescription.xml"), validate=False)
     assert n_states(md) == 3 + 2
     assert n_states(md, {1: 7}) == 7 + 2
+
+
+@pytest.mark.parametrize("schedule", ["gauss-seidel", "jacobi"])
+def test_native_and_python_engines_agree_on_arrays(fmu, tmp_path, schedule):
+    """a.y -> b.u whole: the C loop and the Python plan give the same bits, under both schedules."""
+    frames = {}
+    for engine in ("native", "python"):
+        sc = Scenario.from_dict({
+            "run": {"stop": 0.2, "step": H, "output": str(tmp_path / engine), "schedule": schedule,
+                    "engine": engine},
+            "components": {"a": {"fmu": fmu, "parameters": {"u": [1.0, 2.0]}}, "b": {"fmu": fmu}},
+            "connections": [{"from": "a.y", "to": "b.u"}], "record": {"ya": "a.y", "ub": "b.u", "yb": "b.y"}})
+        frames[engine] = run(sc)
+        assert __import__("json").loads((tmp_path / engine / "run.json").read_text())["engine"] == engine
+    pd.testing.assert_frame_equal(frames["native"], frames["python"], check_exact=True)
+    df = frames["native"]
+    # b's input over [t_k, t_k+1] is a's output at t_k; Jacobi: 0.0 before the first exchange at t_1
+    first = 1 if schedule == "jacobi" else 0
+    for k in (1, 2):
+        np.testing.assert_array_equal(df[f"ub[{k}]"].to_numpy()[first:], df[f"ya[{k}]"].to_numpy()[first:])
+    assert first == 0 or (df["ub[1]"].iloc[0] == 0.0 and df["ub[2]"].iloc[0] == 0.0)
+
+
+def test_unconnected_element_of_an_array_input_keeps_its_start(fmu, tmp_path):
+    """Only u[1] is connected: the array is set whole each step, u[2] at its scenario value 3.0."""
+    d1 = {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 7.0, "v0": 0.0}}
+    p = {"fmu": fmu, "parameters": {"u": [0.0, 3.0]}}
+    df = run(scenario(tmp_path, {"d1": d1, "p": p}, [{"from": "d1.d", "to": "p.u[1]"}],
+                      {"y": "p.y", "u1": "p.u[1]"}))
+    u = np.column_stack([df["u1"].to_numpy(), np.full(len(df), 3.0)])
+    y = zoh(ST["A"], ST["B"], ST["C"], ST["D"], ST["x0"], u, H)
+    np.testing.assert_allclose(df[["y[1]", "y[2]"]].to_numpy(), y, rtol=1e-12, atol=1e-13)

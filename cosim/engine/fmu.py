@@ -298,6 +298,11 @@ class FMUComponent:
         t = _CANON.get(var.type, var.type)
         if t in _REFUSED_TYPES:
             raise UserError(f"{where or self.where}: {port!r} is a {t} variable: {_REFUSED_TYPES[t]}.")
+        if t == "String" and getattr(var, "dimensions", None):
+            raise UserError(
+                f"{where or self.where}: {port!r} is an element of a String array: cosim exchanges String "
+                "scalars and numeric arrays (set a String array as a parameter instead)."
+            )
         if t == "Binary" and getattr(var, "dimensions", None):
             raise UserError(
                 f"{where or self.where}: {port!r} is an element of a Binary array: cosim exchanges Binary "
@@ -726,15 +731,19 @@ class FMUComponent:
                 out += self.whole[base]
         return out
 
-    def start_of(self, port: str) -> float:
+    def start_of(self, port: str) -> float | int | bool:
         """The value an unconnected element of an array input keeps (its parameter or start value)."""
         var = self.variables[self.port_var[port]]
         value = self.parameters.get(var.name)
-        if value is not None:
-            return float(self._flat_value(var, value, var.name, self.where)[self.elem_index[port]])
-        starts = str(var.start).split() if var.start is not None else []
         k = self.elem_index[port]
-        return float(starts[k]) if k < len(starts) else 0.0
+        if value is not None:
+            x = self._flat_value(var, value, var.name, self.where)[k]
+        else:
+            starts = str(var.start).split() if var.start is not None else []
+            x = starts[k] if k < len(starts) else "0"
+        if var.type == "Boolean":
+            return x in (True, "true", "1") if isinstance(x, str) else bool(x)
+        return float(x) if var.type in REAL_TYPES or var.type == "Float32" else int(x)
 
     def last_log(self) -> str:
         if not self.log:

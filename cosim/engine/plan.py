@@ -360,8 +360,7 @@ class _Builder:
                     lines.append(f"{buf}[{j}] = {self.src_expr((cname, p))}")
                     reads.add(self.src_key((cname, p)))
                 else:  # an unconnected element of an array input
-                    x = c.start_of(p)
-                    ns[buf][j] = x if vtype in ("Float64", "Float32") else int(x)
+                    ns[buf][j] = c.start_of(p)
             ops.append(_FmuOp(i, "set", setter, vr, buf, len(ps), lines, reads, vtype=vtype, nvr=len(ns[vr])))
         return ops
 
