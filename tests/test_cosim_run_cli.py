@@ -30,6 +30,8 @@ CASES = [
     ("StepSizes FMI 2", lambda: testfmus.steps_fmu(2), {"u": 2.0}, ["y", "steps"], 0.01, 0.2),
     ("FixedStep FMI 3 at its own step", lambda: testfmus.steps_fmu(3, 0.1), {"u": 2.0}, ["y", "steps"],
      0.1, 1.0),
+    ("ArraySS FMI 3 (arrays)", testfmus.array_ss_fmu, {"u": [1.0, -0.5], "x0": [0.5, 0.0, -1.0]}, ["y"],
+     0.01, 1.0),
 ]
 
 
@@ -64,7 +66,10 @@ def test_cosim_run_matches_fmpy_sample_for_sample(tmp_path, case):
                        output=outputs)
     np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"])
     for o in outputs:
-        if np.issubdtype(ref[o].dtype, np.floating):
+        if ref[o].ndim > 1:  # an FMI 3 array: one column per element, y[1], y[2], ...
+            for k in range(ref[o].shape[1]):
+                np.testing.assert_allclose(df[f"{o}[{k + 1}]"].to_numpy(), ref[o][:, k], rtol=1e-14, atol=0)
+        elif np.issubdtype(ref[o].dtype, np.floating):
             np.testing.assert_allclose(df[o].to_numpy(), ref[o], rtol=1e-14, atol=0, err_msg=o)
         else:
             np.testing.assert_array_equal(df[o].to_numpy(), ref[o], err_msg=o)
