@@ -296,3 +296,27 @@ def _validate_cases():
 def test_validate_ok_iff_the_first_step_passes(tmp_path, case):
     """`cosim validate` is ok iff the run gets past its first step (the probe test's own check)."""
     probe.test_validate_ok_iff_the_first_step_passes(tmp_path, case)
+
+
+@pytest.mark.parametrize("engine", ["native", "python"])
+def test_co_simulation_terminate_simulation_is_terminated_too(tmp_path, engine):
+    """FMI 3 StepSizes with stop_at = 0.5: the step 0.4 -> 0.5 returns terminateSimulation.  Status
+    terminated, as for ME (it was 'failed'), rows up to 0.4 s equal to fmpy's (which also samples the
+    end of that last step)."""
+    fmu = testfmus.steps_fmu(3)
+    params = {"u": 2.0, "stop_at": 0.5}
+    sc = Scenario.from_dict({
+        "run": {"name": "cs", "stop": 1.0, "step": 0.1, "output": str(tmp_path), "engine": engine},
+        "components": {"p": {"fmu": str(fmu), "parameters": params}},
+        "record": {"y": "p.y", "steps": "p.steps"},
+    })
+    res = run_scenario(sc)
+    assert res.status == "terminated", res.message
+    assert res.message.startswith("component 'p' requested terminateSimulation in its step from t = 0.4 s")
+    df = res.signals()
+    ref = simulate_fmu(str(fmu), stop_time=1.0, step_size=0.1, output_interval=0.1, start_values=params,
+                       output=["y", "steps"])
+    assert ref["time"][-1] == pytest.approx(0.5)  # fmpy stopped there too
+    np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"][:-1])
+    np.testing.assert_array_equal(df["steps"].to_numpy(), ref["steps"][:-1])
+    np.testing.assert_allclose(df["y"].to_numpy(), ref["y"][:-1], rtol=1e-14, atol=0)

@@ -87,6 +87,8 @@ def steps_spec(fmi_version: int, fixed_internal_step: float | None = None) -> pa
                  start=fixed_internal_step or 0.0, unit="s"),
         Variable("max_step", 5, "parameter", "fixed", "Float64", "largest doStep accepted (0: any)",
                  start=0.0, unit="s"),
+        Variable("stop_at", 6, "parameter", "fixed", "Float64", "terminateSimulation at this time (0: never)",
+                 start=0.0, unit="s"),
     ]
     name = "FixedStep" if fixed_internal_step else "StepSizes"
     return package.FmuSpec(

@@ -23,13 +23,14 @@ class SimulationError(Exception):
 class Terminated(Exception):
     """An FMU asked to end the simulation (``terminateSimulation``): a normal end, not a failure.
 
-    Raised inside the step plan by a Model-Exchange FMU's step; the run ends with status
+    Raised inside the step plan by an FMU's step: ``t`` is when a Model-Exchange FMU asked, or
+    (``in_step``) the communication point whose Co-Simulation step asked.  The run ends with status
     ``"terminated"``, its rows up to the last communication point kept (CLI exit 0).
     """
 
-    def __init__(self, component: str, t: float) -> None:
-        super().__init__(component, t)
-        self.component, self.t = component, t
+    def __init__(self, component: str, t: float, in_step: bool = False) -> None:
+        super().__init__(component, t, in_step)
+        self.component, self.t, self.in_step = component, t, in_step
 
 
 class StepFailure(Exception):

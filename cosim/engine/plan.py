@@ -51,7 +51,10 @@ from typing import Any
 from cosim.engine import native
 from cosim.engine.blockcheck import guard
 from cosim.engine.blocks import ScalarBlock
-from cosim.engine.errors import StepFailure  # noqa: F401 - raised by the plan; imported from here too
+from cosim.engine.errors import (
+    StepFailure,  # noqa: F401 - raised by the plan; imported from here too
+    Terminated,
+)
 from cosim.engine.fmu import INT_RANGE, STATUS, FMUComponent
 from cosim.engine.recorder import Recorder
 from cosim.engine.system import System, ports
@@ -122,8 +125,10 @@ class Plan:
             slot_k, port = self.ns[op.names][info[2]]
             x = self.ns[op.vals][slot_k] if op.vtype == "Float32" else self.bus[slot_k]
             raise StepFailure(op.comp, f"non-finite output {port} ({x})", 0, t)
-        if why == native.FAIL_TERMINATE:
-            raise StepFailure(op.comp, "fmi3DoStep: terminateSimulation", s, t)
+        if why == native.FAIL_TERMINATE:  # fmi3DoStep's terminateSimulation: a normal end, "terminated"
+            # (FMI 2's fmi2Discard + fmi2Terminated stays a failure: pythonfmu plants say that for
+            # a do_step returning False, which their authors mean as an error)
+            raise Terminated(self.names[op.comp], t, in_step=True)
         raise StepFailure(op.comp, op.what, s, t)
 
     def bind(self) -> None:

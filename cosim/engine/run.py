@@ -227,7 +227,8 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
         status = "terminated"
         if c0 is not None:  # the chunk the model ended counts as loop time
             loop_time += time.perf_counter() - c0
-        message = (f"component {exc.component!r} requested terminateSimulation at t = {exc.t:.9g} s; "
+        when = "in its step from" if exc.in_step else "at"
+        message = (f"component {exc.component!r} requested terminateSimulation {when} t = {exc.t:.9g} s; "
                    f"recorded up to t = {t0 + n_done * h:.9g} s")
     except StepFailure as exc:
         r = getattr(exc, "cosim_rows", r)

@@ -224,7 +224,10 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint)
 {
     (void)noSetFMUStatePriorToCurrentPoint;
-    RET(fmu_do_step(INST, currentCommunicationPoint, communicationStepSize));
+    Status s = fmu_do_step(INST, currentCommunicationPoint, communicationStepSize);
+    /* FMI 2 says "terminate" as fmi2Discard with fmi2GetBooleanStatus(fmi2Terminated) true */
+    if (s < ST_DISCARD && INST->terminate) return fmi2Discard;
+    RET(s);
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) { return unsupported(c, "fmi2CancelStep"); }
@@ -249,7 +252,7 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
 {
-    (void)s; (void)value;
+    if (s == fmi2Terminated && c) { *value = INST->terminate ? fmi2True : fmi2False; return fmi2OK; }
     return unsupported(c, "fmi2GetBooleanStatus");
 }
 

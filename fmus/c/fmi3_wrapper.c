@@ -468,7 +468,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     (void)noSetFMUStatePriorToCurrentPoint;
     Status s = fmu_do_step(INST, currentCommunicationPoint, communicationStepSize);
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
-    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (terminateSimulation) *terminateSimulation = instance && INST->terminate;
     if (earlyReturn) *earlyReturn = fmi3False;
     if (lastSuccessfulTime && instance) *lastSuccessfulTime = INST->time;
     RET(s);

@@ -130,6 +130,7 @@ Status fmu_reset(Instance *inst)
     if (!inst) return ST_ERROR;
     inst->phase = PH_INSTANTIATED;
     inst->time = 0.0;
+    inst->terminate = 0;
     model_reset(inst);   /* the cache stays valid: it depends on the model only */
     return ST_OK;
 }

@@ -36,6 +36,7 @@ struct Instance {
     double time;         /* the FMU's current time */
     void *state;         /* model state: plain data of model_state_size() bytes */
     void *cache;         /* derived data that is not part of the FMU state */
+    int terminate;       /* Co-Simulation: the model asks to end the simulation (doStep reports it) */
 };
 
 /* ---- identity of this build, from the generated fmu_config.c ---- */

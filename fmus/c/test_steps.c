@@ -5,7 +5,9 @@
  *
  * With internal_step > 0 a doStep must be a whole multiple of it (else error), as an FMU with
  * fixedInternalStepSize is; with max_step > 0 a doStep longer than max_step is refused (Discard),
- * as a stiff vendor model that needs small steps is.
+ * as a stiff vendor model that needs small steps is.  With stop_at > 0 the step reaching stop_at asks
+ * the master to end the simulation (fmi3DoStep's terminateSimulation; FMI 2: fmi2Discard with
+ * fmi2Terminated), as a vendor model at the end of its valid range does.
  */
 #include "fmu_common.h"
 #include "test_steps_config.h"  /* generated: INTERNAL_STEP_START, the internal_step parameter's start */
@@ -13,10 +15,10 @@
 #include <math.h>
 #include <string.h>
 
-enum { VR_TIME = 0, VR_U = 1, VR_Y = 2, VR_STEPS = 3, VR_INTERNAL = 4, VR_MAX = 5 };
+enum { VR_TIME = 0, VR_U = 1, VR_Y = 2, VR_STEPS = 3, VR_INTERNAL = 4, VR_MAX = 5, VR_STOP_AT = 6 };
 
 typedef struct {
-    double u, x, internal_step, max_step;
+    double u, x, internal_step, max_step, stop_at;
     int32_t steps;
 } StepsState;
 
@@ -40,6 +42,7 @@ Status model_get_float64(Instance *inst, unsigned vr, double *v)
     case VR_Y: *v = s->x; return ST_OK;
     case VR_INTERNAL: *v = s->internal_step; return ST_OK;
     case VR_MAX: *v = s->max_step; return ST_OK;
+    case VR_STOP_AT: *v = s->stop_at; return ST_OK;
     default: return fmu_fail(inst, "getFloat64: unknown value reference %u", vr);
     }
 }
@@ -51,6 +54,7 @@ Status model_set_float64(Instance *inst, unsigned vr, double v)
     case VR_U: s->u = v; return ST_OK;
     case VR_INTERNAL: s->internal_step = v; return ST_OK;
     case VR_MAX: s->max_step = v; return ST_OK;
+    case VR_STOP_AT: s->stop_at = v; return ST_OK;
     default: return fmu_fail(inst, "setFloat64: unknown value reference %u", vr);
     }
 }
@@ -88,6 +92,7 @@ Status model_do_step(Instance *inst, double h)
         s->x += hi * s->u;
         s->steps++;
     }
+    if (s->stop_at > 0 && inst->time + h >= s->stop_at * (1 - 1e-12)) inst->terminate = 1;
     return ST_OK;
 }
 
