@@ -18,7 +18,7 @@ event that falls inside a communication step [t, t + h] never moves the grid:
   flipped (the step plan's sets, a ``set`` event) is an event at t, handled right
   after the set, before any output is read (``input_event``);
 * **time events**: the ``nextEventTime`` of the last event iteration bounds the
-  integration; within 1e-12 s of t + h it is handled at t + h;
+  integration; within 1e-12 max(1, |t|) s of t + h it is handled at t + h;
 * **step events**: ``completedIntegratorStep`` (called wherever an integration
   piece ends) asking for event mode.
 
@@ -114,8 +114,8 @@ ME_RTOL = 1e-10
 ME_ABS_SCALE = 1e-4
 #: an event iteration that needs more discrete-state updates than this is a modelling error (chattering)
 ME_MAX_EVENT_ITERATIONS = 100
-#: events (time events, integration pieces) this close to a communication point are at it, in seconds:
-#: CVode cannot step across a gap of rounding size
+#: events (time events, integration pieces) this close to a communication point are at it, relative
+#: to max(1 s, |t|): CVode cannot step across a gap of rounding size
 ME_TIME_TOL = 1e-12
 
 
@@ -897,27 +897,28 @@ class FMUComponent:
         # the inputs jumped at t: restart the multistep method instead of extrapolating across the jump
         solver.reset(t)
         at_t = 0  # events in a row without time moving on
+        tol = ME_TIME_TOL * max(1.0, abs(end))  # relative for long runs: a double's spacing grows with t
         while True:
             te = self.next_event
-            if te is not None and te < t - ME_TIME_TOL:
+            if te is not None and te < t - tol:
                 raise RuntimeError(f"the FMU's nextEventTime {te:.17g} s is before its time {t:.17g} s")
-            timed = te is not None and te <= end + ME_TIME_TOL
-            stop = te if timed and te < end - ME_TIME_TOL else end
+            timed = te is not None and te <= end + tol
+            stop = te if timed and te < end - tol else end
             state_event, t0 = False, t
-            if stop - t > ME_TIME_TOL:
+            if stop - t > tol:
                 state_event, _, t = solver.step(t, stop)
             else:  # a gap of rounding size (a time event just before the communication point)
                 t = max(stop, t)
-            at_t = at_t + 1 if t - t0 <= ME_TIME_TOL else 0
+            at_t = at_t + 1 if t - t0 <= tol else 0
             if at_t > ME_MAX_EVENT_ITERATIONS:
                 raise RuntimeError(f"{at_t} events at t = {t:.17g} s without time moving on (chattering?)")
             fmu.setTime(t)
             step_event, terminate = fmu.completedIntegratorStep()
             if terminate:
                 raise Terminated(self.name, t)
-            if state_event or step_event or (timed and t >= stop - ME_TIME_TOL):
+            if state_event or step_event or (timed and t >= stop - tol):
                 self._handle_event(t)
-            if t >= end - ME_TIME_TOL:
+            if t >= end - tol:
                 break
         if t != end:
             fmu.setTime(end)
