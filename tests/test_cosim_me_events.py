@@ -320,3 +320,18 @@ def test_co_simulation_terminate_simulation_is_terminated_too(tmp_path, engine):
     np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"][:-1])
     np.testing.assert_array_equal(df["steps"].to_numpy(), ref["steps"][:-1])
     np.testing.assert_allclose(df["y"].to_numpy(), ref["y"][:-1], rtol=1e-14, atol=0)
+
+
+def test_time_events_late_in_a_long_run(tmp_path):
+    """At t = 1e6 s a double's spacing is 1.2e-10 s: a time event one rounding off the grid must be
+    taken at the communication point (with an absolute 1e-12 s tolerance CVode was asked to step
+    across 1 ulp and failed, 'tout too close to t0')."""
+    sc = Scenario.from_dict({
+        "run": {"name": "late", "start": 1e6, "stop": 1e6 + 1.0, "step": H, "output": str(tmp_path)},
+        "components": {"p": {"fmu": str(testfmus.staircase_fmu(2)), "parameters": {"T": 0.03}}},
+        "record": {"y": "p.y"},
+    })
+    res = run_scenario(sc)
+    assert res.status == "ok", res.message
+    k = np.floor((res.signals()["time"].to_numpy() - 1e6) / 0.03 + 1e-6)
+    np.testing.assert_array_equal(res.signals()["y"].to_numpy(), k)
