@@ -358,3 +358,23 @@ def test_unconnected_element_of_an_array_input_keeps_its_start(fmu, tmp_path):
     u = np.column_stack([df["u1"].to_numpy(), np.full(len(df), 3.0)])
     y = zoh(ST["A"], ST["B"], ST["C"], ST["D"], ST["x0"], u, H)
     np.testing.assert_allclose(df[["y[1]", "y[2]"]].to_numpy(), y, rtol=1e-12, atol=1e-13)
+
+
+def test_set_event_sets_a_whole_array_input(fmu, tmp_path):
+    """[[events]] value = [1.0, 0.0] at t = 0.02 s on the unconnected u; a wrong size is the event's key."""
+    p = {"fmu": fmu, "parameters": {"x0": [0.0, 0.0, 0.0]}}
+    ev = {"time": 0.02, "action": "set", "target": "p.u", "value": [1.0, 0.0]}
+    sc = Scenario.from_dict({"run": {"stop": 0.1, "step": H, "output": str(tmp_path / "r")},
+                             "components": {"p": p}, "events": [ev], "record": {"y": "p.y"}})
+    df = run(sc)
+    u = np.where((df["time"].to_numpy() >= 0.02 - 1e-12)[:, None], [1.0, 0.0], [0.0, 0.0])
+    y = zoh(ST["A"], ST["B"], ST["C"], ST["D"], [0.0, 0.0, 0.0], u, H)
+    np.testing.assert_allclose(df[["y[1]", "y[2]"]].to_numpy(), y, rtol=1e-12, atol=1e-14)
+    from cosim.engine.errors import UserError
+    from cosim.engine.system import build_system
+
+    run_table = {"stop": 0.1, "step": H, "output": str(tmp_path / "b")}
+    bad = Scenario.from_dict({"run": run_table, "components": {"p": p}, "events": [{**ev, "value": [1.0]}],
+                              "record": {"y": "p.y"}})
+    with pytest.raises(UserError, match=r"\[\[events\]\] #1 key 'value'.*shape \[2\].*shape \[1\]"):
+        build_system(bad)

@@ -65,7 +65,7 @@ EVENT_KEYS = {
     "time": (NUM, True),
     "action": ((str,), True),
     "target": ((str,), True),
-    "value": ((int, float, bool, str), False),
+    "value": ((int, float, bool, str, list), False),  # list: an FMI 3 array, whole
 }
 TOP_KEYS = {
     "run": dict,
