@@ -182,30 +182,33 @@ y = "plant.y"
         assert "Traceback" not in p.stderr
 
 
-def test_array_ss_as_the_papers_plant_rejects_to_the_noise(fmu, tmp_path):
+@pytest.mark.parametrize("plant", ["BeamPlant19", "NominalPlant3"])
+def test_array_ss_as_the_papers_plant_rejects_to_the_noise(fmu, tmp_path, plant):
     """Done means (issue 12): scenarios/paper_fig5.toml with the plant swapped for ArraySS, its A, B,
-    C, D set in the scenario file (TOML arrays) to the cascade realization of the 19th-order plant
-    G = G0 (1 + Delta_m) (fmus.plants.beam_sections, which BeamPlant19 realizes), 10 s: steady
-    RMS(y) <= 1.15 x noise RMS over [6.5, 10] s; the plant's output equals BeamPlant19's on the same
-    input (both in the loop, fed by ctrl.u)."""
+    C, D set in the scenario file (TOML arrays) to the cascade realization of the paper's 19th-order
+    plant G = G0 (1 + Delta_m) (fmus.plants.beam_sections, which BeamPlant19 realizes) or of G0 itself
+    (eq. (20), NominalPlant3), 10 s: steady RMS(y) <= 1.15 x noise RMS over [6.5, 10] s; the plant's
+    output equals the built-in FMU's on the same input (both in the loop, fed by ctrl.u)."""
     import tomllib
 
     from faults import write_toml
 
     from controller.sections import cascade
     from cosim.study.metrics import run_metrics
-    from fmus.plants import beam_sections
+    from fmus.plants import PLANTS
 
-    g = cascade(beam_sections())  # series cascade of the small sections: well conditioned
+    g = cascade(PLANTS[plant]())  # series cascade of the small sections: well conditioned
     A, B, C, D = (np.asarray(x, float) for x in (g.A, g.B, g.C, g.D))
-    assert A.shape == (19, 19) and np.max(np.abs(A)) < 1e6  # entries ~ the sections' frequencies
+    n = A.shape[0]
+    assert n == {"BeamPlant19": 19, "NominalPlant3": 3}[plant]
+    assert np.max(np.abs(A)) < 1e6  # entries ~ the sections' frequencies, not polynomial coefficients
     repo = Path(__file__).resolve().parents[1]
     d = tomllib.loads((repo / "scenarios" / "paper_fig5.toml").read_text())
     d["run"].update(stop=10.0, output=str(tmp_path / "run"))
     d["components"]["plant"] = {"fmu": fmu, "parameters": {
-        "n": 19, "m": 1, "r": 1, "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist(),
-        "x0": [0.0] * 19}}
-    d["components"]["ref"] = {"fmu": "BeamPlant19", "fmi_version": 2}
+        "n": n, "m": 1, "r": 1, "A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist(),
+        "x0": [0.0] * n}}
+    d["components"]["ref"] = {"fmu": plant, "fmi_version": 2}
     for con in d["connections"]:
         if con["to"] == "plant.u":
             con["to"] = "plant.u"        # whole array of size m = 1 <- scalar
@@ -228,13 +231,13 @@ def test_array_ss_as_the_papers_plant_rejects_to_the_noise(fmu, tmp_path):
     w = (df["time"] >= 6.5) & (df["time"] < 10.0)
     mine = np.sqrt(np.mean(df["y"][w] ** 2)) / np.sqrt(np.mean(df["v"][w] ** 2))
     assert ratio == pytest.approx(mine, rel=1e-9)
-    print(f"steady RMS(y) / noise RMS = {ratio:.4f}")
+    print(f"{plant} as ArraySS: steady RMS(y) / noise RMS = {ratio:.4f}")
     assert ratio <= 1.15, ratio
     before = df["time"] < 5.0
     assert np.sqrt(np.mean(df["y"][before] ** 2)) > 10 * np.sqrt(np.mean(df["v"][before] ** 2))  # it had work
-    # the array plant and BeamPlant19 realize the same G: same output on the same input
+    # the array plant and the built-in FMU realize the same model: same output on the same input
     y, yr = df["y_plant[1]"].to_numpy(), df["y_ref"].to_numpy()
-    print(f"max |y_ArraySS - y_BeamPlant19| = {np.max(np.abs(y - yr)):.3g} (max |y| {np.max(np.abs(yr)):.3g})"
+    print(f"max |y_ArraySS - y_{plant}| = {np.max(np.abs(y - yr)):.3g} (max |y| {np.max(np.abs(yr)):.3g})"
           )
     assert np.max(np.abs(y - yr)) <= 1e-12 * np.max(np.abs(yr)), np.max(np.abs(y - yr))
     run_json = __import__("json").loads((tmp_path / "run" / "run.json").read_text())
