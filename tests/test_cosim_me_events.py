@@ -284,6 +284,8 @@ def _validate_cases():
         ("staircase", {"fmu": str(s2), "parameters": {"T": 0.005}}, H, {"y": "p.y"}, True),
         ("staircase T = 0 refused by the FMU", {"fmu": str(s2), "parameters": {"T": 0.0}}, H, {"y": "p.y"},
          False),
+        ("staircase T = 1e-14 chatters", {"fmu": str(s2), "parameters": {"T": 1e-14}}, H, {"y": "p.y"},
+         False),
         ("quantizer", {"fmu": str(q3)}, H, {"q": "p.q", "n": "p.updates"}, True),
         ("saturation", {"fmu": str(testfmus.saturation_fmu(3)), "parameters": {"u": 5.0}}, H,
          {"y": "p.y", "m": "p.mode"}, True),
@@ -335,3 +337,13 @@ def test_time_events_late_in_a_long_run(tmp_path):
     assert res.status == "ok", res.message
     k = np.floor((res.signals()["time"].to_numpy() - 1e6) / 0.03 + 1e-6)
     np.testing.assert_array_equal(res.signals()["y"].to_numpy(), k)
+
+
+def test_time_events_that_do_not_let_time_move_on_fail_the_run(tmp_path):
+    """T = 1e-14 s: every time event is within rounding of the last one; after 100 of them at one
+    time the run fails with a message instead of hanging."""
+    res = run_scenario(scenario(tmp_path, testfmus.staircase_fmu(3), {"y": "p.y"}, 0.1, {"T": 1e-14}))
+    assert res.status == "failed"
+    assert res.message.startswith("component 'p' at t = 0 s: the Model-Exchange step (CVode, events) "
+                                  "returned Error")
+    assert "without time moving on (chattering?)" in res.message

@@ -508,7 +508,8 @@ class _Builder:
     def do_steps(self) -> list[str | _FmuOp]:
         """Step part 4: doStep every FMU (Model-Exchange: CVode over the step)."""
         return [
-            _FmuOp(self.idx[cname], "do", "fmi3DoStep" if c.fmi3 else "fmi2DoStep")
+            _FmuOp(self.idx[cname], "do", "the Model-Exchange step (CVode, events)" if c.kind == "me"
+                   else "fmi3DoStep" if c.fmi3 else "fmi2DoStep")
             for cname, c in self.comps.items()
             if isinstance(c, FMUComponent)
         ]
