@@ -17,6 +17,7 @@ analytic state, and terminateSimulation -> status ``terminated`` with the rows o
 
 from __future__ import annotations
 
+import ctypes
 import json
 import math
 import re
@@ -347,3 +348,54 @@ def test_time_events_that_do_not_let_time_move_on_fail_the_run(tmp_path):
     assert res.message.startswith("component 'p' at t = 0 s: the Model-Exchange step (CVode, events) "
                                   "returned Error")
     assert "without time moving on (chattering?)" in res.message
+
+
+def _me_instance(fmu: Path, fmi: int, logs: list):
+    """One ME instance of our test FMU through fmpy, initialized (event mode), its errors in ``logs``."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Model, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    from fmpy.fmi2 import defaultCallbacks as fmi2_defaults
+    from fmpy.fmi3 import FMU3Model
+
+    md = read_model_description(str(fmu))
+    kw = {"unzipDirectory": extract(str(fmu)), "modelIdentifier": md.modelExchange.modelIdentifier,
+          "instanceName": "misuse"}
+    if fmi == 2:
+        m = FMU2Model(guid=md.guid, **kw)
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(lambda env, inst, status, cat, msg: logs.append(msg.decode()))
+        cb.allocateMemory, cb.freeMemory = fmi2_defaults.allocateMemory, fmi2_defaults.freeMemory
+        m._keep_callbacks = cb
+        m.instantiate(callbacks=cb)
+        m.setupExperiment(startTime=0.0)
+        m.enterInitializationMode()
+    else:
+        m = FMU3Model(guid=md.instantiationToken, **kw)
+        m.instantiate(logMessage=lambda env, status, cat, msg: logs.append(msg.decode()))
+        m.enterInitializationMode(startTime=0.0)
+    m.exitInitializationMode()
+    return m
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_event_calls_out_of_place_are_errors_with_a_message(fmi):
+    """The C core's event functions check the mode and the indicator count (misuse never crashes)."""
+    from fmpy.fmi1 import FMICallException
+
+    fmu = testfmus.bounce_fmu(fmi)
+    logs: list[str] = []
+    m = _me_instance(fmu, fmi, logs)
+    update = m.newDiscreteStates if fmi == 2 else m.updateDiscreteStates
+    assert not update()[0]  # in event mode: fine, nothing more to update
+    m.enterContinuousTimeMode()
+    with pytest.raises(FMICallException):
+        update()
+    assert any("DiscreteStates: not allowed in continuous-time mode" in s for s in logs), logs
+    m.freeInstance()
+    logs.clear()
+    m = _me_instance(fmu, fmi, logs)
+    z = (ctypes.c_double * 2)()
+    with pytest.raises(FMICallException):
+        m.getEventIndicators(z, 2)
+    assert any("nz=2 but the model has 1 event indicators" in s for s in logs), logs
+    m.freeInstance()
