@@ -381,3 +381,12 @@ def test_set_event_sets_a_whole_array_input(fmu, tmp_path):
                               "record": {"y": "p.y"}})
     with pytest.raises(UserError, match=r"\[\[events\]\] #1 key 'value'.*shape \[2\].*shape \[1\]"):
         build_system(bad)
+
+
+def test_export_ssp_refuses_arrays_with_a_message(fmu, tmp_path):
+    """SSP 1.0 has scalar connectors and parameter values: exit 2 naming the arrays, no traceback."""
+    sc = write(tmp_path / "s.toml", f'[run]\nstop = 0.1\nstep = 0.01\n[components.p]\nfmu = "{fmu}"\n'
+               'parameters = { u = [1.0, 2.0] }\n[record]\ny = "p.y"\n')
+    p = cli("export-ssp", str(sc), str(tmp_path / "s.ssp"))
+    assert p.returncode == 2 and "array variables (u, y" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert not (tmp_path / "s.ssp").exists()

@@ -94,6 +94,13 @@ def export_ssp(scenario: Scenario, out: str | Path) -> ExportReport:
         if "fmu" in comp:
             path = resolve_fmu_path(comp["fmu"], comp, scenario.base, where)
             info = check_fmu_archive(path, where)
+            arrays = [v.name for v in info.model_description.modelVariables if getattr(v, "dimensions", None)]
+            if arrays:  # SSP 1.0 connectors and parameter values are scalars
+                raise UserError(
+                    f"{where}: FMU {path.name!r} has FMI 3 array variables ({', '.join(arrays[:4])}); "
+                    "export-ssp writes scalar connectors and parameters only (SSP 1.0): run this "
+                    "scenario from its TOML file instead."
+                )
             entries[name] = _Entry(info, comp.get("kind"), _port_map(comp, info), dict(comp["parameters"]))
             continue
         form = _fmu_form(comp["block"], comp["parameters"])
