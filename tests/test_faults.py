@@ -175,7 +175,7 @@ def test_4_declared_max_of_a_test_fmu(tmp_path, faulty):
     scen = write_toml(faulty_scenario(faulty, 0, 0.0, stop=0.01), tmp_path / "s.toml")
     res = run_cli("validate", str(scen), "--set", "plant.mode=7")
     assert res.returncode == 2, res.stderr
-    assert "'parameters.mode': 7 is above its declared max 3" in res.stderr
+    assert "'parameters.mode': 7 is above its declared max 4" in res.stderr
 
 
 # --- 5. supervision: Ctrl-C, orphans, timeouts, dead folders -------------------------------------
@@ -368,6 +368,28 @@ def test_6_ctrl_c_on_a_pythonfmu_plant_is_an_interrupt(tmp_path, sleepy, attempt
     assert proc.returncode == 130, err
     _no_traceback(err)
     assert "crashed" not in err and "Fatal" not in err
+    assert _status(out)["status"] == "interrupted"
+    assert len(_times(out)) > 10
+
+
+def test_6_an_fmu_dying_at_once_on_ctrl_c_is_still_an_interrupt(tmp_path, faulty):
+    """Ctrl-C reaches the child's process group too; a child that dies of it at once is interrupted.
+
+    The supervisor saw the child's end before it looked at its own Ctrl-C flag and reported a crash
+    (exit 1): a race that a pythonfmu plant crashing while it shut down hit now and then.
+    """
+    out = tmp_path / "out"
+    scen = write_toml(faulty_scenario(faulty, 4, 0.0, stop=1000.0), tmp_path / "dies.toml")
+    proc = cosim("run", str(scen), "--out", str(out), "--no-progress", start_new_session=True)
+    try:
+        wait_for(lambda: out.joinpath("run.json").exists(), 120, proc)
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        _stop(proc)
+    assert proc.returncode == 130, err
+    _no_traceback(err)
     assert _status(out)["status"] == "interrupted"
     assert len(_times(out)) > 10
 

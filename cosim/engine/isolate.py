@@ -331,6 +331,10 @@ def _supervise(
                 raise
             finally:
                 child.close()
+            if stopped is None and (flag.is_set() or _STOP.is_set()):
+                # a Ctrl-C reaches the child's process group too: the child may end (or crash while
+                # shutting down) before this loop looked at the flag; the run was still interrupted
+                stopped = "interrupted"
         wall = time.perf_counter() - tic
         reply = None
         try:

@@ -5,10 +5,14 @@
  *     1  doStep never returns (a busy loop: no signal handler of the host runs)
  *     2  doStep dereferences NULL (SIGSEGV)
  *     3  doStep returns an output of +inf ("explodes")
+ *     4  from then on, a SIGINT kills the process at once (SIGABRT from the FMU's own handler):
+ *        an FMU that dies on Ctrl-C before the master's supervisor has looked at its flag
  */
 #include "fmu_common.h"
 
 #include <math.h>
+#include <signal.h>
+#include <stdlib.h>
 #include <string.h>
 
 enum { VR_U = 1, VR_Y = 2, VR_MODE = 3, VR_AT = 4 };
@@ -68,6 +72,12 @@ Status model_exit_init(Instance *inst)
     return ST_OK;
 }
 
+static void abort_on_sigint(int sig)
+{
+    (void)sig;
+    abort();
+}
+
 Status model_do_step(Instance *inst, double h)
 {
     FaultyState *s = inst->state;
@@ -82,6 +92,8 @@ Status model_do_step(Instance *inst, double h)
         } else if (s->mode == 3) {
             s->y = INFINITY;
             return ST_OK;
+        } else if (s->mode == 4) {
+            signal(SIGINT, abort_on_sigint);  /* every step: the master's Python handlers come and go */
         }
     }
     s->y = s->u;
