@@ -28,6 +28,8 @@ CASES = [
     ("TypedPorts FMI 3", lambda: testfmus.types_fmu(3), {"k0": 5, "f32_in": 1.5, "int8_in": 120},
      ["count", "y", "f32_out", "int8_out", "uint16_out", "uint64_out"], 0.1, 1.0),
     ("StepSizes FMI 2", lambda: testfmus.steps_fmu(2), {"u": 2.0}, ["y", "steps"], 0.01, 0.2),
+    ("StepSizes refusing steps above 1e-5, at 1e-5", lambda: testfmus.steps_fmu(3),
+     {"u": 2.0, "max_step": 1e-5}, ["y", "steps"], 1e-5, 0.002),
     ("FixedStep FMI 3 at its own step", lambda: testfmus.steps_fmu(3, 0.1), {"u": 2.0}, ["y", "steps"],
      0.1, 1.0),
     ("ArraySS FMI 3 (arrays)", testfmus.array_ss_fmu, {"u": [1.0, -0.5], "x0": [0.5, 0.0, -1.0]}, ["y"],
