@@ -683,9 +683,10 @@ class FMUComponent:
                 raise UserError(
                     f"{where}: reading {port!r} ({vtype}) at t = {t:g} s fails: {exc}{self.last_log()}"
                 ) from None
-            if vtype in FLOAT_TYPES and not all(math.isfinite(v) for v in values):
+            bad = [v for v in values if not math.isfinite(v)] if vtype in FLOAT_TYPES else []
+            if bad:  # an array names its first non-finite element's value
                 raise UserError(
-                    f"{where}: output {port!r} is {values[0]} at t = {t:g} s, after one step; "
+                    f"{where}: output {port!r} is {bad[0]} at t = {t:g} s; "
                     f"check the FMU's parameters and inputs{self.last_log()}."
                 )
 
