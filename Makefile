@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 fmus: setup
-	$(BIN)/python -m fmus build
+	$(BIN)/python -m cosim.fmus build
 
 paper: fmus
 	$(BIN)/cosim paper --out report

@@ -1,12 +1,13 @@
-"""Cost of the block checks (cosim.engine.blockcheck): paper_fig5 for 3 s, guarded vs. unguarded, alternating.
+"""Cost of the block checks (cosim.engine.step.blockcheck): paper_fig5 for 3 s, guarded vs. unguarded,
+alternating.
 
 Run: .venv/bin/python benchmarks/bench_blockcheck.py
 """
 import tempfile
 
-import cosim.engine.plan as plan_mod
+import cosim.engine.step.plan as plan_mod
+from cosim.engine.model.scenario import load_scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import load_scenario
 
 orig = plan_mod.guard
 def off(plan, a, b): return a, b

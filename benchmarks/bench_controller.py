@@ -19,10 +19,9 @@ import time
 import numpy as np
 import pandas as pd
 import scipy.linalg
+from cosim.controller.adaptive import AdaptiveController
+from cosim.fmus import plants
 from numba import njit
-
-from controller.adaptive import AdaptiveController
-from fmus import plants
 
 NS = (10, 25, 50, 100, 200)
 H = 1e-4

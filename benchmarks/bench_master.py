@@ -5,7 +5,7 @@ every step).  Measured in one process run, same FMUs, same step count:
 
 - raw ctypes loop: ``fmi2GetReal`` (3 outputs) + ``fmi2SetReal`` + ``fmi2GetReal`` + 2 ``fmi2DoStep``,
   the C functions bound to locals, no status checks, nothing recorded (the floor);
-- our master: the compiled step plan of ``cosim.engine.plan`` (feedthrough order, status and NaN checks,
+- our master: the compiled step plan of ``cosim.engine.step.plan`` (feedthrough order, status and NaN checks,
   recording every step into the columnar buffer);
 - fmpy's high-level ``FMU2Slave`` API (``getReal([vr])`` / ``setReal`` / ``doStep``), a second baseline;
 - the closed loop of the paper (2 FMUs + the adaptive controller, N = 50) end to end through
@@ -80,10 +80,10 @@ def _closed_loop(out: Path, stop: float) -> dict:
 
 
 def _loaded(d: dict, tmp: Path, rows: int):
-    from cosim.engine.plan import Plan
-    from cosim.engine.recorder import Recorder
-    from cosim.engine.scenario import Scenario
-    from cosim.engine.system import build_system
+    from cosim.engine.model.scenario import Scenario
+    from cosim.engine.model.system import build_system
+    from cosim.engine.output.recorder import Recorder
+    from cosim.engine.step.plan import Plan
 
     system = build_system(Scenario.from_dict(d))
     for c in system.fmus().values():
@@ -155,8 +155,8 @@ def fmpy_loop_us(n: int, tmp: Path) -> float:
 
 def closed_loop_us(steps: int, tmp: Path) -> tuple[float, float]:
     """CPU µs per step of run_scenario on the paper loop: difference of two run lengths (setup cancels)."""
+    from cosim.engine.model.scenario import Scenario
     from cosim.engine.run import run_scenario
-    from cosim.engine.scenario import Scenario
 
     def wall(stop: float) -> float:
         t0 = clock()

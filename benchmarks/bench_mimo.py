@@ -20,11 +20,10 @@ import time
 import numpy as np
 import pandas as pd
 import scipy.linalg
+from cosim.controller.adaptive import AdaptiveController
+from cosim.controller.mimo import CoupledAdaptiveController
+from cosim.fmus import plants
 from numba import njit
-
-from controller.adaptive import AdaptiveController
-from controller.mimo import CoupledAdaptiveController
-from fmus import plants
 
 H = 1e-4
 

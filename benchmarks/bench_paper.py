@@ -46,7 +46,7 @@ H = 1e-4
 
 def paper_dict(record: dict[str, str] | None = None) -> dict[str, Any]:
     """The resolved paper_fig5 scenario as a plain dict, recording ``record`` (default y, u, d)."""
-    from cosim.engine.scenario import load_scenario
+    from cosim.engine.model.scenario import load_scenario
 
     d = copy.deepcopy(load_scenario(PAPER_TOML).to_dict())
     d["record"] = dict(RECORD if record is None else record)
@@ -92,8 +92,8 @@ def run_dict(d: dict[str, Any], clock: str = "wall") -> float:
     ``clock="wall"``: elapsed time (what a real-time factor is about); ``"cpu"``: this process's
     CPU time, which the other tenants of a shared machine do not inflate (per-step figures).
     """
+    from cosim.engine.model.scenario import Scenario
     from cosim.engine.run import run_scenario
-    from cosim.engine.scenario import Scenario
 
     sc = Scenario.from_dict(copy.deepcopy(d), source="<benchmarks>")
     out = Path(tempfile.mkdtemp(prefix="bench_run_"))
@@ -139,8 +139,7 @@ def with_record_every(d: dict[str, Any], k: int) -> dict[str, Any]:
 
 def loop_spec(d: dict[str, Any], steps: int, with_controller: bool) -> P.LoopSpec:
     """The paper system (FMI 2.0 builds) as a :class:`benchmarks.peers.LoopSpec`."""
-    import fmus
-
+    from cosim import fmus
     comps = d["components"]
     ctrl_params = dict(comps.get("ctrl", {}).get("parameters", {}))
     make = None
@@ -156,8 +155,8 @@ def loop_spec(d: dict[str, Any], steps: int, with_controller: bool) -> P.LoopSpe
 
 def controller_factory(params: dict[str, Any], h: float, **override: Any):
     """A zero-argument factory of fresh AdaptiveControllers with the scenario's parameters."""
-    from controller.adaptive import AdaptiveController
-    from fmus.plants import PLANTS, cascade
+    from cosim.controller.adaptive import AdaptiveController
+    from cosim.fmus.plants import PLANTS, cascade
 
     p = {**params, **override}
     g0 = p.pop("G0", "NominalPlant3")
@@ -180,8 +179,8 @@ def closed_loop_y(d: dict[str, Any], steps: int) -> list[float]:
     closed loop of scenario ``d``, one value per step, read back from ``signals.parquet``."""
     import pandas as pd
 
+    from cosim.engine.model.scenario import Scenario
     from cosim.engine.run import run_scenario
-    from cosim.engine.scenario import Scenario
 
     dd = variant(d, stop=float(d["run"].get("start", 0.0)) + steps * float(d["run"]["step"]))
     dd["record"] = {"y": "meas.out"}
@@ -305,8 +304,8 @@ _CATEGORIES = (
 
 def profile_rows(d: dict[str, Any], steps: int) -> list[Row]:
     """cProfile of one master run of ``steps`` steps, own time summed by module (share of total)."""
+    from cosim.engine.model.scenario import Scenario
     from cosim.engine.run import run_scenario
-    from cosim.engine.scenario import Scenario
 
     dd = variant(d, stop=float(d["run"].get("start", 0.0)) + steps * H, t_on=0.0)
     run_dict(variant(dd, stop=100 * H))  # JIT and imports outside the profile
@@ -382,7 +381,7 @@ def main(quick: bool = False) -> Any:
                     how="imports, FMU loading, the C libraries' load (built once per content)"))
     if not quick:
         # The shipped file records ten signals; measure it once as shipped.
-        from cosim.engine.scenario import load_scenario
+        from cosim.engine.model.scenario import load_scenario
 
         shipped = load_scenario(PAPER_TOML).to_dict()
         w = run_dict(shipped)

@@ -38,7 +38,7 @@ def order_sections(order: int) -> list[Any]:
     3 is G0 of eq. (20); 19 is the BeamPlant19 G; 60 is G followed by 20 extra second-order modes
     (the mirror modes of G moved by factors 1.15 .. 2.9, unit DC gain) and a first-order roll-off.
     """
-    from fmus.plants import Section, beam_sections, nominal_sections
+    from cosim.fmus.plants import Section, beam_sections, nominal_sections
 
     if order == 3:
         return nominal_sections()
@@ -64,7 +64,7 @@ def order_sections(order: int) -> list[Any]:
 def plant_fmu(order: int) -> Path:
     """The FMI 2.0 Co-Simulation FMU of :func:`order_sections`, built by the project's generator
     (cached by content hash under ``fmus/_build/lti/``)."""
-    from fmus.lti import build_lti_fmu
+    from cosim.fmus.lti import build_lti_fmu
 
     secs = order_sections(order)
     if sum(s.order for s in secs) != order:
@@ -127,8 +127,8 @@ def _child(arg: str) -> None:
 
     The child reads its own VmHWM after the run: the parent's samples every 0.2 s can miss a peak.
     """
+    from cosim.engine.model.scenario import Scenario
     from cosim.engine.run import run_scenario
-    from cosim.engine.scenario import Scenario
 
     spec = json.loads(arg)
     t0 = time.perf_counter()

@@ -17,8 +17,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from faults import open_loop  # noqa: E402
 
-from cosim.engine.isolate import run_isolated  # noqa: E402
-from cosim.engine.scenario import Scenario  # noqa: E402
+from cosim.engine.model.scenario import Scenario  # noqa: E402
+from cosim.engine.process.isolate import run_isolated  # noqa: E402
 from cosim.study.sweep.execute import PRELOAD  # noqa: E402
 
 

@@ -4,7 +4,7 @@
 non-adaptive filter of Sec. III-A with theta* of eq. (7).
 """
 
-from controller.adaptive import AdaptiveController
-from controller.design import FixedController
+from cosim.controller.adaptive import AdaptiveController
+from cosim.controller.design import FixedController
 
 __all__ = ["AdaptiveController", "FixedController"]

@@ -7,7 +7,7 @@ lives in one float64 workspace ``ws`` (offsets from ``ctrl_layout`` in C, so the
 layout is defined once); the signals are written into ``sig`` in place.
 
 The library is compiled on first use with the project's one compile helper
-(``controller._cbuild``: same compiler and flags as the FMUs, -O2
+(``cosim._cbuild``: same compiler and flags as the FMUs, -O2
 -ffp-contract=off, named by a content hash), and each controller calls it with
 one pre-bound pointer argument (:class:`CtrlStruct`), t and y passed in its
 ``io`` field: ctypes converts nothing per call.
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _cbuild
+from cosim import _cbuild
 
 C_DIR = Path(__file__).resolve().parent / "c"
 SOURCE = C_DIR / "adaptive_law.c"

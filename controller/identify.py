@@ -67,10 +67,9 @@ import control
 import numpy as np
 import pandas as pd
 import scipy.optimize
-
-from controller.lti import zoh
-from controller.sections import Section, cascade
-from controller.sections import freqresp as sections_freqresp
+from cosim.controller.lti import zoh
+from cosim.controller.sections import Section, cascade
+from cosim.controller.sections import freqresp as sections_freqresp
 
 # ----------------------------------------------------------------------------------------------------
 # 1. Excitation
@@ -863,7 +862,7 @@ def robustness_check(
         row = {"equation": "(1)", "quantity": "max |Delta_m(jw)| (measured lines)",
                "value": float(np.abs(dm).max()), "threshold": np.nan, "holds": None, "failing_w": ""}
         return per, pd.DataFrame([row], columns=cols)
-    from controller.robustness import laguerre_l1, robustness_table
+    from cosim.controller.robustness import laguerre_l1, robustness_table
 
     G0ss = cascade(G0) if isinstance(G0, list) else G0
     table = robustness_table(G0ss, measured_plant(frf, G0), ctrl, omegas=omegas, v0=v0,

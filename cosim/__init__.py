@@ -19,20 +19,16 @@ Examples
 
 The packages below this API: ``cosim.engine`` (the generic FMI
 co-simulation), ``cosim.study`` (the jitter-suppression study: controller
-blocks, identification, paper, metrics, sweeps), ``controller`` (the adaptive
-law) and ``fmus`` (our FMUs from C).  ARCHITECTURE.md says who may import whom.
+blocks, identification, paper, metrics, sweeps), ``cosim.controller`` (the adaptive
+law) and ``cosim.fmus`` (our FMUs from C).  ARCHITECTURE.md says who may import whom.
 """
 
-import sys
 from importlib import metadata as _metadata
 
-from cosim import _moved
 from cosim.api import examples, load_scenario, paper, read_signals, report, simulate, sweep, validate
 from cosim.engine.errors import SimulationError, UserError
-from cosim.engine.result import RunResult
-from cosim.engine.scenario import Scenario
-
-_moved.install(sys.modules[__name__])
+from cosim.engine.model.scenario import Scenario
+from cosim.engine.output.result import RunResult
 
 try:
     __version__ = _metadata.version("jitter-cosim")

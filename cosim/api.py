@@ -15,14 +15,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cosim.engine.errors import UserError
-from cosim.engine.scenario import Scenario
-from cosim.engine.scenario import load_scenario as _load_scenario
+from cosim.engine.model.scenario import Scenario
+from cosim.engine.model.scenario import load_scenario as _load_scenario
 
 if TYPE_CHECKING:  # only for the annotations: importing them at run time costs seconds
     import pandas as pd
 
-    from cosim.engine.result import RunResult
-    from cosim.engine.system import System
+    from cosim.engine.model.system import System
+    from cosim.engine.output.result import RunResult
     from cosim.study.paper import PaperRun
     from cosim.study.sweep import Sweep
 
@@ -162,7 +162,7 @@ def read_signals(path: PathLike, columns: list[str] | None = None) -> pd.DataFra
     UserError
         No signals file there, or it cannot be read.
     """
-    from cosim.engine.recorder import read_signals as _read
+    from cosim.engine.output.recorder import read_signals as _read
 
     return _read(path, columns)
 

@@ -1,4 +1,4 @@
-"""``python -m fmus build [--force]``: compile all FMUs into fmus/_build/."""
+"""``python -m cosim.fmus build [--force]``: compile all FMUs into fmus/_build/."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from .package import BuildError
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m fmus", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m cosim.fmus", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     b = sub.add_parser("build", help="compile all FMUs (no-op when nothing changed)")
     b.add_argument("--force", action="store_true", help="rebuild even if up to date")

@@ -16,8 +16,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from controller._kernel import SIGNAL_NAMES
-from controller.sections import Section
+from cosim.controller._kernel import SIGNAL_NAMES
+from cosim.controller.sections import Section
 
 from .modeldesc import Structure, Variable
 from .package import FmuSpec

@@ -26,8 +26,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from controller._cbuild import CFLAGS, BuildError, build_dir, compiler, shared_object
-from controller._cbuild import run as _run
+from cosim._cbuild import CFLAGS, BuildError, build_dir, compiler, shared_object
+from cosim._cbuild import run as _run
 
 from . import modeldesc
 from .modeldesc import ModelInfo, Structure, Variable
@@ -37,7 +37,7 @@ C_DIR = Path(__file__).resolve().parent / "c"
 LAW_DIR = Path(__file__).resolve().parent.parent / "controller" / "c"
 COMMON_SOURCES = ("fmu_common.c",)
 COMMON_HEADERS = ("fmu_common.h",)
-#: fmus/_build, or a per-user cache when the installation is read-only (controller._cbuild.build_dir)
+#: fmus/_build, or a per-user cache when the installation is read-only (cosim._cbuild.build_dir)
 BUILD_ROOT = build_dir(Path(__file__).resolve().parent, "fmus")
 OBJ_DIR = BUILD_ROOT / "obj"
 CONFIG_SOURCE = "fmu_config.c"

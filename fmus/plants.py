@@ -1,7 +1,7 @@
 """The plant definitions: nominal model G0 of eq. (20) and the 19th-order G.
 
 This is the one readable model file of the project.  Every number here has a
-physical meaning; change them here and rebuild (``python -m fmus build``).
+physical meaning; change them here and rebuild (``python -m cosim.fmus build``).
 
 The paper publishes only the reduced model G0(s), eq. (20), and says it was
 identified from a 19th-order G(s).  We *define* G as
@@ -23,7 +23,7 @@ import control
 import numpy as np
 
 # the section type and its algebra live with the controller's LTI tools; re-exported here
-from controller.sections import Section, cascade, freqresp  # noqa: F401
+from cosim.controller.sections import Section, cascade, freqresp  # noqa: F401
 
 # --- G0(s), eq. (20) -----------------------------------------------------------
 G0_GAIN = 0.0018            # high-frequency gain of G0 (tau0 = 1 / G0_GAIN)

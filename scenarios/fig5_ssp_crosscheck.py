@@ -31,8 +31,8 @@ from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssv
 
 from cosim.cli import main
+from cosim.engine.model.scenario import load_scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 WINDOWS = {"before": (0.0, 5.0), "transient": (5.0, 6.5), "steady": (6.5, 15.0), "after": (22.0, 40.0),

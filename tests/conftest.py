@@ -8,7 +8,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi2 import defaultCallbacks as _fmi2_defaults
 from fmpy.fmi3 import FMU3Slave
 
-import fmus
+from cosim import fmus
 
 _UNZIPPED: dict[str, str] = {}
 
@@ -105,6 +105,6 @@ def open_fmu():
 def built_fmus():
     """Build all FMUs once (no-op when current); returns {(name, fmi_version, kind): path}."""
     fmus.build_all()
-    from fmus.build import target_path, targets
+    from cosim.fmus.build import target_path, targets
 
     return {t: target_path(*t) for t in targets()}

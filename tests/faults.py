@@ -17,8 +17,8 @@ import time
 import zipfile
 from pathlib import Path
 
-from fmus import package
-from fmus.modeldesc import Structure, Variable
+from cosim.fmus import package
+from cosim.fmus.modeldesc import Structure, Variable
 
 ROOT = Path(__file__).resolve().parents[1]
 FMU_SRC = Path(__file__).resolve().parent / "c_fmus"

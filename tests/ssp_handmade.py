@@ -16,7 +16,7 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path
 
-import fmus
+from cosim import fmus
 
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"

@@ -215,9 +215,10 @@ def test_help_shows_the_api_and_nothing_internal():
     shown = set(re.findall(r"^    (\w+)\(", funcs, re.M))
     assert shown == {n for n in cosim.__all__ if inspect.isfunction(getattr(cosim, n))}
     contents = text.split("\nPACKAGE CONTENTS\n", 1)[1].split("\n\n", 1)[0].split()
-    # the rooms and the front end; _moved (old paths, one release) is private by its name
-    rooms = [c for c in contents if c != "(package)"]
-    assert rooms == ["_moved", "api", "cli", "commands", "engine", "study"]
+    # the rooms and the front end (a wheel also lists controller, fmus and scenarios, installed
+    # under cosim; an editable install maps them from the checkout's top-level folders)
+    rooms = [c for c in contents if c not in ("(package)", "controller", "fmus", "scenarios")]
+    assert rooms == ["_cbuild", "api", "cli", "commands", "engine", "study"]
     for internal in ("run_child", "native", "suggest", "plan", "recorder"):
         assert not re.search(rf"^    {internal}\b", text, re.M), internal
 

@@ -238,8 +238,8 @@ def test_set_events_on_settable_parameters(folder: Path) -> None:
 
 def test_set_event_on_adaptive_controller_delta0(tmp_path: Path) -> None:
     """controller.AdaptiveController's delta0 (eq. (17)) changed by a set event changes m^2 from then on."""
+    from cosim.engine.model.scenario import load_scenario
     from cosim.engine.run import run_scenario
-    from cosim.engine.scenario import load_scenario
 
     root = Path(__file__).resolve().parents[1]
     runs = {}

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 import scipy.linalg
-
-from controller.basis import LaguerreBasis, krawtchouk
+from cosim.controller.basis import LaguerreBasis, krawtchouk
 
 
 def _literal(theta_paper: np.ndarray, lam: float, w: np.ndarray) -> np.ndarray:
@@ -61,9 +60,8 @@ def test_paper_P0_is_the_transformed_covariance():
 
 def test_G0_accepted_as_tf_ss_or_sections_with_the_same_response():
     import control
-
-    from controller.lti import as_ss, freqresp
-    from fmus import plants
+    from cosim.controller.lti import as_ss, freqresp
+    from cosim.fmus import plants
 
     w = np.logspace(-1, 5, 300)
     ref = plants.freqresp(plants.nominal_sections(), w)

@@ -4,11 +4,11 @@ import ctypes
 import subprocess
 
 import numpy as np
+from cosim.controller import _kernel as K
+from cosim.controller.adaptive import AdaptiveController
+from cosim.fmus import plants
 
-from controller import _cbuild
-from controller import _kernel as K
-from controller.adaptive import AdaptiveController
-from fmus import plants
+from cosim import _cbuild
 
 H = 1e-4
 

@@ -9,13 +9,12 @@ ctrl.update(t_k, y_k); x_{k+1} = Ad x_k + Bd u_k.
 import numpy as np
 import pytest
 import scipy.linalg
+from cosim.controller import design
+from cosim.controller.adaptive import AdaptiveController
+from cosim.controller.design import FixedController
+from cosim.controller.robustness import robustness_table
+from cosim.fmus import plants
 from numba import njit
-
-from controller import design
-from controller.adaptive import AdaptiveController
-from controller.design import FixedController
-from controller.robustness import robustness_table
-from fmus import plants
 
 H = 1e-4
 W1, A1 = np.array([37.3, 75.6, 111.9, 303.5]), np.array([1.0, 0.8, 0.6, 0.4])

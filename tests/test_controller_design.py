@@ -3,11 +3,10 @@
 import control
 import numpy as np
 import pytest
-
-from controller import design
-from controller.lti import impulse_l1
-from controller.robustness import laguerre_l1, robustness_table
-from fmus import plants
+from cosim.controller import design
+from cosim.controller.lti import impulse_l1
+from cosim.controller.robustness import laguerre_l1, robustness_table
+from cosim.fmus import plants
 
 W = [37.3, 75.6, 111.9, 303.5]
 
@@ -110,5 +109,5 @@ def test_l1_norms_against_closed_forms():
     wd = wn * np.sqrt(1 - z**2)
     hres = wn**2 / wd * np.exp(-z * wn * t) * np.sin(wd * t)
     assert impulse_l1(sys) == pytest.approx(np.abs(hres).sum() * 1e-6, rel=1e-3)
-    from controller.basis import LaguerreBasis
+    from cosim.controller.basis import LaguerreBasis
     assert laguerre_l1(LaguerreBasis(3, 300.0))[0] == pytest.approx(np.sqrt(2 / 300.0), rel=1e-4)

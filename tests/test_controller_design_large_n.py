@@ -10,9 +10,8 @@ equality-constrained cvxpy program where that one is well posed.
 import cvxpy as cp
 import numpy as np
 import pytest
-
-from controller import design
-from fmus import plants
+from cosim.controller import design
+from cosim.fmus import plants
 
 W = np.array([37.3, 75.6, 111.9, 303.5])
 DENSE = np.logspace(-2, 5, 60000)

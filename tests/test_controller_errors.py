@@ -3,10 +3,9 @@
 import control
 import numpy as np
 import pytest
-
-from controller import design
-from controller.adaptive import AdaptiveController
-from fmus import plants
+from cosim.controller import design
+from cosim.controller.adaptive import AdaptiveController
+from cosim.fmus import plants
 
 W = [37.3, 75.6, 111.9, 303.5]
 
@@ -64,7 +63,7 @@ def test_robust_design_needs_a_model_and_rho_below_one():
 
 
 def test_fixed_controller_needs_theta_or_frequencies():
-    from controller.design import FixedController
+    from cosim.controller.design import FixedController
 
     with pytest.raises(ValueError, match="exactly one of theta or omegas"):
         FixedController(plants.G0(), 1e-4)

@@ -6,17 +6,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from cosim.fmus import plants
+from cosim.fmus.controller_fmu import g0_parameters
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
-import fmus
+from cosim import fmus
+from cosim.engine.model.scenario import load_scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import load_scenario
-from fmus import plants
-from fmus.controller_fmu import g0_parameters
 
 REPO = Path(__file__).resolve().parent.parent
 H = 1e-4

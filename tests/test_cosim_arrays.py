@@ -21,8 +21,8 @@ import testfmus
 from fmpy import simulate_fmu
 from scipy.linalg import expm
 
+from cosim.engine.model.scenario import Scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario
 
 H, STOP = 0.01, 1.0
 ST = testfmus.ARRAY_SS_START
@@ -191,11 +191,11 @@ def test_array_ss_as_the_papers_plant_rejects_to_the_noise(fmu, tmp_path, plant)
     output equals the built-in FMU's on the same input (both in the loop, fed by ctrl.u)."""
     import tomllib
 
+    from cosim.controller.sections import cascade
+    from cosim.fmus.plants import PLANTS
     from faults import write_toml
 
-    from controller.sections import cascade
     from cosim.study.metrics import run_metrics
-    from fmus.plants import PLANTS
 
     g = cascade(PLANTS[plant]())  # series cascade of the small sections: well conditioned
     A, B, C, D = (np.asarray(x, float) for x in (g.A, g.B, g.C, g.D))
@@ -323,7 +323,7 @@ def test_continuous_states_follow_the_structural_parameters(tmp_path):
     """The ME state count (CVode's nx) is the derivatives' elements after the scenario's n."""
     from fmpy import read_model_description
 
-    from cosim.engine.fmu import n_states
+    from cosim.engine.fmi.fmu import n_states
 
     (tmp_path / "modelDescription.xml").write_text(ME_MD)
     md = read_model_description(str(tmp_path / "modelDescription.xml"), validate=False)
@@ -374,7 +374,7 @@ def test_set_event_sets_a_whole_array_input(fmu, tmp_path):
     y = zoh(ST["A"], ST["B"], ST["C"], ST["D"], [0.0, 0.0, 0.0], u, H)
     np.testing.assert_allclose(df[["y[1]", "y[2]"]].to_numpy(), y, rtol=1e-12, atol=1e-14)
     from cosim.engine.errors import UserError
-    from cosim.engine.system import build_system
+    from cosim.engine.model.system import build_system
 
     run_table = {"stop": 0.1, "step": H, "output": str(tmp_path / "b")}
     bad = Scenario.from_dict({"run": run_table, "components": {"p": p}, "events": [{**ev, "value": [1.0]}],

@@ -18,13 +18,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from cosim.controller.adaptive import AdaptiveController
+from cosim.fmus import plants
 from scenario_text import LOOP_CONNECTIONS
 from scipy.linalg import expm
 
-from controller.adaptive import AdaptiveController
+from cosim.engine.model.scenario import load_scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import load_scenario
-from fmus import plants
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 1e-4

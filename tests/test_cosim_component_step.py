@@ -19,8 +19,8 @@ import testfmus
 from fmpy import simulate_fmu
 
 from cosim.engine.errors import UserError
+from cosim.engine.model.scenario import Scenario
 from cosim.engine.run import run_scenario, validate_scenario
-from cosim.engine.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -23,9 +23,9 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from cosim.engine.recorder import Recorder, recover_signals
+from cosim.engine.model.scenario import Scenario
+from cosim.engine.output.recorder import Recorder, recover_signals
 from cosim.engine.run import recover_run, run_scenario, run_scenario_isolated
-from cosim.engine.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 BAD = Path(__file__).resolve().parent / "bad_scenarios"
@@ -250,7 +250,7 @@ def test_killed_in_process_run_is_recovered(tmp_path):
     out = tmp_path / "out"
     code = (
         "import sys, json; from cosim.engine.run import run_scenario; "
-        "from cosim.engine.scenario import Scenario; "
+        "from cosim.engine.model.scenario import Scenario; "
         "run_scenario(Scenario.from_dict(json.loads(sys.argv[1])), out_dir=sys.argv[2])"
     )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}

@@ -25,11 +25,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import fmus
-from cosim.engine.archive import check_fmu_archive
+from cosim import fmus
 from cosim.engine.errors import UserError
+from cosim.engine.fmi.archive import check_fmu_archive
+from cosim.engine.model.scenario import Scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 BAD = Path(__file__).resolve().parent / "bad_scenarios"

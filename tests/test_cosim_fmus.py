@@ -13,9 +13,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import fmus
+from cosim import fmus
+from cosim.engine.model.scenario import Scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario
 
 H = 1e-4
 STOP = 0.1
@@ -175,9 +175,9 @@ def test_step_plan_allocates_nothing_per_step(tmp_path):
     """The compiled loop (2 FMUs, checks, recording) runs 20,000 steps within a few hundred bytes."""
     import tracemalloc
 
-    from cosim.engine.plan import Plan
-    from cosim.engine.recorder import Recorder
-    from cosim.engine.system import build_system
+    from cosim.engine.model.system import build_system
+    from cosim.engine.output.recorder import Recorder
+    from cosim.engine.step.plan import Plan
 
     sc = Scenario.from_dict(
         {

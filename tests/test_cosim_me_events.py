@@ -34,10 +34,10 @@ from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
 import cosim
-from cosim.engine.archive import check_fmu_archive
-from cosim.engine.fmu import capability
+from cosim.engine.fmi.archive import check_fmu_archive
+from cosim.engine.fmi.fmu import capability
+from cosim.engine.model.scenario import Scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 0.01  # communication step = fmpy's output interval

@@ -18,11 +18,11 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_failed_me_initialization_prints_no_solver_traceback():
     code = textwrap.dedent("""
         import gc
-        import fmus
+        from cosim import fmus
         from fmpy.fmi2 import FMU2Model
-        from cosim.engine.archive import check_fmu_archive
+        from cosim.engine.fmi.archive import check_fmu_archive
         from cosim.engine.errors import SimulationError
-        from cosim.engine.fmu import FMUComponent
+        from cosim.engine.fmi.fmu import FMUComponent
 
         def refuse(self, *args):
             raise Exception("fmi2GetContinuousStates failed with status 3 (error).")

@@ -15,8 +15,8 @@ import pytest
 from cosim.commands.inspect import describe
 from cosim.commands.run import parse_value
 from cosim.engine.errors import UserError
+from cosim.engine.model.scenario import Scenario, load_scenario
 from cosim.engine.run import run_scenario, validate_scenario
-from cosim.engine.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -109,7 +109,7 @@ def test_record_every_and_row_groups(tmp_path):
 
 
 def test_long_run_streams_row_groups(tmp_path):
-    from cosim.engine.recorder import Recorder
+    from cosim.engine.output.recorder import Recorder
 
     res = run_scenario(Scenario.from_dict(gains(tmp_path, stop=5.0)))
     f = pq.ParquetFile(tmp_path / "signals.parquet")
@@ -209,8 +209,7 @@ def test_event_on_connected_input_refused(tmp_path):
 
 
 def test_inspect_lists_variables_and_capabilities():
-    import fmus
-
+    from cosim import fmus
     text = describe(fmus.fmu_path("Disturbance", fmi_version=3))
     assert "FMI version   3.0" in text and "kinds         cs" in text
     for line in ("omega_1", "seed", "noise_period"):
@@ -290,8 +289,9 @@ def test_controller_parameter_typo_suggests():
 def test_G0_from_model_json_equals_named_plant(tmp_path):
     import json
 
+    from cosim.fmus import plants
+
     from cosim.study.controllers import resolve_G0
-    from fmus import plants
 
     doc = {
         "sections": [{"num": list(s.num), "den": list(s.den)} for s in plants.nominal_sections()],

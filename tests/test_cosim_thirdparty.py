@@ -16,8 +16,8 @@ import pandas as pd
 import pytest
 from scipy.linalg import expm
 
+from cosim.engine.model.scenario import Scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "scenarios" / "thirdparty"))

@@ -17,9 +17,9 @@ import testfmus
 from fmpy import simulate_fmu
 
 from cosim.engine.errors import UserError
+from cosim.engine.model.scenario import Scenario
+from cosim.engine.model.system import build_system
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario
-from cosim.engine.system import build_system
 
 H, STOP = 0.1, 1.0
 
@@ -199,7 +199,7 @@ def test_typed_runs_are_read_and_reported(fmu, tmp_path):
 
 def test_typed_columns_survive_a_crash(tmp_path):
     """Rows of int64 / uint64 / bool / float32 / string columns come back from the stream and the tail."""
-    from cosim.engine.recorder import Recorder, recover_signals
+    from cosim.engine.output.recorder import Recorder, recover_signals
 
     path = tmp_path / "signals.parquet"
     types = ["Int32", "UInt64", "Boolean", "Float32", "String"]
@@ -259,7 +259,7 @@ def test_inspect_counts_array_states_and_shows_shapes(tmp_path):
     import zipfile
 
     from cosim.commands.inspect import describe
-    from cosim.engine.archive import binary_dir
+    from cosim.engine.fmi.archive import binary_dir
 
     path = tmp_path / "Arr.fmu"
     with zipfile.ZipFile(path, "w") as z:

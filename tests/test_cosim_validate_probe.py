@@ -13,9 +13,9 @@ import testfmus
 
 from cosim.engine import run as engine_run
 from cosim.engine.errors import UserError
+from cosim.engine.model.scenario import Scenario
+from cosim.engine.model.system import build_system
 from cosim.engine.run import validate_scenario
-from cosim.engine.scenario import Scenario
-from cosim.engine.system import build_system
 
 
 def _cases():

@@ -36,7 +36,7 @@ from faults import (
     zip_bomb,
 )
 
-import fmus
+from cosim import fmus
 
 SCEN = ROOT / "scenarios"
 
@@ -117,8 +117,9 @@ def test_1_second_sweep_into_one_out_exits_2(tmp_path):
 
 _FLUSH_PROBE = r"""
 import json, os, signal, sys
-from cosim.engine import recorder, run
-from cosim.engine.scenario import Scenario
+from cosim.engine.output import recorder
+from cosim.engine import run
+from cosim.engine.model.scenario import Scenario
 
 class SignalAfterWrite:
     # the real stream writer; SIGINT arrives right after the second batch is written
@@ -510,12 +511,12 @@ def test_9_full_disk_fails_the_run_with_one_message_and_readable_rows(tmp_path, 
 
 
 def test_9_recovery_on_a_full_disk_does_not_crash(tmp_path, small_disk):
-    from cosim.engine.runfolder import recover_run
+    from cosim.engine.output.runfolder import recover_run
 
     disk = small_disk("3m")
     out = disk / "run"
     code = ("import sys, json; from cosim.engine.run import run_scenario; "
-            "from cosim.engine.scenario import Scenario; "
+            "from cosim.engine.model.scenario import Scenario; "
             "run_scenario(Scenario.from_dict(json.loads(sys.argv[1])), out_dir=sys.argv[2])")
     args = [sys.executable, "-c", code, json.dumps(open_loop(300.0)), str(out)]
     proc = subprocess.Popen(args, env=env())
@@ -537,7 +538,7 @@ def test_9_recovery_on_a_full_disk_does_not_crash(tmp_path, small_disk):
     res = recover_run(out, signal.SIGKILL)  # converts through memory when it can, says so when not
     assert res is not None and res.status == "crashed"
     filler.unlink()  # room again: the next reader converts what is there
-    from cosim.engine.runfolder import recover_if_dead
+    from cosim.engine.output.runfolder import recover_if_dead
 
     recover_if_dead(out)
     assert len(_times(out)) > 16384

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
+from cosim.fmus.bode import measure_frequency_response, plot_fig2
+from cosim.fmus.plants import G, beam_sections, freqresp
 
-import fmus
-from fmus.bode import measure_frequency_response, plot_fig2
-from fmus.plants import G, beam_sections, freqresp
+from cosim import fmus
 
 
 def zoh_discrete_response(w, h):

@@ -9,14 +9,14 @@ from pathlib import Path
 import control
 import numpy as np
 import pytest
+from cosim.fmus import package
+from cosim.fmus.build import spec, target_path, targets
+from cosim.fmus.lti import build_lti_fmu
+from cosim.fmus.plants import beam_sections
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-import fmus
-from fmus import package
-from fmus.build import spec, target_path, targets
-from fmus.lti import build_lti_fmu
-from fmus.plants import beam_sections
+from cosim import fmus
 
 
 @pytest.mark.parametrize("target", targets(), ids=lambda t: f"{t[0]}-fmi{t[1]}-{t[2]}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import fmus
+from cosim import fmus
 
 M64 = (1 << 64) - 1
 

@@ -7,7 +7,7 @@ import math
 import pytest
 from fmpy.fmi1 import FMICallException
 
-import fmus
+from cosim import fmus
 
 VERSIONS = [2, 3]
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
+from cosim.fmus.plants import PLANTS, cascade
 
-import fmus
-from fmus.plants import PLANTS, cascade
+from cosim import fmus
 
 H = 1e-4
 
@@ -111,8 +111,8 @@ def test_fmi2_and_fmi3_give_identical_outputs(open_fmu, name):
 
 def test_order_60_cascade_from_build_lti_fmu_is_exact(open_fmu, tmp_path):
     """The benchmarks' high-order plants: 60 states, also long steps (many squarings in expm)."""
-    from fmus.lti import build_lti_fmu
-    from fmus.plants import beam_sections, nominal_sections
+    from cosim.fmus.lti import build_lti_fmu
+    from cosim.fmus.plants import beam_sections, nominal_sections
 
     sections = beam_sections() + beam_sections(0.9) + beam_sections(1.1) + nominal_sections()
     sys = cascade(sections)

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.linalg
+from cosim.fmus.plants import PLANTS, cascade
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Model
 from fmpy.fmi3 import FMU3Model
 
-import fmus
-from fmus.plants import PLANTS, cascade
+from cosim import fmus
 
 H = 1e-4
 

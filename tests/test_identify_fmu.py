@@ -12,16 +12,16 @@ import control
 import numpy as np
 import pandas as pd
 import pytest
+from cosim.controller import identify as ci
+from cosim.fmus import plants
+from cosim.fmus.lti import build_lti_fmu
 from test_identify_math import G0_P, G0_Z, _match  # tests/ is on sys.path (pytest rootdir conftest)
 
-from controller import identify as ci
 from cosim.engine.errors import UserError
+from cosim.engine.model.scenario import Scenario, load_scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario, load_scenario
 from cosim.study.controllers import resolve_G0
 from cosim.study.identify import identify_plant
-from fmus import plants
-from fmus.lti import build_lti_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 1e-4
@@ -156,8 +156,8 @@ def test_cli_identify_beam_check_with_theta_star(tmp_path):
     """The robustness check of a theta* controller on BeamPlant19's measured Delta_m, cross-checked against
     controller.robustness on the exact 19th-order model (the measurement must not overstate the margin much:
     lines between resonance peaks can only under-estimate the H-infinity norm)."""
-    from controller.design import theta_star
-    from controller.robustness import robustness_table
+    from cosim.controller.design import theta_star
+    from cosim.controller.robustness import robustness_table
 
     p = _cosim("identify", "BeamPlant19", "--input", "u", "--output", "y", "--band", "1:600",
                "--periods", "2", "--frequencies", "37.3,75.6,111.9,303.5", "--out", str(tmp_path / "b"),

@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.signal
-
-from controller import identify as ci
-from fmus import plants
+from cosim.controller import identify as ci
+from cosim.fmus import plants
 
 H = 1e-4
 
@@ -142,7 +141,7 @@ def test_fit_is_stable_for_unstable_data():
 def test_robustness_check_measured_delta_m():
     """Delta_m of BeamPlant19's sampled response vs G0 equals G/G0 - 1 up to the hold's effect; the loop
     figure |G0 K Delta_m| is recomputed independently from the Laguerre filter."""
-    from controller.basis import LaguerreBasis
+    from cosim.controller.basis import LaguerreBasis
 
     w = np.geomspace(1, 6000, 300)
     Gd = ci.zoh_freqresp(plants.beam_sections(), w, H)

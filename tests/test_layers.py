@@ -33,9 +33,12 @@ def read_layers(architecture: Path) -> dict[str, tuple[str, ...]]:
 
 
 def module_name(root: Path, path: Path) -> str:
+    """The import name: the top-level folders controller/, fmus/ install as cosim.controller, cosim.fmus."""
     parts = list(path.relative_to(root).with_suffix("").parts)
     if parts[-1] == "__init__":
         parts.pop()
+    if parts[0] != "cosim":
+        parts.insert(0, "cosim")
     return ".".join(parts)
 
 
@@ -191,8 +194,9 @@ def test_imports_inside_functions_and_type_checking_count():
     # in functions and under TYPE_CHECKING only
     assert any(t == "cosim" for t, _ in graph["cosim.commands.run"])
     api = {t for t, _ in graph["cosim.api"]}
-    assert {"cosim.engine.run", "cosim.study.paper", "cosim.engine.system"} <= api
-    assert any(t == "fmus.package" for t, _ in graph["fmus.build"])  # relative: from . import package
+    assert {"cosim.engine.run", "cosim.study.paper", "cosim.engine.model.system"} <= api
+    # relative: from . import package
+    assert any(t == "cosim.fmus.package" for t, _ in graph["cosim.fmus.build"])
 
 
 def _copy_tree(tmp: Path) -> Path:
@@ -208,23 +212,35 @@ def _inject(path: Path, code: str) -> None:
 def test_checker_fails_on_a_forbidden_import_in_a_function(tmp_path):
     root = _copy_tree(tmp_path)
     assert forbidden_edges(root, LAYERS) == [] and cycles(root) == []
-    _inject(root / "cosim" / "engine" / "system.py",
+    _inject(root / "cosim" / "engine" / "model" / "system.py",
             "def _sneaky():\n    from cosim.study.report import write_report\n    return write_report")
     _inject(root / "controller" / "sections.py",
-            "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import fmus.plants")
+            "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import cosim.fmus.plants")
     bad = sorted(forbidden_edges(root, LAYERS))
     assert len(bad) == 2, bad
-    assert bad[0].startswith("controller/sections.py:") and "controller.sections -> fmus.plants" in bad[0]
-    assert bad[1].startswith("cosim/engine/system.py:")
-    assert "cosim.engine.system -> cosim.study.report" in bad[1]
-    assert "layer cosim.engine may import only cosim.engine, fmus" in bad[1]
+    assert bad[0].startswith("controller/sections.py:")
+    assert "cosim.controller.sections -> cosim.fmus.plants" in bad[0]
+    assert bad[1].startswith("cosim/engine/model/system.py:")
+    assert "cosim.engine.model.system -> cosim.study.report" in bad[1]
+    assert "layer cosim.engine may import only cosim.engine, cosim.fmus" in bad[1]
 
 
 def test_checker_fails_on_a_cycle_and_shows_it(tmp_path):
     root = _copy_tree(tmp_path)
     # allowed edges (both in the engine), but round: errors -> suggest -> errors
-    _inject(root / "cosim" / "engine" / "errors.py", "def _f():\n    from cosim.engine import suggest\n")
-    _inject(root / "cosim" / "engine" / "suggest.py",
+    _inject(root / "cosim" / "engine" / "errors.py",
+            "def _f():\n    from cosim.engine.model import suggest\n")
+    _inject(root / "cosim" / "engine" / "model" / "suggest.py",
             "def _g():\n    from cosim.engine.errors import UserError\n")
     assert forbidden_edges(root, LAYERS) == []
-    assert cycles(root) == [["cosim.engine.errors", "cosim.engine.suggest", "cosim.engine.errors"]]
+    assert cycles(root) == [["cosim.engine.errors", "cosim.engine.model.suggest", "cosim.engine.errors"]]
+
+
+def test_pyproject_installs_every_package_folder():
+    """The wheel's explicit package list (pyproject.toml) names every folder with an ``__init__.py``."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    folders = {m for m, p in modules(ROOT).items() if p.name == "__init__.py"}
+    assert (ROOT / "scenarios" / "__init__.py").is_file()  # data, so outside the layers, but a package
+    assert folders | {"cosim.scenarios"} == listed

@@ -6,10 +6,9 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg
-
-from controller.mimo import CoupledAdaptiveController, g0_entries
-from controller.mimo_kernel import S_EPS, S_THX, S_YH
-from fmus.plants import G0, G0_2x2
+from cosim.controller.mimo import CoupledAdaptiveController, g0_entries
+from cosim.controller.mimo_kernel import S_EPS, S_THX, S_YH
+from cosim.fmus.plants import G0, G0_2x2
 
 H = 1e-4
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-import fmus
+from cosim import fmus
 
 H = 1e-4
 

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cosim.controller.mimo_identify import coupling_table
+from cosim.fmus.plants import freqresp2x2
 
-from controller.mimo_identify import coupling_table
 from cosim.study.two_axis import axis_table
-from fmus.plants import freqresp2x2
 
 ROOT = Path(__file__).resolve().parent.parent
 IDENT = ["identify", "BeamPlant2x2", "--input", "u_x", "--input", "u_y", "--output", "y_x", "--output", "y_y",

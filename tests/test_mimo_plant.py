@@ -11,12 +11,12 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg
+from cosim.fmus.lti import MixingParameter, build_lti_fmu, state_space_mimo
+from cosim.fmus.plants import G2x2, Section, coupling_matrix, freqresp2x2, nominal_sections
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-import fmus
-from fmus.lti import MixingParameter, build_lti_fmu, state_space_mimo
-from fmus.plants import G2x2, Section, coupling_matrix, freqresp2x2, nominal_sections
+from cosim import fmus
 
 H = 1e-4
 NAMES_U, NAMES_Y = ["u_x", "u_y"], ["y_x", "y_y"]
@@ -161,7 +161,7 @@ def test_model_exchange_matches_the_exact_cs_step():
 
 
 def test_bode_matrix_measured_from_the_fmu_matches_the_spec():
-    from fmus.bode import measure_frequency_response_matrix
+    from cosim.fmus.bode import measure_frequency_response_matrix
 
     w = np.array([50.0, 300.0, 2000.0])
     h = 1e-4

@@ -5,12 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
-from controller import AdaptiveController
-from controller.mimo import CoupledAdaptiveController
-from controller.mimo_robustness import small_gain_curve, small_gain_table
-from controller.robustness import robustness_table
-from fmus.plants import AXIS_MODE_SCALE, G0, G0_2x2, beam_sections, freqresp2x2
+from cosim.controller import AdaptiveController
+from cosim.controller.mimo import CoupledAdaptiveController
+from cosim.controller.mimo_robustness import small_gain_curve, small_gain_table
+from cosim.controller.robustness import robustness_table
+from cosim.fmus.plants import AXIS_MODE_SCALE, G0, G0_2x2, beam_sections, freqresp2x2
 
 W = np.logspace(0, 4.5, 3000)
 

@@ -11,11 +11,11 @@ import warnings
 
 import numpy as np
 import pytest
+from cosim.controller.design import FixedController
+from cosim.fmus import plants
 from scipy.signal import cont2discrete
 
-from controller.design import FixedController
 from cosim.study.report import fit_sinusoids
-from fmus import plants
 
 H = 1e-4
 W = [37.3, 75.6, 111.9, 303.5]

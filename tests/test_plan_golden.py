@@ -11,10 +11,10 @@ import os
 import re
 from pathlib import Path
 
-from cosim.engine.plan import Plan
-from cosim.engine.recorder import Recorder
-from cosim.engine.scenario import load_scenario
-from cosim.engine.system import build_system
+from cosim.engine.model.scenario import load_scenario
+from cosim.engine.model.system import build_system
+from cosim.engine.output.recorder import Recorder
+from cosim.engine.step.plan import Plan
 
 ROOT = Path(__file__).resolve().parent.parent
 GOLDEN = Path(__file__).with_name("golden") / "paper_fig5_plan.txt"

@@ -18,10 +18,10 @@ from fmpy.ssp.simulation import simulate_ssp
 from fmpy.ssp.ssd import read_ssd, read_ssv
 from fmpy.validation import validate_fmu
 
-import fmus
+from cosim import fmus
 from cosim.cli import main
+from cosim.engine.model.scenario import Scenario, load_scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 

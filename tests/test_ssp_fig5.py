@@ -43,7 +43,7 @@ from fmpy.ssp.ssd import read_ssd, read_ssv
 from test_ssp_export import _run as _signals
 
 from cosim.cli import main
-from cosim.engine.scenario import load_scenario
+from cosim.engine.model.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5 = ROOT / "scenarios" / "paper_fig5_fmu.toml"

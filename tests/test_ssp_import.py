@@ -20,8 +20,8 @@ import scipy.signal
 import ssp_handmade as hand
 from fmpy.ssp.ssd import read_ssd
 
+from cosim.engine.model.scenario import Scenario, load_scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario, load_scenario
 from cosim.engine.ssp import import_ssp
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -62,8 +62,8 @@ def test_import_flattens_binds_and_converts(tmp_path, form):
 
 
 def _zoh_response(u: np.ndarray, h: float) -> np.ndarray:
-    from fmus.lti import state_space
-    from fmus.plants import PLANTS
+    from cosim.fmus.lti import state_space
+    from cosim.fmus.plants import PLANTS
 
     A, B, C, D = state_space(PLANTS["NominalPlant3"]())
     Ad, Bd, Cd, Dd, _ = scipy.signal.cont2discrete((A, B.reshape(-1, 1), C.reshape(1, -1), [[D]]), h, "zoh")

@@ -1,6 +1,6 @@
 """``[run] schedule = "jacobi"``: our master with fmpy's ``simulate_ssp`` schedule, and the 1e-9 agreement.
 
-Jacobi (cosim.engine.plan): at t_n every component's outputs are read from the inputs it held over
+Jacobi (cosim.engine.step.plan): at t_n every component's outputs are read from the inputs it held over
 the previous step, then all connections exchange at once, so each input over [t_n, t_n + h] is
 its source's output at t_n; before the first exchange (over the first step) every source's value
 is 0.0, as fmpy's connectors start at 0.0.  This is *not* ``delay = true`` on every connection:
@@ -27,8 +27,8 @@ from fmpy.ssp.ssd import read_ssv
 
 from cosim.cli import main
 from cosim.engine.errors import UserError
+from cosim.engine.model.scenario import load_scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG5_FMU = ROOT / "scenarios" / "paper_fig5_fmu.toml"
@@ -89,7 +89,7 @@ def _fig5(stop: float, **run) -> dict:
 
 
 def _run_dict(d: dict, out: Path) -> tuple[pd.DataFrame, dict]:
-    from cosim.engine.scenario import Scenario
+    from cosim.engine.model.scenario import Scenario
 
     run_scenario(Scenario(d, str(FIG5)), out_dir=out)
     return pd.read_parquet(out / "signals.parquet"), json.loads((out / "run.json").read_text())

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import ssp_handmade as hand
 
-import fmus
+from cosim import fmus
 from cosim.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -194,9 +194,9 @@ def test_cosim_run_process_refuses_with_exit_2(tmp_path):
 
 
 def test_fmu_archives_get_the_same_zip_bomb_limit(tmp_path):
-    """The limits live in cosim.engine.archive and apply to FMUs as to SSPs (one implementation)."""
-    from cosim.engine.archive import check_fmu_archive
+    """The limits live in cosim.engine.fmi.archive and apply to FMUs as to SSPs (one implementation)."""
     from cosim.engine.errors import UserError
+    from cosim.engine.fmi.archive import check_fmu_archive
 
     bomb = tmp_path / "bomb.fmu"
     with zipfile.ZipFile(fmus.fmu_path("NominalPlant3", 2, "cs")) as zin, zipfile.ZipFile(

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-import fmus
+from cosim import fmus
 from cosim.engine.errors import UserError
-from cosim.engine.scenario import load_scenario
+from cosim.engine.model.scenario import load_scenario
 from cosim.study.sweep import Sweep, expand, load_sweep, run_sweep
 from cosim.study.sweep.check import block_parameters, check_sweep
 
@@ -140,7 +140,7 @@ def test_block_parameters_mirror_the_constructors():
     assert block_parameters("Sum") == ("block Sum", ["signs"])
     label, names = block_parameters("AdaptiveController")
     assert label == "AdaptiveController" and {"G0", "h", "N", "lam", "delta0", "P0", "t_on"} <= set(names)
-    assert block_parameters("cosim.engine.blocks:Gain")[1] == ["k"]
+    assert block_parameters("cosim.engine.model.blocks:Gain")[1] == ["k"]
     # what cannot be looked at here is left to the run (which reports it with its own message)
     assert block_parameters("no_such_module_xyz:Block")[1] is None
     assert block_parameters("Nonsense")[1] is None

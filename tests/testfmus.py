@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fmus import package
-from fmus.modeldesc import Dimension, Structure, Variable
+from cosim.fmus import package
+from cosim.fmus.modeldesc import Dimension, Structure, Variable
 
 BUILD = Path(package.__file__).resolve().parent / "_build" / "test"
 

@@ -21,7 +21,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from cosim.commands.run import apply_sets
-    from cosim.engine.scenario import load_scenario
+    from cosim.engine.model.scenario import load_scenario
     from cosim.engine.ssp.write import export_ssp
 
     scenario = load_scenario(args.scenario)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cosim.engine.archive import check_fmu_archive
-from cosim.engine.fmu import capability, n_states, shape_text
+from cosim.engine.fmi.archive import check_fmu_archive
+from cosim.engine.fmi.fmu import capability, n_states, shape_text
 
 _CAPS = (
     "canHandleVariableCommunicationStepSize",
@@ -114,7 +114,7 @@ def _start(md, v) -> str:
 def run(args: argparse.Namespace) -> int:
     path = Path(args.fmu)
     if not path.suffix.lower() == ".fmu" and not path.exists():
-        from cosim.engine.system import resolve_fmu_path
+        from cosim.engine.model.system import resolve_fmu_path
 
         path = resolve_fmu_path(
             args.fmu, {"fmi_version": args.fmi_version, "kind": args.kind}, Path.cwd(), "cosim inspect"

@@ -25,7 +25,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import cosim
     from cosim.commands.compare import say  # noqa: PLC0415
-    from cosim.engine.runfolder import recover_if_dead  # noqa: PLC0415
+    from cosim.engine.output.runfolder import recover_if_dead  # noqa: PLC0415
     from cosim.study.report import format_headline, load_run, read_headline  # noqa: PLC0415
 
     for d in args.run_dirs:

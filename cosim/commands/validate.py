@@ -21,7 +21,7 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = cosim.load_scenario(args.scenario)
     apply_sets(scenario, args.sets)
-    from cosim.engine.isolate import validate_isolated  # noqa: PLC0415
+    from cosim.engine.process.isolate import validate_isolated  # noqa: PLC0415
 
     # FMUs and blocks are loaded in a child process only: a crash or hang there is reported, not suffered
     summary = validate_isolated(scenario)

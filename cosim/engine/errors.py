@@ -34,7 +34,7 @@ class Terminated(Exception):
 
 
 class StepFailure(Exception):
-    """Raised inside the compiled step plan (``cosim.engine.plan``); carries where and why.
+    """Raised inside the compiled step plan (``cosim.engine.step.plan``); carries where and why.
 
     The run turns it into status ``"failed"`` with a message naming the
     component (``comp`` is its index in the plan), what failed and when.

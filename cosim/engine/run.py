@@ -6,9 +6,9 @@ raises for a simulation failure (status ``"failed"``, the FMU's message in
 ``cosim.engine.errors.UserError`` before anything runs.
 
 The run folder's files, its lock and crash recovery are
-``cosim.engine.runfolder``'s; running in a supervised child process (what
+``cosim.engine.output.runfolder``'s; running in a supervised child process (what
 ``cosim run``, ``validate``, ``paper`` and the sweep do) is
-``cosim.engine.isolate``'s.  Their public names are re-exported here.
+``cosim.engine.process.isolate``'s.  Their public names are re-exported here.
 """
 
 from __future__ import annotations
@@ -21,17 +21,17 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from cosim.engine import events as manipulator
-from cosim.engine import plugins, runfolder
-from cosim.engine.blocks import provenance, source_hashes
 from cosim.engine.errors import SimulationError, Terminated
-from cosim.engine.isolate import run_isolated
-from cosim.engine.native_loop import make_plan
-from cosim.engine.plan import Plan, StepFailure, describe_failure
-from cosim.engine.progress import SimProgress
-from cosim.engine.recorder import Recorder
-from cosim.engine.result import RunResult
-from cosim.engine.runfolder import (  # noqa: F401 - re-exported: the old home of these names
+from cosim.engine.model import events as manipulator
+from cosim.engine.model import plugins
+from cosim.engine.model.blocks import provenance, source_hashes
+from cosim.engine.model.scenario import Scenario, load_scenario
+from cosim.engine.model.system import System, build_system
+from cosim.engine.output import runfolder
+from cosim.engine.output.progress import SimProgress
+from cosim.engine.output.recorder import Recorder
+from cosim.engine.output.result import RunResult
+from cosim.engine.output.runfolder import (  # noqa: F401 - re-exported: the old home of these names
     CRASH_LOG,
     CRASH_SIGNALS,
     plan_owners,
@@ -39,8 +39,9 @@ from cosim.engine.runfolder import (  # noqa: F401 - re-exported: the old home o
     run_folder,
     versions,
 )
-from cosim.engine.scenario import Scenario, load_scenario
-from cosim.engine.system import System, build_system
+from cosim.engine.process.isolate import run_isolated
+from cosim.engine.step.native_loop import make_plan
+from cosim.engine.step.plan import Plan, StepFailure, describe_failure
 
 #: most steps per call into the compiled loop between progress updates (fewer for slow FMUs)
 _CHUNK = 20000
@@ -53,7 +54,7 @@ _component_hook: Callable[[str], None] | None = None
 
 
 def _prepare(scenario: Scenario, out_dir: Path) -> dict[str, Any]:
-    """Run the pre-run hooks of the scenario's extra tables (``cosim.engine.plugins``); their context."""
+    """Run the pre-run hooks of the scenario's extra tables (``model.plugins``); their context."""
     context: dict[str, Any] = {}
     for name, table in plugins.tables().items():
         if name in scenario.data and table.prepare is not None:
@@ -329,7 +330,7 @@ def _write_run_json(
         raise err from None
 
 
-# --- the isolated run (cosim.engine.isolate) ---------------------------------------------------------
+# --- the isolated run (cosim.engine.process.isolate) ----------------------------------------------
 
 
 def run_scenario_isolated(
@@ -338,7 +339,7 @@ def run_scenario_isolated(
     progress: bool = False,
     timeout: float | None = None,
 ) -> RunResult:
-    """:func:`run_scenario` in a supervised child process (:func:`cosim.engine.isolate.run_isolated`).
+    """:func:`run_scenario` in a supervised child process (:func:`cosim.engine.process.isolate.run_isolated`).
 
     Native code crashing, hanging or being interrupted ends the run, never
     the caller: status ``crashed``, ``interrupted`` or ``timed out``, the

@@ -17,13 +17,13 @@ from typing import Any
 
 import numpy as np
 
-import controller
-from controller.sections import Section, cascade
-from cosim.engine import plugins
-from cosim.engine.blocks import ScalarBlock, call_with_params
+from cosim import controller
+from cosim.controller.sections import Section, cascade
 from cosim.engine.errors import UserError
-from cosim.engine.suggest import did_you_mean
-from fmus import plants
+from cosim.engine.model import plugins
+from cosim.engine.model.blocks import ScalarBlock, call_with_params
+from cosim.engine.model.suggest import did_you_mean
+from cosim.fmus import plants
 
 #: Block kinds this module registers, and the controller class each wraps.
 CONTROLLERS = {

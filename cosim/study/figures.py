@@ -203,7 +203,7 @@ def plot_spectra(runs, path: Path) -> Figure | None:
 def plot_bode(path: Path) -> Figure | None:
     """The Bode plot of Fig. 2 (G and G0), drawn by the FMU package's ``fmus.bode.plot_fig2``."""
     try:
-        from fmus.bode import plot_fig2  # noqa: PLC0415 - owned by the FMU package
+        from cosim.fmus.bode import plot_fig2  # noqa: PLC0415 - owned by the FMU package
     except ImportError:
         return None
     plot_fig2(path)

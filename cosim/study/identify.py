@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from controller import identify as ci
+from cosim.controller import identify as ci
 from cosim.engine.errors import SimulationError, UserError
 
 #: Keys of a scenario's ``[identify]`` table -> (type, default).
@@ -137,8 +137,8 @@ def run_experiment(component: dict[str, Any], input: str, output: str, *, h: flo
     ``inputs``/``outputs`` mapping, or FMU variable names).  ``noise_rms`` adds
     seeded white measurement noise to the recorded output.
     """
+    from cosim.engine.model.scenario import Scenario
     from cosim.engine.run import run_scenario
-    from cosim.engine.scenario import Scenario
 
     if periods < 1 or settle_periods < 0:
         raise UserError(f"{source}: need periods >= 1 and settle_periods >= 0, "
@@ -236,8 +236,8 @@ def identify_plant(component: dict[str, Any], input: str, output: str, *, h: flo
         raise UserError(f"{source}: cannot fit order {order} over {band}: {e}.") from None
     ctrl = None
     if frequencies:
-        from controller.adaptive import DEFAULT_LAM
-        from controller.design import theta_star
+        from cosim.controller.adaptive import DEFAULT_LAM
+        from cosim.controller.design import theta_star
 
         try:
             ctrl = theta_star(fit.ss(), list(frequencies), N=N, lam=DEFAULT_LAM if lam is None else lam)
@@ -335,7 +335,7 @@ def _bode(ident: Identification, path: Path) -> None:
 
 
 def _identify_options(table: dict[str, Any], where: str) -> dict[str, Any]:
-    from cosim.engine.suggest import did_you_mean
+    from cosim.engine.model.suggest import did_you_mean
 
     opts: dict[str, Any] = {}
     for key, value in table.items():

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from controller import mimo_identify as cmi
+from cosim.controller import mimo_identify as cmi
 from cosim.engine.errors import UserError
 from cosim.study.identify import run_experiment
 
@@ -83,7 +83,7 @@ def identify_plant_mimo(component: dict[str, Any], inputs: list[str], outputs: l
 
 def entries_from_json(doc: dict[str, Any], where: str) -> list[list[Any]]:
     """The 2 x 2 nested list of section lists (or None) of a ``model2x2.json`` document."""
-    from controller.sections import Section
+    from cosim.controller.sections import Section
 
     try:
         rows = doc["entries"]

@@ -23,13 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from controller.mimo import CoupledAdaptiveController
-from cosim.engine import plugins
-from cosim.engine.blocks import EVENT_METHODS, call_with_params
+from cosim.controller.mimo import CoupledAdaptiveController
 from cosim.engine.errors import UserError
+from cosim.engine.model import plugins
+from cosim.engine.model.blocks import EVENT_METHODS, call_with_params
+from cosim.fmus import plants
 from cosim.study.controllers import resolve_G0
 from cosim.study.identify_mimo import entries_from_json
-from fmus import plants
 
 KIND = "CoupledAdaptiveController"
 

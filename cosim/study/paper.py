@@ -2,7 +2,7 @@
 
 ``run_paper(out_dir)`` runs every scenario of :data:`PAPER_SCENARIOS` into
 ``out_dir/runs/<name>/`` (each run a supervised child process of its own,
-``cosim.engine.isolate.run_isolated``, ``workers`` at a time: the runs are
+``cosim.engine.process.isolate.run_isolated``, ``workers`` at a time: the runs are
 independent and CPU-bound) and writes the report comparing them into
 ``out_dir``.  One failed run (a simulation failure, bad input) is recorded
 as failed, one whose FMU crashed the process as crashed (its folder
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 #: The package the shipped scenario files are data of (the repository's scenarios/ folder).
-SCENARIO_PACKAGE = "scenarios"
+SCENARIO_PACKAGE = "cosim.scenarios"
 #: The example files `cosim examples` copies (scenarios/ relative): the paper's scenarios, the
 #: sweeps and the scripting example.  The vendor-plant examples are left out: their FMU is
 #: built next to our FMUs (``../fmus/_build``), which a copied folder does not have.
@@ -47,7 +47,7 @@ def shipped_dir() -> Path:
         root = importlib.resources.files(SCENARIO_PACKAGE)
     except ModuleNotFoundError:
         raise UserError(
-            "the shipped scenarios (package 'scenarios') are not installed: reinstall jitter-cosim "
+            "the shipped scenarios (package 'cosim.scenarios') are not installed: reinstall jitter-cosim "
             "(in a checkout: make setup, or pip install -e .)"
         ) from None
     return Path(str(root))
@@ -107,8 +107,8 @@ def _run_one(name: str, path: str, out_dir: str) -> PaperRun:
     """One scenario in a child process of its own; never raises (a failure is an outcome)."""
     t0 = time.perf_counter()
     try:
-        from cosim.engine.isolate import run_isolated  # noqa: PLC0415
-        from cosim.engine.scenario import load_scenario  # noqa: PLC0415
+        from cosim.engine.model.scenario import load_scenario  # noqa: PLC0415
+        from cosim.engine.process.isolate import run_isolated  # noqa: PLC0415
 
         result = run_isolated(load_scenario(path), out_dir=out_dir, progress=False)
         return PaperRun(name, str(result.status), Path(result.out_dir), str(result.message or ""),
@@ -168,7 +168,7 @@ def run_paper(
     say = progress or (lambda text: None)
     say(f"running {len(todo)} scenarios, {max(1, min(workers, len(todo)))} at a time: {', '.join(todo)}")
     # threads only wait: each run is a process of its own, so a crash in one leaves the others alone
-    from cosim.engine import isolate  # noqa: PLC0415
+    from cosim.engine.process import isolate  # noqa: PLC0415
 
     isolate.clear_stop()
     with ThreadPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:

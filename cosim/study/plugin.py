@@ -13,9 +13,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from cosim.engine import plugins
 from cosim.engine.errors import UserError
-from cosim.engine.suggest import did_you_mean
+from cosim.engine.model import plugins
+from cosim.engine.model.suggest import did_you_mean
 from cosim.study import controllers, mimo_block
 
 
@@ -53,7 +53,7 @@ def identify_for_validation(scenario: Any) -> Any:
 
 
 def register() -> None:
-    """Called once per process by ``cosim.engine.plugins.load``."""
+    """Called once per process by ``cosim.engine.model.plugins.load``."""
     controllers.register()
     mimo_block.register()
     plugins.register_table(

@@ -39,7 +39,7 @@ def _robustness_inputs(run: Run) -> tuple | None:
     controller, the disturbance frequencies present from the start: the theta*
     whose existence Theorem 2 assumes.
     """
-    from fmus import plants  # noqa: PLC0415
+    from cosim.fmus import plants  # noqa: PLC0415
 
     scenario = run.info.get("scenario", {}) or {}
     comps = _components(scenario)
@@ -102,9 +102,9 @@ def _robustness_table(plant, g0, N, lam, rho, freqs, v0, h) -> tuple[pd.DataFram
     """theta* design (``controller.design.FixedController``) and its table, shared by the runs needing it."""
     import warnings  # noqa: PLC0415
 
-    from controller.design import FixedController  # noqa: PLC0415
-    from controller.robustness import robustness_table  # noqa: PLC0415
-    from fmus import plants  # noqa: PLC0415
+    from cosim.controller.design import FixedController  # noqa: PLC0415
+    from cosim.controller.robustness import robustness_table  # noqa: PLC0415
+    from cosim.fmus import plants  # noqa: PLC0415
 
     G0 = plants.cascade(plants.PLANTS[g0]())
     G = plants.cascade(plants.PLANTS[plant]())

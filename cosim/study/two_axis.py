@@ -117,8 +117,8 @@ def run_keeping_controllers(scenario_path: str | Path, out_dir: str | Path,
     own shipped scenarios, not for untrusted FMUs (``cosim run`` isolates those).
     """
     from cosim.engine import run as engine_run
-    from cosim.engine.scenario import load_scenario
-    from cosim.engine.system import build_system
+    from cosim.engine.model.scenario import load_scenario
+    from cosim.engine.model.system import build_system
 
     scenario = load_scenario(scenario_path)
     for key, value in (overrides or {}).items():
@@ -144,8 +144,8 @@ def robustness_of_runs(c_plant: float, decentralized: dict[str, object], coupled
     designed on G0 alone, so its model is diag(G0, G0); the coupled one's model is
     diag(G0, G0) [[1, c_model], [c_model, 1]].
     """
-    from controller.mimo_robustness import small_gain_table
-    from fmus import plants
+    from cosim.controller.mimo_robustness import small_gain_table
+    from cosim.fmus import plants
 
     pair = tuple(decentralized[k] for k in sorted(decentralized))
     G = lambda w: plants.freqresp2x2(w, c_plant)  # noqa: E731

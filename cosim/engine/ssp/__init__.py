@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from cosim.engine.errors import UserError
+from cosim.engine.model.suggest import did_you_mean
 from cosim.engine.ssp.package import SSD
 from cosim.engine.ssp.read import Imported, import_ssp
-from cosim.engine.suggest import did_you_mean
 
 #: [system] keys a scenario may give -> (types, required)
 SYSTEM_KEYS = {"ssp": ((str,), True), "ssv": ((list,), False), "variant": ((str,), False)}

@@ -2,7 +2,7 @@
 
 ``open_package(path)`` checks an archive before anything is read or unpacked:
 every entry must stay inside the package and the archive must not be a zip
-bomb (``cosim.engine.archive.check_zip_entries``, the checks of FMU archives:
+bomb (``cosim.engine.fmi.archive.check_zip_entries``, the checks of FMU archives:
 no absolute paths, ``..`` or symbolic links; entry count, sizes, compression
 ratio), entries are stored or deflated and not encrypted, and
 ``SystemStructure.ssd`` must be at its root (SSP chapter 3).  FMUs referenced
@@ -20,8 +20,8 @@ import urllib.parse
 import zipfile
 from pathlib import Path, PurePosixPath
 
-from cosim.engine.archive import check_zip_entries, sha256_of
 from cosim.engine.errors import UserError
+from cosim.engine.fmi.archive import check_zip_entries, sha256_of
 
 SSD = "SystemStructure.ssd"
 

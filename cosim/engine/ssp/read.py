@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cosim.engine.archive import ArchiveInfo, check_fmu_archive
 from cosim.engine.errors import UserError
+from cosim.engine.fmi.archive import ArchiveInfo, check_fmu_archive
+from cosim.engine.model.suggest import did_you_mean
 from cosim.engine.ssp import units as U
 from cosim.engine.ssp.package import SSD, Package
 from cosim.engine.ssp.safexml import MAX_XML_BYTES, Node, parse
-from cosim.engine.suggest import did_you_mean
 
 #: our own annotation (SSP's extension mechanism) carrying what SSP 1.0 has no element for
 ANNOTATION = "org.jitter-cosim.run"

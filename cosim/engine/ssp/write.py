@@ -25,12 +25,12 @@ from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
 
-from cosim.engine.archive import ArchiveInfo, check_fmu_archive
 from cosim.engine.errors import UserError
-from cosim.engine.scenario import Scenario, split_ref
+from cosim.engine.fmi.archive import ArchiveInfo, check_fmu_archive
+from cosim.engine.model.scenario import Scenario, split_ref
+from cosim.engine.model.system import resolve_fmu_path
 from cosim.engine.ssp.read import ANNOTATION, COSIM_NS, INTEGER, REAL
 from cosim.engine.ssp.safexml import NS
-from cosim.engine.system import resolve_fmu_path
 
 _DATE = (1980, 1, 1, 0, 0, 0)
 
@@ -83,8 +83,7 @@ def _real(x: float) -> str:
 
 def export_ssp(scenario: Scenario, out: str | Path) -> ExportReport:
     """Write ``scenario`` as an SSP at ``out``; ``UserError`` for what cannot be written at all."""
-    import fmus
-
+    from cosim import fmus
     out = Path(out)
     src = scenario.source
     entries: dict[str, _Entry] = {}

@@ -6,12 +6,12 @@ run with the master's message.  This module refuses it up front, without
 instantiating anything:
 
 * an FMU's settable variables come from its ``modelDescription.xml``
-  (``cosim.engine.archive.check_fmu_archive`` reads the XML, and
-  ``cosim.engine.fmu.FMUComponent`` only builds tables from it; the binary is
+  (``cosim.engine.fmi.archive.check_fmu_archive`` reads the XML, and
+  ``cosim.engine.fmi.fmu.FMUComponent`` only builds tables from it; the binary is
   loaded at ``instantiate``, which is never called here), so a vendor FMU
   that crashes in native code cannot take the sweep process down;
 * a block's parameters are its constructor's names (``inspect.signature``,
-  as ``cosim.engine.blocks`` checks them); a controller's are those of
+  as ``cosim.engine.model.blocks`` checks them); a controller's are those of
   ``controller.AdaptiveController`` / ``FixedController``, ``G0`` included.
 
 Each component is checked against every definition it has in some run: a
@@ -31,14 +31,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cosim.engine import blocks, plugins
 from cosim.engine.errors import UserError
-from cosim.engine.suggest import did_you_mean
+from cosim.engine.model import blocks, plugins
+from cosim.engine.model.suggest import did_you_mean
 from cosim.study.sweep.variants import variant_sections
 
 if TYPE_CHECKING:
-    from cosim.engine.archive import ArchiveInfo
-    from cosim.engine.scenario import Scenario
+    from cosim.engine.fmi.archive import ArchiveInfo
+    from cosim.engine.model.scenario import Scenario
     from cosim.study.sweep.spec import Sweep
 
 #: Component keys that choose what a component is (``Scenario.set`` sets them directly).
@@ -55,7 +55,7 @@ def check_sweep(sweep: Sweep, base: Scenario) -> None:
     base
         Its base scenario, as loaded (before [fixed] is applied).
     """
-    from cosim.engine.scenario import RUN_KEYS
+    from cosim.engine.model.scenario import RUN_KEYS
 
     src = sweep.source
     # (table, key, values) of every address, [fixed] first as expand applies it
@@ -144,13 +144,13 @@ def check_parameter(
     """Refuse parameter ``name`` of component ``comp`` (defined by ``spec``) as the master would.
 
     FMU: a variable of that name that may be set before initialization, for
-    one value of each Python type in ``values`` (``cosim.engine.fmu.FMUComponent``'s
+    one value of each Python type in ``values`` (``cosim.engine.fmi.fmu.FMUComponent``'s
     own check).  Block: a constructor parameter, unless it takes ``**kwargs``.
     ``where`` starts the message (the sweep file, table and key).
     """
     archives = {} if archives is None else archives
     if "fmu" in spec:
-        from cosim.engine.fmu import FMUComponent
+        from cosim.engine.fmi.fmu import FMUComponent
 
         info = _fmu_archive(str(spec["fmu"]), spec, base_dir, where, archives)
         variables = info.model_description.modelVariables
@@ -183,7 +183,7 @@ def check_parameter(
 def block_parameters(block: str, search: Sequence[str | Path] = ()) -> tuple[str, list[str] | None]:
     """(label, constructor parameter names) of a scenario's ``block = ...``; None: any name (or unknown).
 
-    Mirrors ``cosim.engine.blocks.make_block``: a controller gets ``G0`` (which
+    Mirrors ``cosim.engine.model.blocks.make_block``: a controller gets ``G0`` (which
     ``make_block`` resolves and passes positionally) besides its keywords.  A
     user block (``"module:Class"``) is read from its source with ``ast``, never
     imported: the sweep process runs no user code.  ``search`` lists folders
@@ -257,8 +257,8 @@ def _fmu_archive(
     same generator (``fmus.lti``), whose variable names do not depend on the
     section coefficients.
     """
-    from cosim.engine.archive import check_fmu_archive
-    from cosim.engine.system import resolve_fmu_path
+    from cosim.engine.fmi.archive import check_fmu_archive
+    from cosim.engine.model.system import resolve_fmu_path
 
     path = resolve_fmu_path(ref.partition("@")[0], spec, base_dir, where).resolve()
     if path not in archives:

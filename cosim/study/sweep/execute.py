@@ -2,7 +2,7 @@
 
 The Dask task :func:`execute_run` never runs FMU code in the worker itself:
 each run goes through the engine's one isolation mechanism,
-:func:`cosim.engine.isolate.run_isolated`, so a sweep run inherits every
+:func:`cosim.engine.process.isolate.run_isolated`, so a sweep run inherits every
 fault behaviour of ``cosim run``: its folder is locked, a crash ends that run
 only (its folder recovered, status ``crashed``), a run longer than the
 sweep's ``timeout`` is stopped (``timed out``, rows kept), a child never
@@ -25,9 +25,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cosim.engine import isolate, runfolder
 from cosim.engine.errors import SimulationError, UserError
-from cosim.engine.runfolder import write_json_atomic
+from cosim.engine.output import runfolder
+from cosim.engine.output.runfolder import write_json_atomic
+from cosim.engine.process import isolate
 
 #: Statuses of a run that is done for good (not re-run on resume).
 FINISHED = ("ok", "failed")
@@ -45,7 +46,7 @@ PRELOAD = (
     "pyarrow.parquet",
     "fmpy",
     "control",
-    "controller.adaptive",
+    "cosim.controller.adaptive",
     "cosim.engine.run",
     "cosim.study.plugin",
     "cosim.study.metrics",
@@ -151,7 +152,7 @@ def execute_run(task: dict[str, Any]) -> dict[str, Any]:
     run (its folder says why); one stopped from outside (SIGINT, SIGTERM,
     SIGKILL) leaves no marker, so a re-run redoes it.
     """
-    from cosim.engine.scenario import Scenario  # noqa: PLC0415
+    from cosim.engine.model.scenario import Scenario  # noqa: PLC0415
 
     run_dir = Path(task["run_dir"])
     result: dict[str, Any] = {"key": task["key"], "index": task["index"], "steps": 0, "metrics": {}}

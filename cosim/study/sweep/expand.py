@@ -9,9 +9,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import fmus
+from cosim import fmus
 from cosim.engine.errors import UserError
-from cosim.engine.scenario import load_scenario
+from cosim.engine.model.scenario import load_scenario
 from cosim.study.sweep.check import check_sweep
 from cosim.study.sweep.spec import Scalar, Sweep
 from cosim.study.sweep.variants import variant_sections
@@ -61,7 +61,7 @@ def _variant_fmu(value: str, where: str, spec: dict[str, Any], out: Path) -> Pat
     tag = "_".join([name] + [f"{k}{v:g}" for k, v in sorted(kwargs.items())])
     tag = "".join(c if c.isalnum() or c == "_" else "p" for c in tag)
     path = out / "fmus" / f"{tag}_fmi{version}_{kind}.fmu"
-    from fmus import lti
+    from cosim.fmus import lti
 
     # build_lti_fmu is content-cached: a no-op when up to date, a rebuild when plants.py changed
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -100,7 +100,7 @@ from typing import Any
 import numpy as np
 
 from cosim.engine.errors import UserError
-from cosim.engine.suggest import did_you_mean
+from cosim.engine.model.suggest import did_you_mean
 
 #: Top-level keys of a sweep file.
 SWEEP_KEYS = ("base", "name", "output", "timeout", "fixed", "grid", "zip", "random", "seeds", "report")
@@ -170,7 +170,7 @@ class Sweep:
 
 def load_sweep(path: str | os.PathLike) -> Sweep:
     """Read and validate a sweep file; errors name the file, table and key."""
-    from cosim.engine.scenario import read_toml  # noqa: PLC0415
+    from cosim.engine.model.scenario import read_toml  # noqa: PLC0415
 
     path = Path(path)
     d = read_toml(path, "sweep file")  # binary, unreadable, nested too deeply: a message, exit 2

@@ -10,8 +10,8 @@ from typing import Any
 
 import pandas as pd
 
-from cosim.engine import runfolder
 from cosim.engine.errors import UserError
+from cosim.engine.output import runfolder
 from cosim.study.sweep.execute import execute_run, read_result, robustness_task
 from cosim.study.sweep.expand import RunSpec, expand
 from cosim.study.sweep.spec import Sweep, load_sweep

@@ -5,8 +5,8 @@ from __future__ import annotations
 import inspect
 
 from cosim.engine.errors import UserError
-from cosim.engine.suggest import did_you_mean
-from fmus import plants
+from cosim.engine.model.suggest import did_you_mean
+from cosim.fmus import plants
 
 
 def _parse_variant(value: str, where: str) -> tuple[str, dict[str, float]]:

@@ -1,6 +1,6 @@
 /* The native run loop: k communication steps of a compiled step plan in one foreign call.
  *
- * cosim/engine/native_loop.py translates the lines of the Python step plan (cosim/engine/plan.py),
+ * cosim/engine/step/native_loop.py translates the lines of the Python step plan (cosim/engine/step/plan.py),
  * one by one and in their order, into the instructions below; this loop executes them for steps
  * n0 .. n1 - 1 exactly as the Python loop would: t = t0 + n h, the same executor runs for the FMUs'
  * calls (cosim_run_ops of exec.c, through its address), the same arithmetic for connections

@@ -38,7 +38,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cosim.engine.errors import SimulationError, disk_error
-from cosim.engine.names import SIGNALS, STREAM_SUFFIX, STRINGS_SUFFIX, TAIL_SUFFIX
+from cosim.engine.output.names import SIGNALS, STREAM_SUFFIX, STRINGS_SUFFIX, TAIL_SUFFIX
 
 #: above this many bytes of stream, a full disk leaves the working files as they are (see close())
 _IN_MEMORY_MAX = 1 << 30
@@ -543,7 +543,7 @@ def read_signals(path: str | os.PathLike, columns: list[str] | None = None):
         ``time`` and one column per recorded alias, one row per recorded point.
     """
     from cosim.engine.errors import UserError
-    from cosim.engine.suggest import did_you_mean
+    from cosim.engine.model.suggest import did_you_mean
 
     p = Path(path)
     f = p / SIGNALS if p.is_dir() else p

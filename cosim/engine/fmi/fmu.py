@@ -4,7 +4,7 @@ The master never calls fmpy's convenience wrappers in its loop.  An
 ``FMUComponent`` resolves value references once and exposes the raw ctypes
 functions (``fmi2SetReal`` / ``fmi3SetFloat64``, ``fmi2GetReal`` /
 ``fmi3GetFloat64``, ``fmi2DoStep`` / ``fmi3DoStep``) and the instance handle,
-so the compiled step plan (``cosim.engine.plan``) calls C directly.
+so the compiled step plan (``cosim.engine.step.plan``) calls C directly.
 
 Model-Exchange FMUs get a ``do_step(t, h)`` that integrates the FMU's
 derivatives over one communication step with fmpy's CVode (BDF, error
@@ -64,9 +64,9 @@ from typing import Any
 from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
-from cosim.engine.archive import ArchiveInfo, extract_checked
 from cosim.engine.errors import SimulationError, Terminated, UserError
-from cosim.engine.suggest import did_you_mean
+from cosim.engine.fmi.archive import ArchiveInfo, extract_checked
+from cosim.engine.model.suggest import did_you_mean
 
 REAL_TYPES = ("Real", "Float64")
 _INT_TYPES = (
@@ -127,7 +127,7 @@ class FMUComponent:
     name
         Component name in the scenario.
     info
-        The checked archive (``cosim.engine.archive.check_fmu_archive``).
+        The checked archive (``cosim.engine.fmi.archive.check_fmu_archive``).
     kind
         ``"cs"``, ``"me"`` or ``None`` (Co-Simulation if the archive has it, else Model-Exchange).
     inputs, outputs

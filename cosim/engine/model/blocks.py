@@ -33,7 +33,7 @@ later steps check the recorded and bus values of block outputs once per
 chunk of steps for NaN/inf.
 
 Built-ins: ``Sum``, ``Gain``, ``Delay``.  Installed studies add kinds of their
-own (``cosim.engine.plugins``); the jitter study adds ``AdaptiveController`` and
+own (``cosim.engine.model.plugins``); the jitter study adds ``AdaptiveController`` and
 ``FixedController`` (``cosim.study.controllers``).
 """
 
@@ -51,9 +51,9 @@ from typing import Any
 
 import numpy as np
 
-from cosim.engine import plugins
 from cosim.engine.errors import UserError
-from cosim.engine.suggest import did_you_mean
+from cosim.engine.model import plugins
+from cosim.engine.model.suggest import did_you_mean
 
 
 class Sum:
@@ -169,7 +169,7 @@ def make_block(
     """Build a block object from a scenario ``block = ...`` and its ``parameters``.
 
     ``spec`` is a built-in (``Sum``, ``Gain``, ``Delay``), a kind an installed
-    study registered (``cosim.engine.plugins``), or ``"module:Class"``.
+    study registered (``cosim.engine.model.plugins``), or ``"module:Class"``.
     """
     kinds = plugins.block_kinds()
     if spec in BUILTIN:
@@ -192,7 +192,7 @@ def make_block(
 def add_import_path(scenario: Any) -> list[str]:
     """Put the scenario's folder and its ``[run] python_path`` entries first on ``sys.path``.
 
-    Called before the blocks are built (``cosim.engine.system.build_system``), so ``"module:Class"``
+    Called before the blocks are built (``cosim.engine.model.system.build_system``), so ``"module:Class"``
     finds a module next to the scenario in whatever process builds the system: the run's child, the
     validation, each sweep worker.  Relative ``python_path`` entries are relative to the scenario's
     folder.  Returns the folders added.
@@ -237,7 +237,7 @@ def import_block_class(spec: str, where: str) -> type:
     if not inspect.isclass(cls):
         raise UserError(
             f"{where} key 'block': {spec} is a {type(cls).__name__}, not a class; a block must be a "
-            "class following the block protocol (see cosim.engine.blocks). It was not called."
+            "class following the block protocol (see cosim.engine.model.blocks). It was not called."
         )
     return cls
 
@@ -256,7 +256,7 @@ def check_protocol(block: Any, spec: str, where: str) -> None:
 
     def bad(what: str) -> UserError:
         return UserError(f"{where} key 'block': {spec} does not follow the block protocol: {what} "
-                         "(see cosim.engine.blocks).")
+                         "(see cosim.engine.model.blocks).")
 
     for attr in ("inputs", "outputs"):
         if not hasattr(block, attr):

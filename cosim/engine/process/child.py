@@ -1,6 +1,6 @@
-"""The child side of :mod:`cosim.engine.isolate`: where FMUs and user blocks run.
+"""The child side of :mod:`cosim.engine.process.isolate`: where FMUs and user blocks run.
 
-``python -m cosim.engine.child REQUEST RESULT``
+``python -m cosim.engine.process.child REQUEST RESULT``
     Reads the pickled request (``{"op": "run" | "validate", "scenario", ...,
     "sys_path", "cwd"}``), runs it and writes a pickled ``(kind, value)`` to
     ``RESULT`` (atomically): ``("result", RunResult or a validation
@@ -8,7 +8,7 @@
     ``"SimulationError"``, ``"KeyboardInterrupt"``, ``"error"`` with a
     traceback).  No result file means the process died; the parent then
     recovers the run folder.
-``python -m cosim.engine.child --server MODULE...``
+``python -m cosim.engine.process.child --server MODULE...``
     The fork server: imports the modules once, then forks one child per
     request line on stdin (``{"request", "result", "tmp", "log"}``) and
     replies ``{"pid": n}`` and then ``{"rc": code}`` on stdout.
@@ -91,7 +91,7 @@ def _setup(tmp: str) -> None:
 def _outcome(req: dict[str, Any], tmp: Path) -> tuple[str, Any]:
     try:
         from cosim.engine import run as cosim_run
-        from cosim.engine import runfolder
+        from cosim.engine.output import runfolder
     except KeyboardInterrupt:  # Ctrl-C while the simulation stack is still being imported
         return "KeyboardInterrupt", "interrupted"
     from cosim.engine.errors import SimulationError, UserError

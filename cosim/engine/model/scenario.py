@@ -2,7 +2,7 @@
 
 Structural checks happen here (known tables and keys, value types, required
 keys); checks that need the FMUs (variable names, step sizes, the
-feedthrough graph) happen in ``cosim.engine.system``.  Every message names the file,
+feedthrough graph) happen in ``cosim.engine.model.system``.  Every message names the file,
 the table and the key, and suggests the closest valid name.
 """
 
@@ -14,9 +14,9 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from cosim.engine import plugins
 from cosim.engine.errors import UserError
-from cosim.engine.suggest import did_you_mean
+from cosim.engine.model import plugins
+from cosim.engine.model.suggest import did_you_mean
 
 NUM = (int, float)
 
@@ -31,7 +31,7 @@ RUN_KEYS = {
     # folders (relative to the scenario's) put on the import path for "module:Class" blocks
     "python_path": ((list,), False),
     "engine": ((str,), False),   # "native" | "python" (default: native where possible)
-    # "gauss-seidel" (default: outputs in feedthrough order within a step) | "jacobi" (cosim.engine.plan)
+    # "gauss-seidel" (default: outputs in feedthrough order within a step) | "jacobi" (cosim.engine.step.plan)
     "schedule": ((str,), False),
     # seconds after which the run is stopped (status "timed out", rows kept)
     "timeout": (NUM, False),
@@ -51,7 +51,7 @@ COMPONENT_KEYS = {
     "inputs": ((dict,), False),
     "outputs": ((dict,), False),
     "parameters": ((dict,), False),
-    "step": (NUM, False),  # an FMU's own communication step (cosim.engine.fmu.FMUComponent.resolve_step)
+    "step": (NUM, False),  # an FMU's own communication step (cosim.engine.fmi.fmu.FMUComponent.resolve_step)
 }
 CONNECTION_KEYS = {
     "from": ((str,), True),
@@ -59,7 +59,7 @@ CONNECTION_KEYS = {
     "factor": (NUM, False),
     "offset": (NUM, False),
     "delay": ((bool,), False),
-    "cast": ((str,), False),  # Real -> integer input: round | floor | ceil | trunc (cosim.engine.system)
+    "cast": ((str,), False),  # Real -> integer input: round | floor | ceil | trunc (model.system)
 }
 EVENT_KEYS = {
     "time": (NUM, True),

@@ -223,7 +223,7 @@ def extract_checked(info: ArchiveInfo) -> Path:
     ``UserError``, and the folder is removed, as on any other failure.  The
     folder's name carries this process's PID, so that the folders of a
     process that died are recognised and removed later
-    (``cosim.engine.isolate.sweep_stale_tmp``).
+    (``cosim.engine.process.isolate.sweep_stale_tmp``).
     """
     target = Path(tempfile.mkdtemp(prefix=f"cosim_fmu_{os.getpid()}_"))
     try:

@@ -1,6 +1,6 @@
 /* The step executor of cosim.master: a contiguous run of FMU operations in one foreign call.
  *
- * The compiled step plan (cosim/engine/plan.py) hands each run as an array of op_t: the FMU's own
+ * The compiled step plan (cosim/engine/step/plan.py) hands each run as an array of op_t: the FMU's own
  * fmi2SetReal / fmi2GetReal / fmi2DoStep (FMI 3: fmi3SetFloat64 / fmi3GetFloat64 / fmi3DoStep)
  * function pointer (or the setter/getter of another type: fmi2GetInteger/Boolean/String, fmi3GetInt8
  * ... fmi3GetString share the call shape (instance, vr, nvr, values[, nValues]), so SET and GET run

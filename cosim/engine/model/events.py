@@ -11,11 +11,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from cosim.engine.blocks import set_parameter
 from cosim.engine.errors import SimulationError
-from cosim.engine.fmu import FMUComponent
-from cosim.engine.scenario import split_ref
-from cosim.engine.system import System
+from cosim.engine.fmi.fmu import FMUComponent
+from cosim.engine.model.blocks import set_parameter
+from cosim.engine.model.scenario import split_ref
+from cosim.engine.model.system import System
 
 
 def schedule(events: list[dict[str, Any]], t0: float, h: float) -> dict[int, list[dict[str, Any]]]:

@@ -1,7 +1,7 @@
 """The native run loop: the compiled step plan executed in C, many communication steps per call.
 
-:class:`NativePlan` takes the step plan of :class:`cosim.engine.plan.Plan` -- its generated lines,
-in their order -- and translates each line into one instruction of ``cosim/engine/c/loop.c``:
+:class:`NativePlan` takes the step plan of :class:`cosim.engine.step.plan.Plan` -- its generated lines,
+in their order -- and translates each line into one instruction of ``cosim/engine/step/c/loop.c``:
 the FMUs' executor runs (the same ``run_t`` structures the Python plan calls), the connections'
 ``factor * x + offset``, the Sum/Gain/Delay blocks, the controllers' C law (blocks offering
 ``native_scalar()``), the recording into the recorder's mapped buffer and the one-step delays.
@@ -18,7 +18,7 @@ Errors are the Python plan's: a failing executor run is reported by the same
 ``Plan._failed`` (same messages); the rows and the step reached are attached to the exception
 as the Python loop does.  While native code runs, the index of the component being called is
 kept in a shared map of ``signals.where`` in the run folder, so a crash still names its component
-(read by ``cosim.engine.runfolder.native_component`` when a dead run is recovered).
+(read by ``cosim.engine.output.runfolder.native_component`` when a dead run is recovered).
 """
 
 from __future__ import annotations
@@ -32,16 +32,16 @@ from ctypes import POINTER, c_double, c_int32, c_int64, c_void_p
 from pathlib import Path
 from typing import Any
 
-from controller import _cbuild
-from cosim.engine import native
-from cosim.engine.blockcheck import guard
-from cosim.engine.blocks import Delay, Gain, Sum
+from cosim import _cbuild
 from cosim.engine.errors import SimulationError, UserError
-from cosim.engine.fmu import FMUComponent
-from cosim.engine.plan import Plan
-from cosim.engine.recorder import Recorder
-from cosim.engine.runfolder import WHERE_SUFFIX, native_component  # noqa: F401 - the reader of signals.where
-from cosim.engine.system import System
+from cosim.engine.fmi.fmu import FMUComponent
+from cosim.engine.model.blocks import Delay, Gain, Sum
+from cosim.engine.model.system import System
+from cosim.engine.output.recorder import Recorder
+from cosim.engine.output.runfolder import WHERE_SUFFIX, native_component  # noqa: F401 - the reader of signals.where
+from cosim.engine.step import native
+from cosim.engine.step.blockcheck import guard
+from cosim.engine.step.plan import Plan
 
 SOURCE = Path(__file__).resolve().parent / "c" / "loop.c"
 ENGINES = ("native", "python")
@@ -242,7 +242,7 @@ class NativePlan:
                 self._value(x, m["e"])
             elif not (_EXPR.match(m["e"]) or _SIG.match(m["e"]) or m["e"] == "0.0"):
                 raise NotNative(f"recorded expression {m['e']!r}")
-        elif line == "if n:":  # the Jacobi exchange (cosim.engine.plan): its block skipped at step 0
+        elif line == "if n:":  # the Jacobi exchange (cosim.engine.step.plan): its block skipped at step 0
             x.kind = I_IF_N
         elif line == "r += 1":
             x.kind = I_RINC

@@ -36,8 +36,8 @@ from typing import Any
 
 from cosim.engine.errors import SimulationError, UserError, disk_error  # noqa: F401 - re-exported
 
-# the file names of a run folder (one place: cosim.engine.names), re-exported as this module's
-from cosim.engine.names import (  # noqa: F401
+# the file names of a run folder (one place: cosim.engine.output.names), re-exported as this module's
+from cosim.engine.output.names import (  # noqa: F401
     RUN_JSON,
     SIGNALS,
     STREAM,
@@ -47,9 +47,9 @@ from cosim.engine.names import (  # noqa: F401
     TAIL,
     TAIL_SUFFIX,
 )
-from cosim.engine.result import RunResult
+from cosim.engine.output.result import RunResult
 
-#: the native run loop's crash-attribution cell next to signals.parquet (cosim.engine.native_loop)
+#: the native run loop's crash-attribution cell next to signals.parquet (cosim.engine.step.native_loop)
 WHERE_SUFFIX = ".where"
 
 
@@ -399,7 +399,7 @@ def recover_run(
     A full disk does not make it raise: the message then says what could not
     be written.
     """
-    from cosim.engine.recorder import recover_in_memory, recover_signals  # noqa: PLC0415 - pyarrow only when needed
+    from cosim.engine.output.recorder import recover_in_memory, recover_signals  # noqa: PLC0415 - pyarrow only when needed
 
     run_dir = Path(run_dir)
     signals = run_dir / SIGNALS
@@ -504,7 +504,7 @@ def _last_time(signals: Path) -> float | None:
 
 def _last_time_working(run_dir: Path, schema: Any) -> float | None:
     """The last recorded time from the working files (when they could not be converted)."""
-    from cosim.engine.recorder import read_stream, read_tail  # noqa: PLC0415
+    from cosim.engine.output.recorder import read_stream, read_tail  # noqa: PLC0415
 
     found, batches = read_stream(run_dir / STREAM)
     last = float("nan")

@@ -7,7 +7,7 @@ cost microseconds per step, so :func:`guard` checks in three cheap places:
 
 1. the first step runs through a copy of the plan whose block methods are
    wrapped: ``output`` must return one finite float per output port
-   (:func:`cosim.engine.blocks.check_output`);
+   (:func:`cosim.engine.model.blocks.check_output`);
 2. after every chunk of steps, one vectorized ``isfinite`` over the recorded
    rows of block outputs and over the bus slots of every block output (a NaN
    that is not recorded also reaches the bus, and from there the FMUs);
@@ -26,16 +26,16 @@ from typing import Any
 
 import numpy as np
 
-from cosim.engine.blocks import ScalarBlock, check_output, user_frames
 from cosim.engine.errors import StepFailure
+from cosim.engine.model.blocks import ScalarBlock, check_output, user_frames
 
-#: the compiled step plan (cosim.engine.plan.Plan), which calls this module: not imported, so the two
+#: the compiled step plan (cosim.engine.step.plan.Plan), which calls this module: not imported, so the two
 #: modules form no cycle (tests/test_layers.py)
 Plan = Any
 
 _CALL = re.compile(r"\b(cout|cupd|bout|bupd)(\d+)\(")
 _METHOD = {"cout": "output(t)", "cupd": "update(t, y)", "bout": "output(t, u)", "bupd": "update(t, u)"}
-PROTOCOL = "block protocol: cosim.engine.blocks"
+PROTOCOL = "block protocol: cosim.engine.model.blocks"
 
 
 def _wrap_output(plan: Plan, i: int, block: Any, scalar: bool) -> Callable:
@@ -72,7 +72,7 @@ class _Guard:
     """The checked ``run_steps`` / ``final_point`` of a bound plan (see the module docstring)."""
 
     def __init__(self, plan: Plan, fast_steps: Callable, fast_final: Callable) -> None:
-        from cosim.engine.fmu import FMUComponent  # noqa: PLC0415
+        from cosim.engine.fmi.fmu import FMUComponent  # noqa: PLC0415
 
         self.plan = plan
         self.fast_steps, self.fast_final = fast_steps, fast_final

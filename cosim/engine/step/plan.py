@@ -30,7 +30,7 @@ The plan is generated as Python source with every buffer, value-reference
 array and ctypes function bound to a local name, so the loop does no name
 lookups, no dict access and no allocation per step.  Consecutive FMI calls of
 one Co-Simulation FMU (e.g. set u, get y; or its doStep) are one foreign call
-of the step executor (``cosim.engine.native``, ``cosim/c/exec.c``), which calls the
+of the step executor (``cosim.engine.step.native``, ``cosim/c/exec.c``), which calls the
 FMU's functions in the planned order; Model-Exchange FMUs keep one ctypes call
 per set/get and integrate in Python.  Each FMI status is checked;
 error/discard or a non-finite output stops the run with the FMU's own log
@@ -48,16 +48,16 @@ from ctypes import POINTER, byref, c_double, c_void_p
 from dataclasses import dataclass, field
 from typing import Any
 
-from cosim.engine import native
-from cosim.engine.blockcheck import guard
-from cosim.engine.blocks import ScalarBlock
 from cosim.engine.errors import (
     StepFailure,  # noqa: F401 - raised by the plan; imported from here too
     Terminated,
 )
-from cosim.engine.fmu import INT_RANGE, STATUS, FMUComponent
-from cosim.engine.recorder import Recorder
-from cosim.engine.system import System, ports
+from cosim.engine.fmi.fmu import INT_RANGE, STATUS, FMUComponent
+from cosim.engine.model.blocks import ScalarBlock
+from cosim.engine.model.system import System, ports
+from cosim.engine.output.recorder import Recorder
+from cosim.engine.step import native
+from cosim.engine.step.blockcheck import guard
 
 
 @dataclass
@@ -252,7 +252,7 @@ class _Builder:
     Only the FMU outputs a connection or a record uses are read.  Float64 values live in the bus
     (``bus[k]``, one contiguous run of slots per get); a port of another type is read and written
     with its own FMI function into a buffer of its C type (``ot<i>_g<group>_<type>[j]``), read
-    where it is used, converted by the connection rules of ``cosim.engine.system.check_types``.
+    where it is used, converted by the connection rules of ``cosim.engine.model.system.check_types``.
     """
 
     def __init__(self, plan: Plan, recorder: Recorder) -> None:
@@ -647,7 +647,7 @@ def _caster(fn: Callable[[float], int], name: str) -> Callable[[float, int, int]
     return cast
 
 
-#: the connection casts into integer inputs (``cosim.engine.system.CASTS``), range-checked
+#: the connection casts into integer inputs (``cosim.engine.model.system.CASTS``), range-checked
 _CASTS = {
     "round": _caster(_round_half_away, "round"),
     "floor": _caster(math.floor, "floor"),
@@ -660,7 +660,7 @@ def describe_failure(system: System, names: list[str], exc: StepFailure) -> str:
     """The failure in words, ending with the FMU's own log messages."""
     cname = names[exc.comp]
     c = system.components[cname]
-    if not isinstance(c, FMUComponent):  # a Python block (cosim.engine.blockcheck): the words are whole
+    if not isinstance(c, FMUComponent):  # a Python block (cosim.engine.step.blockcheck): the words are whole
         return f"component {cname!r} at t = {exc.t:.9g} s: {exc.what}"
     status = STATUS.get(exc.status, exc.status)
     what = exc.what if exc.what.startswith("non-finite") else f"{exc.what} returned {status}"

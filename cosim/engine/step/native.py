@@ -1,12 +1,12 @@
-"""The step executor: ``cosim/engine/c/exec.c`` compiled on demand and loaded through ctypes.
+"""The step executor: ``cosim/engine/step/c/exec.c`` compiled on demand and loaded through ctypes.
 
 One foreign call runs a contiguous group of FMU operations (set inputs, get
-outputs, doStep) of the compiled step plan (``cosim.engine.plan``) through the FMU
+outputs, doStep) of the compiled step plan (``cosim.engine.step.plan``) through the FMU
 libraries' own function pointers, so a communication step costs one Python ->
 C transition per group instead of one per FMI call.
 
 The shared library is built with the project's one compile helper
-(``controller._cbuild``: the FMUs' compiler and flags, objects cached by content)
+(``cosim._cbuild``: the FMUs' compiler and flags, objects cached by content)
 into ``fmus/_build/exec/exec-<hash>.so``; the hash covers the source, compiler
 and flags, and every product is written to a temporary name and moved into place
 with ``os.replace``, so concurrent runs never load a half-written file.
@@ -66,14 +66,14 @@ _run_ops = None
 
 
 def build_dir() -> Path:
-    from fmus import package
+    from cosim.fmus import package
 
     return package.OBJ_DIR.parent / "exec"
 
 
 def library_path() -> Path:
     """Build the executor unless a current build exists; its path (``exec-<content hash>.so``)."""
-    from controller import _cbuild
+    from cosim import _cbuild
 
     return _cbuild.shared_library("exec", [SOURCE], [SOURCE.parent], build_dir())
 
@@ -87,7 +87,7 @@ def run_ops() -> ctypes._CFuncPtr:
     global _run_ops
     with _lock:
         if _run_ops is None:
-            from controller._cbuild import BuildError
+            from cosim._cbuild import BuildError
 
             try:
                 lib = ctypes.CDLL(str(library_path()))

@@ -16,13 +16,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import fmus
-from cosim.engine.archive import check_fmu_archive
-from cosim.engine.blocks import EVENT_METHODS, add_import_path, feedthrough_of, make_block, settable_names
+from cosim import fmus
 from cosim.engine.errors import UserError
-from cosim.engine.fmu import FLOAT_TYPES, INT_TYPES, FMUComponent
-from cosim.engine.scenario import Scenario, split_ref
-from cosim.engine.suggest import did_you_mean
+from cosim.engine.fmi.archive import check_fmu_archive
+from cosim.engine.fmi.fmu import FLOAT_TYPES, INT_TYPES, FMUComponent
+from cosim.engine.model.blocks import (
+    EVENT_METHODS,
+    add_import_path,
+    feedthrough_of,
+    make_block,
+    settable_names,
+)
+from cosim.engine.model.scenario import Scenario, split_ref
+from cosim.engine.model.suggest import did_you_mean
 
 
 @dataclass(frozen=True)
@@ -219,7 +225,7 @@ def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) ->
 def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> System:
     """Load and validate everything a run needs; raise ``UserError`` naming the file/table/key at fault.
 
-    ``context`` holds what the scenario's extra tables prepared (``cosim.engine.plugins``), handed to
+    ``context`` holds what the scenario's extra tables prepared (``cosim.engine.model.plugins``), handed to
     the block factories.
     """
     src = scenario.source
@@ -279,7 +285,7 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
         c = components[ref[0]]
         return c.port_type(ref[1]) if isinstance(c, FMUComponent) else "Float64"
 
-    # Jacobi: every connection exchanges at the communication points (cosim.engine.plan), so none
+    # Jacobi: every connection exchanges at the communication points (cosim.engine.step.plan), so none
     # feeds through within a step: the plan treats each as a one-step delay slot, no algebraic loops
     jacobi = run.get("schedule") == "jacobi"
     connections: list[Connection] = []

@@ -1,8 +1,9 @@
 """The one C compile helper of the project: compiler, flags, content-keyed objects, shared libraries.
 
 Used by the controller's law (``controller/c/adaptive_law.c``), by the FMU build
-(``fmus.package``) and by the co-simulation's step executor; it lives here because
-``controller/`` may import nothing of ``fmus/`` or ``cosim/``.
+(``cosim.fmus.package``) and by the co-simulation's step executor and native loop.  It sits below
+all of them and imports nothing of the project, so the generic engine can compile its C without
+loading the controller's mathematics.
 
 Every build product is named by a hash of its inputs (sources, the headers next to them,
 compiler, flags), written under a temporary name and moved into place with ``os.replace``,

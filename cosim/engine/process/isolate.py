@@ -6,7 +6,7 @@ through :func:`run_isolated` / :func:`validate_isolated`, so they share every
 behaviour below.
 
 The child
-    ``spawn`` (default): a fresh ``python -m cosim.engine.child``.  ``fork``:
+    ``spawn`` (default): a fresh ``python -m cosim.engine.process.child``.  ``fork``:
     a *fork server* (one per calling thread) that imports the simulation stack
     once and forks a child per run; for sweeps of short runs, where the
     imports (about 1.7 s) would cost more than the run.  Either way the child
@@ -44,9 +44,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cosim.engine import runfolder
 from cosim.engine.errors import SimulationError, UserError
-from cosim.engine.result import RunResult
+from cosim.engine.output import runfolder
+from cosim.engine.output.result import RunResult
 
 #: seconds a child asked to stop gets before it is killed
 GRACE = 2.0
@@ -113,7 +113,7 @@ def child_env(tmp: Path) -> dict[str, str]:
 
 
 class _Spawned:
-    """A ``python -m cosim.engine.child`` process."""
+    """A ``python -m cosim.engine.process.child`` process."""
 
     def __init__(self, request: Path, result: Path, tmp: Path, log: Path | None, threads: int | None) -> None:
         env = child_env(tmp)
@@ -123,7 +123,7 @@ class _Spawned:
         out = open(log, "w") if log is not None else None  # noqa: SIM115 - closed in wait()
         try:
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "cosim.engine.child", str(request), str(result)],
+                [sys.executable, "-m", "cosim.engine.process.child", str(request), str(result)],
                 stdin=subprocess.PIPE,  # the child watches it: end of file = this process is gone
                 stdout=out,
                 stderr=subprocess.STDOUT if out is not None else None,
@@ -159,7 +159,7 @@ class _Server:
             for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
                 env[var] = str(threads)
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "cosim.engine.child", "--server", *preload],
+            [sys.executable, "-m", "cosim.engine.process.child", "--server", *preload],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
@@ -390,9 +390,9 @@ def run_isolated(
     -------
     RunResult; ``UserError`` and ``SimulationError`` of the child are raised
     here as they would be in process.  A child that dies leaves its folder to
-    :func:`cosim.engine.runfolder.recover_run` (status ``crashed``).
+    :func:`cosim.engine.output.runfolder.recover_run` (status ``crashed``).
     """
-    from cosim.engine.scenario import Scenario, load_scenario  # noqa: PLC0415
+    from cosim.engine.model.scenario import Scenario, load_scenario  # noqa: PLC0415
 
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)

@@ -1,0 +1,4 @@
+"""The system model.
+
+Scenarios, the system graph, blocks, study plugins, events (the manipulator), did-you-mean.
+"""

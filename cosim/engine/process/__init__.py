@@ -1,0 +1,4 @@
+"""Processes.
+
+The supervised child every run and validation executes in (isolate) and its other side (child).
+"""
