@@ -317,7 +317,7 @@ def provenance() -> dict[str, str]:
         out["version"] = metadata.version("jitter-cosim")
     except metadata.PackageNotFoundError:
         pass
-    root = Path(__file__).resolve().parents[2]
+    root = Path(__file__).resolve().parents[3]
     if (root / ".git").exists():
         try:
             res = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
@@ -362,7 +362,7 @@ def user_frames(tb: Any, keep: int = 3) -> str:
     """
     import traceback  # noqa: PLC0415
 
-    ours = str(Path(__file__).resolve().parents[1])
+    ours = str(Path(__file__).resolve().parents[2])
     frames = [f for f in traceback.extract_tb(tb)
               if not f.filename.startswith(("<", ours)) and "importlib" not in f.filename]
     if not frames:
@@ -376,7 +376,7 @@ def source_hashes(components: dict[str, Any]) -> dict[str, dict[str, str]]:
     Blocks of this project (built-ins, the study's controllers) are covered by the project version and
     commit instead; FMUs are hashed with their archives.
     """
-    project = Path(__file__).resolve().parents[2]
+    project = Path(__file__).resolve().parents[3]
     ours = tuple(str(project / d) for d in ("cosim", "controller", "fmus"))
     out = {}
     for name, c in components.items():

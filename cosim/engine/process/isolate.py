@@ -53,7 +53,7 @@ GRACE = 2.0
 #: prefixes of temporary folders (``<prefix><pid>_...``), so that those of dead processes can be found
 TMP_PREFIXES = ("cosim_run_", "cosim_fmu_")
 #: the folder holding this package, for the child process's import path
-_ROOT = Path(__file__).resolve().parents[2]
+_ROOT = Path(__file__).resolve().parents[3]
 #: set by request_stop(): every supervised child of this process is asked to stop
 _STOP = threading.Event()
 _POLL = 0.05
