@@ -3,8 +3,10 @@
 ``pip install`` of the project (a wheel built from a copy of the tree, not an
 editable install) into a fresh virtual environment; the dependencies are
 taken from this environment through a ``.pth`` line so nothing is downloaded
-again, but ``cosim``, ``controller``, ``fmus`` and ``scenarios`` come from the
-wheel only: the test asserts that the checkout is not on ``sys.path``.  From
+again, but ``cosim`` (with ``cosim.controller``, ``cosim.fmus`` and ``cosim.scenarios``) comes
+from the wheel only: the test asserts that the checkout is not on ``sys.path``.  The empty
+folder holds a ``controller.py``, ``fmus.py``, ``scenarios.py`` and ``benchmarks.py`` that raise
+on import, as a user's own files of those names would: nothing we install may be shadowed.  From
 an empty folder, ``cosim examples`` copies the shipped scenarios, ``cosim
 validate`` and ``cosim run`` use them (the FMUs are built on first use, inside
 the new environment), and the run is bit-identical to the same run from the
@@ -51,8 +53,12 @@ def test_wheel_in_a_fresh_venv_runs_the_shipped_scenarios_from_an_empty_folder(t
 
     empty = tmp_path / "empty"
     empty.mkdir()
+    for name in ("controller", "fmus", "scenarios", "benchmarks"):
+        (empty / f"{name}.py").write_text(f"raise ImportError('the user\\'s own {name}.py was imported')\n")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
-    where = _run([str(py), "-c", "import json, sys, cosim, controller, fmus, scenarios\n"
+    where = _run([str(py), "-c", "import json, sys, cosim, cosim.controller as controller\n"
+                  "import cosim.fmus as fmus\n"
+                  "import cosim.scenarios as scenarios\n"
                   "from cosim.study.paper import scenario_path\n"
                   "print(json.dumps({'files': [m.__file__ for m in (cosim, controller, fmus, scenarios)],"
                   " 'path': sys.path, 'paper': str(scenario_path('paper_fig5')),"
@@ -62,8 +68,10 @@ def test_wheel_in_a_fresh_venv_runs_the_shipped_scenarios_from_an_empty_folder(t
     assert info["paper"].startswith(str(site)) and Path(info["paper"]).is_file()
     assert not any(p and Path(p).resolve() in (ROOT, src) for p in info["path"]), info["path"]
     assert info["version"] != "0+unknown"
-    assert (site / "scenarios" / "thirdparty" / "build.py").is_file()  # cosim paper's vendor plant
-    assert (site / "fmus" / "c" / "lti_model.c").is_file() and (site / "cosim" / "engine" / "c").is_dir()
+    assert not any((site / n).exists() for n in ("controller", "fmus", "scenarios", "benchmarks"))
+    pkg = site / "cosim"
+    assert (pkg / "scenarios" / "thirdparty" / "build.py").is_file()  # cosim paper's vendor plant
+    assert (pkg / "fmus" / "c" / "lti_model.c").is_file() and (pkg / "engine" / "step" / "c").is_dir()
 
     cli = str(venv / "bin" / "cosim")
     p = _run([cli, "examples", "ex"], cwd=empty, env=env)
@@ -72,7 +80,7 @@ def test_wheel_in_a_fresh_venv_runs_the_shipped_scenarios_from_an_empty_folder(t
     p = _run([cli, "run", "ex/paper_fig5.toml", "--set", "run.stop=0.1", "--set", "ctrl.t_on=0.02",
               "--out", "r", "--no-progress"], cwd=empty, env=env)
     assert p.stdout.startswith("ok: paper_fig5, 1000 steps"), p.stdout
-    assert (site / "fmus" / "_build" / "fmi2_cs" / "BeamPlant19.fmu").is_file()  # built on first use, there
+    assert (pkg / "fmus" / "_build" / "fmi2_cs" / "BeamPlant19.fmu").is_file()  # built on first use, there
 
     # the same run from the checkout: bit-identical
     sc = cosim.load_scenario(ROOT / "scenarios" / "paper_fig5.toml")
