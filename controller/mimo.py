@@ -65,8 +65,9 @@ G = G0 and no noise the loop drives the error and y to zero.
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import control
 import numpy as np
@@ -158,6 +159,45 @@ def g0_entries(G0: Any) -> list[list[SS | None]]:
     return out
 
 
+class CommonFactor(NamedTuple):
+    """A 2 x 2 model with one SISO factor: G0_ki = M_ki g (``diag(g, g) [[1, c], [c, 1]]`` has
+    M = [[1, c], [c, 1]]).  ``g`` is anything ``controller.lti.as_ss`` takes; it is realized as
+    the SISO controller realizes its G0."""
+
+    g: Any
+    M: Any
+
+
+def common_factor(entries: list[list[SS | None]], rtol: float = 1e-11) -> tuple[SS, np.ndarray] | None:
+    """(g, M) with entry_ki = M_ki g when the nonzero entries are real multiples of entry (0, 0)
+    (same order, frequency responses in a constant real ratio to ``rtol``), else None."""
+    ref = entries[0][0]
+    assert ref is not None
+    n = ref[0].shape[0]
+    w = np.geomspace(1.0, 1e5, 7)
+
+    def resp(ss: SS) -> np.ndarray:
+        A, B, C, D = ss
+        return np.array([C @ np.linalg.solve(1j * wi * np.eye(A.shape[0]) - A, B) + D for wi in w])
+
+    r0 = resp(ref)
+    M = np.zeros((2, 2))
+    for k in range(2):
+        for i in range(2):
+            e = entries[k][i]
+            if e is None:
+                continue
+            if e[0].shape[0] != n:
+                return None
+            ratio = resp(e) / r0
+            m = float(np.real(ratio[0]))
+            if not np.all(np.abs(ratio - m) <= rtol * abs(m)):
+                return None
+            M[k, i] = m
+    M[0, 0] = 1.0
+    return ref, M
+
+
 class CoupledAdaptiveController:
     """Coupled (2 x 2) robust adaptive filter: the MIMO eq. (18), derivation in the module docstring.
 
@@ -206,7 +246,16 @@ class CoupledAdaptiveController:
         if not (np.isfinite(delta0) and delta0 > 0):
             raise ValueError(f"delta0 must be > 0 (normalization eq. (17)), got {delta0!r}")
         self.basis = LaguerreBasis(N, lam)
-        self.entries = g0_entries(G0)
+        if isinstance(G0, CommonFactor):
+            g, M = as_ss(G0.g), np.asarray(G0.M, float).reshape(2, 2)
+            if M[0, 0] == 0 or M[1, 1] == 0:
+                raise ValueError("G0's diagonal entries must be nonzero (each actuator moves its own axis)")
+            self.common: tuple[SS, np.ndarray] | None = (g, M)
+            self.entries = [[None if M[k, i] == 0 else (g[0], g[1], M[k, i] * g[2], M[k, i] * g[3])
+                             for i in range(2)] for k in range(2)]
+        else:
+            self.common = None
+            self.entries = g0_entries(G0)
         for k in range(2):
             for i in range(2):
                 e = self.entries[k][i]
@@ -239,29 +288,69 @@ class CoupledAdaptiveController:
             if np.linalg.norm(self._theta0[i * 2 * n:(i + 1) * 2 * n]) > self.theta_max:
                 raise ValueError("theta0 must lie in the projection set |theta_i| <= theta_max (eq. (18))")
         self._pairs = [(k, i) for k in range(2) for i in range(2) if self.entries[k][i] is not None]
+        self.common = common_factor(self.entries) if self.common is None else self.common
+        isotropic = np.array_equal(self.P0, self.P0[0, 0] * np.eye(npar))
+        self.mode = K.MODE_COMMON if self.common is not None and isotropic else K.MODE_GENERAL
+        if self.mode == K.MODE_COMMON:
+            # the model is exactly G0_ki = M_ki g: every entry from the one realization of g
+            g, M = self.common
+            self.entries = [[None if M[k, i] == 0 else (g[0], g[1], M[k, i] * g[2], M[k, i] * g[3])
+                             for i in range(2)] for k in range(2)]
         n0 = max(self.entries[k][i][0].shape[0] for k, i in self._pairs)
-        self._lay = K.Layout(n, n0, len(self._pairs))
+        nc = 1 if self.mode == K.MODE_COMMON else len(self._pairs)
+        self._lay = K.Layout(n, n0, len(self._pairs), nc, self.mode)
         self._iw = self._lay.iw
-        for e, (k, i) in enumerate(self._pairs):
-            self._iw[K.I_EK + e], self._iw[K.I_EI + e] = k, i
         self._ws = np.zeros(self._lay.total)
+        self._work = np.zeros(npar * npar + 4 * npar)
         self.signal_values = np.zeros(len(self.signal_names))
+        self._ptr = K.bind(self._ws, self._iw, self.signal_values, self._work)
+        self._io = self._ptr.contents.io
+        L = K.lib()
+        self._c_output, self._c_update = L.ctrl2_output_p, L.ctrl2_update_p
+        self._c_reset, self._c_flags, self._c_lmin, self._c_flush = (L.ctrl2_reset, L.ctrl2_flags,
+                                                                      L.ctrl2_lambda_min, L.ctrl2_flush)
         self.monitor_every = int(monitor_every) if monitor_every else max(1, int(round(1.0 / self.h)))
         self._build_filters()
         self.reset()
 
     def _build_filters(self) -> None:
-        lay, ws, h = self._lay, self._ws, self.h
+        lay, ws, iw, h, n = self._lay, self._ws, self._iw, self.h, self._lay.n
         c, gam = self.basis.zoh(h)
-        lay.view(ws, "c")[:] = c[::-1]           # reversed: the kernel reads rows contiguously
+        self._c_set_c(c)
         lay.view(ws, "gam")[:] = gam
-        Phi0, Gam0, C0, D0 = (lay.view(ws, a) for a in ("Phi0", "Gam0", "C0", "D0"))
         for e, (k, i) in enumerate(self._pairs):
+            iw[K.I_EK + e], iw[K.I_EI + e] = k, i
             A, B, C, D = self.entries[k][i]
             m = A.shape[0]
             Phi, Gam = zoh(A, B, h)
             # padded to the largest order with zeros: the extra states stay at zero
-            Phi0[e, :m, :m], Gam0[e, :m], C0[e, :m], D0[e] = Phi, Gam, C, D
+            lay.view(ws, "Phi0")[e, :m, :m], lay.view(ws, "Gam0")[e, :m] = Phi, Gam
+            lay.view(ws, "C0")[e, :m], lay.view(ws, "D0")[e] = C, D
+        if self.mode == K.MODE_COMMON:
+            g, M = self.common
+            chains = [g]
+            coef = self.tau0[None, :] * M                       # a_k,i = tau0_i M_ki
+            iw[K.I_CH:K.I_CH + 4] = np.where(M != 0, 0, -1).ravel()
+            # A = sum_k a_k a_k^T = V diag(mu) V^T: (V (x) I) Q stays block diagonal (mimo_law.h)
+            mu, V = np.linalg.eigh(coef.T @ coef)
+            ws[K.V:K.V + 4] = V.ravel()
+            ws[K.CV:K.CV + 4] = (coef @ V).ravel()                 # c_km = (V^T a_k)_m
+            ws[K.MU:K.MU + 2] = mu
+        else:
+            chains = [self.entries[k][i] for k, i in self._pairs]
+            coef = np.tile(self.tau0, (2, 1))
+            ch = -np.ones((2, 2), np.int64)
+            for e, (k, i) in enumerate(self._pairs):
+                ch[k, i] = e
+            iw[K.I_CH:K.I_CH + 4] = ch.ravel()
+        ws[K.COEF:K.COEF + 4] = coef.ravel()
+        for e, (A, B, C, D) in enumerate(chains):
+            m = A.shape[0]
+            Phi, Gam = zoh(A, B, h)
+            lay.view(ws, "Phic")[e, :m, :m], lay.view(ws, "Gamc")[e, :m] = Phi, Gam
+            # "loop" regressor: alpha_zoh driven by the held samples of q = G0_zoh[z]
+            lay.view(ws, "F")[e, :, :m] = np.outer(gam, C)
+            lay.view(ws, "gc")[e] = gam * D
         ws[K.H] = h
         ws[K.ND_A] = np.exp(-self.delta0 * h)
         ws[K.ND_B] = -np.expm1(-self.delta0 * h) / self.delta0
@@ -269,64 +358,73 @@ class CoupledAdaptiveController:
         ws[K.THMAX] = self.theta_max
         ws[K.TAU0:K.TAU0 + 2] = self.tau0
         ws[K.UMAX:K.UMAX + 2] = self.u_max
+        ws[K.T_ON] = self.t_on
+        ws[K.T_FREEZE] = np.inf if self.t_freeze is None else float(self.t_freeze)
+        ws[K.MONITOR_EVERY] = self.monitor_every
+        lay.view(ws, "theta0")[:] = self._theta0
+        Q0 = self.P0 - self.p_min * np.eye(lay.npar)
+        if self.mode == K.MODE_COMMON:
+            q = pack_lower(Q0[0, 0] * np.eye(2 * n))
+            lay.view(ws, "Q0")[:] = np.concatenate([q, q])
+        else:
+            lay.view(ws, "Q0")[:] = pack_lower(Q0)
+
+    def _c_set_c(self, col: np.ndarray) -> None:
+        col = np.ascontiguousarray(col, float)
+        K.lib().ctrl2_set_c(self._ptr, col.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
 
     def reset(self) -> None:
         """Back to t = 0: filter states and n_d zero, Theta = theta0, Q = P0 - p_min I."""
-        lay, ws = self._lay, self._ws
-        for name in ("x", "chi", "xi0", "xi"):
-            lay.view(ws, name)[:] = 0.0
-        lay.view(ws, "theta")[:] = self._theta0
-        lay.view(ws, "Q")[:] = pack_lower(self.P0 - self.p_min * np.eye(lay.npar))
-        ws[K.ND] = 0.0
-        ws[K.U:K.U + 2] = 0.0
-        ws[K.U_NEXT:K.U_NEXT + 2] = 0.0
-        ws[K.U_RAW:K.U_RAW + 2] = 0.0
-        self.signal_values[:] = 0.0
-        self.signal_values[K.S_M2] = 1.0
-        self._k = 0
-        self._active, self._frozen, self._auto_on = False, False, True
-        self._freeze_pending = self.t_freeze is not None
-        self._sync()
-        self.signal_values[K.S_LMIN] = self.lambda_min_P()
-
-    def _sync(self) -> None:
-        self._ws[K.ADAPT] = 1.0 if (self._active and not self._frozen) else 0.0
+        self._c_reset(self._ptr)
 
     # --- events -------------------------------------------------------------------
+    def _set_flags(self, **flags: bool) -> None:
+        """The one place events change the state; the law adapts iff active and not frozen
+        (``ctrl2_flags`` in C, which also applies t_on and t_freeze in ``ctrl2_output``)."""
+        slots = {"active": K.ACTIVE, "frozen": K.FROZEN, "auto_on": K.AUTO_ON,
+                 "freeze_pending": K.FREEZE_PENDING}
+        for name, value in flags.items():
+            self._ws[slots[name]] = 1.0 if value else 0.0
+        self._c_flags(self._ptr)
+
     def enable(self) -> None:
-        self._active, self._auto_on = True, False
-        self._sync()
+        self._set_flags(active=True, auto_on=False)
 
     def disable(self) -> None:
-        self._active, self._auto_on = False, False
-        self._sync()
+        self._set_flags(active=False, auto_on=False)
 
     def freeze(self) -> None:
-        self._frozen, self._freeze_pending = True, False
-        self._sync()
+        self._set_flags(frozen=True, freeze_pending=False)
 
     def unfreeze(self) -> None:
-        self._frozen, self._freeze_pending = False, False
-        self._sync()
+        self._set_flags(frozen=False, freeze_pending=False)
 
     # --- the step -----------------------------------------------------------------
     def output(self, t: float) -> np.ndarray:
         """(u_x, u_y) at t: from samples of z before t only (no direct feedthrough)."""
-        tol = 1e-9 * self.h
-        if self._auto_on and t >= self.t_on - tol:
-            self.enable()
-        if self._freeze_pending and t >= self.t_freeze - tol:
-            self.freeze()
-        ws = self._ws
-        ws[K.U:K.U + 2] = ws[K.U_NEXT:K.U_NEXT + 2] if self._active else 0.0
-        return ws[K.U:K.U + 2].copy()
+        self._io[0] = t
+        self._c_output(self._ptr)
+        return self._ws[K.U:K.U + 2].copy()
 
     def update(self, t: float, y: Sequence[float]) -> None:
-        """Take the measured (y_x, y_y) at t (with the u of ``output(t)`` applied) and advance to t + h."""
-        K.step(self._ws, self._iw, self.signal_values, float(y[0]), float(y[1]))
-        self._k += 1
-        if self._k % self.monitor_every == 0:
-            self.signal_values[K.S_LMIN] = self.lambda_min_P()
+        """Take the measured (y_x, y_y) at t (with the u of ``output(t)`` applied) and advance to t + h
+        (and every ``monitor_every`` steps lambda_min(P))."""
+        io = self._io
+        io[1] = y[0]
+        io[2] = y[1]
+        self._c_update(self._ptr)
+
+    def native_handle(self) -> int:
+        """Address of this controller's ``ctrl2_t`` (valid while the controller lives)."""
+        return ctypes.addressof(self._ptr.contents)
+
+    def native_block(self) -> tuple[int, int, int, int, int]:
+        """The vector native block of the co-simulation's native loop: (address of
+        ``void ctrl2_block_out(void *handle, double t, double *y)``, of
+        ``void ctrl2_block_upd(void *handle, const double *u)``, handle, n_in = 2, n_out = 2);
+        ``out`` writes (u_x, u_y) at t, ``upd`` takes (y_x, y_y): what ``output`` and ``update`` do."""
+        return (K.c_function_address("ctrl2_block_out"), K.c_function_address("ctrl2_block_upd"),
+                self.native_handle(), 2, 2)
 
     def signals(self) -> dict[str, float]:
         return dict(zip(self.signal_names, self.signal_values.tolist(), strict=True))
@@ -344,11 +442,28 @@ class CoupledAdaptiveController:
     @property
     def P(self) -> np.ndarray:
         """The covariance P = Q + p_min I (Laguerre coordinates, a copy)."""
-        npar = self._lay.npar
-        return unpack_lower(self._lay.view(self._ws, "Q"), npar) + self.p_min * np.eye(npar)
+        lay = self._lay
+        npar, m = lay.npar, 2 * lay.n
+        self._c_flush(self._ptr)   # the law leaves its last update of Q pending
+        q = lay.view(self._ws, "Q")
+        if self.mode == K.MODE_COMMON:
+            half = m * (m + 1) // 2
+            B = scipy.linalg.block_diag(unpack_lower(q[:half], m), unpack_lower(q[half:], m))
+            T = np.kron(self._ws[K.V:K.V + 4].reshape(2, 2), np.eye(m))
+            Q = T @ B @ T.T
+            Q = 0.5 * (Q + Q.T)
+        else:
+            Q = unpack_lower(q, npar)
+        return Q + self.p_min * np.eye(npar)
 
     def lambda_min_P(self) -> float:
-        return float(scipy.linalg.eigvalsh(self.P, subset_by_index=[0, 0], driver="evr")[0])
+        """lambda_min(P), by the C law's single-threaded eigen-solver (per block in the common form)."""
+        return float(self._c_lmin(self._ptr))
+
+    @property
+    def steps(self) -> int:
+        """Steps taken since the last reset."""
+        return int(self._ws[K.K])
 
     def regressors(self) -> np.ndarray:
         """(phi_x, phi_y) of the last step, shape (2, 4 (N + 1))."""
@@ -362,8 +477,8 @@ class CoupledAdaptiveController:
 
     @property
     def active(self) -> bool:
-        return self._active
+        return bool(self._ws[K.ACTIVE])
 
     @property
     def frozen(self) -> bool:
-        return self._frozen
+        return bool(self._ws[K.FROZEN])
