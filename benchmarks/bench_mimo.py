@@ -3,7 +3,7 @@
 The coupled law (``controller.mimo.CoupledAdaptiveController``: 4 (N + 1) parameters, 204 at
 N = 50, packed covariance, rank-two update) against the decentralized alternative measured in
 the same run: two SISO ``AdaptiveController`` s, one per axis (``output`` + ``update`` each).
-Both run in closed loop with the nominal two-axis plant G0_2x2(c = 0.15) (exact ZOH, a numba
+Both run in closed loop with the nominal two-axis plant G0_2x2(c = 0.15) (exact ZOH, a numpy
 stepper), the same disturbance (sinusoids plus noise) on both axes, adapting from the first step.
 The plant's own cost is timed in a loop of its own and subtracted, so the figure is the
 controllers alone.  Median of ``repeats``, wall time and thread CPU time.
@@ -23,7 +23,6 @@ import scipy.linalg
 from cosim.controller.adaptive import AdaptiveController
 from cosim.controller.mimo import CoupledAdaptiveController
 from cosim.fmus import plants
-from numba import njit
 
 H = 1e-4
 
@@ -36,7 +35,7 @@ def _measurements(steps: int) -> np.ndarray:
 
 
 class _Plant:
-    """y = G0_2x2[u] + d, exact ZOH, stepped by a compiled function (its cost is subtracted)."""
+    """y = G0_2x2[u] + d, exact ZOH, stepped by numpy (its cost is timed alone and subtracted)."""
 
     def __init__(self, d: np.ndarray) -> None:
         g = plants.G0_2x2(0.15)
@@ -45,23 +44,18 @@ class _Plant:
         M = np.zeros((n + 2, n + 2))
         M[:n, :n], M[:n, n:] = A * H, B * H
         E = scipy.linalg.expm(M)
-        self.Phi, self.Gam, self.C, self.D = E[:n, :n].copy(), E[:n, n:].copy(), C, D
-        self.x, self.y, self.d = np.zeros(n), np.zeros(2), d
+        # one matrix product per step: [x+; y] = [[Phi, Gam], [C, D]] [x; u], plus d
+        self.S = np.block([[E[:n, :n], E[:n, n:]], [C, D]])
+        self.n, self.xu, self.d = n, np.zeros(n + 2), d
 
     def step(self, k: int, u0: float, u1: float) -> tuple[float, float]:
-        _plant_step(self.x, self.Phi, self.Gam, self.C, self.D, self.d[k], u0, u1, self.y)
-        return self.y[0], self.y[1]
-
-
-@njit(cache=True)
-def _plant_step(x, Phi, Gam, C, D, d, u0, u1, y):
-    for i in range(2):
-        acc = d[i] + D[i, 0] * u0 + D[i, 1] * u1
-        for j in range(x.size):
-            acc += C[i, j] * x[j]
-        y[i] = acc
-    xn = Phi @ x + Gam[:, 0] * u0 + Gam[:, 1] * u1
-    x[:] = xn
+        n, xu = self.n, self.xu
+        xu[n] = u0
+        xu[n + 1] = u1
+        out = self.S @ xu
+        xu[:n] = out[:n]
+        y = out[n:] + self.d[k]
+        return float(y[0]), float(y[1])
 
 
 def _plant_only(y: np.ndarray, clock) -> float:

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.controller.mimo import CoupledAdaptiveController
+from cosim.controller.mimo import CommonFactor, CoupledAdaptiveController
 from cosim.engine.errors import UserError
 from cosim.engine.model import plugins
 from cosim.engine.model.blocks import EVENT_METHODS, call_with_params
@@ -51,6 +51,11 @@ class CoupledControllerBlock:
 
     def update(self, t: float, u: list[float]) -> None:
         self.ctrl.update(t, u)
+
+    def native_block(self) -> tuple[int, int, int, int, int]:
+        """The vector native block (out, upd, handle, n_in, n_out) of the C law: out(handle, t, y[2])
+        writes (u_x, u_y), upd(handle, u[2]) takes (y_x, y_y); see ``controller.mimo``."""
+        return self.ctrl.native_block()
 
     def __getattr__(self, name: str) -> Any:
         # scenario events (freeze, unfreeze, enable, disable) go straight to the controller
@@ -82,7 +87,9 @@ def make_coupled_controller(params: dict[str, Any], h: float, base: Path, where:
         G0 = entries_from_json(model, where)
     else:
         g0 = resolve_G0(value, base, where, context.get("identified"))
-        G0 = plants.diag_times_coupling(g0, g0, float(c or 0.0))
+        # G0_ki = M_ki g0: the common-factor form of the law (one realization of g0, as the SISO
+        # controller and the AdaptiveController2x2 FMU realize it)
+        G0 = CommonFactor(g0, plants.coupling_matrix(float(c or 0.0)))
     for key in ("P0", "theta0", "u_max", "tau0"):
         if isinstance(params.get(key), list):
             params[key] = np.asarray(params[key], float)
