@@ -112,8 +112,8 @@ def controller_spec(fmi_version: int = 2) -> FmuSpec:
         description=("Robust adaptive jitter-suppression filter of eq. (18) (Jafari et al.): least squares "
                      "(16) with normalization (17), projection, covariance floor, sigma-modification and "
                      "saturation, on a Laguerre filter bank; the C law of controller.AdaptiveController"),
-        model_sources=("controller_model.c", "adaptive_law.c", "expm.c"),
-        model_headers=("adaptive_law.h", "expm.h"),
+        model_sources=("controller_model.c", "controller_setup.c", "adaptive_law.c", "expm.c"),
+        model_headers=("adaptive_law.h", "law_blocks.h", "controller_setup.h", "expm.h"),
         variables=variables(),
         structure=Structure(outputs=[(o, []) for o in outs], initial_unknowns=[(o, []) for o in outs]),
         stop_time=1.0, step_size=1e-4)

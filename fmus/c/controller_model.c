@@ -17,15 +17,13 @@
  */
 #include "fmu_common.h"
 #include "adaptive_law.h"
-#include "expm.h"
+#include "controller_setup.h"
 
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
 #define NMAX 200           /* largest filter order N */
-#define NSEC 8             /* sections of G0 */
-#define N0MAX (2 * NSEC)
 #define NPAR (NMAX + 1)
 /* ws size for n = NPAR, n0 = N0MAX (see ctrl_layout) */
 #define WS_MAX (CL_N_SCALARS + 12 * NPAR + 24 + NPAR * (NPAR + 1) + NPAR * N0MAX + N0MAX * N0MAX + 6 * N0MAX)
@@ -35,17 +33,14 @@ enum {
     VR_SIG0 = 10,                       /* signal k of adaptive_law.h at 10 + k */
     VR_N = 100, VR_LAM, VR_DELTA0, VR_P0, VR_PMIN, VR_THMAX, VR_SIGMA, VR_UMAX, VR_TON, VR_TFREEZE, VR_H,
     VR_TAU0, VR_MONITOR, VR_RESET_BELOW,
-    VR_NSEC = 200,
-    VR_SEC0 = 300,                      /* section k (1..NSEC): order 300+10k, num_j 301+10k+j, den_j 304+10k+j */
     VR_THETA0 = 1000                    /* theta0_i, i = 0..NMAX */
 };
 
 typedef struct {
     /* parameters */
-    int32_t N, nsec, monitor_every;
-    int32_t order[NSEC];
+    int32_t N, monitor_every;
     double lam, delta0, P0, p_min, theta_max, sigma, u_max, t_on, t_freeze, h, tau0, reset_below;
-    double num[NSEC][3], den[NSEC][3];
+    G0Sections g0;                      /* VR_NSEC, VR_SEC0 + ...: controller_setup.h */
     double theta0[NPAR];
     /* the controller */
     int32_t ready;
@@ -90,7 +85,7 @@ void model_reset(Instance *inst)
     s->reset_below = 0.0;
     s->monitor_every = 0;
     /* G0 = eq. (20) as the sections of fmus.plants.nominal_sections() is the scenario's job: no default */
-    s->nsec = 0;
+    s->g0.nsec = 0;
 }
 
 static Status parameter_locked(Instance *inst, unsigned vr)
@@ -120,10 +115,8 @@ Status model_get_float64(Instance *inst, unsigned vr, double *v)
     else if (vr == VR_H) *v = s->h;
     else if (vr == VR_TAU0) *v = s->tau0;
     else if (vr == VR_RESET_BELOW) *v = s->reset_below;
-    else if (vr > VR_SEC0 + 10 && vr < VR_SEC0 + 10 * (NSEC + 1) && (vr - VR_SEC0) % 10 >= 1 && (vr - VR_SEC0) % 10 <= 6) {
-        const unsigned k = (vr - VR_SEC0) / 10 - 1, j = (vr - VR_SEC0) % 10;
-        *v = j <= 3 ? s->num[k][j - 1] : s->den[k][j - 4];
-    } else if (vr >= VR_THETA0 && vr < VR_THETA0 + NPAR) *v = s->theta0[vr - VR_THETA0];
+    else if (cs_sections_get_real(&s->g0, vr, v)) return ST_OK;
+    else if (vr >= VR_THETA0 && vr < VR_THETA0 + NPAR) *v = s->theta0[vr - VR_THETA0];
     else return fmu_fail(inst, "getReal: unknown value reference %u", vr);
     return ST_OK;
 }
@@ -148,11 +141,8 @@ Status model_set_float64(Instance *inst, unsigned vr, double v)
     else if (vr == VR_H) s->h = v;
     else if (vr == VR_TAU0) s->tau0 = v;
     else if (vr == VR_RESET_BELOW) s->reset_below = v;
-    else if (vr > VR_SEC0 + 10 && vr < VR_SEC0 + 10 * (NSEC + 1) && (vr - VR_SEC0) % 10 >= 1 && (vr - VR_SEC0) % 10 <= 6) {
-        const unsigned k = (vr - VR_SEC0) / 10 - 1, j = (vr - VR_SEC0) % 10;
-        if (j <= 3) s->num[k][j - 1] = v;
-        else s->den[k][j - 4] = v;
-    } else if (vr >= VR_THETA0 && vr < VR_THETA0 + NPAR) s->theta0[vr - VR_THETA0] = v;
+    else if (cs_sections_set_real(&s->g0, vr, v)) return ST_OK;
+    else if (vr >= VR_THETA0 && vr < VR_THETA0 + NPAR) s->theta0[vr - VR_THETA0] = v;
     else return fmu_fail(inst, "setReal: value reference %u is not an input or a Real parameter", vr);
     return ST_OK;
 }
@@ -161,9 +151,8 @@ Status model_get_int32(Instance *inst, unsigned vr, int32_t *v)
 {
     const CtrlState *s = inst->state;
     if (vr == VR_N) *v = s->N;
-    else if (vr == VR_NSEC) *v = s->nsec;
     else if (vr == VR_MONITOR) *v = s->monitor_every;
-    else if (vr > VR_SEC0 && vr < VR_SEC0 + 10 * (NSEC + 1) && (vr - VR_SEC0) % 10 == 0) *v = s->order[(vr - VR_SEC0) / 10 - 1];
+    else if (cs_sections_get_int(&s->g0, vr, v)) return ST_OK;
     else return fmu_fail(inst, "getInteger: unknown value reference %u", vr);
     return ST_OK;
 }
@@ -173,92 +162,9 @@ Status model_set_int32(Instance *inst, unsigned vr, int32_t v)
     CtrlState *s = inst->state;
     if (parameter_locked(inst, vr)) return ST_ERROR;
     if (vr == VR_N) s->N = v;
-    else if (vr == VR_NSEC) s->nsec = v;
     else if (vr == VR_MONITOR) s->monitor_every = v;
-    else if (vr > VR_SEC0 && vr < VR_SEC0 + 10 * (NSEC + 1) && (vr - VR_SEC0) % 10 == 0) s->order[(vr - VR_SEC0) / 10 - 1] = v;
+    else if (cs_sections_set_int(&s->g0, vr, v)) return ST_OK;
     else return fmu_fail(inst, "setInteger: unknown value reference %u", vr);
-    return ST_OK;
-}
-
-/* The exact ZOH of x' = A x + b u at step h from expm([[A h, b h], [0, 0]]): Phi (if not NULL),
- * Gamma, and the first column of Phi (if col0 is not NULL). */
-static int zoh(int n, const double *A, const double *b, double h, double *Phi, double *Gam, double *col0)
-{
-    const int m = n + 1;
-    double *M = calloc((size_t)m * m, sizeof *M), *E = calloc((size_t)m * m, sizeof *E);
-    double *work = calloc((size_t)6 * m * m, sizeof *work);
-    int *ipiv = calloc((size_t)m, sizeof *ipiv);
-    int rc = -1;
-    if (M && E && work && ipiv) {
-        for (int i = 0; i < n; i++) {
-            for (int j = 0; j < n; j++) M[i * m + j] = A[i * n + j] * h;
-            M[i * m + n] = b[i] * h;
-        }
-        rc = expm_pade13(m, M, E, work, ipiv);
-        for (int i = 0; rc == 0 && i < n; i++) {
-            if (Phi)
-                for (int j = 0; j < n; j++) Phi[i * n + j] = E[i * m + j];
-            Gam[i] = E[i * m + n];
-        }
-        for (int i = 0; rc == 0 && col0 && i < n; i++) col0[i] = E[i * m];
-    }
-    free(M); free(E); free(work); free(ipiv);
-    return rc;
-}
-
-/* G0 = series connection of the sections, each in the scaled realization of Section.ss(). */
-static Status realize(Instance *inst, double *A, double *B, double *C, double *D, int *n0)
-{
-    CtrlState *s = inst->state;
-    int n = 0;
-    double d_tot = 1.0;
-    memset(A, 0, sizeof(double) * N0MAX * N0MAX);
-    if (s->nsec < 1 || s->nsec > NSEC)
-        return fmu_fail(inst, "exitInitializationMode: G0_sections = %d must be 1..%d", s->nsec, NSEC);
-    for (int k = 0; k < s->nsec; k++) {
-        const int o = s->order[k];
-        const double *num = s->num[k], *den = s->den[k];
-        double a[4] = {0}, b[2] = {0}, c[2] = {0}, d;
-        if (o != 1 && o != 2)
-            return fmu_fail(inst, "exitInitializationMode: G0_order_%d = %d must be 1 or 2", k + 1, o);
-        if (den[0] != 1.0) return fmu_fail(inst, "exitInitializationMode: G0_den_%d_0 must be 1 (monic)", k + 1);
-        d = num[0];
-        if (o == 1) {
-            if (!(den[1] > s->delta0 / 2))
-                return fmu_fail(inst, "exitInitializationMode: section %d has its pole at %g: G0 must be analytic in "
-                                      "Re s >= -delta0/2 (eq. (17))", k + 1, -den[1]);
-            a[0] = -den[1];
-            b[0] = 1.0;
-            c[0] = num[1] - d * den[1];
-        } else {
-            const double a1 = den[1], a0 = den[2];
-            const double disc = a1 * a1 - 4.0 * a0;
-            const double re = disc >= 0 ? (-a1 + sqrt(disc)) / 2 : -a1 / 2;
-            if (!(a0 > 0) || !(re < -s->delta0 / 2))
-                return fmu_fail(inst, "exitInitializationMode: section %d is not analytic in Re s >= -delta0/2 "
-                                      "(eq. (17)): pole real part %g", k + 1, re);
-            const double w = sqrt(a0);
-            a[0] = 0.0; a[1] = w; a[2] = -w; a[3] = -a1;
-            b[1] = 1.0;
-            c[0] = (num[2] - d * den[2]) / w;
-            c[1] = num[1] - d * den[1];
-        }
-        double cmax = 0.0;
-        for (int i = 0; i < o; i++) cmax = fmax(cmax, fabs(c[i]));
-        const double beta = cmax > 0 ? sqrt(cmax) : 1.0;
-        /* series: A = [[A, 0], [b C, a]], B = [B; b D], C = [d C, c], D = d D */
-        for (int i = 0; i < o; i++) {
-            for (int j = 0; j < n; j++) A[(n + i) * N0MAX + j] = b[i] * beta * C[j];
-            for (int j = 0; j < o; j++) A[(n + i) * N0MAX + n + j] = a[i * o + j];
-            B[n + i] = b[i] * beta * d_tot;
-        }
-        for (int j = 0; j < n; j++) C[j] = d * C[j];
-        for (int i = 0; i < o; i++) C[n + i] = c[i] / beta;
-        d_tot = d * d_tot;
-        n += o;
-    }
-    *D = d_tot;
-    *n0 = n;
     return ST_OK;
 }
 
@@ -279,7 +185,7 @@ static Status setup(Instance *inst)
         return fmu_fail(inst, "exitInitializationMode: reset_below must lie in (p_min, P0) (0: off)");
     double A0[N0MAX * N0MAX], B0[N0MAX], C0[N0MAX], D0;
     int n0;
-    if (realize(inst, A0, B0, C0, &D0, &n0)) return ST_ERROR;
+    if (cs_realize(inst, &s->g0, s->delta0, A0, B0, C0, &D0, &n0)) return ST_ERROR;
     double Ac[N0MAX * N0MAX];
     for (int i = 0; i < n0; i++)
         for (int j = 0; j < n0; j++) Ac[i * n0 + j] = A0[i * N0MAX + j];
@@ -291,39 +197,17 @@ static Status setup(Instance *inst)
     /* tau0 = 1 / high-frequency gain (eq. (10)) unless given */
     double tau0 = s->tau0;
     if (tau0 == 0.0) {
-        double g = D0, v[N0MAX];
-        memcpy(v, B0, sizeof(double) * n0);
-        for (int k = 0; g == 0.0 && k < n0; k++) {
-            double cv = 0.0, nc = 0.0, nv = 0.0, nxt[N0MAX];
-            for (int i = 0; i < n0; i++) { cv += C0[i] * v[i]; nc += C0[i] * C0[i]; nv += v[i] * v[i]; }
-            if (fabs(cv) > 1e-14 * (sqrt(nc) * sqrt(nv) + 1e-300)) g = cv;
-            for (int i = 0; i < n0; i++) {
-                nxt[i] = 0.0;
-                for (int j = 0; j < n0; j++) nxt[i] += Ac[i * n0 + j] * v[j];
-            }
-            memcpy(v, nxt, sizeof(double) * n0);
-        }
+        const double g = cs_hf_gain(n0, Ac, B0, C0, D0);
         if (g == 0.0) return fmu_fail(inst, "exitInitializationMode: G0 is identically zero (no tau0, eq. (10))");
         tau0 = 1.0 / g;
     }
     /* G0 at h */
     double Phi0[N0MAX * N0MAX], Gam0[N0MAX];
-    if (zoh(n0, Ac, B0, s->h, Phi0, Gam0, NULL)) return fmu_fail(inst, "exitInitializationMode: expm of G0 failed");
-    /* Laguerre basis of eq. (5): A_L = -lam I - 2 lam (strictly lower ones), b_L = sqrt(2 lam) */
-    double *AL = calloc((size_t)n * n, sizeof *AL), *bL = calloc((size_t)n, sizeof *bL);
+    if (cs_zoh(n0, Ac, B0, s->h, Phi0, Gam0, NULL)) return fmu_fail(inst, "exitInitializationMode: expm of G0 failed");
+    /* Laguerre basis of eq. (5) at h: gc[0..n) = gamma, gc[n..2n) = first column c */
     double *gc = calloc((size_t)2 * n, sizeof *gc);
-    if (!AL || !bL || !gc) {
-        free(AL); free(bL); free(gc);
-        return fmu_fail(inst, "exitInitializationMode: out of memory");
-    }
-    for (int i = 0; i < n; i++) {
-        for (int j = 0; j < i; j++) AL[i * n + j] = -2.0 * s->lam;
-        AL[i * n + i] = -s->lam;
-        bL[i] = sqrt(2.0 * s->lam);
-    }
-    int rc = zoh(n, AL, bL, s->h, NULL, gc, gc + n);   /* gc[0..n) = gamma, gc[n..2n) = first column c */
-    free(AL); free(bL);
-    if (rc) {
+    if (!gc) return fmu_fail(inst, "exitInitializationMode: out of memory");
+    if (cs_laguerre(n, s->lam, s->h, gc, gc + n)) {
         free(gc);
         return fmu_fail(inst, "exitInitializationMode: expm of the Laguerre filter failed");
     }
