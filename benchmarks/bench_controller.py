@@ -1,7 +1,7 @@
 """Cost of one communication step of the adaptive controller (``output`` + ``update``).
 
 For N = 10, 25, 50, 100, 200 the controller runs in closed loop with the nominal plant G0 of
-eq. (20) (exact ZOH, a 3-state numba stepper; the controller itself is the C law of
+eq. (20) (exact ZOH, a 3-state numpy stepper; the controller itself is the C law of
 controller/c/adaptive_law.c called through ctypes) and the paper's four sinusoids plus noise, adapting
 from the first step.  The plant's own cost is timed in a loop of its own and subtracted, so the
 figure is the controller alone as the co-simulation master calls it.  Median of ``repeats``,
@@ -21,7 +21,6 @@ import pandas as pd
 import scipy.linalg
 from cosim.controller.adaptive import AdaptiveController
 from cosim.fmus import plants
-from numba import njit
 
 NS = (10, 25, 50, 100, 200)
 H = 1e-4
@@ -29,24 +28,12 @@ H = 1e-4
 TARGETS_US = {50: 1.5, 200: 12.0}
 
 
-@njit(cache=True)
-def _plant_out(x, C, D, u):
-    acc = D * u
-    for i in range(x.size):
-        acc += C[i] * x[i]
-    return acc
+def _plant_out(x: np.ndarray, C: np.ndarray, D: float, u: float) -> float:
+    return float(C @ x) + D * u
 
 
-@njit(cache=True)
-def _plant_adv(x, Ad, Bd, u, tmp):
-    n = x.size
-    for i in range(n):
-        acc = Bd[i] * u
-        for j in range(n):
-            acc += Ad[i, j] * x[j]
-        tmp[i] = acc
-    for i in range(n):
-        x[i] = tmp[i]
+def _plant_adv(x: np.ndarray, Ad: np.ndarray, Bd: np.ndarray, u: float) -> None:
+    x[:] = Ad @ x + Bd * u
 
 
 def _plant():
@@ -63,7 +50,7 @@ def _time_per_step(N: int, steps: int, repeats: int, clock=time.perf_counter) ->
     d = (np.sin(37.3 * t) + 0.8 * np.sin(75.6 * t + 0.5) + 0.6 * np.sin(111.9 * t + 1.0)
          + 0.4 * np.sin(303.5 * t + 2.0) + np.random.default_rng(0).uniform(-0.05, 0.05, steps))
     ctrl = AdaptiveController(plants.G0(), H, N=N, t_on=0.0)
-    x, tmp = np.zeros(Ad.shape[0]), np.zeros(Ad.shape[0])
+    x = np.zeros(Ad.shape[0])
 
     def loop(with_ctrl: bool) -> float:
         out, update = ctrl.output, ctrl.update
@@ -73,12 +60,12 @@ def _time_per_step(N: int, steps: int, repeats: int, clock=time.perf_counter) ->
                 tk = t[k]
                 u = out(tk)
                 update(tk, _plant_out(x, C, D, u) + d[k])
-                _plant_adv(x, Ad, Bd, u, tmp)
+                _plant_adv(x, Ad, Bd, u)
         else:
             for k in range(steps):
                 u = 0.0
                 _plant_out(x, C, D, u) + d[k]
-                _plant_adv(x, Ad, Bd, u, tmp)
+                _plant_adv(x, Ad, Bd, u)
         return (clock() - t0) / steps * 1e6
 
     loop(True)  # warm-up: compile/load the kernel, fill caches

@@ -164,7 +164,7 @@ def closed_loop_us(steps: int, tmp: Path) -> tuple[float, float]:
         assert res.status == "ok", res.message
         return clock() - t0
 
-    wall(0.01)  # warm up: the controller's numba kernel compiles on first use
+    wall(0.01)  # warm up: the controllers' C laws load (and compile, once) on first use
     short, long_ = steps * H * 0.25, steps * H
     w_short, w_long = wall(short), wall(long_)
     return (w_long - w_short) / (0.75 * steps) * 1e6, w_long

@@ -182,7 +182,7 @@ def memory_rows(d: dict[str, Any], quick: bool) -> list[Row]:
     quart = [samples[min(len(samples) - 1, int(q * len(samples)))][1] / 1024 for q in (0.25, 0.5, 0.75, 1.0)]
     return [
         Row("memory", "1 s run (10,000 steps), same scenario", "peak RSS", base, "MB",
-            how="VmHWM of a child process: Python, numpy, scipy, numba, pyarrow, FMUs loaded"),
+            how="VmHWM of a child process: Python, numpy, scipy, pyarrow, FMUs loaded"),
         Row("memory", case, "peak RSS", peak, "MB", peak / base, "1 s run",
             how=f"VmHWM of the child; wall {info['wall']:.1f} s; signals.parquet {size_mb:.1f} MB"),
         Row("memory", case, "RSS at 75 % of the run minus the 1 s run's peak", quart[2] - base, "MB",

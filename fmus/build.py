@@ -12,6 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from . import package
+from .controller2x2_fmu import controller2x2_spec
 from .controller_fmu import controller_spec
 from .disturbance import disturbance_spec
 from .lti import MixingParameter, lti_spec
@@ -28,7 +29,8 @@ _PLANT_DESCRIPTIONS = {
     "BeamPlant2x2": ("Two-axis (tip/tilt) beam-steering plant y = diag(G_x, G_y) [[1, c], [c, 1]] u: "
                      "each axis BeamPlant19 (y-axis modes 3 % higher), input cross-coupling c, order 38"),
 }
-NAMES = ("BeamPlant19", "NominalPlant3", "Disturbance", "BeamPlant2x2", "Sum2", "AdaptiveController")
+NAMES = ("BeamPlant19", "NominalPlant3", "Disturbance", "BeamPlant2x2", "Sum2", "AdaptiveController",
+         "AdaptiveController2x2")
 #: (fmi_version, kind) variants built for each name.
 VARIANTS = {
     "BeamPlant19": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
@@ -37,6 +39,7 @@ VARIANTS = {
     "BeamPlant2x2": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
     "Sum2": ((2, "cs"), (3, "cs")),
     "AdaptiveController": ((2, "cs"), (3, "cs")),
+    "AdaptiveController2x2": ((2, "cs"), (3, "cs")),
 }
 #: the coupling c of BeamPlant2x2: a fixed parameter, set like any start value before initialization
 _COUPLING = MixingParameter("c", COUPLING_PATTERN, COUPLING, "input cross-coupling of the axes: "
@@ -55,6 +58,8 @@ def spec(name: str, fmi_version: int = 2, kind: str = "cs") -> FmuSpec:
         return disturbance_spec(fmi_version)
     if name == "AdaptiveController":
         return controller_spec(fmi_version)
+    if name == "AdaptiveController2x2":
+        return controller2x2_spec(fmi_version)
     if name in MIMO_PLANTS:
         return lti_spec(MIMO_PLANTS[name](), name, fmi_version, kind, description=_PLANT_DESCRIPTIONS[name],
                         inputs=[f"u_{a}" for a in AXES], outputs=[f"y_{a}" for a in AXES],

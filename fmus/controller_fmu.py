@@ -54,9 +54,24 @@ def _params() -> list[Variable]:
                  description="steps between exact lambda_min(P) evaluations (0: one per simulated second)"),
         real("reset_below", 113, 0.0, "covariance resetting Q <- P0 - p_min when lambda_min(P) < "
                                       "reset_below (0: off)", min=0.0),
-        Variable("G0_sections", 200, "parameter", "fixed", type="Int32", start=0, min=0, max=NSEC,
-                 description="number of sections of the nominal model G0 (eq. (20): 2)"),
     ]
+
+
+def section_variables() -> list[Variable]:
+    """G0 as its sections (value references 200, 300 + 10 k + ...; fmus/c/controller_setup.h)."""
+    v = [Variable("G0_sections", 200, "parameter", "fixed", type="Int32", start=0, min=0, max=NSEC,
+                  description="number of sections of the nominal model G0 (eq. (20): 2)")]
+    for k in range(1, NSEC + 1):
+        b = 300 + 10 * k
+        v.append(Variable(f"G0_order_{k}", b, "parameter", "fixed", type="Int32", start=0, min=0, max=2,
+                          description=f"order of section {k} of G0 (1 or 2; unused beyond G0_sections)"))
+        v += [Variable(f"G0_num_{k}_{j}", b + 1 + j, "parameter", "fixed", start=0.0,
+                       description=f"numerator coefficient {j} of section {k} (highest power first)")
+              for j in range(3)]
+        v += [Variable(f"G0_den_{k}_{j}", b + 4 + j, "parameter", "fixed", start=0.0,
+                       description=f"denominator coefficient {j} of section {k} (monic: G0_den_{k}_0 = 1)")
+              for j in range(3)]
+    return v
 
 
 def variables() -> list[Variable]:
@@ -76,16 +91,7 @@ def variables() -> list[Variable]:
         v.append(Variable(name, 10 + SIGNAL_NAMES.index(name), "output", "discrete", unit="1",
                           initial="calculated", description=f"{desc[name]}; the step ending at this time"))
     v += _params()
-    for k in range(1, NSEC + 1):
-        b = 300 + 10 * k
-        v.append(Variable(f"G0_order_{k}", b, "parameter", "fixed", type="Int32", start=0, min=0, max=2,
-                          description=f"order of section {k} of G0 (1 or 2; unused beyond G0_sections)"))
-        v += [Variable(f"G0_num_{k}_{j}", b + 1 + j, "parameter", "fixed", start=0.0,
-                       description=f"numerator coefficient {j} of section {k} (highest power first)")
-              for j in range(3)]
-        v += [Variable(f"G0_den_{k}_{j}", b + 4 + j, "parameter", "fixed", start=0.0,
-                       description=f"denominator coefficient {j} of section {k} (monic: G0_den_{k}_0 = 1)")
-              for j in range(3)]
+    v += section_variables()
     v += [Variable(f"theta0_{i}", 1000 + i, "parameter", "fixed", start=0.0,
                    description=f"initial theta_{i} (Laguerre coordinates)") for i in range(NMAX + 1)]
     return v

@@ -1,7 +1,7 @@
 """Closed-loop proofs of Sec. III-IV in a plain Python loop (no FMU).
 
 The plants G (19th order) and G0 are simulated exactly by zero-order hold
-(scipy expm) in a small numba stepper; the disturbance is the paper's.
+(scipy expm), stepped by numpy; the disturbance is the paper's.
 Convention per step t_k: u_k = ctrl.output(t_k); y_k = C x_k + D u_k + d_k;
 ctrl.update(t_k, y_k); x_{k+1} = Ad x_k + Bd u_k.
 """
@@ -14,7 +14,6 @@ from cosim.controller.adaptive import AdaptiveController
 from cosim.controller.design import FixedController
 from cosim.controller.robustness import robustness_table
 from cosim.fmus import plants
-from numba import njit
 
 H = 1e-4
 W1, A1 = np.array([37.3, 75.6, 111.9, 303.5]), np.array([1.0, 0.8, 0.6, 0.4])
@@ -31,7 +30,7 @@ def disturbance(t, noise=True, change=20.0, seed=1):
 
 
 class ZOHPlant:
-    """Exact ZOH of an LTI plant (python-control StateSpace), stepped by a numba loop."""
+    """Exact ZOH of an LTI plant (python-control StateSpace), stepped by numpy."""
 
     def __init__(self, sys, h):
         A, B, C, D = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
@@ -40,27 +39,6 @@ class ZOHPlant:
         self.Ad, self.Bd = E[:n, :n].copy(), E[:n, n].copy()
         self.C, self.D = C.reshape(n).copy(), float(D.reshape(-1)[0])
         self.x = np.zeros(n)
-        self.tmp = np.zeros(n)
-
-
-@njit(cache=True)
-def _out(x, C, D, u):
-    acc = D * u
-    for i in range(x.size):
-        acc += C[i] * x[i]
-    return acc
-
-
-@njit(cache=True)
-def _adv(x, Ad, Bd, u, tmp):
-    n = x.size
-    for i in range(n):
-        acc = Bd[i] * u
-        for j in range(n):
-            acc += Ad[i, j] * x[j]
-        tmp[i] = acc
-    for i in range(n):
-        x[i] = tmp[i]
 
 
 def run(ctrl, plant_sys, T, h=H, noise=True, change=20.0, record=(), check_P_every=None, events=()):
@@ -79,12 +57,12 @@ def run(ctrl, plant_sys, T, h=H, noise=True, change=20.0, record=(), check_P_eve
         if k in at:
             getattr(ctrl, at[k])()
         u = ctrl.output(t[k])
-        yk = _out(p.x, p.C, p.D, u) + d[k]
+        yk = float(p.C @ p.x + p.D * u) + d[k]
         ctrl.update(t[k], yk)
         y[k] = yk
         for r, i in enumerate(idx):
             rec[r, k] = sv[i]
-        _adv(p.x, p.Ad, p.Bd, u, p.tmp)
+        p.x = p.Ad @ p.x + p.Bd * u
         if check_P_every and (k + 1) % check_P_every == 0:
             Ps.append(ctrl.P)
     return dict(t=t, y=y, v=v, ds=ds, Ps=Ps, **{name: rec[r] for r, name in enumerate(record)})
@@ -190,7 +168,7 @@ def test_fixed_theta_star_settles_within_bound_9():
 
 
 def test_kernel_matches_a_plain_numpy_reference():
-    """The numba step against a slow, independent numpy transcription of the same
+    """The C step against a slow, independent numpy transcription of the same
     discrete-time law (P explicit, P^-1 inverted each step, filters by expm)."""
     N, h, lam, tau0 = 6, 1e-4, 300.0, None
     ctrl = AdaptiveController(plants.G0(), h, N=N, lam=lam, P0=1e3, p_min=0.0, t_on=0.0, theta_max=np.inf)

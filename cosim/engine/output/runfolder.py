@@ -73,7 +73,7 @@ LOCK = ".cosim.lock"
 #: signals meaning the process crashed in native code (as opposed to being stopped from outside)
 CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGABRT, signal.SIGBUS, signal.SIGFPE, signal.SIGILL)
 
-_PACKAGES = ("fmpy", "numpy", "scipy", "control", "pandas", "pyarrow", "numba", "pythonfmu")
+_PACKAGES = ("fmpy", "numpy", "scipy", "control", "pandas", "pyarrow", "pythonfmu")
 _PLAN_LINES = "cosim plan lines: "
 _COMPONENT = "cosim component: "
 _PLAN_CALL = re.compile(r"\b(?:set|get|do|ex|cout|cupd|bout|bupd)(\d+)\(")
