@@ -17,7 +17,8 @@ from ctypes import POINTER, c_double, c_int64, c_void_p
 
 import numpy as np
 
-from . import _cbuild
+from cosim import _cbuild
+
 from ._kernel import C_DIR
 
 SOURCE = C_DIR / "mimo_law.c"

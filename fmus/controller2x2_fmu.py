@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from controller.mimo_kernel import SIGNAL_NAMES
+from cosim.controller.mimo_kernel import SIGNAL_NAMES
 
 from .controller_fmu import _INF, section_variables
 from .modeldesc import Structure, Variable
@@ -35,14 +35,14 @@ def _params() -> list[Variable]:
 
     return [
         Variable("N", 100, "parameter", "fixed", type="Int32", start=50, min=1, max=NMAX,
-                 description="order of every entry K_ij = theta_ij^T alpha(s), eq. (5): 4 (N + 1) parameters"),
+                 description="order of each entry K_ij = theta_ij^T alpha(s), eq. (5): 4 (N + 1) parameters"),
         real("lam", 101, 300.0, "Laguerre pole lambda of Lambda(s) = (s + lambda)^(N+1), eq. (5)", "rad/s",
              min=0.0),
         real("delta0", 102, 0.01, "normalization m^2 = 1 + n_d, n_d' = -delta0 n_d + |z|^2, eq. (17)", "1/s",
              min=0.0),
         real("P0", 103, 1e6, "P(0) = P0 I of the least squares (16), Laguerre coordinates", min=0.0),
         real("p_min", 104, 1e-6, "floor on lambda_min(P): P = Q + p_min I", min=0.0),
-        real("theta_max", 105, 1e3, "radius of each axis's ball |theta_i| <= theta_max (projection, eq. (18))",
+        real("theta_max", 105, 1e3, "radius of each axis's ball |theta_i| <= theta_max (projection of (18))",
              min=0.0),
         real("coupling", 106, 0.0, "the model's input coupling c: G0_2x2 = diag(G0, G0) [[1, c], [c, 1]]"),
         real("u_max_x", 107, _INF, "saturation |u_x| <= u_max_x after K", min=0.0),
