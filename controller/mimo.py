@@ -232,6 +232,10 @@ class CoupledAdaptiveController:
         Two values overriding tau0_i = 1 / high-frequency gain of G0_ii.
     theta0
         Initial Theta (4 (N + 1) values, Laguerre coordinates).
+    covariance
+        ``"auto"``: the common-factor storage (two blocks of order 2 (N + 1), see
+        ``controller/c/mimo_law.h``) when every entry is G0_ki = M_ki g and P0 = p I, else the
+        full packed triangle; ``"full"``: always the full triangle (same law, other rounding).
     """
 
     signal_names: tuple[str, ...] = K.SIGNAL_NAMES
@@ -240,7 +244,7 @@ class CoupledAdaptiveController:
                  P0: Any = DEFAULT_P0, theta_max: float = DEFAULT_THETA_MAX, u_max: Any = np.inf,
                  p_min: float = DEFAULT_P_MIN, t_on: float = 0.0, t_freeze: float | None = None,
                  monitor_every: int | None = None, tau0: Any = None,
-                 theta0: np.ndarray | None = None) -> None:
+                 theta0: np.ndarray | None = None, covariance: str = "auto") -> None:
         if not (np.isfinite(h) and h > 0):
             raise ValueError(f"communication step h must be > 0, got {h!r}")
         if not (np.isfinite(delta0) and delta0 > 0):
@@ -290,7 +294,10 @@ class CoupledAdaptiveController:
         self._pairs = [(k, i) for k in range(2) for i in range(2) if self.entries[k][i] is not None]
         self.common = common_factor(self.entries) if self.common is None else self.common
         isotropic = np.array_equal(self.P0, self.P0[0, 0] * np.eye(npar))
-        self.mode = K.MODE_COMMON if self.common is not None and isotropic else K.MODE_GENERAL
+        if covariance not in ("auto", "full"):
+            raise ValueError(f"covariance must be 'auto' or 'full', got {covariance!r}")
+        common_ok = self.common is not None and isotropic and covariance == "auto"
+        self.mode = K.MODE_COMMON if common_ok else K.MODE_GENERAL
         if self.mode == K.MODE_COMMON:
             # the model is exactly G0_ki = M_ki g: every entry from the one realization of g
             g, M = self.common

@@ -6,7 +6,8 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg
-from cosim.controller.mimo import CoupledAdaptiveController, g0_entries
+from cosim.controller import mimo_kernel as K
+from cosim.controller.mimo import CommonFactor, CoupledAdaptiveController, g0_entries
 from cosim.controller.mimo_kernel import S_EPS, S_THX, S_YH
 from cosim.fmus.plants import G0, G0_2x2
 
@@ -67,9 +68,18 @@ def test_regressor_makes_the_sampled_output_affine_in_theta():
     assert err_pred < 1e-10 * scale and err_yh < 1e-10 * scale
 
 
-def test_one_step_equals_the_batch_least_squares_update():
-    """The two sequential rank-one updates equal P+^-1 = P^-1 + w Phi Phi^T, Theta+ = Theta + w P+ Phi e."""
-    ctrl = CoupledAdaptiveController(G0_2x2(0.1), H, N=5, P0=1e3, p_min=0.0, t_on=0.0)
+#: P0 = 1e3 I: the common-factor form (two covariance blocks); an anisotropic P0: the general form
+FORMS = {"common": (1e3, K.MODE_COMMON),
+         "general": (np.diag(1e3 * (1.0 + 0.01 * np.arange(24))), K.MODE_GENERAL)}
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_one_step_equals_the_batch_least_squares_update(form):
+    """The two sequential rank-one updates equal P+^-1 = P^-1 + w Phi Phi^T, Theta+ = Theta + w P+ Phi e,
+    in both storage forms of the covariance."""
+    P0, mode = FORMS[form]
+    ctrl = CoupledAdaptiveController(G0_2x2(0.1), H, N=5, P0=P0, p_min=0.0, t_on=0.0)
+    assert ctrl.mode == mode
     rng = np.random.default_rng(1)
     for k in range(50):             # excite the filters so that phi is rich
         ctrl.output(k * H)
@@ -122,9 +132,11 @@ def test_with_G_equal_G0_and_no_noise_the_error_goes_to_zero():
     assert np.all(np.abs(eps[-2000:]).max(axis=0) < 2e-2 * np.abs(eps[:2000]).max(axis=0))
 
 
-def test_projection_and_saturation_hold_per_axis():
+@pytest.mark.parametrize("covariance", ["auto", "full"])
+def test_projection_and_saturation_hold_per_axis(covariance):
     G = G0_2x2(0.15)
-    ctrl = CoupledAdaptiveController(G, H, N=20, theta_max=0.5, u_max=(200.0, 50.0))
+    ctrl = CoupledAdaptiveController(G, H, N=20, theta_max=0.5, u_max=(200.0, 50.0), covariance=covariance)
+    assert ctrl.mode == (K.MODE_COMMON if covariance == "auto" else K.MODE_GENERAL)
     ys, us, _ = run_loop(ctrl, G, 0.5)
     th = ctrl.theta_blocks()
     assert np.linalg.norm(th[0]) <= 0.5 * (1 + 1e-12) and np.linalg.norm(th[1]) <= 0.5 * (1 + 1e-12)
@@ -144,3 +156,68 @@ def test_bad_arguments_are_clear_errors():
         CoupledAdaptiveController([[None, G0()], [G0(), G0()]], H)
     with pytest.raises(ValueError, match="p_min"):
         CoupledAdaptiveController(G0_2x2(), H, N=3, P0=1e-8)
+
+
+def test_common_factor_is_found_only_where_it_is_exact():
+    assert CoupledAdaptiveController(G0_2x2(0.15), H, N=3).mode == K.MODE_COMMON
+    assert CoupledAdaptiveController(G0_2x2(0.0), H, N=3).mode == K.MODE_COMMON      # M = I
+    other = control.tf([1.0], [1.0, 50.0])
+    mixed = [[G0(), 0.15 * other], [0.15 * G0(), G0()]]                        # one entry another shape
+    assert CoupledAdaptiveController(mixed, H, N=3).mode == K.MODE_GENERAL
+    explicit = CoupledAdaptiveController(CommonFactor(G0(), [[1.0, 0.2], [0.2, 1.0]]), H, N=3)
+    assert explicit.mode == K.MODE_COMMON and explicit.common[1][0, 1] == 0.2
+
+
+def test_common_and_general_forms_agree():
+    """Same law, two storages of Q (two blocks in (V (x) I) coordinates, or the full triangle): u,
+    Theta and P agree to rounding, P stays symmetric positive definite.  (Not through the projection
+    ball: its on/off decision makes that loop so sensitive that a 1e-10 change of P0 moves u by O(1)
+    within 0.25 s, in the numba law of before as in this one; see the per-axis invariants below.)"""
+    G = G0_2x2(0.15)
+    common = CoupledAdaptiveController(G, H, N=20)
+    general = CoupledAdaptiveController(G, H, N=20, covariance="full")
+    assert (common.mode, general.mode) == (K.MODE_COMMON, K.MODE_GENERAL)
+    _, uc, _ = run_loop(common, G, 0.5)
+    _, ug, _ = run_loop(general, G, 0.5)
+    assert np.abs(uc - ug).max() <= 1e-9 * np.abs(uc).max()
+    np.testing.assert_allclose(common.theta, general.theta, rtol=0, atol=1e-9 * np.abs(common.theta).max())
+    Pc, Pg = common.P, general.P
+    np.testing.assert_allclose(Pc, Pg, rtol=0, atol=1e-9 * np.abs(Pg).max())
+    for P in (Pc, Pg):
+        np.testing.assert_array_equal(P, P.T)
+        assert np.linalg.eigvalsh(P).min() > 0
+    assert common.lambda_min_P() == pytest.approx(np.linalg.eigvalsh(Pc).min(), rel=1e-9)
+    assert general.lambda_min_P() == pytest.approx(np.linalg.eigvalsh(Pg).min(), rel=1e-9)
+
+
+def test_native_block_entry_points_are_output_and_update_bit_for_bit():
+    """ctrl2_block_out / ctrl2_block_upd called through their addresses (as the native loop calls
+    them) on one controller, output / update on its twin: the same u and signals, bit for bit."""
+    import ctypes
+
+    G = G0_2x2(0.15)
+    a, b = (CoupledAdaptiveController(G, H, N=8, t_on=0.001) for _ in range(2))
+    out_addr, upd_addr, handle, n_in, n_out = a.native_block()
+    assert (n_in, n_out) == (2, 2) and handle == a.native_handle()
+    out = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_double, ctypes.POINTER(ctypes.c_double))(out_addr)
+    upd = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.POINTER(ctypes.c_double))(upd_addr)
+    yv, uv = (ctypes.c_double * 2)(), (ctypes.c_double * 2)()
+    rng = np.random.default_rng(2)
+    for k in range(300):
+        t = k * H
+        out(handle, t, yv)
+        ub = b.output(t)
+        assert list(yv) == list(ub)
+        y = rng.standard_normal(2)
+        uv[0], uv[1] = y
+        upd(handle, uv)
+        b.update(t, y)
+        assert np.array_equal(a.signal_values, b.signal_values)
+    assert np.abs(ub).max() > 0 and np.array_equal(a.theta, b.theta)
+
+
+def test_two_runs_are_bit_identical():
+    G = G0_2x2(0.15)
+    runs = [run_loop(CoupledAdaptiveController(G, H, N=20), G, 0.3, noise=0.05) for _ in range(2)]
+    for x, y in zip(runs[0], runs[1], strict=True):
+        np.testing.assert_array_equal(x, y)
