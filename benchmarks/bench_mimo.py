@@ -1,8 +1,11 @@
 """Cost of one communication step of the coupled 2 x 2 adaptive controller (issue 17).
 
-The coupled law (``controller.mimo.CoupledAdaptiveController``: 4 (N + 1) parameters, 204 at
-N = 50, packed covariance, rank-two update) against the decentralized alternative measured in
-the same run: two SISO ``AdaptiveController`` s, one per axis (``output`` + ``update`` each).
+The coupled law (``controller.mimo.CoupledAdaptiveController``, the C law of
+``controller/c/mimo_law.c``: 4 (N + 1) parameters, 204 at N = 50) in its common-factor form
+(G0_2x2 = diag(G0, G0) [[1, c], [c, 1]]: two covariance blocks of 2 (N + 1), one rank-one update
+each; issue 27: <= 2.5 x the two SISO laws at N = 50) and, for reference, with the full packed
+covariance (``covariance="full"``, the rank-two update), against the decentralized alternative
+measured in the same run: two SISO ``AdaptiveController`` s, one per axis (``output`` + ``update`` each).
 Both run in closed loop with the nominal two-axis plant G0_2x2(c = 0.15) (exact ZOH, a numpy
 stepper), the same disturbance (sinusoids plus noise) on both axes, adapting from the first step.
 The plant's own cost is timed in a loop of its own and subtracted, so the figure is the
@@ -14,6 +17,7 @@ controllers alone.  Median of ``repeats``, wall time and thread CPU time.
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import time
 
@@ -68,8 +72,8 @@ def _plant_only(y: np.ndarray, clock) -> float:
     return (clock() - t0) / (len(y) - 200)
 
 
-def _coupled(N: int, y: np.ndarray, clock) -> float:
-    ctrl = CoupledAdaptiveController(plants.G0_2x2(0.15), H, N=N)
+def _coupled(N: int, y: np.ndarray, clock, covariance: str = "auto") -> float:
+    ctrl = CoupledAdaptiveController(plants.G0_2x2(0.15), H, N=N, covariance=covariance)
     plant = _Plant(y)
     t0 = 0.0
     for k in range(len(y)):
@@ -103,13 +107,15 @@ def main(quick: bool = False, Ns: tuple[int, ...] = (10, 25, 50), repeats: int |
              for clock in (time.perf_counter, time.thread_time)]
     for N in Ns:
         out = {}
-        for label, fn in (("coupled", _coupled), ("decentralized", _decentralized)):
+        full = functools.partial(_coupled, covariance="full")
+        for label, fn in (("coupled", _coupled), ("full", full), ("decentralized", _decentralized)):
             wall = statistics.median(fn(N, y, time.perf_counter) for _ in range(repeats)) - plant[0]
             cpu = statistics.median(fn(N, y, time.thread_time) for _ in range(repeats)) - plant[1]
             out[label] = (wall, cpu)
         rows.append({"N": N, "parameters": 4 * (N + 1),
                      "coupled us/step (wall)": out["coupled"][0] * 1e6,
                      "coupled us/step (cpu)": out["coupled"][1] * 1e6,
+                     "coupled, full Q us/step (cpu)": out["full"][1] * 1e6,
                      "2 x SISO us/step (wall)": out["decentralized"][0] * 1e6,
                      "2 x SISO us/step (cpu)": out["decentralized"][1] * 1e6,
                      "ratio coupled / 2 x SISO (cpu)": out["coupled"][1] / out["decentralized"][1],

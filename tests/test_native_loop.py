@@ -65,7 +65,7 @@ def test_native_equals_python_bit_for_bit(name, tmp_path, request):
     if name not in FULL:
         scenario.data["run"]["stop"] = min(scenario.data["run"]["stop"], scenario.data["run"]["start"] + 0.5)
     a, b, (ra, rb), why = both(scenario, tmp_path, isolated=name.startswith("thirdparty"))
-    if why:   # the coupled two-axis controller is a Python (numba) block: no native form
+    if why:   # the coupled two-axis block: its native_block() (issue 27) awaits the native loop
         assert name.startswith("two_axis") and "no native form" in why, f"{name} should run natively: {why}"
         pytest.skip(f"no native form: {why}")
     assert ra.status == rb.status == "ok", (ra.message, rb.message)
