@@ -14,11 +14,9 @@ G0's sections at 200, 300 + 10 k + ... (as the SISO FMU); ``theta0_i`` 1000 + i
 
 from __future__ import annotations
 
-from typing import Any
-
 from cosim.controller.mimo_kernel import SIGNAL_NAMES
 
-from .controller_fmu import _INF, section_variables
+from .controller_fmu import _INF, law_parameters, real_parameter, section_variables
 from .modeldesc import Structure, Variable
 from .package import FmuSpec
 
@@ -30,29 +28,18 @@ SIGNAL_OUTPUTS = tuple(n for n in SIGNAL_NAMES if n not in PORTS)
 
 
 def _params() -> list[Variable]:
-    def real(name: str, vr: int, start: float, desc: str, unit: str = "1", **kw: Any) -> Variable:
-        return Variable(name, vr, "parameter", "fixed", start=start, unit=unit, description=desc, **kw)
-
+    real = real_parameter
+    c = law_parameters(NMAX, "order of each entry K_ij = theta_ij^T alpha(s), eq. (5): 4 (N + 1) parameters",
+                       "normalization m^2 = 1 + n_d, n_d' = -delta0 n_d + |z|^2, eq. (17)")
     return [
-        Variable("N", 100, "parameter", "fixed", type="Int32", start=50, min=1, max=NMAX,
-                 description="order of each entry K_ij = theta_ij^T alpha(s), eq. (5): 4 (N + 1) parameters"),
-        real("lam", 101, 300.0, "Laguerre pole lambda of Lambda(s) = (s + lambda)^(N+1), eq. (5)", "rad/s",
-             min=0.0),
-        real("delta0", 102, 0.01, "normalization m^2 = 1 + n_d, n_d' = -delta0 n_d + |z|^2, eq. (17)", "1/s",
-             min=0.0),
-        real("P0", 103, 1e6, "P(0) = P0 I of the least squares (16), Laguerre coordinates", min=0.0),
-        real("p_min", 104, 1e-6, "floor on lambda_min(P): P = Q + p_min I", min=0.0),
+        c["N"], c["lam"], c["delta0"], c["P0"], c["p_min"],
         real("theta_max", 105, 1e3, "radius of each axis's ball |theta_i| <= theta_max (projection of (18))",
              min=0.0),
         real("coupling", 106, 0.0, "the model's input coupling c: G0_2x2 = diag(G0, G0) [[1, c], [c, 1]]"),
         real("u_max_x", 107, _INF, "saturation |u_x| <= u_max_x after K", min=0.0),
-        real("t_on", 108, 0.0, "control and adaptation switch on at t_on", "s"),
-        real("t_freeze", 109, 1e30, "Theta and P are frozen from t_freeze on (>= 1e30: never)", "s"),
-        real("h", 110, 1e-4, "communication step the filters are discretized at (exact ZOH); "
-                             "doStep must use it", "s", min=0.0),
+        c["t_on"], c["t_freeze"], c["h"],
         real("tau0_x", 111, 0.0, "1 / high-frequency gain of G0_xx, eq. (10) (0: computed from G0)"),
-        Variable("monitor_every", 112, "parameter", "fixed", type="Int32", start=0, min=0,
-                 description="steps between exact lambda_min(P) evaluations (0: one per simulated second)"),
+        c["monitor_every"],
         real("u_max_y", 113, _INF, "saturation |u_y| <= u_max_y after K", min=0.0),
         real("tau0_y", 114, 0.0, "1 / high-frequency gain of G0_yy, eq. (10) (0: computed from G0)"),
     ]

@@ -29,29 +29,43 @@ SIGNAL_OUTPUTS = tuple(n for n in SIGNAL_NAMES if n not in ("u", "y"))
 _INF = 1.7976931348623157e308
 
 
-def _params() -> list[Variable]:
-    def real(name: str, vr: int, start: float, desc: str, unit: str = "1", **kw: Any) -> Variable:
-        return Variable(name, vr, "parameter", "fixed", start=start, unit=unit, description=desc, **kw)
+def real_parameter(name: str, vr: int, start: float, desc: str, unit: str = "1", **kw: Any) -> Variable:
+    """A fixed Float64 parameter."""
+    return Variable(name, vr, "parameter", "fixed", start=start, unit=unit, description=desc, **kw)
 
-    return [
-        Variable("N", 100, "parameter", "fixed", type="Int32", start=50, min=1, max=NMAX,
-                 description="filter order of K(s, theta) = theta^T alpha(s), eq. (5): N + 1 parameters"),
+
+def law_parameters(nmax: int, n_desc: str, nd_desc: str) -> dict[str, Variable]:
+    """The parameters both controller FMUs share, by name (same value references in both)."""
+    real = real_parameter
+    v = [
+        Variable("N", 100, "parameter", "fixed", type="Int32", start=50, min=1, max=nmax, description=n_desc),
         real("lam", 101, 300.0, "Laguerre pole lambda of Lambda(s) = (s + lambda)^(N+1), eq. (5)", "rad/s",
              min=0.0),
-        real("delta0", 102, 0.01, "normalization m^2 = 1 + n_d, n_d' = -delta0 n_d + z^2, eq. (17)", "1/s",
-             min=0.0),
+        real("delta0", 102, 0.01, nd_desc, "1/s", min=0.0),
         real("P0", 103, 1e6, "P(0) = P0 I of the least squares (16), Laguerre coordinates", min=0.0),
         real("p_min", 104, 1e-6, "floor on lambda_min(P): P = Q + p_min I (covariance monitoring)", min=0.0),
-        real("theta_max", 105, 1e3, "radius of the projection set |theta| <= theta_max of eq. (18)", min=0.0),
-        real("sigma", 106, 0.0, "fixed sigma-modification (0: off)", min=0.0),
-        real("u_max", 107, _INF, "saturation |u| <= u_max after K", min=0.0),
         real("t_on", 108, 0.0, "control and adaptation switch on at t_on", "s"),
         real("t_freeze", 109, 1e30, "theta and P are frozen from t_freeze on (>= 1e30: never)", "s"),
         real("h", 110, 1e-4, "communication step the filters are discretized at (exact ZOH); "
                              "doStep must use it", "s", min=0.0),
-        real("tau0", 111, 0.0, "1 / high-frequency gain of G0, eq. (10) (0: computed from G0)"),
         Variable("monitor_every", 112, "parameter", "fixed", type="Int32", start=0, min=0,
                  description="steps between exact lambda_min(P) evaluations (0: one per simulated second)"),
+    ]
+    return {x.name: x for x in v}
+
+
+def _params() -> list[Variable]:
+    real = real_parameter
+    c = law_parameters(NMAX, "filter order of K(s, theta) = theta^T alpha(s), eq. (5): N + 1 parameters",
+                       "normalization m^2 = 1 + n_d, n_d' = -delta0 n_d + z^2, eq. (17)")
+    return [
+        c["N"], c["lam"], c["delta0"], c["P0"], c["p_min"],
+        real("theta_max", 105, 1e3, "radius of the projection set |theta| <= theta_max of eq. (18)", min=0.0),
+        real("sigma", 106, 0.0, "fixed sigma-modification (0: off)", min=0.0),
+        real("u_max", 107, _INF, "saturation |u| <= u_max after K", min=0.0),
+        c["t_on"], c["t_freeze"], c["h"],
+        real("tau0", 111, 0.0, "1 / high-frequency gain of G0, eq. (10) (0: computed from G0)"),
+        c["monitor_every"],
         real("reset_below", 113, 0.0, "covariance resetting Q <- P0 - p_min when lambda_min(P) < "
                                       "reset_below (0: off)", min=0.0),
     ]

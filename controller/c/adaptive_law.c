@@ -67,19 +67,9 @@ EXPORT void ctrl_flags(ctrl_t *c)
 EXPORT double ctrl_output(ctrl_t *c, double t)
 {
     double *ws = c->ws;
-    const double tol = 1e-9 * ws[CL_H];
-    int changed = 0;
-    if (ws[CL_FREEZE_PENDING] > 0.5 && t >= ws[CL_T_FREEZE] - tol) {
-        ws[CL_FREEZE_PENDING] = 0.0;
-        ws[CL_FROZEN] = 1.0;
-        changed = 1;
-    }
-    if (ws[CL_AUTO_ON] > 0.5 && t >= ws[CL_T_ON] - tol) {
-        ws[CL_ACTIVE] = 1.0;
-        ws[CL_AUTO_ON] = 0.0;
-        changed = 1;
-    }
-    if (changed) ctrl_flags(c);
+    if (switch_times(t, ws[CL_H], ws + CL_AUTO_ON, ws[CL_T_ON], ws + CL_ACTIVE, ws + CL_FREEZE_PENDING,
+                     ws[CL_T_FREEZE], ws + CL_FROZEN))
+        ctrl_flags(c);
     const double u = ws[CL_ACTIVE] > 0.5 ? ws[CL_U_NEXT] : 0.0;
     ws[CL_U] = u;
     return u;

@@ -156,6 +156,27 @@ INLINE void symv_pending(double *Q, int n, const double *v, double *out, const d
     symv_impl(Q, n, v, out, gp, beta, 1);
 }
 
+/* The switches of ctrl_output / ctrl2_output at time t (within 1e-9 h): control and adaptation on at
+ * t_on (auto_on), frozen from t_freeze (freeze_pending).  Flags are 0.0 / 1.0 slots of ws; returns 1
+ * when one changed (the caller recomputes its adapt flag). */
+INLINE int switch_times(double t, double h, double *auto_on, double t_on, double *active, double *freeze_pending,
+                        double t_freeze, double *frozen)
+{
+    const double tol = 1e-9 * h;
+    int changed = 0;
+    if (*freeze_pending > 0.5 && t >= t_freeze - tol) {
+        *freeze_pending = 0.0;
+        *frozen = 1.0;
+        changed = 1;
+    }
+    if (*auto_on > 0.5 && t >= t_on - tol) {
+        *active = 1.0;
+        *auto_on = 0.0;
+        changed = 1;
+    }
+    return changed;
+}
+
 /* Q <- Q - beta gp gp^T on a packed lower triangle of order n (row by row, vectorized). */
 INLINE void packed_rank1(double *row, int n, const double *gp, double beta)
 {

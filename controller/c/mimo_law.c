@@ -84,19 +84,9 @@ EXPORT void ctrl2_flags(ctrl2_t *c)
 EXPORT void ctrl2_output(ctrl2_t *c, double t)
 {
     double *ws = c->ws;
-    const double tol = 1e-9 * ws[C2_H];
-    int changed = 0;
-    if (ws[C2_AUTO_ON] > 0.5 && t >= ws[C2_T_ON] - tol) {
-        ws[C2_ACTIVE] = 1.0;
-        ws[C2_AUTO_ON] = 0.0;
-        changed = 1;
-    }
-    if (ws[C2_FREEZE_PENDING] > 0.5 && t >= ws[C2_T_FREEZE] - tol) {
-        ws[C2_FREEZE_PENDING] = 0.0;
-        ws[C2_FROZEN] = 1.0;
-        changed = 1;
-    }
-    if (changed) ctrl2_flags(c);
+    if (switch_times(t, ws[C2_H], ws + C2_AUTO_ON, ws[C2_T_ON], ws + C2_ACTIVE, ws + C2_FREEZE_PENDING,
+                     ws[C2_T_FREEZE], ws + C2_FROZEN))
+        ctrl2_flags(c);
     const int on = ws[C2_ACTIVE] > 0.5;
     ws[C2_U] = on ? ws[C2_U_NEXT] : 0.0;
     ws[C2_U + 1] = on ? ws[C2_U_NEXT + 1] : 0.0;

@@ -147,22 +147,14 @@ Status model_set_float64(Instance *inst, unsigned vr, double v)
 Status model_get_int32(Instance *inst, unsigned vr, int32_t *v)
 {
     const Ctrl2State *s = inst->state;
-    if (vr == VR_N) *v = s->N;
-    else if (vr == VR_MONITOR) *v = s->monitor_every;
-    else if (cs_sections_get_int(&s->g0, vr, v)) return ST_OK;
-    else return fmu_fail(inst, "getInteger: unknown value reference %u", vr);
-    return ST_OK;
+    return cs_get_int(inst, s->N, s->monitor_every, &s->g0, vr, v);
 }
 
 Status model_set_int32(Instance *inst, unsigned vr, int32_t v)
 {
     Ctrl2State *s = inst->state;
     if (parameter_locked(inst, vr)) return ST_ERROR;
-    if (vr == VR_N) s->N = v;
-    else if (vr == VR_MONITOR) s->monitor_every = v;
-    else if (cs_sections_set_int(&s->g0, vr, v)) return ST_OK;
-    else return fmu_fail(inst, "setInteger: unknown value reference %u", vr);
-    return ST_OK;
+    return cs_set_int(inst, &s->N, &s->monitor_every, &s->g0, vr, v);
 }
 
 /* Eigen-decomposition of the symmetric 2 x 2 [[a, b], [b, d]] (one Jacobi rotation): mu ascending,
@@ -194,13 +186,7 @@ static void eig2(double a, double b, double d, double mu[2], double V[4])
 static Status setup(Instance *inst)
 {
     Ctrl2State *s = inst->state;
-    if (s->N < 1 || s->N > NMAX) return fmu_fail(inst, "exitInitializationMode: N = %d must be 1..%d", s->N, NMAX);
-    if (!(s->lam > 0) || !isfinite(s->lam)) return fmu_fail(inst, "exitInitializationMode: lam must be > 0");
-    if (!(s->delta0 > 0) || !isfinite(s->delta0)) return fmu_fail(inst, "exitInitializationMode: delta0 must be > 0");
-    if (!(s->h > 0) || !isfinite(s->h)) return fmu_fail(inst, "exitInitializationMode: h must be > 0");
-    if (!(s->p_min >= 0 && s->p_min < s->P0) || !isfinite(s->P0))
-        return fmu_fail(inst, "exitInitializationMode: need 0 <= p_min < P0 (P(0) = P0 I, eq. (16))");
-    if (!(s->theta_max > 0)) return fmu_fail(inst, "exitInitializationMode: theta_max must be > 0 (eq. (18))");
+    if (cs_check_law(inst, s->N, NMAX, s->lam, s->delta0, s->h, s->P0, s->p_min, s->theta_max)) return ST_ERROR;
     if (!(s->u_max[0] > 0) || !(s->u_max[1] > 0))
         return fmu_fail(inst, "exitInitializationMode: u_max_x and u_max_y must be > 0");
     if (!isfinite(s->coupling) || fabs(s->coupling) >= 1.0)
@@ -308,10 +294,7 @@ Status model_exit_init(Instance *inst) { return setup(inst); }
 Status model_do_step(Instance *inst, double h)
 {
     Ctrl2State *s = inst->state;
-    if (!s->ready) return fmu_fail(inst, "doStep: the controller is not initialized");
-    if (fabs(h - s->h) > 1e-9 * s->h)
-        return fmu_fail(inst, "doStep: communicationStepSize = %g, but the filters are discretized at h = %g; "
-                              "set the parameter h to the master's step", h, s->h);
+    if (cs_check_step(inst, s->ready, h, s->h)) return ST_ERROR;
     ctrl2_t c = handle(inst);
     ctrl2_update(&c, s->y[0], s->y[1]);
     ctrl2_output(&c, inst->time + h);   /* u for the next communication point */

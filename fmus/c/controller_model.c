@@ -150,34 +150,20 @@ Status model_set_float64(Instance *inst, unsigned vr, double v)
 Status model_get_int32(Instance *inst, unsigned vr, int32_t *v)
 {
     const CtrlState *s = inst->state;
-    if (vr == VR_N) *v = s->N;
-    else if (vr == VR_MONITOR) *v = s->monitor_every;
-    else if (cs_sections_get_int(&s->g0, vr, v)) return ST_OK;
-    else return fmu_fail(inst, "getInteger: unknown value reference %u", vr);
-    return ST_OK;
+    return cs_get_int(inst, s->N, s->monitor_every, &s->g0, vr, v);
 }
 
 Status model_set_int32(Instance *inst, unsigned vr, int32_t v)
 {
     CtrlState *s = inst->state;
     if (parameter_locked(inst, vr)) return ST_ERROR;
-    if (vr == VR_N) s->N = v;
-    else if (vr == VR_MONITOR) s->monitor_every = v;
-    else if (cs_sections_set_int(&s->g0, vr, v)) return ST_OK;
-    else return fmu_fail(inst, "setInteger: unknown value reference %u", vr);
-    return ST_OK;
+    return cs_set_int(inst, &s->N, &s->monitor_every, &s->g0, vr, v);
 }
 
 static Status setup(Instance *inst)
 {
     CtrlState *s = inst->state;
-    if (s->N < 1 || s->N > NMAX) return fmu_fail(inst, "exitInitializationMode: N = %d must be 1..%d", s->N, NMAX);
-    if (!(s->lam > 0) || !isfinite(s->lam)) return fmu_fail(inst, "exitInitializationMode: lam must be > 0");
-    if (!(s->delta0 > 0) || !isfinite(s->delta0)) return fmu_fail(inst, "exitInitializationMode: delta0 must be > 0");
-    if (!(s->h > 0) || !isfinite(s->h)) return fmu_fail(inst, "exitInitializationMode: h must be > 0");
-    if (!(s->p_min >= 0 && s->p_min < s->P0) || !isfinite(s->P0))
-        return fmu_fail(inst, "exitInitializationMode: need 0 <= p_min < P0 (P(0) = P0 I, eq. (16))");
-    if (!(s->theta_max > 0)) return fmu_fail(inst, "exitInitializationMode: theta_max must be > 0 (eq. (18))");
+    if (cs_check_law(inst, s->N, NMAX, s->lam, s->delta0, s->h, s->P0, s->p_min, s->theta_max)) return ST_ERROR;
     if (!(s->sigma >= 0) || !(s->sigma * s->h * s->P0 < 1.0))
         return fmu_fail(inst, "exitInitializationMode: need sigma >= 0 and sigma h P0 < 1");
     if (!(s->u_max > 0)) return fmu_fail(inst, "exitInitializationMode: u_max must be > 0");
@@ -256,10 +242,7 @@ Status model_exit_init(Instance *inst) { return setup(inst); }
 Status model_do_step(Instance *inst, double h)
 {
     CtrlState *s = inst->state;
-    if (!s->ready) return fmu_fail(inst, "doStep: the controller is not initialized");
-    if (fabs(h - s->h) > 1e-9 * s->h)
-        return fmu_fail(inst, "doStep: communicationStepSize = %g, but the filters are discretized at h = %g; "
-                              "set the parameter h to the master's step", h, s->h);
+    if (cs_check_step(inst, s->ready, h, s->h)) return ST_ERROR;
     ctrl_t c = handle(inst);
     ctrl_update(&c, s->y);
     ctrl_output(&c, inst->time + h);   /* u for the next communication point */

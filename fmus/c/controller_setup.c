@@ -123,6 +123,47 @@ int cs_laguerre(int n, double lam, double h, double *gam, double *col)
     return rc;
 }
 
+Status cs_check_law(Instance *inst, int32_t N, int32_t nmax, double lam, double delta0, double h, double P0,
+                    double p_min, double theta_max)
+{
+    if (N < 1 || N > nmax) return fmu_fail(inst, "exitInitializationMode: N = %d must be 1..%d", N, nmax);
+    if (!(lam > 0) || !isfinite(lam)) return fmu_fail(inst, "exitInitializationMode: lam must be > 0");
+    if (!(delta0 > 0) || !isfinite(delta0)) return fmu_fail(inst, "exitInitializationMode: delta0 must be > 0");
+    if (!(h > 0) || !isfinite(h)) return fmu_fail(inst, "exitInitializationMode: h must be > 0");
+    if (!(p_min >= 0 && p_min < P0) || !isfinite(P0))
+        return fmu_fail(inst, "exitInitializationMode: need 0 <= p_min < P0 (P(0) = P0 I, eq. (16))");
+    if (!(theta_max > 0)) return fmu_fail(inst, "exitInitializationMode: theta_max must be > 0 (eq. (18))");
+    return ST_OK;
+}
+
+Status cs_check_step(Instance *inst, int ready, double step, double h)
+{
+    if (!ready) return fmu_fail(inst, "doStep: the controller is not initialized");
+    if (fabs(step - h) > 1e-9 * h)
+        return fmu_fail(inst, "doStep: communicationStepSize = %g, but the filters are discretized at h = %g; "
+                              "set the parameter h to the master's step", step, h);
+    return ST_OK;
+}
+
+#define VR_N 100
+#define VR_MONITOR 112
+
+Status cs_get_int(Instance *inst, int32_t N, int32_t monitor_every, const G0Sections *g0, unsigned vr, int32_t *v)
+{
+    if (vr == VR_N) *v = N;
+    else if (vr == VR_MONITOR) *v = monitor_every;
+    else if (!cs_sections_get_int(g0, vr, v)) return fmu_fail(inst, "getInteger: unknown value reference %u", vr);
+    return ST_OK;
+}
+
+Status cs_set_int(Instance *inst, int32_t *N, int32_t *monitor_every, G0Sections *g0, unsigned vr, int32_t v)
+{
+    if (vr == VR_N) *N = v;
+    else if (vr == VR_MONITOR) *monitor_every = v;
+    else if (!cs_sections_set_int(g0, vr, v)) return fmu_fail(inst, "setInteger: unknown value reference %u", vr);
+    return ST_OK;
+}
+
 static int section_index(unsigned vr, unsigned *k, unsigned *j)
 {
     if (vr < VR_SEC0 + 10 || vr >= VR_SEC0 + 10 * (NSEC + 1)) return 0;

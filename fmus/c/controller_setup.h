@@ -31,6 +31,14 @@ Status cs_realize(Instance *inst, const G0Sections *s, double delta0, double *A,
 double cs_hf_gain(int n0, const double *A, const double *B, const double *C, double D);
 /* Laguerre bank of eq. (5) at h: gam (n), first column col (n) of exp(A_L h); 0 on success. */
 int cs_laguerre(int n, double lam, double h, double *gam, double *col);
+/* Checks of the parameters both controller FMUs share (ST_OK or a logged error). */
+Status cs_check_law(Instance *inst, int32_t N, int32_t nmax, double lam, double delta0, double h, double P0,
+                    double p_min, double theta_max);
+/* doStep's step must be the h the filters are discretized at. */
+Status cs_check_step(Instance *inst, int ready, double step, double h);
+/* The Int32 parameters both share: N (VR 100), monitor_every (VR 112), G0's sections. */
+Status cs_get_int(Instance *inst, int32_t N, int32_t monitor_every, const G0Sections *g0, unsigned vr, int32_t *v);
+Status cs_set_int(Instance *inst, int32_t *N, int32_t *monitor_every, G0Sections *g0, unsigned vr, int32_t v);
 /* Section parameters: 1 if vr is one of them (value read or written), 0 if not. */
 int cs_sections_get_real(const G0Sections *s, unsigned vr, double *v);
 int cs_sections_set_real(G0Sections *s, unsigned vr, double v);
