@@ -106,3 +106,50 @@ def test_two_axis_fmu_loop_exports_to_ssp_and_runs_back_bit_for_bit(tmp_path, ca
     assert {"u_x", "u_y", "y_x", "y_y"} <= set(common)
     pd.testing.assert_frame_equal(b[common], a[common], check_exact=True)
     assert a["u_x"].abs().max() > 1.0
+
+
+def test_fmu_state_snapshot_restores_an_adapted_2x2_controller(tmp_path):
+    """getFMUstate / setFMUstate / serialize round trips of an adapted controller: the whole law
+    (both covariance blocks, every filter state) is plain data in the model state."""
+    from cosim.fmus import plants
+    from cosim.fmus.controller_fmu import g0_parameters
+
+    path = fmus.fmu_path("AdaptiveController2x2", 2)
+    md = read_model_description(str(path))
+    var = {v.name: v for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path), str(tmp_path / "x")),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="c2")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    for k, val in {"N": 10, "coupling": 0.15, **g0_parameters(plants.nominal_sections())}.items():
+        setter = fmu.setInteger if var[k].type == "Integer" else fmu.setReal
+        setter([var[k].valueReference], [val])
+    fmu.exitInitializationMode()
+    h = 1e-4
+    u_vr = [var["u_x"].valueReference, var["u_y"].valueReference]
+    y_vr = [var["y_x"].valueReference, var["y_y"].valueReference]
+
+    def steps(k0: int, n: int) -> np.ndarray:
+        us = []
+        for k in range(k0, k0 + n):
+            t = k * h
+            u = fmu.getReal(u_vr)
+            us.append(u)
+            fmu.setReal(y_vr, [np.sin(300.0 * t) + 1e-3 * u[0], 0.5 * np.sin(53.0 * t) + 1e-3 * u[1]])
+            fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        return np.array(us)
+
+    steps(0, 2000)
+    assert fmu.getReal([var["theta_norm"].valueReference])[0] > 0.1      # adapted
+    state = fmu.getFMUstate()
+    a = steps(2000, 500)
+    fmu.setFMUstate(state)
+    blob = fmu.serializeFMUstate(state)
+    fmu.freeFMUstate(state)
+    b = steps(2000, 500)
+    fmu.setFMUstate(fmu.deSerializeFMUstate(blob))
+    c = steps(2000, 500)
+    assert np.abs(a).max() > 0 and np.array_equal(a, b) and np.array_equal(a, c)
+    fmu.terminate()
+    fmu.freeInstance()
