@@ -146,11 +146,6 @@ def beam2x2_sections() -> list[list[list[Section] | None]]:
     return [[beam_sections(AXIS_MODE_SCALE["x"]), None], [None, beam_sections(AXIS_MODE_SCALE["y"])]]
 
 
-def diag_times_coupling(gx: control.StateSpace, gy: control.StateSpace, c: float) -> control.StateSpace:
-    """diag(gx, gy) [[1, c], [c, 1]]: two one-axis models and the input coupling, as one StateSpace."""
-    return _diag_ss(gx, gy, coupling_matrix(c))
-
-
 def _diag_ss(gx: control.StateSpace, gy: control.StateSpace, M: np.ndarray) -> control.StateSpace:
     """diag(gx, gy) M as one block-diagonal StateSpace (the realization the FMU uses)."""
     nx = gx.nstates
