@@ -221,3 +221,27 @@ def test_two_runs_are_bit_identical():
     runs = [run_loop(CoupledAdaptiveController(G, H, N=20), G, 0.3, noise=0.05) for _ in range(2)]
     for x, y in zip(runs[0], runs[1], strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("covariance", ["auto", "full"])
+def test_baseline_build_rounds_like_the_dispatched_one(covariance, tmp_path):
+    """The AVX2 clone of ctrl2_update (chosen at load time here) and a baseline-only build give
+    identical bits: no FMA, no re-association (unlike the numba kernel's fastmath before)."""
+    import ctypes
+    import subprocess
+
+    from cosim import _cbuild
+
+    so = tmp_path / "mimo_baseline.so"
+    subprocess.run([_cbuild.compiler(), *_cbuild.CFLAGS, "-DADAPTIVE_LAW_NO_CLONES", f"-I{K.C_DIR}",
+                    "-shared", str(K.SOURCE), "-o", str(so), "-lm"], check=True)
+    base = ctypes.CDLL(str(so))
+    G = G0_2x2(0.15)
+    a, b = (CoupledAdaptiveController(G, H, N=50, covariance=covariance) for _ in range(2))
+    b._c_output, b._c_update = base.ctrl2_output_p, base.ctrl2_update_p
+    ra, rb = run_loop(a, G, 0.3, noise=0.05), run_loop(b, G, 0.3, noise=0.05)
+    for x, y in zip(ra, rb, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert np.abs(ra[1]).max() > 0
+    np.testing.assert_array_equal(a.theta, b.theta)
+    np.testing.assert_array_equal(a.P, b.P)
