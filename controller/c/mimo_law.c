@@ -185,6 +185,52 @@ INLINE void zoh_step(int n0, const double *Phi, const double *Gam, double *xi, d
     memcpy(xi, t0, (size_t)n0 * sizeof *xi);
 }
 
+/* oa = Q a, ob = Q b for Q symmetric in packed lower storage: one sequential pass over Q for both, with
+ * (pend) the pending Q <- (Q - bA gA gA^T) - bB gB gB^T applied to each entry on the way, in the order
+ * and rounding of flush2, and the entry then used. */
+INLINE void symv2_pending(double *Q, int n, const double *a, const double *b, double *oa, double *ob,
+                          const double *gA, double bA, const double *gB, double bB, const int pend)
+{
+    memset(oa, 0, (size_t)n * sizeof *oa);
+    memset(ob, 0, (size_t)n * sizeof *ob);
+    double *row = Q;
+    for (int i = 0; i < n; i++) {
+        const double ai = a[i], bi = b[i];
+        const double cA = pend ? bA * gA[i] : 0.0, cB = pend ? bB * gB[i] : 0.0;
+        v4 sa0 = {0.0, 0.0, 0.0, 0.0}, sb0 = sa0;
+        int j = 0;
+        for (; j + 4 <= i; j += 4) {
+            v4 q = ld(row + j);
+            if (pend) {
+                q = (q - ld(gA + j) * cA) - ld(gB + j) * cB;
+                st(row + j, q);
+            }
+            sa0 += q * ld(a + j);
+            sb0 += q * ld(b + j);
+            st(oa + j, ld(oa + j) + q * ai);
+            st(ob + j, ld(ob + j) + q * bi);
+        }
+        double sa = hsum(sa0), sb = hsum(sb0);
+        for (; j <= i; j++) {
+            double q = row[j];
+            if (pend) {
+                q = (q - gA[j] * cA) - gB[j] * cB;
+                row[j] = q;
+            }
+            if (j < i) {
+                sa += q * a[j];
+                sb += q * b[j];
+                oa[j] += q * ai;
+                ob[j] += q * bi;
+            } else {
+                oa[i] += sa + q * ai;
+                ob[i] += sb + q * bi;
+            }
+        }
+        row += i + 1;
+    }
+}
+
 /* The covariance step: g_k = Q phi_k with the last step's update applied on the way (one pass over
  * each stored block), then Theta's two sequential rank-one gains into dth and the batch update of Q
  * left pending.  Returns nothing; dth holds the step of Theta before projection. */
@@ -217,18 +263,9 @@ INLINE void covariance_step(double *ws, const int64_t *iw, double e0, double e1,
                 for (int p = 0; p < m; p++) gk[i * m + p] = f0 * h[p] + f1 * h[m + p];
             }
         }
-    } else if (pend) {
-        /* the pending Q - bA gA gA^T - bB gB gB^T: the first term on the pass for phi_0 (g0 then
-         * corrected for the second), the second on the pass for phi_1 */
-        const double *gA = gp, *gB = gp + npar;
-        const double bB = ws[C2_PEND_BETA + 1];
-        symv_pending(Q, npar, p0, g0, gA, ws[C2_PEND_BETA]);
-        const double f = bB * dot(gB, p0, npar);
-        for (int p = 0; p < npar; p++) g0[p] -= f * gB[p];
-        symv_pending(Q, npar, p1, g1, gB, bB);
     } else {
-        symv(Q, npar, p0, g0);
-        symv(Q, npar, p1, g1);
+        /* one pass over Q for both products, the last step's two rank-one terms applied on the way */
+        symv2_pending(Q, npar, p0, p1, g0, g1, gp, ws[C2_PEND_BETA], gp + npar, ws[C2_PEND_BETA + 1], pend);
     }
     ws[C2_PENDING] = 0.0;
     const double a00 = dot(p0, g0, npar), a01 = dot(p1, g0, npar);
