@@ -669,6 +669,36 @@ def _fit_zoh_exact(wf: np.ndarray, Gd: np.ndarray, wt: np.ndarray, n: int, r: in
     return p, b
 
 
+def _s_from_z(z: np.ndarray, h: float) -> np.ndarray:
+    """Continuous poles ``s = log(z) / h`` of discrete poles (principal branch; a real ``z`` stays real)."""
+    z = np.asarray(z, complex)
+    real = np.abs(z.imag) <= 1e-12 * np.maximum(1.0, np.abs(z))
+    mag = np.maximum(np.abs(z), 1e-300)
+    return np.where(real, np.log(mag) + 0j, np.log(np.where(real, 1.0, z))) / h
+
+
+def _warped_start(wf: np.ndarray, Gd: np.ndarray, wt: np.ndarray, n: int, max_iter: int, h: float,
+                  w_s: float) -> tuple[np.ndarray, int]:
+    """Start for the exact ZOH fit: the poles of ``G_d`` fitted in the bilinear variable ``q``.
+
+    ``q = (2/h) (z - 1) / (z + 1)`` maps the unit circle onto the imaginary axis,
+    ``q = j (2/h) tan(w h / 2)``, and is a Moebius map, so ``G_d(z)`` of an order-n
+    model is a rational function of degree n in ``q`` (numerator degree n as
+    well).  The continuous-time fit (SK start, variable projection over stable
+    factors, scaled variable) at the warped frequencies therefore fits the
+    sampled data of an exact-order plant exactly, at any ``h``: a linear start
+    in a well-conditioned basis instead of an iteration on the hold correction.
+    Its stable ``q``-poles map to ``|z| < 1`` and to ``s = log(z) / h``.
+    Returns the log-factor parameters of those ``s``-poles in ``x = s / w_s``.
+    """
+    wq = (2.0 / h) * np.tan(0.5 * wf * h)
+    w_q = float(np.sqrt(wq.min() * wq.max()))
+    pq, _, _, it = _fit_fixed(1j * wq / w_q, Gd, wt, n, n, max_iter)
+    q = _den_roots(pq, n) * w_q
+    z = (1.0 + 0.5 * h * q) / (1.0 - 0.5 * h * q)
+    return _factors_from_roots(_s_from_z(z, h) / w_s, n), it
+
+
 def fit_model(
     w: np.ndarray,
     G: np.ndarray,
@@ -746,32 +776,25 @@ def fit_model(
                 e = wd_ * (zoh_freqresp(secs_, wf, h) - Gd)
                 return float(np.sum(np.abs(e) ** 2)) if np.all(np.isfinite(e)) else np.inf
 
-            # starts for the exact fit: continuous fits to the data with a hold correction that is
-            # refined by a fixed point, c = G_fit(jw) / G_fit,d(e^{jwh}), from two initial guesses
-            # (no correction; the half-step lag); every iterate is a candidate, the best one is polished
-            starts: list[tuple[float, np.ndarray]] = []
-            finals: list[np.ndarray] = []
-            for corr in (np.ones_like(Gd), np.exp(0.5j * wf * h)):
-                p = None
-                for zit in range(1, zoh_iterations + 1):  # noqa: B007
-                    target = Gd * corr
-                    p, b, err, it = _fit_fixed(x, target, weights(target), order, m, max_iter, p_init=p)
-                    it_sk = max(it_sk, it)
-                    starts.append((misfit(p, b), p))
-                    secs = _sections_from(p, b, order, m, w_s)[0]
-                    new = sections_freqresp(secs, wf) / zoh_freqresp(secs, wf, h)
-                    if not np.all(np.isfinite(new)):
-                        break
-                    done = np.max(np.abs(new / corr - 1)) < 1e-11
-                    corr = new
-                    if done:
-                        break
-                finals.append(p)
+            # starts for the exact fit, each from a linear (Sanathanan-Koerner) fit, no iteration whose
+            # path depends on rounding: (a) G_d as a rational function of the bilinear variable (exact for
+            # an exact-order plant, any h); continuous fits to the data (b) as is and (c) with the hold's
+            # half-step lag removed (close to the answer when w h << 1)
+            p_w, it_w = _warped_start(wf, Gd, wd, order, max_iter, h, w_s)
+            starts = [p_w]
+            it_sk = it_w
+            for corr0 in (np.ones_like(Gd), np.exp(0.5j * wf * h)):
+                target = Gd * corr0
+                p, b, err, it = _fit_fixed(x, target, weights(target), order, m, max_iter)
+                it_sk = max(it_sk, it)
+                starts.append(p)
             # the answer: the optimum of the exact discrete misfit (ZOH of the continuous model vs data),
-            # polished from the best candidate and from the end of each fixed point (local minima exist)
-            polished = [_fit_zoh_exact(wf, Gd, wd, order, r, w_s, h, p0)
-                        for p0 in [min(starts, key=lambda c: c[0])[1], *finals]]
-            p, b = min(polished, key=lambda pb: misfit(*pb))
+            # polished from every start (local minima exist); the others are kept to see whether they tie
+            polished = [_fit_zoh_exact(wf, Gd, wd, order, r, w_s, h, p0) for p0 in starts]
+            scores = [misfit(*pb) for pb in polished]
+            ibest = int(np.argmin(scores))
+            p, b = polished[ibest]
+            rivals = [(scores[i], _den_roots(pb[0], order) * w_s) for i, pb in enumerate(polished) if i != ibest]
             secs = _sections_from(p, b, order, m, w_s)[0]
             corr = sections_freqresp(secs, wf) / zoh_freqresp(secs, wf, h)
         target = Gd * corr
