@@ -41,12 +41,21 @@ the continuous model's *own exact ZOH discretization* to the data:
 For fixed poles, ``G_fit,d(z) = C (zI - A_d)^{-1} B_d + D`` is *linear* in (C, D)
 (the hold does not mix the numerator into the poles), so this is again a
 variable-projection problem over the poles only (:func:`_fit_zoh_exact`); the
-relative degree is a linear constraint on (C, D).  Starting points come from
-continuous-time fits to hold-corrected data, ``target_i = G_d,measured(w_i) c(w_i)``
-with ``c(w) = G_fit(j w) / G_fit,d(e^{j w h})`` refined by a fixed point (from no
-correction and from the half-step lag ``e^{j w h/2}``).  For an exact-order plant
+relative degree is a linear constraint on (C, D).  Starting points come from linear
+(Sanathanan-Koerner) fits, none from an iteration whose path depends on rounding: ``G_d``
+as a rational function of the bilinear variable ``q = (2/h)(z-1)/(z+1)`` (degree n in
+``q``; exact for an exact-order plant at any step, :func:`_warped_start`), and
+continuous-time fits to the data as is and with the half-step lag ``e^{j w h/2}``
+removed.  Each is polished, the smallest misfit wins.  For an exact-order plant
 (NominalPlant3) the true G0 is the global optimum, recovered to round-off at any
-step (1e-4 s and 1e-3 s are tested).
+step (1e-4 s and 1e-3 s are tested).  (An earlier start, a fixed point on the hold
+correction ``c(w) = G_fit(j w) / G_fit,d(e^{j w h})``, diverged at h = 1e-3 and made
+the answer depend on the BLAS kernel: issue 29.)
+
+Reproducibility: a fit without warnings moves by at most ``FIT_RTOL`` = 1e-6
+(relative, poles, zeros and gain) for a relative change ``DATA_RTOL`` = 1e-12 of
+the data; the measured condition (:func:`_diagnose`), a rival local optimum with a
+similar misfit, or a fit error above 10 % put a warning into ``FitResult.warnings``.
 
 For a plant with dynamics beyond the Nyquist frequency (BeamPlant19: a 40 us read-out
 delay, 0.4 h, and modes up to 2.3 kHz) the sampled response is *not* the
@@ -370,6 +379,7 @@ class FitResult:
     h: float | None
     w_scale: float
     info: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)  # why the data may not determine this model
 
     @property
     def fit_error(self) -> float:
@@ -409,6 +419,8 @@ class FitResult:
             "fit_error": self.fit_error,
             "iterations": int(self.iterations),
             "h": self.h,
+            "condition": float(self.info.get("condition", np.nan)),
+            "warnings": list(self.warnings),
         }
 
 
@@ -699,6 +711,80 @@ def _warped_start(wf: np.ndarray, Gd: np.ndarray, wt: np.ndarray, n: int, max_it
     return _factors_from_roots(_s_from_z(z, h) / w_s, n), it
 
 
+# Reproducibility contract of fit_model: a fit without warnings moves by at most FIT_RTOL (relative, in
+# poles, zeros and gain) when the measured response changes by DATA_RTOL relative (rounding-level
+# differences between machines, BLAS kernels or integrators); beyond that it says so in FitResult.warnings.
+FIT_RTOL = 1e-6
+DATA_RTOL = 1e-12
+_PROBE = 1e-9          # relative size of the seeded data perturbation that measures the sensitivity
+_RIVAL_RATIO = 2.0     # another local optimum with a misfit within this factor of the best: not unique
+_ERROR_WARN = 0.1      # max relative fit error above which the order does not represent the data
+
+
+def _root_distance(est: np.ndarray, ref: np.ndarray, floor: float) -> float:
+    """Max over ``ref`` of the distance to the nearest root of ``est``, relative to ``max(|ref|, floor)``."""
+    est, ref = np.asarray(est, complex), np.asarray(ref, complex)
+    if ref.size == 0 or est.size == 0:
+        return 0.0 if ref.size == est.size else np.inf
+    d = np.abs(est[None, :] - ref[:, None]).min(axis=1)
+    return float(np.max(d / np.maximum(np.abs(ref), floor)))
+
+
+def model_distance(a: FitResult, b: FitResult) -> float:
+    """Largest relative difference of poles, zeros and gain between two fits (the FIT_RTOL measure)."""
+    floor = 1e-6 * a.w_scale
+    return max(_root_distance(a.poles, b.poles, floor), _root_distance(b.poles, a.poles, floor),
+               _root_distance(a.zeros, b.zeros, floor), _root_distance(b.zeros, a.zeros, floor),
+               abs(a.gain / b.gain - 1) if b.gain else np.inf)
+
+
+def _diagnose(fit: FitResult, Gd: np.ndarray, refit, score: float,
+              rivals: list[tuple[float, np.ndarray]]) -> None:
+    """Condition, uniqueness and residual checks; fills ``fit.info`` and ``fit.warnings``.
+
+    The condition number is measured, not estimated from a Jacobian: the chosen
+    optimum is re-polished on the data times ``1 + _PROBE e`` (``e`` a seeded complex
+    Gaussian vector) and ``condition = model_distance / _PROBE``, the relative change of
+    poles, zeros and gain per relative change of the data (it includes the root
+    finding, where a Jacobian in the coefficients would not).
+    """
+    e = np.random.default_rng(0).standard_normal((2, Gd.size))
+    p2, b2 = refit(Gd * (1.0 + _PROBE * (e[0] + 1j * e[1]) / np.sqrt(2.0)))
+    m = fit.order - fit.rel_degree
+    try:
+        _, poles2, zeros2, gain2 = _sections_from(p2, b2, fit.order, m, fit.w_scale)
+        other = FitResult(poles=poles2, zeros=zeros2, gain=gain2, sections=[], order=fit.order,
+                          rel_degree=fit.rel_degree, band=fit.band, w=fit.w, G_target=Gd, G_fit=Gd,
+                          rel_error=fit.rel_error, iterations=0, h=fit.h, w_scale=fit.w_scale)
+        cond = model_distance(fit, other) / _PROBE
+    except (ValueError, np.linalg.LinAlgError, ZeroDivisionError):
+        cond = np.inf
+    fit.info.update({"condition": cond, "misfit": score, "rival_misfits": [float(s) for s, _ in rivals]})
+    band = f"{fit.band[0]:g}-{fit.band[1]:g} rad/s"
+    if not cond * DATA_RTOL <= FIT_RTOL:
+        fit.warnings.append(
+            f"ill-conditioned fit: a relative change of {DATA_RTOL:g} in the measured response moves the "
+            f"poles/zeros/gain by up to {cond * DATA_RTOL:.2g} (condition {cond:.3g}); the data do not "
+            f"determine an order-{fit.order} model over {band}: lower the order or the relative degree, "
+            "or widen the band")
+    floor = 1e-6 * fit.w_scale
+    for s_, poles_ in rivals:
+        # a rival within a factor of the best misfit, or one that also matches the data to FIT_RTOL (a
+        # pole-zero pair the data cannot place): either way the data do not single out one model
+        tie = s_ <= _RIVAL_RATIO * score + Gd.size * FIT_RTOL**2
+        if tie and _root_distance(poles_, fit.poles, floor) > 1e-3:
+            where = ", ".join(f"{q:.5g}" for q in poles_)
+            fit.warnings.append(
+                f"not unique: another start reaches different poles ({where}) "
+                f"with a misfit {s_ / score if score > 0 else np.inf:.3g} x the best; the answer may differ "
+                "between machines: lower the order, or add lines / periods")
+            break
+    if fit.fit_error > _ERROR_WARN:
+        fit.warnings.append(
+            f"order {fit.order} does not represent the data: max relative fit error {fit.fit_error:.3g} "
+            f"over {band}; raise the order or narrow the band")
+
+
 def fit_model(
     w: np.ndarray,
     G: np.ndarray,
@@ -709,7 +795,6 @@ def fit_model(
     h: float | None = None,
     sigma: np.ndarray | None = None,
     max_iter: int = 50,
-    zoh_iterations: int = 10,
 ) -> FitResult:
     """Fit ``B(s)/A(s)``, ``deg A = order``, ``deg B = order - rel_degree``, stable, to a frequency response.
 
@@ -764,7 +849,8 @@ def fit_model(
     best = None
     for r in rels:
         m = order - r
-        zit, it_sk = 0, 0
+        it_sk = 0
+        rivals: list[tuple[float, np.ndarray]] = []
         if not h:
             p, b, err, it_sk = _fit_fixed(x, Gd, weights(Gd), order, m, max_iter)
             corr = np.ones_like(Gd)
@@ -794,20 +880,31 @@ def fit_model(
             scores = [misfit(*pb) for pb in polished]
             ibest = int(np.argmin(scores))
             p, b = polished[ibest]
-            rivals = [(scores[i], _den_roots(pb[0], order) * w_s) for i, pb in enumerate(polished) if i != ibest]
+            rivals = [(scores[i], _den_roots(pb[0], order) * w_s)
+                      for i, pb in enumerate(polished) if i != ibest]
             secs = _sections_from(p, b, order, m, w_s)[0]
             corr = sections_freqresp(secs, wf) / zoh_freqresp(secs, wf, h)
         target = Gd * corr
         secs, poles, zeros, gain = _sections_from(p, b, order, m, w_s)
         Gfit = sections_freqresp(secs, wf)
         rel = np.abs(Gfit / target - 1)
-        cand = (float(rel.max()), r, secs, poles, zeros, gain, target, Gfit, rel, it_sk, zit)
+        score = misfit(p, b) if h else float(np.sum(np.abs(weights(Gd) * (Gfit - Gd)) ** 2))
+        cand = (float(rel.max()), r, secs, poles, zeros, gain, target, Gfit, rel, it_sk, p, b, score, rivals)
         if best is None or cand[0] < best[0] / 1.1 or (rel_degree is None and cand[0] <= 1.1 * best[0]):
             best = cand
-    err, r, secs, poles, zeros, gain, target, Gfit, rel, it, zit = best
-    return FitResult(poles=poles, zeros=zeros, gain=gain, sections=secs, order=order, rel_degree=r,
-                     band=(float(lo), float(hi)), w=wf, G_target=target, G_fit=Gfit, rel_error=rel,
-                     iterations=it, h=h, w_scale=w_s, info={"zoh_iterations": zit})
+    err, r, secs, poles, zeros, gain, target, Gfit, rel, it, p, b, score, rivals = best
+    fit = FitResult(poles=poles, zeros=zeros, gain=gain, sections=secs, order=order, rel_degree=r,
+                    band=(float(lo), float(hi)), w=wf, G_target=target, G_fit=Gfit, rel_error=rel,
+                    iterations=it, h=h, w_scale=w_s)
+
+    def refit(G_: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # the chosen optimum re-polished on other data, from where it is (the sensitivity, not the start)
+        if h:
+            return _fit_zoh_exact(wf, G_, weights(Gd), order, r, w_s, h, p)
+        return _fit_fixed(x, G_, weights(Gd), order, order - r, max_iter, p_init=p)[:2]
+
+    _diagnose(fit, Gd, refit, score, rivals)
+    return fit
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -117,6 +117,59 @@ def test_fit_zoh_data_recovers_continuous_G0(h):
     assert _match(naive.poles, G0_P) > 1e-3 or _match(naive.zeros, G0_Z) > 1e-3
 
 
+def _g0_lines_at_1e3() -> np.ndarray:
+    # the lines of tests/test_identify_fmu.py::test_model_exchange_fmu_at_a_coarser_step (issue 29)
+    return ci.multisine(1e-3, (1.0, 1500.0), w_min=1.0, n_lines=60, crest_iterations=0).w
+
+
+def test_fit_at_a_coarse_step_is_reproducible_under_rounding_level_changes():
+    """Issue 29: at h = 1e-3 the fit must not flip with the last bits of the data (or the BLAS kernel).
+
+    The exact ZOH response of G0 (scipy partial fractions) at the lines of the ME test, and the same data
+    times 1 + 1e-12 e for four seeded complex e: every fit is G0 and they agree to 1e-6 relative (the old
+    start, a fixed point on the hold correction, gave two real poles at -2051 on one machine, G0 on
+    another, and either under such a perturbation)."""
+    h = 1e-3
+    w = _g0_lines_at_1e3()
+    Gd = _scipy_zoh_resp(G0_Z, G0_P, G0_K, w, h)
+    fits = [ci.fit_model(w, Gd, order=3, band=(1.0, 1000.0), h=h)]
+    rng = np.random.default_rng(29)
+    for _ in range(4):
+        e = rng.standard_normal((2, w.size))
+        fits.append(ci.fit_model(w, Gd * (1 + 1e-12 * (e[0] + 1j * e[1])), order=3, band=(1.0, 1000.0), h=h))
+    for f in fits:
+        assert _match(f.poles, G0_P) < 1e-8 and _match(f.zeros, G0_Z) < 1e-7
+        assert f.gain == pytest.approx(G0_K, rel=1e-8)
+        # the pairwise distances, the measure of the stated tolerance, independent of G0
+        assert _match(f.poles, fits[0].poles) < 1e-6 and _match(f.zeros, fits[0].zeros) < 1e-6
+        assert f.warnings == [] and f.info["condition"] * 1e-12 < 1e-6
+    assert ci.model_distance(fits[1], fits[0]) < ci.FIT_RTOL
+
+
+def test_fit_warns_when_the_data_cannot_determine_the_model():
+    """Issue 29: a band far below G0's poles (1-20 rad/s; poles at 162 and 890 rad/s) and an order-6 fit to
+    order-3 data leave the model undetermined: the fit says so (a warning with the condition) instead of
+    returning it silently, and the measured condition is what a perturbation of the data shows."""
+    h = 1e-4
+    w = ci.multisine(h, (1.0, 20.0), w_min=1.0, n_lines=40, crest_iterations=0).w
+    Gd = _scipy_zoh_resp(G0_Z, G0_P, G0_K, w, h)
+    f = ci.fit_model(w, Gd, order=3, h=h)
+    assert f.info["condition"] * ci.DATA_RTOL > ci.FIT_RTOL
+    assert any("ill-conditioned" in m for m in f.warnings)
+    assert "ill-conditioned" in " ".join(f.to_dict()["warnings"])
+    # independent of the probe inside fit_model: a fresh fit to the data changed by a seeded 1e-9 relative
+    # moves the model by at least about condition * 1e-9 (the condition is the local, first-order figure;
+    # here the refit even lands on another solution), far more than a well-determined fit moves
+    e = np.random.default_rng(3).standard_normal((2, w.size))
+    f2 = ci.fit_model(w, Gd * (1 + 1e-9 * (e[0] + 1j * e[1]) / np.sqrt(2)), order=3, h=h)
+    moved = max(_match(f2.poles, f.poles), _match(f2.zeros, f.zeros), abs(f2.gain / f.gain - 1))
+    assert moved > 0.1 * 1e-9 * f.info["condition"]
+    # over the band that covers the poles, the same data determine G0 and there is no warning
+    w = ci.multisine(h, (1.0, 3000.0), w_min=1.0, n_lines=60, crest_iterations=0).w
+    g = ci.fit_model(w, _scipy_zoh_resp(G0_Z, G0_P, G0_K, w, h), order=3, h=h)
+    assert g.warnings == [] and g.info["condition"] < 1e3
+
+
 def test_fit_zoh_relative_degree_two():
     """Relative degree 2 imposed in the exact discrete fit (C A^k B = 0 constraints), from scipy ZOH data."""
     z = [-50.0]

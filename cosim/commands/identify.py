@@ -114,6 +114,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"identified order {f.order} (rel. degree {f.rel_degree}) over {f.band[0]:g}-{f.band[1]:g} rad/s: "
           f"max rel. error {f.fit_error:.3g}; poles {', '.join(f'{p:.5g}' for p in f.poles)}; "
           f"zeros {', '.join(f'{z:.5g}' for z in f.zeros)}; gain {f.gain:.6g}")
+    for w in f.warnings:
+        print(f"warning: {w}")
     for row in ident.verdict.itertuples():
         verdict = {True: "holds", False: "FAILS", None: "-"}.get(row.holds, "-")
         extra = f" (fails at {row.failing_w} rad/s)" if row.failing_w else ""
@@ -137,6 +139,8 @@ def _run_mimo(args: argparse.Namespace, comp: dict, rel: int | None, out: Path) 
             what = "no measurable response" if f is None else (
                 f"order {f.order}, max rel. error {f.fit_error:.3g}, gain {f.gain:.6g}")
             print(f"{args.input[j]} -> {args.output[i]}: {what}")
+            for w in [] if f is None else f.warnings:
+                print(f"warning: {args.input[j]} -> {args.output[i]}: {w}")
     for c in doc["coupling"]:
         print(f"coupling {c['input']} -> {c['output']}: |G/G({c['reference']})| = {c['coupling']:.5g} "
               f"(range {c['min']:.5g}-{c['max']:.5g} over the fit band)")

@@ -268,7 +268,12 @@ def write_outputs(ident: Identification, out: Path) -> dict[str, Path]:
     md = ["# Identification check", "",
           f"Model order {ident.fit.order}, relative degree {ident.fit.rel_degree}, fit band "
           f"{ident.fit.band[0]:g}-{ident.fit.band[1]:g} rad/s, max relative fit error "
-          f"{ident.fit.fit_error:.3g}.", "",
+          f"{ident.fit.fit_error:.3g}; condition {ident.fit.info.get('condition', float('nan')):.3g} "
+          "(relative change of poles/zeros/gain per relative change of the measured response).", ""]
+    if ident.fit.warnings:
+        md += ["**Warning: the data may not determine this model.**", ""]
+        md += [f"- {w}" for w in ident.fit.warnings] + [""]
+    md += [
           "Delta_m = G_measured / G0 - 1 (eq. (1)), G0 = the identified model, both ZOH-sampled at h, "
           f"over the measured band {ident.frf.w.min():.4g}-{ident.frf.w.max():.4g} rad/s: "
           f"max |Delta_m| = {ident.per_frequency['abs_Delta_m'].max():.3g} at "
