@@ -150,6 +150,22 @@ def test_cli_identify_writes_model_plot_and_check(tmp_path):
     assert check["w"].max() > 3000.0 * 0.99 and check["abs_Delta_m"].max() < 1e-6   # exact-order plant
     assert (out / "bode.png").is_file()
     assert (out / "check.md").read_text().startswith("# Identification check")
+    # well determined: no warning, and the measured condition is small (issue 29)
+    assert model["warnings"] == [] and model["condition"] < 1e3 and "warning" not in p.stdout.lower()
+
+
+def test_cli_identify_warns_when_the_band_cannot_determine_the_model(tmp_path):
+    """Issue 29: a band of 1-20 rad/s, far below NominalPlant3's poles (162, 890 rad/s), cannot determine an
+    order-3 model: the fit is still written (exit 0) but stdout, check.md and model.json say so."""
+    p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--step", "1e-3",
+               "--band", "1:20", "--measure-band", "1:20", "--periods", "1", "--lines", "40",
+               "--out", str(tmp_path / "id"), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "warning: ill-conditioned fit" in p.stdout
+    model = json.loads((tmp_path / "id" / "model.json").read_text())
+    assert any("ill-conditioned" in w for w in model["warnings"]) and model["condition"] > 1e6
+    md = (tmp_path / "id" / "check.md").read_text()
+    assert "Warning: the data may not determine this model" in md and "ill-conditioned" in md
 
 
 def test_cli_identify_beam_check_with_theta_star(tmp_path):
