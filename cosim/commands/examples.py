@@ -20,5 +20,7 @@ def run(args: argparse.Namespace) -> int:
     written = cosim.examples(args.dir, overwrite=args.force)
     for p in written:
         print(p)
-    print(f"{len(written)} files in {args.dir}; try: cosim run {args.dir}/paper_fig5.toml --set run.stop=2")
+    print(f"{len(written)} files in {args.dir}; try: cosim run {args.dir}/paper_fig5.toml --set run.stop=2\n"
+          f"bring your own plant: start from {args.dir}/thirdparty_plant.toml "
+          f"(python {args.dir}/thirdparty/build.py builds the stand-in vendor FMU it names)")
     return 0

@@ -50,3 +50,22 @@ def disk_error(exc: OSError, path: str | os.PathLike) -> SimulationError | None:
     if exc.errno in (errno.ENOSPC, errno.EDQUOT):
         return SimulationError(f"no space left on device while writing {path}")
     return None
+
+
+def missing_input(what: str, value: str, base: os.PathLike | str, named_by: str = "the scenario file") -> str:
+    """The message for an input file that is not there: the absolute path tried, and the rule.
+
+    The one rule of relative paths: an *input* a file names (an FMU, a model
+    JSON, an SSP) is relative to the folder of that file; an *output* (``--out``,
+    ``[run] output``) is relative to the folder the command runs in.  When the
+    value would name an existing file from the current folder, the message
+    says how to write it relative to ``base`` instead.
+    """
+    base = os.path.abspath(base)
+    tried = os.path.normpath(os.path.join(base, value))
+    msg = (f"{what} {value!r} does not exist: tried {tried} (a relative path is resolved against "
+           f"the folder of {named_by}, {base})")
+    here = os.path.abspath(value)
+    if not os.path.isabs(value) and here != tried and os.path.exists(here):
+        msg += f"; it exists relative to the current folder: write {os.path.relpath(here, base)!r}"
+    return msg + "."

@@ -19,7 +19,7 @@ import numpy as np
 
 from cosim import controller
 from cosim.controller.sections import Section, cascade
-from cosim.engine.errors import UserError
+from cosim.engine.errors import UserError, missing_input
 from cosim.engine.model import plugins
 from cosim.engine.model.blocks import ScalarBlock, call_with_params
 from cosim.engine.model.suggest import did_you_mean
@@ -99,10 +99,13 @@ def resolve_G0(value: Any, base: Path, where: str, identified: Path | None = Non
     if not path.is_absolute():
         path = base / path
     if not path.is_file():
+        hint = did_you_mean(value, plants.PLANTS, False)
+        if hint == "." and value.endswith(".json"):  # a path: say which one was tried
+            raise UserError(f"{where} key 'parameters.G0': {missing_input('model JSON file', value, base)}")
         raise UserError(
             f"{where} key 'parameters.G0': {value!r} is neither a plant name "
-            f"({', '.join(plants.PLANTS)}) nor an existing model JSON file"
-            f"{did_you_mean(value, plants.PLANTS, False)}"
+            f"({', '.join(plants.PLANTS)}) nor an existing model JSON file "
+            f"({(base / value).resolve()}){hint}"
         )
     try:
         doc = json.loads(path.read_text())

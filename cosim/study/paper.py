@@ -23,10 +23,17 @@ from pathlib import Path
 
 #: The package the shipped scenario files are data of (the repository's scenarios/ folder).
 SCENARIO_PACKAGE = "cosim.scenarios"
-#: The example files `cosim examples` copies (scenarios/ relative): the paper's scenarios, the
-#: sweeps and the scripting example.  The vendor-plant examples are left out: their FMU is
-#: built next to our FMUs (``../fmus/_build``), which a copied folder does not have.
+#: The example files `cosim examples` copies (scenarios/ relative), in this order: first the
+#: bring-your-own-plant templates (a vendor plant with its own variable names, the same with G0
+#: identified first, the loop with the controller as an FMU for SSP export) and the stand-in vendor
+#: FMU they name (``thirdparty/build.py`` builds ``thirdparty/VendorPlant.fmu`` next to them), then
+#: the paper's scenarios, the sweeps and the scripting example.
 EXAMPLES = (
+    "thirdparty_plant.toml",
+    "thirdparty_identified.toml",
+    "paper_fig5_fmu.toml",
+    "thirdparty/build.py",
+    "thirdparty/vendor_plant.py",
     "paper_fig3.toml",
     "paper_fig4.toml",
     "paper_fig5.toml",

@@ -156,8 +156,8 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
         )
     if not path.exists():
         raise UserError(
-            f"{pre}FMU file {str(path)!r} does not exist; check the path (relative paths are "
-            "resolved against the scenario file's folder) or build it first."
+            f"{pre}FMU file {str(path)!r} does not exist ({path.absolute()}); check the path or build "
+            "it first."
         )
     try:
         with open(path, "rb") as f:

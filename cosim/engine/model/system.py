@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from cosim import fmus
-from cosim.engine.errors import UserError
+from cosim.engine.errors import UserError, missing_input
 from cosim.engine.fmi.archive import check_fmu_archive
 from cosim.engine.fmi.fmu import FLOAT_TYPES, INT_TYPES, FMUComponent
 from cosim.engine.model.blocks import (
@@ -219,7 +219,11 @@ def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) ->
                 f"{did_you_mean(spec, fmus.NAMES)} For a file, give a path ending in .fmu."
             ) from None
     p = Path(spec)
-    return p if p.is_absolute() else base / p
+    p = p if p.is_absolute() else base / p
+    if not p.exists():
+        raise UserError(f"{where} key 'fmu': {missing_input('FMU file', spec, base)} Build it first, "
+                        "or check the path.")
+    return p
 
 
 def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> System:
