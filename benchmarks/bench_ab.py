@@ -31,7 +31,7 @@ best = float("inf")
 for _ in range(repeats):
     sc = load_scenario("scenarios/paper_fig5.toml")
     out = pathlib.Path(tempfile.mkdtemp()) / "r"
-    sc.set("run.engine", engine).set("run.stop", stop).set("run.output", str(out))
+    sc = sc.set("run.engine", engine).set("run.stop", stop).set("run.output", str(out))
     run_scenario(sc)
     best = min(best, json.loads((out / "run.json").read_text())["loop_time"])
 print(best)

@@ -21,12 +21,16 @@ def short_fig5(stop: float = 0.2) -> cosim.Scenario:
 
 
 def test_set_and_add_event_validate_at_once_and_chain():
-    sc = cosim.load_scenario(FIG5)
-    assert sc.set("ctrl.N", 30) is sc and sc.components["ctrl"]["parameters"]["N"] == 30
+    sc0 = cosim.load_scenario(FIG5)
+    sc = sc0.set("ctrl.N", 30)
+    assert sc is not sc0 and sc.components["ctrl"]["parameters"]["N"] == 30
+    assert sc0.components["ctrl"]["parameters"]["N"] == 50  # a new scenario; the first is unchanged
     n = len(sc.data["events"])
-    assert sc.add_event(time=1.0, action="freeze", target="ctrl") is sc
+    sc1 = sc.add_event(time=1.0, action="freeze", target="ctrl")
+    assert sc1 is not sc and len(sc.data["events"]) == n
+    sc = sc1
     assert sc.data["events"][-1] == {"time": 1.0, "action": "freeze", "target": "ctrl"}
-    sc.add_event(time=2.0, action="set", target="dist.a_1", value=0.5)
+    sc = sc.add_event(time=2.0, action="set", target="dist.a_1", value=0.5)
     assert len(sc.data["events"]) == n + 2
     with pytest.raises(cosim.UserError, match=r"paper_fig5\.toml: \[\[events\]\] .*did you mean 'freeze'"):
         sc.add_event(time=1.0, action="freez", target="ctrl")

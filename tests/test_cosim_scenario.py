@@ -66,7 +66,7 @@ def test_scenario_object_roundtrip_and_set(tmp_path):
     sc = Scenario.from_dict(gains(tmp_path))
     d = sc.to_dict()
     assert Scenario.from_dict(d).to_dict() == d
-    sc.set("g.k", 3.0).set("run.stop", 0.02)
+    sc = sc.set("g.k", 3.0).set("run.stop", 0.02)
     assert sc.components["g"]["parameters"]["k"] == 3.0 and sc.run["stop"] == 0.02
     assert d["components"]["g"]["parameters"]["k"] == 2.0  # to_dict is a copy
     with pytest.raises(UserError, match=r"no component 'gg'; did you mean 'g'\?"):

@@ -84,7 +84,7 @@ def test_wheel_in_a_fresh_venv_runs_the_shipped_scenarios_from_an_empty_folder(t
 
     # the same run from the checkout: bit-identical
     sc = cosim.load_scenario(ROOT / "scenarios" / "paper_fig5.toml")
-    sc.set("run.stop", 0.1).set("ctrl.t_on", 0.02)
+    sc = sc.set("run.stop", 0.1).set("ctrl.t_on", 0.02)
     res = cosim.simulate(sc, out_dir=tmp_path / "checkout")
     assert res.status == "ok"
     assert cosim.read_signals(empty / "r").equals(res.signals())

@@ -108,7 +108,7 @@ def test_set_reaches_nested_component_and_ssv_override(tmp_path):
     )
     scen = Scenario({"system": {"ssp": "hand.ssp", "ssv": ["mine.ssv"]}}, str(tmp_path / "x.toml"), tmp_path)
     assert scen.components["dist"]["parameters"]["a_1"] == 5.0
-    scen.set("dist.omega_1", 3.0).set("run.stop", 0.25)
+    scen = scen.set("dist.omega_1", 3.0).set("run.stop", 0.25)
     assert scen.components["dist"]["parameters"]["omega_1"] == 3.0
     assert list(scen.components) == ["dist", "sub.plant"]  # re-validation did not import again
     with pytest.raises(Exception, match="no component 'sub'"):

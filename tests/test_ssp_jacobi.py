@@ -82,7 +82,7 @@ def _fig5(stop: float, **run) -> dict:
     """paper_fig5 (Python-side Sum and controller blocks) as a dict, with plant y recorded."""
     sc = load_scenario(FIG5).set("run.stop", stop)
     for k, v in run.items():
-        sc.set(f"run.{k}", v)
+        sc = sc.set(f"run.{k}", v)
     d = sc.to_dict()
     d["record"]["yp"] = "plant.y"
     return d

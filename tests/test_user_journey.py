@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import pytest
@@ -64,3 +63,55 @@ def test_1_a_missing_fmu_file_names_the_absolute_path_tried(tmp_path):
     p = _cosim("validate", "sub/my.toml", cwd=tmp_path)
     assert p.returncode == 2
     assert str(tmp_path / "sub" / "thirdparty" / "VendorPlant.fmu") in p.stderr, p.stderr
+
+
+# --- item 4: Scenario.set checks the key and the value's type at once, and returns a new scenario ------
+
+@pytest.mark.parametrize(("key", "value", "needle"), [
+    ("ctrl.NN", 5, r"has no parameter 'NN'; did you mean 'N'\?"),
+    ("ctrl.N", "ten", r"parameter 'N': expected int, got 'ten'"),
+    ("ctrl.N", True, r"parameter 'N': expected int, got True"),
+    ("ctrl.lam", "fast", r"parameter 'lam': expected float"),
+    ("dist.omgea_1", 3.0, r"has no variable 'omgea_1'; did you mean 'omega_1'\?"),
+    ("dist.seed", "one", r"seed"),
+    ("run.stpo", 3.0, r"\[run\] has no key 'stpo'; did you mean 'stop'\?"),
+])
+def test_4_set_refuses_an_unknown_parameter_or_a_wrong_type_at_once(key, value, needle):
+    sc = cosim.load_scenario(ROOT / "scenarios/paper_fig5.toml")
+    with pytest.raises(cosim.UserError, match=needle):
+        sc.set(key, value)
+
+
+def test_4_set_checks_a_vendor_fmus_variables(tmp_path):
+    sys.path.insert(0, str(ROOT / "scenarios" / "thirdparty"))
+    try:
+        from build import build_vendor_fmu
+    finally:
+        sys.path.pop(0)
+    fmu = build_vendor_fmu(tmp_path)
+    text = (ROOT / "scenarios/thirdparty_plant.toml").read_text().replace(
+        "thirdparty/VendorPlant.fmu", fmu.as_posix())
+    (tmp_path / "v.toml").write_text(text)
+    sc = cosim.load_scenario(tmp_path / "v.toml")
+    with pytest.raises(cosim.UserError, match=r"has no variable 'mode_hzz'; did you mean 'mode_hz'\?"):
+        sc.set("plant.mode_hzz", 250.0)
+    assert sc.set("plant.mode_hz", 250.0).components["plant"]["parameters"]["mode_hz"] == 250.0
+
+
+def test_4_set_returns_a_new_scenario_and_leaves_the_first_unchanged():
+    sc = cosim.load_scenario(ROOT / "scenarios/paper_fig5.toml")
+    n30 = sc.set("ctrl.N", 30)
+    assert n30 is not sc
+    assert (sc.components["ctrl"]["parameters"]["N"], n30.components["ctrl"]["parameters"]["N"]) == (50, 30)
+    frozen = n30.add_event(time=15.0, action="freeze", target="ctrl")
+    assert len(frozen.data["events"]) == len(n30.data["events"]) + 1
+
+
+def test_4_a_wrong_type_in_the_toml_is_a_message_not_a_conversion_error(tmp_path):
+    text = (ROOT / "scenarios/paper_fig5.toml").read_text().replace("N = 50 ", 'N = "ten" ', 1)
+    assert 'N = "ten"' in text
+    (tmp_path / "s.toml").write_text(text)
+    p = _cosim("validate", str(tmp_path / "s.toml"))
+    assert p.returncode == 2
+    assert "parameters.N" in p.stderr and "expected int, got 'ten'" in p.stderr, p.stderr
+    assert "invalid literal" not in p.stderr

@@ -25,7 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from cosim.engine.ssp.write import export_ssp
 
     scenario = load_scenario(args.scenario)
-    apply_sets(scenario, args.sets)
+    scenario = apply_sets(scenario, args.sets)
     rep = export_ssp(scenario, args.out)
     print(
         f"wrote {rep.path}: {len(rep.components)} FMU components ({', '.join(rep.components)}), "

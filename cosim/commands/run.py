@@ -46,12 +46,14 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def apply_sets(scenario, sets: list[str]) -> None:
+def apply_sets(scenario, sets: list[str]):
+    """The scenario with every ``--set comp.name=value`` applied (``Scenario.set`` checks each)."""
     for item in sets:
         key, eq, value = item.partition("=")
         if not eq:
             raise UserError(f"--set {item!r}: expected component.name=value.")
-        scenario.set(key.strip(), parse_value(value.strip()))
+        scenario = scenario.set(key.strip(), parse_value(value.strip()))
+    return scenario
 
 
 def summary_line(scenario, res) -> str:
@@ -91,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     import cosim
 
     scenario = cosim.load_scenario(args.scenario)
-    apply_sets(scenario, args.sets)
+    scenario = apply_sets(scenario, args.sets)
     if args.timeout is not None and not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise UserError(f"--timeout {args.timeout}: must be a positive number of seconds.")
     res = cosim.simulate(

@@ -20,7 +20,7 @@ def run(args: argparse.Namespace) -> int:
     from cosim.commands.run import apply_sets
 
     scenario = cosim.load_scenario(args.scenario)
-    apply_sets(scenario, args.sets)
+    scenario = apply_sets(scenario, args.sets)
     from cosim.engine.process.isolate import validate_isolated  # noqa: PLC0415
 
     # FMUs and blocks are loaded in a child process only: a crash or hang there is reported, not suffered

@@ -45,10 +45,9 @@ def identify_for_validation(scenario: Any) -> Any:
     """The scenario ``validate`` checks: ``G0 = "identified"`` replaced by the nominal model."""
     if not any(c.get("parameters", {}).get("G0") == "identified" for c in scenario.components.values()):
         return scenario
-    scenario = scenario.copy()
-    for name, c in scenario.components.items():
+    for name, c in list(scenario.components.items()):
         if c.get("parameters", {}).get("G0") == "identified":
-            scenario.set(f"{name}.G0", "NominalPlant3")
+            scenario = scenario.set(f"{name}.G0", "NominalPlant3")
     return scenario
 
 

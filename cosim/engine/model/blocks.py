@@ -44,6 +44,7 @@ import hashlib
 import importlib
 import inspect
 import math
+import numbers
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -132,6 +133,42 @@ BUILTIN = {"Sum": Sum, "Gain": Gain, "Delay": Delay}
 EVENT_METHODS = ("freeze", "unfreeze", "enable", "disable")
 
 
+#: annotation names -> the TOML/Python value types they take (an int is a float, a bool is neither)
+_TYPES: dict[str, tuple[type, ...]] = {
+    "int": (numbers.Integral,), "float": (numbers.Real,), "str": (str,), "bool": (bool, np.bool_)}
+
+
+def value_type_problem(param: inspect.Parameter, value: Any) -> str | None:
+    """Why ``value`` does not fit a constructor parameter's annotation (``int``, ``float | None`` ...).
+
+    Only plain annotations are judged (``int``, ``float``, ``str``, ``bool``, ``list[...]`` and unions of
+    them with ``None``); anything else (``Any``, arrays, a model) is left to the constructor.
+    """
+    ann = param.annotation
+    text = ann if isinstance(ann, str) else getattr(ann, "__name__", None)
+    if not isinstance(text, str):
+        return None
+    kinds: list[type] = []
+    for part in (p.strip() for p in text.split("|")):
+        if part == "None":
+            continue
+        if part.startswith("list[") or part == "list":
+            kinds += [list, tuple]
+        elif part in _TYPES:
+            kinds += _TYPES[part]
+        else:
+            return None
+    if not kinds:
+        return None
+    if isinstance(value, bool | np.bool_) and bool not in kinds:
+        ok = False
+    else:
+        ok = isinstance(value, tuple(kinds))
+    if ok:
+        return None
+    return f"expected {text.replace(' | None', '')}, got {value!r} ({type(value).__name__})"
+
+
 def call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, label: str) -> Any:
     try:
         sig = inspect.signature(cls)
@@ -150,6 +187,10 @@ def call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, lab
                         f"{where} key 'parameters.{key}': {label} has no parameter {key!r}"
                         f"{did_you_mean(key, [n for n in names if n != 'self'])}"
                     )
+        for key, value in params.items():
+            problem = value_type_problem(sig.parameters[key], value) if key in sig.parameters else None
+            if problem:
+                raise UserError(f"{where} key 'parameters.{key}': {label}: {problem}")
     try:
         return cls(**kwargs)
     except UserError:

@@ -97,8 +97,8 @@ class Scenario:
     """A co-simulation scenario: a plain, editable object (build it in code or load it from TOML).
 
     Create one with ``cosim.load_scenario(path)`` or ``Scenario.from_dict(d)``;
-    change it with :meth:`set` and :meth:`add_event`, which validate at once
-    and return the scenario, so calls chain; run it with ``cosim.simulate``.
+    derive changed ones with :meth:`set` and :meth:`add_event`, which check at once
+    and return a new scenario (this one is unchanged), so calls chain; run it with ``cosim.simulate``.
 
     Parameters
     ----------
@@ -177,10 +177,15 @@ class Scenario:
         return Scenario(self.data, self.source, self.base)
 
     def set(self, dotted: str, value: Any) -> Scenario:
-        """Change one value and re-validate: ``"run.stop"``, ``"ctrl.N"``, ``"plant.fmu"``, ``"dist.a_5"``.
+        """A new scenario with one value changed and checked at once: ``"run.stop"``, ``"ctrl.N"``.
 
         For a component, a component key (``fmu``, ``block``, ``fmi_version``,
-        ``kind``) is set directly; any other name is a parameter.
+        ``kind``) is set directly; any other name is a parameter, checked
+        against the FMU's ``modelDescription.xml`` (a variable that may be
+        set, a value of its type) or the block's constructor (a parameter of
+        that name, a value of its annotated type), with a did-you-mean.  No
+        model code runs.  Like pandas' methods, ``set`` leaves this scenario
+        unchanged, so calls chain: ``sc.set("ctrl.N", 30).set("run.stop", 8)``.
 
         Parameters
         ----------
@@ -192,35 +197,41 @@ class Scenario:
         Returns
         -------
         Scenario
-            ``self``, so calls chain.
+            A new scenario (same source and base folder).
 
         Raises
         ------
         UserError
-            No such component (with a did-you-mean), or the changed scenario is invalid.
+            No such component, run key or parameter (with a did-you-mean), a
+            value of the wrong type, or the changed scenario is invalid.
         """
         comp, key = split_ref(dotted, self.components)
         if not key:
             raise UserError(f"{self.source}: cannot set {dotted!r}: use component.name (or run.key).")
         d = self.to_dict()
+        where = f"{self.source}: cannot set {dotted!r}"
         if comp == "run":
+            if key not in RUN_KEYS:
+                raise UserError(f"{where}: [run] has no key {key!r}{did_you_mean(key, RUN_KEYS)}")
             d.setdefault("run", {})[key] = value
         else:
             comps = d.get("components", {})
             if comp not in comps:
-                raise UserError(
-                    f"{self.source}: cannot set {dotted!r}: no component {comp!r}"
-                    f"{did_you_mean(comp, list(comps) + ['run'])}"
-                )
+                raise UserError(f"{where}: no component {comp!r}{did_you_mean(comp, list(comps) + ['run'])}")
             if key in COMPONENT_KEYS and key not in ("inputs", "outputs", "parameters"):
                 comps[comp][key] = value
             else:
+                from cosim.engine.model.paramcheck import check_parameter
+
+                search = [self.base, *(self.base / q for q in self.run.get("python_path", []))]
+                check_parameter(comp, comps[comp], key, [value], self.base, where, search=search)
                 comps[comp].setdefault("parameters", {})[key] = value
-        self.data = _validate(d, self.source)
-        return self
+        new = object.__new__(Scenario)
+        new.source, new.base, new.data = self.source, self.base, _validate(d, self.source)
+        return new
 
     def add_event(self, time: float, action: str, target: str, value: Any = None) -> Scenario:
-        """Add an event (an ``[[events]]`` entry) and re-validate.
+        """A new scenario with one more event (an ``[[events]]`` entry), checked at once.
 
         Parameters
         ----------
@@ -237,7 +248,7 @@ class Scenario:
         Returns
         -------
         Scenario
-            ``self``, so calls chain.
+            A new scenario; this one is unchanged (as :meth:`set`).
 
         Raises
         ------
@@ -250,8 +261,9 @@ class Scenario:
             event["value"] = value
         d = self.to_dict()
         d.setdefault("events", []).append(event)
-        self.data = _validate(d, self.source)
-        return self
+        new = object.__new__(Scenario)
+        new.source, new.base, new.data = self.source, self.base, _validate(d, self.source)
+        return new
 
     # convenient read access
     @property

@@ -23,16 +23,12 @@ product of only the axes that touch ``fmu``, ``block``, ``fmi_version`` or
 
 from __future__ import annotations
 
-import ast
-import inspect
 import itertools
-import sys
-from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from cosim.engine.errors import UserError
-from cosim.engine.model import blocks, plugins
+from cosim.engine.model.paramcheck import block_parameters, check_parameter, fmu_archive  # noqa: F401 - tests import block_parameters here
 from cosim.engine.model.suggest import did_you_mean
 from cosim.study.sweep.variants import variant_sections
 
@@ -86,7 +82,7 @@ def check_sweep(sweep: Sweep, base: Scenario) -> None:
         for v in dict.fromkeys(x for x in values if isinstance(x, str)):  # others: Scenario.set refuses
             if "@" in v:
                 variant_sections(v, f"{src}: [{table}] {key!r} = {v!r}")
-            _fmu_archive(v, comps[comp], base.base, f"{src}: [{table}] {key!r} = {v!r}", archives)
+            fmu_archive(v, comps[comp], base.base, f"{src}: [{table}] {key!r} = {v!r}", archives)
     for table, key, values in addressed:
         comp, _, name = key.partition(".")
         if comp == "run" or name in SPEC_KEYS:
@@ -129,138 +125,3 @@ def _well_formed(d: dict[str, Any]) -> bool:
         and d.get("fmi_version", 2) in (2, 3)
         and d.get("kind", "cs") in ("cs", "me")
     )
-
-
-def check_parameter(
-    comp: str,
-    spec: dict[str, Any],
-    name: str,
-    values: Sequence[Any],
-    base_dir: Path,
-    where: str,
-    archives: dict[Path, ArchiveInfo] | None = None,
-    search: Sequence[str | Path] = (),
-) -> None:
-    """Refuse parameter ``name`` of component ``comp`` (defined by ``spec``) as the master would.
-
-    FMU: a variable of that name that may be set before initialization, for
-    one value of each Python type in ``values`` (``cosim.engine.fmi.fmu.FMUComponent``'s
-    own check).  Block: a constructor parameter, unless it takes ``**kwargs``.
-    ``where`` starts the message (the sweep file, table and key).
-    """
-    archives = {} if archives is None else archives
-    if "fmu" in spec:
-        from cosim.engine.fmi.fmu import FMUComponent
-
-        info = _fmu_archive(str(spec["fmu"]), spec, base_dir, where, archives)
-        variables = info.model_description.modelVariables
-        if name not in {v.name for v in variables}:
-            # suggest what can be set first: 'vo' means v0 (a parameter), not v (an output)
-            settable = [v.name for v in variables if v.causality in ("parameter", "input")]
-            hint = did_you_mean(name, settable, listing=False)
-            raise UserError(
-                f"{where}: component {comp!r} (FMU {info.path.name}) has no variable {name!r}"
-                f"{hint if hint != '.' else did_you_mean(name, [v.name for v in variables])}"
-            )
-        first_of_type: dict[type, Any] = {}
-        for v in values:
-            first_of_type.setdefault(type(v), v)
-        for value in first_of_type.values():
-            try:  # builds tables from the XML only; no binary is loaded before instantiate()
-                FMUComponent(
-                    comp, info, None, None, None, {name: value}, f"[components.{comp}] ({info.path.name})"
-                )
-            except UserError as exc:
-                raise UserError(f"{where} = {value!r}: {exc}") from None
-        return
-    label, names = block_parameters(str(spec["block"]), search)
-    if names is not None and name not in names:
-        raise UserError(
-            f"{where}: component {comp!r} ({label}) has no parameter {name!r}{did_you_mean(name, names)}"
-        )
-
-
-def block_parameters(block: str, search: Sequence[str | Path] = ()) -> tuple[str, list[str] | None]:
-    """(label, constructor parameter names) of a scenario's ``block = ...``; None: any name (or unknown).
-
-    Mirrors ``cosim.engine.model.blocks.make_block``: a controller gets ``G0`` (which
-    ``make_block`` resolves and passes positionally) besides its keywords.  A
-    user block (``"module:Class"``) is read from its source with ``ast``, never
-    imported: the sweep process runs no user code.  ``search`` lists folders
-    looked in before ``sys.path`` (the scenario's folder and ``[run]
-    python_path``).  A block that cannot be looked at here (an unknown name, a
-    module not found, a class whose constructor it cannot see) gives None: the
-    run reports it with its own message.
-    """
-    if block in blocks.BUILTIN:
-        return f"block {block}", _signature_names(blocks.BUILTIN[block])
-    kinds = plugins.block_kinds()
-    if block in kinds:
-        sig = kinds[block].signature
-        return block, None if sig is None else _signature_names(sig)
-    mod_name, colon, cls_name = block.partition(":")
-    if not colon:
-        return block, None
-    return block, _source_init_names(mod_name, cls_name, search)
-
-
-def _module_file(mod_name: str, search: Sequence[str | Path]) -> Path | None:
-    """The source file of ``mod_name`` on ``search`` + ``sys.path``, found without importing anything."""
-    parts = mod_name.split(".")
-    for folder in [*search, *sys.path]:
-        base = Path(folder or ".").joinpath(*parts)
-        for candidate in (base.with_suffix(".py"), base / "__init__.py"):
-            if candidate.is_file():
-                return candidate
-    return None
-
-
-def _source_init_names(mod_name: str, cls_name: str, search: Sequence[str | Path]) -> list[str] | None:
-    path = _module_file(mod_name, search)
-    if path is None:
-        return None
-    try:
-        tree = ast.parse(path.read_bytes(), str(path))
-    except (SyntaxError, ValueError, OSError):
-        return None  # the run reports it, with the module's own error
-    cls = next((n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == cls_name), None)
-    if cls is None:
-        return None
-    init = next((n for n in cls.body if isinstance(n, ast.FunctionDef) and n.name == "__init__"), None)
-    if init is None:
-        # no constructor of its own: object's takes no parameters; a base class's cannot be seen here
-        return [] if not cls.bases else None
-    a = init.args
-    if a.kwarg is not None:
-        return None
-    positional = [x.arg for x in (*a.posonlyargs, *a.args)][1:]  # without self
-    return positional + [x.arg for x in a.kwonlyargs]
-
-
-def _signature_names(cls: Any) -> list[str] | None:
-    try:
-        params = inspect.signature(cls).parameters.values()
-    except (TypeError, ValueError):
-        return None
-    if any(p.kind is p.VAR_KEYWORD for p in params):
-        return None
-    return [p.name for p in params if p.name != "self"]
-
-
-def _fmu_archive(
-    ref: str, spec: dict[str, Any], base_dir: Path, where: str, archives: dict[Path, ArchiveInfo]
-) -> ArchiveInfo:
-    """The checked archive (model description) of an FMU reference, cached by path.
-
-    A plant variant (``"BeamPlant19@mode_scale=0.8"``) is not built yet: its
-    variables are those of the built-in it varies, since both come from the
-    same generator (``fmus.lti``), whose variable names do not depend on the
-    section coefficients.
-    """
-    from cosim.engine.fmi.archive import check_fmu_archive
-    from cosim.engine.model.system import resolve_fmu_path
-
-    path = resolve_fmu_path(ref.partition("@")[0], spec, base_dir, where).resolve()
-    if path not in archives:
-        archives[path] = check_fmu_archive(path, where)
-    return archives[path]

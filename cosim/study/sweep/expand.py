@@ -12,7 +12,7 @@ from typing import Any
 from cosim import fmus
 from cosim.engine.errors import UserError
 from cosim.engine.model.scenario import load_scenario
-from cosim.study.sweep.check import check_sweep
+from cosim.study.sweep.check import SPEC_KEYS, check_sweep
 from cosim.study.sweep.spec import Scalar, Sweep
 from cosim.study.sweep.variants import variant_sections
 
@@ -115,9 +115,8 @@ def run_key(scenario: dict[str, Any], fmu_hashes: dict[str, str]) -> str:
 
 
 def _set(scenario: Any, key: str, value: Any) -> Any:
-    """``Scenario.set`` whether it mutates in place or returns the changed scenario."""
-    res = scenario.set(key, value)
-    return scenario if res is None else res
+    """``Scenario.set``: the changed scenario (a new one; the base stays as it is)."""
+    return scenario.set(key, value)
 
 
 def expand(sweep: Sweep, out: Path) -> list[RunSpec]:
@@ -140,8 +139,9 @@ def expand(sweep: Sweep, out: Path) -> list[RunSpec]:
     built: dict[tuple, Path] = {}
     specs = []
     for i, params in enumerate(sweep.points()):
-        sc = copy.deepcopy(base)
-        for k, v in params.items():
+        sc = base  # Scenario.set returns a new scenario: the base stays as it is
+        # what a component is (fmu, block, ...) first: Scenario.set checks a parameter against it
+        for k, v in sorted(params.items(), key=lambda kv: kv[0].partition(".")[2] not in SPEC_KEYS):
             sc = _apply(sweep, sc, tables[k], k, v, out)
         sc = _set(sc, "run.name", f"{sweep.name}-{i:04d}")
         d = sc.to_dict()
