@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -115,3 +116,43 @@ def test_4_a_wrong_type_in_the_toml_is_a_message_not_a_conversion_error(tmp_path
     assert p.returncode == 2
     assert "parameters.N" in p.stderr and "expected int, got 'ten'" in p.stderr, p.stderr
     assert "invalid literal" not in p.stderr
+
+
+# --- item 3: compare refuses a signal no run recorded; its warnings name the caller's line --------------
+
+@pytest.fixture(scope="module")
+def short_runs(tmp_path_factory):
+    """Two short Fig. 5 runs (N = 10 and 25) and one that recorded the measured output as los, not y."""
+    root = tmp_path_factory.mktemp("runs")
+    base = cosim.load_scenario(ROOT / "scenarios/paper_fig5.toml").set("run.stop", 0.4).set("ctrl.t_on", 0.1)
+    out = {}
+    for n in (10, 25):
+        res = cosim.simulate(base.set("ctrl.N", n), out_dir=root / f"n{n}")
+        assert res.status == "ok", res.message
+        out[n] = res.out_dir
+    d = base.to_dict()
+    d["record"] = {"los": "meas.out", "u": "ctrl.u", "d": "dist.d"}
+    res = cosim.simulate(cosim.Scenario.from_dict(d, base=base.base), out_dir=root / "no_y")
+    assert res.status == "ok", res.message
+    out["no_y"] = res.out_dir
+    return out
+
+
+def test_3_compare_raises_when_the_signal_is_in_no_run(short_runs):
+    with pytest.raises(cosim.UserError, match=r"signal 'los' was recorded by none of the runs.*recorded: "):
+        cosim.compare([short_runs[10], short_runs[25]], signal="los")
+    p = _cosim("compare", str(short_runs[10]), str(short_runs[25]), "--signal", "los", "--out",
+               str(short_runs[10].parent / "cmp"))
+    assert p.returncode == 2 and "'los' was recorded by none" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_3_compare_warnings_point_at_the_callers_line_and_speak_python(short_runs):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        df = cosim.compare([short_runs[10], short_runs["no_y"]])
+    w = [x for x in caught if "no output signal 'y'" in str(x.message)]
+    assert w and Path(w[0].filename) == Path(__file__), [(x.filename, x.lineno) for x in caught]
+    assert 'signal="los" in Python' in str(w[0].message)
+    wide = df[df.frequency.isna()].pivot_table(index="ctrl.N", columns=["window", "metric"], values="value")
+    assert "y_rms" in wide[wide.columns.levels[0][0]].columns

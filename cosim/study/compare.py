@@ -25,6 +25,7 @@ from typing import Any
 import pandas as pd
 
 from cosim.engine.errors import UserError
+from cosim.engine.suggest import did_you_mean
 from cosim.study.metrics import COLUMNS, Run, load_run, metrics_of
 
 
@@ -85,13 +86,34 @@ def _unique(runs: list[Run]) -> None:
 
 def load_runs(runs: Any, signal: str | None = None, windows: Any = None,
               reference: str | None = None) -> list[Run]:
-    """Load run folders (or pass loaded runs through) with unique names."""
+    """Load run folders (or pass loaded runs through) with unique names.
+
+    ``UserError`` when a chosen ``signal`` was recorded by none of them: a table without the
+    output's metrics would compare nothing (a run that lacks it among others gets a warning).
+    """
     loaded = [r if isinstance(r, Run) else load_run(r, signal=signal, windows=windows, reference=reference)
               for r in _as_list(runs)]
     if not loaded:
         raise UserError("compare: no run folders given")
     _unique(loaded)
+    if signal is not None and not any(r.has(signal) for r in loaded):
+        recorded = sorted({c for r in loaded for c in r.signals.columns if c != "time"})
+        raise UserError(
+            f"signal {signal!r} was recorded by none of the runs ({', '.join(r.name for r in loaded)}); "
+            f"recorded: {', '.join(recorded) or 'nothing'}{did_you_mean(signal, recorded, listing=False)}"
+        )
     return loaded
+
+
+def caller_stacklevel() -> int:
+    """The ``stacklevel`` of the first frame outside this package: a warning names the user's line."""
+    import sys  # noqa: PLC0415
+
+    pkg = str(Path(__file__).resolve().parents[1])  # the cosim package folder
+    frame, level = sys._getframe(1), 1
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(pkg):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 def compare(
@@ -128,7 +150,7 @@ def compare(
     loaded = load_runs(runs, signal, windows, reference)
     notes = [w for r in loaded for w in r.warnings]
     for w in notes:
-        warnings.warn(w, CompareWarning, stacklevel=2)
+        warnings.warn(w, CompareWarning, stacklevel=caller_stacklevel())
     frames = []
     for run in loaded:
         extra = None
