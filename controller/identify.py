@@ -1003,4 +1003,10 @@ def robustness_check(
     table.loc[i19, "quantity"] = "theta_bar_max ||tau0 alpha||_1 ||G0 Delta_m||_1 (lower bound from the data)"
     table.loc[i19, "value"] = lower
     table.loc[i19, "holds"] = False if lower >= 1.0 else None
+    # (9) needs ||S||_1, an impulse-response norm a frequency response does not give: evaluate it on the
+    # identified loop (G = G0, Delta_m = 0), where S is a realization, and say so
+    nominal = robustness_table(G0ss, G0ss, ctrl, v0=v0, theta_bar_max=theta_bar_max, w=frf.w)
+    i9 = table.index[table["equation"] == "(9)"]
+    table.loc[i9, "quantity"] = "||S||_1 v0 (bound on limsup |y|), on the identified loop (Delta_m = 0)"
+    table.loc[i9, "value"] = float(nominal.loc[nominal["equation"] == "(9)", "value"].iloc[0])
     return per, table[cols]

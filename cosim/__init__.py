@@ -25,7 +25,17 @@ law) and ``cosim.fmus`` (our FMUs from C).  ARCHITECTURE.md says who may import 
 
 from importlib import metadata as _metadata
 
-from cosim.api import examples, load_scenario, paper, read_signals, report, simulate, sweep, validate
+from cosim.api import (
+    examples,
+    identify,
+    load_scenario,
+    paper,
+    read_signals,
+    report,
+    simulate,
+    sweep,
+    validate,
+)
 from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.model.scenario import Scenario
 from cosim.engine.output.result import RunResult
@@ -48,6 +58,7 @@ __all__ = [
     "RunResult",
     "read_signals",
     # studies
+    "identify",
     "report",
     "sweep",
     "paper",

@@ -23,6 +23,7 @@ if TYPE_CHECKING:  # only for the annotations: importing them at run time costs 
 
     from cosim.engine.model.system import System
     from cosim.engine.output.result import RunResult
+    from cosim.study.identify import Identification
     from cosim.study.paper import PaperRun
     from cosim.study.sweep import Sweep
 
@@ -312,6 +313,83 @@ def paper(
 
     names = PAPER_SCENARIOS + (EXTRA_SCENARIOS if thirdparty else ())
     return run_paper(out_dir, workers=workers, names=names, progress=progress)
+
+
+def identify(
+    fmu: PathLike,
+    input: str,
+    output: str,
+    *,
+    out_dir: PathLike | None = None,
+    order: int = 3,
+    band: tuple[float, float] = (1.0, 1000.0),
+    frequencies: Iterable[float] | None = None,
+    N: int = 50,
+    lam: float | None = None,
+    h: float = 1e-4,
+    fmi_version: int = 2,
+    kind: str | None = None,
+    parameters: dict | None = None,
+    **options,
+) -> Identification:
+    """Identify a nominal model G0 of a plant FMU and check the controller on it (``cosim identify``).
+
+    Drives the FMU through the master with a low-crest-factor multisine, averages periods, fits
+    an order-``order`` continuous-time model whose exact ZOH matches the measured response
+    (stable by construction), and checks theta* of eq. (7) for ``frequencies`` on it: (3)/(8),
+    (4), (9) and a lower bound of (19) on the measured Delta_m of eq. (1).  Writes ``model.json``
+    (a controller's ``G0``), ``bode.png``, ``check.md`` and ``check.csv`` into ``out_dir``.
+
+    Parameters
+    ----------
+    fmu : str or path-like
+        A ``.fmu`` file (relative to the current folder) or a built-in name (``BeamPlant19``).
+    input, output : str
+        The FMU's input the excitation drives and the output that is measured.
+    out_dir : str or path-like, optional
+        Where the files go (default ``runs/identify_<FMU name>``, relative to the current folder).
+    order : int, default 3
+        Denominator degree of the model.
+    band : (float, float), default (1, 1000)
+        Fit band in rad/s.
+    frequencies : iterable of float, optional
+        Disturbance frequencies (rad/s) of the check's theta*; default the paper's four
+        (``cosim.study.identify.DEFAULT_CHECK_FREQUENCIES``); ``[]``: Delta_m only.
+    N : int, default 50
+        Filter order of the checked controller, eq. (5).
+    lam : float, optional
+        Its Laguerre pole (default: the controller's, 300 rad/s).
+    h : float, default 1e-4
+        Communication step (s): the model is fitted to the response sampled at ``h``.
+    fmi_version : {2, 3}, default 2
+        For built-in names.
+    kind : {"cs", "me"}, optional
+        Which binary of the FMU.
+    parameters : dict, optional
+        FMU parameters set for the experiment (``{"c": 0.15}``).
+    **options
+        Passed on to ``cosim.study.identify.identify_plant`` (``rel_degree``, ``measure_band``,
+        ``periods``, ``settle_periods``, ``n_lines``, ``excitation``, ``rms``, ``noise_rms``, ``seed``).
+
+    Returns
+    -------
+    cosim.study.identify.Identification
+        ``fit`` (poles, zeros, gain, ``fit_error``), ``verdict`` (the check as a DataFrame),
+        ``paths`` (the files written).
+
+    Raises
+    ------
+    UserError
+        No such FMU or variable, a plant that does not respond or is unstable, a failed fit.
+    """
+    from cosim.study.identify import identify_plant, plant_component
+
+    name = os.fspath(fmu)
+    comp = plant_component(name, fmi_version, kind, parameters)
+    out = Path(out_dir) if out_dir is not None else Path(f"runs/identify_{Path(name).stem}")
+    return identify_plant(comp, input, output, h=h, order=order, band=band, out_dir=out, base=Path.cwd(),
+                          frequencies=None if frequencies is None else [float(w) for w in frequencies],
+                          N=N, lam=lam, source=f"cosim identify {name}", source_fmu=name, **options)
 
 
 def compare(runs, signal: str | None = None, windows=None, reference: str | None = None,

@@ -156,3 +156,31 @@ def test_3_compare_warnings_point_at_the_callers_line_and_speak_python(short_run
     assert 'signal="los" in Python' in str(w[0].message)
     wide = df[df.frequency.isna()].pivot_table(index="ctrl.N", columns=["window", "metric"], values="value")
     assert "y_rms" in wide[wide.columns.levels[0][0]].columns
+
+
+# --- item 2: identify writes the whole check by default; cosim.identify exists ------------------------
+
+def test_2_identify_writes_the_full_check_by_default_and_eq9_is_a_number(tmp_path):
+    p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "1:600",
+               "--out", "id", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    md = (tmp_path / "id" / "check.md").read_text()
+    lines = {ln.split(":")[0]: ln for ln in md.splitlines() if ln.startswith("- eq. ")}
+    assert {"- eq. (3)/(8)", "- eq. (9)", "- eq. (19)"} <= set(lines), md
+    assert "37.3, 75.6, 111.9, 303.5" in md and "N = 50, lambda = 300" in md
+    nine = [ln for ln in p.stdout.splitlines() if "eq. (9)" in ln]
+    assert nine and "nan" not in nine[0].lower(), p.stdout
+    value = float(nine[0].split("=")[-1].split(":")[0])
+    assert 0 < value < 1.0  # ||S||_1 v0 with v0 = 0.05: a bound near the noise level, not inf or nan
+
+
+def test_2_cosim_identify_in_python(tmp_path):
+    ident = cosim.identify("NominalPlant3", "u", "y", out_dir=tmp_path / "id", band=(1.0, 600.0),
+                           frequencies=[37.3, 111.9], N=20, lam=200.0)
+    assert ident.fit.order == 3 and ident.fit.fit_error < 1e-6  # NominalPlant3 is order 3: recovered
+    v = ident.verdict.set_index("equation")
+    assert v.loc["(3)/(8)", "holds"] in (True, False)
+    assert 0 < float(v.loc["(9)", "value"]) < float("inf")
+    chk = json.loads((tmp_path / "id" / "model.json").read_text())["check"]
+    assert (chk["N"], chk["lam"], chk["frequencies"]) == (20, 200.0, [37.3, 111.9])
+    assert "identify" in cosim.__all__

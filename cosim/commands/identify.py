@@ -56,10 +56,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="use the Co-Simulation or Model-Exchange binary")
     parser.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="for built-in FMUs")
     parser.add_argument("--frequencies", default=None,
-                        help="disturbance frequencies W1,W2,... (rad/s): check theta* of eq. (7) for them")
+                        help="disturbance frequencies W1,W2,... (rad/s) theta* of eq. (7) is designed for in "
+                        "the check (default: the paper's 37.3,75.6,111.9,303.5; 'none': Delta_m only)")
     parser.add_argument("--N", type=int, default=50,
                         help="filter order of the checked controller (default 50)")
-    parser.add_argument("--lam", type=float, default=None, help="Laguerre pole of the checked controller")
+    parser.add_argument("--lam", type=float, default=None,
+                        help="Laguerre pole of the checked controller (default: the controller's, 300 rad/s)")
     parser.add_argument("--out", default=None, help="output folder (default runs/identify_<FMU>)")
     parser.add_argument("--param", dest="params", action="append", default=[], metavar="NAME=VALUE",
                         help="set an FMU parameter for the experiment (TOML value syntax; repeatable), "
@@ -67,8 +69,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cosim.study.identify import identify_plant
-
     if args.rel_degree == "auto":
         rel = None
     else:
@@ -77,39 +77,35 @@ def run(args: argparse.Namespace) -> int:
         except ValueError:
             raise UserError(f"--rel-degree: an integer or 'auto', got {args.rel_degree!r}.") from None
     freqs = None
-    if args.frequencies:
+    if args.frequencies and args.frequencies.strip().lower() == "none":
+        freqs = []
+    elif args.frequencies:
         try:
             freqs = [float(x) for x in args.frequencies.split(",") if x.strip()]
         except ValueError:
             raise UserError(f"--frequencies: expected W1,W2,... in rad/s, "
                             f"got {args.frequencies!r}.") from None
-    comp: dict = {"fmu": args.fmu}
-    if not args.fmu.lower().endswith(".fmu"):
-        comp["fmi_version"] = args.fmi_version
-    elif not Path(args.fmu).is_file():
-        raise UserError(f"FMU file {args.fmu!r} does not exist.")
-    else:
-        comp["fmu"] = str(Path(args.fmu).resolve())
-    if args.kind:
-        comp["kind"] = args.kind
-    if args.params:
+    params = {}
+    for item in args.params:
         from cosim.commands.run import parse_value
 
-        comp["parameters"] = {}
-        for item in args.params:
-            name, eq, value = item.partition("=")
-            if not eq or not name.strip():
-                raise UserError(f"--param {item!r}: expected NAME=VALUE (an FMU parameter).")
-            comp["parameters"][name.strip()] = parse_value(value.strip())
-    out = Path(args.out or f"runs/identify_{Path(args.fmu).stem}")
+        name, eq, value = item.partition("=")
+        if not eq or not name.strip():
+            raise UserError(f"--param {item!r}: expected NAME=VALUE (an FMU parameter).")
+        params[name.strip()] = parse_value(value.strip())
     if len(args.input) > 1 or len(args.output) > 1:
-        return _run_mimo(args, comp, rel, out)
-    ident = identify_plant(comp, args.input[0], args.output[0], h=args.step, order=args.order, rel_degree=rel,
-                           band=args.band, measure_band=args.measure_band, periods=args.periods,
-                           settle_periods=args.settle_periods, n_lines=args.lines, excitation=args.excitation,
-                           rms=args.rms, noise_rms=args.noise_rms, seed=args.seed, out_dir=out,
-                           base=Path.cwd(), frequencies=freqs, N=args.N, lam=args.lam,
-                           source=f"cosim identify {args.fmu}", source_fmu=args.fmu)
+        from cosim.study.identify import plant_component
+
+        comp = plant_component(args.fmu, args.fmi_version, args.kind, params)
+        return _run_mimo(args, comp, rel, Path(args.out or f"runs/identify_{Path(args.fmu).stem}"))
+    import cosim
+
+    ident = cosim.identify(args.fmu, args.input[0], args.output[0], out_dir=args.out, order=args.order,
+                           band=args.band, frequencies=freqs, N=args.N, lam=args.lam, h=args.step,
+                           fmi_version=args.fmi_version, kind=args.kind, parameters=params or None,
+                           rel_degree=rel, measure_band=args.measure_band, periods=args.periods,
+                           settle_periods=args.settle_periods, n_lines=args.lines,
+                           excitation=args.excitation, rms=args.rms, noise_rms=args.noise_rms, seed=args.seed)
     f = ident.fit
     print(f"identified order {f.order} (rel. degree {f.rel_degree}) over {f.band[0]:g}-{f.band[1]:g} rad/s: "
           f"max rel. error {f.fit_error:.3g}; poles {', '.join(f'{p:.5g}' for p in f.poles)}; "

@@ -207,6 +207,29 @@ def check_plant(frf: ci.FRF, rms_per_period: np.ndarray, output: str, source: st
                         "frequencies). Check the input/output names, or raise the excitation rms.")
 
 
+def plant_component(fmu: str, fmi_version: int = 2, kind: str | None = None,
+                    parameters: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The scenario component of a plant named on the command line or in Python: a built-in name, or a
+    ``.fmu`` file relative to the current folder (made absolute; ``UserError`` naming the path tried)."""
+    comp: dict[str, Any] = {"fmu": fmu}
+    if not fmu.lower().endswith(".fmu"):
+        comp["fmi_version"] = fmi_version
+    elif not Path(fmu).is_file():
+        raise UserError(f"FMU file {fmu!r} does not exist ({Path(fmu).absolute()}).")
+    else:
+        comp["fmu"] = str(Path(fmu).resolve())
+    if kind:
+        comp["kind"] = kind
+    if parameters:
+        comp["parameters"] = dict(parameters)
+    return comp
+
+
+#: The disturbance frequencies theta* is checked for when neither the caller nor the scenario names any:
+#: the four sinusoids of the paper's Section IV (rad/s).
+DEFAULT_CHECK_FREQUENCIES = (37.3, 75.6, 111.9, 303.5)
+
+
 def identify_plant(component: dict[str, Any], input: str, output: str, *, h: float = 1e-4,
                    order: int = 3, rel_degree: int | None = 0, band: tuple[float, float] = (1.0, 600.0),
                    measure_band: tuple[float, float] | None = None, periods: int = 4, settle_periods: int = 1,
@@ -217,10 +240,12 @@ def identify_plant(component: dict[str, Any], input: str, output: str, *, h: flo
                    source_fmu: str = "") -> Identification:
     """Run the experiment, fit, check; write model.json, bode.png, frf/fit/check tables into ``out_dir``.
 
-    With disturbance ``frequencies``, the check designs theta* of eq. (7)
-    (``controller.design.theta_star``, order ``N``, pole ``lam``) on the
-    identified model and evaluates (3)/(8), (4), (19) for that K on the measured
-    Delta_m: what the adaptive law converges to if it finds theta*.
+    The check designs theta* of eq. (7) (``controller.design.theta_star``,
+    order ``N``, pole ``lam``, default the controller's) for the disturbance
+    ``frequencies`` (default :data:`DEFAULT_CHECK_FREQUENCIES`; an empty list:
+    Delta_m only) on the identified model and evaluates (3)/(8), (4), (9), (19)
+    for that K on the measured Delta_m: what the adaptive law converges to if
+    it finds theta*.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -235,12 +260,16 @@ def identify_plant(component: dict[str, Any], input: str, output: str, *, h: flo
     except ValueError as e:
         raise UserError(f"{source}: cannot fit order {order} over {band}: {e}.") from None
     ctrl = None
+    if frequencies is None:
+        frequencies = list(DEFAULT_CHECK_FREQUENCIES)
+    from cosim.controller.adaptive import DEFAULT_LAM
+
+    lam = DEFAULT_LAM if lam is None else float(lam)
     if frequencies:
-        from cosim.controller.adaptive import DEFAULT_LAM
         from cosim.controller.design import theta_star
 
         try:
-            ctrl = theta_star(fit.ss(), list(frequencies), N=N, lam=DEFAULT_LAM if lam is None else lam)
+            ctrl = theta_star(fit.ss(), list(frequencies), N=N, lam=lam)
         except ValueError as e:
             raise UserError(f"{source}: cannot design theta* for the check on the identified model: "
                             f"{e}.") from None
@@ -281,13 +310,16 @@ def write_outputs(ident: Identification, out: Path) -> dict[str, Path]:
     if len(ident.verdict) > 1:
         chk = ident.meta.get("check", {})
         md += [f"Checked controller: theta* of eq. (7) designed on the identified model for the disturbance "
-               f"frequencies {chk.get('frequencies')} rad/s (N = {chk.get('N')}); the H-infinity figures are "
+               f"frequencies {chk.get('frequencies')} rad/s (N = {chk.get('N')}, lambda = {chk.get('lam'):g} "
+               "rad/s); the H-infinity figures are "
                "maxima over the measured lines (a lower bound between lines).", ""]
         for row in ident.verdict.itertuples():
-            if row.holds is not None and not (isinstance(row.holds, float) and np.isnan(row.holds)):
-                where_ = f" (fails at {row.failing_w} rad/s)" if row.failing_w else ""
-                md.append(f"- eq. {row.equation}: {row.quantity} = {row.value:.4g} -> "
-                          f"{'holds' if row.holds else 'FAILS'}{where_}")
+            if not np.isfinite(row.value):
+                continue
+            judged = row.holds is not None and not (isinstance(row.holds, float) and np.isnan(row.holds))
+            verdict = f" -> {'holds' if row.holds else 'FAILS'}" if judged else ""
+            where_ = f" (fails at {row.failing_w} rad/s)" if row.failing_w else ""
+            md.append(f"- eq. {row.equation}: {row.quantity} = {row.value:.4g}{verdict}{where_}")
         md.append("")
     if len(ident.verdict):
         v = ident.verdict
