@@ -25,7 +25,7 @@ from typing import Any
 import pandas as pd
 
 from cosim.engine.errors import UserError
-from cosim.engine.suggest import did_you_mean
+from cosim.engine.model.suggest import did_you_mean
 from cosim.study.metrics import COLUMNS, Run, load_run, metrics_of
 
 
