@@ -114,7 +114,7 @@ def _start(md, v) -> str:
 def run(args: argparse.Namespace) -> int:
     path = Path(args.fmu)
     if not path.suffix.lower() == ".fmu" and not path.exists():
-        from cosim.engine.model.system import resolve_fmu_path
+        from cosim.engine.model.paramcheck import resolve_fmu_path
 
         path = resolve_fmu_path(
             args.fmu, {"fmi_version": args.fmi_version, "kind": args.kind}, Path.cwd(), "cosim inspect"

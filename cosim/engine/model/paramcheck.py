@@ -22,12 +22,34 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cosim.engine.errors import UserError
+from cosim import fmus
+from cosim.engine.errors import UserError, missing_input
 from cosim.engine.model import blocks, plugins
 from cosim.engine.model.suggest import did_you_mean
 
 if TYPE_CHECKING:
     from cosim.engine.fmi.archive import ArchiveInfo
+
+def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) -> Path:
+    """A built-in FMU name (``fmus.fmu_path``) or a file path relative to the scenario's folder."""
+    if not spec.lower().endswith(".fmu"):
+        try:
+            version, kind = comp.get("fmi_version", 2), comp.get("kind", "cs")
+            return Path(fmus.fmu_path(spec, fmi_version=version, kind=kind))
+        except (KeyError, ValueError) as exc:
+            # the names once: did_you_mean lists them when none is close (the KeyError lists them too)
+            raise UserError(
+                f"{where} key 'fmu': {spec!r} is not a built-in FMU"
+                f"{did_you_mean(spec, fmus.NAMES) if isinstance(exc, KeyError) else f' ({exc}).'} "
+                "For a file, give a path ending in .fmu."
+            ) from None
+    p = Path(spec)
+    p = p if p.is_absolute() else base / p
+    if not p.exists():
+        raise UserError(f"{where} key 'fmu': {missing_input('FMU file', spec, base)} Build it first, "
+                        "or check the path.")
+    return p
+
 
 #: checked archives by (path, size, mtime): a sweep sets the same FMU's parameters in every run
 _ARCHIVES: dict[tuple[Path, int, int], ArchiveInfo] = {}
@@ -180,7 +202,6 @@ def fmu_archive(
     section coefficients.
     """
     from cosim.engine.fmi.archive import check_fmu_archive
-    from cosim.engine.model.system import resolve_fmu_path
 
     path = resolve_fmu_path(ref.partition("@")[0], spec, base_dir, where).resolve()
     if path not in archives:

@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-from cosim import fmus
-from cosim.engine.errors import UserError, missing_input
+from cosim.engine.errors import UserError
 from cosim.engine.fmi.archive import check_fmu_archive
 from cosim.engine.fmi.fmu import FLOAT_TYPES, INT_TYPES, FMUComponent
 from cosim.engine.model.blocks import (
@@ -27,6 +25,7 @@ from cosim.engine.model.blocks import (
     make_block,
     settable_names,
 )
+from cosim.engine.model.paramcheck import resolve_fmu_path
 from cosim.engine.model.scenario import Scenario, split_ref
 from cosim.engine.model.suggest import did_you_mean
 
@@ -205,25 +204,6 @@ def feedthrough(comp: Any, out_port: str) -> tuple[str, ...]:
     if isinstance(comp, FMUComponent):
         return comp.feedthrough(out_port)
     return tuple(feedthrough_of(comp).get(out_port, ()))
-
-
-def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) -> Path:
-    """A built-in FMU name (``fmus.fmu_path``) or a file path relative to the scenario's folder."""
-    if not spec.lower().endswith(".fmu"):
-        try:
-            version, kind = comp.get("fmi_version", 2), comp.get("kind", "cs")
-            return Path(fmus.fmu_path(spec, fmi_version=version, kind=kind))
-        except (KeyError, ValueError) as exc:
-            raise UserError(
-                f"{where} key 'fmu': {spec!r} is not a built-in FMU ({exc})"
-                f"{did_you_mean(spec, fmus.NAMES)} For a file, give a path ending in .fmu."
-            ) from None
-    p = Path(spec)
-    p = p if p.is_absolute() else base / p
-    if not p.exists():
-        raise UserError(f"{where} key 'fmu': {missing_input('FMU file', spec, base)} Build it first, "
-                        "or check the path.")
-    return p
 
 
 def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> System:

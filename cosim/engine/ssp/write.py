@@ -27,8 +27,8 @@ from xml.sax.saxutils import quoteattr
 
 from cosim.engine.errors import UserError
 from cosim.engine.fmi.archive import ArchiveInfo, check_fmu_archive
+from cosim.engine.model.paramcheck import resolve_fmu_path
 from cosim.engine.model.scenario import Scenario, split_ref
-from cosim.engine.model.system import resolve_fmu_path
 from cosim.engine.ssp.read import ANNOTATION, COSIM_NS, INTEGER, REAL
 from cosim.engine.ssp.safexml import NS
 
