@@ -96,6 +96,7 @@ def simulate(
     isolated: bool = True,
     progress: bool = False,
     timeout: float | None = None,
+    overwrite: bool = False,
 ) -> RunResult:
     """Run a scenario and write its run folder (``signals.parquet``, ``run.json``).
 
@@ -120,6 +121,9 @@ def simulate(
     timeout : float, optional
         Seconds (isolated runs only; default ``[run] timeout``): a longer run
         is stopped with status ``"timed out"``, its rows kept.
+    overwrite : bool, default False
+        Replace a run of another scenario in the folder (by default that is
+        refused; rerunning the same scenario file into its folder is always allowed).
 
     Returns
     -------
@@ -130,16 +134,20 @@ def simulate(
     Raises
     ------
     UserError
-        Bad input (scenario, FMU, variable name), found before anything runs.
+        Bad input (scenario, FMU, variable name), found before anything runs, or
+        a folder holding another scenario's run (without ``overwrite``).
     """
+    from cosim.engine.output.runfolder import refuse_other_scenario, run_folder
     from cosim.engine.run import run_scenario, run_scenario_isolated
 
+    sc = _as_scenario(scenario)
+    if not overwrite:
+        refuse_other_scenario(run_folder(sc, out_dir), sc.source, sc.run["name"])
     if isolated:
-        sc = _as_scenario(scenario)
         return run_scenario_isolated(sc, out_dir=out_dir, progress=progress, timeout=timeout)
     if timeout is not None:
         raise UserError("simulate: a timeout needs isolated=True (a run in this process cannot be stopped)")
-    return run_scenario(_as_scenario(scenario), out_dir=out_dir, progress=progress)
+    return run_scenario(sc, out_dir=out_dir, progress=progress)
 
 
 def read_signals(path: PathLike, columns: list[str] | None = None) -> pd.DataFrame:
@@ -170,7 +178,7 @@ def read_signals(path: PathLike, columns: list[str] | None = None) -> pd.DataFra
 
 def report(
     run_dirs: Iterable[PathLike],
-    out_dir: PathLike = "report",
+    out_dir: PathLike | None = None,
     *,
     signal: str | None = None,
     windows=None,
@@ -185,9 +193,11 @@ def report(
     run_dirs : iterable of str or path-like
         Run folders written by ``simulate`` or ``cosim run`` (failed runs too:
         their signals up to the failure are reported).
-    out_dir : str or path-like, default "report"
+    out_dir : str or path-like, optional
         Where ``metrics.csv``, ``summary.md``, ``report.html`` and
-        ``figures/`` go.
+        ``figures/`` go; default ``report`` next to the runs (in the folder
+        that holds them: ``runs/report`` for ``runs/n10`` and ``runs/n50``),
+        so a report never lands on another one in the current folder.
     signal : str, optional
         The recorded output to measure (default: each scenario's ``[report] signal``, else ``y``).
     windows : dict or list, optional
@@ -218,10 +228,22 @@ def report(
         raise UserError("report: give at least one run folder")
     for d in dirs:  # bad input first, with the folder named
         load_run(d)
+    if out_dir is None:
+        out_dir = default_report_dir(dirs)
     if Path(out_dir).exists() and not Path(out_dir).is_dir():
         raise UserError(f"--out {out_dir}: exists and is not a folder")
     return write_report(dirs, out_dir, signal=signal, windows=windows, robustness=robustness,
                         figures=figures, progress=progress)
+
+
+def default_report_dir(run_dirs: Iterable[PathLike]) -> Path:
+    """``report`` in the folder that holds the runs (their common parent), relative as they were given."""
+    parents = [os.path.dirname(os.path.normpath(os.fspath(d))) or "." for d in run_dirs]
+    try:
+        common = os.path.commonpath(parents)
+    except ValueError:  # relative and absolute mixed
+        common = os.path.commonpath([os.path.abspath(p) for p in parents])
+    return Path(common) / "report"
 
 
 def sweep(

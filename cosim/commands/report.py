@@ -14,8 +14,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     from cosim.commands.compare import add_window_options  # noqa: PLC0415
 
     parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR", help="run folders written by `cosim run`")
-    parser.add_argument("--out", default="report", metavar="DIR",
-                        help="where metrics.csv, summary.md, report.html and figures/ go (default: report)")
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help="where metrics.csv, summary.md, report.html and figures/ go (default: report/ "
+                        "next to the runs, in the folder that holds them)")
     add_window_options(parser)
     parser.add_argument("--no-robustness", action="store_true",
                         help="skip the robustness figures (the theta* design, a few seconds per design)")
@@ -28,6 +29,8 @@ def run(args: argparse.Namespace) -> int:
     from cosim.engine.output.runfolder import recover_if_dead  # noqa: PLC0415
     from cosim.study.report import format_headline, load_run, read_headline  # noqa: PLC0415
 
+    if args.out is None:
+        args.out = str(cosim.api.default_report_dir(args.run_dirs))
     for d in args.run_dirs:
         recover_if_dead(d)  # a folder left "running" by a dead process becomes a readable one first
     html = cosim.report(args.run_dirs, args.out, signal=args.signal, windows=args.windows,

@@ -25,8 +25,11 @@ def add_set_option(parser: argparse.ArgumentParser, help_: str) -> None:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenario", help="scenario TOML file")
-    parser.add_argument("--out", help="run folder (default: the scenario's [run] output)")
+    parser.add_argument("scenario", help="a scenario: a TOML file, an .ssp, or an unpacked SSP folder")
+    parser.add_argument("--out", help="run folder (default: the scenario's [run] output; relative to the "
+                        "current folder)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace a run of another scenario in the folder (refused by default)")
     add_set_option(parser, "change a parameter (TOML value syntax; repeatable), e.g. --set ctrl.N=30")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -97,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
     if args.timeout is not None and not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise UserError(f"--timeout {args.timeout}: must be a positive number of seconds.")
     res = cosim.simulate(
-        scenario, out_dir=args.out, isolated=True, progress=not args.no_progress, timeout=args.timeout
+        scenario, out_dir=args.out, isolated=True, progress=not args.no_progress, timeout=args.timeout,
+        overwrite=args.overwrite,
     )
     line = summary_line(scenario, res)
     if res.status in ("ok", "terminated"):  # terminated: the model ended the run (terminateSimulation)

@@ -318,6 +318,7 @@ def _write_run_json(
         "blocks": source_hashes(system.components),  # SHA-256 of each user block's source file
         "started": started,
         "source": system.scenario.source,
+        "source_path": runfolder.scenario_identity(system.scenario.source),
     }
     doc.update(extra or {})
     doc.update(context.get("run_json", {}))  # what the tables' hooks want on record

@@ -235,16 +235,17 @@ def make_figures(runs, fig_dir: Path, progress=None) -> list[Figure]:
             for r in with_y]
     if len(with_y) > 1:
         todo.append(("outputs together", lambda: plot_outputs_together(with_y, fig_dir / "y_all.png")))
-    todo += [("adaptation", lambda: plot_adaptation(with_y, fig_dir / "adaptation.png")),
-             ("spectra", lambda: plot_spectra(with_y, fig_dir / "spectra.png"))]
+    if with_y:  # both need the output: without it there is nothing to draw (or to announce)
+        todo += [("adaptation", lambda: plot_adaptation(with_y, fig_dir / "adaptation.png")),
+                 ("spectra", lambda: plot_spectra(with_y, fig_dir / "spectra.png"))]
     if any(uses_fig2_models(r) for r in runs):
         todo.append(("Fig. 2 Bode plot", lambda: plot_bode(fig_dir / "bode_fig2.png")))
-    for k, (what, draw) in enumerate(todo, 1):
-        if progress is not None:
-            progress(f"figure {k}/{len(todo)}: {what}")
+    for what, draw in todo:
         fig = draw()
-        if fig is not None:
+        if fig is not None:  # said once it is on disk: a figure that does not apply is never claimed
             out.append(fig)
+            if progress is not None:
+                progress(f"figure {len(out)}: {what} ({fig.path.name})")
     return out
 
 

@@ -248,11 +248,12 @@ def write_report(
     for k, run in enumerate(runs, 1):
         rob = None
         if robustness:
-            _say(progress, f"robustness figures {k}/{len(runs)} ({run.name})")
             try:
                 rob = robustness_of(run)
             except Exception as exc:  # a figure we cannot compute is left out and said so, never faked
                 notes.append(f"{run.name}: robustness figures not computed ({type(exc).__name__}: {exc})")
+            if rob is not None:  # said when there are some: most runs have none (not our plant or G0)
+                _say(progress, f"robustness figures of {run.name} ({k}/{len(runs)})")
         if rob is not None:
             if all(r is not rob for r in robust):
                 rob.runs = []
@@ -292,6 +293,9 @@ def write_report(
 
         fig_dir.mkdir(exist_ok=True)
         figs = fig_mod.make_figures(runs, fig_dir, progress=progress)
+        if not figs:
+            notes.append("no figures: no run recorded the output the figures draw "
+                         f"({', '.join(sorted({r.roles['signal'] for r in runs}))}); see the warnings")
     _say(progress, "writing metrics.csv, summary.md and report.html")
     parts = (runs_table, headline, metrics, windows_seen, figs, robust, notes, warnings)
     (out / "summary.md").write_text(_summary_md(out, *parts))

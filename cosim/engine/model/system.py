@@ -358,6 +358,8 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                     f"(components that can: {', '.join(able) or 'none'})."
                 )
 
+    if not scenario.data["record"]:
+        scenario = record_everything(scenario, components)
     for alias, ref in scenario.data["record"].items():
         where = f"{src}: [record]"
         cname, port = canonical(components, ref)
@@ -384,6 +386,20 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                     )
     order = evaluation_order(components, connections, src)
     return System(scenario, components, connections, order)
+
+
+def record_everything(scenario: Scenario, components: dict[str, Any]) -> Scenario:
+    """The scenario with a ``[record]`` of every output of every component, as ``component.port``.
+
+    What fmpy's ``simulate_fmu`` does without an output list: a scenario that names nothing to
+    record still leaves its signals on disk (run.json shows the table it got).  The aliases keep
+    the component's name, so ``plant.y`` (G[u]) is never mistaken for the measured y of eq. (1).
+    """
+    d = scenario.to_dict()
+    for cname, c in components.items():
+        for p in ports(c)[1]:  # an FMU's array output: its element ports, a column each
+            d["record"][f"{cname}.{p}"] = f"{cname}.{p}"
+    return Scenario(d, scenario.source, scenario.base)
 
 
 def evaluation_order(

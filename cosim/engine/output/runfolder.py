@@ -99,6 +99,36 @@ def run_folder(scenario: Any, out_dir: str | os.PathLike | None = None) -> Path:
     return Path(out_dir if out_dir is not None else scenario.run["output"])
 
 
+def scenario_identity(source: str) -> str:
+    """What makes two runs "the same scenario": its file, as an absolute path (``<dict>`` as is)."""
+    return source if source.startswith("<") else str(Path(source).resolve())
+
+
+def refuse_other_scenario(folder: str | os.PathLike, source: str, name: str) -> None:
+    """``UserError`` (exit 2) when ``folder`` holds a run of another scenario: it would be replaced.
+
+    The same scenario file (or, built in Python, the same ``[run] name``) may rerun into its own
+    folder: that is the quick iteration of ``--set`` changes.  The caller skips this check to
+    overwrite (``cosim run --overwrite``, ``cosim.simulate(..., overwrite=True)``).
+    """
+    meta = Path(folder) / RUN_JSON
+    if not meta.is_file():
+        return
+    try:
+        old = json.loads(meta.read_text())
+    except (OSError, ValueError):
+        return  # not a readable run: nothing of value to protect from this run's own files
+    old_id = old.get("source_path") or scenario_identity(str(old.get("source", "<dict>")))
+    old_name = (old.get("scenario", {}).get("run", {}) or {}).get("name")
+    if old_id == scenario_identity(source) and (not old_id.startswith("<") or old_name == name):
+        return
+    raise UserError(
+        f"--out {folder}: holds a run of another scenario ({old.get('source', '?')}, run {old_name!r}, "
+        f"status {old.get('status', '?')}, started {old.get('started', '?')}); choose another folder, or "
+        "replace it with --overwrite (in Python: overwrite=True)."
+    )
+
+
 def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int = 2) -> None:
     """Write JSON so that a reader sees the old file or the whole new one, never half.
 

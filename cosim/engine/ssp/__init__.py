@@ -113,6 +113,8 @@ def expand_system(d: dict[str, Any], source: str, base: Path) -> dict[str, Any]:
             )
     if "record" not in d:
         d["record"] = dict(imp.record)
+    if "report" not in d and imp.report:
+        d["report"] = dict(imp.report)
     d["system"] = {
         "ssp": str(path),
         "ssv": [str(p) for p in ssv],

@@ -15,6 +15,7 @@ and its line; geometry, notes and foreign annotations are ignored.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -109,6 +110,7 @@ class Imported:
     events: list[dict[str, Any]]
     unmatched: list[str]  # parameter values that matched no variable (ignored, as the standard says)
     variant: str
+    report: dict[str, Any] = field(default_factory=dict)  # [report] hints of our annotation
 
 
 def _bool(text: str | None, node: Node, what: str) -> bool:
@@ -171,6 +173,7 @@ class Reader:
                 self._seq += 1
                 self.assign(top, name, value, node, (-1, self._seq))
         run, record, events = self.experiment(root.find("ssd:DefaultExperiment"))
+        report = self.report_hints(root.find("ssd:DefaultExperiment"))
         connections = self.connections(top)
         if "step" not in run:  # SSP has no step size: the smallest default step of the FMUs
             steps = [
@@ -190,7 +193,27 @@ class Reader:
             events=events,
             unmatched=self.unmatched,
             variant=self.ssd_name,
+            report=report,
         )
+
+    def report_hints(self, node: Node | None) -> dict[str, Any]:
+        """The ``[report]`` table an export kept in our annotation (``cosim:Report json=...``)."""
+        if node is None:
+            return {}
+        for anns in node.findall("ssd:Annotations") + node.findall("ssc:Annotations"):
+            for ann in anns.findall("ssc:Annotation"):
+                if ann.get("type") != ANNOTATION:
+                    continue
+                for r in ann.findall("cosim:Run"):
+                    for rep in r.findall("cosim:Report"):
+                        try:
+                            hints = json.loads(rep.get("json") or "{}")
+                        except ValueError as exc:
+                            raise rep.refuse(f"attribute json is not JSON ({exc}).") from None
+                        if not isinstance(hints, dict):
+                            raise rep.refuse("attribute json must hold a table of [report] hints.")
+                        return hints
+        return {}
 
     def experiment(
         self, node: Node | None

@@ -19,6 +19,7 @@ that touch them; :class:`ExportReport` says which.  A connection with
 
 from __future__ import annotations
 
+import json
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -289,6 +290,9 @@ def _ssd(scenario: Scenario, entries, connectors, conns, has_params: bool, recor
             text = str(v).lower() if isinstance(v, bool) else _real(v) if isinstance(v, float) else str(v)
             attrs += f" value={q(text)} type={q(typ)}"
         lines.append(f"          <cosim:Event {attrs}/>")
+    if scenario.data.get("report"):  # the hints the summary and the report measure with (windows, ...)
+        text = json.dumps(scenario.data["report"], sort_keys=True, allow_nan=False)
+        lines.append(f"          <cosim:Report json={q(text)}/>")
     lines += [
         "        </cosim:Run>",
         "      </ssc:Annotation>",
