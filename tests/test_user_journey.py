@@ -184,3 +184,89 @@ def test_2_cosim_identify_in_python(tmp_path):
     chk = json.loads((tmp_path / "id" / "model.json").read_text())["check"]
     assert (chk["N"], chk["lam"], chk["frequencies"]) == (20, 200.0, [37.3, 111.9])
     assert "identify" in cosim.__all__
+
+
+# --- item 5: no [record] records every output; a report claims only what it wrote ---------------------
+
+def _short(tmp_path: Path, name: str, drop_record: bool = False) -> Path:
+    """A copy of a shipped scenario, 0.3 s long, next to the shipped ones' FMUs (built-in names)."""
+    text = (ROOT / "scenarios" / f"{name}.toml").read_text()
+    if drop_record:
+        head, _, rest = text.partition("\n[record]")
+        tail = rest.split("\n[", 1)
+        text = head + ("\n[" + tail[1] if len(tail) > 1 else "\n")
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    assert "[record]" not in path.read_text() or not drop_record
+    return path
+
+
+def test_5_without_record_every_output_is_recorded_and_the_report_claims_no_figure(tmp_path):
+    sc = _short(tmp_path, "paper_fig5", drop_record=True)
+    p = _cosim("run", str(sc), "--set", "run.stop=0.3", "--out", "runs/all", "--no-progress", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    import pandas as pd
+
+    cols = set(pd.read_parquet(tmp_path / "runs/all/signals.parquet").columns)
+    assert {"time", "plant.y", "dist.d", "dist.v", "meas.out", "ctrl.u"} <= cols, cols
+    p = _cosim("report", "runs/all", "--no-robustness", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    out = tmp_path / "runs" / "report"
+    claimed = [ln.rsplit("(", 1)[1].rstrip(")") for ln in p.stderr.splitlines() if ": figure " in ln]
+    assert sorted(claimed) == sorted(f.name for f in (out / "figures").glob("*.png")), p.stderr
+    assert "adaptation" not in p.stderr and "spectra" not in p.stderr  # nothing to draw them from
+    assert "no figures of the output: no run recorded it" in (out / "summary.md").read_text()
+
+
+def test_5_every_figure_the_report_announces_is_on_disk(short_runs, tmp_path):
+    p = _cosim("report", str(short_runs[10]), str(short_runs["no_y"]), "--out", str(tmp_path / "r"))
+    assert p.returncode == 0, p.stderr
+    claimed = [ln.rsplit("(", 1)[1].rstrip(")") for ln in p.stderr.splitlines() if ": figure " in ln]
+    assert claimed, p.stderr
+    for name in claimed:
+        assert (tmp_path / "r" / "figures" / name).is_file(), name
+    robust_said = "robustness figures of" in p.stderr
+    assert robust_said == ("## Robustness figures" in (tmp_path / "r" / "summary.md").read_text())
+
+
+# --- item 6: no silent overwrite of another scenario's run; reports next to the runs -------------------
+
+def test_6_a_run_of_another_scenario_is_not_overwritten_without_overwrite(tmp_path):
+    a, b = _short(tmp_path, "paper_fig5"), _short(tmp_path, "nominal_plant")
+    args = ("--set", "run.stop=0.2", "--out", "runs/x", "--no-progress")
+    assert _cosim("run", str(a), *args, cwd=tmp_path).returncode == 0
+    again = _cosim("run", str(a), *args, "--set", "ctrl.N=20", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr  # the same scenario into its own folder: iterate freely
+    other = _cosim("run", str(b), *args, cwd=tmp_path)
+    assert other.returncode == 2, other.stderr
+    assert "holds a run of another scenario" in other.stderr and "--overwrite" in other.stderr
+    doc = json.loads((tmp_path / "runs/x/run.json").read_text())
+    assert doc["scenario"]["components"]["ctrl"]["parameters"]["N"] == 20  # the earlier run is intact
+    assert _cosim("run", str(b), *args, "--overwrite", cwd=tmp_path).returncode == 0
+    assert json.loads((tmp_path / "runs/x/run.json").read_text())["source_path"] == str(b.resolve())
+    with pytest.raises(cosim.UserError, match="another scenario"):
+        cosim.simulate(cosim.load_scenario(a).set("run.stop", 0.2), out_dir=tmp_path / "runs/x")
+    ssp = tmp_path / "a.ssp"
+    fmu_loop = _short(tmp_path, "paper_fig5_fmu")
+    assert _cosim("export-ssp", str(fmu_loop), str(ssp), cwd=tmp_path).returncode == 0
+    p = _cosim("run", str(ssp), *args, cwd=tmp_path)  # the exported system is another scenario too
+    assert p.returncode == 2 and "another scenario" in p.stderr, p.stderr
+
+
+def test_6_report_defaults_to_a_folder_next_to_the_runs(short_runs, tmp_path):
+    p = _cosim("report", str(short_runs[10]), str(short_runs[25]), "--no-robustness", "--no-figures",
+               cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert not (tmp_path / "report").exists()
+    assert (short_runs[10].parent / "report" / "report.html").is_file()
+
+
+# --- item 7: export-ssp keeps the [report] hints ---------------------------------------------------------
+
+def test_7_exported_ssp_keeps_the_report_hints(tmp_path):
+    src = ROOT / "scenarios/paper_fig5_fmu.toml"
+    p = _cosim("export-ssp", str(src), str(tmp_path / "f.ssp"))
+    assert p.returncode == 0, p.stderr
+    sc = cosim.load_scenario(tmp_path / "f.ssp")
+    assert sc.data["report"] == cosim.load_scenario(src).data["report"]
+    assert sc.data["report"]["windows"]["steady"] == [6.5, 15.0]

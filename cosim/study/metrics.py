@@ -386,7 +386,7 @@ def _missing_warning(run: Run) -> str | None:
     if y not in cols:
         guess = [c for c in cols if c not in set(run.roles.values())]
         how = (f'[report] signal = "{guess[0]}" in the scenario (or signal="{guess[0]}" in Python, '
-               f'--signal {guess[0]} on the command line)' if guess
+               f'--signal {guess[0]} on the command line)' if len(guess) == 1  # a guess only if unique
                else '[report] signal = "<alias>"')
         missing.append(f"no output signal {y!r} (its metrics are left out); name it with {how}")
     for role, key, what in (("noise", "noise", "y_rms_over_noise and convergence times"),

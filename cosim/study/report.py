@@ -293,8 +293,8 @@ def write_report(
 
         fig_dir.mkdir(exist_ok=True)
         figs = fig_mod.make_figures(runs, fig_dir, progress=progress)
-        if not figs:
-            notes.append("no figures: no run recorded the output the figures draw "
+        if not any(r.has("y") for r in runs):
+            notes.append("no figures of the output: no run recorded it "
                          f"({', '.join(sorted({r.roles['signal'] for r in runs}))}); see the warnings")
     _say(progress, "writing metrics.csv, summary.md and report.html")
     parts = (runs_table, headline, metrics, windows_seen, figs, robust, notes, warnings)
