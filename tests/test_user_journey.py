@@ -270,3 +270,17 @@ def test_7_exported_ssp_keeps_the_report_hints(tmp_path):
     sc = cosim.load_scenario(tmp_path / "f.ssp")
     assert sc.data["report"] == cosim.load_scenario(src).data["report"]
     assert sc.data["report"]["windows"]["steady"] == [6.5, 15.0]
+
+
+# --- item 9: the small things -------------------------------------------------------------------------
+
+def test_9_inspect_messages_name_no_scenario_and_list_the_builtins_once(tmp_path):
+    p = _cosim("inspect", "nosuch.fmu", cwd=tmp_path)
+    assert p.returncode == 2 and "scenario" not in p.stderr and str(tmp_path / "nosuch.fmu") in p.stderr
+    p = _cosim("inspect", "VendorBPlant", cwd=tmp_path)
+    assert p.returncode == 2 and p.stderr.count("BeamPlant19") == 1, p.stderr
+
+
+def test_9_run_help_names_what_runs():
+    p = _cosim("run", "--help")
+    assert ".ssp" in p.stdout and "--overwrite" in p.stdout

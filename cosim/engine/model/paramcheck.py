@@ -40,7 +40,7 @@ def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) ->
             # the names once: did_you_mean lists them when none is close (the KeyError lists them too)
             raise UserError(
                 f"{where} key 'fmu': {spec!r} is not a built-in FMU"
-                f"{did_you_mean(spec, fmus.NAMES) if isinstance(exc, KeyError) else f' ({exc}).'} "
+                f"{did_you_mean(spec, fmus.NAMES) if spec not in fmus.NAMES else f' ({exc}).'} "
                 "For a file, give a path ending in .fmu."
             ) from None
     p = Path(spec)
