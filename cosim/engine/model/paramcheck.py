@@ -151,8 +151,11 @@ def block_parameters(block: str, search: Sequence[str | Path] = ()) -> tuple[str
 def _module_file(mod_name: str, search: Sequence[str | Path]) -> Path | None:
     """The source file of ``mod_name`` on ``search`` + ``sys.path``, found without importing anything."""
     parts = mod_name.split(".")
-    for folder in [*search, *sys.path]:
-        base = Path(folder or ".").joinpath(*parts)
+    roots = [Path(folder or ".").joinpath(*parts) for folder in [*search, *sys.path]]
+    top = sys.modules.get(parts[0])  # a package already imported (cosim itself, installed editable
+    for folder in getattr(top, "__path__", ()):  # through a path finder): its folders, nothing run
+        roots.append(Path(folder).joinpath(*parts[1:]))
+    for base in roots:
         for candidate in (base.with_suffix(".py"), base / "__init__.py"):
             if candidate.is_file():
                 return candidate
