@@ -284,3 +284,24 @@ def test_9_inspect_messages_name_no_scenario_and_list_the_builtins_once(tmp_path
 def test_9_run_help_names_what_runs():
     p = _cosim("run", "--help")
     assert ".ssp" in p.stdout and "--overwrite" in p.stdout
+
+
+# --- item 8: figures ----------------------------------------------------------------------------------
+
+def test_8_decimation_keeps_the_windows_end_and_every_extreme():
+    import numpy as np
+
+    from cosim.study.figures import MAX_PLOT_POINTS, envelope
+
+    n = 25_001  # 19.5:22 s at h = 1e-4, not a multiple of the bins
+    t = 19.5 + 1e-4 * np.arange(n)
+    x = np.sin(40 * t) + (np.arange(n) == n - 1) * 5.0  # a peak on the very last sample
+    tt, xx = envelope(t, x)
+    assert tt.size <= MAX_PLOT_POINTS
+    assert tt.max() == t[-1] and xx.max() == x.max() == x[-1] and xx.min() == x.min()
+
+
+def test_8_a_window_outside_every_run_is_an_error(short_runs, tmp_path):
+    p = _cosim("plot", str(short_runs[10]), "--window", "50:60", "--out", str(tmp_path / "p.png"))
+    assert p.returncode == 2 and "holds no sample of any run" in p.stderr, p.stderr
+    assert not (tmp_path / "p.png").exists()

@@ -173,6 +173,11 @@ def compare(
     return df
 
 
+def _fmt(v: Any) -> str:
+    """A parameter value for a legend: numbers in 4 significant digits (``0.01``, ``300``)."""
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
 def read_signals(run: Any, signals: Iterable[str] | None = None, window: Any = None) -> pd.DataFrame:
     """The recorded signals of one run folder as a DataFrame (``time`` + the chosen columns).
 
@@ -260,5 +265,8 @@ def write_compare(
         from cosim.study.figures import plot_overlay  # noqa: PLC0415 - matplotlib only when drawing
 
         say("drawing overlay.png")
-        files["png"] = plot_overlay(loaded, ["y"], out / "overlay.png").path
+        # curves named by what differs (ctrl.N = 10), not by folder; the folder when nothing does
+        labels = {r.name: ", ".join(f"{k} = {_fmt(run_parameters(r).get(k))}" for k in keys) or r.name
+                  for r in loaded}
+        files["png"] = plot_overlay(loaded, ["y"], out / "overlay.png", labels=labels).path
     return df, files

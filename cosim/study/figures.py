@@ -44,9 +44,10 @@ def envelope(
     if n <= max_points:
         return t, x
     bins = max_points // 2
-    m = n // bins
-    tb = t[: bins * m].reshape(bins, m)
-    xb = x[: bins * m].reshape(bins, m)
+    m = -(-n // bins)  # ceil: every sample is in a bin, the last ones too (a window keeps its end)
+    pad = bins * m - n  # the last bin is filled up with the last sample, which changes no min or max
+    tb = np.concatenate([t, np.full(pad, t[-1])]).reshape(bins, m)
+    xb = np.concatenate([x, np.full(pad, x[-1])]).reshape(bins, m)
     lo, hi = xb.argmin(axis=1), xb.argmax(axis=1)
     first = np.minimum(lo, hi)
     second = np.maximum(lo, hi)
@@ -249,13 +250,24 @@ def make_figures(runs, fig_dir: Path, progress=None) -> list[Figure]:
     return out
 
 
-def plot_overlay(runs, signals, path: Path, window: tuple[float, float] | None = None) -> Figure:
+def plot_overlay(runs, signals, path: Path, window: tuple[float, float] | None = None,
+                 labels: dict[str, str] | None = None) -> Figure:
     """Any recorded signals of any runs on one time axis: one panel per signal, every run overlaid.
 
     ``signals`` are aliases (a role such as ``y`` maps to each run's ``[report] signal``); a run
-    that did not record one is left out of that panel.  Units come from the recording.
+    that did not record one is left out of that panel.  Units come from the recording.  ``labels``
+    (run name -> legend text, e.g. ``"ctrl.N = 10"``) replace the run names; the first run's
+    markers (control on, a change) are drawn as vertical lines.  A ``window`` that holds no sample
+    of any run is a ``UserError`` naming the runs' spans.
     """
+    from cosim.engine.errors import UserError  # noqa: PLC0415
+
     signals = list(signals)
+    labels = labels or {}
+    if window is not None and not any(((r.t >= window[0]) & (r.t <= window[1])).any() for r in runs):
+        spans = ", ".join(f"{r.name} [{r.t[0]:g}, {r.t[-1]:g}] s" if r.t.size else f"{r.name} (empty)"
+                          for r in runs)
+        raise UserError(f"window {window[0]:g}:{window[1]:g} holds no sample of any run ({spans}).")
     fig, axes = plt.subplots(len(signals), 1, figsize=(9, 2.6 * len(signals) + 0.6), sharex=True,
                              squeeze=False)
     styles = ("-", "--", ":", "-.")
@@ -269,12 +281,18 @@ def plot_overlay(runs, signals, path: Path, window: tuple[float, float] | None =
                 sel = (t >= window[0]) & (t <= window[1])
                 t, x = t[sel], x[sel]
             t, x = envelope(t, x)
-            ax.plot(t, x, lw=0.7, ls=styles[(k // 10) % 4], label=f"{run.name}: {run.alias(sig)}")
+            name = labels.get(run.name, run.name)
+            # later curves thinner and translucent, so the last one drawn does not hide the others
+            plain = len(signals) == 1 and run.alias(sig) == sig
+            ax.plot(t, x, lw=1.1 if k == 0 else 0.8, alpha=1.0 if k == 0 else 0.75, ls=styles[(k // 10) % 4],
+                    label=name if plain else f"{name}: {run.alias(sig)}", zorder=len(runs) - k)
             units.add(run.unit(sig))
         unit = next(iter(units)) if len(units) == 1 else ""
         ax.set_ylabel(f"{sig} ({unit})" if unit else sig)
         ax.grid(alpha=0.3)
         if ax.get_lines():
+            if runs and runs[0].markers:
+                _mark(ax, runs[0].markers, labels=ax is axes[0, 0])
             ax.legend(fontsize=7, loc="upper right")
         else:
             ax.text(0.5, 0.5, f"no run recorded {sig!r}", transform=ax.transAxes, ha="center")
