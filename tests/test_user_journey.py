@@ -305,3 +305,37 @@ def test_8_a_window_outside_every_run_is_an_error(short_runs, tmp_path):
     p = _cosim("plot", str(short_runs[10]), "--window", "50:60", "--out", str(tmp_path / "p.png"))
     assert p.returncode == 2 and "holds no sample of any run" in p.stderr, p.stderr
     assert not (tmp_path / "p.png").exists()
+
+
+def test_7_export_writes_the_adaptive_controller_block_as_its_fmu_with_g0_from_the_model(tmp_path):
+    import numpy as np
+    import pandas as pd
+    from cosim.fmus.controller_fmu import g0_parameters
+    from cosim.fmus.plants import nominal_sections
+
+    model = tmp_path / "g0.json"
+    model.write_text(json.dumps({"sections": [{"num": list(s.num), "den": list(s.den)}
+                                              for s in nominal_sections()]}))
+    text = (ROOT / "scenarios/paper_fig5.toml").read_text().replace(
+        'G0 = "NominalPlant3"', 'G0 = "g0.json"')
+    (tmp_path / "s.toml").write_text(text)
+    p = _cosim("export-ssp", "s.toml", "s.ssp", "--set", "run.stop=0.3", "--set", "ctrl.t_on=0.1",
+               cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    said = (p.stdout + p.stderr).splitlines()
+    assert not [ln for ln in said if "left out" in ln and "ctrl" in ln], said
+    sc = cosim.load_scenario(tmp_path / "s.ssp")
+    ctrl = sc.components["ctrl"]
+    assert Path(ctrl["fmu"]).name == "AdaptiveController.fmu"
+    for k, v in g0_parameters(nominal_sections()).items():
+        assert ctrl["parameters"][k] == v, k
+    assert ctrl["parameters"]["N"] == 50 and ctrl["parameters"]["h"] == 1e-4
+    ours = _cosim("run", "s.toml", "--set", "run.stop=0.3", "--set", "ctrl.t_on=0.1", "--out", "toml",
+                  "--no-progress", cwd=tmp_path)
+    assert ours.returncode == 0, ours.stderr
+    ssp = _cosim("run", "s.ssp", "--out", "ssp", "--no-progress", cwd=tmp_path)
+    assert ssp.returncode == 0, ssp.stderr
+    a = pd.read_parquet(tmp_path / "toml/signals.parquet")
+    b = pd.read_parquet(tmp_path / "ssp/signals.parquet")
+    assert len(a) == len(b)
+    np.testing.assert_allclose(b["u"], a["u"], rtol=0, atol=1e-9 * np.abs(a["u"]).max())

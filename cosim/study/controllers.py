@@ -93,8 +93,13 @@ def resolve_G0(value: Any, base: Path, where: str, identified: Path | None = Non
         raise UserError(
             f"{where} key 'parameters.G0': must be a plant name or a model JSON path, got {value!r}."
         )
+    return cascade(resolve_G0_sections(value, base, where))
+
+
+def resolve_G0_sections(value: str, base: Path, where: str) -> list[Section]:
+    """G0 as its sections: a plant name of ``fmus.plants`` or a model JSON path (relative to ``base``)."""
     if value in plants.PLANTS:
-        return cascade(plants.PLANTS[value]())
+        return list(plants.PLANTS[value]())
     path = Path(value)
     if not path.is_absolute():
         path = base / path
@@ -118,7 +123,49 @@ def resolve_G0(value: Any, base: Path, where: str, identified: Path | None = Non
             f"{where} key 'parameters.G0': model file {str(path)!r} is not a valid model JSON "
             f'({exc}); expected {{"sections": [{{"num": [...], "den": [...]}}, ...]}}.'
         ) from None
-    return cascade(sections)
+    return sections
+
+
+#: AdaptiveController parameters the controller FMU has under the same name (cosim.fmus.controller_fmu)
+_FMU_SCALARS = ("N", "lam", "delta0", "P0", "p_min", "theta_max", "sigma", "u_max", "t_on", "t_freeze",
+                "tau0", "monitor_every", "reset_below")
+
+
+def adaptive_fmu_form(params: dict[str, Any], h: float, base: Path, where: str):
+    """``block = "AdaptiveController"`` as the AdaptiveController FMU, for ``cosim export-ssp``.
+
+    The FMU runs the same C law (``controller/c/adaptive_law.c``); G0 (a plant name or a model JSON)
+    becomes its section parameters (``cosim.fmus.controller_fmu.g0_parameters``), ``h`` the run's step.
+    """
+    from cosim.controller._kernel import SIGNAL_NAMES  # noqa: PLC0415
+    from cosim.fmus.controller_fmu import NMAX, g0_parameters  # noqa: PLC0415
+
+    G0 = params.pop("G0", "NominalPlant3")
+    if G0 == "identified":
+        raise UserError('G0 = "identified" is made by a run; export the scenario with G0 = the model '
+                        "JSON that run wrote (<run>/identify/model.json)")
+    if not isinstance(G0, str):
+        raise UserError(f"parameters.G0: a plant name or a model JSON path, got {G0!r}")
+    try:
+        out: dict[str, Any] = dict(g0_parameters(resolve_G0_sections(G0, base, where)))
+    except ValueError as exc:
+        raise UserError(f"parameters.G0: {exc}") from None
+    out["h"] = float(h)
+    theta0 = params.pop("theta0", None)
+    if theta0 is not None:
+        theta0 = [float(x) for x in np.ravel(theta0)]
+        if len(theta0) > NMAX + 1:
+            raise UserError(f"parameters.theta0: the FMU takes at most {NMAX + 1} values")
+        out.update({f"theta0_{i}": x for i, x in enumerate(theta0)})
+    if params.get("regressor", "loop") != "loop":
+        raise UserError("the controller FMU has the regressor of the sampled loop only (regressor = 'loop')")
+    params.pop("regressor", None)
+    other = [k for k in params if k not in _FMU_SCALARS]
+    if other or isinstance(params.get("P0"), list):
+        raise UserError(f"the controller FMU has no parameter {(other or ['P0 (a matrix)'])[0]!r}")
+    out.update({k: v for k, v in params.items() if v is not None})
+    ports = {"y": "y", "u": "u", **{n: n for n in SIGNAL_NAMES if n not in ("u", "y")}}
+    return "AdaptiveController", out, ports
 
 
 def make_controller(
@@ -140,3 +187,4 @@ def register() -> None:
     """Register both controller kinds with the engine (called from ``cosim.study.plugin``)."""
     for kind, cls in CONTROLLERS.items():
         plugins.register_block(kind, functools.partial(make_controller, kind), signature=cls)
+    plugins.register_fmu_form("AdaptiveController", adaptive_fmu_form)

@@ -52,6 +52,10 @@ class Table:
 
 BLOCK_KINDS: dict[str, BlockKind] = {}
 TABLES: dict[str, Table] = {}
+#: block kind -> its FMU form for ``cosim export-ssp``: ``form(params, h, base, where)`` gives
+#: ``(built-in FMU name, FMU parameters, block port -> FMU variable)``, or raises ``UserError`` saying
+#: why this block cannot be written as that FMU
+FMU_FORMS: dict[str, Callable[..., tuple[str, dict[str, Any], dict[str, str]]]] = {}
 _loaded = False
 
 
@@ -65,6 +69,16 @@ def register_block(
 def register_table(name: str, check=None, prepare=None, for_validation=None) -> None:
     """Accept a top-level scenario table ``[name]`` with these hooks (see the module docstring)."""
     TABLES[name] = Table(check, prepare, for_validation)
+
+
+def register_fmu_form(name: str, form: Callable[..., tuple[str, dict[str, Any], dict[str, str]]]) -> None:
+    """Let ``cosim export-ssp`` write ``block = "name"`` as one of the built-in FMUs (see FMU_FORMS)."""
+    FMU_FORMS[name] = form
+
+
+def fmu_forms() -> dict[str, Callable[..., tuple[str, dict[str, Any], dict[str, str]]]]:
+    load()
+    return FMU_FORMS
 
 
 def load() -> None:

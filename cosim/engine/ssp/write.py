@@ -28,6 +28,7 @@ from xml.sax.saxutils import quoteattr
 
 from cosim.engine.errors import UserError
 from cosim.engine.fmi.archive import ArchiveInfo, check_fmu_archive
+from cosim.engine.model import plugins
 from cosim.engine.model.paramcheck import resolve_fmu_path
 from cosim.engine.model.scenario import Scenario, split_ref
 from cosim.engine.ssp.read import ANNOTATION, COSIM_NS, INTEGER, REAL
@@ -104,6 +105,13 @@ def export_ssp(scenario: Scenario, out: str | Path) -> ExportReport:
             entries[name] = _Entry(info, comp.get("kind"), _port_map(comp, info), dict(comp["parameters"]))
             continue
         form = _fmu_form(comp["block"], comp["parameters"])
+        study_form = plugins.fmu_forms().get(comp["block"])
+        if form is None and study_form is not None:
+            try:  # a study's block with an FMU of its own (the adaptive controller)
+                form = study_form(dict(comp["parameters"]), scenario.run["step"], scenario.base, where)
+            except UserError as exc:
+                left_out[name] = f"block {comp['block']!r}: {exc}"
+                continue
         if form is None:
             left_out[name] = f"block {comp['block']!r} has no FMU form"
             continue
