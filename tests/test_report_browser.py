@@ -67,7 +67,7 @@ def test_report_renders_images_decode_and_nothing_overflows(browser, page, width
     browser.set_window_size(width, 900)
     browser.get(page.as_uri())
     assert browser.execute_script("return document.readyState") == "complete"
-    assert browser.title == "Run report"
+    assert browser.title == "Report: adaptive, frozen_with_a_long_name_that_widens_tables, short"
     images = browser.execute_script(
         "return Array.from(document.images).map(i => [i.alt, i.complete, i.naturalWidth, i.naturalHeight])")
     assert len(images) >= 5

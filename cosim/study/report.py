@@ -15,6 +15,7 @@ import base64
 import html
 import math
 from collections.abc import Callable
+from datetime import UTC
 from pathlib import Path
 from typing import Any
 
@@ -298,10 +299,32 @@ def write_report(
                          f"({', '.join(sorted({r.roles['signal'] for r in runs}))}); see the warnings")
     _say(progress, "writing metrics.csv, summary.md and report.html")
     parts = (runs_table, headline, metrics, windows_seen, figs, robust, notes, warnings)
-    (out / "summary.md").write_text(_summary_md(out, *parts))
+    title, about = report_header(runs)
+    (out / "summary.md").write_text(_summary_md(out, *parts, title=title, about=about))
     html_path = out / "report.html"
-    html_path.write_text(_report_html(*parts))
+    html_path.write_text(_report_html(*parts, title=title, about=about))
     return html_path
+
+
+def report_header(runs: list[Run]) -> tuple[str, str]:
+    """The report's title (the runs it compares) and a line naming their plants, G0 and the date."""
+    names = [r.name for r in runs]
+    shown = ", ".join(names[:6]) + (f" and {len(names) - 6} more" if len(names) > 6 else "")
+    fmus_: dict[str, None] = {}
+    g0s: dict[str, None] = {}
+    for r in runs:
+        for cname, comp in (r.scenario.get("components", {}) or {}).items():
+            if "fmu" in comp:
+                fmus_[f"{cname} = {Path(str(comp['fmu'])).stem}"] = None
+            g0 = (comp.get("parameters", {}) or {}).get("G0")
+            if isinstance(g0, str):
+                g0s[f"{cname}: G0 = {g0}"] = None
+    from datetime import datetime  # noqa: PLC0415
+
+    when = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    about = "; ".join(x for x in (
+        f"FMUs: {', '.join(fmus_)}" if fmus_ else "", ", ".join(g0s), f"written {when}") if x)
+    return f"Report: {shown or 'no runs'}", about + "."
 
 
 def _robustness_frame(rob: Robustness) -> pd.DataFrame:
@@ -313,8 +336,10 @@ def _robustness_frame(rob: Robustness) -> pd.DataFrame:
     return t
 
 
-def _summary_md(out: Path, runs_table, headline, metrics, windows, figs, robust, notes, warnings) -> str:
-    parts = ["# Run report\n", "## Headline metrics\n", markdown_table(headline, index=False)]
+def _summary_md(out: Path, runs_table, headline, metrics, windows, figs, robust, notes, warnings, *,
+                title: str = "Run report", about: str = "") -> str:
+    parts = [f"# {title}\n", f"\n{about}\n\n" if about else "", "## Headline metrics\n",
+             markdown_table(headline, index=False)]
     parts += ["\n## Runs\n", markdown_table(runs_table, index=False)]
     parts += [f"\n- warning: {w}\n" for w in warnings]
     parts += ["\n## Whole run\n", markdown_table(pivot_window(metrics, RUN_WINDOW))]
@@ -352,9 +377,11 @@ def _embed_png(path: Path) -> str:
     return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
-def _report_html(runs_table, headline, metrics, windows, figs, robust, notes, warnings) -> str:
+def _report_html(runs_table, headline, metrics, windows, figs, robust, notes, warnings, *,
+                 title: str = "Run report", about: str = "") -> str:
     esc = html.escape
-    body = ["<h1>Run report</h1>", "<h2>Headline metrics</h2>", _html_table(headline, index=False)]
+    body = [f"<h1>{esc(title)}</h1>", f"<p>{esc(about)}</p>" if about else "", "<h2>Headline metrics</h2>",
+            _html_table(headline, index=False)]
     runs_html = _html_table(runs_table, index=False)
     body.append(runs_html.replace("<td>failed</td>", '<td class="failed">failed</td>'))
     if warnings:
@@ -386,6 +413,6 @@ def _report_html(runs_table, headline, metrics, windows, figs, robust, notes, wa
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         '<meta name="viewport" content="width=device-width, initial-scale=1">'
-        "<title>Run report</title>"
+        f"<title>{esc(title)}</title>"
         f"<style>{_CSS}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n"
     )
