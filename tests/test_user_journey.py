@@ -342,7 +342,8 @@ def test_7_export_writes_the_adaptive_controller_block_as_its_fmu_with_g0_from_t
 
 
 def test_8_report_header_names_runs_plant_g0_and_date(short_runs, tmp_path):
-    html_path = cosim.report([short_runs[10], short_runs[25]], tmp_path / "r", robustness=False, figures=False)
+    html_path = cosim.report([short_runs[10], short_runs[25]], tmp_path / "r", robustness=False,
+                             figures=False)
     md = (tmp_path / "r" / "summary.md").read_text()
     assert md.startswith("# Report: n10, n25\n")
     assert "plant = BeamPlant19" in md and "ctrl: G0 = NominalPlant3" in md and " UTC" in md
