@@ -2,19 +2,23 @@
 
 A scenario (a TOML file, or a ``Scenario`` built in code) names FMUs and
 blocks, connects them and says what to record; ``simulate`` runs it into a
-run folder (``signals.parquet`` + ``run.json``); ``report`` compares run
+run folder (``signals.parquet`` + ``run.json``); ``identify`` fits a nominal
+model G0 of a plant FMU and checks the controller on it; ``compare`` puts the
+metrics of any runs in one tidy DataFrame, ``plot`` overlays their signals,
+``export_csv`` writes them as CSV; ``report`` writes the HTML report of run
 folders; ``sweep`` runs a parameter study on Dask.  The same functions are
-behind the ``cosim`` command line (``cosim run``, ``validate``, ``report``,
-``sweep``, ``paper``, ``examples``).
+behind the ``cosim`` command line (``cosim run``, ``validate``, ``identify``,
+``compare``, ``plot``, ``export``, ``report``, ``sweep``, ``paper``, ``examples``).
 
 Examples
 --------
 >>> import cosim
->>> sc = cosim.load_scenario("scenarios/paper_fig5.toml").set("ctrl.N", 30)  # doctest: +SKIP
+>>> sc = cosim.load_scenario("scenarios/paper_fig5.toml").set("ctrl.N", 30)  # new  # doctest: +SKIP
 >>> cosim.validate(sc)                                   # raises cosim.UserError  # doctest: +SKIP
 >>> res = cosim.simulate(sc, out_dir="runs/n30")         # in a child process  # doctest: +SKIP
 >>> df = res.signals()                                   # pandas DataFrame  # doctest: +SKIP
->>> cosim.report([res.out_dir, "runs/n50"], out_dir="report")  # doctest: +SKIP
+>>> df = cosim.compare([res.out_dir, "runs/n50"])  # tidy metrics  # doctest: +SKIP
+>>> cosim.report([res.out_dir, "runs/n50"])          # runs/report/  # doctest: +SKIP
 >>> table = cosim.sweep("scenarios/sweep_small.toml", workers=2)  # doctest: +SKIP
 
 The packages below this API: ``cosim.engine`` (the generic FMI

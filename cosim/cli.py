@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import re
 import sys
 
 from cosim.engine.errors import SimulationError, UserError
@@ -57,6 +58,12 @@ def _version() -> str:
     return f"cosim {cosim.__version__}"
 
 
+def plain_text(rst: str) -> str:
+    """A docstring's reST as a terminal shows it: roles and double backquotes dropped."""
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", rst)
+    return re.sub(r"``([^`]+)``", r"\1", text)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cosim", description=DESCRIPTION, epilog=EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -66,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
         mod = importlib.import_module(module)
         # the command's description: its module docstring after the usage line
         doc = (mod.__doc__ or "").strip().split("\n", 1)
-        detail = doc[1].strip() if len(doc) > 1 else ""
+        detail = plain_text(doc[1].strip()) if len(doc) > 1 else ""
         p = sub.add_parser(name, help=help_, description=help_[0].upper() + help_[1:] + "."
                            + (f"\n\n{detail}" if detail else ""),
                            formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -348,3 +348,17 @@ def test_8_report_header_names_runs_plant_g0_and_date(short_runs, tmp_path):
     assert md.startswith("# Report: n10, n25\n")
     assert "plant = BeamPlant19" in md and "ctrl: G0 = NominalPlant3" in md and " UTC" in md
     assert "<title>Report: n10, n25</title>" in html_path.read_text()
+
+
+def test_9_help_shows_no_rest_markup():
+    for cmd in ("examples", "report", "run", "compare"):
+        p = _cosim(cmd, "--help")
+        assert p.returncode == 0 and ":func:" not in p.stdout and "``" not in p.stdout, p.stdout
+
+
+def test_9_the_public_api_lists_compare_plot_export_csv_identify_and_not_sys():
+    assert {"compare", "plot", "export_csv", "identify"} <= set(cosim.__all__)
+    for name in ("compare", "plot", "export_csv", "identify"):
+        assert name in cosim.__doc__, name
+    assert "sys" not in dir(cosim) or "sys" not in cosim.__all__
+    assert not hasattr(cosim, "sys")
