@@ -362,3 +362,11 @@ def test_9_the_public_api_lists_compare_plot_export_csv_identify_and_not_sys():
         assert name in cosim.__doc__, name
     assert "sys" not in dir(cosim) or "sys" not in cosim.__all__
     assert not hasattr(cosim, "sys")
+
+
+def test_6_an_ssp_in_another_folder_runs_from_here(tmp_path):
+    (tmp_path / "out").mkdir()
+    src = str(ROOT / "scenarios/paper_fig5_fmu.toml")
+    assert _cosim("export-ssp", src, "out/f.ssp", cwd=tmp_path).returncode == 0
+    p = _cosim("validate", "out/f.ssp", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr

@@ -301,7 +301,8 @@ def load_scenario(path: str | Path) -> Scenario:
     from cosim.engine.ssp import is_ssp, scenario_dict
 
     if is_ssp(path):  # an SSP alone: its system with its default experiment
-        return Scenario(scenario_dict(path), str(path), path.resolve().parent)
+        # the .ssp absolute: the table names it relative to its own folder otherwise (runs/x/a.ssp twice)
+        return Scenario(scenario_dict(path.resolve()), str(path), path.resolve().parent)
     data = read_toml(path, "scenario file")
     try:
         return Scenario(data, str(path), path.resolve().parent)
