@@ -82,6 +82,19 @@ def test_wheel_in_a_fresh_venv_runs_the_shipped_scenarios_from_an_empty_folder(t
     assert p.stdout.startswith("ok: paper_fig5, 1000 steps"), p.stdout
     assert (pkg / "fmus" / "_build" / "fmi2_cs" / "BeamPlant19.fmu").is_file()  # built on first use, there
 
+    # bring your own plant, as the README says, in the folder `cosim examples` wrote (issue 25)
+    ex = empty / "ex"
+    _run([str(venv / "bin" / "python"), "thirdparty/build.py"], cwd=ex, env=env)
+    _run([cli, "identify", "thirdparty/VendorPlant.fmu", "--input", "cmd", "--output", "los_x", "--order", "3",
+          "--band", "1:600", "--out", "runs/id"], cwd=ex, env=env)
+    text = (ex / "thirdparty_plant.toml").read_text()
+    (ex / "my.toml").write_text(text.replace('G0 = "NominalPlant3"', 'G0 = "runs/id/model.json"'))
+    _run([cli, "validate", "my.toml"], cwd=ex, env=env)
+    p = _run([cli, "run", "my.toml", "--set", "run.stop=2", "--no-progress"], cwd=ex, env=env)
+    assert p.stdout.startswith("ok: my, 20000 steps"), p.stdout
+    _run([cli, "report", "runs/my", "--no-robustness"], cwd=ex, env=env)
+    assert (ex / "runs" / "report" / "report.html").is_file()
+
     # the same run from the checkout: bit-identical
     sc = cosim.load_scenario(ROOT / "scenarios" / "paper_fig5.toml")
     sc = sc.set("run.stop", 0.1).set("ctrl.t_on", 0.02)
