@@ -85,8 +85,8 @@ def test_wheel_in_a_fresh_venv_runs_the_shipped_scenarios_from_an_empty_folder(t
     # bring your own plant, as the README says, in the folder `cosim examples` wrote (issue 25)
     ex = empty / "ex"
     _run([str(venv / "bin" / "python"), "thirdparty/build.py"], cwd=ex, env=env)
-    _run([cli, "identify", "thirdparty/VendorPlant.fmu", "--input", "cmd", "--output", "los_x", "--order", "3",
-          "--band", "1:600", "--out", "runs/id"], cwd=ex, env=env)
+    _run([cli, "identify", "thirdparty/VendorPlant.fmu", "--input", "cmd", "--output", "los_x",
+          "--order", "3", "--band", "1:600", "--out", "runs/id"], cwd=ex, env=env)
     text = (ex / "thirdparty_plant.toml").read_text()
     (ex / "my.toml").write_text(text.replace('G0 = "NominalPlant3"', 'G0 = "runs/id/model.json"'))
     _run([cli, "validate", "my.toml"], cwd=ex, env=env)
