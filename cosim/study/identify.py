@@ -260,7 +260,9 @@ def identify_plant(component: dict[str, Any], input: str, output: str, *, h: flo
     except ValueError as e:
         raise UserError(f"{source}: cannot fit order {order} over {band}: {e}.") from None
     ctrl = None
-    if frequencies is None:
+    asked = frequencies is not None
+    check_note = ""
+    if not asked:
         frequencies = list(DEFAULT_CHECK_FREQUENCIES)
     from cosim.controller.adaptive import DEFAULT_LAM
 
@@ -270,16 +272,19 @@ def identify_plant(component: dict[str, Any], input: str, output: str, *, h: flo
 
         try:
             ctrl = theta_star(fit.ss(), list(frequencies), N=N, lam=lam)
-        except ValueError as e:
-            raise UserError(f"{source}: cannot design theta* for the check on the identified model: "
-                            f"{e}.") from None
+        except Exception as e:  # noqa: BLE001 - the default check must not cost the user the model
+            if asked:
+                raise UserError(f"{source}: cannot design theta* for the check on the identified model: "
+                                f"{e}.") from None
+            check_note = f"theta* of the default check could not be designed on this model ({e})"
+            frequencies = []
     per, verdict = ci.robustness_check(frf, fit.sections, ctrl, omegas=frequencies or None, v0=v0)
     meta = {"source_fmu": source_fmu, "input": input, "output": output, "h": h, "periods": periods,
             "settle_periods": settle_periods, "excitation": exc.kind, "n_lines": int(exc.lines.size),
             "measure_band": [float(frf.w.min()), float(frf.w.max())], "rms": rms, "noise_rms": noise_rms,
             "seed": seed, "crest_factor": exc.crest_factor,
             "check": {"frequencies": list(frequencies or []), "N": N, "lam": lam, "v0": v0,
-                      "verdict": verdict.to_dict(orient="records")},
+                      "note": check_note, "verdict": verdict.to_dict(orient="records")},
             "max_abs_Delta_m_measured_band": float(per["abs_Delta_m"].max()),
             "note": "continuous-time model; fitted to the ZOH-sampled response at h (controller.identify)"}
     ident = Identification(fit=fit, frf=frf, excitation=exc, per_frequency=per, verdict=verdict, meta=meta)
@@ -307,6 +312,8 @@ def write_outputs(ident: Identification, out: Path) -> dict[str, Path]:
           f"over the measured band {ident.frf.w.min():.4g}-{ident.frf.w.max():.4g} rad/s: "
           f"max |Delta_m| = {ident.per_frequency['abs_Delta_m'].max():.3g} at "
           f"{ident.frf.w[int(np.argmax(ident.per_frequency['abs_Delta_m']))]:.4g} rad/s.", ""]
+    if ident.meta.get("check", {}).get("note"):
+        md += [f"Note: {ident.meta['check']['note']}; Delta_m only.", ""]
     if len(ident.verdict) > 1:
         chk = ident.meta.get("check", {})
         md += [f"Checked controller: theta* of eq. (7) designed on the identified model for the disturbance "
