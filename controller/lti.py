@@ -7,14 +7,25 @@ well-conditioned (balanced) form; nothing here expands a polynomial.
 from __future__ import annotations
 
 import functools
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import control
 import numpy as np
 import scipy.linalg
 
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, float]
+
+
+def is_lti(obj: Any) -> bool:
+    """Whether ``obj`` is a python-control LTI object, without importing python-control.
+
+    An object of that class can exist only once the package is imported, so
+    the run-time path (tuples and sections) never loads it and its imports
+    (scipy.signal, matplotlib).
+    """
+    control = sys.modules.get("control")
+    return control is not None and isinstance(obj, control.LTI)
 
 
 def as_ss(sys: Any) -> SS:
@@ -29,9 +40,13 @@ def as_ss(sys: Any) -> SS:
         A, B, C, D = (np.asarray(m, float) for m in sys)
     elif isinstance(sys, Sequence) and sys and all(hasattr(s, "ss") for s in sys):
         # u -> s1 -> s2 -> ...: python-control builds the block-triangular series realization
+        import control  # noqa: PLC0415
+
         casc = functools.reduce(control.series, [s.ss() for s in sys])
         A, B, C, D = (np.asarray(m, float) for m in (casc.A, casc.B, casc.C, casc.D))
-    elif isinstance(sys, control.LTI):
+    elif is_lti(sys):
+        import control  # noqa: PLC0415 - already imported: sys is one of its objects
+
         if getattr(sys, "ninputs", 1) != 1 or getattr(sys, "noutputs", 1) != 1:
             raise ValueError("need a SISO system (one input u, one output y)")
         if sys.isdtime(strict=True):
@@ -159,7 +174,7 @@ def impulse_l1(ss: Any, t_fast: float | None = None, rtol: float = 1e-6, t_max: 
 
 def as_freq_callable(G: Any) -> Callable[[np.ndarray], np.ndarray]:
     """A frequency-response callable w -> G(j w) from a callable, sections or an LTI."""
-    if callable(G) and not isinstance(G, control.LTI):
+    if callable(G) and not is_lti(G):
         return lambda w: np.asarray(G(np.asarray(w, float)), complex)
     if isinstance(G, Sequence) and G and all(hasattr(s, "freqresp") for s in G):
         def f(w: np.ndarray) -> np.ndarray:

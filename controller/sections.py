@@ -13,11 +13,17 @@ fitted G0) and the study layer; it knows nothing of FMUs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
-__all__ = ["Section", "cascade", "freqresp"]
+if TYPE_CHECKING:
+    import control
+
+__all__ = ["Section", "cascade", "cascade_abcd", "freqresp"]
+
+#: (A, B, C, D) as 2-D float arrays: B (n, 1), C (1, n), D (1, 1)
+ABCD = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -43,6 +49,12 @@ class Section:
         return len(self.den) - 1
 
     def ss(self) -> control.StateSpace:
+        """:meth:`abcd` as a python-control ``StateSpace``."""
+        import control  # noqa: PLC0415 - python-control only for callers that want its objects
+
+        return control.ss(*self.abcd())
+
+    def abcd(self) -> ABCD:
         """Scaled realization: for order 2, A = [[0, w], [-w, -a1]], w = sqrt(a0).
 
         Entries of A are O(w) instead of O(w^2) as in companion form, and the
@@ -67,7 +79,7 @@ class Section:
         # Share the gain between B and C so neither is large (the Pade sections'
         # C is ~1e5 otherwise); the transfer function is unchanged.
         beta = np.sqrt(np.abs(C).max()) if np.abs(C).max() > 0 else 1.0
-        return control.ss(A, B * beta, C / beta, np.array([[d]]))
+        return A, B * beta, C / beta, np.array([[d]])
 
     def freqresp(self, w: np.ndarray) -> np.ndarray:
         """Complex response at s = j w, evaluated from the low-degree factors."""
@@ -77,13 +89,19 @@ class Section:
 
 def cascade(sections: list[Section]) -> control.StateSpace:
     """Series connection u -> s1 -> s2 -> ... -> y as one block-triangular StateSpace."""
+    import control  # noqa: PLC0415 - python-control only for callers that want its objects
+
+    return control.ss(*cascade_abcd(sections))
+
+
+def cascade_abcd(sections: list[Section]) -> ABCD:
+    """:func:`cascade` as numpy arrays (A, B, C, D), without python-control."""
     A = np.zeros((0, 0))
     B = np.zeros((0, 1))
     C = np.zeros((1, 0))
     D = np.ones((1, 1))
     for sec in sections:
-        s = sec.ss()
-        a, b, c, d = (np.asarray(m, float) for m in (s.A, s.B, s.C, s.D))
+        a, b, c, d = (np.asarray(m, float) for m in sec.abcd())
         n, m = A.shape[0], a.shape[0]
         A_new = np.zeros((n + m, n + m))
         A_new[:n, :n] = A
@@ -93,7 +111,7 @@ def cascade(sections: list[Section]) -> control.StateSpace:
         C = np.hstack([d @ C, c])
         D = d @ D
         A = A_new
-    return control.ss(A, B, C, D)
+    return A, B, C, D
 
 
 def freqresp(sections: list[Section], w: np.ndarray) -> np.ndarray:

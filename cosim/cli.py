@@ -57,12 +57,20 @@ def _version() -> str:
     return f"cosim {cosim.__version__}"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The full parser; with ``only``, every command is listed but only that one is configured.
+
+    Configuring a command imports its module; ``cosim run`` must not pay for the imports of
+    ``cosim report`` (pandas) before it starts the run.
+    """
     parser = argparse.ArgumentParser(prog="cosim", description=DESCRIPTION, epilog=EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=_version(), help="show the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     for name, (module, help_) in COMMANDS.items():
+        if only is not None and name != only:
+            sub.add_parser(name, help=help_)
+            continue
         mod = importlib.import_module(module)
         # the command's description: its module docstring after the usage line
         doc = (mod.__doc__ or "").strip().split("\n", 1)
@@ -76,7 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    words = sys.argv[1:] if argv is None else argv
+    first = next((w for w in words if not w.startswith("-")), None)
+    parser = build_parser(first if first in COMMANDS else None)
     args = parser.parse_args(argv)
     if args.command is None:  # bare `cosim`: the help, not an error
         parser.print_help()

@@ -16,6 +16,7 @@ from .controller2x2_fmu import controller2x2_spec
 from .controller_fmu import controller_spec
 from .disturbance import disturbance_spec
 from .lti import MixingParameter, lti_spec
+from .names import NAMES, VARIANTS
 from .package import FmuSpec
 from .plants import AXES, COUPLING, COUPLING_PATTERN, MIMO_PLANTS, PLANTS
 from .sum import sum_spec
@@ -28,18 +29,6 @@ _PLANT_DESCRIPTIONS = {
     "NominalPlant3": "Nominal plant model G0(s) of eq. (20), order 3",
     "BeamPlant2x2": ("Two-axis (tip/tilt) beam-steering plant y = diag(G_x, G_y) [[1, c], [c, 1]] u: "
                      "each axis BeamPlant19 (y-axis modes 3 % higher), input cross-coupling c, order 38"),
-}
-NAMES = ("BeamPlant19", "NominalPlant3", "Disturbance", "BeamPlant2x2", "Sum2", "AdaptiveController",
-         "AdaptiveController2x2")
-#: (fmi_version, kind) variants built for each name.
-VARIANTS = {
-    "BeamPlant19": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
-    "NominalPlant3": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
-    "Disturbance": ((2, "cs"), (3, "cs")),
-    "BeamPlant2x2": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
-    "Sum2": ((2, "cs"), (3, "cs")),
-    "AdaptiveController": ((2, "cs"), (3, "cs")),
-    "AdaptiveController2x2": ((2, "cs"), (3, "cs")),
 }
 #: the coupling c of BeamPlant2x2: a fixed parameter, set like any start value before initialization
 _COUPLING = MixingParameter("c", COUPLING_PATTERN, COUPLING, "input cross-coupling of the axes: "

@@ -30,20 +30,28 @@ import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Union
 
-import control
 import numpy as np
+from cosim.controller.sections import cascade_abcd
 
 from . import package
 from .modeldesc import Structure, Variable
 from .package import FmuSpec
-from .plants import Section, cascade
+from .plants import Section
+
+if TYPE_CHECKING:
+    import control
+
+# python-control is imported only for a model given as one of its objects: our plants are
+# sections, realized in numpy (controller.sections.cascade_abcd), so checking whether a built FMU
+# is current (on every run that names one) never loads it.
 
 VR_TIME, VR_U, VR_Y, VR_X0 = 0, 1, 2, 1000
 VR_P0 = 500          # mixing parameters: 500, 501, ...
 LTI_BUILD_DIR = package.BUILD_ROOT / "lti"
 
-LtiModel = control.StateSpace | control.TransferFunction | Sequence[Section]
+LtiModel = Union["control.StateSpace", "control.TransferFunction", Sequence[Section]]
 #: p x m matrix of cascades: rows of entries, each a list of sections or None (zero)
 CascadeMatrix = Sequence[Sequence[Sequence[Section] | None]]
 MimoMatrices = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -97,7 +105,10 @@ def state_space(model: LtiModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, fl
     if isinstance(model, (list, tuple)):
         if not model or not all(isinstance(s, Section) for s in model):
             raise ValueError("a list model must be a non-empty list of fmus.plants.Section")
-        model = cascade(list(model))
+        A, B, C, D = cascade_abcd(list(model))  # continuous time and SISO by construction
+        return _vectors(A, B, C, D)
+    import control  # noqa: PLC0415 - the model is one of its objects
+
     if isinstance(model, control.TransferFunction):
         model = control.ss(model)
     if not isinstance(model, control.StateSpace):
@@ -107,10 +118,15 @@ def state_space(model: LtiModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, fl
     if model.ninputs != 1 or model.noutputs != 1:
         raise ValueError(f"a SISO model was expected, got {model.ninputs} inputs, {model.noutputs} "
                          "outputs: a MIMO model needs names, pass inputs=[...] and outputs=[...]")
-    A = np.asarray(model.A, float)
-    B = np.asarray(model.B, float).reshape(-1)
-    C = np.asarray(model.C, float).reshape(-1)
-    D = float(np.asarray(model.D, float).reshape(-1)[0])
+    return _vectors(model.A, model.B, model.C, model.D)
+
+
+def _vectors(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, ...]:
+    """SISO (A, B, C, D) with B and C as vectors and D a float, checked to be finite."""
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(-1)
+    C = np.asarray(C, float).reshape(-1)
+    D = float(np.asarray(D, float).reshape(-1)[0])
     if A.shape[0] == 0:
         raise ValueError("the model has no states (a pure gain): nothing to simulate")
     _finite(A, B, C, np.array(D))
@@ -145,8 +161,7 @@ def state_space_mimo(model: LtiModel | CascadeMatrix) -> MimoMatrices:
                 if not all(isinstance(s, Section) for s in entry):
                     raise ValueError(f"entry ({i}, {j}) of the cascade matrix must be a list of "
                                      "fmus.plants.Section or None")
-                s = cascade(list(entry))
-                blocks.append((i, j, *(np.asarray(x, float) for x in (s.A, s.B, s.C, s.D))))
+                blocks.append((i, j, *(np.asarray(x, float) for x in cascade_abcd(list(entry)))))
         p, n = len(rows), sum(b[2].shape[0] for b in blocks)
         A, B, C, D = np.zeros((n, n)), np.zeros((n, m)), np.zeros((p, n)), np.zeros((p, m))
         o = 0
@@ -158,7 +173,12 @@ def state_space_mimo(model: LtiModel | CascadeMatrix) -> MimoMatrices:
             D[i, j] += d[0, 0]
             o += k
     else:
-        if isinstance(model, (list, tuple)) or isinstance(model, control.TransferFunction):
+        if isinstance(model, (list, tuple)):
+            A, B, C, D = state_space(model)
+            return A, B.reshape(-1, 1), C.reshape(1, -1), np.array([[D]])
+        import control  # noqa: PLC0415 - only for one of python-control's objects
+
+        if isinstance(model, control.TransferFunction):
             A, B, C, D = state_space(model)
             return A, B.reshape(-1, 1), C.reshape(1, -1), np.array([[D]])
         if not isinstance(model, control.StateSpace):

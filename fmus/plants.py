@@ -19,11 +19,19 @@ the order of the section's natural frequency.
 
 from __future__ import annotations
 
-import control
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 # the section type and its algebra live with the controller's LTI tools; re-exported here
 from cosim.controller.sections import Section, cascade, freqresp  # noqa: F401
+
+if TYPE_CHECKING:
+    import control
+
+# python-control is imported where its objects are made (G0(), G(), the 2 x 2 models, the Pade
+# coefficients), not here: the plant names and sections are read on the run-time path of every
+# scenario, which must not pay for python-control's imports (scipy.signal, matplotlib).
 
 # --- G0(s), eq. (20) -----------------------------------------------------------
 G0_GAIN = 0.0018            # high-frequency gain of G0 (tau0 = 1 / G0_GAIN)
@@ -56,6 +64,20 @@ def _mode_section(f: float, r: float, zp: float, zz: float, k: int) -> Section:
     return Section((g, g * 2 * zz * wz, g * wz**2), (1.0, 2 * zp * wp, wp**2), f"M{k}")
 
 
+def pade_denominator(order: int) -> list[float]:
+    """Denominator of the (order, order) Pade approximant of exp(-x), highest power first, monic.
+
+    d(x) = sum_k c_k x^k with c_0 = 1, c_k = c_{k-1} (order - k + 1) / (2 order - k + 1) / k
+    (Golub and van Loan, Matrix Computations, Sec. 11.3); the numerator is d(-x).  Only the
+    denominator is needed: its roots are the poles, the zeros are their mirror images.
+    """
+    c = [1.0]
+    for k in range(1, order + 1):
+        c.append(c[-1] * ((order - k + 1) / (2 * order - k + 1) / k))
+    top = c[-1]
+    return [ck / top for ck in reversed(c)]
+
+
 def _pade_sections(tau: float, order: int) -> list[Section]:
     """Pade approximant of exp(-s tau) as second-order all-pass sections.
 
@@ -65,8 +87,7 @@ def _pade_sections(tau: float, order: int) -> list[Section]:
     """
     if order % 2:
         raise ValueError("only even Pade orders are supported")
-    num, den = control.pade(1.0, order)  # in x = s * tau
-    den = np.asarray(den) / den[0]
+    den = np.asarray(pade_denominator(order))  # in x = s * tau
     poles = np.roots(den) / tau
     upper = sorted((p for p in poles if p.imag > 0), key=lambda p: abs(p))
     if len(upper) != order // 2:
@@ -156,6 +177,8 @@ def _diag_ss(gx: control.StateSpace, gy: control.StateSpace, M: np.ndarray) -> c
     C = np.zeros((2, A.shape[0]))
     C[0, :nx], C[1, nx:] = np.asarray(gx.C)[0], np.asarray(gy.C)[0]
     D = np.diag([float(np.asarray(gx.D)[0, 0]), float(np.asarray(gy.D)[0, 0])])
+    import control  # noqa: PLC0415
+
     return control.ss(A, B @ M, C, D @ M)
 
 

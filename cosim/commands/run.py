@@ -74,14 +74,12 @@ def summary_line(scenario, res) -> str:
     text = (f"{res.status}: {scenario.name}, {res.steps} steps ({simulated:.4g} s simulated) in "
             f"{total:.2f} s (loop {loop:.2f} s, {per:.2f} us/step, real-time factor {rtf:.3g})")
     try:
-        from cosim.study.metrics import load_run, rms  # noqa: PLC0415
+        from cosim.study.metrics import last_window_rms  # noqa: PLC0415 - pyarrow, no pandas
 
-        r = load_run(res.out_dir)
-        if r.has("y") and r.windows:
-            name, (a, b) = list(r.windows.items())[-1]
-            sel = (r.t >= a) & (r.t < b)
-            if sel.any():
-                text += f"; RMS({r.alias('y')}) {rms(r.col('y')[sel]):.4g} over {name} [{a:g}, {b:g}) s"
+        last = last_window_rms(res.out_dir)
+        if last is not None:
+            alias, name, a, b, value = last
+            text += f"; RMS({alias}) {value:.4g} over {name} [{a:g}, {b:g}) s"
     except Exception:  # noqa: BLE001 - the summary must never hide the run's own outcome
         pass
     return text + f" -> {res.out_dir}"

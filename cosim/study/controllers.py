@@ -17,18 +17,18 @@ from typing import Any
 
 import numpy as np
 
-from cosim import controller
-from cosim.controller.sections import Section, cascade
+from cosim.controller.sections import Section, cascade_abcd
 from cosim.engine.errors import UserError
 from cosim.engine.model import plugins
 from cosim.engine.model.blocks import ScalarBlock, call_with_params
 from cosim.engine.model.suggest import did_you_mean
 from cosim.fmus import plants
 
-#: Block kinds this module registers, and the controller class each wraps.
+#: Block kinds this module registers, and the controller class each wraps ("module:class": imported
+#: when a scenario uses the kind, so the theta* design's cvxpy loads only for a FixedController).
 CONTROLLERS = {
-    "AdaptiveController": controller.AdaptiveController,
-    "FixedController": controller.FixedController,
+    "AdaptiveController": "cosim.controller.adaptive:AdaptiveController",
+    "FixedController": "cosim.controller.design:FixedController",
 }
 
 
@@ -77,7 +77,14 @@ class ControllerBlock(ScalarBlock):
 
 
 def resolve_G0(value: Any, base: Path, where: str, identified: Path | None = None):
-    """A controller's nominal model G0 from a scenario value (eq. (20) by default).
+    """:func:`resolve_G0_abcd` as a python-control ``StateSpace``."""
+    import control  # noqa: PLC0415 - for callers that want its object; the blocks use the arrays
+
+    return control.ss(*resolve_G0_abcd(value, base, where, identified))
+
+
+def resolve_G0_abcd(value: Any, base: Path, where: str, identified: Path | None = None):
+    """A controller's nominal model G0 from a scenario value (eq. (20) by default), as (A, B, C, D).
 
     ``value`` is a name in ``fmus.plants.PLANTS``, a path to a model JSON file
     (``{"sections": [{"num": [...], "den": [...]}, ...]}``, relative to the
@@ -94,7 +101,7 @@ def resolve_G0(value: Any, base: Path, where: str, identified: Path | None = Non
             f"{where} key 'parameters.G0': must be a plant name or a model JSON path, got {value!r}."
         )
     if value in plants.PLANTS:
-        return cascade(plants.PLANTS[value]())
+        return cascade_abcd(plants.PLANTS[value]())
     path = Path(value)
     if not path.is_absolute():
         path = base / path
@@ -115,7 +122,7 @@ def resolve_G0(value: Any, base: Path, where: str, identified: Path | None = Non
             f"{where} key 'parameters.G0': model file {str(path)!r} is not a valid model JSON "
             f'({exc}); expected {{"sections": [{{"num": [...], "den": [...]}}, ...]}}.'
         ) from None
-    return cascade(sections)
+    return cascade_abcd(sections)
 
 
 def make_controller(
@@ -123,17 +130,22 @@ def make_controller(
 ) -> ControllerBlock:
     """The factory registered for ``block = "AdaptiveController"`` / ``"FixedController"``."""
     identified = context.get("identified")
-    G0 = resolve_G0(params.pop("G0", "NominalPlant3"), base, where, identified)
+    G0 = resolve_G0_abcd(params.pop("G0", "NominalPlant3"), base, where, identified)
     if isinstance(params.get("G"), str):  # FixedController's robust design against a full-order G
-        params["G"] = resolve_G0(params["G"], base, where, identified)
+        params["G"] = resolve_G0_abcd(params["G"], base, where, identified)
     for key in ("P0", "theta"):
         if isinstance(params.get(key), list):
             params[key] = np.asarray(params[key], float)
-    cls = CONTROLLERS[kind]
+    cls = plugins.resolve(CONTROLLERS[kind])
     return ControllerBlock(call_with_params(functools.partial(cls, G0), params, h, where, kind))
 
 
-def register() -> None:
-    """Register both controller kinds with the engine (called from ``cosim.study.plugin``)."""
-    for kind, cls in CONTROLLERS.items():
-        plugins.register_block(kind, functools.partial(make_controller, kind), signature=cls)
+def make_adaptive(params: dict[str, Any], h: float, base: Path, where: str, context: dict[str, Any]):
+    """The factory of ``block = "AdaptiveController"``."""
+    return make_controller("AdaptiveController", params, h, base, where, context)
+
+
+def make_fixed(params: dict[str, Any], h: float, base: Path, where: str, context: dict[str, Any]):
+    """The factory of ``block = "FixedController"``."""
+    return make_controller("FixedController", params, h, base, where, context)
+

@@ -24,12 +24,14 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from cosim.engine.errors import UserError
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where a table is made: `cosim run`'s summary line needs none
 
 #: Width of the sliding RMS window used for the convergence time (s).
 CONVERGENCE_WIDTH = 0.5
@@ -443,8 +445,19 @@ def load_run(
         raise UserError(f"{sig}: cannot be read as Parquet ({exc})") from None
     if "time" not in signals.columns:
         raise UserError(f"{sig}: has no 'time' column (columns: {', '.join(signals.columns)})")
+    roles, markers, wins, freqs = _layout(info, signals["time"].to_numpy(), signal, windows, reference)
+    run = Run(path.name, path, signals, info, wins, freqs, markers, roles)
+    warning = _missing_warning(run)
+    if warning:
+        run.warnings.append(warning)
+    return run
+
+
+def _layout(
+    info: dict, t: np.ndarray, signal: str | None, windows: Any, reference: str | None
+) -> tuple[dict[str, str], dict[str, float], dict[str, tuple[float, float]], list[float]]:
+    """A run's roles, markers, windows and frequencies from its run.json and time column."""
     scenario = info.get("scenario", {}) or {}
-    t = signals["time"].to_numpy()
     start = float(t[0]) if t.size else 0.0
     stop = float(t[-1]) if t.size else 0.0
     hints = scenario.get("report", {}) or {}
@@ -467,11 +480,36 @@ def load_run(
         wins = _default_windows(start, stop, markers)
     wins = clip_windows(wins, start, stop)  # [a, b): a window cut at the run's end leaves its last point
     freqs = [float(w) for w in hints.get("frequencies", [])] or _find_frequencies(scenario)
-    run = Run(path.name, path, signals, info, wins, freqs, markers, roles)
-    warning = _missing_warning(run)
-    if warning:
-        run.warnings.append(warning)
-    return run
+    return roles, markers, wins, freqs
+
+
+def last_window_rms(run_dir: str | Path) -> tuple[str, str, float, float, float] | None:
+    """(signal alias, window name, a, b, RMS) of the run's output over its last window, or None.
+
+    What ``cosim run`` prints after a run: read with pyarrow alone (two columns, no pandas), with
+    the windows :func:`load_run` would find.
+    """
+    import pyarrow.parquet as pq  # noqa: PLC0415
+
+    path = Path(run_dir)
+    try:
+        info = json.loads((path / "run.json").read_text())
+        roles = _layout(info, np.zeros(0), None, None, None)[0]
+        alias = roles["signal"]
+        table = pq.read_table(path / "signals.parquet", columns=["time", alias])
+    except (OSError, ValueError, KeyError):
+        return None
+    except Exception:  # noqa: BLE001 - pyarrow raises several types for a missing column or damaged file
+        return None
+    t = table.column("time").to_numpy()
+    _, _, wins, _ = _layout(info, t, None, None, None)
+    if not wins or not t.size:
+        return None
+    name, (a, b) = list(wins.items())[-1]
+    sel = (t >= a) & (t < b)
+    if not sel.any():
+        return None
+    return alias, name, a, b, rms(np.asarray(table.column(alias).to_numpy(), float)[sel])
 
 
 def _window_slice(run: Run, a: float, b: float) -> np.ndarray:
@@ -566,6 +604,8 @@ def metrics_of(run: Run, extra: dict[str, float] | None = None) -> pd.DataFrame:
              for m, v in (extra or {}).items()]
     for wname, (a, b) in run.windows.items():
         rows += [(run.name, wname, a, b, m, f, v, _unit(run, m)) for m, f, v in window_metrics(run, a, b)]
+    import pandas as pd  # noqa: PLC0415
+
     return pd.DataFrame(rows, columns=COLUMNS)
 
 

@@ -25,7 +25,6 @@ import numpy as np
 
 from cosim.controller.mimo import CommonFactor, CoupledAdaptiveController
 from cosim.engine.errors import UserError
-from cosim.engine.model import plugins
 from cosim.engine.model.blocks import EVENT_METHODS, call_with_params
 from cosim.fmus import plants
 from cosim.study.controllers import resolve_G0
@@ -119,7 +118,3 @@ def _signature():
     sig = inspect.signature(CoupledAdaptiveController)
     return sig.replace(parameters=[p for n, p in sig.parameters.items() if n != "G0"])
 
-
-def register() -> None:
-    """Register the block kind with the engine (called from ``cosim.study.plugin``)."""
-    plugins.register_block(KIND, make_coupled_controller, signature=scenario_parameters)

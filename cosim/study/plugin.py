@@ -16,7 +16,17 @@ from typing import Any
 from cosim.engine.errors import UserError
 from cosim.engine.model import plugins
 from cosim.engine.model.suggest import did_you_mean
-from cosim.study import controllers, mimo_block
+from cosim.fmus.names import NAMES as FMU_NAMES
+
+#: block kind -> (factory, signature), by import path: resolved when a scenario uses the kind, so
+#: registering (in every process that parses a scenario) imports none of the controllers' libraries
+BLOCKS = {
+    "AdaptiveController": ("cosim.study.controllers:make_adaptive",
+                           "cosim.controller.adaptive:AdaptiveController"),
+    "FixedController": ("cosim.study.controllers:make_fixed", "cosim.controller.design:FixedController"),
+    "CoupledAdaptiveController": ("cosim.study.mimo_block:make_coupled_controller",
+                                  "cosim.study.mimo_block:scenario_parameters"),
+}
 
 
 def check_identify(d: dict[str, Any], source: str) -> None:
@@ -54,8 +64,9 @@ def identify_for_validation(scenario: Any) -> Any:
 
 def register() -> None:
     """Called once per process by ``cosim.engine.model.plugins.load``."""
-    controllers.register()
-    mimo_block.register()
+    for kind, (factory, signature) in BLOCKS.items():
+        plugins.register_block(kind, factory, signature=signature)
+    plugins.register_fmus(FMU_NAMES, "cosim.fmus.build:fmu_path")
     plugins.register_table(
         "identify", check=check_identify, prepare=prepare_identify, for_validation=identify_for_validation
     )

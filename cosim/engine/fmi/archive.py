@@ -31,11 +31,12 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
-
-import fmpy
-from fmpy.model_description import ModelDescription
+from typing import TYPE_CHECKING
 
 from cosim.engine.errors import UserError
+
+if TYPE_CHECKING:
+    from fmpy.model_description import ModelDescription
 
 _S_IFMT = 0o170000
 _S_IFLNK = 0o120000
@@ -54,6 +55,8 @@ class ArchiveInfo:
 
 def binary_dir() -> dict[str, str]:
     """Platform folder names under ``binaries/`` for FMI 2 and FMI 3 on this machine."""
+    import fmpy  # noqa: PLC0415 - fmpy (lxml, ~0.4 s) only when an FMU is read, not to parse a scenario
+
     return {"2": fmpy.platform, "3": fmpy.platform_tuple}
 
 
@@ -182,6 +185,8 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
         )
     if "modelDescription.xml" not in names:
         raise UserError(f"{pre}{str(path)!r} has no modelDescription.xml at its root; it is not a valid FMU.")
+    import fmpy  # noqa: PLC0415
+
     try:
         md = fmpy.read_model_description(str(path), validate=False)
     except Exception as exc:  # fmpy raises plain Exceptions for malformed XML
@@ -195,6 +200,8 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
             "there is nothing cosim can run. Ask the vendor for a Co-Simulation or Model-Exchange build."
         )
     plat = binary_dir()[major]
+    import fmpy  # noqa: PLC0415
+
     ext = fmpy.sharedLibraryExtension
     kinds = []
     wanted = []

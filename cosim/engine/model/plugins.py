@@ -13,6 +13,15 @@ A *block kind* maps the scenario's ``block = "Name"`` to a factory
 ``factory(params, h, base, where, context) -> block``; ``context`` holds what
 table hooks produced before the system was built (e.g. an identified model).
 
+A *built-in FMU* maps the scenario's ``fmu = "Name"`` (no ``.fmu`` suffix) to
+``resolve(name, fmi_version, kind) -> path`` (building it if needed), so the
+engine knows no FMU package either.
+
+Every hook may be given as an import path ``"package.module:name"`` instead of
+the object: it is imported the first time it is called.  Registering is then
+free, and a scenario that uses no controller never imports the controller's
+libraries (what ``register()`` runs in every process must stay light).
+
 A *table* is an extra top-level scenario table (``[identify]``): ``check(d,
 source)`` validates it when the scenario is parsed, and ``prepare(scenario,
 run_dir) -> dict`` runs before a run builds its system and returns context
@@ -23,8 +32,8 @@ it ran).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+import importlib
+from collections.abc import Callable, Sequence
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -32,39 +41,86 @@ from typing import Any
 #: The entry-point group studies register under.
 GROUP = "cosim.plugins"
 
+#: A hook: the callable itself, or its import path ``"module:attribute"``.
+Hook = Callable[..., Any] | str
 
-@dataclass(frozen=True)
-class BlockKind:
+
+def resolve(hook: Hook | None) -> Any:
+    """The object behind a hook; an import path is imported here (cached by ``sys.modules``)."""
+    if not isinstance(hook, str):
+        return hook
+    module, _, attr = hook.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in attr.split(".") if attr else ():
+        obj = getattr(obj, part)
+    return obj
+
+
+class _Hooks:
+    """Named hooks resolved on first access (``kind.factory``, ``table.check``, ...)."""
+
+    _names: tuple[str, ...] = ()
+
+    def __init__(self, *hooks: Hook | None) -> None:
+        self._raw = dict(zip(self._names, hooks, strict=True))
+        self._done: dict[str, Any] = {}
+
+    def __getattr__(self, name: str) -> Any:
+        raw = self.__dict__.get("_raw", {})
+        if name not in raw:
+            raise AttributeError(name)
+        done = self.__dict__["_done"]
+        if name not in done:
+            done[name] = resolve(raw[name])
+        return done[name]
+
+
+class BlockKind(_Hooks):
     """A named block kind: ``factory`` builds it; ``signature`` lists its scenario parameters."""
 
-    factory: Callable[..., Any]
-    signature: Callable[..., Any] | None = None
+    _names = ("factory", "signature")
 
 
-@dataclass(frozen=True)
-class Table:
+class Table(_Hooks):
     """An extra top-level scenario table and its hooks."""
 
-    check: Callable[[dict[str, Any], str], None] | None = None
-    prepare: Callable[[Any, Path], dict[str, Any]] | None = None
-    for_validation: Callable[[Any], Any] | None = None
+    _names = ("check", "prepare", "for_validation")
+
+
+class BuiltinFMUs:
+    """FMUs a package ships under plain names: ``names`` and ``resolve(name, fmi_version, kind)``."""
+
+    def __init__(self, names: Sequence[str], resolve_path: Hook) -> None:
+        self.names = tuple(names)
+        self._resolve = resolve_path
+
+    def path(self, name: str, fmi_version: int, kind: str) -> Path:
+        return Path(resolve(self._resolve)(name, fmi_version=fmi_version, kind=kind))
 
 
 BLOCK_KINDS: dict[str, BlockKind] = {}
 TABLES: dict[str, Table] = {}
+FMUS: dict[str, BuiltinFMUs] = {}
 _loaded = False
 
 
-def register_block(
-    name: str, factory: Callable[..., Any], signature: Callable[..., Any] | None = None
-) -> None:
+def register_block(name: str, factory: Hook, signature: Hook | None = None) -> None:
     """Make ``block = "name"`` build ``factory(params, h, base, where, context)``."""
     BLOCK_KINDS[name] = BlockKind(factory, signature)
 
 
-def register_table(name: str, check=None, prepare=None, for_validation=None) -> None:
+def register_table(
+    name: str, check: Hook | None = None, prepare: Hook | None = None, for_validation: Hook | None = None
+) -> None:
     """Accept a top-level scenario table ``[name]`` with these hooks (see the module docstring)."""
     TABLES[name] = Table(check, prepare, for_validation)
+
+
+def register_fmus(names: Sequence[str], resolve_path: Hook) -> None:
+    """Make ``fmu = "name"`` (each of ``names``) the archive ``resolve_path(name, fmi_version=, kind=)``."""
+    entry = BuiltinFMUs(names, resolve_path)
+    for name in entry.names:
+        FMUS[name] = entry
 
 
 def load() -> None:
@@ -85,3 +141,8 @@ def block_kinds() -> dict[str, BlockKind]:
 def tables() -> dict[str, Table]:
     load()
     return TABLES
+
+
+def builtin_fmus() -> dict[str, BuiltinFMUs]:
+    load()
+    return FMUS

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cosim import fmus
 from cosim.engine.errors import UserError
 from cosim.engine.fmi.archive import check_fmu_archive
 from cosim.engine.fmi.fmu import FLOAT_TYPES, INT_TYPES, FMUComponent
+from cosim.engine.model import plugins
 from cosim.engine.model.blocks import (
     EVENT_METHODS,
     add_import_path,
@@ -208,15 +208,20 @@ def feedthrough(comp: Any, out_port: str) -> tuple[str, ...]:
 
 
 def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) -> Path:
-    """A built-in FMU name (``fmus.fmu_path``) or a file path relative to the scenario's folder."""
+    """A built-in FMU name (registered by a study, :func:`plugins.register_fmus`) or a file path
+    relative to the scenario's folder."""
     if not spec.lower().endswith(".fmu"):
+        builtin = plugins.builtin_fmus()
         try:
+            if spec not in builtin:
+                raise KeyError(f"unknown FMU {spec!r}: choose one of {', '.join(builtin)}")
             version, kind = comp.get("fmi_version", 2), comp.get("kind", "cs")
-            return Path(fmus.fmu_path(spec, fmi_version=version, kind=kind))
+            return builtin[spec].path(spec, version, kind)
         except (KeyError, ValueError) as exc:
+            why = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
             raise UserError(
-                f"{where} key 'fmu': {spec!r} is not a built-in FMU ({exc})"
-                f"{did_you_mean(spec, fmus.NAMES)} For a file, give a path ending in .fmu."
+                f"{where} key 'fmu': {spec!r} is not a built-in FMU ({why})"
+                f"{did_you_mean(spec, builtin)} For a file, give a path ending in .fmu."
             ) from None
     p = Path(spec)
     return p if p.is_absolute() else base / p

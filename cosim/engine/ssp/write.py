@@ -83,7 +83,6 @@ def _real(x: float) -> str:
 
 def export_ssp(scenario: Scenario, out: str | Path) -> ExportReport:
     """Write ``scenario`` as an SSP at ``out``; ``UserError`` for what cannot be written at all."""
-    from cosim import fmus
     out = Path(out)
     src = scenario.source
     entries: dict[str, _Entry] = {}
@@ -107,7 +106,7 @@ def export_ssp(scenario: Scenario, out: str | Path) -> ExportReport:
             left_out[name] = f"block {comp['block']!r} has no FMU form"
             continue
         fmu_name, params, ports = form
-        info = check_fmu_archive(fmus.fmu_path(fmu_name, 2, "cs"), where)
+        info = check_fmu_archive(resolve_fmu_path(fmu_name, {}, scenario.base, where), where)
         entries[name] = _Entry(info, "cs", ports, params)
 
     # one resources/ file per distinct FMU
