@@ -491,17 +491,20 @@ def last_window_rms(run_dir: str | Path) -> tuple[str, str, float, float, float]
     """
     import pyarrow.parquet as pq  # noqa: PLC0415
 
+    from cosim.engine.recorder import column_values  # noqa: PLC0415
+
     path = Path(run_dir)
     try:
         info = json.loads((path / "run.json").read_text())
         roles = _layout(info, np.zeros(0), None, None, None)[0]
         alias = roles["signal"]
-        table = pq.read_table(path / "signals.parquet", columns=["time", alias])
+        with pq.ParquetFile(path / "signals.parquet") as f:  # not read_table: its dataset layer loads pandas
+            table = f.read(columns=["time", alias])
     except (OSError, ValueError, KeyError):
         return None
     except Exception:  # noqa: BLE001 - pyarrow raises several types for a missing column or damaged file
         return None
-    t = table.column("time").to_numpy()
+    t = column_values(table.column("time"))
     _, _, wins, _ = _layout(info, t, None, None, None)
     if not wins or not t.size:
         return None
@@ -509,7 +512,7 @@ def last_window_rms(run_dir: str | Path) -> tuple[str, str, float, float, float]
     sel = (t >= a) & (t < b)
     if not sel.any():
         return None
-    return alias, name, a, b, rms(np.asarray(table.column(alias).to_numpy(), float)[sel])
+    return alias, name, a, b, rms(np.asarray(column_values(table.column(alias)), float)[sel])
 
 
 def _window_slice(run: Run, a: float, b: float) -> np.ndarray:

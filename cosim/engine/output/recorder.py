@@ -108,18 +108,62 @@ def _storage(field: pa.Field) -> str:
     return "f"
 
 
+#: numpy dtype of each fixed-width Arrow type a column may have
+_NUMPY = {
+    pa.float64(): np.float64, pa.float32(): np.float32,
+    pa.int8(): np.int8, pa.int16(): np.int16, pa.int32(): np.int32, pa.int64(): np.int64,
+    pa.uint8(): np.uint8, pa.uint16(): np.uint16, pa.uint32(): np.uint32, pa.uint64(): np.uint64,
+}
+
+
+def _from_numpy(x: np.ndarray, typ: pa.DataType) -> pa.Array:
+    """``pa.array(x, type=typ)`` for numbers and booleans, from the array's own memory.
+
+    ``pa.array`` imports pandas on its first call (to ask whether ``x`` is a pandas object):
+    about a second of every run's start for a library the run never uses.  An integer that
+    does not fit ``typ`` goes to ``pa.array``, which raises as it always did.
+    """
+    if pa.types.is_boolean(typ):
+        bits = np.packbits(np.asarray(x, bool), bitorder="little")
+        return pa.Array.from_buffers(typ, len(x), [None, pa.py_buffer(bits)])
+    dtype = _NUMPY.get(typ)
+    if dtype is None:
+        return pa.array(x, type=typ)
+    y = np.ascontiguousarray(x, dtype=dtype)
+    if y.dtype.kind in "iu" and not np.array_equal(y, x):
+        return pa.array(x, type=typ)
+    return pa.Array.from_buffers(typ, len(y), [None, pa.py_buffer(y)])
+
+
+def column_values(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
+    """The values of a numeric column without nulls as a numpy array (float64 columns from their memory).
+
+    ``Array.to_numpy`` imports pandas on its first call (about a second); a reader that wants two
+    columns of a run (``cosim run``'s summary line) does not need it.  Other columns, or columns
+    with nulls, go through ``to_numpy``.
+    """
+    chunks = col.chunks if isinstance(col, pa.ChunkedArray) else [col]
+    parts = []
+    for c in chunks:
+        if c.type == pa.float64() and c.null_count == 0:
+            parts.append(np.frombuffer(c.buffers()[1], np.float64, count=len(c), offset=8 * c.offset))
+        else:
+            parts.append(c.to_numpy(zero_copy_only=False))
+    return np.concatenate(parts) if len(parts) != 1 else parts[0]
+
+
 def _column(cells: np.ndarray, field: pa.Field, strings: list[str | bytes | None]) -> pa.Array:
     """One column from its 8-byte cells (a float64 array viewed as the column's storage)."""
     store = _storage(field)
     if store == "f":
         x = cells if pa.types.is_float64(field.type) else cells.astype(np.float32)
-        return pa.array(x, type=field.type)
+        return _from_numpy(x, field.type)
     ints = cells.view(np.uint64 if store == "u" else np.int64)
-    if store in ("s", "b"):
+    if store in ("s", "b"):  # text: rare, pa.array (and its pandas import) is fine here
         return pa.array([strings[k] if 0 <= k < len(strings) else None for k in ints.tolist()], field.type)
     if pa.types.is_boolean(field.type):
-        return pa.array(ints != 0)
-    return pa.array(ints, type=field.type)
+        return _from_numpy(ints != 0, field.type)
+    return _from_numpy(ints, field.type)
 
 
 def _read_strings(path: Path) -> list[str | bytes | None]:

@@ -496,7 +496,8 @@ def _last_time(signals: Path) -> float | None:
     import pyarrow.parquet as pq  # noqa: PLC0415
 
     try:
-        times = pq.read_table(signals, columns=["time"]).column(0)
+        with pq.ParquetFile(signals) as f:  # not read_table: its dataset layer loads pandas
+            times = f.read(columns=["time"]).column(0)
     except (OSError, ValueError):
         return None
     return float(times[-1].as_py()) if len(times) else None

@@ -22,6 +22,7 @@ called; the parent reads them to name the component whose FMU crashed.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import faulthandler
 import json
@@ -33,7 +34,7 @@ import tempfile
 import threading
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 _PR_SET_PDEATHSIG = 1
 #: SIGINTs seen (the first interrupts the run; later ones are ignored so the run folder is written whole)
@@ -161,6 +162,46 @@ def serve(request: str, result: str, tmp: str) -> int:
     return 0
 
 
+def run_forked(req: dict[str, str], parent: int) -> NoReturn:
+    """The body of a forked child (of the fork server, or of the supervising process itself).
+
+    ``req``: ``request``, ``result``, ``tmp`` and ``log`` (a file for stdout and stderr, or "").
+    Leaves with ``os._exit``: no atexit hook or buffered output of the parent runs twice.
+    """
+    code = 1
+    try:
+        die_with_parent(parent)
+        devnull = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(devnull, 0)
+        os.close(devnull)
+        if req["log"]:
+            fd = os.open(req["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            os.dup2(fd, 1)
+            os.dup2(fd, 2)
+            os.close(fd)
+        _setup(req["tmp"])
+        code = serve(req["request"], req["result"], req["tmp"])
+        trace_imports()
+    except BaseException:  # noqa: BLE001 - report anything, then leave without running atexit hooks
+        traceback.print_exc()
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+
+
+def trace_imports() -> None:
+    """With ``COSIM_TRACE_IMPORTS=FILE``, write the modules this child has loaded (one per line).
+
+    How to see what a run really imports (the start-up cost of a child); the tests use it to
+    keep plotting, solver and table libraries out of a run.
+    """
+    path = os.environ.get("COSIM_TRACE_IMPORTS")
+    if path:
+        with contextlib.suppress(OSError), open(path, "w") as f:
+            f.write("\n".join(sorted(sys.modules)) + "\n")
+
+
 def server_main(preload: list[str]) -> int:
     """The fork server (see the module doc)."""
     die_with_parent(int(os.environ.get("COSIM_PARENT_PID", os.getppid())))
@@ -176,24 +217,7 @@ def server_main(preload: list[str]) -> int:
         req = json.loads(line)
         pid = os.fork()
         if pid == 0:  # the run's own process
-            code = 1
-            try:
-                die_with_parent(me)
-                devnull = os.open(os.devnull, os.O_RDONLY)
-                os.dup2(devnull, 0)
-                if req["log"]:
-                    fd = os.open(req["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-                    os.dup2(fd, 1)
-                    os.dup2(fd, 2)
-                    os.close(fd)
-                _setup(req["tmp"])
-                code = serve(req["request"], req["result"], req["tmp"])
-            except BaseException:  # noqa: BLE001 - report anything, then leave without running atexit hooks
-                traceback.print_exc()
-            finally:
-                sys.stdout.flush()
-                sys.stderr.flush()
-                os._exit(code)
+            run_forked(req, me)
         if not _reply(out, {"pid": pid}):  # the supervisor is gone: still reap the child
             os.waitpid(pid, 0)
             break
@@ -220,7 +244,9 @@ def main(argv: list[str]) -> int:
     request, result = argv[0], argv[1]
     tmp = str(Path(result).parent)
     _setup(tmp)
-    return serve(request, result, tmp)
+    code = serve(request, result, tmp)
+    trace_imports()
+    return code
 
 
 if __name__ == "__main__":

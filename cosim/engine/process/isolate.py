@@ -6,12 +6,15 @@ through :func:`run_isolated` / :func:`validate_isolated`, so they share every
 behaviour below.
 
 The child
-    ``spawn`` (default): a fresh ``python -m cosim.engine.process.child``.  ``fork``:
-    a *fork server* (one per calling thread) that imports the simulation stack
-    once and forks a child per run; for sweeps of short runs, where the
-    imports (about 1.7 s) would cost more than the run.  Either way the child
-    dies with its parent (``PR_SET_PDEATHSIG`` on Linux, plus a pipe watch for
-    a spawned child): no orphan is possible.
+    ``direct`` (default where the OS forks and the caller runs no other
+    thread): this process imports the engine (:func:`warm_up`) and forks the
+    child, which starts warm: no second interpreter start or import chain.
+    ``fork``: a *fork server* (one per calling thread) that imports the
+    simulation stack once and forks a child per run (the default in a
+    process with threads, where forking the caller itself is unsafe; sweeps).
+    ``spawn``: a fresh ``python -m cosim.engine.process.child`` (``COSIM_ISOLATION=spawn``).
+    Either way the child dies with its parent (``PR_SET_PDEATHSIG`` on
+    Linux, plus a pipe watch for a spawned child): no orphan is possible.
 Supervision
     SIGINT/SIGTERM to the parent (or :func:`request_stop` from another
     thread) asks the child to stop (SIGINT); a child that has not ended
@@ -225,6 +228,54 @@ class _Forked:
         pass
 
 
+class _Direct:
+    """A child forked from this process itself (:func:`default_mode` says when that is safe)."""
+
+    def __init__(self, request: Path, result: Path, tmp: Path, log: Path | None) -> None:
+        from cosim.engine.process import child  # noqa: PLC0415
+
+        req = {"request": str(request), "result": str(result), "tmp": str(tmp), "log": str(log or "")}
+        parent = os.getpid()
+        for stream in (sys.stdout, sys.stderr):  # or the child would write this process's buffers again
+            with contextlib.suppress(Exception):
+                stream.flush()
+        self.pid = os.fork()
+        if self.pid == 0:
+            child.run_forked(req, parent)  # never returns
+        self.rc: int | None = None
+        try:  # a descriptor that becomes readable when the child ends (Linux 5.3+)
+            self._fd: int | None = os.pidfd_open(self.pid)
+        except (AttributeError, OSError):
+            self._fd = None
+
+    def wait(self, timeout: float) -> int | None:
+        if self.rc is not None:
+            return self.rc
+        if self._fd is not None:
+            select.select([self._fd], [], [], timeout)
+            return self._reap()
+        deadline = time.monotonic() + timeout
+        while self._reap() is None and time.monotonic() < deadline:
+            time.sleep(0.002)
+        return self.rc
+
+    def _reap(self) -> int | None:
+        pid, status = os.waitpid(self.pid, os.WNOHANG)
+        if pid:
+            self.rc = os.waitstatus_to_exitcode(status)
+        return self.rc
+
+    def signal(self, signum: int) -> None:
+        if self.rc is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signum)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
 _SERVERS = threading.local()
 
 
@@ -233,6 +284,44 @@ def _server(preload: tuple[str, ...], threads: int | None) -> _Server:
     if server is None or not server.alive():
         server = _SERVERS.server = _Server(preload, threads)
     return server
+
+
+def default_mode() -> str:
+    """How a run or validation is isolated unless the caller says (``COSIM_ISOLATION`` overrides).
+
+    ``direct`` where it is safe: the OS forks and this process runs one thread (a thread
+    holding a lock at the fork would leave it locked in the child for good); ``fork``
+    (a fork server) in a process with threads; ``spawn`` where the OS cannot fork.
+    """
+    mode = os.environ.get("COSIM_ISOLATION")
+    if mode:
+        if mode not in ("direct", "fork", "spawn"):
+            raise UserError(f"COSIM_ISOLATION={mode!r}: use 'direct', 'fork' or 'spawn'")
+        return mode
+    if not hasattr(os, "fork"):
+        return "spawn"
+    return "direct" if threading.active_count() == 1 else "fork"
+
+
+def warm_up(scenario: Any = None) -> None:
+    """Import here what a child needs, before it is forked: the engine and the scenario's block kinds.
+
+    Only installed studies' registered kinds are imported (their import paths); a user's
+    ``"module:Class"`` block is imported in the child alone, as user code never runs here.
+    A module that fails to import fails in the child, with its message.
+    """
+    from cosim.engine.model import plugins  # noqa: PLC0415
+
+    with contextlib.suppress(Exception):
+        import cosim.engine.run  # noqa: F401, PLC0415
+    if scenario is None:
+        return
+    kinds = plugins.block_kinds()
+    for comp in scenario.components.values():
+        kind = kinds.get(comp.get("block")) if isinstance(comp, dict) else None
+        if kind is not None:
+            with contextlib.suppress(Exception):
+                kind.factory, kind.signature  # noqa: B018 - resolving imports them
 
 
 def isolation_mode() -> str:
@@ -298,9 +387,11 @@ def _supervise(
         flag = threading.Event()
         tic = time.perf_counter()
         with _stop_on_signals(flag):
-            if mode == "fork":
+            if mode == "direct":
+                child: _Spawned | _Forked | _Direct = _Direct(request, result, tmp, log)
+            elif mode == "fork":
                 try:
-                    child: _Spawned | _Forked = _Forked(_server(preload, threads), request, result, tmp, log)
+                    child = _Forked(_server(preload, threads), request, result, tmp, log)
                 except (EOFError, BrokenPipeError, OSError):
                     _SERVERS.server = None  # a dead server: start a new one, once
                     child = _Forked(_server(preload, threads), request, result, tmp, log)
@@ -357,7 +448,7 @@ def run_isolated(
     progress: bool = False,
     timeout: float | None = None,
     log: str | Path | None = None,
-    mode: str = "spawn",
+    mode: str | None = None,
     preload: tuple[str, ...] = (),
     threads: int | None = None,
     lock: bool = True,
@@ -378,7 +469,8 @@ def run_isolated(
     log
         File for the child's stdout/stderr (default: inherited).
     mode
-        ``"spawn"`` or ``"fork"`` (a fork server per calling thread, see the module doc).
+        ``"direct"``, ``"fork"`` (a fork server per calling thread) or ``"spawn"``, see the
+        module doc; default :func:`default_mode`.
     preload
         Modules the fork server imports once.
     threads
@@ -404,6 +496,10 @@ def run_isolated(
     out = runfolder.prepare_folder(runfolder.run_folder(scenario, out_dir))
     runfolder.remove_working_files(out)
     op = {"op": "run", "scenario": scenario, "out": str(out), "progress": progress}
+    if mode is None:
+        mode = default_mode()
+    if mode == "direct":
+        warm_up(scenario)
     res = _supervise(op, timeout, Path(log) if log else None, mode, preload, threads)
     return _run_result(scenario, out, res, timeout)
 
@@ -504,7 +600,10 @@ def validate_isolated(scenario: Any, timeout: float | None = None) -> dict[str, 
     ``SimulationError`` naming the component (exit 1); Ctrl-C raises
     ``KeyboardInterrupt`` (exit 130), also when an FMU hangs in its first step.
     """
-    res = _supervise({"op": "validate", "scenario": scenario}, timeout, None, "spawn", (), None)
+    mode = default_mode()
+    if mode == "direct":
+        warm_up(scenario)
+    res = _supervise({"op": "validate", "scenario": scenario}, timeout, None, mode, (), None)
     kind, value = res.reply if res.reply is not None else (None, None)
     if res.stopped == "interrupted":
         raise KeyboardInterrupt("validation interrupted")
