@@ -131,7 +131,8 @@ def simulate(
     UserError
         Bad input (scenario, FMU, variable name), found before anything runs.
     """
-    from cosim.engine.run import run_scenario, run_scenario_isolated
+    from cosim.engine.process.isolate import run_scenario_isolated
+    from cosim.engine.run import run_scenario
 
     if isolated:
         sc = _as_scenario(scenario)

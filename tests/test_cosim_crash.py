@@ -25,7 +25,8 @@ import pytest
 
 from cosim.engine.model.scenario import Scenario
 from cosim.engine.output.recorder import Recorder, recover_signals
-from cosim.engine.run import recover_run, run_scenario, run_scenario_isolated
+from cosim.engine.process.isolate import run_scenario_isolated
+from cosim.engine.run import recover_run, run_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 BAD = Path(__file__).resolve().parent / "bad_scenarios"

@@ -222,7 +222,7 @@ def test_checker_fails_on_a_forbidden_import_in_a_function(tmp_path):
     assert "cosim.controller.sections -> cosim.fmus.plants" in bad[0]
     assert bad[1].startswith("cosim/engine/model/system.py:")
     assert "cosim.engine.model.system -> cosim.study.report" in bad[1]
-    assert "layer cosim.engine may import only cosim.engine, cosim.fmus" in bad[1]
+    assert "layer cosim.engine may import only cosim.engine, cosim._cbuild" in bad[1]
 
 
 def test_checker_fails_on_a_cycle_and_shows_it(tmp_path):
@@ -244,3 +244,21 @@ def test_pyproject_installs_every_package_folder():
     folders = {m for m, p in modules(ROOT).items() if p.name == "__init__.py"}
     assert (ROOT / "scenarios" / "__init__.py").is_file()  # data, so outside the layers, but a package
     assert folders | {"cosim.scenarios"} == listed
+
+
+def test_importing_the_engine_loads_neither_the_controller_nor_the_fmus_package():
+    """Transitively: importing a module runs its packages' ``__init__`` and everything they import,
+    which the static edges above do not show (issue 21: the engine reached the adaptive law and
+    the plant definitions through ``controller._cbuild`` and ``fmus``)."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, sys\n"
+            "import cosim.engine.run, cosim.engine.process.isolate, cosim.engine.process.child\n"
+            "import cosim.engine.ssp.write, cosim.engine.step.native_loop\n"
+            "print(json.dumps(sorted(m for m in sys.modules\n"
+            "                        if m.startswith(('cosim.controller', 'cosim.fmus', 'cosim.study')))))")
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout) == []

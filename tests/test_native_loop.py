@@ -18,7 +18,8 @@ import pytest
 
 from cosim.engine.errors import UserError
 from cosim.engine.model.scenario import Scenario, load_scenario
-from cosim.engine.run import run_scenario, run_scenario_isolated
+from cosim.engine.process.isolate import run_scenario_isolated
+from cosim.engine.run import run_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

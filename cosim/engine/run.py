@@ -39,7 +39,6 @@ from cosim.engine.output.runfolder import (  # noqa: F401 - re-exported: the old
     run_folder,
     versions,
 )
-from cosim.engine.process.isolate import run_isolated
 from cosim.engine.step.native_loop import make_plan
 from cosim.engine.step.plan import Plan, StepFailure, describe_failure
 
@@ -328,22 +327,3 @@ def _write_run_json(
         if err is None:
             raise
         raise err from None
-
-
-# --- the isolated run (cosim.engine.process.isolate) ----------------------------------------------
-
-
-def run_scenario_isolated(
-    scenario: Scenario | str | Path,
-    out_dir: str | Path | None = None,
-    progress: bool = False,
-    timeout: float | None = None,
-) -> RunResult:
-    """:func:`run_scenario` in a supervised child process (:func:`cosim.engine.process.isolate.run_isolated`).
-
-    Native code crashing, hanging or being interrupted ends the run, never
-    the caller: status ``crashed``, ``interrupted`` or ``timed out``, the
-    results up to then in ``signals.parquet``.  ``UserError`` and
-    ``SimulationError`` are raised here as they would be in process.
-    """
-    return run_isolated(scenario, out_dir, progress=progress, timeout=timeout)

@@ -504,6 +504,22 @@ def run_isolated(
     return _run_result(scenario, out, res, timeout)
 
 
+def run_scenario_isolated(
+    scenario: Any,
+    out_dir: str | Path | None = None,
+    progress: bool = False,
+    timeout: float | None = None,
+) -> RunResult:
+    """:func:`cosim.engine.run.run_scenario` in a supervised child process (:func:`run_isolated`).
+
+    Native code crashing, hanging or being interrupted ends the run, never
+    the caller: status ``crashed``, ``interrupted`` or ``timed out``, the
+    results up to then in ``signals.parquet``.  ``UserError`` and
+    ``SimulationError`` are raised here as they would be in process.
+    """
+    return run_isolated(scenario, out_dir, progress=progress, timeout=timeout)
+
+
 def _run_result(scenario: Any, out: Path, res: Outcome, timeout: float | None) -> RunResult:
     """The run's result from how its child ended; the folder always ends up saying the same."""
     kind, value = res.reply if res.reply is not None else (None, None)

@@ -66,9 +66,9 @@ _run_ops = None
 
 
 def build_dir() -> Path:
-    from cosim.fmus import package
+    from cosim import _cbuild
 
-    return package.OBJ_DIR.parent / "exec"
+    return _cbuild.BUILD_DIR / "exec"
 
 
 def library_path() -> Path:

@@ -1,0 +1,87 @@
+"""Importing the engine, parsing, validating and running paper_fig5 load no heavy library (issue 22).
+
+Plotting (matplotlib), the theta* design's solver (cvxpy), the JIT (numba),
+tables (pandas), sweeps (dask), scipy.signal/scipy.stats and python-control
+cost seconds to import and are needed by reports, figures, sweeps and the
+design only.  Each check runs in a fresh interpreter (this test process has
+imported them all long ago); the run's child lists its modules through
+``COSIM_TRACE_IMPORTS``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "paper_fig5.toml"
+#: what none of those steps may load
+HEAVY = ("matplotlib", "cvxpy", "numba", "pandas", "dask", "scipy.signal", "scipy.stats", "control")
+
+_STEPS = f"""
+import json, sys
+HEAVY = {HEAVY!r}
+def heavy():
+    return sorted(m for m in HEAVY if m in sys.modules)
+out = {{}}
+import cosim
+out["import cosim"] = heavy()
+sc = cosim.load_scenario({str(SCENARIO)!r})
+out["load_scenario"] = heavy()
+cosim.validate(sc)
+out["validate"] = heavy()
+import cosim.engine.run
+out["import cosim.engine.run"] = heavy()
+print(json.dumps(out))
+"""
+
+
+def test_import_parse_and_validate_load_no_heavy_module():
+    res = subprocess.run([sys.executable, "-c", _STEPS], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    found = json.loads(res.stdout.strip().splitlines()[-1])
+    assert found == {step: [] for step in found}, found
+    assert len(found) == 4
+
+
+def test_the_child_of_a_paper_fig5_run_loads_no_heavy_module(tmp_path):
+    trace = tmp_path / "modules.txt"
+    env = {**_env(), "COSIM_TRACE_IMPORTS": str(trace)}
+    res = subprocess.run(
+        [sys.executable, "-m", "cosim.cli", "run", str(SCENARIO), "--set", "run.stop=0.05",
+         "--out", str(tmp_path / "run"), "--no-progress"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    loaded = set(trace.read_text().split())
+    # the trace is the child's: it holds what only the run loads (fmpy, the C law's wrapper)
+    assert {"fmpy", "controller.adaptive", "cosim.engine.run", "pyarrow"} <= loaded
+    assert sorted(m for m in HEAVY if m in loaded) == []
+    assert "RMS(y)" in res.stdout  # the summary line, computed in the parent without pandas
+
+
+def test_the_summary_line_rms_equals_the_pandas_reading(tmp_path):
+    """``cosim run``'s RMS over the last window (pyarrow alone) is that of ``load_run`` (pandas)."""
+    import numpy as np
+    from cosim.engine.isolate import run_isolated
+    from cosim.engine.scenario import load_scenario
+
+    from cosim.study.metrics import last_window_rms, load_run, rms
+
+    res = run_isolated(load_scenario(SCENARIO).set("run.stop", 0.3), tmp_path / "r")
+    assert res.status == "ok", res.message
+    alias, name, a, b, value = last_window_rms(res.out_dir)
+    run = load_run(res.out_dir)
+    assert (name, (a, b)) == list(run.windows.items())[-1]
+    sel = (run.t >= a) & (run.t < b)
+    assert value == rms(run.col("y")[sel]) and alias == "y"
+    assert np.isfinite(value)
+
+
+def _env() -> dict[str, str]:
+    import os
+
+    return {**os.environ, "PYTHONPATH": str(ROOT)}
