@@ -58,7 +58,7 @@ def test_the_child_of_a_paper_fig5_run_loads_no_heavy_module(tmp_path):
     assert res.returncode == 0, res.stderr
     loaded = set(trace.read_text().split())
     # the trace is the child's: it holds what only the run loads (fmpy, the C law's wrapper)
-    assert {"fmpy", "controller.adaptive", "cosim.engine.run", "pyarrow"} <= loaded
+    assert {"fmpy", "cosim.controller.adaptive", "cosim.engine.run", "pyarrow"} <= loaded
     assert sorted(m for m in HEAVY if m in loaded) == []
     assert "RMS(y)" in res.stdout  # the summary line, computed in the parent without pandas
 
@@ -66,9 +66,9 @@ def test_the_child_of_a_paper_fig5_run_loads_no_heavy_module(tmp_path):
 def test_the_summary_line_rms_equals_the_pandas_reading(tmp_path):
     """``cosim run``'s RMS over the last window (pyarrow alone) is that of ``load_run`` (pandas)."""
     import numpy as np
-    from cosim.engine.isolate import run_isolated
-    from cosim.engine.scenario import load_scenario
 
+    from cosim.engine.model.scenario import load_scenario
+    from cosim.engine.process.isolate import run_isolated
     from cosim.study.metrics import last_window_rms, load_run, rms
 
     res = run_isolated(load_scenario(SCENARIO).set("run.stop", 0.3), tmp_path / "r")
