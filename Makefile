@@ -1,23 +1,28 @@
 # Two commands do all the set-up (see README):
 #   make paper   - venv, install, build the FMUs, reproduce the paper, write report/
-#   make test    - venv, install, build the FMUs, run the test suite
+#   make test    - venv, install, build the FMUs, run the test suite (all of it: what CI runs)
+#   make test-fast - the in-process unit tests of every module (< 1 min; no processes, no browser)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup fmus paper test lint bench clean browser
+.PHONY: setup fmus paper test test-fast lint bench clean browser
 
+# pip's own lines (Collecting ..., Installing ...) are the feedback of the long first install
 $(STAMP): pyproject.toml
+	@echo "make: creating the virtual environment $(VENV) and installing jitter-cosim with its test tools"
+	@echo "make: (a first install downloads numpy, scipy, fmpy, pyarrow, ...: a few minutes; later runs skip this)"
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
-	touch $(STAMP)
+	$(BIN)/pip install --progress-bar off -e '.[test]' | grep -E --line-buffered '^(Collecting|Installing|Successfully)' || true
+	$(BIN)/python -c "import cosim" && touch $(STAMP)
 
 setup: $(STAMP)
 
 fmus: setup
-	$(BIN)/python -m cosim.fmus build
+	@echo "make: building the FMUs into fmus/_build (content-keyed: only what changed is compiled)"
+	@$(BIN)/python -m cosim.fmus build --quiet
 
 paper: fmus
 	$(BIN)/cosim paper --out report
@@ -31,6 +36,10 @@ browser:
 
 test: fmus browser
 	$(BIN)/python -m pytest -q
+
+# every module's unit tests, in this process (tests/conftest.py refuses process starts here)
+test-fast: fmus
+	COSIM_TEST_TIER=fast $(BIN)/python -m pytest -q -m "not slow and not process and not browser"
 
 lint: setup
 	$(BIN)/ruff check .

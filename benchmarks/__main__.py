@@ -29,6 +29,7 @@ SUITES = (
     ("controller", "benchmarks.bench_controller"),
     ("master", "benchmarks.bench_master"),
     ("sweep", "benchmarks.bench_sweep"),
+    ("startup", "benchmarks.bench_startup"),
 )
 
 

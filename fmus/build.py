@@ -8,6 +8,7 @@ the generator and the plant definitions in ``fmus/plants.py``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -85,12 +86,21 @@ def targets() -> list[tuple[str, int, str]]:
     return [(n, v, k) for n in NAMES for v, k in VARIANTS[n]]
 
 
-def build_all(force: bool = False, jobs: int = 2) -> list[tuple[Path, bool]]:
-    """Build every FMU (in parallel); returns (path, compiled?) per FMU."""
+def build_all(
+    force: bool = False, jobs: int = 2, progress: Callable[[Path, bool], None] | None = None
+) -> list[tuple[Path, bool]]:
+    """Build every FMU (in parallel); returns (path, compiled?) per FMU, in ``targets()`` order.
+
+    ``progress(path, compiled)`` is called as each FMU is done (in the order they finish), so a
+    first build that takes minutes says what it is doing.
+    """
 
     def one(t: tuple[str, int, str]) -> tuple[Path, bool]:
         out = target_path(*t)
-        return out, package.build(spec(*t), out, force=force)
+        done = out, package.build(spec(*t), out, force=force)
+        if progress is not None:
+            progress(*done)
+        return done
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         return list(pool.map(one, targets()))

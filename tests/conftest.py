@@ -1,6 +1,15 @@
-"""Fixtures about our FMUs: built once per session, opened through fmpy with the log captured."""
+"""Fixtures about our FMUs: built once per session, opened through fmpy with the log captured.
+
+And the guard of the fast tier: with ``COSIM_TEST_TIER=fast`` (``make test-fast``) a test not
+marked ``process`` that starts a Python process or forks fails at once and says to mark it, so the
+tier stays in-process and fast (the C compiler, for a build the cache lacks, may still run).
+"""
 
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
 
 import pytest
 from fmpy import extract, read_model_description
@@ -11,6 +20,28 @@ from fmpy.fmi3 import FMU3Slave
 from cosim import fmus
 
 _UNZIPPED: dict[str, str] = {}
+
+
+@pytest.fixture(autouse=True)
+def _fast_tier_in_process(request, monkeypatch):
+    """In ``make test-fast``, refuse process starts in tests not marked ``process``."""
+    if os.environ.get("COSIM_TEST_TIER") != "fast" or request.node.get_closest_marker("process"):
+        return
+    popen = subprocess.Popen
+
+    def refuse(what: str) -> None:
+        raise RuntimeError(f"{request.node.nodeid} starts {what}: mark it @pytest.mark.process "
+                           "(`make test-fast` runs in process only)")
+
+    class Guarded(popen):
+        def __init__(self, args, *a, **kw):
+            argv0 = str(args[0] if isinstance(args, (list, tuple)) else args).split()[0]
+            if "python" in os.path.basename(argv0) or argv0 == sys.executable or "cosim" in argv0:
+                refuse(f"a Python process ({argv0})")
+            super().__init__(args, *a, **kw)
+
+    monkeypatch.setattr(subprocess, "Popen", Guarded)
+    monkeypatch.setattr(os, "fork", lambda: refuse("a forked process"))
 
 
 class FmuInstance:

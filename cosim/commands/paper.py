@@ -20,10 +20,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import cosim
     from cosim.commands.compare import say  # noqa: PLC0415
-    from cosim.study.report import format_headline, read_headline  # noqa: PLC0415
 
     runs, html = cosim.paper(args.out, workers=args.workers, thirdparty=not args.no_thirdparty,
                              progress=say("paper"))
+    # the report's tables (pandas) after the runs: the simulations start without waiting for them
+    from cosim.study.report import format_headline, read_headline  # noqa: PLC0415
     print(format_headline(read_headline(args.out, {r.name: r.status for r in runs})))
     for r in runs:
         if r.status != "ok":

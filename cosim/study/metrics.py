@@ -491,7 +491,7 @@ def last_window_rms(run_dir: str | Path) -> tuple[str, str, float, float, float]
     """
     import pyarrow.parquet as pq  # noqa: PLC0415
 
-    from cosim.engine.recorder import column_values  # noqa: PLC0415
+    from cosim.engine.output.recorder import column_values  # noqa: PLC0415
 
     path = Path(run_dir)
     try:
