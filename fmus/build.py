@@ -8,6 +8,7 @@ the generator and the plant definitions in ``fmus/plants.py``).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -36,8 +37,14 @@ _COUPLING = MixingParameter("c", COUPLING_PATTERN, COUPLING, "input cross-coupli
                             "u_eff = [[1, c], [c, 1]] u (mirror geometry and actuator crosstalk)")
 
 
+@functools.cache
 def spec(name: str, fmi_version: int = 2, kind: str = "cs") -> FmuSpec:
-    """The build specification of one of our FMUs."""
+    """The build specification of one of our FMUs (made once per process: do not modify it).
+
+    Made from the plant definitions, which do not change while a process runs; making it
+    (realizations, state nominals) costs more than checking that the built FMU is current,
+    which every run naming a built-in FMU does.
+    """
     if name not in VARIANTS:
         raise ValueError(f"unknown FMU {name!r}: choose one of {', '.join(NAMES)}")
     if (fmi_version, kind) not in VARIANTS[name]:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import fcntl
+import functools
 import json
 import math
 import os
@@ -81,7 +82,16 @@ _PLAN_FRAME = re.compile(r'File "<cosim step plan>", line (\d+)')
 
 
 def versions() -> dict[str, str]:
-    """Python, platform and the versions of the packages a run depends on (for run.json)."""
+    """Python, platform and the versions of the packages a run depends on (for run.json).
+
+    Read once per process (each lookup parses a package's METADATA: tens of ms in all) and
+    inherited by forked children when the parent read them first (``isolate.warm_up``).
+    """
+    return dict(_versions())
+
+
+@functools.lru_cache(maxsize=1)
+def _versions() -> dict[str, str]:
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
     for p in _PACKAGES:
         try:

@@ -211,9 +211,35 @@ def server_main(preload: list[str]) -> int:
             __import__(name)
         except Exception:  # noqa: BLE001 - a module that fails here fails in the run, with its message
             pass
-    out = sys.stdout.buffer
+    return serve_requests(sys.stdin.buffer, sys.stdout.buffer)
+
+
+def forked_server(requests: int, replies: int, parent: int, tmp: str) -> NoReturn:
+    """A fork server forked from its supervisor (which imported the stack): requests and replies
+    on the two pipe descriptors; every other descriptor inherited is closed first (another
+    server's pipe or a folder's lock held here would outlive their owner's release)."""
+    code = 1
+    try:
+        die_with_parent(parent)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        for fd in map(int, os.listdir("/proc/self/fd") if os.path.isdir("/proc/self/fd") else ()):
+            if fd > 2 and fd not in (requests, replies):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        os.environ["TMPDIR"] = tmp
+        tempfile.tempdir = tmp
+        code = serve_requests(os.fdopen(requests, "rb"), os.fdopen(replies, "wb", buffering=0))
+    except BaseException:  # noqa: BLE001 - report anything, then leave without running atexit hooks
+        traceback.print_exc()
+    finally:
+        os._exit(code)
+
+
+def serve_requests(inp: Any, out: Any) -> int:
+    """The server's loop: fork one child per request line, reply its pid and then its exit code."""
     me = os.getpid()
-    for line in sys.stdin.buffer:
+    for line in inp:
         req = json.loads(line)
         pid = os.fork()
         if pid == 0:  # the run's own process

@@ -33,9 +33,11 @@ Leftovers
 from __future__ import annotations
 
 import contextlib
+import importlib
 import json
 import os
 import pickle
+import queue
 import select
 import shutil
 import signal
@@ -44,6 +46,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -152,11 +155,57 @@ class _Spawned:
             self.proc.stdin.close()
 
 
-class _Server:
-    """A fork server: a Python process that imports ``preload`` once and forks one child per request."""
+class _ForkedServerProcess:
+    """The ``Popen`` face (stdin, stdout, poll, wait) of a fork server forked from this process."""
 
-    def __init__(self, preload: tuple[str, ...], threads: int | None) -> None:
+    def __init__(self, pid: int, stdin: Any, stdout: Any) -> None:
+        self.pid, self.stdin, self.stdout = pid, stdin, stdout
+        self.rc: int | None = None
+
+    def poll(self) -> int | None:
+        if self.rc is None:
+            with contextlib.suppress(ChildProcessError):
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+                if pid:
+                    self.rc = os.waitstatus_to_exitcode(status)
+        return self.rc
+
+    def wait(self, timeout: float) -> int:
+        deadline = time.monotonic() + timeout
+        while self.poll() is None:
+            if time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(f"fork server {self.pid}", timeout)
+            time.sleep(0.005)
+        return self.rc  # type: ignore[return-value]
+
+
+class _Server:
+    """A fork server: a Python process that imports ``preload`` once and forks one child per request.
+
+    ``fork=True``: the server is forked from this process (which must run one thread and has
+    imported ``preload`` itself, :func:`server_pool`): no interpreter start, no imports.
+    """
+
+    def __init__(self, preload: tuple[str, ...], threads: int | None, fork: bool = False) -> None:
         self.tmp = Path(tempfile.mkdtemp(prefix=f"cosim_run_{os.getpid()}_server_"))
+        self.buf = b""
+        if fork:
+            from cosim.engine.process import child  # noqa: PLC0415
+
+            r_req, w_req = os.pipe()
+            r_rep, w_rep = os.pipe()
+            parent = os.getpid()
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(Exception):
+                    stream.flush()
+            pid = os.fork()
+            if pid == 0:
+                child.forked_server(r_req, w_rep, parent, str(self.tmp))  # never returns
+            os.close(r_req)
+            os.close(w_rep)
+            self.proc: Any = _ForkedServerProcess(pid, os.fdopen(w_req, "wb", buffering=0),
+                                                  os.fdopen(r_rep, "rb", buffering=0))
+            return
         env = child_env(self.tmp)
         if threads:
             for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
@@ -168,7 +217,6 @@ class _Server:
             env=env,
             bufsize=0,
         )
-        self.buf = b""
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -279,11 +327,52 @@ class _Direct:
 _SERVERS = threading.local()
 
 
+#: servers made ahead by :func:`server_pool`, taken by the first threads that need one
+_POOL: queue.SimpleQueue | None = None
+
+
 def _server(preload: tuple[str, ...], threads: int | None) -> _Server:
     server = getattr(_SERVERS, "server", None)
     if server is None or not server.alive():
-        server = _SERVERS.server = _Server(preload, threads)
+        server = None
+        pool = _POOL
+        while pool is not None and server is None:
+            try:
+                server = pool.get_nowait()
+            except queue.Empty:
+                break
+            if not server.alive():
+                server = None
+        _SERVERS.server = server = server or _Server(preload, threads)
     return server
+
+
+@contextlib.contextmanager
+def server_pool(n: int, preload: tuple[str, ...], threads: int | None = None) -> Iterator[None]:
+    """``n`` fork servers for the threads of a local executor, ready before its threads start.
+
+    In a process that runs one thread (a ``cosim sweep``), this process imports ``preload`` and
+    forks the servers: no interpreter start and no import chain per server; elsewhere they are
+    spawned as without a pool.  The servers are stopped when the block ends.
+    """
+    global _POOL
+    fork = hasattr(os, "fork") and threading.active_count() == 1 and isolation_mode() == "fork"
+    if fork:
+        warm_up()
+        for name in preload:
+            with contextlib.suppress(Exception):
+                importlib.import_module(name)
+    servers = [_Server(preload, threads, fork=fork) for _ in range(max(0, n))]
+    pool: queue.SimpleQueue = queue.SimpleQueue()
+    for server in servers:
+        pool.put(server)
+    _POOL = pool
+    try:
+        yield
+    finally:
+        _POOL = None
+        for server in servers:
+            server.stop()
 
 
 def default_mode() -> str:
@@ -314,6 +403,7 @@ def warm_up(scenario: Any = None) -> None:
 
     with contextlib.suppress(Exception):
         import cosim.engine.run  # noqa: F401, PLC0415
+    runfolder.versions()  # read once here, inherited by every child
     if scenario is None:
         return
     kinds = plugins.block_kinds()

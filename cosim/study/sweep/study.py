@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import hashlib
 import os
 from collections.abc import Iterator
@@ -12,15 +13,83 @@ import pandas as pd
 
 from cosim.engine.errors import UserError
 from cosim.engine.output import runfolder
-from cosim.study.sweep.execute import execute_run, read_result, robustness_task
+from cosim.engine.process import isolate
+from cosim.study.sweep.execute import PRELOAD, execute_run, read_result, robustness_task
 from cosim.study.sweep.expand import RunSpec, expand
 from cosim.study.sweep.spec import Sweep, load_sweep
 
 
-def _client(workers: int | None, scheduler: str | None, n_tasks: int) -> Iterator[Any]:
+class _LocalFuture:
+    """A finished-or-not task of :class:`_LocalClient`, with the face of a Dask future we use."""
+
+    def __init__(self, future: concurrent.futures.Future, key: str) -> None:
+        self.future, self.key = future, key
+
+    @property
+    def status(self) -> str:
+        return "error" if self.future.exception() is not None else "finished"
+
+    def exception(self) -> BaseException | None:
+        return self.future.exception()
+
+    def result(self) -> Any:
+        return self.future.result()
+
+    def release(self) -> None:
+        pass
+
+
+class _LocalClient:
+    """The runs of a study on this machine: ``n`` threads here, each run in a forked process.
+
+    A thread only supervises (each run is a child of a fork server, :func:`isolate.server_pool`,
+    forked from this warm process); the per-run cost is a fork and the run's metrics, not a
+    cluster's start-up and a worker's imports (a Dask LocalCluster took seconds before the first
+    run).  Ctrl-C stops every running child (``isolate.request_stop``) and waits for the threads.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+
+    def __enter__(self) -> _LocalClient:
+        self._servers = isolate.server_pool(self.n, PRELOAD, threads=1)
+        self._servers.__enter__()
+        self.pool = concurrent.futures.ThreadPoolExecutor(self.n, thread_name_prefix="cosim-sweep")
+        return self
+
+    def submit(self, fn: Any, arg: Any, key: str, pure: bool = False) -> _LocalFuture:
+        return _LocalFuture(self.pool.submit(fn, arg), key)
+
+    @staticmethod
+    def as_completed(futures: list[_LocalFuture]) -> Iterator[_LocalFuture]:
+        by = {f.future: f for f in futures}
+        for done in concurrent.futures.as_completed(by):
+            yield by[done]
+
+    def __exit__(self, kind: Any, exc: Any, tb: Any) -> None:
+        if kind is not None:
+            isolate.request_stop()  # the children stop; their threads then return
+        try:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+        finally:
+            isolate.clear_stop()
+            self._servers.__exit__(None, None, None)
+
+
+def _as_completed(client: Any, futures: list[Any]) -> Iterator[Any]:
+    if isinstance(client, _LocalClient):
+        return client.as_completed(futures)
+    from dask.distributed import as_completed  # noqa: PLC0415
+
+    return as_completed(futures)
+
+
+def _client(workers: int | None, scheduler: str | None, n_tasks: int, local: bool = False) -> Iterator[Any]:
     import contextlib
     import logging
 
+    if local and not scheduler:
+        return _LocalClient(workers or max(1, min(os.cpu_count() or 1, n_tasks)))
     from dask.distributed import Client, LocalCluster
 
     @contextlib.contextmanager
@@ -168,13 +237,11 @@ def _dispatch(
             for s in pending.values()
         ]
         with (
-            _client(workers, scheduler, len(tasks)) as client,
+            _client(workers, scheduler, len(tasks), local=True) as client,
             tqdm(
                 total=len(pending) + reused, initial=reused, desc=sweep.name, unit="run", disable=not progress
             ) as bar,
         ):
-            from dask.distributed import as_completed
-
             # The study folder is part of the task key: two studies of one run on a shared cluster
             # must not be merged by the scheduler, each writes its own folder.
             tag = hashlib.sha256(str(out).encode()).hexdigest()[:8]
@@ -182,7 +249,7 @@ def _dispatch(
                 client.submit(execute_run, t, key=f"sweep-run-{t['key']}-{tag}", pure=False) for t in tasks
             ]
             by_future = {f.key: t for f, t in zip(futures, tasks, strict=True)}
-            for fut in as_completed(futures):
+            for fut in _as_completed(client, futures):
                 t = by_future[fut.key]
                 if fut.status == "error":
                     exc = fut.exception()
