@@ -48,6 +48,7 @@ def test_validate_raises_user_error_with_a_did_you_mean():
         cosim.validate(sc)
 
 
+@pytest.mark.process
 def test_simulate_isolated_equals_in_process_bit_for_bit(tmp_path):
     sc = short_fig5()
     iso = cosim.simulate(sc, out_dir=tmp_path / "iso")
@@ -75,6 +76,7 @@ class Boom:
             raise ValueError("boom")
 
 
+@pytest.mark.process
 def test_simulate_reports_a_failure_instead_of_raising(tmp_path):
     sc = cosim.Scenario.from_dict({
         "run": {"stop": 0.01, "step": 1e-4},
@@ -98,6 +100,7 @@ def test_read_signals_names_the_folder_and_column(tmp_path):
         cosim.report([], out_dir=tmp_path / "rep")
 
 
+@pytest.mark.process
 def test_examples_copies_commented_scenarios_that_validate(tmp_path):
     out = tmp_path / "ex"
     p = subprocess.run([sys.executable, "-m", "cosim.cli", "examples", str(out)], capture_output=True,

@@ -223,6 +223,7 @@ def test_help_shows_the_api_and_nothing_internal():
         assert not re.search(rf"^    {internal}\b", text, re.M), internal
 
 
+@pytest.mark.process
 def test_import_cosim_stays_light():
     # the API's heavy parts (fmpy, scipy, control, pandas) load on first use
     import subprocess

@@ -131,6 +131,7 @@ def write(folder: Path, text: str, name: str = "s.toml") -> Path:
     return p
 
 
+@pytest.mark.process
 def test_module_next_to_scenario_imports_in_run_validate_and_sweep(tmp_path: Path) -> None:
     study = tmp_path / "study"
     study.mkdir()
@@ -151,6 +152,7 @@ def test_module_next_to_scenario_imports_in_run_validate_and_sweep(tmp_path: Pat
     assert "2 runs, 2 ok" in s.stdout
 
 
+@pytest.mark.process
 def test_python_path_and_provenance(folder: Path) -> None:
     p = write(folder, scenario("my_blocks:FixedGain"))
     r = cosim("run", str(p), "--out", str(folder / "run"), "--no-progress", cwd=folder / "elsewhere")
@@ -169,6 +171,7 @@ def test_python_path_and_provenance(folder: Path) -> None:
     assert len(doc["project"]["git_commit"]) == 40  # the tests run from a checkout
 
 
+@pytest.mark.process
 def test_without_the_path_the_message_says_how(folder: Path) -> None:
     p = write(folder, scenario("my_blocks:FixedGain").replace('python_path = ["lib"]', ""))
     r = cosim("validate", str(p), cwd=folder / "elsewhere")
@@ -177,6 +180,7 @@ def test_without_the_path_the_message_says_how(folder: Path) -> None:
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.process
 @pytest.mark.parametrize(
     ("cls", "record_u", "expect"),
     [
@@ -205,6 +209,7 @@ def test_block_protocol_violations_fail_the_run(folder: Path, cls: str, record_u
         assert "at t = 0.03 s" in r.stderr
 
 
+@pytest.mark.process
 def test_signal_values_not_an_array_is_a_protocol_error(folder: Path) -> None:
     p = write(folder, scenario("my_blocks:BadSignals"))
     r = cosim("validate", str(p), cwd=folder / "elsewhere")
@@ -212,6 +217,7 @@ def test_signal_values_not_an_array_is_a_protocol_error(folder: Path) -> None:
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.process
 def test_a_function_is_refused_without_calling_it(folder: Path) -> None:
     marker = folder / "pwned"
     params = f'parameters = {{ command = "touch {marker}" }}'
@@ -224,6 +230,7 @@ def test_a_function_is_refused_without_calling_it(folder: Path) -> None:
         assert not marker.exists()
 
 
+@pytest.mark.process
 def test_set_events_on_settable_parameters(folder: Path) -> None:
     ev = '[[events]]\ntime = 0.05\naction = "set"\ntarget = "ctrl.k"\nvalue = 0.0\n'
     p = write(folder, scenario("my_blocks:FixedGain") + ev)

@@ -11,6 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import cosim
 from cosim.cli import build_parser
 
@@ -22,6 +24,7 @@ def cli(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
                           cwd=cwd, timeout=600)
 
 
+@pytest.mark.process
 def test_bare_cosim_shows_the_help_with_examples():
     done = cli()
     assert done.returncode == 0 and done.stderr == ""
@@ -31,6 +34,7 @@ def test_bare_cosim_shows_the_help_with_examples():
     assert cli("--help").stdout == done.stdout
 
 
+@pytest.mark.process
 def test_version():
     done = cli("--version")
     assert done.returncode == 0 and done.stdout.strip() == f"cosim {cosim.__version__}"
@@ -51,6 +55,7 @@ def test_every_command_and_option_is_described():
     assert "--excitation" in sub.choices["identify"].format_help()
 
 
+@pytest.mark.process
 def test_run_progress_in_simulated_seconds_and_summary(tmp_path):
     out = tmp_path / "r"
     done = cli("run", str(REPO / "scenarios" / "paper_fig5.toml"), "--set", "run.stop=0.5", "--set",

@@ -75,6 +75,7 @@ def vendor_runs(tmp_path_factory) -> list[Path]:
     return runs
 
 
+@pytest.mark.process
 def test_cosim_compare_of_a_vendor_study(vendor_runs, tmp_path):
     out = tmp_path / "cmp"
     done = cosim("compare", *map(str, vendor_runs), "--signal", "los", "--out", str(out))
@@ -100,6 +101,7 @@ def test_cosim_compare_of_a_vendor_study(vendor_runs, tmp_path):
     assert "cosim compare: computing the metrics" in done.stderr  # progress
 
 
+@pytest.mark.process
 def test_a_missing_output_name_says_how_to_name_it(vendor_runs, tmp_path):
     done = cosim("compare", *map(str, vendor_runs), "--out", str(tmp_path / "c"), "--no-figures")
     assert done.returncode == 0, done.stderr
@@ -108,6 +110,7 @@ def test_a_missing_output_name_says_how_to_name_it(vendor_runs, tmp_path):
     assert all("no output signal 'y'" in w and '[report] signal = "los"' in w for w in warn)
 
 
+@pytest.mark.process
 def test_compare_in_pandas(vendor_runs):
     from cosim.study.compare import CompareWarning, compare
 
@@ -123,6 +126,7 @@ def test_compare_in_pandas(vendor_runs):
     assert wide.loc[10, ("6:10", "y_rms")] == pytest.approx(float(np.sqrt(np.mean(late ** 2))), rel=1e-12)
 
 
+@pytest.mark.process
 def test_plot_and_export(vendor_runs, tmp_path):
     png = tmp_path / "p.png"
     done = cosim("plot", *map(str, vendor_runs), "--signals", "los,u", "--window", "0.5:3", "--out", str(png))
@@ -139,6 +143,7 @@ def test_plot_and_export(vendor_runs, tmp_path):
     np.testing.assert_array_equal(back["los"].to_numpy(), orig["los"].to_numpy())  # %.17g round-trips
 
 
+@pytest.mark.process
 def test_report_of_a_vendor_study_has_no_paper_only_parts(vendor_runs, tmp_path):
     out = tmp_path / "rep"
     done = cosim("report", *map(str, vendor_runs), "--signal", "los", "--out", str(out))

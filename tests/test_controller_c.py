@@ -4,6 +4,7 @@ import ctypes
 import subprocess
 
 import numpy as np
+import pytest
 from cosim.controller import _kernel as K
 from cosim.controller.adaptive import AdaptiveController
 from cosim.fmus import plants
@@ -22,6 +23,7 @@ def _drive(ctrl, steps=3000):
     return us
 
 
+@pytest.mark.process
 def test_baseline_build_rounds_like_the_dispatched_one(tmp_path):
     """The AVX2 clone (chosen at load time here) and a baseline-only build give identical bits:
     no FMA, and the vector code fixes every summation order."""

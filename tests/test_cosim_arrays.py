@@ -164,6 +164,7 @@ def write(path: Path, text: str) -> Path:
     return path
 
 
+@pytest.mark.process
 def test_wrong_shape_exits_2_naming_the_key_and_both_shapes(fmu, tmp_path):
     sc = write(tmp_path / "s.toml", f"""
 [run]
@@ -182,6 +183,7 @@ y = "plant.y"
         assert "Traceback" not in p.stderr
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("plant", ["BeamPlant19", "NominalPlant3"])
 def test_array_ss_as_the_papers_plant_rejects_to_the_noise(fmu, tmp_path, plant):
     """Done means (issue 12): scenarios/paper_fig5.toml with the plant swapped for ArraySS, its A, B,
@@ -263,6 +265,7 @@ BAD = [
 ]
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("case", BAD, ids=[c[0] for c in BAD])
 def test_bad_array_input_exits_2_in_validate_and_run(fmu, tmp_path, case):
     """validate says no (exit 2, a message naming the key) exactly where the run cannot start."""
@@ -383,6 +386,7 @@ def test_set_event_sets_a_whole_array_input(fmu, tmp_path):
         build_system(bad)
 
 
+@pytest.mark.process
 def test_export_ssp_refuses_arrays_with_a_message(fmu, tmp_path):
     """SSP 1.0 has scalar connectors and parameter values: exit 2 naming the arrays, no traceback."""
     sc = write(tmp_path / "s.toml", f'[run]\nstop = 0.1\nstep = 0.01\n[components.p]\nfmu = "{fmu}"\n'

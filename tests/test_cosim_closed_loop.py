@@ -136,6 +136,7 @@ def test_run_folder_contract(run_dir):
     assert len(df) == round(STOP / H) + 1 and all(df.dtypes == np.float64)
 
 
+@pytest.mark.process
 def test_same_scenario_twice_is_bit_identical(scenario_file, run_dir):
     """Second run through the CLI (a fresh process), with a shorter stop to keep it cheap: its rows
     must equal the first rows of the in-process run bit for bit; then a full repeat compares files."""

@@ -105,6 +105,7 @@ def test_unresolvable_step_mismatch_names_both_steps(tmp_path, fixed, h, step, m
         validate_scenario(scenario(tmp_path, plant, h, 0.3 if h == 0.03 else 1.0))
 
 
+@pytest.mark.process
 def test_mismatch_is_exit_2_from_the_cli(tmp_path):
     toml = tmp_path / "s.toml"
     toml.write_text(

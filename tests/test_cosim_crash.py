@@ -101,6 +101,7 @@ def sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+@pytest.mark.process
 @pytest.mark.parametrize(
     "mode, crash_at, signame",
     [(1, 2.0, "SIGSEGV"), (2, 0.05, "SIGABRT")],  # past one full batch; within the first (tail only)
@@ -130,6 +131,7 @@ def test_crashing_fmu_keeps_results_up_to_the_crash(tmp_path, crash_fmu, mode, c
     assert recover_run(out) is None  # recovered once: nothing left to do
 
 
+@pytest.mark.process
 def test_normal_run_isolated_equals_in_process(tmp_path):
     """Through the CLI (child process) and in process: same bytes, no working files left."""
     d = open_loop(2.0)  # 20,001 rows: a full batch and a partial one
@@ -151,6 +153,7 @@ def test_normal_run_isolated_equals_in_process(tmp_path):
     assert recover_run(tmp_path / "a") is None  # a finished folder is left alone
 
 
+@pytest.mark.process
 def test_isolated_run_raises_bad_input_like_in_process(tmp_path):
     from cosim.engine.errors import UserError
 
@@ -160,6 +163,7 @@ def test_isolated_run_raises_bad_input_like_in_process(tmp_path):
         run_scenario_isolated(Scenario.from_dict(d), out_dir=tmp_path / "bad")
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("to", ["parent", "group"])
 def test_sigint_keeps_results_status_interrupted(tmp_path, to):
     """SIGINT to `cosim run` alone (forwarded) or to its process group (Ctrl-C in a terminal)."""
@@ -246,6 +250,7 @@ def test_torn_stream_is_read_up_to_its_last_whole_batch(tmp_path):
     np.testing.assert_array_equal(pd.read_parquet(tmp_path / "s2.parquet").to_numpy(), rows[:300])
 
 
+@pytest.mark.process
 def test_killed_in_process_run_is_recovered(tmp_path):
     """A library user's process (run_scenario in process) SIGKILLed mid-run: recover_run afterwards."""
     out = tmp_path / "out"
@@ -280,6 +285,7 @@ def test_killed_in_process_run_is_recovered(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["run.json", "signals.parquet"]
 
 
+@pytest.mark.process
 def test_paper_run_that_crashes_is_recovered_and_the_others_complete(tmp_path, crash_fmu):
     from cosim.study.paper import run_paper
 

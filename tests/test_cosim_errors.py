@@ -129,6 +129,7 @@ def results(bad_dir) -> dict[tuple[str, str], subprocess.CompletedProcess]:
         return dict(pool.map(go, jobs))
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_bad_scenario_message_and_exit_code(bad_dir, results, name):
     code, expect = expectations(bad_dir / name)
@@ -147,6 +148,7 @@ def test_bad_scenario_message_and_exit_code(bad_dir, results, name):
                 assert name in msg, msg  # names the file
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("name, last_time", [("faulty_error.toml", 0.02), ("faulty_nan.toml", 0.02)])
 def test_failed_run_keeps_results_so_far(bad_dir, results, name, last_time):
     out = bad_dir / f"out_{name[:-5]}"

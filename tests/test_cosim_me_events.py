@@ -149,6 +149,7 @@ CLI_CASES = [
 ]
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("case", CLI_CASES, ids=lambda c: c[0])
 def test_cosim_run_of_each_event_fmu_matches_fmpy(tmp_path, case):
     """`cosim run` (its child process) on a scenario file, read back with cosim.read_signals, against

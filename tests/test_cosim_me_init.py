@@ -12,9 +12,12 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.process
 def test_failed_me_initialization_prints_no_solver_traceback():
     code = textwrap.dedent("""
         import gc

@@ -55,6 +55,7 @@ def write_scenario(folder, fmu, params, outputs, h, stop) -> str:
     return str(path)
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c[0])
 def test_cosim_run_matches_fmpy_sample_for_sample(tmp_path, case):
     _, build, params, outputs, h, stop = case

@@ -275,6 +275,7 @@ def test_inspect_counts_array_states_and_shows_shapes(tmp_path):
     assert [r[0] for r in system.records] == ["y[1]", "y[2]"]
 
 
+@pytest.mark.process
 def test_validate_lists_only_the_ports_a_step_reads(fmu, tmp_path):
     import subprocess
     import sys

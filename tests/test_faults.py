@@ -76,6 +76,7 @@ def _stop(proc: subprocess.Popen) -> None:
 # --- 1. a lock on the run folder ----------------------------------------------------------------
 
 
+@pytest.mark.process
 def test_1_second_run_into_one_folder_exits_2_naming_folder_and_holder(tmp_path, faulty):
     out = tmp_path / "X"
     # the first run records one full batch (16384 rows), then hangs at t = 2 s until stopped
@@ -98,6 +99,7 @@ def test_1_second_run_into_one_folder_exits_2_naming_folder_and_holder(tmp_path,
     assert _status(out)["status"] == "interrupted"
 
 
+@pytest.mark.process
 def test_1_second_sweep_into_one_out_exits_2(tmp_path):
     out = tmp_path / "study"
     sweep = SCEN / "sweep_small.toml"
@@ -144,6 +146,7 @@ print(res.status)
 """
 
 
+@pytest.mark.process
 def test_2_signal_inside_a_flush_duplicates_no_row(tmp_path):
     out = tmp_path / "out"
     res = subprocess.run([sys.executable, "-c", _FLUSH_PROBE, json.dumps(open_loop(5.0)), str(out)],
@@ -158,6 +161,7 @@ def test_2_signal_inside_a_flush_duplicates_no_row(tmp_path):
 # --- 4. values outside a variable's range ----------------------------------------------------------
 
 
+@pytest.mark.process
 @pytest.mark.parametrize(
     "setting, expect",
     [
@@ -172,6 +176,7 @@ def test_4_out_of_range_value_exits_2(setting, expect):
     assert expect in res.stderr
 
 
+@pytest.mark.process
 def test_4_declared_max_of_a_test_fmu(tmp_path, faulty):
     scen = write_toml(faulty_scenario(faulty, 0, 0.0, stop=0.01), tmp_path / "s.toml")
     res = run_cli("validate", str(scen), "--set", "plant.mode=7")
@@ -182,6 +187,7 @@ def test_4_declared_max_of_a_test_fmu(tmp_path, faulty):
 # --- 5. supervision: Ctrl-C, orphans, timeouts, dead folders -------------------------------------
 
 
+@pytest.mark.process
 def test_5_ctrl_c_stops_an_fmu_hung_in_native_code(tmp_path, faulty):
     out = tmp_path / "out"
     scen = write_toml(faulty_scenario(faulty, 1, 0.2), tmp_path / "hang.toml")
@@ -207,6 +213,7 @@ def test_5_ctrl_c_stops_an_fmu_hung_in_native_code(tmp_path, faulty):
     assert not any(alive(k) for k in kids)
 
 
+@pytest.mark.process
 def test_5_child_dies_with_its_parent_and_the_folder_is_recovered_by_report(tmp_path, faulty):
     out = tmp_path / "out"
     scen = write_toml(faulty_scenario(faulty, 1, 0.2), tmp_path / "hang.toml")
@@ -231,6 +238,7 @@ def test_5_child_dies_with_its_parent_and_the_folder_is_recovered_by_report(tmp_
     assert sorted(p.name for p in out.iterdir()) == ["run.json", "signals.parquet"]
 
 
+@pytest.mark.process
 def test_5_timeout_ends_a_hung_run_with_its_rows(tmp_path, faulty):
     out = tmp_path / "out"
     scen = write_toml(faulty_scenario(faulty, 1, 0.3), tmp_path / "hang.toml")
@@ -244,6 +252,7 @@ def test_5_timeout_ends_a_hung_run_with_its_rows(tmp_path, faulty):
     assert len(_times(out)) == round(0.3 / H) + 1
 
 
+@pytest.mark.process
 def test_5_validate_on_an_fmu_hung_in_its_first_step_stops_on_ctrl_c(tmp_path, faulty):
     scen = write_toml(faulty_scenario(faulty, 1, 0.0, stop=1.0), tmp_path / "hang0.toml")
     e = _fresh_tmp(tmp_path)
@@ -266,6 +275,7 @@ def test_5_validate_on_an_fmu_hung_in_its_first_step_stops_on_ctrl_c(tmp_path, f
 # --- 5, 7 and inheritance: the sweep and cosim paper ---------------------------------------------
 
 
+@pytest.mark.process
 def test_sweep_hanging_and_crashing_runs_fail_only_themselves(tmp_path, faulty):
     from cosim.engine.errors import UserError
     from cosim.study.sweep import Sweep, run_sweep
@@ -292,6 +302,7 @@ def test_sweep_hanging_and_crashing_runs_fail_only_themselves(tmp_path, faulty):
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.process
 def test_paper_hanging_and_crashing_runs_fail_only_themselves(tmp_path, faulty):
     from cosim.study.paper import run_paper
 
@@ -345,6 +356,7 @@ def sleepy(tmp_path_factory) -> Path:
     return folder / "Sleepy.fmu"
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("attempt", range(3))
 def test_6_ctrl_c_on_a_pythonfmu_plant_is_an_interrupt(tmp_path, sleepy, attempt):
     out = tmp_path / "out"
@@ -373,6 +385,7 @@ def test_6_ctrl_c_on_a_pythonfmu_plant_is_an_interrupt(tmp_path, sleepy, attempt
     assert len(_times(out)) > 10
 
 
+@pytest.mark.process
 def test_6_an_fmu_dying_at_once_on_ctrl_c_is_still_an_interrupt(tmp_path, faulty):
     """Ctrl-C reaches the child's process group too; a child that dies of it at once is interrupted.
 
@@ -398,6 +411,7 @@ def test_6_an_fmu_dying_at_once_on_ctrl_c_is_still_an_interrupt(tmp_path, faulty
 # --- 7. zip bombs and leftovers in TMPDIR ----------------------------------------------------------
 
 
+@pytest.mark.process
 def test_7_zip_bomb_is_refused_before_extracting_and_leaves_nothing(tmp_path, faulty):
     bomb = zip_bomb(faulty, tmp_path / "bomb.fmu", gib=0.05)
     assert bomb.stat().st_size < 2_000_000
@@ -416,6 +430,7 @@ def test_7_zip_bomb_is_refused_before_extracting_and_leaves_nothing(tmp_path, fa
     assert list(Path(e["TMPDIR"]).iterdir()) == []
 
 
+@pytest.mark.process
 def test_7_zip_bomb_lying_about_its_size_is_stopped_while_extracting(tmp_path, faulty):
     bomb = zip_bomb(faulty, tmp_path / "liar.fmu", gib=0.05, lie=True)
     with zipfile.ZipFile(bomb) as z:
@@ -429,6 +444,7 @@ def test_7_zip_bomb_lying_about_its_size_is_stopped_while_extracting(tmp_path, f
     assert list(Path(e["TMPDIR"]).iterdir()) == []
 
 
+@pytest.mark.process
 def test_7_crashed_killed_and_timed_out_runs_leave_no_extracted_fmus(tmp_path, faulty):
     e = _fresh_tmp(tmp_path)
     tmp = Path(e["TMPDIR"])
@@ -446,6 +462,7 @@ def test_7_crashed_killed_and_timed_out_runs_leave_no_extracted_fmus(tmp_path, f
 # --- 8. validate runs no FMU or block code in its own process -------------------------------------
 
 
+@pytest.mark.process
 def test_8_validate_reports_a_crash_in_the_first_step_like_a_run(tmp_path, faulty):
     scen = write_toml(faulty_scenario(faulty, 2, 0.0, stop=1.0), tmp_path / "crash0.toml")
     res = run_cli("validate", str(scen))
@@ -454,6 +471,7 @@ def test_8_validate_reports_a_crash_in_the_first_step_like_a_run(tmp_path, fault
     assert "the FMU of component 'plant' crashed the process (SIGSEGV) while validating" in res.stderr
 
 
+@pytest.mark.process
 def test_8_validate_does_not_call_a_function_given_as_block(tmp_path):
     marker = tmp_path / "pwned"
     scen = tmp_path / "sys.toml"
@@ -489,6 +507,7 @@ def small_disk(tmp_path):
         subprocess.run(["umount", "-l", str(d)], capture_output=True)
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("size", ["2m", "300k"])
 def test_9_full_disk_fails_the_run_with_one_message_and_readable_rows(tmp_path, small_disk, size):
     disk = small_disk(size)
@@ -510,6 +529,7 @@ def test_9_full_disk_fails_the_run_with_one_message_and_readable_rows(tmp_path, 
     assert not [n for n in names if n.endswith(".tmp")]
 
 
+@pytest.mark.process
 def test_9_recovery_on_a_full_disk_does_not_crash(tmp_path, small_disk):
     from cosim.engine.output.runfolder import recover_run
 
@@ -611,6 +631,7 @@ def _cases(tmp_path: Path, faulty: Path) -> list[tuple[list[str], str]]:
     ]
 
 
+@pytest.mark.process
 def test_10_bad_input_exits_2_with_a_message(tmp_path, faulty):
     failures = []
     for args, expect in _cases(tmp_path, faulty):
@@ -620,6 +641,7 @@ def test_10_bad_input_exits_2_with_a_message(tmp_path, faulty):
     assert not failures, "\n".join(map(str, failures))
 
 
+@pytest.mark.process
 def test_10_read_only_out_exits_2(tmp_path, small_disk):
     disk = small_disk("1m")
     subprocess.run(["mount", "-o", "remount,ro", str(disk)], check=True)

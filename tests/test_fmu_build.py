@@ -24,6 +24,7 @@ def test_validate_fmu_reports_nothing(built_fmus, target):
     assert validate_fmu(str(built_fmus[target])) == []
 
 
+@pytest.mark.process
 def test_build_is_a_noop_when_current(built_fmus):
     results = fmus.build_all()
     assert [compiled for _, compiled in results] == [False] * len(results)
@@ -51,6 +52,7 @@ def test_model_description_declares_interface(built_fmus):
     assert v3["a_16"].variability == "tunable" and v3["t_off_3"].start == "1e+30"
 
 
+@pytest.mark.process
 def test_strictly_proper_model_has_no_feedthrough(tmp_path):
     path = build_lti_fmu(control.tf([100.0], [1.0, 100.0]), tmp_path / "Lag.fmu", name="Lag")
     md = read_model_description(str(path))
@@ -58,6 +60,7 @@ def test_strictly_proper_model_has_no_feedthrough(tmp_path):
     assert validate_fmu(str(path)) == []
 
 
+@pytest.mark.process
 def test_archive_carries_sources_and_rebuilds_from_them(tmp_path, built_fmus):
     for version in (2, 3):
         path = built_fmus[("BeamPlant19", version, "cs")]
@@ -87,6 +90,7 @@ def test_archives_are_reproducible(tmp_path):
     assert (tmp_path / "a.fmu").read_bytes() == (tmp_path / "b.fmu").read_bytes()
 
 
+@pytest.mark.process
 def test_build_lti_fmu_from_sections_is_cached_by_content(tmp_path):
     moved = beam_sections(mode_scale=0.8)
     p1 = build_lti_fmu(moved, name="BeamMoved")
@@ -99,6 +103,7 @@ def test_build_lti_fmu_from_sections_is_cached_by_content(tmp_path):
     assert out.is_file() and validate_fmu(str(out)) == []
 
 
+@pytest.mark.process
 def test_bad_models_are_rejected_with_a_clear_message():
     with pytest.raises(ValueError, match="SISO"):
         build_lti_fmu(control.ss(np.eye(2) * -1, np.eye(2), np.eye(2), np.zeros((2, 2))))
@@ -108,6 +113,7 @@ def test_bad_models_are_rejected_with_a_clear_message():
         build_lti_fmu(control.tf([1.0], [1.0, 1.0]), name="my plant")
 
 
+@pytest.mark.process
 def test_cli_build_is_a_noop_in_a_real_process(built_fmus):
     import sys
 

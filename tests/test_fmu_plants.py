@@ -109,6 +109,7 @@ def test_fmi2_and_fmi3_give_identical_outputs(open_fmu, name):
     np.testing.assert_array_equal(y2, y3)
 
 
+@pytest.mark.process
 def test_order_60_cascade_from_build_lti_fmu_is_exact(open_fmu, tmp_path):
     """The benchmarks' high-order plants: 60 states, also long steps (many squarings in expm)."""
     from cosim.fmus.lti import build_lti_fmu

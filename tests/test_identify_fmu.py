@@ -100,6 +100,7 @@ def test_beam_plant19_order3_fit_and_closed_loop(tmp_path):
     assert run["identified_model"].endswith("model.json")
 
 
+@pytest.mark.process
 def test_thirdparty_plant_identified_then_controlled(tmp_path):
     """The pythonfmu vendor plant (cmd -> los_x), identified and then controlled: within 1.2 x noise RMS."""
     sys.path.insert(0, str(ROOT / "scenarios" / "thirdparty"))
@@ -118,6 +119,7 @@ def test_thirdparty_plant_identified_then_controlled(tmp_path):
     assert steady <= 1.2 and after <= 1.2
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("label, model, message", [
     ("unstable", control.tf([1.0], [1.0, -5.0]), "grows from period to period"),
     ("deaf", control.ss([[-1.0]], [[1.0]], [[0.0]], [[0.0]]), "does not respond to the input"),
@@ -136,6 +138,7 @@ def _cosim(*args, cwd):
                           timeout=600, env=env)
 
 
+@pytest.mark.process
 def test_cli_identify_writes_model_plot_and_check(tmp_path):
     p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "1:3000",
                "--periods", "2", "--lines", "80", "--out", str(tmp_path / "id"), cwd=tmp_path)
@@ -168,6 +171,7 @@ def test_cli_identify_warns_when_the_band_cannot_determine_the_model(tmp_path):
     assert "Warning: the data may not determine this model" in md and "ill-conditioned" in md
 
 
+@pytest.mark.process
 def test_cli_identify_beam_check_with_theta_star(tmp_path):
     """The robustness check of a theta* controller on BeamPlant19's measured Delta_m, cross-checked against
     controller.robustness on the exact 19th-order model (the measurement must not overstate the margin much:
@@ -193,6 +197,7 @@ def test_cli_identify_beam_check_with_theta_star(tmp_path):
     assert "eq. (3)/(8)" in (tmp_path / "b" / "check.md").read_text()
 
 
+@pytest.mark.process
 def test_cli_identify_bad_input_exit_2(tmp_path):
     p = _cosim("identify", "NominalPlant3", "--input", "nope", "--output", "y", "--out", str(tmp_path / "x"),
                cwd=tmp_path)

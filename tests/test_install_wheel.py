@@ -23,6 +23,8 @@ import sys
 import sysconfig
 from pathlib import Path
 
+import pytest
+
 import cosim
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,6 +38,7 @@ def _run(cmd: list[str], **kw) -> subprocess.CompletedProcess:
     return p
 
 
+@pytest.mark.process
 def test_wheel_in_a_fresh_venv_runs_the_shipped_scenarios_from_an_empty_folder(tmp_path):
     src = tmp_path / "src"
     shutil.copytree(ROOT, src, ignore=_IGNORE)

@@ -15,6 +15,8 @@ import re
 import shutil
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("cosim", "controller", "fmus")
 
@@ -246,6 +248,7 @@ def test_pyproject_installs_every_package_folder():
     assert folders | {"cosim.scenarios"} == listed
 
 
+@pytest.mark.process
 def test_importing_the_engine_loads_neither_the_controller_nor_the_fmus_package():
     """Transitively: importing a module runs its packages' ``__init__`` and everything they import,
     which the static edges above do not show (issue 21: the engine reached the adaptive law and

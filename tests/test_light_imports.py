@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "paper_fig5.toml"
 #: what none of those steps may load
@@ -38,6 +40,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.process
 def test_import_parse_and_validate_load_no_heavy_module():
     res = subprocess.run([sys.executable, "-c", _STEPS], cwd=ROOT, capture_output=True, text=True,
                          timeout=300)
@@ -47,6 +50,7 @@ def test_import_parse_and_validate_load_no_heavy_module():
     assert len(found) == 4
 
 
+@pytest.mark.process
 def test_the_child_of_a_paper_fig5_run_loads_no_heavy_module(tmp_path):
     trace = tmp_path / "modules.txt"
     env = {**_env(), "COSIM_TRACE_IMPORTS": str(trace)}
@@ -63,6 +67,7 @@ def test_the_child_of_a_paper_fig5_run_loads_no_heavy_module(tmp_path):
     assert "RMS(y)" in res.stdout  # the summary line, computed in the parent without pandas
 
 
+@pytest.mark.process
 def test_the_summary_line_rms_equals_the_pandas_reading(tmp_path):
     """``cosim run``'s RMS over the last window (pyarrow alone) is that of ``load_run`` (pandas)."""
     import numpy as np

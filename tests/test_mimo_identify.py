@@ -46,6 +46,7 @@ def identified(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.process
 def test_identify_recovers_the_coupling_within_5_percent(identified):
     doc = json.loads((identified / "model2x2.json").read_text())
     assert doc["inputs"] == ["u_x", "u_y"] and doc["outputs"] == ["y_x", "y_y"]
@@ -56,6 +57,7 @@ def test_identify_recovers_the_coupling_within_5_percent(identified):
             assert e["order"] == 3 and e["fit_error"] < 0.03   # measured 1.6 % with the 1e-6 noise
 
 
+@pytest.mark.process
 def test_coupled_controller_on_the_identified_G0_meets_the_figures(identified, tmp_path):
     text = (ROOT / "scenarios" / "two_axis_coupled.toml").read_text()
     lines = [ln for ln in text.splitlines() if not ln.startswith("coupling = ")]
@@ -71,12 +73,14 @@ def test_coupled_controller_on_the_identified_G0_meets_the_figures(identified, t
         assert r["back to 1.2 x noise after change (s)"] <= 2.0, r.to_dict()
 
 
+@pytest.mark.process
 def test_a_2x2_model_with_an_extra_coupling_is_refused(identified, tmp_path):
     proc = _cosim("validate", "scenarios/two_axis_coupled.toml", "--set",
                   f'ctrl.G0="{identified / "model2x2.json"}"')
     assert proc.returncode == 2 and "remove 'coupling'" in proc.stderr and "Traceback" not in proc.stderr
 
 
+@pytest.mark.process
 def test_without_coupling_the_cross_channels_are_zero_entries(tmp_path):
     proc = _cosim(*IDENT, "--param", "c=0.0", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr

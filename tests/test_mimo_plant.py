@@ -101,6 +101,7 @@ def test_fixed_coupling_cannot_change_during_the_run(open_fmu):
     assert any("fixed" in m for m in inst.errors())
 
 
+@pytest.mark.process
 def test_feedthrough_is_declared_per_output(tmp_path):
     """A 2 x 2 cascade matrix whose (0, 0) entry is biproper: only y_a depends on u_p directly."""
     lag = Section((0.0, 100.0), (1.0, 100.0), "lag")   # strictly proper
@@ -120,6 +121,7 @@ def test_feedthrough_is_declared_per_output(tmp_path):
     assert validate_fmu(str(path)) == []
 
 
+@pytest.mark.process
 def test_general_mimo_state_space_with_feedthrough(open_fmu, tmp_path):
     """A 3-output, 2-input StateSpace with D != 0 through the generator, against scipy."""
     rng = np.random.default_rng(3)
@@ -132,6 +134,7 @@ def test_general_mimo_state_space_with_feedthrough(open_fmu, tmp_path):
     assert rel(y, zoh_reference(sys, u, H)) < 1e-12
 
 
+@pytest.mark.process
 def test_mimo_models_need_names():
     two = control.ss(-np.eye(2), np.eye(2), np.eye(2), np.zeros((2, 2)))
     with pytest.raises(ValueError, match="needs names"):

@@ -30,6 +30,7 @@ def _row(table: pd.DataFrame, axis: str) -> pd.Series:
     return table[table["axis"] == axis].iloc[0]
 
 
+@pytest.mark.process
 def test_decentralized_at_c_004_stays_within_115_percent_of_the_noise(tmp_path):
     out = tmp_path / "dec"
     proc = _cosim("run", "scenarios/two_axis_decentralized.toml", "--out", str(out), "--no-progress")
@@ -42,6 +43,7 @@ def test_decentralized_at_c_004_stays_within_115_percent_of_the_noise(tmp_path):
         assert 1.0 < r <= 1.15, f"axis {axis}: steady RMS(y)/noise = {r:.4f}"   # measured 1.114 / 1.114
 
 
+@pytest.mark.process
 def test_coupled_law_at_c_015_rejects_and_reconverges(tmp_path):
     out = tmp_path / "cpl"
     proc = _cosim("run", "scenarios/two_axis_coupled.toml", "--out", str(out), "--no-progress",
@@ -55,6 +57,7 @@ def test_coupled_law_at_c_015_rejects_and_reconverges(tmp_path):
         assert r["back to 1.2 x noise after change (s)"] <= 2.0, (axis, r.to_dict())
 
 
+@pytest.mark.process
 def test_coupled_block_rejects_a_bad_coupling_with_exit_2(tmp_path):
     proc = _cosim("validate", "scenarios/two_axis_coupled.toml", "--set", 'ctrl.coupling="strong"')
     assert proc.returncode == 2

@@ -34,6 +34,7 @@ def vendor_fmu(tmp_path_factory) -> Path:
     return fmu
 
 
+@pytest.mark.process
 def test_coupled_scenario_runs_on_a_vendor_fmi3_fmu_with_status_outputs(vendor_fmu, tmp_path):
     text = (ROOT / "scenarios" / "two_axis_coupled.toml").read_text()
     plant_old = text[text.index("[components.plant]"):text.index("[components.dist_x]")]

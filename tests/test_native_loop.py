@@ -58,6 +58,7 @@ def vendor_fmu_built() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("name", SHIPPED)
 def test_native_equals_python_bit_for_bit(name, tmp_path, request):
     if name.startswith("thirdparty"):
@@ -87,6 +88,7 @@ def faulty(tmp_path_factory) -> Path:
     return d / "faulty.fmu"
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("mode", [1, 2])  # an error status, a NaN output
 def test_failures_have_the_same_message_and_rows(mode, faulty, tmp_path):
     d = {

@@ -43,6 +43,7 @@ def value(metrics: pd.DataFrame, run: str, window: str, metric: str, frequency: 
     return float(sel["value"].iloc[0])
 
 
+@pytest.mark.process
 def test_cosim_paper_completes_every_run(paper):
     out, done, metrics = paper
     assert done.returncode == 0, done.stdout + done.stderr
@@ -64,6 +65,7 @@ def test_cosim_paper_completes_every_run(paper):
     assert len(list((out / "figures").glob("*.png"))) >= len(DEFAULT_SCENARIOS) + 2
 
 
+@pytest.mark.process
 def test_swapped_in_vendor_plant_is_rejected_like_ours(paper):
     # thirdparty_plant: the vendor FMU (cmd/los_x) under the adaptive law, same acceptance as fig5
     _, _, m = paper
@@ -71,6 +73,7 @@ def test_swapped_in_vendor_plant_is_rejected_like_ours(paper):
     assert value(m, "thirdparty_plant", "after", "y_rms_over_noise") <= 1.2
 
 
+@pytest.mark.process
 def test_adaptive_steady_state_is_at_the_noise_level(paper):
     # Figs 3 and 5: RMS(y) over [6.5, 15] s <= 1.15 x the RMS of the noise alone
     _, _, m = paper
@@ -79,6 +82,7 @@ def test_adaptive_steady_state_is_at_the_noise_level(paper):
         assert value(m, run, "steady", "y_rms_over_noise") <= 1.15
 
 
+@pytest.mark.process
 def test_adaptive_law_rejects_the_new_sinusoids(paper):
     # Fig. 5: RMS over [22, 40] s <= 1.2 x noise RMS, settled within 2 s of the change at 20 s
     _, _, m = paper
@@ -88,6 +92,7 @@ def test_adaptive_law_rejects_the_new_sinusoids(paper):
     assert math.isfinite(conv) and conv <= 2.0
 
 
+@pytest.mark.process
 def test_frozen_controller_cannot_reject_the_new_sinusoids(paper):
     # Fig. 4: frozen at 15 s, the change at 20 s "destroys the closed-loop performance"
     _, _, m = paper
@@ -95,6 +100,7 @@ def test_frozen_controller_cannot_reject_the_new_sinusoids(paper):
     assert math.isnan(value(m, "paper_fig4", RUN_WINDOW, "convergence_after_change"))
 
 
+@pytest.mark.process
 def test_fixed_theta_star_rejects_the_known_frequencies(paper):
     # Sec. III-A: theta* for the four known frequencies, >= 40 dB at each over [10, 20] s
     _, _, m = paper
@@ -103,6 +109,7 @@ def test_fixed_theta_star_rejects_the_known_frequencies(paper):
         assert value(m, "nonadaptive_known", "steady", "atten_dB", w) >= 40.0
 
 
+@pytest.mark.process
 def test_nominal_plant_is_at_least_as_good_as_fig5(paper):
     # Theorem 2 with Delta_m = 0: nothing left but the noise.  Both runs share the noise sample path
     # (same seed) and both sit at the noise floor, where their RMS agree to ~1e-4 relative and
@@ -114,6 +121,7 @@ def test_nominal_plant_is_at_least_as_good_as_fig5(paper):
     assert value(m, "nominal_plant", "steady", "y_rms") <= 1.01 * value(m, "paper_fig5", "steady", "y_rms")
 
 
+@pytest.mark.process
 def test_report_carries_the_robustness_figures(paper):
     # controller.robustness evaluated for the theta* that ran (nonadaptive_known) and the reference
     # theta* of the adaptive runs; condition (8) holds for the eq. (7) design on BeamPlant19
@@ -132,6 +140,7 @@ def _short_scenario(src: Path, dst: Path, stop: float, replace: tuple[str, str] 
     dst.write_text(text)
 
 
+@pytest.mark.process
 def test_one_failed_run_does_not_stop_the_others(tmp_path):
     sdir = tmp_path / "scenarios"
     sdir.mkdir()
@@ -149,6 +158,7 @@ def test_one_failed_run_does_not_stop_the_others(tmp_path):
     assert "short_bad" in page and "no_such_plant" in page
 
 
+@pytest.mark.process
 def test_cosim_paper_refuses_bad_options(tmp_path):
     cmd = [sys.executable, "-m", "cosim.cli", "paper", "--workers", "0", "--out", str(tmp_path)]
     done = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=120)

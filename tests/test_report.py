@@ -213,6 +213,7 @@ def test_summary_links_existing_figures_and_lists_failures(report):
         assert "crashed" in text and "doStep failed" in text
 
 
+@pytest.mark.process
 def test_cli_report_and_its_bad_input(report, tmp_path):
     _, _, runs = report
     out = str(tmp_path / "r")

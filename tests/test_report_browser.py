@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 from test_report import write_run
 
+pytestmark = pytest.mark.browser
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 DRIVER = shutil.which("chromedriver")
 

@@ -36,6 +36,7 @@ def vendor_fmu():
     return mod.build_vendor_fmu()
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_shipped_scenario_validates(path):
     p = _cosim("validate", str(path))
@@ -43,6 +44,7 @@ def test_shipped_scenario_validates(path):
     assert p.stdout.startswith("ok:")
 
 
+@pytest.mark.process
 def test_identify_then_control_the_vendor_plant(tmp_path):
     out = tmp_path / "run"
     p = _cosim("run", "scenarios/thirdparty_identified.toml", "--set", "run.stop=8", "--out", str(out),

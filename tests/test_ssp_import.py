@@ -115,6 +115,7 @@ def test_set_reaches_nested_component_and_ssv_override(tmp_path):
         scen.set("sub.x", 1.0)
 
 
+@pytest.mark.process
 def test_cosim_run_ssp_alone(tmp_path):
     """``cosim run hand.ssp``: a real CLI process runs the system with its default experiment."""
     ssp = hand.write_ssp(tmp_path / "hand.ssp")

@@ -51,6 +51,7 @@ def _cosim_run(ssp: Path, out: Path, *sets: str) -> pd.DataFrame:
     return pd.read_parquet(out / "signals.parquet")
 
 
+@pytest.mark.process
 def test_jacobi_cosim_run_of_fig5_ssp_matches_simulate_ssp(tmp_path):
     """8 s (controller on at 5 s, adapting): max |y_cosim - y_fmpy| <= 1e-9 (measured: 0, bit for bit)."""
     stop = 8.0

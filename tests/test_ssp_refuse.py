@@ -177,6 +177,7 @@ def test_not_a_zip_refused(tmp_path, capsys):
     assert rc == 2 and "not a zip archive" in err, err
 
 
+@pytest.mark.process
 def test_cosim_run_process_refuses_with_exit_2(tmp_path):
     """Through a real ``cosim run`` process: exit 2, the message, no traceback, no run folder."""
     ssp = hand.write_ssp(tmp_path / "sig.ssp", ssd=SIGDICT)

@@ -146,6 +146,7 @@ def test_block_parameters_mirror_the_constructors():
     assert block_parameters("Nonsense")[1] is None
 
 
+@pytest.mark.process
 def test_a_bad_key_stops_before_the_study_folder_exists(tmp_path):
     out = tmp_path / "study"
     for d in (
@@ -161,6 +162,7 @@ def test_a_bad_key_stops_before_the_study_folder_exists(tmp_path):
         assert not out.exists()
 
 
+@pytest.mark.process
 def test_cli_misspelt_parameter_exits_2_without_traceback_or_run_folder(tmp_path):
     study = tmp_path / "bad.toml"
     study.write_text(f'base = "{SCEN / "paper_fig5.toml"}"\n[grid]\n"dist.omgea_1" = [37.3, 41.0]\n')

@@ -71,6 +71,7 @@ def reference(tmp_path_factory) -> tuple[pd.DataFrame, Path]:
     return table, out
 
 
+@pytest.mark.process
 def test_sweep_table_one_row_per_run_with_metrics(reference):
     table, out = reference
     sw = load_sweep(SMALL)
@@ -96,6 +97,7 @@ def test_sweep_table_one_row_per_run_with_metrics(reference):
     assert (out / "report.html").is_file() and list((out / "figures").glob("*.png"))
 
 
+@pytest.mark.process
 def test_one_worker_gives_the_same_table(reference, tmp_path):
     table = run_sweep(SMALL, tmp_path, workers=1, progress=False)
     assert table.attrs["executed"] == 8
@@ -103,6 +105,7 @@ def test_one_worker_gives_the_same_table(reference, tmp_path):
     assert_same_signals(tmp_path, reference[1], table)
 
 
+@pytest.mark.process
 def test_rerun_of_a_finished_sweep_runs_nothing(reference):
     table, out = reference
     stamps = {p: p.stat().st_mtime_ns for p in out.glob(f"runs/*/{MARKER}")}
@@ -112,6 +115,7 @@ def test_rerun_of_a_finished_sweep_runs_nothing(reference):
     assert {p: p.stat().st_mtime_ns for p in out.glob(f"runs/*/{MARKER}")} == stamps
 
 
+@pytest.mark.process
 def test_killed_sweep_resumes_only_what_was_missing(reference, tmp_path):
     """Kill a real `cosim sweep` (and its Dask workers and run processes) partway, then re-run."""
     out = tmp_path / "study"
@@ -140,6 +144,7 @@ def test_killed_sweep_resumes_only_what_was_missing(reference, tmp_path):
     assert_same_signals(out, reference[1], table)
 
 
+@pytest.mark.process
 def test_fmu_error_and_segfault_fail_only_their_runs(tmp_path):
     """One run's Disturbance FMU refuses v0 < 0; another's plant FMU (pythonfmu) dereferences NULL at
     t = 0.05 s and kills its run process.  Both are reported failed with their messages; the others
@@ -210,6 +215,7 @@ class CrashPlant(Fmi2Slave):
 '''
 
 
+@pytest.mark.process
 def test_external_scheduler_and_worker_processes(reference, tmp_path):
     """`dask scheduler` and `dask worker` as separate processes on loopback; --scheduler points there."""
     dask = str(Path(PY).with_name("dask"))
@@ -298,6 +304,7 @@ def test_external_scheduler_and_worker_processes(reference, tmp_path):
                     p.wait()
 
 
+@pytest.mark.process
 def test_cli_bad_sweep_file_exits_2(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(f'base = "{SCEN / "paper_fig5.toml"}"\n[grid]\n"ctrl.N" = 10\n')
@@ -308,6 +315,7 @@ def test_cli_bad_sweep_file_exits_2(tmp_path):
     assert "[grid] 'ctrl.N': need a non-empty list" in res.stderr and "Traceback" not in res.stderr
 
 
+@pytest.mark.process
 def test_robustness_figures_join_the_table_once_per_run(tmp_path):
     """[report] robustness = true: condition (19)'s left side per run, as cosim.study.report computes it."""
     from cosim.study.report import load_run, robustness_metrics, robustness_of
