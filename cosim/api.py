@@ -246,7 +246,7 @@ def sweep(
     out_dir : str or path-like, optional
         The study's folder; default: the sweep's ``output``.
     workers : int, optional
-        Worker processes of the local Dask cluster (default: one per core).
+        Runs at a time on this machine (default: one per core); each run is a process of its own.
     scheduler : str, optional
         Address of a running Dask scheduler, e.g. ``"tcp://10.0.0.5:8786"``
         (its workers must share the output folder's file system).

@@ -1,7 +1,8 @@
-"""``cosim sweep SWEEP [--workers N] [--scheduler ADDRESS] [--out DIR]``: a parameter study on Dask.
+"""``cosim sweep SWEEP [--workers N] [--scheduler ADDRESS] [--out DIR]``: a parameter study.
 
-Runs every point of the sweep file (see ``cosim.study.sweep``) in Dask worker
-processes, each scenario in its own subprocess, and writes ``results.parquet``,
+Runs every point of the sweep file (see ``cosim.study.sweep``), N at a time,
+each scenario in its own process (forked from this one: no per-run start-up;
+on a Dask cluster with ``--scheduler``), and writes ``results.parquet``,
 ``results.csv``, ``report.html`` and ``figures/`` into the output folder.
 Re-running skips the runs already finished.  Exit 0 when every run finished
 (runs that failed are listed, with their messages, in the table); 1 when some
@@ -27,7 +28,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--workers",
         type=int,
         default=None,
-        help="worker processes of the local Dask cluster (default: one per core)",
+        help="runs at a time on this machine, each in its own process (default: one per core)",
     )
     parser.add_argument(
         "--scheduler",

@@ -1,4 +1,4 @@
-"""The study: dispatch the runs on Dask, collect the table, write the report."""
+"""The study: dispatch the runs (local threads, or a Dask cluster), collect the table, write the report."""
 
 from __future__ import annotations
 
@@ -141,8 +141,9 @@ def run_sweep(
         The study's folder; the sweep's ``output`` if None.  Holds
         ``results.parquet``, ``results.csv``, ``runs/<key>/`` and the report.
     workers
-        Worker processes of the local cluster (default: one per core, at
-        most one per run).  Ignored with ``scheduler``.
+        Runs at a time on this machine (default: one per core, at most one
+        per run): threads here, each supervising a forked child per run
+        (:class:`_LocalClient`).  Ignored with ``scheduler``.
     scheduler
         Address of a running Dask scheduler (``tcp://host:8786``).
     progress
