@@ -13,6 +13,9 @@ One process run measures, interleaved ``REPEATS`` times (median counts; the mach
 
 Every command is a fresh process, as a user types it; wall and CPU time (of the process and its
 children) are both reported, since on a loaded machine wall time includes waiting for a core.
+The commands run with Python's bytecode cache on, as in a user's shell: a first untimed run writes
+the checkout's ``__pycache__`` (installed packages have theirs); an environment with
+``PYTHONDONTWRITEBYTECODE`` set would otherwise recompile every module of ours on every start.
 
     python -m benchmarks.bench_startup [--quick]
 """
@@ -45,11 +48,15 @@ def _tool(name: str) -> str:
     return str(path) if path.exists() else name
 
 
+#: a user's environment: bytecode cached
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def timed(cmd: list[str], expect: int = 0, cwd: Path = ROOT) -> tuple[float, float, str]:
     """(wall s, CPU s of the process and its children, stdout) of one command."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    res = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=600)
+    res = subprocess.run(cmd, cwd=cwd, env=ENV, capture_output=True, text=True, timeout=600)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if res.returncode != expect:
@@ -92,7 +99,10 @@ def main(quick: bool = False) -> list[Row]:
     sweep_wall: list[float] = []
     sweep_loops: list[float] = []
     try:
-        timed(cases["run"][0])  # builds and caches (C law, loop) outside the measurement
+        timed(cases["run"][0])  # builds and caches (C law, loop, bytecode) outside the measurement
+        timed(cases["validate"][0])
+        timed([cosim, "sweep", str(SWEEP), "--workers", "2", "--out", str(tmp / "sweep_warm"),
+               "--no-progress"])
         for i in range(repeats):
             for name, (cmd, rc) in cases.items():
                 w, c, _ = timed(cmd, rc)

@@ -147,7 +147,6 @@ def run_paper(
     report : Path of report.html
     """
     from cosim.engine.errors import UserError  # noqa: PLC0415
-    from cosim.study.report import write_report  # noqa: PLC0415
 
     if workers < 1:
         raise UserError(f"--workers must be at least 1 (got {workers})")
@@ -169,9 +168,12 @@ def run_paper(
     say(f"running {len(todo)} scenarios, {max(1, min(workers, len(todo)))} at a time: {', '.join(todo)}")
     # threads only wait: each run is a process of its own, so a crash in one leaves the others alone
     from cosim.engine.process import isolate  # noqa: PLC0415
+    from cosim.study.plugin import RUN_STACK  # noqa: PLC0415 - what the fork servers import
 
     isolate.clear_stop()
-    with ThreadPoolExecutor(max_workers=max(1, min(workers, len(todo)))) as pool:
+    n_threads = max(1, min(workers, len(todo)))
+    # fork servers forked from this process before the threads start: no interpreter start per thread
+    with isolate.server_pool(n_threads, RUN_STACK), ThreadPoolExecutor(max_workers=n_threads) as pool:
         futures = {
             pool.submit(_run_one, n, str(sdir / f"{n}.toml"), str(out / "runs" / n)): n for n in todo
         }
@@ -194,5 +196,7 @@ def run_paper(
     readable = [r.out_dir for r in runs if (r.out_dir / "signals.parquet").is_file()]
     failures = {r.name: r.message for r in runs if not (r.out_dir / "signals.parquet").is_file()}
     say("writing the report")
+    from cosim.study.report import write_report  # noqa: PLC0415 - pandas, matplotlib: after the runs
+
     report = write_report(readable, out, failures=failures, progress=progress)
     return runs, report

@@ -18,6 +18,18 @@ from cosim.engine.model import plugins
 from cosim.engine.model.suggest import did_you_mean
 from cosim.fmus.names import NAMES as FMU_NAMES
 
+#: what a run of the study's scenarios imports: fork servers import it once (sweeps, cosim paper)
+RUN_STACK = (
+    "numpy",
+    "scipy.linalg",
+    "pyarrow.parquet",
+    "fmpy",
+    "cosim.controller.adaptive",
+    "cosim.engine.run",
+    "cosim.study.plugin",
+    "cosim.study.controllers",
+)
+
 #: block kind -> (factory, signature), by import path: resolved when a scenario uses the kind, so
 #: registering (in every process that parses a scenario) imports none of the controllers' libraries
 BLOCKS = {

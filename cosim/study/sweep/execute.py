@@ -29,6 +29,7 @@ from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.output import runfolder
 from cosim.engine.output.runfolder import write_json_atomic
 from cosim.engine.process import isolate
+from cosim.study.plugin import RUN_STACK
 
 #: Statuses of a run that is done for good (not re-run on resume).
 FINISHED = ("ok", "failed")
@@ -38,19 +39,9 @@ MARKER = "sweep_result.json"
 RUN_LOG = "sweep_run.log"
 #: Signals that mean "stopped from outside", not "this run is broken": such a run is re-run.
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL, signal.SIGHUP)
-#: Modules the fork server imports once, so that forked runs start at once.
-PRELOAD = (
-    "numpy",
-    "scipy.linalg",
-    "pandas",
-    "pyarrow.parquet",
-    "fmpy",
-    "control",
-    "cosim.controller.adaptive",
-    "cosim.engine.run",
-    "cosim.study.plugin",
-    "cosim.study.metrics",
-)
+#: Modules the fork server imports once, so that forked runs start at once (the run's stack only:
+#: the metrics are computed by the task, not in the run's process)
+PRELOAD = RUN_STACK
 
 
 def read_result(run_dir: Path, key: str, retry_failed: bool = False) -> dict[str, Any] | None:
