@@ -155,20 +155,43 @@ class _Spawned:
             self.proc.stdin.close()
 
 
-class _ForkedServerProcess:
-    """The ``Popen`` face (stdin, stdout, poll, wait) of a fork server forked from this process."""
+def _flush_std() -> None:
+    """Before a fork: or the child would write this process's buffered output again."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
 
-    def __init__(self, pid: int, stdin: Any, stdout: Any) -> None:
-        self.pid, self.stdin, self.stdout = pid, stdin, stdout
-        self.rc: int | None = None
 
-    def poll(self) -> int | None:
+class _Pid:
+    """A process by its id and, once known, its exit code (``rc``)."""
+
+    pid: int
+    rc: int | None = None
+
+    def _reap(self) -> int | None:
+        """The exit code if our child ``pid`` has ended (without waiting)."""
         if self.rc is None:
             with contextlib.suppress(ChildProcessError):
                 pid, status = os.waitpid(self.pid, os.WNOHANG)
                 if pid:
                     self.rc = os.waitstatus_to_exitcode(status)
         return self.rc
+
+    def signal(self, signum: int) -> None:
+        if self.rc is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signum)
+
+
+class _ForkedServerProcess(_Pid):
+    """The ``Popen`` face (stdin, stdout, poll, wait) of a fork server forked from this process."""
+
+    def __init__(self, pid: int, stdin: Any, stdout: Any) -> None:
+        self.pid, self.stdin, self.stdout = pid, stdin, stdout
+        self.rc = None
+
+    def poll(self) -> int | None:
+        return self._reap()
 
     def wait(self, timeout: float) -> int:
         deadline = time.monotonic() + timeout
@@ -195,9 +218,7 @@ class _Server:
             r_req, w_req = os.pipe()
             r_rep, w_rep = os.pipe()
             parent = os.getpid()
-            for stream in (sys.stdout, sys.stderr):
-                with contextlib.suppress(Exception):
-                    stream.flush()
+            _flush_std()
             pid = os.fork()
             if pid == 0:
                 child.forked_server(r_req, w_rep, parent, str(self.tmp))  # never returns
@@ -245,7 +266,7 @@ class _Server:
         shutil.rmtree(self.tmp, ignore_errors=True)
 
 
-class _Forked:
+class _Forked(_Pid):
     """A child forked by a :class:`_Server`."""
 
     def __init__(self, server: _Server, request: Path, result: Path, tmp: Path, log: Path | None) -> None:
@@ -267,16 +288,11 @@ class _Forked:
                 self.rc = int(reply["rc"])
         return self.rc
 
-    def signal(self, signum: int) -> None:
-        if self.rc is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(self.pid, signum)
-
     def close(self) -> None:
         pass
 
 
-class _Direct:
+class _Direct(_Pid):
     """A child forked from this process itself (:func:`default_mode` says when that is safe)."""
 
     def __init__(self, request: Path, result: Path, tmp: Path, log: Path | None) -> None:
@@ -284,13 +300,11 @@ class _Direct:
 
         req = {"request": str(request), "result": str(result), "tmp": str(tmp), "log": str(log or "")}
         parent = os.getpid()
-        for stream in (sys.stdout, sys.stderr):  # or the child would write this process's buffers again
-            with contextlib.suppress(Exception):
-                stream.flush()
+        _flush_std()
         self.pid = os.fork()
         if self.pid == 0:
             child.run_forked(req, parent)  # never returns
-        self.rc: int | None = None
+        self.rc = None
         try:  # a descriptor that becomes readable when the child ends (Linux 5.3+)
             self._fd: int | None = os.pidfd_open(self.pid)
         except (AttributeError, OSError):
@@ -306,17 +320,6 @@ class _Direct:
         while self._reap() is None and time.monotonic() < deadline:
             time.sleep(0.002)
         return self.rc
-
-    def _reap(self) -> int | None:
-        pid, status = os.waitpid(self.pid, os.WNOHANG)
-        if pid:
-            self.rc = os.waitstatus_to_exitcode(status)
-        return self.rc
-
-    def signal(self, signum: int) -> None:
-        if self.rc is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(self.pid, signum)
 
     def close(self) -> None:
         if self._fd is not None:
