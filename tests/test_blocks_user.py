@@ -243,6 +243,7 @@ def test_set_events_on_settable_parameters(folder: Path) -> None:
     assert r.returncode == 2 and "block 'ctrl' cannot set 'gain'; settable: k" in r.stderr
 
 
+@pytest.mark.slow
 def test_set_event_on_adaptive_controller_delta0(tmp_path: Path) -> None:
     """controller.AdaptiveController's delta0 (eq. (17)) changed by a set event changes m^2 from then on."""
     from cosim.engine.model.scenario import load_scenario

@@ -15,6 +15,9 @@ from cosim.controller.design import FixedController
 from cosim.controller.robustness import robustness_table
 from cosim.fmus import plants
 
+#: tier: seconds of designs, long simulations or fits each (not in `make test-fast`)
+pytestmark = pytest.mark.slow
+
 H = 1e-4
 W1, A1 = np.array([37.3, 75.6, 111.9, 303.5]), np.array([1.0, 0.8, 0.6, 0.4])
 P1 = np.array([0.0, 0.5, 1.0, 2.0])

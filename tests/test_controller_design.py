@@ -8,6 +8,9 @@ from cosim.controller.lti import impulse_l1
 from cosim.controller.robustness import laguerre_l1, robustness_table
 from cosim.fmus import plants
 
+#: tier: seconds of designs, long simulations or fits each (not in `make test-fast`)
+pytestmark = pytest.mark.slow
+
 W = [37.3, 75.6, 111.9, 303.5]
 
 

@@ -13,6 +13,9 @@ import pytest
 from cosim.controller import design
 from cosim.fmus import plants
 
+#: tier: seconds of designs, long simulations or fits each (not in `make test-fast`)
+pytestmark = pytest.mark.slow
+
 W = np.array([37.3, 75.6, 111.9, 303.5])
 DENSE = np.logspace(-2, 5, 60000)
 

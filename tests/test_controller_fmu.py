@@ -120,6 +120,7 @@ def test_bad_g0_is_refused_at_initialization_with_a_message(tmp_path, capfd):
     assert "section 1 has its pole at 5" in capfd.readouterr().out
 
 
+@pytest.mark.slow
 def test_controller_fmu_in_the_fig5_loop_matches_the_python_controller(tmp_path):
     """Same loop, the controller once as the Python block and once as the FMU: u agrees to rounding
     (the G0 realization and the matrix exponentials of the set-up are computed by scipy in Python,

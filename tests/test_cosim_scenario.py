@@ -217,6 +217,7 @@ def test_inspect_lists_variables_and_capabilities():
     assert any(ln.split()[:2] == ["d", "output"] for ln in text.splitlines())
 
 
+@pytest.mark.process
 def test_fig5_script_runs_and_compares(tmp_path):
     sys.path.insert(0, str(ROOT / "scenarios"))
     import fig5_script
@@ -234,6 +235,7 @@ def test_fig5_script_runs_and_compares(tmp_path):
         a["before control"] / a["adapted"])) and att["adapted"] > 6.0
 
 
+@pytest.mark.slow
 def test_fixed_controller_block_rejects_known_sinusoids(tmp_path):
     """Built-in FixedController (theta* of Sec. III-A for known omegas): noise-free d is rejected."""
     sc = Scenario.from_dict(

@@ -98,6 +98,7 @@ def test_vendor_fmu_is_exact_zoh_of_its_model(vendor_fmu, tmp_path):
     np.testing.assert_allclose(df.y.values, y, rtol=0, atol=1e-12 * np.abs(y).max())
 
 
+@pytest.mark.slow
 def test_adaptive_scenario_with_vendor_plant(vendor_fmu, tmp_path):
     plant = {"fmu": str(vendor_fmu), "inputs": {"u": "cmd"}, "outputs": {"y": "los_x"}}
     res = run_scenario(adaptive_scenario(plant, tmp_path / "vendor"))

@@ -183,6 +183,7 @@ def test_inspect_shows_types_missing_starts_and_the_verdict(fmu):
     assert lines[-1].strip() == verdict
 
 
+@pytest.mark.slow
 def test_typed_runs_are_read_and_reported(fmu, tmp_path):
     """read_signals gives the typed columns; cosim report takes a run with them."""
     import cosim

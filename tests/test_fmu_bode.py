@@ -10,6 +10,9 @@ from cosim.fmus.plants import G, beam_sections, freqresp
 
 from cosim import fmus
 
+#: tier: seconds of designs, long simulations or fits each (not in `make test-fast`)
+pytestmark = pytest.mark.slow
+
 
 def zoh_discrete_response(w, h):
     """G_d(e^{j w h}) of the exact ZOH discretization, computed here with scipy."""

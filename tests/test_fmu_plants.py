@@ -76,6 +76,7 @@ def test_one_step_equals_two_half_steps(open_fmu, name):
     assert err < 1e-12, f"{name}: one step of h vs two of h/2 differ by {err:.3g} (relative)"
 
 
+@pytest.mark.slow
 def test_variable_step_sizes_match_reference(open_fmu):
     """Steps of changing size (as at event times) still give the exact held-input response."""
     inst = open_fmu(fmus.fmu_path("BeamPlant19", 2))

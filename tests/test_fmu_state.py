@@ -133,6 +133,7 @@ def test_model_exchange_derivatives_and_output(name, fmi_version):
     fmu.freeInstance()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, fmi_version", [("BeamPlant19", 2), ("NominalPlant3", 3)])
 def test_model_exchange_integrates_to_the_exact_step_response(name, fmi_version):
     """An ODE solver driving the ME twin through setTime/setContinuousStates/getDerivatives

@@ -23,6 +23,9 @@ from cosim.engine.run import run_scenario
 from cosim.study.controllers import resolve_G0
 from cosim.study.identify import identify_plant
 
+#: tier: seconds of designs, long simulations or fits each (not in `make test-fast`)
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 H = 1e-4
 def _rms_ratios(run_dir: Path) -> tuple[float, float]:

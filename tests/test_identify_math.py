@@ -103,6 +103,7 @@ def test_fit_continuous_known_tf_relative_degree_found():
     assert all(s.order in (1, 2) and s.den[0] == 1.0 for s in fit.sections)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("h", [1e-4, 1e-3])
 def test_fit_zoh_data_recovers_continuous_G0(h):
     """Fit to exact ZOH-sampled data (scipy) recovers the continuous G0 of eq. (20), not its sampled twin."""

@@ -44,6 +44,7 @@ def test_entries_of_a_sliced_block_diagonal_model_are_minimal():
     assert d[0][1] is None and d[1][0] is None
 
 
+@pytest.mark.slow
 def test_regressor_makes_the_sampled_output_affine_in_theta():
     """For constant Theta, G0[u] at the samples (scipy's exact ZOH of the full 2 x 2 G0, a
     different realization) equals -Theta^T phi_k, and the controller's own G0[u] agrees."""
@@ -121,6 +122,7 @@ def rms(a: np.ndarray, t0: float, t1: float) -> np.ndarray:
     return np.sqrt(np.mean(a[int(t0 / H):int(t1 / H)] ** 2, axis=0))
 
 
+@pytest.mark.slow
 def test_with_G_equal_G0_and_no_noise_the_error_goes_to_zero():
     G = G0_2x2(0.15)
     ctrl = CoupledAdaptiveController(G, H, N=50)

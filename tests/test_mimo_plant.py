@@ -147,6 +147,7 @@ def test_mimo_models_need_names():
         state_space_mimo([[nominal_sections(), None], [None]])
 
 
+@pytest.mark.slow
 def test_model_exchange_matches_the_exact_cs_step():
     """The ME build integrated by fmpy's CVode tracks the exact ZOH response of the spec."""
     t = np.arange(0.0, 0.05 + H / 2, H)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from cosim.controller import AdaptiveController
 from cosim.controller.mimo import CoupledAdaptiveController
 from cosim.controller.mimo_robustness import small_gain_curve, small_gain_table
@@ -20,6 +21,7 @@ def siso_pair(scale: float = 1.0) -> tuple[AdaptiveController, AdaptiveControlle
                  for _ in range(2))
 
 
+@pytest.mark.slow
 def test_without_coupling_the_mimo_figure_is_the_worst_siso_figure():
     """c = 0, diagonal K: sigma_max of a diagonal matrix is its largest |entry|, so (8) must equal the
     larger of the two SISO (3)/(8) values of controller.robustness on each axis's BeamPlant19."""
@@ -31,6 +33,7 @@ def test_without_coupling_the_mimo_figure_is_the_worst_siso_figure():
     np.testing.assert_allclose(mimo, max(siso), rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_failing_frequencies_are_reported_where_sigma_max_reaches_one():
     pair = siso_pair(scale=40.0)          # a far too aggressive filter: (8) fails
     G = lambda w: freqresp2x2(w, 0.15)   # noqa: E731
@@ -63,6 +66,7 @@ def test_coupled_controller_frequency_response_is_its_filter_matrix():
     assert list(t["equation"]) == ["(1)", "(3)/(8)", "(4)", "(4)"]
 
 
+@pytest.mark.slow
 def test_adapted_loops_of_the_shipped_scenarios_satisfy_8(tmp_path):
     """The study path: run both scenarios in-process (short), take the adapted Theta, evaluate (8)."""
     from cosim.study.two_axis import robustness_of_runs, run_keeping_controllers

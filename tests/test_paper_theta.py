@@ -17,6 +17,9 @@ from scipy.signal import cont2discrete
 
 from cosim.study.report import fit_sinusoids
 
+#: tier: seconds of designs, long simulations or fits each (not in `make test-fast`)
+pytestmark = pytest.mark.slow
+
 H = 1e-4
 W = [37.3, 75.6, 111.9, 303.5]
 

@@ -22,6 +22,9 @@ import pytest
 from cosim.study.metrics import COLUMNS, RUN_WINDOW, load_run, run_metrics
 from cosim.study.report import write_report
 
+#: tier: seconds of designs, long simulations or fits each (not in `make test-fast`)
+pytestmark = pytest.mark.slow
+
 H = 5e-4
 W = [37.3, 75.6, 111.9, 303.5]
 W_NEW = [53.0, 203.0, 507.0]

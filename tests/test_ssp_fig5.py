@@ -56,6 +56,7 @@ def _cache(tmp_path, monkeypatch):
     monkeypatch.setenv("COSIM_CACHE", str(tmp_path / "cache"))
 
 
+@pytest.mark.slow
 def test_fig5_round_trip_identical(tmp_path, capsys):
     """export-ssp of paper_fig5_fmu, then cosim run of the .ssp: every signal identical over the 40 s."""
     ssp = tmp_path / "fig5.ssp"
@@ -150,6 +151,7 @@ def _plain_master(ssp: Path, work: Path, n_steps: int, jacobi: bool) -> np.ndarr
     return y
 
 
+@pytest.mark.slow
 def test_fmpy_simulate_ssp_runs_fig5(tmp_path, capsys):
     """simulate_ssp of the exported loop: bit-identical to ours while the schedules cannot differ
     (t < t_on), the measured Jacobi difference after; both schedules reproduced by a plain master."""

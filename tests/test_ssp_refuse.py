@@ -132,6 +132,7 @@ def test_refused_with_element_and_line(tmp_path, capsys, case):
         assert f"line {line}:" in err, err
 
 
+@pytest.mark.process
 def test_the_refused_cases_differ_from_a_valid_ssp(tmp_path, capsys):
     """The unchanged SSP validates, so each case above fails for the change it makes."""
     rc, err = _validate(capsys, hand.write_ssp(tmp_path / "ok.ssp"))
