@@ -90,3 +90,39 @@ def _env() -> dict[str, str]:
     import os
 
     return {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+def test_the_numpy_realization_builds_the_controller_python_control_built():
+    """G0 as (A, B, C, D) arrays (the run-time path) gives the controller bit for bit that the
+    python-control StateSpace gave before, for the plants and a model file's sections."""
+    import numpy as np
+    from cosim.controller.adaptive import AdaptiveController
+    from cosim.controller.sections import cascade, cascade_abcd
+    from cosim.fmus import plants
+
+    for sections in (plants.nominal_sections(), plants.beam_sections()):
+        arrays = cascade_abcd(sections)
+        ss = cascade(sections)
+        for a, m in zip(arrays, (ss.A, ss.B, ss.C, ss.D), strict=True):
+            assert np.array_equal(a, np.asarray(m, float))
+    a = AdaptiveController(cascade_abcd(plants.nominal_sections()), 1e-4, N=20)
+    b = AdaptiveController(cascade(plants.nominal_sections()), 1e-4, N=20)
+    for x, y in zip(a.G0, b.G0, strict=True):
+        assert np.array_equal(x, y)
+    for t in range(50):
+        ua, ub = a.output(t * 1e-4), b.output(t * 1e-4)
+        assert ua == ub
+        y = np.sin(37.3 * t * 1e-4)
+        a.update(t * 1e-4, y)
+        b.update(t * 1e-4, y)
+    assert np.array_equal(a.signal_values, b.signal_values, equal_nan=True)
+
+
+def test_pade_denominator_equals_python_control():
+    import control
+    import numpy as np
+    from cosim.fmus.plants import pade_denominator
+
+    for n in (2, 4, 6, 8):
+        den = np.asarray(control.pade(1.0, n)[1])
+        assert np.array_equal(den / den[0], np.asarray(pade_denominator(n)))
