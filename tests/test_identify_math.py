@@ -123,6 +123,7 @@ def _g0_lines_at_1e3() -> np.ndarray:
     return ci.multisine(1e-3, (1.0, 1500.0), w_min=1.0, n_lines=60, crest_iterations=0).w
 
 
+@pytest.mark.slow
 def test_fit_at_a_coarse_step_is_reproducible_under_rounding_level_changes():
     """Issue 29: at h = 1e-3 the fit must not flip with the last bits of the data (or the BLAS kernel).
 
@@ -147,6 +148,7 @@ def test_fit_at_a_coarse_step_is_reproducible_under_rounding_level_changes():
     assert ci.model_distance(fits[1], fits[0]) < ci.FIT_RTOL
 
 
+@pytest.mark.slow
 def test_fit_warns_when_the_data_cannot_determine_the_model():
     """Issue 29: a band far below G0's poles (1-20 rad/s; poles at 162 and 890 rad/s) and an order-6 fit to
     order-3 data leave the model undetermined: the fit says so (a warning with the condition) instead of

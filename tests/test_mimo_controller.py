@@ -225,6 +225,7 @@ def test_two_runs_are_bit_identical():
         np.testing.assert_array_equal(x, y)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("covariance", ["auto", "full"])
 def test_baseline_build_rounds_like_the_dispatched_one(covariance, tmp_path):
     """The AVX2 clone of ctrl2_update (chosen at load time here) and a baseline-only build give

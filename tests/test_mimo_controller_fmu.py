@@ -69,6 +69,7 @@ def test_bad_coupling_is_refused_at_initialization_with_a_message(tmp_path, capf
     fmu.freeInstance()
 
 
+@pytest.mark.slow
 def test_controller2x2_fmu_in_the_two_axis_loop_matches_the_python_block(tmp_path):
     """two_axis_coupled.toml (the Python block over the same C law) against two_axis_coupled_fmu.toml
     (the FMU) over the 40 s: u agrees to rounding (the G0 realization and the matrix exponentials of
