@@ -79,6 +79,7 @@ class ModelInfo:
     generation_date: str
     stop_time: float = 1.0
     step_size: float = 1e-4
+    tolerance: float | None = None  # DefaultExperiment tolerance (test FMUs)
     fixed_internal_step: float | None = None  # FMI 3 CS only
     step_events: bool = False  # ME: completedIntegratorStep may ask for event mode (FMI 3 declares it)
 
@@ -143,6 +144,8 @@ _LOG_CATEGORIES = [("logStatusError", "Errors: misuse of the FMU and failures (a
 
 def _default_experiment(info: ModelInfo) -> str:
     pairs = [("startTime", "0.0"), ("stopTime", _num(info.stop_time)), ("stepSize", _num(info.step_size))]
+    if info.tolerance is not None:
+        pairs.insert(2, ("tolerance", _num(info.tolerance)))
     return f"  <DefaultExperiment{_attrs(pairs)}/>"
 
 

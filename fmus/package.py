@@ -63,6 +63,7 @@ class FmuSpec:
     generated: dict[str, str] = field(default_factory=dict)  # generated header name -> text
     stop_time: float = 1.0
     step_size: float = 1e-4
+    tolerance: float | None = None  # DefaultExperiment tolerance (test FMUs)
     fixed_internal_step: float | None = None  # FMI 3 CS fixedInternalStepSize (test FMUs)
     step_events: bool = False  # ME: completedIntegratorStep may ask for event mode (test FMUs)
 
@@ -151,7 +152,7 @@ def model_description(spec: FmuSpec, guid: str) -> str:
     sources = _sources(spec) + [CONFIG_SOURCE]
     info = ModelInfo(name=spec.name, description=spec.description, guid=guid, kind=spec.kind,
                      source_files=sources, generation_date=generation_date(),
-                     stop_time=spec.stop_time, step_size=spec.step_size,
+                     stop_time=spec.stop_time, step_size=spec.step_size, tolerance=spec.tolerance,
                      fixed_internal_step=spec.fixed_internal_step, step_events=spec.step_events)
     writer = modeldesc.fmi2_xml if spec.fmi_version == 2 else modeldesc.fmi3_xml
     return writer(info, spec.variables, spec.structure)

@@ -275,3 +275,38 @@ def saturation_spec(fmi_version: int) -> package.FmuSpec:
 
 def saturation_fmu(fmi_version: int) -> Path:
     return build(saturation_spec(fmi_version))
+
+
+# --- FMUs as other tools write them (issue 23) ----------------------------------------------------
+
+#: the DefaultExperiment tolerance of Stiff (fmus/c/test_stiff.c)
+STIFF_TOLERANCE = 1e-4
+
+
+def stiff_spec(fmi_version: int, kind: str) -> package.FmuSpec:
+    """Stiff (fmus/c/test_stiff.c): x' = -lambda (x - cos t) + u; its result depends on the tolerance the
+    master gives (CS: backward Euler in ceil(h / sqrt(tol)) internal steps; ME: the master's solver)."""
+    v = [
+        Variable("time", 0, "independent", "continuous", description="simulation time", unit="s"),
+        Variable("u", 1, "input", "continuous", "Float64", "added to x's rate", start=0.0),
+        Variable("y", 2, "output", "continuous", "Float64", "the state x"),
+        Variable("tol", 3, "output", "continuous", "Float64", "the relative tolerance given (0: none)"),
+        Variable("lambda", 10, "parameter", "fixed", "Float64", "stiffness", start=1000.0, unit="1/s"),
+        Variable("discard_at", 11, "parameter", "fixed", "Float64", "Discard every step ending after this "
+                 "(0: never)", start=0.0, unit="s"),
+    ]
+    if kind == "me":
+        v.insert(4, Variable("der(y)", 4, "local", "continuous", "Float64", "x'", derivative=2))
+        structure = Structure(outputs=[(2, []), (3, [])], derivatives=[(4, None)],
+                              initial_unknowns=[(2, None), (3, None), (4, None)])
+    else:
+        structure = Structure(outputs=[(2, []), (3, [])])
+    return package.FmuSpec(
+        name="Stiff", fmi_version=fmi_version, kind=kind,
+        description="Test FMU: stiff, its result depends on the tolerance (fmus/c/test_stiff.c)",
+        model_sources=("test_stiff.c",), model_headers=(), variables=v, structure=structure,
+        stop_time=0.05, step_size=0.01, tolerance=STIFF_TOLERANCE)
+
+
+def stiff_fmu(fmi_version: int, kind: str = "cs") -> Path:
+    return build(stiff_spec(fmi_version, kind))

@@ -303,6 +303,11 @@ def _write_run_json(
             "sha256": c.info.sha256,
             "fmi_version": c.info.fmi_version,
             "kind": c.kind,
+            # what was given to fmi2SetupExperiment / fmi3EnterInitializationMode (None: toleranceDefined
+            # false) and from where; Model Exchange: CVode's relative tolerance
+            "tolerance": c.tolerance,
+            "tolerance_from": c.tolerance_from,
+            **({"cvode_rtol": c.me_rtol} if c.kind == "me" else {}),
         }
         for n, c in system.fmus().items()
     }

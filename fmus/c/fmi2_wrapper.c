@@ -65,9 +65,10 @@ void fmi2FreeInstance(fmi2Component c) { fmu_free(INST); }
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
 {
-    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
+    (void)stopTimeDefined; (void)stopTime;
     if (fmu_check_phase(INST, "fmi2SetupExperiment", PHASES(PH_INSTANTIATED))) return fmi2Error;
     INST->time = startTime;
+    INST->tolerance = toleranceDefined ? tolerance : 0.0;
     return fmi2OK;
 }
 

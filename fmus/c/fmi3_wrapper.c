@@ -99,7 +99,8 @@ void fmi3FreeInstance(fmi3Instance instance) { fmu_free(INST); }
 fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
                                        fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
 {
-    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
+    (void)stopTimeDefined; (void)stopTime;
+    if (instance) INST->tolerance = toleranceDefined ? tolerance : 0.0;
     RET(fmu_enter_init(INST, startTime));
 }
 

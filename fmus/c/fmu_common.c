@@ -131,6 +131,7 @@ Status fmu_reset(Instance *inst)
     inst->phase = PH_INSTANTIATED;
     inst->time = 0.0;
     inst->terminate = 0;
+    inst->tolerance = 0.0;
     model_reset(inst);   /* the cache stays valid: it depends on the model only */
     return ST_OK;
 }

@@ -37,6 +37,8 @@ struct Instance {
     void *state;         /* model state: plain data of model_state_size() bytes */
     void *cache;         /* derived data that is not part of the FMU state */
     int terminate;       /* Co-Simulation: the model asks to end the simulation (doStep reports it) */
+    double tolerance;    /* the master's relative tolerance (fmi2SetupExperiment / fmi3EnterInitializationMode),
+                          * 0 when it defined none */
 };
 
 /* ---- identity of this build, from the generated fmu_config.c ---- */

@@ -202,7 +202,8 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
         if iface is None:
             continue
         lib = f"binaries/{plat}/{iface.modelIdentifier}{ext}"
-        wanted.append(lib)
+        if lib not in wanted:  # CS and ME often share one modelIdentifier, so one library
+            wanted.append(lib)
         if lib in names:
             kinds.append(kind)
     if not kinds:

@@ -37,6 +37,8 @@ RUN_KEYS = {
     "timeout": (NUM, False),
     # more than MAX_STEPS communication steps are refused unless this is true
     "allow_long": ((bool,), False),
+    # relative tolerance of every FMU (overrides their DefaultExperiment tolerance; FMUComponent.resolve_tolerance)
+    "tolerance": (NUM, False),
 }
 SCHEDULES = ("gauss-seidel", "jacobi")
 #: a run of more steps than this needs ``[run] allow_long = true`` (a typo such as step = 1e-300)
@@ -52,6 +54,7 @@ COMPONENT_KEYS = {
     "outputs": ((dict,), False),
     "parameters": ((dict,), False),
     "step": (NUM, False),  # an FMU's own communication step (cosim.engine.fmi.fmu.FMUComponent.resolve_step)
+    "tolerance": (NUM, False),  # the FMU's relative tolerance (overrides [run] tolerance and its own default)
 }
 CONNECTION_KEYS = {
     "from": ((str,), True),

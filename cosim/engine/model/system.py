@@ -253,11 +253,17 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                 comp["parameters"],
                 where,
             )
+            if "tolerance" in comp:
+                c.resolve_tolerance(comp["tolerance"], f"{where} key 'tolerance'")
+            elif "tolerance" in run:
+                c.resolve_tolerance(run["tolerance"], f"{src}: [run] key 'tolerance'")
+            else:
+                c.resolve_tolerance()
             note = c.resolve_step(h, comp.get("step"), run["stop"] - run["start"])
             if note:
                 print(f"note: {note}", file=sys.stderr)
         else:
-            for key in ("inputs", "outputs", "fmi_version", "kind", "step"):
+            for key in ("inputs", "outputs", "fmi_version", "kind", "step", "tolerance"):
                 if key in comp:
                     raise UserError(f"{where} key {key!r}: only FMU components take {key!r}.")
             c = make_block(comp["block"], comp["parameters"], h, scenario.base, where, context)

@@ -126,9 +126,13 @@ class Plan:
             x = self.ns[op.vals][slot_k] if op.vtype == "Float32" else self.bus[slot_k]
             raise StepFailure(op.comp, f"non-finite output {port} ({x})", 0, t)
         if why == native.FAIL_TERMINATE:  # fmi3DoStep's terminateSimulation: a normal end, "terminated"
-            # (FMI 2's fmi2Discard + fmi2Terminated stays a failure: pythonfmu plants say that for
-            # a do_step returning False, which their authors mean as an error)
             raise Terminated(self.names[op.comp], t, in_step=True)
+        c = self.system.components[self.names[op.comp]]
+        if op.kind == "do" and s == 2 and not c.fmi3:  # FMI 2 says "terminate" as Discard + fmi2Terminated
+            verdict = c.discard_verdict()
+            if verdict is None:
+                raise Terminated(self.names[op.comp], t, in_step=True)
+            raise StepFailure(op.comp, verdict, s, t)
         raise StepFailure(op.comp, op.what, s, t)
 
     def bind(self) -> None:
@@ -663,6 +667,7 @@ def describe_failure(system: System, names: list[str], exc: StepFailure) -> str:
     if not isinstance(c, FMUComponent):  # a Python block (cosim.engine.step.blockcheck): the words are whole
         return f"component {cname!r} at t = {exc.t:.9g} s: {exc.what}"
     status = STATUS.get(exc.status, exc.status)
-    what = exc.what if exc.what.startswith("non-finite") else f"{exc.what} returned {status}"
+    whole = exc.what.startswith("non-finite") or " returned " in exc.what  # already says what happened
+    what = exc.what if whole else f"{exc.what} returned {status}"
     log = c.last_log() if isinstance(c, FMUComponent) else ""
     return f"component {cname!r} at t = {exc.t:.9g} s: {what}{log or '; the FMU logged nothing.'}"
