@@ -67,11 +67,13 @@ def test_scenario_tolerance_overrides_the_default_experiment(tmp_path, where):
     res, doc = _run(tmp_path, comp, run)
     assert res.status == "ok", res.message
     df = res.signals()
-    ref = simulate_fmu(str(fmu), stop_time=STOP, output_interval=H, output=["y", "tol"], relative_tolerance=1e-6)
+    ref = simulate_fmu(str(fmu), stop_time=STOP, output_interval=H, output=["y", "tol"],
+                       relative_tolerance=1e-6)
     np.testing.assert_array_equal(df["tol"].to_numpy()[1:], 1e-6)
     # 100 internal steps from the communication point: fmpy's and cosim's time differ by an ulp there
     np.testing.assert_allclose(df["y"].to_numpy(), ref["y"], rtol=1e-14, atol=0)
-    assert abs(df["y"].to_numpy()[1] - _run(tmp_path, {"fmu": str(fmu)}, name="d")[0].signals()["y"][1]) > 1e-3
+    default = _run(tmp_path, {"fmu": str(fmu)}, name="d")[0].signals()["y"].to_numpy()
+    assert abs(df["y"].to_numpy()[1] - default[1]) > 1e-3  # the result depends on the tolerance
     assert doc["fmus"]["p"]["tolerance"] == 1e-6
     assert ("[components.p]" if where == "component" else "[run]") in doc["fmus"]["p"]["tolerance_from"]
 
@@ -90,15 +92,16 @@ def test_model_exchange_integrates_with_the_tolerance_as_fmpy(tmp_path, fmi, tol
     res, doc = _run(tmp_path, {"fmu": str(fmu)}, {"tolerance": tol})
     assert res.status == "ok", res.message
     df = res.signals()
-    ref = simulate_fmu(str(fmu), stop_time=STOP, output_interval=H, output=["y"], relative_tolerance=tol)
+    ref = simulate_fmu(str(fmu), stop_time=STOP, output_interval=H, output=["y"],
+                       relative_tolerance=tol)
     np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"])
     np.testing.assert_array_equal(df["tol"].to_numpy(), tol)
     # CVode bounds the local error by tol; fmpy's global error (abstol = tol, ours 1e-4 tol) reaches
-    # 1.4 tol right after the stiff transient, so the two agree to 2 tol, and each is within 2 tol of the exact solution
+    # 1.4 tol right after the stiff transient: the two agree to 2 tol, each within 2 tol of the exact x
     err = np.abs(df["y"].to_numpy() - ref["y"])
     assert err.max() <= 2 * tol, err.max()
     assert doc["fmus"]["p"]["cvode_rtol"] == tol
-    # exact solution: x = (lambda^2 cos t + lambda sin t) / (lambda^2 + 1) - lambda^2 / (lambda^2 + 1) e^(-lambda t)
+    # exact: x = (lambda^2 cos t + lambda sin t - lambda^2 e^(-lambda t)) / (lambda^2 + 1)
     t, lam = df["time"].to_numpy(), 1000.0
     exact = (lam**2 * np.cos(t) + lam * np.sin(t) - lam**2 * np.exp(-lam * t)) / (lam**2 + 1)
     assert np.abs(df["y"].to_numpy() - exact).max() <= 2 * tol
@@ -206,7 +209,8 @@ def test_missing_binary_message_names_a_shared_library_once(tmp_path):
             data = zin.read(item.filename)
             if item.filename == "modelDescription.xml":
                 xml = data.decode()
-                xml = re.sub(r"(<CoSimulation\b[^>]*?/?>)", r'<ModelExchange modelIdentifier="Stiff"/>\1', xml)
+                me = '<ModelExchange modelIdentifier="Stiff"/>'
+                xml = re.sub(r"(<CoSimulation\b[^>]*?/?>)", me + r"\1", xml)
                 data = xml.encode()
             zout.writestr(item, data)
         zout.writestr("binaries/win64/Stiff.dll", b"MZ")

@@ -37,7 +37,7 @@ RUN_KEYS = {
     "timeout": (NUM, False),
     # more than MAX_STEPS communication steps are refused unless this is true
     "allow_long": ((bool,), False),
-    # relative tolerance of every FMU (overrides their DefaultExperiment tolerance; FMUComponent.resolve_tolerance)
+    # relative tolerance of every FMU (over their DefaultExperiment's; FMUComponent.resolve_tolerance)
     "tolerance": (NUM, False),
 }
 SCHEDULES = ("gauss-seidel", "jacobi")
