@@ -25,6 +25,10 @@ from cosim.engine.ssp.read import Imported, import_ssp
 
 #: [system] keys a scenario may give -> (types, required)
 SYSTEM_KEYS = {"ssp": ((str,), True), "ssv": ((list,), False), "variant": ((str,), False)}
+#: a system without a DefaultExperiment runs from start to start + DEFAULT_SPAN s in steps of
+#: DEFAULT_SPAN * DEFAULT_STEP_FRACTION, as fmpy.ssp.simulate_ssp does
+DEFAULT_SPAN = 1.0
+DEFAULT_STEP_FRACTION = 1e-2
 
 
 def is_ssp(path: str | Path) -> bool:
@@ -100,17 +104,22 @@ def expand_system(d: dict[str, Any], source: str, base: Path) -> dict[str, Any]:
         if isinstance(mine, list):  # anything else is reported by the scenario's own validation
             d[key] = extra + mine
     run = d.setdefault("run", {})
+    notes = list(imp.notes)
     if isinstance(run, dict):
         for key, value in imp.run.items():
             run.setdefault(key, value)
-        if "stop" not in run:
-            raise UserError(
-                f"{where}: the SSP {str(path)!r} has no DefaultExperiment stopTime; give [run] stop."
-            )
-        if "step" not in run:
-            raise UserError(
-                f"{where}: neither the SSP {str(path)!r} nor its FMUs give a step size; give [run] step."
-            )
+        # fmpy's simulate_ssp defaults (stop 1 s, step a hundredth of it); OMSimulator's are the same
+        start = run.get("start", 0.0)
+        if "stop" not in run and isinstance(start, int | float):
+            run["stop"] = start + DEFAULT_SPAN
+            notes.append(f"the SSP has no DefaultExperiment stopTime: stop = start + {DEFAULT_SPAN:g} s "
+                         "(fmpy's default); give [run] stop to choose")
+        numbers = isinstance(run.get("stop"), int | float) and isinstance(start, int | float)
+        if "step" not in run and numbers:
+            run["step"] = (run["stop"] - start) * DEFAULT_STEP_FRACTION
+            notes.append(f"neither the SSP nor its FMUs give a step size: step = (stop - start) / "
+                         f"{1 / DEFAULT_STEP_FRACTION:g} = {run['step']:g} s (fmpy's default); "
+                         "give [run] step to choose")
     if "record" not in d:
         d["record"] = dict(imp.record)
     d["system"] = {
@@ -119,6 +128,7 @@ def expand_system(d: dict[str, Any], source: str, base: Path) -> dict[str, Any]:
         "variant": imp.variant,
         "imported": list(imp.components),
         "unmatched": imp.unmatched,
+        "notes": notes,  # what was read leniently or defaulted (one line each)
     }
     return d
 

@@ -109,6 +109,7 @@ class Imported:
     events: list[dict[str, Any]]
     unmatched: list[str]  # parameter values that matched no variable (ignored, as the standard says)
     variant: str
+    notes: list[str] = field(default_factory=list)  # what was read leniently (one line each, for run.json)
 
 
 def _bool(text: str | None, node: Node, what: str) -> bool:
@@ -138,7 +139,13 @@ class Reader:
         self.components: list[Component] = []
         self.assignments: list[tuple[tuple[int, int], Component, str, Any, Node]] = []
         self.unmatched: list[str] = []
+        self.notes: list[str] = []
         self._seq = 0
+
+    def note(self, node: Node, what: str) -> None:
+        """Record one leniency (first occurrence per kind, with its file and line)."""
+        if not any(n.endswith(what) for n in self.notes):
+            self.notes.append(f"{node.where()} {what}")
 
     # --- files -------------------------------------------------------------------------
     def xml(self, name: str, where: str) -> Node:
@@ -190,6 +197,7 @@ class Reader:
             events=events,
             unmatched=self.unmatched,
             variant=self.ssd_name,
+            notes=self.notes,
         )
 
     def experiment(
@@ -237,7 +245,9 @@ class Reader:
                 typ = local
                 if local == "Clock":
                     raise child.refuse(f"clock connector {name!r}: clocks are not supported.")
-                if child.get("unit") is not None:
+                if child.get("unit") == "":  # other tools write unit="" for "no unit" (the XSD: omit it)
+                    self.note(child, 'unit="" read as no unit (the standard omits the attribute)')
+                elif child.get("unit") is not None:
                     if child.get("unit") not in self.units:
                         raise child.refuse(
                             f"connector {name!r}: unit {child.get('unit')!r} is not defined in the SSD's "
@@ -372,6 +382,9 @@ class Reader:
     def endpoint(self, s: System, elem: str | None, conn: str | None, node: Node, side: str) -> Connector:
         if conn is None:
             raise node.refuse(f"has no {side}Connector.")
+        if elem == "":  # OMSimulator writes startElement="" for the system's own connector
+            self.note(node, f'{side}Element="" read as the system itself (the standard omits the attribute)')
+            elem = None
         if elem is None:
             owner: Element = s
         else:
@@ -414,23 +427,26 @@ class Reader:
                 "connections from calculated parameters are not supported (they need a propagation "
                 "at initialization)."
             )
-        for x in (src, dst):
-            if x.type is not None and x.type not in REAL:
-                raise c.refuse(
-                    f"{_label(x, s)} is {x.type}: cosim exchanges only Real signals between components."
-                )
+        # every FMI type flows (Integer, Boolean, Enumeration, String too): the leaf-to-leaf connection
+        # gets the scenario connections' type rules and casts (cosim.engine.system.check_types)
         suppress = _bool(c.get("suppressUnitConversion", "false"), c, "suppressUnitConversion")
         lt = U.IDENTITY
         for t in c.children:
             if t.tag in ("ssc:LinearTransformation", "ssd:LinearTransformation"):
+                typed = [x for x in (src, dst) if x.type is not None and x.type not in REAL]
+                if typed:  # SSC: "valid for ... a continuous type"
+                    raise t.refuse(
+                        f"a linear transformation applies to Real signals; {_label(typed[0], s)} is "
+                        f"{typed[0].type}."
+                    )
                 lt = (
                     _float(t.get("factor", "1.0"), t, "factor"),
                     _float(t.get("offset", "0.0"), t, "offset"),
                 )
             elif t.tag.endswith("MappingTransformation"):
                 raise t.refuse(
-                    "mapping transformations apply to Boolean/Integer/Enumeration signals, which cosim "
-                    "does not exchange between components."
+                    "mapping transformations of connections (value tables of Integer, Boolean or "
+                    "Enumeration signals) are not supported; connect the signals directly."
                 )
             elif t.tag not in _IGNORED:
                 raise t.refuse("is not supported by cosim's SSP import.")
