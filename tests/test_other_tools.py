@@ -21,10 +21,10 @@ import pytest
 import testfmus
 from fmpy import simulate_fmu
 
-from cosim.engine.archive import check_fmu_archive
 from cosim.engine.errors import UserError
+from cosim.engine.fmi.archive import check_fmu_archive
+from cosim.engine.model.scenario import Scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 STOP, H = 0.05, 0.01  # Stiff's DefaultExperiment
@@ -109,7 +109,7 @@ def test_model_exchange_integrates_with_the_tolerance_as_fmpy(tmp_path, fmi, tol
 
 def test_model_exchange_without_a_tolerance_keeps_cosim_default(tmp_path):
     """An FMU without a DefaultExperiment tolerance: toleranceDefined = false (as fmpy), CVode at ME_RTOL."""
-    from cosim.engine.fmu import ME_RTOL
+    from cosim.engine.fmi.fmu import ME_RTOL
 
     fmu = testfmus.staircase_fmu(2)
     res, doc = _run(tmp_path, {"fmu": str(fmu)}, {"stop": 0.5}, {"y": "p.y"})
@@ -185,8 +185,8 @@ def test_pythonfmu_do_step_false_still_fails_with_a_clear_message(tmp_path):
         "record": {"y": "p.y"},
     })
     # in a child process: a pythonfmu FMU loaded here would shadow pythonfmu's builder (test_native_loop)
-    code = ("import sys, json; from cosim.engine.run import run_scenario; from cosim.engine.scenario import "
-            "Scenario; r = run_scenario(Scenario.from_dict(json.loads(sys.argv[1]))); print(r.status); "
+    code = ("import sys, json; from cosim.engine.run import run_scenario; "
+            "from cosim.engine.model.scenario import Scenario; r = run_scenario(Scenario.from_dict(json.loads(sys.argv[1]))); print(r.status); "
             "print(r.message)")
     p = subprocess.run([sys.executable, "-c", code, json.dumps(sc.to_dict())], capture_output=True, text=True,
                        timeout=300)

@@ -22,8 +22,8 @@ import ssp_handmade as hand
 import testfmus
 
 from cosim.engine.errors import UserError
+from cosim.engine.model.scenario import Scenario, load_scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -428,7 +428,7 @@ class Reader:
                 "at initialization)."
             )
         # every FMI type flows (Integer, Boolean, Enumeration, String too): the leaf-to-leaf connection
-        # gets the scenario connections' type rules and casts (cosim.engine.system.check_types)
+        # gets the scenario connections' type rules and casts (cosim.engine.model.system.check_types)
         suppress = _bool(c.get("suppressUnitConversion", "false"), c, "suppressUnitConversion")
         lt = U.IDENTITY
         for t in c.children:
