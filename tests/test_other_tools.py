@@ -187,7 +187,8 @@ def test_pythonfmu_do_step_false_still_fails_with_a_clear_message(tmp_path):
     # in a child process: a pythonfmu FMU loaded here would shadow pythonfmu's builder (test_native_loop)
     code = ("import sys, json; from cosim.engine.run import run_scenario; "
             "from cosim.engine.model.scenario import Scenario; "
-            "r = run_scenario(Scenario.from_dict(json.loads(sys.argv[1]))); print(r.status); print(r.message)")
+            "r = run_scenario(Scenario.from_dict(json.loads(sys.argv[1]))); "
+            "print(r.status); print(r.message)")
     p = subprocess.run([sys.executable, "-c", code, json.dumps(sc.to_dict())], capture_output=True, text=True,
                        timeout=300)
     status, message = p.stdout.splitlines()[:2]
