@@ -302,11 +302,13 @@ def test_validate_ok_iff_the_first_step_passes(tmp_path, case):
 
 
 @pytest.mark.parametrize("engine", ["native", "python"])
-def test_co_simulation_terminate_simulation_is_terminated_too(tmp_path, engine):
-    """FMI 3 StepSizes with stop_at = 0.5: the step 0.4 -> 0.5 returns terminateSimulation.  Status
-    terminated, as for ME (it was 'failed'), rows up to 0.4 s equal to fmpy's (which also samples the
-    end of that last step)."""
-    fmu = testfmus.steps_fmu(3)
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_co_simulation_terminate_simulation_is_terminated_too(tmp_path, engine, fmi):
+    """StepSizes with stop_at = 0.5: the step 0.4 -> 0.5 returns terminateSimulation (FMI 3) or
+    fmi2Discard with fmi2GetBooleanStatus(fmi2Terminated) true (FMI 2, as the Reference FMU Stair,
+    issue 23).  Status terminated, as for ME (it was 'failed'), rows up to 0.4 s equal to fmpy's
+    (which also samples the end of that last step)."""
+    fmu = testfmus.steps_fmu(fmi)
     params = {"u": 2.0, "stop_at": 0.5}
     sc = Scenario.from_dict({
         "run": {"name": "cs", "stop": 1.0, "step": 0.1, "output": str(tmp_path), "engine": engine},

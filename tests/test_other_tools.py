@@ -119,28 +119,8 @@ def test_model_exchange_without_a_tolerance_keeps_cosim_default(tmp_path):
 
 # --- FMI 2 Co-Simulation termination ---------------------------------------------------------------
 
-@pytest.mark.parametrize("engine", ["native", "python"])
-def test_fmi2_co_simulation_discard_with_terminated_ends_the_run_terminated(tmp_path, engine):
-    """FMI 2 StepSizes with stop_at = 0.5 (as the Reference FMU Stair): fmi2DoStep returns fmi2Discard
-    and fmi2GetBooleanStatus(fmi2Terminated) is true.  Status terminated (it was 'failed'), the rows
-    up to 0.4 s equal to fmpy's (which also samples the end of that last step)."""
-    fmu = testfmus.steps_fmu(2)
-    params = {"u": 2.0, "stop_at": 0.5}
-    sc = Scenario.from_dict({
-        "run": {"name": "cs2", "stop": 1.0, "step": 0.1, "output": str(tmp_path), "engine": engine},
-        "components": {"p": {"fmu": str(fmu), "parameters": params}},
-        "record": {"y": "p.y", "steps": "p.steps"},
-    })
-    res = run_scenario(sc)
-    assert res.status == "terminated", res.message
-    assert res.message.startswith("component 'p' requested terminateSimulation in its step from t = 0.4 s")
-    df = res.signals()
-    ref = simulate_fmu(str(fmu), stop_time=1.0, step_size=0.1, output_interval=0.1, start_values=params,
-                       output=["y", "steps"])
-    assert ref["time"][-1] == pytest.approx(0.5)
-    np.testing.assert_array_equal(df["time"].to_numpy(), ref["time"][:-1])
-    np.testing.assert_array_equal(df["steps"].to_numpy(), ref["steps"][:-1])
-    np.testing.assert_allclose(df["y"].to_numpy(), ref["y"][:-1], rtol=1e-14, atol=0)
+# the run itself against fmpy, both engines: test_cosim_me_events.py::
+# test_co_simulation_terminate_simulation_is_terminated_too[fmi 2]
 
 
 def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
