@@ -39,16 +39,13 @@ ends with status ``"terminated"``, its rows up to t kept.
 from __future__ import annotations
 
 from ctypes import byref, c_bool, c_double
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from fmpy.fmi2 import FMU2Model, FMU2Slave
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from cosim.engine.errors import Terminated, UserError
 from cosim.engine.fmi.shapes import n_states
-
-if TYPE_CHECKING:
-    from cosim.engine.fmi.fmu import FMUComponent
 
 #: Model-Exchange integration: CVode (BDF) relative tolerance, and abstol = nominal * ME_RTOL * ME_ABS_SCALE
 ME_RTOL = 1e-10
@@ -67,7 +64,7 @@ class CoSimulation:
     kind = "cs"
     nz = 0  # no event indicators: events stay inside the FMU
 
-    def __init__(self, c: FMUComponent) -> None:
+    def __init__(self, c: Any) -> None:  # c: the FMUComponent it steps (no import: no cycle)
         self.c = c
 
     def interface(self) -> Any:
@@ -143,7 +140,7 @@ class ModelExchange:
 
     kind = "me"
 
-    def __init__(self, c: FMUComponent) -> None:
+    def __init__(self, c: Any) -> None:  # c: the FMUComponent it steps (no import: no cycle)
         self.c = c
         #: event indicators (their sign changes are state events)
         self.nz = int(c.md.numberOfEventIndicators or 0)
