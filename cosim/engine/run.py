@@ -164,7 +164,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
             _write_run_json(out, system, "failed", str(exc), 0.0, 0, started, context)
         return RunResult("failed", out, str(exc), time.perf_counter() - tic, 0)
     plan, not_native = make_plan(system, recorder)   # the C loop where every part has a native form
-    context.setdefault("run_json", {}).update(engine=plan.engine if hasattr(plan, "engine") else "python",
+    context.setdefault("run_json", {}).update(engine=plan.engine,
                                               **({"engine_note": not_native} if not_native else {}))
     events = manipulator.schedule(scenario.data["events"], t0, h)
     status, message, n_done = "ok", "", 0
@@ -260,8 +260,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
             if status != "failed":
                 status, message = "failed", str(exc)
         finally:
-            if hasattr(plan, "close"):
-                plan.close()
+            plan.close()
         system.free()
     wall = time.perf_counter() - tic
     try:

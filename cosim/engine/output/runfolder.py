@@ -77,7 +77,6 @@ CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGABRT, signal.SIGBUS, signal.SIGFPE, s
 _PACKAGES = ("fmpy", "numpy", "scipy", "control", "pandas", "pyarrow", "pythonfmu")
 _PLAN_LINES = "cosim plan lines: "
 _COMPONENT = "cosim component: "
-_PLAN_CALL = re.compile(r"\b(?:set|get|do|ex|cout|cupd|bout|bupd)(\d+)\(")
 _PLAN_FRAME = re.compile(r'File "<cosim step plan>", line (\d+)')
 
 
@@ -323,13 +322,12 @@ def locked(folder: str | os.PathLike, what: str = "run folder") -> Iterator[Path
 
 
 def plan_owners(plan: Any) -> dict[int, str]:
-    """Line number of the compiled step plan -> the component whose function that line calls."""
-    owners = {}
-    for no, line in enumerate(plan.source.splitlines(), 1):
-        m = _PLAN_CALL.search(line)
-        if m:
-            owners[no] = plan.names[int(m.group(1))]
-    return owners
+    """Line number of the compiled Python step plan -> the component that line calls.
+
+    From the plan's own map of lines to instructions (``Plan.owners``); the native backend runs no
+    generated lines (it names the component in ``signals.where``) and has none.
+    """
+    return {no: plan.names[ins.comp] for no, ins in plan.owners.items()}
 
 
 def plan_line(plan: Any) -> str:

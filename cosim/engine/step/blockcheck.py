@@ -20,7 +20,6 @@ as failed (exit 1) with the rows recorded up to then kept.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable
 from typing import Any
 
@@ -33,8 +32,6 @@ from cosim.engine.model.blocks import ScalarBlock, check_output, user_frames
 #: modules form no cycle (tests/test_layers.py)
 Plan = Any
 
-_CALL = re.compile(r"\b(cout|cupd|bout|bupd)(\d+)\(")
-_METHOD = {"cout": "output(t)", "cupd": "update(t, y)", "bout": "output(t, u)", "bupd": "update(t, u)"}
 PROTOCOL = "block protocol: cosim.engine.model.blocks"
 
 
@@ -173,24 +170,21 @@ class _Guard:
         """An exception raised in a block's code -> StepFailure naming the component and its frames."""
         if isinstance(exc, StepFailure):
             return self._blame_block(exc)
-        lines = self.plan.source.splitlines()
+        # the instruction of the plan's line the exception went through (unpacking what a block's
+        # output returned is part of its BlockOut instruction)
+        owners = self.plan.owners
         call = None
         tb = exc.__traceback__
         while tb is not None:
-            if tb.tb_frame.f_code.co_filename == "<cosim step plan>" and tb.tb_lineno <= len(lines):
-                no = tb.tb_lineno - 1
-                call = _CALL.search(lines[no])
-                # `bus[k] = r_[j]`: unpacking what the block's output returned, a few lines down
-                while call is None and no > 0 and "r_[" in lines[no]:
-                    no -= 1
-                    call = _CALL.search(lines[no])
+            if tb.tb_frame.f_code.co_filename == "<cosim step plan>":
+                call = owners.get(tb.tb_lineno, call)
             tb = tb.tb_next
-        if call is None or int(call.group(2)) not in self.blocks:
+        if call is None or call.comp not in self.blocks or not call.method:
             return exc
-        i = int(call.group(2))
+        i = call.comp
         c = self.blocks[i]
         n = getattr(exc, "cosim_step", 0)
-        what = (f"{type(c).__name__}.{_METHOD[call.group(1)]} raised {type(exc).__name__}: {exc}"
+        what = (f"{type(c).__name__}.{call.method} raised {type(exc).__name__}: {exc}"
                 f"{user_frames(exc.__traceback__)}")
         if type(exc) is TypeError and "subscriptable" in str(exc) or isinstance(exc, IndexError):
             what += f" (the master indexes what output returns: one float per output; {PROTOCOL})"

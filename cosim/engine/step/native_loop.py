@@ -1,18 +1,22 @@
-"""The native run loop: the compiled step plan executed in C, many communication steps per call.
+"""The native run loop: the step plan executed in C, many communication steps per call.
 
-:class:`NativePlan` takes the step plan of :class:`cosim.engine.step.plan.Plan` -- its generated lines,
-in their order -- and translates each line into one instruction of ``cosim/engine/step/c/loop.c``:
-the FMUs' executor runs (the same ``run_t`` structures the Python plan calls), the connections'
-``factor * x + offset``, the Sum/Gain/Delay blocks, the controllers' C law (blocks offering
-``native_scalar()``), the recording into the recorder's mapped buffer and the one-step delays.
+:class:`NativePlan` takes the typed instructions of :class:`cosim.engine.step.plan.Plan`
+(``Plan.program``, ``cosim.engine.step.instructions``), in their order, and lowers each into
+instructions of ``cosim/engine/step/c/loop.c`` by its type (no text in between): the FMUs' executor
+runs (the same ``run_t`` structures the Python plan calls), the connections' ``factor * x +
+offset``, the Sum/Gain/Delay blocks, blocks with a native form (``native_scalar()``: the
+controllers' C law; ``native_block()``: a vector block, :func:`native_form`), the recording into the
+recorder's mapped buffer and the one-step delays.
 One foreign call then runs all steps up to the next event, recorder flush or progress tick
 (the run loop of ``cosim.engine.run`` decides, exactly as for the Python plan), so results are
 bit-identical to the Python plan's: same operations, same order, same C functions.
 
-A system is native when every line translates: Co-Simulation FMUs (Real variables), the built-in
-blocks, and blocks with a native form.  Anything else (Model-Exchange FMUs, Python user blocks, a
-line the translator does not know, ``set`` events on blocks) keeps the Python plan;
-:func:`make_plan` chooses (``[run] engine = "native" | "python"``, default: native where possible).
+A system is native when every instruction has a native form: Co-Simulation FMUs (Float64 values),
+the built-in blocks, and blocks with a native form.  Anything else (Model-Exchange FMUs, Python user
+blocks, type conversions, components with their own step, ``set`` events on built-in blocks)
+raises :class:`NotNative` with the reason and keeps the Python plan; :func:`make_plan` chooses
+(``[run] engine = "native" | "python"``, default: native where possible) and run.json's
+``engine_note`` says why.
 
 Errors are the Python plan's: a failing executor run is reported by the same
 ``Plan._failed`` (same messages); the rows and the step reached are attached to the exception
@@ -26,7 +30,6 @@ from __future__ import annotations
 import ctypes
 import mmap
 import os
-import re
 import threading
 from ctypes import POINTER, c_double, c_int32, c_int64, c_void_p
 from pathlib import Path
@@ -41,12 +44,37 @@ from cosim.engine.output.recorder import Recorder
 from cosim.engine.output.runfolder import WHERE_SUFFIX, native_component  # noqa: F401 - the reader of signals.where
 from cosim.engine.step import native
 from cosim.engine.step.blockcheck import guard
+from cosim.engine.step.instructions import (
+    BinaryCopy,
+    BinaryFill,
+    BlockIn,
+    BlockOut,
+    BlockUpdate,
+    Buf,
+    Bus,
+    Const,
+    Every,
+    Exchange,
+    Exec,
+    Instruction,
+    MeCall,
+    Move,
+    Operand,
+    Record,
+    RecordTime,
+    RowDone,
+    ScalarOut,
+    ScalarUpdate,
+    Sig,
+    Value,
+)
 from cosim.engine.step.plan import Plan
 
 SOURCE = Path(__file__).resolve().parent / "c" / "loop.c"
 ENGINES = ("native", "python")
 
-I_MOVE, I_REC, I_REC_T, I_RINC, I_EXEC, I_COUT, I_CUPD, I_SUM, I_GAIN, I_NOP, I_IF_N = range(11)
+(I_MOVE, I_REC, I_REC_T, I_RINC, I_EXEC, I_COUT, I_CUPD, I_SUM, I_GAIN, I_NOP, I_IF_N,
+ I_VOUT, I_VUPD) = range(13)
 HAS_FACTOR, HAS_OFFSET, IS_CONST = 1, 2, 4
 
 
@@ -99,200 +127,266 @@ def library() -> ctypes.CDLL:
     return _lib
 
 
-# --- translating the Python plan's lines -------------------------------------------------------------
-_NUM = r"[-+0-9.eEinfa]+"
-_EXPR = re.compile(rf"^(?:(?P<f>{_NUM}) \* )?bus\[(?P<k>\d+)\](?: \+ (?P<o>{_NUM}))?$")
-_SET_BUF = re.compile(r"^(?P<buf>ui\d+_\w+|bu\d+)\[(?P<j>\d+)\] = (?P<e>.+)$")
-_EXEC = re.compile(r"^if \(s := do(?P<c>\d+)\(run(?P<k>\d+)\)\) >= 0: failed_\((?P=k), s, t\)$")
-_COUT = re.compile(r"^bus\[(?P<a>\d+)\] = cout(?P<i>\d+)\(t\)$")
-_CUPD = re.compile(r"^cupd(?P<i>\d+)\(t, (?P<e>.+)\)$")
-_BOUT = re.compile(r"^r_ = bout(?P<i>\d+)\(t, bu(?P=i)\)$")
-_RGET = re.compile(r"^bus\[(?P<a>\d+)\] = r_\[(?P<m>\d+)\]$")
-_BUPD = re.compile(r"^bupd(?P<i>\d+)\(t, bu(?P=i)\)$")
-_REC_T = re.compile(r"^rec\[r\] = t$")
-_REC = re.compile(r"^rec\[(?P<off>\d+) \+ r\] = (?P<e>.+)$")
-_SIG = re.compile(r"^sig(?P<i>\d+)\[(?P<m>\d+)\]$")
-_MOVE_BUS = re.compile(r"^bus\[(?P<a>\d+)\] = bus\[(?P<b>\d+)\]$")
-
-
 def _addr(arr: Any, index: int = 0) -> Any:
     """A POINTER(c_double) to element ``index`` of a ctypes double array."""
     return ctypes.cast(ctypes.addressof(arr) + 8 * index, POINTER(c_double))
 
 
-class NativePlan:
-    """A :class:`Plan` run by loop.c: ``run_steps(n0, n1, r) -> r`` and ``final_point(n, r) -> r``
-    (set by :meth:`bind`, with the Python plan's block checks around them).
+def native_form(block: Any) -> str:
+    """How the C loop runs ``block``: ``"sum"``, ``"gain"``, ``"delay"``, ``"scalar"``, ``"vector"``.
 
-    Raises :class:`NotNative` (with the reason) if a line of the plan has no native form.
+    The capabilities (documented in ``cosim.engine.model.blocks``): the built-in Sum, Gain and Delay; a
+    block offering ``native_scalar()`` (one input, one output) or ``native_block()``.  Raises
+    :class:`NotNative` with the reason for any other block.
+    """
+    name = type(block).__name__
+    if type(block) in _BUILTIN:
+        return _BUILTIN[type(block)]
+    if callable(getattr(block, "native_block", None)):
+        return "vector"
+    if callable(getattr(block, "native_scalar", None)):
+        n_in, n_out = len(tuple(block.inputs)), len(tuple(block.outputs))
+        if (n_in, n_out) != (1, 1):
+            raise NotNative(f"{name}.native_scalar() needs one input and one output, the block has "
+                            f"{n_in} and {n_out}: use native_block() (cosim.engine.model.blocks)")
+        return "scalar"
+    raise NotNative(f"{name} has no native form")
+
+
+_BUILTIN = {Sum: "sum", Gain: "gain", Delay: "delay"}
+
+
+class NativePlan:
+    """The step plan's instructions run by loop.c (a :class:`cosim.engine.step.instructions.Backend`).
+
+    ``run_steps(n0, n1, r) -> r`` and ``final_point(n, r) -> r`` are set by :meth:`bind`, with the
+    Python plan's block checks around them.  Raises :class:`NotNative` (with the reason) if an
+    instruction or a component has no native form.
     """
 
     engine = "native"
 
     def __init__(self, system: System, recorder: Recorder) -> None:
-        for ev in system.scenario.data.get("events", []):
-            if ev["action"] == "set":
-                target = ev["target"].split(".")[0]
-                c = system.components.get(target)
-                # an FMU is set through FMI, a native-form controller in its C workspace; a block's
-                # attribute would not reach the C copy of its parameters
-                if not (isinstance(c, FMUComponent) or hasattr(c, "native_scalar")):
-                    raise NotNative(f"a set event targets the block {target!r}")
         self.py = Plan(system, recorder)
         self.system, self.names = system, self.py.names
-        self.source = ""   # no generated Python lines run: crash attribution goes through signals.where
+        self.owners: dict[int, Any] = {}   # no generated Python lines run: crashes are named by signals.where
         self.recorder = recorder
         self._blocks: dict[int, Any] = {}
+        self._form: dict[int, str] = {}
         for i, cname in enumerate(self.names):
             c = system.components[cname]
             if isinstance(c, FMUComponent):
                 if c.kind == "me":
                     raise NotNative(f"component {cname!r} is a Model-Exchange FMU")
-            elif hasattr(c, "native_scalar"):
-                pass
-            elif type(c) in (Sum, Gain, Delay):
-                self._blocks[i] = c
-            else:
-                raise NotNative(f"component {cname!r} ({type(c).__name__}) has no native form")
-        self._parts = [self.py.body, self.py.rec, self.py.delays, self.py.steps]
-        self._plan_lines(check_only=True)
+                continue
+            try:
+                self._form[i] = native_form(c)
+            except NotNative as exc:
+                raise NotNative(f"component {cname!r}: {exc}") from None
+            self._blocks[i] = c
+        for ev in system.scenario.data.get("events", []):
+            if ev["action"] == "set":
+                target = ev["target"].split(".")[0]
+                i = self.names.index(target) if target in self.names else -1
+                # an FMU is set through FMI, a native-form block in its C workspace; the attribute of
+                # a built-in block would not reach the C copy of its parameters
+                if i >= 0 and self._form.get(i) in ("sum", "gain", "delay"):
+                    raise NotNative(f"a set event targets the block {target!r}")
+        self._bound = False
+        self.where_path: Path | None = None
+        self._parts = [self._lower_all(part) for part in self.py.program.parts()]
 
-    # --- building ------------------------------------------------------------------------
-    def _value(self, ins: Ins, expr: str) -> None:
-        """Set ins.src/f/o/flags from a value expression of the plan."""
-        m = _EXPR.match(expr)
-        if m:
-            ins.src = _addr(self.py.bus, int(m["k"]))
-            if m["f"] is not None:
-                ins.flags |= HAS_FACTOR
-                ins.f = float(m["f"])
-            if m["o"] is not None:
-                ins.flags |= HAS_OFFSET
-                ins.o = float(m["o"])
-            return
-        s = _SIG.match(expr)
-        if s:
-            sig = self.py.ns[f"sig{s['i']}"]
-            ins.src = _addr(sig, int(s["m"]))
-            return
-        try:
-            ins.o = float(expr)
-        except ValueError:
-            raise NotNative(f"value {expr!r} of the step plan") from None
-        ins.flags |= IS_CONST
+    # --- lowering: one ins_t per instruction ---------------------------------------------
+    def _lower_all(self, part: list[Instruction]) -> list[Ins]:
+        out: list[Ins] = []
+        for ins in part:
+            out += self._lower(ins)
+        return out
 
-    def _translate(self, line: str, check_only: bool) -> Ins:
-        ns, x = self.py.ns, Ins()
-        x.comp = -1
-        if m := _EXEC.match(line):
-            x.kind, x.a, x.comp = I_EXEC, int(m["k"]), int(m["c"])
-            if not check_only:
-                x.p = ctypes.cast(ns[f"run{m['k']}"], c_void_p)
-                x.q = ctypes.cast(native.run_ops(), c_void_p)
-        elif m := _SET_BUF.match(line):
-            x.kind = I_MOVE
-            if not check_only:
-                buf = ns[m["buf"]] if m["buf"].startswith("ui") else self._bu[int(m["buf"][2:])]
-                x.dst = _addr(buf, int(m["j"]))
-                self._value(x, m["e"])
-            elif not _EXPR.match(m["e"]) and m["e"] != "0.0":
-                raise NotNative(f"input expression {m['e']!r}")
-        elif m := _COUT.match(line):
-            x.kind, x.comp = I_COUT, int(m["i"])
-            if not check_only:
-                out, _, handle = self._native_scalar(int(m["i"]))
-                x.dst, x.p, x.q = _addr(self.py.bus, int(m["a"])), out, handle
-        elif m := _CUPD.match(line):
-            x.kind, x.comp = I_CUPD, int(m["i"])
-            if not check_only:
-                _, upd, handle = self._native_scalar(int(m["i"]))
-                x.p, x.q = upd, handle
-                self._value(x, m["e"])
-        elif m := _BOUT.match(line):
-            i = int(m["i"])
-            b = self._blocks[i]
-            if not check_only:
-                x.dst = _addr(self._r, 0)
-                if isinstance(b, Sum):
-                    x.kind, x.a = I_SUM, len(b.signs)
-                    x.src, x.p = _addr(self._bu[i], 0), ctypes.addressof(self._signs[i])
-                elif isinstance(b, Gain):
-                    x.kind, x.f, x.src = I_GAIN, b.k, _addr(self._bu[i], 0)
-                else:  # Delay: its output is its state
-                    x.kind, x.src = I_MOVE, _addr(self._state[i], 0)
-        elif m := _RGET.match(line):
-            x.kind = I_MOVE
-            if not check_only:
-                x.dst, x.src = _addr(self.py.bus, int(m["a"])), _addr(self._r, int(m["m"]))
-        elif m := _BUPD.match(line):
-            i = int(m["i"])
-            x.kind = I_NOP
-            if isinstance(self._blocks[i], Delay):
-                x.kind = I_MOVE
-                if not check_only:
-                    x.dst, x.src = _addr(self._state[i], 0), _addr(self._bu[i], 0)
-        elif _REC_T.match(line):
-            x.kind = I_REC_T
-            if not check_only:
-                x.dst = _addr(self.recorder.buf, 0)
-        elif m := _REC.match(line):
-            x.kind = I_REC
-            if not check_only:
-                x.dst = _addr(self.recorder.buf, int(m["off"]))
-                self._value(x, m["e"])
-            elif not (_EXPR.match(m["e"]) or _SIG.match(m["e"]) or m["e"] == "0.0"):
-                raise NotNative(f"recorded expression {m['e']!r}")
-        elif line == "if n:":  # the Jacobi exchange (cosim.engine.step.plan): its block skipped at step 0
-            x.kind = I_IF_N
-        elif line == "r += 1":
-            x.kind = I_RINC
-        elif m := _MOVE_BUS.match(line):
-            x.kind = I_MOVE
-            if not check_only:
-                x.dst, x.src = _addr(self.py.bus, int(m["a"])), _addr(self.py.bus, int(m["b"]))
-        else:
-            raise NotNative(f"step-plan line {line.strip()!r}")
+    def _lower(self, ins: Instruction) -> list[Ins]:
+        """The ``ins_t`` of one instruction (addresses only once bound); NotNative if it has none."""
+        low = _LOWER.get(type(ins))
+        if low is None:
+            raise NotNative(_WHY_NOT.get(type(ins), f"step-plan instruction {type(ins).__name__}"))
+        return low(self, ins)
+
+    def _new(self, kind: int, comp: int = -1) -> Ins:
+        x = Ins()
+        x.kind, x.comp = kind, comp
         return x
 
-    def _native_scalar(self, i: int) -> tuple[int, int, int]:
-        c = self.system.components[self.names[i]]
-        out, upd, handle = c.native_scalar()
-        return out, upd, handle
+    def _double(self, name: str) -> Any:
+        buf = self.py.ns[name]
+        if not (isinstance(buf, ctypes.Array) and buf._type_ is c_double):
+            what = getattr(buf, "_type_", type(buf)).__name__
+            raise NotNative(f"buffer {name!r} of the step plan holds {what}")
+        return buf
 
-    def _plan_lines(self, check_only: bool) -> list[ctypes.Array]:
-        arrays = []
-        for lines in self._parts:
-            ins: list[Ins] = []
-            cond: Ins | None = None  # the "if n:" whose block is being read (a: its length)
-            for line in lines:
-                if cond is not None and line.startswith("    "):
-                    if not _MOVE_BUS.match(line[4:]):
-                        raise NotNative(f"step-plan line {line.strip()!r}")
-                    cond.a += 1
-                    ins.append(self._translate(line[4:], check_only))
-                    continue
-                ins.append(self._translate(line, check_only))
-                cond = ins[-1] if ins[-1].kind == I_IF_N else None
-            arrays.append((Ins * max(1, len(ins)))(*ins))
-        return arrays
+    def _where(self, op: Operand) -> Any:
+        """The address of an operand (NULL before bind)."""
+        if isinstance(op, Bus):
+            return _addr(self.py.bus, op.k)
+        if isinstance(op, BlockIn):
+            return _addr(self._bu[op.comp], op.j) if self._bound else None
+        if isinstance(op, Buf):
+            return _addr(self._double(op.name), op.j)
+        if isinstance(op, Sig):
+            return _addr(self.py.ns[f"sig{op.comp}"], op.m)
+        raise NotNative(f"operand {op!r}")
+
+    def _value(self, x: Ins, v: Value) -> Ins:
+        """x.src / f / o / flags from a value: factor * x + offset, or a constant."""
+        if v.to_float or v.cast is not None:
+            raise NotNative("a connection converts between FMI types")
+        if isinstance(v.src, Const):
+            x.flags |= IS_CONST
+            x.o = v.factor * v.src.x + v.offset
+            return x
+        x.src = self._where(v.src)
+        if v.factor != 1.0:
+            x.flags |= HAS_FACTOR
+            x.f = v.factor
+        if v.offset != 0.0:
+            x.flags |= HAS_OFFSET
+            x.o = v.offset
+        return x
+
+    def _move(self, ins: Move) -> list[Ins]:
+        x = self._new(I_MOVE)
+        x.dst = self._where(ins.dst)
+        return [self._value(x, ins.value)]
+
+    def _exec(self, ins: Exec) -> list[Ins]:
+        if ins.via != "do":
+            raise NotNative(f"component {self.names[ins.component]!r} is a Model-Exchange FMU")
+        x = self._new(I_EXEC, ins.component)
+        x.a = ins.run
+        if self._bound:
+            x.p = ctypes.cast(self.py.ns[f"run{ins.run}"], c_void_p)
+            x.q = ctypes.cast(native.run_ops(), c_void_p)
+        return [x]
+
+    def _fns(self, i: int) -> tuple[int | None, int | None, int | None]:
+        """(output function, update function, handle) of block i's native form (None before bind)."""
+        if not self._bound:
+            return None, None, None
+        return self._native[i][:3]
+
+    def _scalar_out(self, ins: ScalarOut) -> list[Ins]:
+        self._need(ins.block, "scalar")
+        x = self._new(I_COUT, ins.block)
+        x.dst = _addr(self.py.bus, ins.slot)
+        x.p, _, x.q = self._fns(ins.block)
+        return [x]
+
+    def _scalar_update(self, ins: ScalarUpdate) -> list[Ins]:
+        self._need(ins.block, "scalar")
+        x = self._new(I_CUPD, ins.block)
+        _, x.p, x.q = self._fns(ins.block)
+        return [self._value(x, ins.value)]
+
+    def _need(self, i: int, form: str) -> None:
+        if self._form.get(i) != form:
+            c = self.system.components[self.names[i]]
+            raise NotNative(f"component {self.names[i]!r} ({type(c).__name__}) has no native form")
+
+    def _block_out(self, ins: BlockOut) -> list[Ins]:
+        i, form = ins.block, self._form[ins.block]
+        b = self._blocks[i]
+        y = _addr(self._y[i], 0) if self._bound else None
+        u = _addr(self._bu[i], 0) if self._bound else None
+        if form == "sum":
+            x = self._new(I_SUM)
+            x.a, x.dst, x.src = len(b.signs), y, u
+            x.p = ctypes.addressof(self._signs[i]) if self._bound else None
+        elif form == "gain":
+            x = self._new(I_GAIN)
+            x.f, x.dst, x.src = b.k, y, u
+        elif form == "delay":  # its output is its state
+            x = self._new(I_MOVE)
+            x.dst, x.src = y, (_addr(self._state[i], 0) if self._bound else None)
+        elif form == "scalar":
+            x = self._new(I_COUT, i)
+            x.dst = y
+            x.p, _, x.q = self._fns(i)
+        else:
+            x = self._new(I_VOUT, i)
+            x.dst = y
+            x.p, _, x.q = self._fns(i)
+        out = [x]
+        for k, m in ins.outs:
+            mv = self._new(I_MOVE)
+            mv.dst = _addr(self.py.bus, k)
+            mv.src = _addr(self._y[i], m) if self._bound else None
+            out.append(mv)
+        return out
+
+    def _block_update(self, ins: BlockUpdate) -> list[Ins]:
+        i, form = ins.block, self._form[ins.block]
+        u = _addr(self._bu[i], 0) if self._bound else None
+        if form == "delay":
+            x = self._new(I_MOVE)
+            x.dst, x.src = (_addr(self._state[i], 0) if self._bound else None), u
+        elif form == "scalar":
+            x = self._new(I_CUPD, i)
+            _, x.p, x.q = self._fns(i)
+            x.src = u
+        elif form == "vector":
+            x = self._new(I_VUPD, i)
+            _, x.p, x.q = self._fns(i)
+            x.src = u
+        else:  # Sum, Gain: no state
+            return []
+        return [x]
+
+    def _exchange(self, ins: Exchange) -> list[Ins]:
+        x = self._new(I_IF_N)
+        body = [y for m in ins.moves for y in self._move(m)]
+        x.a = len(body)
+        return [x, *body]
+
+    def _record_time(self, ins: RecordTime) -> list[Ins]:
+        x = self._new(I_REC_T)
+        x.dst = _addr(self.recorder.buf, 0)
+        return [x]
+
+    def _record(self, ins: Record) -> list[Ins]:
+        if ins.store != "f":
+            raise NotNative(f"recorded column {self.system.records[ins.column - 1][0]!r} is not a float")
+        x = self._new(I_REC)
+        x.dst = _addr(self.recorder.buf, ins.offset)
+        return [self._value(x, ins.value)]
+
+    def _row_done(self, ins: RowDone) -> list[Ins]:
+        return [self._new(I_RINC)]
 
     def bind(self) -> None:
-        """Bind the Python plan (FMU handles, executor runs), then the native instructions."""
+        """Bind the Python plan (FMU handles, executor runs), then lower the instructions with addresses."""
         self.py.bind()
-        self._r = (c_double * 8)()
-        self._bu = {i: (c_double * max(1, len(b.inputs)))() for i, b in self._blocks.items()}
-        self._signs = {i: (c_double * len(b.signs))(*b.signs) for i, b in self._blocks.items()
-                       if isinstance(b, Sum)}
-        self._state = {i: (c_double * 1)(b.state) for i, b in self._blocks.items() if isinstance(b, Delay)}
-        self._arrays = self._plan_lines(check_only=False)
-        self._where_map, self._where = self._open_where()
+        blocks = self._blocks
+        self._bu = {i: (c_double * max(1, len(b.inputs)))() for i, b in blocks.items()}
+        self._y = {i: (c_double * max(1, len(b.outputs)))() for i, b in blocks.items()}
+        self._signs = {i: (c_double * len(b.signs))(*b.signs) for i, b in blocks.items()
+                       if self._form[i] == "sum"}
+        self._state = {i: (c_double * 1)(b.state) for i, b in blocks.items() if self._form[i] == "delay"}
+        self._delays = [(i, b) for i, b in blocks.items() if self._form[i] == "delay"]
+        self._native: dict[int, tuple[int, int, int]] = {}
+        for i, b in blocks.items():
+            if self._form[i] == "scalar":
+                self._native[i] = tuple(b.native_scalar())
+            elif self._form[i] == "vector":
+                self._native[i] = _vector_form(self.names[i], b)
+        self._bound = True
+        parts = [self._lower_all(part) for part in self.py.program.parts()]
+        self._arrays = [(Ins * max(1, len(p)))(*p) for p in parts]
+        self._where_map, where = self._open_where()
         L = Loop()
         for j, arr in enumerate(self._arrays):
             L.part[j] = ctypes.cast(arr, POINTER(Ins))
-            L.count[j] = len(self._parts[j])
+            L.count[j] = len(parts[j])
         L.t0, L.h, L.k = self.py.t0, self.py.h, self.py.k
         L.th = _addr(self.py.ns["th_"], 0)
-        L.where = ctypes.cast(self._where, POINTER(c_int64))
+        L.where = ctypes.cast(where, POINTER(c_int64))
         self._loop = L
         self._ptr = ctypes.pointer(L)
         lib = library()
@@ -317,25 +411,22 @@ class NativePlan:
 
     def close(self) -> None:
         """The run ended normally: remove signals.where."""
-        path = getattr(self, "where_path", None)
-        if path is not None:
-            path.unlink(missing_ok=True)
+        if self.where_path is not None:
+            self.where_path.unlink(missing_ok=True)
 
     # --- running -------------------------------------------------------------------------
     def _call(self, fn: Any, n0: int, n1: int, r: int) -> int:
         L = self._loop
         L.n0, L.n1, L.r, L.n = n0, n1, r, n0
-        for i, b in self._blocks.items():   # a step the guard ran in Python may have moved a Delay
-            if isinstance(b, Delay):
-                self._state[i][0] = b.state
+        for i, b in self._delays:   # a step the guard ran in Python may have moved a Delay
+            self._state[i][0] = b.state
         try:
             failed = fn(self._ptr)
         except BaseException as exc:   # an interrupt delivered as the call returns
             exc.cosim_rows, exc.cosim_step = L.r, L.n
             raise
-        for i, b in self._blocks.items():   # keep the Python blocks' state current (events, reads)
-            if isinstance(b, Delay):
-                b.state = self._state[i][0]
+        for i, b in self._delays:   # keep the Python blocks' state current (events, reads)
+            b.state = self._state[i][0]
         if failed:
             t = self.py.t0 + L.n * self.py.h
             try:
@@ -350,6 +441,35 @@ class NativePlan:
 
     def _native_final(self, n: int, r: int) -> int:
         return self._call(self._final, n, n, r)
+
+
+def _vector_form(cname: str, block: Any) -> tuple[int, int, int]:
+    """(output function, update function, handle) of a block's ``native_block()``, its sizes checked."""
+    got = tuple(block.native_block())
+    if len(got) != 5:
+        raise SimulationError(f"component {cname!r}: {type(block).__name__}.native_block() must return "
+                              f"(output_fn, update_fn, handle, n_in, n_out), got {len(got)} values")
+    out, upd, handle, n_in, n_out = got
+    if (n_in, n_out) != (len(block.inputs), len(block.outputs)) or not (out and upd):
+        raise SimulationError(f"component {cname!r}: {type(block).__name__}.native_block() says "
+                              f"{n_in} inputs and {n_out} outputs (functions {out}, {upd}); the block has "
+                              f"{len(block.inputs)} and {len(block.outputs)}")
+    return out, upd, handle
+
+
+#: the lowering of each instruction type (an instruction type not here has no native form)
+_LOWER = {
+    Move: NativePlan._move, Exec: NativePlan._exec, ScalarOut: NativePlan._scalar_out,
+    ScalarUpdate: NativePlan._scalar_update, BlockOut: NativePlan._block_out,
+    BlockUpdate: NativePlan._block_update, Exchange: NativePlan._exchange,
+    RecordTime: NativePlan._record_time, Record: NativePlan._record, RowDone: NativePlan._row_done,
+}
+#: why the instructions without a native form have none
+_WHY_NOT = {
+    MeCall: "a Model-Exchange FMU is integrated in Python",
+    Every: "a component steps at its own multiple of the communication step",
+    BinaryFill: "Binary ports", BinaryCopy: "Binary ports",
+}
 
 
 def requested_engine(system: System) -> str | None:

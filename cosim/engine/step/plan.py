@@ -58,6 +58,31 @@ from cosim.engine.model.system import System, ports
 from cosim.engine.output.recorder import Recorder
 from cosim.engine.step import native
 from cosim.engine.step.blockcheck import guard
+from cosim.engine.step.instructions import (
+    BinaryCopy,
+    BinaryFill,
+    BlockIn,
+    BlockOut,
+    BlockUpdate,
+    Buf,
+    Bus,
+    Const,
+    Every,
+    Exchange,
+    Exec,
+    Instruction,
+    MeCall,
+    Move,
+    Operand,
+    Record,
+    RecordTime,
+    RowDone,
+    ScalarOut,
+    ScalarUpdate,
+    Sig,
+    StepProgram,
+    Value,
+)
 
 
 @dataclass
@@ -70,7 +95,7 @@ class _FmuOp:
     vr: str = ""  # ns name of the value-reference array
     vals: str = ""  # ns name of the value buffer (set) or of the pointer into the bus (get)
     n: int = 0
-    lines: list[str] = field(default_factory=list)  # set: the Python lines filling the buffer
+    fills: list[Instruction] = field(default_factory=list)  # set: the instructions filling the buffer
     reads: set[int | str] = field(default_factory=set)  # set: bus slots / typed buffers those lines read
     writes: set[int | str] = field(default_factory=set)  # get: bus slots / typed buffer written
     names: str = ""  # get with a finiteness check: ns name of ((slot or index, port), ...)
@@ -80,11 +105,16 @@ class _FmuOp:
 
 
 class Plan:
-    """The compiled step plan of a system: ``run_steps(n0, n1, r) -> r`` and ``final_point(n, r) -> r``.
+    """The step plan of a system and its Python backend (a :class:`cosim.engine.step.instructions.Backend`).
 
     ``Plan(system, recorder)`` plans (``_Builder``: bus slots, FMI calls, recording, lowering to
-    executor runs and Python lines); :meth:`bind` binds the instantiated FMUs and compiles the loop.
+    executor runs) into :attr:`program`, the typed instructions every backend reads; :meth:`bind`
+    binds the instantiated FMUs, renders the instructions as one Python loop and compiles it:
+    ``run_steps(n0, n1, r) -> r`` and ``final_point(n, r) -> r``.  :attr:`owners` maps each line
+    of that source to the instruction it came from (crash attribution, block checks).
     """
+
+    engine = "python"
 
     def __init__(self, system: System, recorder: Recorder) -> None:
         self.system = system
@@ -99,11 +129,12 @@ class Plan:
         jacobi = run.get("schedule") == "jacobi"  # every connection is delayed (System)
         body = b.outputs()
         if jacobi and system.connections:  # the exchange, then every input set again from its slot
-            body += ["if n:", *("    " + x for x in b.delays())]
+            body.append(Exchange(tuple(b.delays())))
             b.pushed = {n: set() for n in self.names}
         body += b.inputs_and_updates() + b.input_reads()
-        self.rec, self.delays = b.record(recorder.capacity), [] if jacobi else b.delays()
-        self.body, self.steps = b.lower(body), b.lower(b.do_steps())
+        rec, delays = b.record(recorder.capacity), [] if jacobi else b.delays()
+        self.program = StepProgram(b.lower(body), rec, list(delays), b.lower(b.do_steps()))
+        self.owners: dict[int, Instruction] = {}
         self.ns["info_"] = (ctypes.c_int * 3)()
         self.ns["th_"] = (c_double * 2)(0.0, self.h)  # the executor's t and h; t is stored once per step
         self.ns["failed_"] = self._failed
@@ -201,17 +232,33 @@ class Plan:
                 o.last3 = ctypes.pointer(last)
         return ops
 
+    def close(self) -> None:
+        """Nothing outside the process to release (the protocol of ``cosim.engine.step.instructions``)."""
+
     def _source(self) -> str:
+        """The Python loop of :attr:`program`; fills :attr:`owners` (line number -> instruction)."""
         names = sorted(k for k in self.ns if k not in ("StepFailure",))
         # bind everything as default arguments: locals, not globals, in the loop
         head = ", ".join(f"{n}={n}" for n in names)
         k = self.k
-        rec = self.rec if k == 1 else [f"if n % {k} == 0:"] + ["    " + x for x in self.rec]
+        prog = self.program
+        src: list[str] = []
+        owners = self.owners
 
-        def indent(lines: list[str], d: int) -> list[str]:
-            return [" " * d + x for x in lines]
+        def indent(items: list[Instruction], d: int, cond: str = "") -> list[str]:
+            """The lines of ``items`` at depth d (under ``cond`` if given), their owners noted."""
+            out = []
+            if cond:
+                out.append(" " * d + cond)
+                d += 4
+            for ins in items:
+                for line in ins.python():
+                    if ins.comp >= 0:
+                        owners[len(src) + len(out) + 1] = ins
+                    out.append(" " * d + line)
+            return out
 
-        src = [
+        src += [
             f"def run_steps(n0, n1, r, {head}):",
             "    n = n0",
             "    try:",
@@ -220,7 +267,9 @@ class Plan:
         ]
         if self.runs:
             src.append("            th_[0] = t")
-        src += indent(self.body + rec + self.delays + self.steps, 12)
+        src += indent(prog.body, 12)
+        src += indent(prog.record, 12, "" if k == 1 else f"if n % {k} == 0:")
+        src += indent(prog.delays + prog.steps, 12)
         src += [
             "    except BaseException as e_:",
             "        e_.cosim_rows = r",
@@ -232,7 +281,7 @@ class Plan:
         src += [f"def final_point(n, r, {head}):", "    t = t0 + n * h", "    try:"]
         if self.runs:
             src.append("        th_[0] = t")
-        src += indent(self.body + [x for x in self.rec], 8)
+        src += indent(prog.body + prog.record, 8)
         src += [
             "    except BaseException as e_:",
             "        e_.cosim_rows = r",
@@ -270,7 +319,7 @@ class _Builder:
         self.slot: dict[tuple[str, str], int] = {}  # Float64 output port -> bus slot
         self.delay_slot: dict[tuple[str, str], int] = {}  # input with a one-step delay -> its slot
         self.extra_slot: dict[tuple[str, str], int] = {}  # recorded unconnected FMU input -> slot
-        self.value_of: dict[tuple[str, str], str] = {}  # computed output -> expression of its value
+        self.value_of: dict[tuple[str, str], Operand] = {}  # computed output -> where its value is
         self.key_of: dict[tuple[str, str], int | str] = {}  # ... -> its bus slot or typed buffer
         self.nslots = 1  # slot 0 is scratch
         self.computed: set[tuple[str, str]] = set()
@@ -299,7 +348,7 @@ class _Builder:
             for p in plist:
                 if self.is_float64(cname, p):
                     self.slot[(cname, p)] = k = self.new_slot()
-                    self.value_of[(cname, p)], self.key_of[(cname, p)] = f"bus[{k}]", k
+                    self.value_of[(cname, p)], self.key_of[(cname, p)] = Bus(k), k
         for con in system.connections:
             if con.delay:
                 self.delay_slot[con.dst] = self.new_slot()
@@ -315,39 +364,39 @@ class _Builder:
         con = self.system.inbound[dst]
         return self.delay_slot[dst] if con.delay else self.key_of[con.src]
 
-    def src_expr(self, dst: tuple[str, str]) -> str | None:
-        """The Python expression of input ``dst``'s value (SSP linear transformation, then the cast)."""
+    def src_value(self, dst: tuple[str, str]) -> Value | None:
+        """Input ``dst``'s value: its source through the SSP linear transformation, then the cast."""
         con = self.system.inbound.get(dst)
         if con is None:
             return None
-        s = f"bus[{self.delay_slot[dst]}]" if con.delay else self.value_of[con.src]
+        src = Bus(self.delay_slot[dst]) if con.delay else self.value_of[con.src]
         if con.src_type in ("String", "Binary"):
-            return s
-        if con.src_type != "Float64" and con.dst_type == "Float64":
-            s = f"float({s})"  # exact: Integer/Enumeration/Boolean/Float32 into a double
-        if con.factor != 1.0:
-            s = f"{con.factor!r} * {s}"
-        if con.offset != 0.0:
-            s = f"{s} + {con.offset!r}"
+            return Value(src)
+        cast = None
         if con.cast is not None and con.dst_type in INT_RANGE:
             lo, hi = INT_RANGE[con.dst_type]
             self.ns[f"cast_{con.cast}"] = _CASTS[con.cast]
-            s = f"cast_{con.cast}({s}, {lo}, {hi})"
-        return s
+            cast = (con.cast, lo, hi)
+        to_float = con.src_type != "Float64" and con.dst_type == "Float64"  # exact: Integer, Float32, ...
+        return Value(src, con.factor, con.offset, to_float, cast)
+
+    def src_or_zero(self, dst: tuple[str, str]) -> Value:
+        """Input ``dst``'s value, 0.0 if nothing drives it."""
+        return self.src_value(dst) or Value(Const(0.0))
 
     def ready(self, dst: tuple[str, str]) -> bool:
         con = self.system.inbound.get(dst)
         return con is not None and (con.delay or con.src in self.computed)
 
     # --- FMI call planning ---------------------------------------------------------------
-    def push(self, cname: str, inputs: list[str], tag: str) -> list[str | _FmuOp]:
+    def push(self, cname: str, inputs: list[str], tag: str) -> list[Instruction | _FmuOp]:
         """The set ops of an FMU's ``inputs``: Float64 ones into buffer ``ui<i>_<tag>``, others by type."""
         if not inputs:
             return []
         c = self.comps[cname]
         i = self.idx[cname]
         ns = self.ns
-        ops: list[str | _FmuOp] = []
+        ops: list[Instruction | _FmuOp] = []
         inputs = c.whole_arrays(inputs)  # an array input is set whole; unconnected elements keep their start
         self.pushed[cname].update(inputs)
         for vtype, ps in _by_type(c, inputs):
@@ -363,14 +412,15 @@ class _Builder:
                 ns[buf] = (c.ctype(vtype) * len(ps))()
                 setter = c.fn_name("set", vtype)
             ns[vr] = c.vr_array(ps)
-            lines, reads = [], set()
+            fills: list[Instruction] = []
+            reads: set[int | str] = set()
             for j, p in enumerate(ps):
                 if (cname, p) in self.system.inbound:
-                    lines.append(f"{buf}[{j}] = {self.src_expr((cname, p))}")
+                    fills.append(Move(Buf(buf, j), self.src_value((cname, p))))
                     reads.add(self.src_key((cname, p)))
                 else:  # an unconnected element of an array input
                     ns[buf][j] = c.start_of(p)
-            ops.append(_FmuOp(i, "set", setter, vr, buf, len(ps), lines, reads, vtype=vtype, nvr=len(ns[vr])))
+            ops.append(_FmuOp(i, "set", setter, vr, buf, len(ps), fills, reads, vtype=vtype, nvr=len(ns[vr])))
         return ops
 
     def binary_set(self, cname: str, ps: list[str], tag: str) -> _FmuOp:
@@ -379,13 +429,12 @@ class _Builder:
         vr, buf, sz = f"wi{i}_{tag}_Binary", f"wu{i}_{tag}_Binary", f"wz{i}_{tag}_Binary"
         n = len(ps)
         ns[vr], ns[buf], ns[sz] = c.vr_array(ps), (ctypes.c_char_p * n)(), (ctypes.c_size_t * n)()
-        lines = []
-        for j, p in enumerate(ps):
-            lines += [f"b_ = {self.src_expr((cname, p))}", f"{buf}[{j}] = b_", f"{sz}[{j}] = len(b_)"]
+        fills: list[Instruction] = [BinaryFill(buf, sz, j, self.src_value((cname, p)))
+                                    for j, p in enumerate(ps)]
         reads = {self.src_key((cname, p)) for p in ps}
-        return _FmuOp(i, "set", "fmi3SetBinary", vr, buf, len(ps), lines, reads, vtype="Binary", sizes=sz)
+        return _FmuOp(i, "set", "fmi3SetBinary", vr, buf, len(ps), fills, reads, vtype="Binary", sizes=sz)
 
-    def binary_get(self, cname: str, ps: list[str], name: str) -> list[str | _FmuOp]:
+    def binary_get(self, cname: str, ps: list[str], name: str) -> list[Instruction | _FmuOp]:
         """fmi3GetBinary of ``ps``, then each value copied into a bytes object (``ob<name>[j]``).
 
         The FMU's pointers are valid only until its next call, so the copy is made at once.
@@ -397,16 +446,16 @@ class _Builder:
         ns[got] = [b""] * n
         ns["string_at_"] = ctypes.string_at
         for j, p in enumerate(ps):
-            self.value_of[(cname, p)], self.key_of[(cname, p)] = f"{got}[{j}]", got
+            self.value_of[(cname, p)], self.key_of[(cname, p)] = Buf(got, j), got
         op = _FmuOp(i, "get", "fmi3GetBinary", vr, buf, n, writes={got}, vtype="Binary", sizes=sz)
-        return [op, *(f"{got}[{j}] = string_at_({buf}[{j}] or 0, {sz}[{j}])" for j in range(n))]
+        return [op, *(BinaryCopy(got, buf, sz, j) for j in range(n))]
 
-    def fmu_gets(self, cname: str, plist: list[str], gi: int) -> list[str | _FmuOp]:
+    def fmu_gets(self, cname: str, plist: list[str], gi: int) -> list[Instruction | _FmuOp]:
         """Get ops of one group of an FMU's used outputs: Float64 into the bus, each other type by itself."""
         c = self.comps[cname]
         i = self.idx[cname]
         ns = self.ns
-        ops: list[str | _FmuOp] = []
+        ops: list[Instruction | _FmuOp] = []
         for vtype, ps in _by_type(c, plist):
             if vtype == "Float64":
                 ns[f"vo{i}_g{gi}"] = c.vr_array(ps)
@@ -431,14 +480,14 @@ class _Builder:
                 names = f"names{i}_g{gi}_{vtype}"
                 ns[names] = tuple(enumerate(ps))
             for j, p in enumerate(ps):
-                self.value_of[(cname, p)], self.key_of[(cname, p)] = f"{buf}[{j}]", buf
+                self.value_of[(cname, p)], self.key_of[(cname, p)] = Buf(buf, j), buf
             ops.append(_FmuOp(i, "get", c.fn_name("get", vtype), vr, buf, len(ps), writes={buf}, names=names,
                               vtype=vtype, nvr=len(ns[vr])))
         return ops
 
-    def outputs(self) -> list[str | _FmuOp]:
+    def outputs(self) -> list[Instruction | _FmuOp]:
         """Step part 1: the output ports in evaluation order, each FMU's ready inputs pushed first."""
-        body: list[str | _FmuOp] = []
+        body: list[Instruction | _FmuOp] = []
         for gi, (cname, plist) in enumerate(self.groups):
             c = self.comps[cname]
             i = self.idx[cname]
@@ -447,17 +496,14 @@ class _Builder:
                 body += self.push(cname, self.whole_ready(c, cname, todo), f"g{gi}")
                 body += self.fmu_gets(cname, plist, gi)
             elif isinstance(c, ScalarBlock):
-                k = self.slot[(cname, plist[0])]
-                body.append(f"bus[{k}] = cout{i}(t)")
+                body.append(ScalarOut(i, self.slot[(cname, plist[0])]))
             else:
                 for j, p in enumerate(c.inputs):
                     if self.ready((cname, p)) and p not in self.pushed[cname]:
-                        body.append(f"bu{i}[{j}] = {self.src_expr((cname, p))}")
+                        body.append(Move(BlockIn(i, j), self.src_value((cname, p))))
                         self.pushed[cname].add(p)
-                body.append(f"r_ = bout{i}(t, bu{i})")
                 outs = list(c.outputs)
-                for p in plist:
-                    body.append(f"bus[{self.slot[(cname, p)]}] = r_[{outs.index(p)}]")
+                body.append(BlockOut(i, tuple((self.slot[(cname, p)], outs.index(p)) for p in plist)))
             self.computed.update((cname, p) for p in plist)
         return body
 
@@ -468,9 +514,9 @@ class _Builder:
                 if c.array_of(p) and (cname, p) in self.system.inbound and not self.ready((cname, p))}
         return [p for p in todo if c.array_of(p) is None or c.array_of(p) not in late]
 
-    def inputs_and_updates(self) -> list[str | _FmuOp]:
+    def inputs_and_updates(self) -> list[Instruction | _FmuOp]:
         """Step part 2: every remaining input (zero-order hold over the step) and the blocks' updates."""
-        body: list[str | _FmuOp] = []
+        body: list[Instruction | _FmuOp] = []
         for cname in self.names:
             c = self.comps[cname]
             i = self.idx[cname]
@@ -479,18 +525,17 @@ class _Builder:
                 todo = [p for p in c.input_ports if p not in self.pushed[cname] and (cname, p) in inbound]
                 body += self.push(cname, todo, "z")
             elif isinstance(c, ScalarBlock):
-                e = self.src_expr((cname, "y")) or "0.0"
-                body.append(f"cupd{i}(t, {e})")
+                body.append(ScalarUpdate(i, self.src_or_zero((cname, "y"))))
             else:
                 for j, p in enumerate(c.inputs):
                     if p not in self.pushed[cname] and (cname, p) in self.system.inbound:
-                        body.append(f"bu{i}[{j}] = {self.src_expr((cname, p))}")
-                body.append(f"bupd{i}(t, bu{i})")
+                        body.append(Move(BlockIn(i, j), self.src_value((cname, p))))
+                body.append(BlockUpdate(i))
         return body
 
-    def input_reads(self) -> list[str | _FmuOp]:
+    def input_reads(self) -> list[Instruction | _FmuOp]:
         """Reads of the recorded FMU inputs that no connection drives (their value is the FMU's)."""
-        body: list[str | _FmuOp] = []
+        body: list[Instruction | _FmuOp] = []
         for (cname, port), k in self.extra_slot.items():
             c = self.comps[cname]
             i = self.idx[cname]
@@ -498,18 +543,18 @@ class _Builder:
             self.ns[f"vx{i}_{k}"] = c.vr_array([port])
             if vtype == "Float64":
                 self.ns[f"px{k}"] = ctypes.cast(byref(self.plan.bus, k * 8), POINTER(c_double))
-                self.value_of[(cname, port)] = f"bus[{k}]"
+                self.value_of[(cname, port)] = Bus(k)
                 body.append(_FmuOp(i, "get", "get input", f"vx{i}_{k}", f"px{k}", 1, writes={k}))
             elif vtype == "Binary":
                 body += self.binary_get(cname, [port], f"{i}_x{k}")
             else:
                 self.ns[f"px{k}"] = (c.ctype(vtype) * 1)()
-                self.value_of[(cname, port)] = f"px{k}[0]"
+                self.value_of[(cname, port)] = Buf(f"px{k}", 0)
                 body.append(_FmuOp(i, "get", c.fn_name("get", vtype), f"vx{i}_{k}", f"px{k}", 1,
                                    writes={f"px{k}"}, vtype=vtype))
         return body
 
-    def do_steps(self) -> list[str | _FmuOp]:
+    def do_steps(self) -> list[Instruction | _FmuOp]:
         """Step part 4: doStep every FMU (Model-Exchange: CVode over the step)."""
         return [
             _FmuOp(self.idx[cname], "do", "the Model-Exchange step (CVode, events)" if c.kind == "me"
@@ -519,54 +564,49 @@ class _Builder:
         ]
 
     # --- recording -----------------------------------------------------------------------
-    def record(self, cap: int) -> list[str]:
-        """Step part 3: the lines writing one row; column j of row r is ``rec[j * cap + r]``.
+    def record(self, cap: int) -> list[Instruction]:
+        """Step part 3: the instructions writing one row; column j of row r is ``rec[j * cap + r]``.
 
         Integer and Boolean columns are written through the recorder's int64 / uint64 views of the
         same buffer (``reci`` / ``recu``), String columns as codes of the recorder's string table.
         """
-        rec = ["rec[r] = t"]
-        rec_buf = {"f": "rec", "i": "reci", "u": "recu", "s": "reci", "b": "reci"}
+        rec: list[Instruction] = [RecordTime()]
         for j, (_, cname, port) in enumerate(self.system.records, 1):
             c = self.comps[cname]
             i = self.idx[cname]
-            if (cname, port) in self.value_of and (cname, port) not in self.extra_slot:
-                expr = self.value_of[(cname, port)]
-            elif (cname, port) in self.extra_slot:
-                expr = self.value_of[(cname, port)]
+            if (cname, port) in self.value_of:  # a computed output or a recorded unconnected input
+                value = Value(self.value_of[(cname, port)])
             elif port in ports(c)[0]:
-                expr = self.src_expr((cname, port)) or "0.0"
+                value = self.src_or_zero((cname, port))
             else:  # a controller signal
                 sv = c.signal_values
                 self.ns[f"sigarr{i}"] = sv  # keep the numpy array alive under the ctypes view
                 self.ns[f"sig{i}"] = (c_double * len(sv)).from_address(sv.ctypes.data)
-                expr = f"sig{i}[{c.signal_names.index(port)}]"
+                value = Value(Sig(i, c.signal_names.index(port)))
             store = self.recorder.storage[j]
             if store != "f":
                 self.ns.update(reci=self.recorder.buf_i64, recu=self.recorder.buf_u64)
             if store == "s":
                 self.ns["strcode_"] = self.recorder.string_code
-                expr = f"strcode_({expr})"
             elif store == "b":
                 self.ns["bincode_"] = self.recorder.binary_code
-                expr = f"bincode_({expr})"
-            rec.append(f"{rec_buf[store]}[{j * cap} + r] = {expr}")
-        rec.append("r += 1")
+            rec.append(Record(j, j * cap, value, store))
+        rec.append(RowDone())
         return rec
 
-    def delays(self) -> list[str]:
+    def delays(self) -> list[Move]:
         """Copy each delayed connection's source into its slot, for the next step."""
         inbound = self.system.inbound
-        return [f"bus[{k}] = bus[{self.slot[inbound[dst].src]}]" for dst, k in self.delay_slot.items()]
+        return [Move(Bus(k), Value(Bus(self.slot[inbound[dst].src]))) for dst, k in self.delay_slot.items()]
 
     # --- lowering ------------------------------------------------------------------------
-    def lower(self, items: list[str | _FmuOp]) -> list[str]:
-        """Consecutive calls of one FMU -> one executor run each; the rest -> Python lines.
+    def lower(self, items: list[Instruction | _FmuOp]) -> list[Instruction]:
+        """Consecutive calls of one FMU -> one executor run each (its buffer fills, then ``Exec``).
 
         A Model-Exchange FMU's Float64 calls and its doStep stay ctypes/Python lines (its doStep
         integrates in Python); its calls of the other types go through the executor (``ex<i>``).
         """
-        out: list[str] = []
+        out: list[Instruction] = []
         run: list[_FmuOp] = []
         runs = self.plan.runs
 
@@ -576,20 +616,20 @@ class _Builder:
                 runs.append(list(run))
                 i = run[0].comp
                 call = "ex" if self.comps[self.names[i]].kind == "me" else "do"
-                lines = [x for op in run for x in op.lines]
-                lines.append(f"if (s := {call}{i}(run{k})) >= 0: failed_({k}, s, t)")
-                out.extend(self.every(i, lines))
+                body = [x for op in run for x in op.fills]
+                body.append(Exec(k, i, call))
+                out.extend(self.every(i, body))
                 run.clear()
 
         for it in items:
-            if isinstance(it, str):
+            if not isinstance(it, _FmuOp):
                 flush()
                 out.append(it)
                 continue
             c = self.comps[self.names[it.comp]]
             if c.kind == "me" and (it.kind == "do" or it.vtype == "Float64"):
                 flush()
-                out.extend(self.every(it.comp, self.me_lines(it, c)))
+                out.extend(self.every(it.comp, [MeCall(it.comp, tuple(self.me_lines(it, c)))]))
                 continue
             if c.kind == "me":
                 self.plan.me_exec.add(it.comp)
@@ -601,12 +641,12 @@ class _Builder:
         flush()
         return out
 
-    def every(self, i: int, lines: list[str]) -> list[str]:
-        """``lines`` of component i, run only at its own steps when it steps every m-th master step."""
+    def every(self, i: int, body: list[Instruction]) -> list[Instruction]:
+        """``body`` of component i, run only at its own steps when it steps every m-th master step."""
         m = self.comps[self.names[i]].every
         if m <= 1:
-            return lines
-        return [f"if n % {m} == 0:", *("    " + x for x in lines)]
+            return body
+        return [Every(m, tuple(body))]
 
     def me_lines(self, op: _FmuOp, c: FMUComponent) -> list[str]:
         """A Model-Exchange FMU's Float64 call as ctypes/Python lines (its doStep integrates in Python)."""
@@ -616,7 +656,8 @@ class _Builder:
             return [f"s = do{i}(t, {'h' if c.every == 1 else repr(c.step)})", check]
         fn = "set" if op.kind == "set" else "get"
         extra = f", {op.n}" if c.fmi3 else ""
-        lines = op.lines + [f"s = {fn}{i}(c{i}, {op.vr}, {op.nvr or op.n}, {op.vals}{extra})", check]
+        lines = [x for f in op.fills for x in f.python()]
+        lines += [f"s = {fn}{i}(c{i}, {op.vr}, {op.nvr or op.n}, {op.vals}{extra})", check]
         if op.kind == "set" and c.nz:
             lines += [f"s = ev{i}(t)", f"if s > 1: raise StepFailure({i}, 'event at new inputs', s, t)"]
         if op.names:

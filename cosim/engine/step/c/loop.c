@@ -1,11 +1,11 @@
 /* The native run loop: k communication steps of a compiled step plan in one foreign call.
  *
- * cosim/engine/step/native_loop.py translates the lines of the Python step plan (cosim/engine/step/plan.py),
- * one by one and in their order, into the instructions below; this loop executes them for steps
+ * cosim/engine/step/native_loop.py lowers the typed instructions of the step plan (cosim/engine/step/plan.py,
+ * cosim/engine/step/instructions.py), in their order, into the instructions below; this loop executes them for steps
  * n0 .. n1 - 1 exactly as the Python loop would: t = t0 + n h, the same executor runs for the FMUs'
  * calls (cosim_run_ops of exec.c, through its address), the same arithmetic for connections
- * (factor * x + offset), Sum/Gain/Delay blocks and recording, the controllers' C law through its
- * own functions.  It returns at n1 or at the first failing executor run (which op, in
+ * (factor * x + offset), Sum/Gain/Delay blocks and recording, the controllers' C law and the
+ * vector blocks (native_block()) through their own functions.  It returns at n1 or at the first failing executor run (which op, in
  * loop_t.fail_k/fail_j; the Python side raises the same error the Python loop raises).
  *
  * Crash attribution: before each call into a component, its index goes to *where (a shared map
@@ -27,7 +27,9 @@ enum {
     I_SUM = 7,     /* *dst = sum_j signs[j] * src[j], j < a, from 0.0 */
     I_GAIN = 8,    /* *dst = f * src[0] */
     I_NOP = 9,
-    I_IF_N = 10    /* at step 0, skip the next a instructions (the Jacobi exchange of plan.py) */
+    I_IF_N = 10,   /* at step 0, skip the next a instructions (the Jacobi exchange of plan.py) */
+    I_VOUT = 11,   /* vout(handle, t, dst): a vector block's outputs */
+    I_VUPD = 12    /* vupd(handle, src): a vector block's update from its inputs */
 };
 enum { HAS_FACTOR = 1, HAS_OFFSET = 2, IS_CONST = 4 };
 
@@ -45,6 +47,8 @@ typedef struct {
 typedef int (*run_ops_t)(const void *run);
 typedef double (*out_t)(void *handle, double t);
 typedef void (*upd_t)(void *handle, double x);
+typedef void (*vout_t)(void *handle, double t, double *y);
+typedef void (*vupd_t)(void *handle, const double *u);
 
 typedef struct {
     const ins_t *part[4];   /* body, record, delays, doSteps */
@@ -90,6 +94,8 @@ static int part(loop_t *L, int which, int64_t n, double t, int64_t *r)
         }
         case I_COUT: *L->where = x->comp; *x->dst = ((out_t)x->p)(x->q, t); break;
         case I_CUPD: *L->where = x->comp; ((upd_t)x->p)(x->q, value(x)); break;
+        case I_VOUT: *L->where = x->comp; ((vout_t)x->p)(x->q, t, x->dst); break;
+        case I_VUPD: *L->where = x->comp; ((vupd_t)x->p)(x->q, x->src); break;
         case I_SUM: {
             const double *signs = x->p;
             double acc = 0.0;
