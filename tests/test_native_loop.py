@@ -26,6 +26,11 @@ SCENARIOS = ROOT / "scenarios"
 BAD = Path(__file__).resolve().parent / "bad_scenarios"
 
 FULL = ("paper_fig3", "paper_fig4", "paper_fig5", "nonadaptive_known", "nominal_plant")
+#: shipped scenarios that keep the Python engine, and why (run.json's engine_note must say so)
+NOT_NATIVE = {
+    # the coupled 2x2 controller is a Python (numba) block until its C law offers native_block()
+    "two_axis_coupled": "CoupledControllerBlock has no native form",
+}
 SHIPPED = sorted(p.stem for p in SCENARIOS.glob("*.toml") if not p.stem.startswith("sweep"))
 
 
@@ -67,9 +72,10 @@ def test_native_equals_python_bit_for_bit(name, tmp_path, request):
     if name not in FULL:
         scenario.data["run"]["stop"] = min(scenario.data["run"]["stop"], scenario.data["run"]["start"] + 0.5)
     a, b, (ra, rb), why = both(scenario, tmp_path, isolated=name.startswith("thirdparty"))
-    if why:   # the coupled two-axis block: its native_block() (issue 27) awaits the native loop
-        assert name.startswith("two_axis") and "no native form" in why, f"{name} should run natively: {why}"
+    if name in NOT_NATIVE:
+        assert why and NOT_NATIVE[name] in why, f"{name}: expected the fallback {NOT_NATIVE[name]!r}, got {why!r}"
         pytest.skip(f"no native form: {why}")
+    assert not why, f"{name} should run natively: {why}"
     assert ra.status == rb.status == "ok", (ra.message, rb.message)
     assert ra.steps == rb.steps
     assert len(a) == int(round((scenario.run["stop"] - scenario.run["start"]) / scenario.run["step"])) + 1

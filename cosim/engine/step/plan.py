@@ -26,17 +26,22 @@ its slot.  So each input over [t_n, t_n + h] is its source's output at t_n, comp
 input of t_n was set.  The first exchange is at t_1: over the first step every source's value is
 0.0 (then factor/offset), as fmpy's connectors start at 0.0.
 
-The plan is generated as Python source with every buffer, value-reference
-array and ctypes function bound to a local name, so the loop does no name
-lookups, no dict access and no allocation per step.  Consecutive FMI calls of
-one Co-Simulation FMU (e.g. set u, get y; or its doStep) are one foreign call
-of the step executor (``cosim.engine.step.native``, ``cosim/c/exec.c``), which calls the
-FMU's functions in the planned order; Model-Exchange FMUs keep one ctypes call
-per set/get and integrate in Python.  Each FMI status is checked;
-error/discard or a non-finite output stops the run with the FMU's own log
-message.  A run of executor ops never spans two components, so a line of the
-compiled plan still names the one component it calls (crash attribution,
-``cosim.engine.run.plan_owners``).
+The plan is built once as a list of typed instructions per part of the step
+(``Plan.program``, :mod:`cosim.engine.step.instructions`: ``Move``, ``Exec``,
+``BlockOut``, ``Record``, ...).  Two backends run it: this module renders it as
+Python source with every buffer, value-reference array and ctypes function
+bound to a local name, so the loop does no name lookups, no dict access and no
+allocation per step; ``cosim.engine.step.native_loop`` lowers the same instructions
+to the C loop.  Consecutive FMI calls of one Co-Simulation FMU (e.g. set u, get
+y; or its doStep) are one foreign call of the step executor
+(``cosim.engine.step.native``, ``cosim/engine/step/c/exec.c``), which calls the FMU's
+functions in the planned order; Model-Exchange FMUs keep one ctypes call per
+set/get and integrate in Python.  Each FMI status is checked; error/discard or a
+non-finite output stops the run with the FMU's own log message.  A run of
+executor ops never spans two components, so each instruction names the one
+component it calls, and ``Plan.owners`` maps each generated line to its
+instruction (crash attribution, ``cosim.engine.output.runfolder.plan_owners``; block
+checks, ``cosim.engine.step.blockcheck``).
 """
 
 from __future__ import annotations

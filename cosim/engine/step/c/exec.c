@@ -1,4 +1,4 @@
-/* The step executor of cosim.master: a contiguous run of FMU operations in one foreign call.
+/* The step executor (cosim.engine.step.native): a contiguous run of FMU operations in one foreign call.
  *
  * The compiled step plan (cosim/engine/step/plan.py) hands each run as an array of op_t: the FMU's own
  * fmi2SetReal / fmi2GetReal / fmi2DoStep (FMI 3: fmi3SetFloat64 / fmi3GetFloat64 / fmi3DoStep)
