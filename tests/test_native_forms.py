@@ -1,4 +1,4 @@
-"""Blocks with a native form (issue 21): the documented capabilities of ``cosim.engine.blocks``.
+"""Blocks with a native form (issue 21): the documented capabilities of ``cosim.engine.model.blocks``.
 
 - ``native_scalar()`` on a block that does not subclass ``ScalarBlock`` (duck-typed): it used to
   pass the native loop's check while the plan emitted the general block calls, and the run died
@@ -17,12 +17,13 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from cosim.controller import AdaptiveController
+from cosim.controller.sections import cascade
+from cosim.fmus.plants import nominal_sections
 
-from controller import AdaptiveController, _cbuild
-from controller.sections import cascade
+from cosim import _cbuild
+from cosim.engine.model.scenario import Scenario
 from cosim.engine.run import run_scenario
-from cosim.engine.scenario import Scenario
-from fmus.plants import nominal_sections
 
 
 class DuckController:
@@ -68,7 +69,8 @@ def _run_both(d: dict, tmp_path: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict
 def _loop(block: str, extra: dict | None = None) -> dict:
     return {
         "run": {"stop": 0.05, "step": 1e-3},
-        "components": {"dist": {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 40.0, "v0": 0.01}},
+        "components": {"dist": {"fmu": "Disturbance",
+                                "parameters": {"a_1": 1.0, "omega_1": 40.0, "v0": 0.01}},
                        "plant": {"fmu": "NominalPlant3"},
                        "meas": {"block": "Sum"},
                        "ctrl": {"block": block, **(extra or {})}},
@@ -100,7 +102,8 @@ _VECTOR_C = r"""
 typedef struct { double s[2]; double a; } vb_t;
 /* y0 = s0, y1 = s1 + a t;  s0 <- 0.5 s0 + u0 - u1, s1 <- u0 u1 */
 EXPORT void vb_out(void *h, double t, double *y) { vb_t *b = h; y[0] = b->s[0]; y[1] = b->s[1] + b->a * t; }
-EXPORT void vb_upd(void *h, const double *u) { vb_t *b = h; b->s[0] = 0.5 * b->s[0] + u[0] - u[1]; b->s[1] = u[0] * u[1]; }
+EXPORT void vb_upd(void *h, const double *u)
+{ vb_t *b = h; b->s[0] = 0.5 * b->s[0] + u[0] - u[1]; b->s[1] = u[0] * u[1]; }
 """
 
 

@@ -73,7 +73,7 @@ def test_native_equals_python_bit_for_bit(name, tmp_path, request):
         scenario.data["run"]["stop"] = min(scenario.data["run"]["stop"], scenario.data["run"]["start"] + 0.5)
     a, b, (ra, rb), why = both(scenario, tmp_path, isolated=name.startswith("thirdparty"))
     if name in NOT_NATIVE:
-        assert why and NOT_NATIVE[name] in why, f"{name}: expected the fallback {NOT_NATIVE[name]!r}, got {why!r}"
+        assert why and NOT_NATIVE[name] in why, f"{name}: expected {NOT_NATIVE[name]!r}, got {why!r}"
         pytest.skip(f"no native form: {why}")
     assert not why, f"{name} should run natively: {why}"
     assert ra.status == rb.status == "ok", (ra.message, rb.message)

@@ -4,13 +4,13 @@ A seeded generator makes small random systems of our real FMUs (Disturbance, Bea
 NominalPlant3, Sum2; FMI 2 and 3) and blocks (Sum, Gain, Delay), wired at random with SSP
 factor/offset, ``delay = true`` feedback, the Gauss-Seidel and the Jacobi schedule and
 ``record_every`` of 1 to 4.  Each system runs once through the Python backend (the generated
-loop, ``cosim.engine.plan.Plan``) and once through the C loop (``cosim.engine.native_loop``), in
+loop, ``cosim.engine.step.plan.Plan``) and once through the C loop (``cosim.engine.step.native_loop``), in
 chunks of random lengths as the run loop calls them; every recorded value must be equal bit
 for bit, and every system must run natively.  The shipped scenarios use none of Gain, Delay,
 factor/offset, ``delay = true`` or ``record_every > 1``: this is their engine-against-engine test.
 
 Breaking one backend on purpose shows the test can fail (done by hand, e.g. ``v = v - x->o``
-for the offset in ``value()`` of ``cosim/engine/c/loop.c``: most seeds then fail).
+for the offset in ``value()`` of ``cosim/engine/step/c/loop.c``: most seeds then fail).
 """
 
 from __future__ import annotations
@@ -22,11 +22,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from cosim.engine.native_loop import NativePlan
-from cosim.engine.plan import Plan
-from cosim.engine.recorder import Recorder
-from cosim.engine.scenario import Scenario
-from cosim.engine.system import build_system, ports
+from cosim.engine.model.scenario import Scenario
+from cosim.engine.model.system import build_system, ports
+from cosim.engine.output.recorder import Recorder
+from cosim.engine.step.native_loop import NativePlan
+from cosim.engine.step.plan import Plan
 
 SEEDS = 200
 BATCH = 25
