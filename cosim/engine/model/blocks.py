@@ -32,6 +32,17 @@ fails the run (exit 1) with the component, the time and what was expected;
 later steps check the recorded and bus values of block outputs once per
 chunk of steps for NaN/inf.
 
+Native forms (optional; the C run loop of ``cosim.engine.step.native_loop`` calls them instead of
+``output``/``update``, which must act on the same state: the first step runs in Python)::
+
+        def native_scalar(self):  # one input, one output: (out, upd, handle) as C addresses
+            # double out(void *handle, double t);  void upd(void *handle, double x)
+        def native_block(self):   # any sizes: (out, upd, handle, n_in, n_out)
+            # void out(void *handle, double t, double *y);  void upd(void *handle, const double *u)
+
+A block without one (or with ``native_scalar`` but another shape) runs in the Python engine, and
+run.json's ``engine_note`` says why.
+
 Built-ins: ``Sum``, ``Gain``, ``Delay``.  Installed studies add kinds of their
 own (``cosim.engine.model.plugins``); the jitter study adds ``AdaptiveController`` and
 ``FixedController`` (``cosim.study.controllers``).
@@ -68,12 +79,14 @@ class Sum:
         self.feedthrough = {"out": self.inputs}
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
+        """``(sum_i signs[i] u[i],)``, accumulated from 0.0 in input order (the C loop's order)."""
         acc = 0.0
         for s, x in zip(self.signs, u, strict=True):
             acc += s * x
         return (acc,)
 
     def update(self, t: float, u: list[float]) -> None:
+        """No state."""
         return None
 
 
@@ -88,9 +101,11 @@ class Gain:
         self.k = float(k)
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
+        """``(k u[0],)``."""
         return (self.k * u[0],)
 
     def update(self, t: float, u: list[float]) -> None:
+        """No state."""
         return None
 
 
@@ -105,9 +120,11 @@ class Delay:
         self.state = float(initial)
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
+        """``(state,)``: the input of the previous step."""
         return (self.state,)
 
     def update(self, t: float, u: list[float]) -> None:
+        """``state = u[0]`` for the next step."""
         self.state = u[0]
 
 
@@ -122,9 +139,11 @@ class ScalarBlock:
     feedthrough: dict[str, tuple[str, ...]] = {}
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
+        """``(output_scalar(t),)``: the general protocol over the scalar one."""
         return (self.output_scalar(t),)
 
     def update(self, t: float, u: list[float]) -> None:
+        """``update_scalar(t, u[0])``."""
         self.update_scalar(t, u[0])
 
 
@@ -133,6 +152,7 @@ EVENT_METHODS = ("freeze", "unfreeze", "enable", "disable")
 
 
 def call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, label: str) -> Any:
+    """``cls(**params)``, with ``h`` added if its signature takes it; UserError naming bad parameters."""
     try:
         sig = inspect.signature(cls)
     except (TypeError, ValueError):
@@ -396,4 +416,5 @@ def source_hashes(components: dict[str, Any]) -> dict[str, dict[str, str]]:
 
 
 def feedthrough_of(block: Any) -> dict[str, tuple[str, ...]]:
+    """A block's ``feedthrough`` declaration as a dict (empty: no direct feedthrough)."""
     return dict(getattr(block, "feedthrough", {}) or {})

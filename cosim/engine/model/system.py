@@ -161,14 +161,17 @@ class System:
         return out
 
     def fmus(self) -> dict[str, FMUComponent]:
+        """The FMU components, by name, in the scenario's order."""
         return {n: c for n, c in self.components.items() if isinstance(c, FMUComponent)}
 
     def free(self) -> None:
+        """Free every FMU instance (terminate, unload, remove its extraction folder)."""
         for c in self.fmus().values():
             c.free()
 
 
 def ports(comp: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(input ports, output ports) of an FMU component or a block."""
     if isinstance(comp, FMUComponent):
         return comp.input_ports, comp.output_ports
     return tuple(comp.inputs), tuple(comp.outputs)
@@ -202,6 +205,7 @@ def expand_ref(components: dict[str, Any], ref: str, where: str, key: str) -> li
 
 
 def feedthrough(comp: Any, out_port: str) -> tuple[str, ...]:
+    """The inputs output ``out_port`` depends on within a step (FMI ModelStructure or ``feedthrough``)."""
     if isinstance(comp, FMUComponent):
         return comp.feedthrough(out_port)
     return tuple(feedthrough_of(comp).get(out_port, ()))
@@ -230,80 +234,97 @@ def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) ->
 def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> System:
     """Load and validate everything a run needs; raise ``UserError`` naming the file/table/key at fault.
 
-    ``context`` holds what the scenario's extra tables prepared (``cosim.engine.model.plugins``), handed to
-    the block factories.
+    ``context`` holds what the scenario's extra tables prepared (``cosim.engine.model.plugins``),
+    handed to the block factories.  The steps, in order: the run's step count, the components, the
+    connections, the events, the records, the evaluation order.
     """
-    src = scenario.source
+    check_whole_steps(scenario)
+    add_import_path(scenario)  # "module:Class" blocks next to the scenario, in any process
+    components = {name: load_component(scenario, name, comp, context)
+                  for name, comp in scenario.components.items()}
+    connections = make_connections(scenario, components)
+    driven = {con.dst for con in connections}
+    for i, ev in enumerate(scenario.data["events"]):
+        check_event(components, ev, driven, f"{scenario.source}: [[events]] #{i + 1}")
+    for alias, ref in scenario.data["record"].items():
+        check_record(components, alias, ref, driven, f"{scenario.source}: [record]")
+    order = evaluation_order(components, connections, scenario.source)
+    return System(scenario, components, connections, order)
+
+
+def check_whole_steps(scenario: Scenario) -> None:
+    """``stop - start`` must be a whole number of communication steps (t_n = start + n h)."""
     run = scenario.run
     h = run["step"]
     n_steps = (run["stop"] - run["start"]) / h
     if abs(n_steps - round(n_steps)) > 1e-6 * max(1.0, n_steps):
         raise UserError(
-            f"{src}: [run] key 'step': stop - start = {run['stop'] - run['start']:g} s is not a whole "
-            f"number of communication steps of {h:g} s."
+            f"{scenario.source}: [run] key 'step': stop - start = {run['stop'] - run['start']:g} s is not a "
+            f"whole number of communication steps of {h:g} s."
         )
-    add_import_path(scenario)  # "module:Class" blocks next to the scenario, in any process
-    components: dict[str, Any] = {}
-    for name, comp in scenario.components.items():
-        where = f"{src}: [components.{name}]"
-        if "fmu" in comp:
-            path = resolve_fmu_path(comp["fmu"], comp, scenario.base, where)
-            info = check_fmu_archive(path, where)
-            c = FMUComponent(
-                name,
-                info,
-                comp.get("kind"),
-                comp.get("inputs"),
-                comp.get("outputs"),
-                comp["parameters"],
-                where,
-            )
-            if "tolerance" in comp:
-                c.resolve_tolerance(comp["tolerance"], f"{where} key 'tolerance'")
-            elif "tolerance" in run:
-                c.resolve_tolerance(run["tolerance"], f"{src}: [run] key 'tolerance'")
-            else:
-                c.resolve_tolerance()
-            note = c.resolve_step(h, comp.get("step"), run["stop"] - run["start"])
-            if note:
-                print(f"note: {note}", file=sys.stderr)
+
+
+def load_component(
+    scenario: Scenario, name: str, comp: dict[str, Any], context: dict[str, Any] | None
+) -> Any:
+    """``[components.<name>]`` loaded: an FMU (archive checked, its step resolved) or a block."""
+    where = f"{scenario.source}: [components.{name}]"
+    run = scenario.run
+    h = run["step"]
+    if "fmu" in comp:
+        path = resolve_fmu_path(comp["fmu"], comp, scenario.base, where)
+        info = check_fmu_archive(path, where)
+        c = FMUComponent(name, info, comp.get("kind"), comp.get("inputs"), comp.get("outputs"),
+                         comp["parameters"], where)
+        if "tolerance" in comp:
+            c.resolve_tolerance(comp["tolerance"], f"{where} key 'tolerance'")
+        elif "tolerance" in run:
+            c.resolve_tolerance(run["tolerance"], f"{scenario.source}: [run] key 'tolerance'")
         else:
-            for key in ("inputs", "outputs", "fmi_version", "kind", "step", "tolerance"):
-                if key in comp:
-                    raise UserError(f"{where} key {key!r}: only FMU components take {key!r}.")
-            c = make_block(comp["block"], comp["parameters"], h, scenario.base, where, context)
-        components[name] = c
+            c.resolve_tolerance()
+        note = c.resolve_step(h, comp.get("step"), run["stop"] - run["start"])
+        if note:
+            print(f"note: {note}", file=sys.stderr)
+        return c
+    for key in ("inputs", "outputs", "fmi_version", "kind", "step", "tolerance"):
+        if key in comp:
+            raise UserError(f"{where} key {key!r}: only FMU components take {key!r}.")
+    return make_block(comp["block"], comp["parameters"], h, scenario.base, where, context)
 
-    def port_ref(ref: str, where: str, key: str, want: str) -> tuple[str, str]:
-        cname, port = canonical(components, ref)
-        if cname not in components:
-            raise UserError(f"{where} key {key!r}: no component {cname!r}{did_you_mean(cname, components)}")
-        ins, outs = ports(components[cname])
-        valid = outs if want == "output" else ins
-        if port not in valid:
-            other = ins if want == "output" else outs
-            hint = f" ({port!r} is an {'input' if want == 'output' else 'output'})" if port in other else ""
-            raise UserError(
-                f"{where} key {key!r}: component {cname!r} has no {want} {port!r}{hint}"
-                f"{did_you_mean(port, valid)}"
-            )
-        c = components[cname]
-        if isinstance(c, FMUComponent):
-            c.port_type(port, f"{where} key {key!r}")  # Clock refused with the reason
-        return cname, port
 
-    def type_of(ref: tuple[str, str]) -> str:
-        c = components[ref[0]]
-        return c.port_type(ref[1]) if isinstance(c, FMUComponent) else "Float64"
+def port_ref(components: dict[str, Any], ref: str, where: str, key: str, want: str) -> tuple[str, str]:
+    """``ref`` as (component, port), checked to be an ``want`` ("input" / "output") port."""
+    cname, port = canonical(components, ref)
+    if cname not in components:
+        raise UserError(f"{where} key {key!r}: no component {cname!r}{did_you_mean(cname, components)}")
+    ins, outs = ports(components[cname])
+    valid = outs if want == "output" else ins
+    if port not in valid:
+        other = ins if want == "output" else outs
+        hint = f" ({port!r} is an {'input' if want == 'output' else 'output'})" if port in other else ""
+        raise UserError(
+            f"{where} key {key!r}: component {cname!r} has no {want} {port!r}{hint}"
+            f"{did_you_mean(port, valid)}"
+        )
+    c = components[cname]
+    if isinstance(c, FMUComponent):
+        c.port_type(port, f"{where} key {key!r}")  # Clock refused with the reason
+    return cname, port
 
-    # Jacobi: every connection exchanges at the communication points (cosim.engine.step.plan), so none
-    # feeds through within a step: the plan treats each as a one-step delay slot, no algebraic loops
-    jacobi = run.get("schedule") == "jacobi"
-    connections: list[Connection] = []
-    seen: dict[tuple[str, str], int] = {}
-    pairs: list[tuple[int, dict[str, Any], tuple[str, str], tuple[str, str]]] = []
+
+def type_of(components: dict[str, Any], ref: tuple[str, str]) -> str:
+    """The FMI 3 type name of a port (blocks exchange Float64)."""
+    c = components[ref[0]]
+    return c.port_type(ref[1]) if isinstance(c, FMUComponent) else "Float64"
+
+
+def connection_pairs(
+    scenario: Scenario, components: dict[str, Any]
+) -> list[tuple[int, dict[str, Any], tuple[str, str], tuple[str, str]]]:
+    """Every ``[[connections]]`` entry expanded to (index, entry, source element, destination element)."""
+    pairs = []
     for i, con in enumerate(scenario.data["connections"]):
-        where = f"{src}: [[connections]] #{i + 1}"
+        where = f"{scenario.source}: [[connections]] #{i + 1}"
         ss = expand_ref(components, con["from"], where, "from")
         ds = expand_ref(components, con["to"], where, "to")
         if len(ss) != len(ds):  # whole -> whole of equal size, element or scalar -> element or scalar
@@ -311,106 +332,111 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
                 f"{where}: {con['from']} has {len(ss)} element(s) but {con['to']} has {len(ds)}; "
                 "connect arrays of equal size, or one element (y[k], 1-based) to a scalar or element."
             )
-        for s_ref, d_ref in zip(ss, ds, strict=True):
-            pairs.append((i, con, s_ref, d_ref))
-    for i, con, s_ref, d_ref in pairs:
-        where = f"{src}: [[connections]] #{i + 1}"
-        s = port_ref(f"{s_ref[0]}.{s_ref[1]}", where, "from", "output")
-        d = port_ref(f"{d_ref[0]}.{d_ref[1]}", where, "to", "input")
+        pairs += [(i, con, s_ref, d_ref) for s_ref, d_ref in zip(ss, ds, strict=True)]
+    return pairs
+
+
+def make_connections(scenario: Scenario, components: dict[str, Any]) -> list[Connection]:
+    """The checked connections: ports, one connection per input, types, the schedule's rules."""
+    # Jacobi: every connection exchanges at the communication points (cosim.engine.step.plan), so none
+    # feeds through within a step: the plan treats each as a one-step delay slot, no algebraic loops
+    jacobi = scenario.run.get("schedule") == "jacobi"
+    connections: list[Connection] = []
+    seen: dict[tuple[str, str], int] = {}
+    for i, con, s_ref, d_ref in connection_pairs(scenario, components):
+        where = f"{scenario.source}: [[connections]] #{i + 1}"
+        s = port_ref(components, f"{s_ref[0]}.{s_ref[1]}", where, "from", "output")
+        d = port_ref(components, f"{d_ref[0]}.{d_ref[1]}", where, "to", "input")
         if d in seen:
             raise UserError(
                 f"{where} key 'to': input {con['to']} is already connected by [[connections]] "
                 f"#{seen[d] + 1}; an input takes exactly one connection (add a Sum block to combine)."
             )
         seen[d] = i
-        st, dt = type_of(s), type_of(d)
+        st, dt = type_of(components, s), type_of(components, d)
         check_types(st, dt, con, where)
-        if jacobi and (con.get("delay") or st != "Float64" or dt != "Float64"):
-            why = (
-                'delay = true has no meaning of its own there: remove it, or use schedule = "gauss-seidel".'
-                if con.get("delay")
-                else f"{con['from']} ({st}) -> {con['to']} ({dt}) is not Float64 -> Float64."
-            )
-            raise UserError(
-                f'{where}: with [run] schedule = "jacobi" every connection already exchanges its value at '
-                f"the communication points, as Float64; {why}"
-            )
-        connections.append(
-            Connection(
-                s,
-                d,
-                float(con.get("factor", 1.0)),
-                float(con.get("offset", 0.0)),
-                bool(con.get("delay", False)) or jacobi,
-                con.get("cast"),
-                st,
-                dt,
-            )
+        if jacobi:
+            check_jacobi(con, st, dt, where)
+        connections.append(Connection(s, d, float(con.get("factor", 1.0)), float(con.get("offset", 0.0)),
+                                      bool(con.get("delay", False)) or jacobi, con.get("cast"), st, dt))
+    return connections
+
+
+def check_jacobi(con: dict[str, Any], st: str, dt: str, where: str) -> None:
+    """Under the Jacobi schedule a connection is Float64 -> Float64 and takes no ``delay``."""
+    if con.get("delay") or st != "Float64" or dt != "Float64":
+        why = (
+            'delay = true has no meaning of its own there: remove it, or use schedule = "gauss-seidel".'
+            if con.get("delay")
+            else f"{con['from']} ({st}) -> {con['to']} ({dt}) is not Float64 -> Float64."
+        )
+        raise UserError(
+            f'{where}: with [run] schedule = "jacobi" every connection already exchanges its value at '
+            f"the communication points, as Float64; {why}"
         )
 
-    for i, ev in enumerate(scenario.data["events"]):
-        where = f"{src}: [[events]] #{i + 1}"
-        if ev["action"] == "set":
-            cname, var = split_ref(ev["target"], components)
-            if cname not in components:
-                raise UserError(
-                    f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}"
-                )
-            c = components[cname]
-            if isinstance(c, FMUComponent):
-                if any((cname, p) in seen for p in c.expand(var, where, "target")):
-                    raise UserError(
-                        f"{where} key 'target': input {ev['target']} is driven by a connection; "
-                        "setting it would be overwritten at the next step."
-                    )
-                c.check_event_target(var, ev["value"], "value", where)
-            elif var not in settable_names(c):
-                can = settable_names(c)
-                raise UserError(
-                    f"{where} key 'target': block {cname!r} cannot set {var!r}; "
-                    + (f"settable: {', '.join(can)}{did_you_mean(var, can)}" if can else
-                       "it declares nothing settable (a block lists what set events may change in "
-                       "settable = (...))")
-                )
-        else:
-            cname = ev["target"]
-            if cname not in components:
-                raise UserError(
-                    f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}"
-                )
-            if not hasattr(components[cname], ev["action"]):
-                able = [n for n, c in components.items() if all(hasattr(c, m) for m in EVENT_METHODS)]
-                raise UserError(
-                    f"{where} key 'action': component {cname!r} cannot {ev['action']} "
-                    f"(components that can: {', '.join(able) or 'none'})."
-                )
 
-    for alias, ref in scenario.data["record"].items():
-        where = f"{src}: [record]"
-        cname, port = canonical(components, ref)
+def check_event(
+    components: dict[str, Any], ev: dict[str, Any], driven: set[tuple[str, str]], where: str
+) -> None:
+    """One ``[[events]]`` entry against the components: its target exists and can take the action."""
+    if ev["action"] == "set":
+        cname, var = split_ref(ev["target"], components)
         if cname not in components:
-            raise UserError(f"{where} key {alias!r}: no component {cname!r}{did_you_mean(cname, components)}")
+            raise UserError(f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}")
         c = components[cname]
-        ins, outs = ports(c)
-        valid = list(outs) + list(ins) + list(getattr(c, "signal_names", ()))
         if isinstance(c, FMUComponent):
-            valid += list(c.whole)
-            c.expand(port, where, alias)  # an element outside its array is named
-        if port not in valid:
+            if any((cname, p) in driven for p in c.expand(var, where, "target")):
+                raise UserError(
+                    f"{where} key 'target': input {ev['target']} is driven by a connection; "
+                    "setting it would be overwritten at the next step."
+                )
+            c.check_event_target(var, ev["value"], "value", where)
+        elif var not in settable_names(c):
+            can = settable_names(c)
             raise UserError(
-                f"{where} key {alias!r}: component {cname!r} has no port or signal {port!r}"
-                f"{did_you_mean(port, valid)}"
+                f"{where} key 'target': block {cname!r} cannot set {var!r}; "
+                + (f"settable: {', '.join(can)}{did_you_mean(var, can)}" if can else
+                   "it declares nothing settable (a block lists what set events may change in "
+                   "settable = (...))")
             )
-        if isinstance(c, FMUComponent):
-            for _, _, p in record_columns_of(components, alias, ref):
-                c.port_type(p, f"{where} key {alias!r}")
-                if c.array_of(p) and p in c.input_ports and (cname, p) not in seen:
-                    raise UserError(
-                        f"{where} key {alias!r}: {ref} is an element of an array input that no connection "
-                        "drives; record array inputs that are connected (or record their source)."
-                    )
-    order = evaluation_order(components, connections, src)
-    return System(scenario, components, connections, order)
+        return
+    cname = ev["target"]
+    if cname not in components:
+        raise UserError(f"{where} key 'target': no component {cname!r}{did_you_mean(cname, components)}")
+    if not hasattr(components[cname], ev["action"]):
+        able = [n for n, c in components.items() if all(hasattr(c, m) for m in EVENT_METHODS)]
+        raise UserError(
+            f"{where} key 'action': component {cname!r} cannot {ev['action']} "
+            f"(components that can: {', '.join(able) or 'none'})."
+        )
+
+
+def check_record(components: dict[str, Any], alias: str, ref: str, driven: set[tuple[str, str]],
+                 where: str) -> None:
+    """One ``[record]`` entry: a port or signal of a component; an array input element only if driven."""
+    cname, port = canonical(components, ref)
+    if cname not in components:
+        raise UserError(f"{where} key {alias!r}: no component {cname!r}{did_you_mean(cname, components)}")
+    c = components[cname]
+    ins, outs = ports(c)
+    valid = list(outs) + list(ins) + list(getattr(c, "signal_names", ()))
+    if isinstance(c, FMUComponent):
+        valid += list(c.whole)
+        c.expand(port, where, alias)  # an element outside its array is named
+    if port not in valid:
+        raise UserError(
+            f"{where} key {alias!r}: component {cname!r} has no port or signal {port!r}"
+            f"{did_you_mean(port, valid)}"
+        )
+    if isinstance(c, FMUComponent):
+        for _, _, p in record_columns_of(components, alias, ref):
+            c.port_type(p, f"{where} key {alias!r}")
+            if c.array_of(p) and p in c.input_ports and (cname, p) not in driven:
+                raise UserError(
+                    f"{where} key {alias!r}: {ref} is an element of an array input that no connection "
+                    "drives; record array inputs that are connected (or record their source)."
+                )
 
 
 def evaluation_order(

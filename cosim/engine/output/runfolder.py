@@ -189,6 +189,7 @@ def write_run_json(run_dir: str | os.PathLike, doc: dict[str, Any]) -> None:
 
 
 def now() -> str:
+    """The current UTC time, ISO 8601 to the second (run.json's ``started``)."""
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
@@ -222,6 +223,7 @@ class FolderLock:
         self.fd: int | None = None
 
     def acquire(self) -> FolderLock:
+        """Take the folder's lock (flock: the OS drops it when its holder dies); UserError if held."""
         for _ in range(100):
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             try:
@@ -251,6 +253,7 @@ class FolderLock:
         raise UserError(f"{self.what} {self.folder}: cannot take the lock {self.path}")
 
     def release(self) -> None:
+        """Release the lock and remove its file (idempotent)."""
         fd, self.fd = self.fd, None
         if fd is None:
             return
@@ -363,6 +366,7 @@ def crashed_component(log: Path) -> str | None:
 
 
 def signal_name(signum: int) -> str:
+    """``SIGSEGV`` etc. for a signal number (``signal N`` if unknown)."""
     try:
         return signal.Signals(signum).name
     except ValueError:

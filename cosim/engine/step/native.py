@@ -66,6 +66,7 @@ _run_ops = None
 
 
 def build_dir() -> Path:
+    """Where the step executor and the native loop are compiled (``_cbuild.BUILD_DIR / "exec"``)."""
     from cosim import _cbuild
 
     return _cbuild.BUILD_DIR / "exec"
