@@ -25,7 +25,10 @@ HERE = Path(__file__).resolve().parents[1]
 _MEASURE = """
 import json, sys, tempfile, pathlib
 from cosim.engine.run import run_scenario
-from cosim.engine.model.scenario import load_scenario
+try:
+    from cosim.engine.model.scenario import load_scenario
+except ImportError:  # a baseline from before the engine's rooms (issue 21)
+    from cosim.engine.scenario import load_scenario
 engine, stop, repeats = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
 best = float("inf")
 for _ in range(repeats):
