@@ -22,7 +22,7 @@ Both backends implement :class:`Backend`: ``run_steps``, ``final_point``, ``engi
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
 
 # --- operands ---------------------------------------------------------------------------------------
@@ -189,11 +189,11 @@ class MeCall(Instruction):
 
 
 @dataclass(frozen=True)
-class ScalarOut(Instruction):
-    """``bus[slot] = output_scalar(t)`` of a one-input one-output block (``ScalarBlock``)."""
+class BlockCall(Instruction):
+    """Base of the calls of block ``block``: names it (``comp``) and the method called (``method``)."""
 
     block: int
-    slot: int
+    called: ClassVar[str] = ""
 
     @property
     def comp(self) -> int:
@@ -202,8 +202,16 @@ class ScalarOut(Instruction):
 
     @property
     def method(self) -> str:
-        """The method called."""
-        return "output(t)"
+        """The method called, as the block protocol writes it."""
+        return self.called
+
+
+@dataclass(frozen=True)
+class ScalarOut(BlockCall):
+    """``bus[slot] = output_scalar(t)`` of a one-input one-output block (``ScalarBlock``)."""
+
+    slot: int
+    called: ClassVar[str] = "output(t)"
 
     def python(self) -> list[str]:
         """The call."""
@@ -211,21 +219,11 @@ class ScalarOut(Instruction):
 
 
 @dataclass(frozen=True)
-class ScalarUpdate(Instruction):
+class ScalarUpdate(BlockCall):
     """``update_scalar(t, value)`` of a ``ScalarBlock`` (e.g. the adaptive law, eqs. (16)-(18))."""
 
-    block: int
     value: Value
-
-    @property
-    def comp(self) -> int:
-        """The block called."""
-        return self.block
-
-    @property
-    def method(self) -> str:
-        """The method called."""
-        return "update(t, y)"
+    called: ClassVar[str] = "update(t, y)"
 
     def python(self) -> list[str]:
         """The call."""
@@ -233,21 +231,11 @@ class ScalarUpdate(Instruction):
 
 
 @dataclass(frozen=True)
-class BlockOut(Instruction):
+class BlockOut(BlockCall):
     """``y = output(t, u)`` of block ``block``; ``outs`` lists (bus slot, index into y) to keep."""
 
-    block: int
     outs: tuple[tuple[int, int], ...]
-
-    @property
-    def comp(self) -> int:
-        """The block called."""
-        return self.block
-
-    @property
-    def method(self) -> str:
-        """The method called."""
-        return "output(t, u)"
+    called: ClassVar[str] = "output(t, u)"
 
     def python(self) -> list[str]:
         """The call, then each used output into its slot."""
@@ -256,20 +244,10 @@ class BlockOut(Instruction):
 
 
 @dataclass(frozen=True)
-class BlockUpdate(Instruction):
+class BlockUpdate(BlockCall):
     """``update(t, u)`` of block ``block`` at the end of the communication step."""
 
-    block: int
-
-    @property
-    def comp(self) -> int:
-        """The block called."""
-        return self.block
-
-    @property
-    def method(self) -> str:
-        """The method called."""
-        return "update(t, u)"
+    called: ClassVar[str] = "update(t, u)"
 
     def python(self) -> list[str]:
         """The call."""
