@@ -25,6 +25,7 @@ import pytest
 from cosim.engine.model.scenario import Scenario
 from cosim.engine.model.system import build_system, ports
 from cosim.engine.output.recorder import Recorder
+from cosim.engine.step.instructions import Backend
 from cosim.engine.step.native_loop import NativePlan
 from cosim.engine.step.plan import Plan
 
@@ -126,6 +127,7 @@ def simulate(d: dict[str, Any], backend: type, tmp: Path, chunks: list[int]) -> 
         plan = backend(system, rec)
         assert plan.engine == ("native" if backend is NativePlan else "python")
         plan.bind()
+        assert isinstance(plan, Backend)  # the one protocol of both backends
         r, n = 0, 0
         for size in chunks:  # chunk boundaries must not change results
             n1 = min(n_total, n + size)
