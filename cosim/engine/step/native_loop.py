@@ -45,6 +45,7 @@ from cosim.engine.output.runfolder import WHERE_SUFFIX, native_component  # noqa
 from cosim.engine.step import native
 from cosim.engine.step.blockcheck import guard
 from cosim.engine.step.instructions import (
+    Backend,
     BinaryCopy,
     BinaryFill,
     BlockIn,
@@ -481,7 +482,7 @@ def requested_engine(system: System) -> str | None:
     return value
 
 
-def make_plan(system: System, recorder: Recorder) -> tuple[Plan | NativePlan, str]:
+def make_plan(system: System, recorder: Recorder) -> tuple[Backend, str]:
     """The plan to run: native where possible, Python if ``[run] engine = "python"``; and why not native
     (recorded in run.json as ``engine_note``)."""
     engine = requested_engine(system)
