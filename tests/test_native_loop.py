@@ -27,10 +27,7 @@ BAD = Path(__file__).resolve().parent / "bad_scenarios"
 
 FULL = ("paper_fig3", "paper_fig4", "paper_fig5", "nonadaptive_known", "nominal_plant")
 #: shipped scenarios that keep the Python engine, and why (run.json's engine_note must say so)
-NOT_NATIVE = {
-    # the coupled 2x2 controller is a Python (numba) block until its C law offers native_block()
-    "two_axis_coupled": "CoupledControllerBlock has no native form",
-}
+NOT_NATIVE: dict[str, str] = {}  # two_axis_coupled is native since its block offers native_block()
 SHIPPED = sorted(p.stem for p in SCENARIOS.glob("*.toml") if not p.stem.startswith("sweep"))
 
 
