@@ -2,12 +2,13 @@
 #   make paper   - venv, install, build the FMUs, reproduce the paper, write report/
 #   make test    - venv, install, build the FMUs, run the test suite (all of it: what CI runs)
 #   make test-fast - the in-process unit tests of every module (< 1 min; no processes, no browser)
+#   make docs    - the documentation site from docs/ into docs/_build/html (warnings are errors)
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup fmus paper test test-fast lint bench clean browser
+.PHONY: setup fmus paper test test-fast lint bench clean browser docs
 
 # pip's own lines (Collecting ..., Installing ...) are the feedback of the long first install
 $(STAMP): pyproject.toml
@@ -41,6 +42,18 @@ test: fmus browser
 test-fast: fmus
 	COSIM_TEST_TIER=fast $(BIN)/python -m pytest -q -m "not slow and not process and not browser"
 
+DOCS_STAMP := $(VENV)/.docs-installed
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/pip install -q -e '.[test,docs]'
+	touch $(DOCS_STAMP)
+
+# -W: every warning fails the build; -n: every cross reference must resolve; -E: read every page
+# afresh (the notebook is executed on every build, see docs/conf.py)
+docs: fmus $(DOCS_STAMP)
+	rm -rf docs/_build docs/jupyter_execute
+	$(BIN)/python -m sphinx -W -n -E --keep-going -q -b html docs docs/_build/html
+	@echo "docs: docs/_build/html/index.html"
+
 lint: setup
 	$(BIN)/ruff check .
 
@@ -48,4 +61,4 @@ bench: fmus
 	$(BIN)/python -m benchmarks
 
 clean:
-	rm -rf fmus/_build runs report
+	rm -rf fmus/_build runs report docs/_build docs/jupyter_execute

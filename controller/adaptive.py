@@ -293,7 +293,7 @@ class FilterController:
 
 class AdaptiveController(FilterController):
     """Robust adaptive filter of eq. (18): pure least squares (16), normalization (17),
-    projection onto |theta| <= theta_max, covariance floor, optional sigma-modification,
+    projection onto ``|theta| <= theta_max``, covariance floor, optional sigma-modification,
     saturation, enable at t_on and freeze at t_freeze.
 
     Parameters
@@ -317,7 +317,7 @@ class AdaptiveController(FilterController):
         Initial covariance in Laguerre coordinates, scalar (times I) or matrix.
     theta_max
         Radius of the projection set S of (18) (Laguerre coordinates, Euclidean).  The
-        default 1e3 is "sufficiently large": |theta*| = 23 for the paper's four
+        default 1e3 is "sufficiently large": ``|theta*|`` = 23 for the paper's four
         frequencies (N = 50) and the adaptive estimate stays below 30 in the 40 s run.
     u_max
         Saturation +-u_max after K.

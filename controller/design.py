@@ -211,7 +211,7 @@ def theta_star(
     grid
         Optimization grid (rad/s); default ``default_grid(omegas, N=N, lam=lam)``.
     G, delta_m, rho
-        Robust design: |G0 K Delta_m(j w)| <= rho < 1 on the grid, Delta_m = G/G0 - 1
+        Robust design: ``|G0 K Delta_m(j w)| <= rho < 1`` on the grid, Delta_m = G/G0 - 1
         from a full-order G (LTI, sections, callable) or given directly as a callable.
     """
     ss, tau0 = _nominal(G0, tau0)

@@ -209,7 +209,7 @@ class CoupledAdaptiveController:
     Parameters
     ----------
     G0
-        2 x 2 nominal model (see :func:`g0_entries`); e.g. ``fmus.plants.G0_2x2(c)``.
+        2 x 2 nominal model (see ``controller.mimo.g0_entries``); e.g. ``fmus.plants.G0_2x2(c)``.
     h
         Communication step (s); every filter is discretized exactly at h.
     N, lam
@@ -219,7 +219,7 @@ class CoupledAdaptiveController:
     P0
         Initial covariance (scalar times I, or a 4(N+1) square matrix), Laguerre coordinates.
     theta_max
-        Radius of each axis's ball |theta_i| <= theta_max (projection of (18), per axis).
+        Radius of each axis's ball ``|theta_i| <= theta_max`` (projection of (18), per axis).
     u_max
         Saturation per axis (scalar or two values).
     p_min

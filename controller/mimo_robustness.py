@@ -109,10 +109,10 @@ def small_gain_table(G0: Any, G: Any, K: Any, omegas: Any = None,
     G0, G
         Nominal and full-order 2 x 2 plants (callable w -> (len(w), 2, 2), 2 x 2 LTI or nested list).
     K
-        The controller (see :func:`controller_freqresp`).
+        The controller (see ``controller.mimo_robustness.controller_freqresp``).
     omegas
         Disturbance frequencies (optional): a list (on both axes) or ``{"x": [...], "y": [...]}``.
-        The row is max |S(j w_i) e_a|, the residue of a unit sinusoid at w_i entering axis a
+        The row is ``max |S(j w_i) e_a|``, the residue of a unit sinusoid at w_i entering axis a
         (the column of S for that axis: the loop need not reject w_i in the other direction).
     """
     c = small_gain_curve(G0, G, K, w)

@@ -77,11 +77,11 @@ def robustness_table(G0: Any, G: Any, ctrl: Any, omegas: Any = None, v0: float =
         Anything with ``basis``, ``tau0`` and ``theta`` (AdaptiveController,
         FixedController, design.Design).
     omegas
-        Disturbance frequencies for the |S(j w_i)| row (optional).
+        Disturbance frequencies for the ``|S(j w_i)|`` row (optional).
     v0
-        Noise bound sup |v| of eq. (9).
+        Noise bound ``sup |v|`` of eq. (9).
     theta_bar_max
-        Bound on ||theta||_1 for eq. (19); default ||theta||_1 of ``ctrl``.
+        Bound on ``||theta||_1`` for eq. (19); default ``||theta||_1`` of ``ctrl``.
     """
     basis, tau0, theta = _parts(ctrl)
     g0ss = as_ss(G0)

@@ -384,7 +384,7 @@ def build_lti_fmu(model: LtiModel | CascadeMatrix, out_path: str | Path | None =
         modelIdentifier (a C identifier).
     spec_kwargs
         ``description``, ``unit``, ``input_description``, ``output_description``,
-        ``step_size``, ``stop_time``, ``inputs``, ``outputs``, ``mixing`` (see :func:`lti_spec`).
+        ``step_size``, ``stop_time``, ``inputs``, ``outputs``, ``mixing`` (see ``fmus.lti.lti_spec``).
     """
     spec = lti_spec(model, name, fmi_version, kind, **spec_kwargs)
     if out_path is None:
