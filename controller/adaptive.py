@@ -255,6 +255,7 @@ class FilterController:
         self._c_update(self._ptr)
 
     def signals(self) -> dict[str, float]:
+        """The internal signals by name (u, z, eps, m2, theta_norm, ...)."""
         return dict(zip(self.signal_names, self.signal_values.tolist(), strict=True))
 
     # --- read-outs ----------------------------------------------------------------
@@ -269,10 +270,12 @@ class FilterController:
 
     @property
     def active(self) -> bool:
+        """Whether the control is on."""
         return bool(self._ws[K.ACTIVE])
 
     @property
     def frozen(self) -> bool:
+        """Whether adaptation is frozen."""
         return bool(self._ws[K.FROZEN])
 
     @property
@@ -336,6 +339,10 @@ class AdaptiveController(FilterController):
         Override the reciprocal high-frequency gain of G0 (eq. (10)).
     theta0
         Initial theta (Laguerre coordinates).
+    regressor
+        ``"loop"`` (default): phi of the sampled loop, the hold between alpha and G0, which
+        rejects to the noise floor; ``"cascade"``: the exact ZOH of the continuous cascade
+        alpha G0 (leaves ~1 % of each sinusoid; see the module docstring).
     """
 
     adapts = True

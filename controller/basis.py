@@ -90,10 +90,17 @@ class LaguerreBasis:
         return -self.lam * np.eye(n) - 2.0 * self.lam * np.tril(np.ones((n, n)), -1)
 
     def b(self) -> np.ndarray:
+        """Input vector of the Laguerre chain: sqrt(2 lambda) in every entry."""
         return np.full(self.n, np.sqrt(2.0 * self.lam))
 
     def freqresp(self, w: np.ndarray) -> np.ndarray:
-        """L_k(j w), shape (len(w), N + 1), by a running product of all-pass factors."""
+        """L_k(j w), shape (len(w), N + 1), by a running product of all-pass factors.
+
+        Parameters
+        ----------
+        w : array_like
+            Frequencies (rad/s).
+        """
         s = 1j * np.atleast_1d(np.asarray(w, float))
         first = np.sqrt(2.0 * self.lam) / (s + self.lam)
         allpass = (s - self.lam) / (s + self.lam)
@@ -110,6 +117,11 @@ class LaguerreBasis:
 
         Only the first column of exp(A h) is needed; it is the first column of the
         exponential of the augmented matrix [[A, b], [0, 0]] h.
+
+        Parameters
+        ----------
+        h : float
+            The step (s), > 0.
         """
         if not h > 0:
             raise ValueError(f"communication step h must be > 0, got {h!r}")
@@ -130,6 +142,11 @@ class LaguerreBasis:
 
         With ``normalized=True`` the powers are of x = s / lam instead of s, i.e.
         row j is divided by lam^(N - j): a matrix of moderate size for any N.
+
+        Parameters
+        ----------
+        normalized : bool
+            Powers of x = s / lam instead of s (moderate sizes for any N).
         """
         N, lam = self.N, self.lam
         signs = (-1.0) ** np.arange(N + 1)
@@ -140,7 +157,13 @@ class LaguerreBasis:
         return M
 
     def paper_matrix_inv(self, normalized: bool = False) -> np.ndarray:
-        """M^-1 in closed form, M^-1 = diag((-1)^k) K diag(lam^(j-N)) / (2^N sqrt(2 lam))."""
+        """M^-1 in closed form, M^-1 = diag((-1)^k) K diag(lam^(j-N)) / (2^N sqrt(2 lam)).
+
+        Parameters
+        ----------
+        normalized : bool
+            Powers of x = s / lam instead of s (moderate sizes for any N).
+        """
         N, lam = self.N, self.lam
         signs = (-1.0) ** np.arange(N + 1)
         Minv = signs[:, None] * self._kraw / (2.0**N * np.sqrt(2.0 * lam))
@@ -150,11 +173,27 @@ class LaguerreBasis:
         return Minv
 
     def to_paper(self, theta: np.ndarray, normalized: bool = False) -> np.ndarray:
-        """The paper's theta_0..theta_N of eq. (5) from our Laguerre coordinates."""
+        """The paper's theta_0..theta_N of eq. (5) from our Laguerre coordinates.
+
+        Parameters
+        ----------
+        theta : array_like
+            N + 1 parameters, Laguerre coordinates.
+        normalized : bool
+            As :meth:`paper_matrix`.
+        """
         return self.paper_matrix(normalized) @ np.asarray(theta, float)
 
     def from_paper(self, theta_paper: np.ndarray, normalized: bool = False) -> np.ndarray:
-        """Our Laguerre coordinates from the paper's theta_0..theta_N of eq. (5)."""
+        """Our Laguerre coordinates from the paper's theta_0..theta_N of eq. (5).
+
+        Parameters
+        ----------
+        theta_paper : array_like
+            N + 1 parameters in the paper's coordinates (ascending powers).
+        normalized : bool
+            As :meth:`paper_matrix`.
+        """
         return self.paper_matrix_inv(normalized) @ np.asarray(theta_paper, float)
 
     def paper_P0(self, p: float = 100.0) -> np.ndarray:
@@ -163,6 +202,11 @@ class LaguerreBasis:
         The least-squares law (16) is equivariant under theta_paper = M theta_lag
         (phi_lag = M^T phi_paper, P_lag = M^-1 P_paper M^-T), so this P0 reproduces
         the paper's estimator exactly.
+
+        Parameters
+        ----------
+        p : float
+            The paper's scalar (its P(0) = p I; 100 in Sec. IV).
         """
         Minv = self.paper_matrix_inv()
         return p * Minv @ Minv.T

@@ -59,7 +59,33 @@ from .lti import as_freq_callable, as_ss, freqresp, high_frequency_gain, poles, 
 
 @dataclass
 class Design:
-    """A fixed filter theta (Laguerre coordinates) and the figures of its design."""
+    """A fixed filter theta (Laguerre coordinates) and the figures of its design.
+
+    Attributes
+    ----------
+    theta : numpy.ndarray
+        The N + 1 filter parameters, Laguerre coordinates.
+    N, lam : int, float
+        Filter order and Laguerre pole of eq. (5).
+    tau0 : float
+        The reciprocal high-frequency gain of G0 used (eq. (10)).
+    omegas : numpy.ndarray
+        The disturbance frequencies w_i (rad/s).
+    kind : str
+        ``"lemma1"``, ``"theta_star"`` or ``"robust"``.
+    J, J_grid : float
+        ``||G0 K||_inf`` of eq. (7) on a dense grid, and on the optimization grid.
+    S_at_omegas : numpy.ndarray
+        ``|1 - G0 K(j w_i)|`` at each disturbance frequency (0: rejected exactly).
+    robust_peak : float
+        Dense-grid ``max |G0 K Delta_m|`` when Delta_m was given (condition (8)), else NaN.
+    rho : float
+        The robust design's bound, else NaN.
+    solver : str
+        The convex solver that found theta (empty for Lemma 1).
+    info : dict
+        Solver details.
+    """
 
     theta: np.ndarray
     N: int
@@ -77,9 +103,17 @@ class Design:
 
     @property
     def basis(self) -> LaguerreBasis:
+        """The design's Laguerre basis (N, lam)."""
         return LaguerreBasis(self.N, self.lam)
 
     def theta_paper(self, normalized: bool = False) -> np.ndarray:
+        """theta* in the paper's monomial coordinates of eq. (5).
+
+        Parameters
+        ----------
+        normalized : bool
+            As :meth:`LaguerreBasis.to_paper`.
+        """
         return self.basis.to_paper(self.theta, normalized)
 
 
@@ -178,7 +212,23 @@ def _delta_m_callable(G0ss: tuple, G: Any = None, delta_m: Any = None) -> Callab
 
 
 def lemma1(G0: Any, omegas: Any, lam: float = DEFAULT_LAM, tau0: float | None = None) -> Design:
-    """The unique theta of Lemma 1 with N + 1 = n_d: solve the 2 n_w interpolation equations."""
+    """The unique theta of Lemma 1 with N + 1 = n_d: solve the 2 n_w interpolation equations.
+
+    Parameters
+    ----------
+    G0 : LTI
+        Nominal plant (python-control TF or SS).
+    omegas : array_like
+        Disturbance frequencies w_i (rad/s); N = 2 len(omegas) - 1.
+    lam : float
+        Laguerre pole of eq. (5).
+    tau0 : float, optional
+        Reciprocal high-frequency gain of G0 (eq. (10)); default computed from G0.
+
+    Returns
+    -------
+    Design
+    """
     ss, tau0 = _nominal(G0, tau0)
     w = np.atleast_1d(np.asarray(omegas, float))
     N = 2 * w.size - 1
@@ -208,6 +258,8 @@ def theta_star(
         Nominal plant (LTI) and the disturbance frequencies w_i (rad/s).
     N, lam
         Filter order and Laguerre pole (eq. (5)).
+    tau0
+        Reciprocal high-frequency gain of G0 (eq. (10)); default computed from G0.
     grid
         Optimization grid (rad/s); default ``default_grid(omegas, N=N, lam=lam)``.
     G, delta_m, rho
@@ -340,6 +392,37 @@ class FixedController(FilterController):
     (the robust variant when ``rho`` and the full-order ``G`` are given) and, with
     ``sampled=True`` (default), moved onto the sampled loop's interpolation
     constraints (``sampled_theta``) so that the running loop rejects exactly.
+
+    Parameters
+    ----------
+    G0 : LTI
+        Nominal plant (python-control TF or SS).
+    h : float
+        Communication step (s); the filter is discretized exactly at h.
+    theta : array_like, optional
+        Fixed filter parameters in Laguerre coordinates (or give ``omegas``).
+    N : int, optional
+        Filter order; default from ``theta``, else 50.
+    lam : float
+        Laguerre pole of eq. (5).
+    delta0 : float
+        Normalization of eq. (17) (signal ``m2``; nothing adapts).
+    u_max : float
+        Saturation +-u_max.
+    t_on : float
+        Control on from t_on (s).
+    tau0 : float, optional
+        Reciprocal high-frequency gain of G0 (eq. (10)).
+    regressor : str
+        As :class:`AdaptiveController` (the signals ``z``, ``eps``).
+    omegas : array_like, optional
+        Disturbance frequencies (rad/s): design theta* of eq. (7) here.
+    G : LTI or sections, optional
+        Full-order plant for the robust design (with ``rho``).
+    rho : float, optional
+        Bound of the robust design, ``|G0 K Delta_m| <= rho`` on the grid.
+    sampled : bool
+        Move theta* onto the sampled loop's interpolation constraints (default True).
     """
 
     def __init__(self, G0: Any, h: float, theta: Any = None, N: int | None = None, lam: float = DEFAULT_LAM,
@@ -366,6 +449,19 @@ class FixedController(FilterController):
 
     @classmethod
     def from_design(cls, design: Design, G0: Any, h: float, **kw: Any) -> FixedController:
+        """A fixed controller from a :class:`Design` (its theta, N, lam, tau0).
+
+        Parameters
+        ----------
+        design : Design
+            From :func:`theta_star` or :func:`lemma1`.
+        G0 : model
+            The nominal plant.
+        h : float
+            Sample time (s).
+        **kw
+            Further constructor arguments.
+        """
         return cls(G0, h, theta=design.theta, N=design.N, lam=design.lam, tau0=design.tau0, **kw)
 
     def reset(self) -> None:

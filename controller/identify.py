@@ -108,10 +108,12 @@ class Excitation:
 
     @property
     def M(self) -> int:
+        """Samples per period."""
         return int(self.u.size)
 
     @property
     def period(self) -> float:
+        """Period in s (M h)."""
         return self.M * self.h
 
     @property
@@ -282,6 +284,7 @@ class FRF:
     line_power_fraction: float  # share of y's AC power on the excited lines (~1: responds linearly)
 
     def table(self) -> pd.DataFrame:
+        """The measured response as a DataFrame: w, mag, phase_deg, sigma, snr."""
         return pd.DataFrame({"w": self.w, "mag": np.abs(self.G), "phase_deg": np.degrees(np.angle(self.G)),
                              "sigma": self.sigma, "snr": self.snr})
 
@@ -387,9 +390,17 @@ class FitResult:
         return float(self.rel_error.max())
 
     def freqresp(self, w: np.ndarray) -> np.ndarray:
+        """The fitted model's frequency response.
+
+        Parameters
+        ----------
+        w : numpy.ndarray
+            Frequencies (rad/s).
+        """
         return sections_freqresp(self.sections, w)
 
     def ss(self) -> control.StateSpace:
+        """The fitted model as a python-control state space (the cascade of its sections)."""
         return cascade(self.sections)
 
     def table(self) -> pd.DataFrame:

@@ -75,6 +75,13 @@ def as_ss(sys: Any) -> SS:
 
 
 def poles(ss: SS) -> np.ndarray:
+    """Eigenvalues of A of a state-space tuple.
+
+    Parameters
+    ----------
+    ss : tuple
+        (A, B, C, D).
+    """
     return np.linalg.eigvals(ss[0]) if ss[0].size else np.zeros(0, complex)
 
 

@@ -102,6 +102,15 @@ class Layout:
         self.size = {name: ends[k + 1] - ends[k] for k, name in enumerate(ARRAYS)}
 
     def view(self, ws: np.ndarray, name: str) -> np.ndarray:
+        """A named part of the workspace as a shaped view (no copy).
+
+        Parameters
+        ----------
+        ws : numpy.ndarray
+            The float64 workspace.
+        name : str
+            The part (``x``, ``chi``, ``phi``, ...).
+        """
         o, k = self.offset[name], self.size[name]
         n, n0, ne, nc, p4 = self.n, self.n0, self.ne, self.nc, self.n + 4
         shape = {"x": (2, p4), "chi": (nc, 2, p4), "xs": (nc, 2, p4), "F": (nc, n, n0), "gc": (nc, n),

@@ -114,6 +114,8 @@ def small_gain_table(G0: Any, G: Any, K: Any, omegas: Any = None,
         Disturbance frequencies (optional): a list (on both axes) or ``{"x": [...], "y": [...]}``.
         The row is ``max |S(j w_i) e_a|``, the residue of a unit sinusoid at w_i entering axis a
         (the column of S for that axis: the loop need not reject w_i in the other direction).
+    w
+        Frequency grid (rad/s); default 6000 points, 1e-1 to 1e5.
     """
     c = small_gain_curve(G0, G, K, w)
     wv, sg = c["w"].to_numpy(), c["sigma_max_DmG0K"].to_numpy()

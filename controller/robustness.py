@@ -82,6 +82,8 @@ def robustness_table(G0: Any, G: Any, ctrl: Any, omegas: Any = None, v0: float =
         Noise bound ``sup |v|`` of eq. (9).
     theta_bar_max
         Bound on ``||theta||_1`` for eq. (19); default ``||theta||_1`` of ``ctrl``.
+    w
+        Frequency grid (rad/s) of the H-infinity norms; default 20000 points, 1e-2 to 1e5.
     """
     basis, tau0, theta = _parts(ctrl)
     g0ss = as_ss(G0)

@@ -46,6 +46,7 @@ class Section:
 
     @property
     def order(self) -> int:
+        """Order of the section (degree of its denominator)."""
         return len(self.den) - 1
 
     def ss(self) -> control.StateSpace:

@@ -122,6 +122,10 @@ def measure_frequency_response(fmu_path: str | Path, w: np.ndarray | float, h: n
     ramp
         Duration of a raised-cosine switch-on of the sine within ``settle`` (0: sudden start);
         a smooth start excites the lightly damped modes less, allowing a shorter settle.
+    max_window
+        Longest least-squares window in s.
+    input_name, output_name
+        The FMU's input and output variables (default ``u``, ``y``).
 
     Returns
     -------
@@ -174,6 +178,13 @@ def plot_bode_2x2(out_png: str | Path, n_freq: int = 13) -> Path:
 
     Lines: analytic (``fmus.plants.freqresp2x2``).  Markers: measured from the FMU with a
     sampled sine on one input at a time, h = min(1e-4, 0.05 / w).
+
+    Parameters
+    ----------
+    out_png : str or path-like
+        The PNG to write (its path is returned).
+    n_freq : int
+        Number of measured frequencies.
     """
     from matplotlib.figure import Figure
 
@@ -231,6 +242,13 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
     Lines: analytic responses (``fmus.plants.freqresp``).  Markers: measured from
     the FMUs with a sampled sine, h = min(1e-4, 0.05 / w) so the hold lag stays
     below 1.5 degrees.  Takes a few seconds.
+
+    Parameters
+    ----------
+    out_png : str or path-like
+        The PNG to write (its path is returned).
+    n_freq : int
+        Number of measured frequencies.
     """
     from matplotlib.figure import Figure  # no pyplot: no global backend or figure state touched
 

@@ -382,6 +382,12 @@ def build_lti_fmu(model: LtiModel | CascadeMatrix, out_path: str | Path | None =
         An existing archive with the same content hash is reused.
     name
         modelIdentifier (a C identifier).
+    fmi_version
+        2 or 3.
+    kind
+        ``"cs"`` (Co-Simulation) or ``"me"`` (Model Exchange).
+    force
+        Rebuild even when an archive with the same content hash exists.
     spec_kwargs
         ``description``, ``unit``, ``input_description``, ``output_description``,
         ``step_size``, ``stop_time``, ``inputs``, ``outputs``, ``mixing`` (see ``fmus.lti.lti_spec``).

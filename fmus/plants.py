@@ -128,12 +128,26 @@ def G0() -> control.StateSpace:
 
 
 def G(mode_scale: float = 1.0) -> control.StateSpace:
-    """Full-order plant G(s) = G0 (1 + Delta_m), eq. (1), order 19."""
+    """Full-order plant G(s) = G0 (1 + Delta_m), eq. (1), order 19.
+
+    Parameters
+    ----------
+    mode_scale : float
+        Factor on the six mirror-mode frequencies (1: BeamPlant19; sweeps use variants).
+    """
     return cascade(beam_sections(mode_scale))
 
 
 def delta_m(w: np.ndarray, mode_scale: float = 1.0) -> np.ndarray:
-    """Multiplicative uncertainty Delta_m(j w) = G/G0 - 1 of eq. (1)."""
+    """Multiplicative uncertainty Delta_m(j w) = G/G0 - 1 of eq. (1).
+
+    Parameters
+    ----------
+    w : numpy.ndarray
+        Frequencies (rad/s).
+    mode_scale : float
+        As :func:`G`.
+    """
     return freqresp(beam_sections(mode_scale)[2:], w) - 1.0
 
 

@@ -9,9 +9,12 @@ fail on small functions defined here.
 
 from __future__ import annotations
 
+import importlib
 import inspect
+import pkgutil
 import pydoc
 import re
+from pathlib import Path
 
 import pytest
 
@@ -50,7 +53,11 @@ def signature_names(fn) -> list[str]:
         sig = inspect.signature(fn)
     except (TypeError, ValueError):
         return []
-    return [p for p in sig.parameters if p not in ("self", "cls")]
+    names = list(sig.parameters)
+    # a method's self/cls is not documented; a module function may take a parameter called cls
+    if names and names[0] in ("self", "cls") and "." in getattr(fn, "__qualname__", ""):
+        names = names[1:]
+    return names
 
 
 def check_callable(qualname: str, fn, sections_: tuple[str, ...] = ("Parameters",)) -> list[str]:
@@ -233,3 +240,92 @@ def test_import_cosim_stays_light():
     code = f"import sys, cosim; print(sorted(m for m in {heavy} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+# --- the public modules of the engine, the study and the controller ------------------------------------
+
+#: the packages whose public modules users reach (``cosim.fmus`` has its own API names above and below)
+PUBLIC_PACKAGES = ("cosim.engine", "cosim.study", "cosim.controller")
+#: definitions whose NumPy sections are still incomplete (one qualified name a line); the test fails on
+#: a gap not listed here and on a listed name that no longer has one, so this list only shrinks
+GAPS_FILE = Path(__file__).with_name("docstring_gaps.txt")
+
+
+def public_modules() -> list[str]:
+    names = []
+    for pkg in PUBLIC_PACKAGES:
+        names.append(pkg)
+        for info in pkgutil.walk_packages(importlib.import_module(pkg).__path__, pkg + "."):
+            if not any(part.startswith("_") for part in info.name.split(".")):
+                names.append(info.name)
+    return names
+
+
+def definitions(modname: str):
+    """(qualified name, object) of each public function and class a module defines (not imports)."""
+    mod = importlib.import_module(modname)
+    for attr, obj in sorted(vars(mod).items()):
+        if attr.startswith("_") or getattr(obj, "__module__", None) != modname:
+            continue
+        if inspect.isfunction(obj) or inspect.isclass(obj):
+            yield f"{modname}.{attr}", obj
+
+
+def missing_docstrings(qualname: str, obj) -> list[str]:
+    """A definition, or a public method or property of a class, without any docstring."""
+    if not (inspect.getdoc(obj) or "").strip() or obj.__doc__ is None:
+        return [qualname]
+    out = []
+    if inspect.isclass(obj):
+        for attr, value in vars(obj).items():
+            if attr.startswith("_"):
+                continue
+            fn = value.fget if isinstance(value, property) else value
+            fn = fn.__func__ if isinstance(fn, classmethod | staticmethod) else fn
+            # an override without its own docstring shows its base class's (as autodoc does)
+            if (inspect.isfunction(fn) or isinstance(value, property)) and not (
+                    inspect.getdoc(getattr(obj, attr)) or "").strip():
+                out.append(f"{qualname}.{attr}")
+    return out
+
+
+def test_the_walk_finds_the_rooms():
+    mods = public_modules()
+    for m in ("cosim.engine.model.scenario", "cosim.engine.step.plan", "cosim.study.sweep.spec",
+              "cosim.controller.adaptive"):
+        assert m in mods
+    assert not any("._" in m for m in mods)
+    assert len(mods) > 50
+
+
+@pytest.mark.parametrize("modname", public_modules())
+def test_every_public_definition_has_a_docstring(modname):
+    mod = importlib.import_module(modname)
+    assert (mod.__doc__ or "").strip(), f"{modname}: no module docstring"
+    missing = [m for q, obj in definitions(modname) for m in missing_docstrings(q, obj)]
+    assert missing == [], f"{modname}: no docstring on {missing}"
+
+
+def test_numpy_sections_complete_except_the_listed_gaps():
+    lines = GAPS_FILE.read_text().splitlines()
+    listed = {ln.strip() for ln in lines if ln.strip() and not ln.startswith("#")}
+    gaps: dict[str, list[str]] = {}
+    for modname in public_modules():
+        for q, obj in definitions(modname):
+            for problem in check(q, obj):
+                gaps.setdefault(problem.split(":", 1)[0], []).append(problem)
+    new = sorted(q for q in gaps if q not in listed)
+    assert new == [], "undocumented parameters:\n" + "\n".join(p for q in new for p in gaps[q])
+    fixed = sorted(q for q in listed if q not in gaps)
+    assert fixed == [], f"now documented, remove from {GAPS_FILE.name}: {fixed}"
+
+
+def test_the_api_pages_names_have_complete_numpy_sections():
+    """What the API reference shows of ``cosim.controller`` and ``cosim.fmus`` is fully documented."""
+    problems = []
+    for line in (Path(__file__).parents[1] / "docs" / "api.rst").read_text().splitlines():
+        m = re.match(r"\.\. auto(?:function|class|exception):: (cosim\.(?:controller|fmus)\.\S+)", line)
+        if m:
+            modname, _, attr = m.group(1).rpartition(".")
+            problems += check(m.group(1), getattr(importlib.import_module(modname), attr))
+    assert problems == [], "\n".join(problems)

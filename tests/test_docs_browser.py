@@ -85,7 +85,7 @@ def visited(browser, site):  # noqa: F811
 
 
 def test_every_page_loads(visited):
-    for (page, width), info in visited.items():
+    for (page, _width), info in visited.items():
         assert info["ready"] == "complete", page
         assert info["article"], f"{page}: no article element (not a page of the site?)"
         assert "jitter-cosim" in info["title"], (page, info["title"])

@@ -50,6 +50,7 @@ class ControllerBlock(ScalarBlock):
 
     @property
     def signal_values(self) -> np.ndarray:
+        """The controller's internal signals (a float64 array updated in place; names in ``signal_names``)."""
         return self.ctrl.signal_values
 
     @property
@@ -58,21 +59,34 @@ class ControllerBlock(ScalarBlock):
         return tuple(getattr(self.ctrl, "settable", ()))
 
     def set(self, name: str, value: float) -> None:
+        """Change a settable parameter of the controller (a ``set`` event).
+
+        Parameters
+        ----------
+        name : str
+            The parameter (``delta0``, ``u_max``, ``tau0``, ``theta_max``, ``sigma``).
+        value : float
+            Its new value.
+        """
         self.ctrl.set(name, value)
     def native_scalar(self) -> tuple[int, int, int]:
         """The controller's C law for the native run loop: (output function, update function, handle)."""
         return self.ctrl.native_functions()
 
     def freeze(self) -> None:
+        """Stop adapting: theta keeps its value (Fig. 4)."""
         self.ctrl.freeze()
 
     def unfreeze(self) -> None:
+        """Adapt again."""
         self.ctrl.unfreeze()
 
     def enable(self) -> None:
+        """Switch the control on (u = K[y] from now on)."""
         self.ctrl.enable()
 
     def disable(self) -> None:
+        """Switch the control off (u = 0)."""
         self.ctrl.disable()
 
 

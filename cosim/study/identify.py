@@ -85,15 +85,50 @@ class ExcitationSource:
         self.start = float(start)
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
+        """The periodic excitation at t: ``u[n mod M]``.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        u : list of float
+            No inputs (empty).
+        """
         n = int(round((t - self.start) / self.h))
         return (float(self.u[n % self.M]),)
 
     def update(self, t: float, u: list[float]) -> None:
+        """Nothing: the excitation is a table.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        u : list of float
+            No inputs (empty).
+        """
         return None
 
 
 def make_excitation(h: float, band: list[float] | tuple[float, float], kind: str = "multisine",
                     w_min: float | None = None, n_lines: int | None = 200, rms: float = 1.0) -> ci.Excitation:
+    """The identification excitation of one period.
+
+    Parameters
+    ----------
+    h : float
+        Sample time (s).
+    band : pair of float
+        Excited band (rad/s).
+    kind : str
+        ``multisine`` (low crest factor) or ``chirp``.
+    w_min : float, optional
+        Lowest line (rad/s); sets the period.
+    n_lines : int, optional
+        Number of lines of the multisine.
+    rms : float
+        RMS of the signal.
+    """
     band_t = (float(band[0]), float(band[1]))
     if kind == "multisine":
         return ci.multisine(h, band_t, w_min=w_min, n_lines=n_lines, rms=rms)
@@ -115,6 +150,7 @@ class Identification:
     paths: dict[str, Path] = field(default_factory=dict)
 
     def model_dict(self) -> dict[str, Any]:
+        """The model JSON: the fit's sections, poles, zeros, gain and the experiment's metadata."""
         d = self.fit.to_dict()
         d.update(self.meta)
         return d
@@ -259,6 +295,15 @@ def identify_plant(component: dict[str, Any], input: str, output: str, *, h: flo
 
 
 def write_outputs(ident: Identification, out: Path) -> dict[str, Path]:
+    """Write model.json, frf.csv, fit.csv, check.csv, check.md and bode.png.
+
+    Parameters
+    ----------
+    ident : Identification
+        The identification.
+    out : pathlib.Path
+        The output folder.
+    """
     paths = {"model": out / "model.json", "bode": out / "bode.png", "frf": out / "frf.csv",
              "fit": out / "fit.csv", "check_csv": out / "check.csv", "check_md": out / "check.md"}
     paths["model"].write_text(json.dumps(ident.model_dict(), indent=2))

@@ -219,22 +219,27 @@ class Run:
 
     @property
     def status(self) -> str:
+        """The run's status from run.json (``ok``, ``failed``, ...)."""
         return str(self.info.get("status", "unknown"))
 
     @property
     def t(self) -> np.ndarray:
+        """The recorded time column (s)."""
         return self.signals["time"].to_numpy()
 
     @property
     def start(self) -> float:
+        """First recorded time (s), 0 for an empty run."""
         return float(self.t[0]) if len(self.signals) else 0.0
 
     @property
     def stop(self) -> float:
+        """Last recorded time (s), 0 for an empty run."""
         return float(self.t[-1]) if len(self.signals) else 0.0
 
     @property
     def scenario(self) -> dict:
+        """The resolved scenario from run.json."""
         return self.info.get("scenario", {}) or {}
 
     def has(self, alias: str) -> bool:
@@ -249,6 +254,13 @@ class Run:
         return name
 
     def col(self, alias: str) -> np.ndarray:
+        """A recorded signal by its role or alias, as float64.
+
+        Parameters
+        ----------
+        alias : str
+            A role (``signal``, ``reference``, ...) or a record alias.
+        """
         return self.signals[self.alias(alias)].to_numpy(dtype=float)
 
     def unit(self, alias: str) -> str:

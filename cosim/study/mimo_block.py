@@ -46,9 +46,27 @@ class CoupledControllerBlock:
         self.signal_values = ctrl.signal_values
 
     def output(self, t: float, u: list[float]) -> np.ndarray:
+        """u_x, u_y of the coupled law at t.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        u : list of float
+            y_x, y_y (not needed: no feedthrough).
+        """
         return self.ctrl.output(t)
 
     def update(self, t: float, u: list[float]) -> None:
+        """One step of the coupled law with the measured y_x, y_y.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        u : list of float
+            y_x, y_y.
+        """
         self.ctrl.update(t, u)
 
     def native_block(self) -> tuple[int, int, int, int, int]:

@@ -133,6 +133,13 @@ def check_zip_entries(path: Path, infos: list[zipfile.ZipInfo], what: str = "FMU
 
 
 def sha256_of(path: Path) -> str:
+    """SHA-256 of a file, read in 1 MiB chunks, as hex.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file.
+    """
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):

@@ -68,12 +68,30 @@ class Sum:
         self.feedthrough = {"out": self.inputs}
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
+        """The signed sum of the inputs, in their order (eq. (1): y = G[u] + d).
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         acc = 0.0
         for s, x in zip(self.signs, u, strict=True):
             acc += s * x
         return (acc,)
 
     def update(self, t: float, u: list[float]) -> None:
+        """Nothing: a sum has no state.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return None
 
 
@@ -88,9 +106,27 @@ class Gain:
         self.k = float(k)
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
+        """k times the input.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return (self.k * u[0],)
 
     def update(self, t: float, u: list[float]) -> None:
+        """Nothing: a gain has no state.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return None
 
 
@@ -105,9 +141,27 @@ class Delay:
         self.state = float(initial)
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
+        """The input of the previous step (the held state).
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return (self.state,)
 
     def update(self, t: float, u: list[float]) -> None:
+        """Hold this step's input for the next step's output.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         self.state = u[0]
 
 
@@ -122,9 +176,27 @@ class ScalarBlock:
     feedthrough: dict[str, tuple[str, ...]] = {}
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
+        """The wrapped block's scalar output.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return (self.output_scalar(t),)
 
     def update(self, t: float, u: list[float]) -> None:
+        """Pass the single input to the wrapped block's scalar update.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         self.update_scalar(t, u[0])
 
 
@@ -133,6 +205,23 @@ EVENT_METHODS = ("freeze", "unfreeze", "enable", "disable")
 
 
 def call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, label: str) -> Any:
+    """Build a block class with the scenario's parameters (and ``h`` if its constructor takes it).
+
+    A bad or missing parameter is a UserError naming it.
+
+    Parameters
+    ----------
+    cls : type
+        The block class.
+    params : dict
+        The component's ``parameters``.
+    h : float
+        The communication step (s).
+    where : str
+        Where in the scenario, for messages.
+    label : str
+        The block's name, for messages.
+    """
     try:
         sig = inspect.signature(cls)
     except (TypeError, ValueError):
@@ -396,4 +485,11 @@ def source_hashes(components: dict[str, Any]) -> dict[str, dict[str, str]]:
 
 
 def feedthrough_of(block: Any) -> dict[str, tuple[str, ...]]:
+    """A block's direct feedthrough ``{output: (inputs...)}`` (empty if it declares none).
+
+    Parameters
+    ----------
+    block : object
+        A block instance or class.
+    """
     return dict(getattr(block, "feedthrough", {}) or {})

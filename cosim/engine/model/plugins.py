@@ -134,11 +134,13 @@ def load() -> None:
 
 
 def block_kinds() -> dict[str, BlockKind]:
+    """The registered block kinds, name -> :class:`BlockKind`, after loading the installed plugins."""
     load()
     return BLOCK_KINDS
 
 
 def tables() -> dict[str, Table]:
+    """The registered extra scenario tables, name -> :class:`Table`, after loading the installed plugins."""
     load()
     return TABLES
 

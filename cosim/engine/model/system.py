@@ -161,14 +161,23 @@ class System:
         return out
 
     def fmus(self) -> dict[str, FMUComponent]:
+        """The FMU components of the system, name -> FMUComponent."""
         return {n: c for n, c in self.components.items() if isinstance(c, FMUComponent)}
 
     def free(self) -> None:
+        """Free every FMU instance of the system."""
         for c in self.fmus().values():
             c.free()
 
 
 def ports(comp: Any) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """A component's (input ports, output ports).
+
+    Parameters
+    ----------
+    comp : FMUComponent or block
+        The component.
+    """
     if isinstance(comp, FMUComponent):
         return comp.input_ports, comp.output_ports
     return tuple(comp.inputs), tuple(comp.outputs)
@@ -202,6 +211,15 @@ def expand_ref(components: dict[str, Any], ref: str, where: str, key: str) -> li
 
 
 def feedthrough(comp: Any, out_port: str) -> tuple[str, ...]:
+    """The inputs an output depends on within the step (direct feedthrough).
+
+    Parameters
+    ----------
+    comp : FMUComponent or block
+        The component.
+    out_port : str
+        One of its output ports.
+    """
     if isinstance(comp, FMUComponent):
         return comp.feedthrough(out_port)
     return tuple(feedthrough_of(comp).get(out_port, ()))

@@ -44,5 +44,6 @@ class SimProgress:
                       f"simulated), {elapsed:.1f} s, ETA {eta:.1f} s", file=self.stream, flush=True)
 
     def close(self) -> None:
+        """Close the progress bar (if one is shown)."""
         if self.bar is not None:
             self.bar.close()

@@ -190,6 +190,7 @@ def write_run_json(run_dir: str | os.PathLike, doc: dict[str, Any]) -> None:
 
 
 def now() -> str:
+    """The current UTC time, ISO 8601 to the second (run.json's time stamps)."""
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
@@ -223,6 +224,7 @@ class FolderLock:
         self.fd: int | None = None
 
     def acquire(self) -> FolderLock:
+        """Take the folder's lock (``flock``), or raise UserError naming the folder and the holder's PID."""
         for _ in range(100):
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             try:
@@ -252,6 +254,7 @@ class FolderLock:
         raise UserError(f"{self.what} {self.folder}: cannot take the lock {self.path}")
 
     def release(self) -> None:
+        """Give the lock back and remove the lock file (idempotent)."""
         fd, self.fd = self.fd, None
         if fd is None:
             return
@@ -365,6 +368,13 @@ def crashed_component(log: Path) -> str | None:
 
 
 def signal_name(signum: int) -> str:
+    """A signal's name (``SIGSEGV``), or ``signal N`` for an unknown number.
+
+    Parameters
+    ----------
+    signum : int
+        The signal number.
+    """
     try:
         return signal.Signals(signum).name
     except ValueError:

@@ -263,6 +263,13 @@ def _reply(out: Any, msg: dict[str, Any]) -> bool:
 
 
 def main(argv: list[str]) -> int:
+    """Entry point of the child process: run one request, or serve requests with ``--server``.
+
+    Parameters
+    ----------
+    argv : list of str
+        The request and result file names, or ``--server`` and its arguments.
+    """
     if argv and argv[0] == "--server":
         return server_main(argv[1:])
     die_with_parent(int(os.environ.get("COSIM_PARENT_PID", os.getppid())))

@@ -71,6 +71,7 @@ def request_stop() -> None:
 
 
 def clear_stop() -> None:
+    """Forget a Ctrl-C seen earlier, before the next supervised run."""
     _STOP.clear()
 
 

@@ -121,6 +121,13 @@ class Package:
         return name
 
     def exists(self, name: str) -> bool:
+        """Whether the package holds a file of this name.
+
+        Parameters
+        ----------
+        name : str
+            A path inside the package.
+        """
         return (self.root / name).is_file() if self.is_dir else name in self.names
 
     def read(self, name: str, limit: int) -> bytes:

@@ -79,6 +79,7 @@ class Element:
 
     @property
     def flat(self) -> str:
+        """The element's dotted name (``sub.plant``)."""
         return ".".join(self.path)
 
 
@@ -149,12 +150,22 @@ class Reader:
 
     # --- files -------------------------------------------------------------------------
     def xml(self, name: str, where: str) -> Node:
+        """Parse one XML file of the package (expat, no DOCTYPE or entities).
+
+        Parameters
+        ----------
+        name : str
+            Its path in the package.
+        where : str
+            Who asks, for the message when it is missing.
+        """
         if not self.pkg.exists(name):
             raise UserError(f"{where}: the package has no file {name!r}.")
         return parse(self.pkg.read(name, MAX_XML_BYTES), self.pkg.label(name))
 
     # --- SSD ---------------------------------------------------------------------------
     def read(self) -> Imported:
+        """Read the SSD (and its SSV/SSM files) into an :class:`Imported`."""
         root = self.xml(self.ssd_name, self.pkg.label(""))
         if root.tag != "ssd:SystemStructureDescription":
             raise root.refuse("is not an SSD: the root element must be ssd:SystemStructureDescription.")
@@ -203,6 +214,13 @@ class Reader:
     def experiment(
         self, node: Node | None
     ) -> tuple[dict[str, Any], dict[str, str] | None, list[dict[str, Any]]]:
+        """The DefaultExperiment: ``[run]`` keys, and records and events from our annotation.
+
+        Parameters
+        ----------
+        node : Node or None
+            The ssd:DefaultExperiment element, if any.
+        """
         run: dict[str, Any] = {}
         record = None
         events: list[dict[str, Any]] = []
@@ -235,6 +253,15 @@ class Reader:
         return run, record, events
 
     def connector(self, c: Node, owner: Element) -> Connector:
+        """One connector: name, kind, type and unit, checked.
+
+        Parameters
+        ----------
+        c : Node
+            The ssd:Connector element.
+        owner : Element
+            The system or component that declares it.
+        """
         name, kind = c.get("name"), c.get("kind")
         if not name:
             raise c.refuse("has no name.")
@@ -263,6 +290,15 @@ class Reader:
         return Connector(name, kind, typ, unit, c, owner)
 
     def connectors(self, node: Node, owner: Element) -> None:
+        """Read every connector of an element into ``owner.connectors`` (a duplicate is refused).
+
+        Parameters
+        ----------
+        node : Node
+            The element.
+        owner : Element
+            The system or component.
+        """
         for cs in node.findall("ssd:Connectors"):
             for c in cs.findall("ssd:Connector"):
                 con = self.connector(c, owner)
@@ -271,6 +307,15 @@ class Reader:
                 owner.connectors[con.name] = con
 
     def system(self, node: Node, path: tuple[str, ...]) -> System:
+        """Read a system and everything in it, recursively.
+
+        Parameters
+        ----------
+        node : Node
+            The ssd:System element.
+        path : tuple of str
+            Names of the enclosing systems.
+        """
         s = System(node.get("name") or "", path, node)
         self.connectors(node, s)
         for child in node.children:
@@ -307,6 +352,15 @@ class Reader:
         return s
 
     def component(self, node: Node, path: tuple[str, ...]) -> Component:
+        """Read one FMU component (other component types are refused).
+
+        Parameters
+        ----------
+        node : Node
+            The ssd:Component element.
+        path : tuple of str
+            Its dotted name as parts.
+        """
         name = path[-1]
         comp = Component(name, path, node)
         typ = node.get("type", FMU_TYPE)
@@ -352,6 +406,15 @@ class Reader:
         return comp
 
     def check_fmu_connector(self, comp: Component, con: Connector) -> None:
+        """Check a component's connector against the FMU's variable (name, causality, type).
+
+        Parameters
+        ----------
+        comp : Component
+            The component.
+        con : Connector
+            One of its connectors.
+        """
         var = comp.variables.get(con.name)
         if var is None:
             raise con.node.refuse(
@@ -380,6 +443,21 @@ class Reader:
 
     # --- connections -------------------------------------------------------------------
     def endpoint(self, s: System, elem: str | None, conn: str | None, node: Node, side: str) -> Connector:
+        """Resolve one end of a connection to its connector.
+
+        Parameters
+        ----------
+        s : System
+            The system holding the connection.
+        elem : str or None
+            The element's name (None: the system itself).
+        conn : str or None
+            The connector's name.
+        node : Node
+            The connection element, for messages.
+        side : str
+            ``start`` or ``end``.
+        """
         if conn is None:
             raise node.refuse(f"has no {side}Connector.")
         if elem == "":  # OMSimulator writes startElement="" for the system's own connector
@@ -403,6 +481,15 @@ class Reader:
         return owner.connectors[conn]
 
     def connection(self, c: Node, s: System) -> tuple[Connector, Connector, Any, Node]:
+        """Read one connection: its two connectors, its transformation and the node.
+
+        Parameters
+        ----------
+        c : Node
+            The ssd:Connection element.
+        s : System
+            The system holding it.
+        """
         for key in ("startIndices", "endIndices"):
             if c.get(key) is not None:
                 raise c.refuse(f"{key}: connections of array elements are not supported.")
@@ -545,6 +632,15 @@ class Reader:
                     self.assign(e, name, value, node, (depth, self._seq))
 
     def binding(self, b: Node, e: Element) -> list[tuple[str, tuple[str, Any, U.Unit | None], Node]]:
+        """Read one parameter binding (inline or an SSV file, with its SSM mapping).
+
+        Parameters
+        ----------
+        b : Node
+            The ssd:ParameterBinding element.
+        e : Element
+            The element it binds.
+        """
         typ = b.get("type", "application/x-ssp-parameter-set")
         if typ != "application/x-ssp-parameter-set":
             raise b.refuse(

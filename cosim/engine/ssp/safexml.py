@@ -39,15 +39,39 @@ class Node:
     children: list[Node] = field(default_factory=list)
 
     def get(self, key: str, default: str | None = None) -> str | None:
+        """An attribute's value.
+
+        Parameters
+        ----------
+        key : str
+            The attribute.
+        default : str or None
+            Returned when it is absent.
+        """
         return self.attrib.get(key, default)
 
     def find(self, tag: str) -> Node | None:
+        """The first child with this tag, or None.
+
+        Parameters
+        ----------
+        tag : str
+            A qualified tag, e.g. ``ssd:Connectors``.
+        """
         return next((c for c in self.children if c.tag == tag), None)
 
     def findall(self, tag: str) -> list[Node]:
+        """Every child with this tag.
+
+        Parameters
+        ----------
+        tag : str
+            A qualified tag.
+        """
         return [c for c in self.children if c.tag == tag]
 
     def where(self) -> str:
+        """File, line and tag of the element, for messages."""
         return f"{self.file}, line {self.line}: <{self.tag}>"
 
     def refuse(self, why: str) -> UserError:

@@ -29,6 +29,13 @@ class RunSpec:
     fmu_hashes: dict[str, str]
 
     def run_dir(self, out: Path) -> Path:
+        """This run's folder in a study.
+
+        Parameters
+        ----------
+        out : pathlib.Path
+            The study folder.
+        """
         return out / "runs" / self.key
 
 
