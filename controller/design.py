@@ -112,7 +112,7 @@ class Design:
         Parameters
         ----------
         normalized : bool
-            As :meth:`LaguerreBasis.to_paper`.
+            As :meth:`cosim.controller.basis.LaguerreBasis.to_paper`.
         """
         return self.basis.to_paper(self.theta, normalized)
 
@@ -449,12 +449,12 @@ class FixedController(FilterController):
 
     @classmethod
     def from_design(cls, design: Design, G0: Any, h: float, **kw: Any) -> FixedController:
-        """A fixed controller from a :class:`Design` (its theta, N, lam, tau0).
+        """A fixed controller from a :class:`~cosim.controller.design.Design` (its theta, N, lam, tau0).
 
         Parameters
         ----------
         design : Design
-            From :func:`theta_star` or :func:`lemma1`.
+            From :func:`~cosim.controller.design.theta_star` or :func:`~cosim.controller.design.lemma1`.
         G0 : model
             The nominal plant.
         h : float
