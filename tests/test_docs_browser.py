@@ -79,6 +79,19 @@ def visited(browser, site):  # noqa: F811
                                                                  i.naturalWidth, i.naturalHeight]),
                   client: document.documentElement.clientWidth,
                   scroll: document.documentElement.scrollWidth,
+                  // content that sticks out past the window's right edge and is not inside its own box
+                  // that scrolls sideways (a table's, a code block's): the theme makes the whole content
+                  // column scroll at narrow widths and hides the page's overflow, which is not enough
+                  cut: Array.from(document.querySelectorAll('article *')).filter(e => {
+                    const r = e.getBoundingClientRect();
+                    if (r.width === 0 || r.right <= document.documentElement.clientWidth + 1) return false;
+                    const art = document.querySelector('article');
+                    for (let p = e.parentElement; p && p !== art; p = p.parentElement) {
+                      const o = getComputedStyle(p).overflowX;
+                      if (o === 'auto' || o === 'scroll') return false;
+                    }
+                    return true;
+                  }).slice(0, 5).map(e => e.tagName + '.' + e.className + ' ' + e.textContent.slice(0, 40)),
                 };""")
             seen[(page.relative_to(site).as_posix(), width)] = info
     return seen
@@ -125,6 +138,7 @@ def test_no_page_scrolls_sideways(visited, width):
         if w == width:
             assert info["scroll"] <= info["client"], (
                 f"{page} scrolls sideways at {width} px: {info['scroll']} > {info['client']}")
+            assert info["cut"] == [], f"{page} at {width} px: cut off at the right edge: {info['cut']}"
 
 
 def test_the_notebook_ran_and_its_figures_are_in_its_page(visited, site):
@@ -146,8 +160,8 @@ def test_every_public_name_has_an_api_entry_with_its_parameters(site):
         entry = api.split(anchor, 1)[1].split('<dl class="py ', 1)[0]  # up to the next API entry
         init = obj.__init__ if isinstance(obj, type) else obj
         params = [p for p in inspect.signature(init).parameters if p not in ("self", "cls", "args", "kwargs")]
-        if params:
-            assert "Parameters" in entry, f"cosim.{name}: no Parameters section on its API entry"
+        if params:  # a dataclass documents its fields as Attributes (as test_api_docstrings accepts)
+            assert "Parameters" in entry or "Attributes" in entry, f"cosim.{name}: no Parameters on its entry"
         for p in params:
             # numpydoc renders each documented parameter as <dt><strong>name</strong>
             assert f"<strong>{p}</strong>" in entry, f"cosim.{name}: parameter {p!r} not shown"
