@@ -395,27 +395,45 @@ class CoupledAdaptiveController:
         self._c_flags(self._ptr)
 
     def enable(self) -> None:
+        """Switch the control on."""
         self._set_flags(active=True, auto_on=False)
 
     def disable(self) -> None:
+        """Switch the control off (u = 0)."""
         self._set_flags(active=False, auto_on=False)
 
     def freeze(self) -> None:
+        """Stop adapting: theta keeps its value."""
         self._set_flags(frozen=True, freeze_pending=False)
 
     def unfreeze(self) -> None:
+        """Adapt again."""
         self._set_flags(frozen=False, freeze_pending=False)
 
     # --- the step -----------------------------------------------------------------
     def output(self, t: float) -> np.ndarray:
-        """(u_x, u_y) at t: from samples of z before t only (no direct feedthrough)."""
+        """(u_x, u_y) at t: from samples of z before t only (no direct feedthrough).
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        """
         self._io[0] = t
         self._c_output(self._ptr)
         return self._ws[K.U:K.U + 2].copy()
 
     def update(self, t: float, y: Sequence[float]) -> None:
         """Take the measured (y_x, y_y) at t (with the u of ``output(t)`` applied) and advance to t + h
-        (and every ``monitor_every`` steps lambda_min(P))."""
+        (and every ``monitor_every`` steps lambda_min(P)).
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        y : sequence of float
+            The measured y_x, y_y.
+        """
         io = self._io
         io[1] = y[0]
         io[2] = y[1]
@@ -434,6 +452,7 @@ class CoupledAdaptiveController:
                 self.native_handle(), 2, 2)
 
     def signals(self) -> dict[str, float]:
+        """The internal signals by name."""
         return dict(zip(self.signal_names, self.signal_values.tolist(), strict=True))
 
     # --- read-outs ----------------------------------------------------------------
@@ -477,15 +496,23 @@ class CoupledAdaptiveController:
         return self._lay.view(self._ws, "phi").copy()
 
     def K_freqresp(self, w: np.ndarray) -> np.ndarray:
-        """tau0-scaled K(j w) = [tau0_i theta_ij^T alpha(j w)], shape (len(w), 2, 2): u = -K[z]."""
+        """tau0-scaled K(j w) = [tau0_i theta_ij^T alpha(j w)], shape (len(w), 2, 2): u = -K[z].
+
+        Parameters
+        ----------
+        w : array_like
+            Frequencies (rad/s).
+        """
         a = self.basis.freqresp(w)
         th = self.theta_blocks()
         return np.einsum("wl,ijl->wij", a, th) * self.tau0[None, :, None]
 
     @property
     def active(self) -> bool:
+        """Whether the control is on."""
         return bool(self._ws[K.ACTIVE])
 
     @property
     def frozen(self) -> bool:
+        """Whether adaptation is frozen."""
         return bool(self._ws[K.FROZEN])
