@@ -100,6 +100,15 @@ def build_all(
 
     ``progress(path, compiled)`` is called as each FMU is done (in the order they finish), so a
     first build that takes minutes says what it is doing.
+
+    Parameters
+    ----------
+    force : bool
+        Recompile even FMUs whose sources did not change.
+    jobs : int
+        Parallel compilations.
+    progress : callable, optional
+        Called with (path, compiled?) as each FMU is done.
     """
 
     def one(t: tuple[str, int, str]) -> tuple[Path, bool]:

@@ -40,6 +40,8 @@ DESCRIBE: dict[str, dict[str, str]] = {
                     "or `\"jacobi\"` "
                     "(all outputs at t_n first, then all inputs, as fmpy's simulate_ssp).",
         "timeout": "Seconds after which the run is stopped (status `timed out`, rows kept).",
+        "tolerance": "Relative tolerance given to every FMU (`fmi2SetupExperiment` / "
+                     "`fmi3EnterInitializationMode`; CVode's for Model Exchange); default none.",
         "allow_long": "Needed for more than 1e10 communication steps "
                       "(guards against a typo like step = 1e-300).",
     },
@@ -55,6 +57,7 @@ DESCRIBE: dict[str, dict[str, str]] = {
         "outputs": "Port alias -> the FMU's variable name.",
         "parameters": "Start values of the FMU, or the block's constructor arguments.",
         "step": "The FMU's own communication step: a whole multiple or divisor of the master step.",
+        "tolerance": "The FMU's relative tolerance (overrides `[run] tolerance` and its own default).",
     },
     "connections": {
         "from": "`\"component.port\"` of an output.",

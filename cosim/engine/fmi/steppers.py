@@ -72,6 +72,7 @@ class CoSimulation:
         return self.c.md.coSimulation
 
     def fmpy_class(self) -> type:
+        """fmpy's slave class for this FMU: FMU2Slave or FMU3Slave."""
         return FMU3Slave if self.c.fmi3 else FMU2Slave
 
     def fixed_internal_step(self) -> float | None:
@@ -151,9 +152,11 @@ class ModelExchange:
         return self.c.md.modelExchange
 
     def fmpy_class(self) -> type:
+        """fmpy's model class for this FMU: FMU2Model or FMU3Model."""
         return FMU3Model if self.c.fmi3 else FMU2Model
 
     def fixed_internal_step(self) -> float | None:
+        """None: a Model-Exchange FMU has no internal step (the master integrates it)."""
         return None
 
     def check_substeps(self, key: str, step: float, h: float, substeps: int) -> None:

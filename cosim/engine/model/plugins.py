@@ -95,6 +95,17 @@ class BuiltinFMUs:
         self._resolve = resolve_path
 
     def path(self, name: str, fmi_version: int, kind: str) -> Path:
+        """The FMU file of a built-in name, built on demand.
+
+        Parameters
+        ----------
+        name : str
+            The built-in FMU's name.
+        fmi_version : int
+            2 or 3.
+        kind : str
+            ``"cs"`` or ``"me"``.
+        """
         return Path(resolve(self._resolve)(name, fmi_version=fmi_version, kind=kind))
 
 
@@ -146,5 +157,6 @@ def tables() -> dict[str, Table]:
 
 
 def builtin_fmus() -> dict[str, BuiltinFMUs]:
+    """The registered built-in FMU sets, name -> BuiltinFMUs, after loading the installed plugins."""
     load()
     return FMUS

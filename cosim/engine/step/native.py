@@ -66,6 +66,7 @@ _run_ops = None
 
 
 def build_dir() -> Path:
+    """Where the step executor's library is built (beside the other compiled C)."""
     from cosim import _cbuild
 
     return _cbuild.BUILD_DIR / "exec"
