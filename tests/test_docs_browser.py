@@ -25,6 +25,9 @@ from test_report_browser import _skip_or_fail, browser  # noqa: F401  (the share
 
 import cosim
 
+# chromium, and (without COSIM_DOCS_HTML) a Sphinx build in a child process
+pytestmark = [pytest.mark.browser, pytest.mark.process]
+
 ROOT = Path(__file__).resolve().parents[1]
 WIDTHS = (1280, 600)
 
