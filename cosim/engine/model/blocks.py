@@ -79,14 +79,30 @@ class Sum:
         self.feedthrough = {"out": self.inputs}
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
-        """``(sum_i signs[i] u[i],)``, accumulated from 0.0 in input order (the C loop's order)."""
+        """The signed sum of the inputs, in their order (eq. (1): y = G[u] + d).
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         acc = 0.0
         for s, x in zip(self.signs, u, strict=True):
             acc += s * x
         return (acc,)
 
     def update(self, t: float, u: list[float]) -> None:
-        """No state."""
+        """Nothing: a sum has no state.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return None
 
 
@@ -101,11 +117,27 @@ class Gain:
         self.k = float(k)
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
-        """``(k u[0],)``."""
+        """k times the input.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return (self.k * u[0],)
 
     def update(self, t: float, u: list[float]) -> None:
-        """No state."""
+        """Nothing: a gain has no state.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return None
 
 
@@ -120,11 +152,27 @@ class Delay:
         self.state = float(initial)
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
-        """``(state,)``: the input of the previous step."""
+        """The input of the previous step (the held state).
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return (self.state,)
 
     def update(self, t: float, u: list[float]) -> None:
-        """``state = u[0]`` for the next step."""
+        """Hold this step's input for the next step's output.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         self.state = u[0]
 
 
@@ -139,11 +187,27 @@ class ScalarBlock:
     feedthrough: dict[str, tuple[str, ...]] = {}
 
     def output(self, t: float, u: list[float]) -> tuple[float]:
-        """``(output_scalar(t),)``: the general protocol over the scalar one."""
+        """The wrapped block's scalar output.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         return (self.output_scalar(t),)
 
     def update(self, t: float, u: list[float]) -> None:
-        """``update_scalar(t, u[0])``."""
+        """Pass the single input to the wrapped block's scalar update.
+
+        Parameters
+        ----------
+        t : float
+            Time of the communication point (s).
+        u : list of float
+            The input values, in the order of ``inputs``.
+        """
         self.update_scalar(t, u[0])
 
 
@@ -152,7 +216,23 @@ EVENT_METHODS = ("freeze", "unfreeze", "enable", "disable")
 
 
 def call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, label: str) -> Any:
-    """``cls(**params)``, with ``h`` added if its signature takes it; UserError naming bad parameters."""
+    """Build a block class with the scenario's parameters (and ``h`` if its constructor takes it).
+
+    A bad or missing parameter is a UserError naming it.
+
+    Parameters
+    ----------
+    cls : type
+        The block class.
+    params : dict
+        The component's ``parameters``.
+    h : float
+        The communication step (s).
+    where : str
+        Where in the scenario, for messages.
+    label : str
+        The block's name, for messages.
+    """
     try:
         sig = inspect.signature(cls)
     except (TypeError, ValueError):
@@ -416,5 +496,11 @@ def source_hashes(components: dict[str, Any]) -> dict[str, dict[str, str]]:
 
 
 def feedthrough_of(block: Any) -> dict[str, tuple[str, ...]]:
-    """A block's ``feedthrough`` declaration as a dict (empty: no direct feedthrough)."""
+    """A block's direct feedthrough ``{output: (inputs...)}`` (empty if it declares none).
+
+    Parameters
+    ----------
+    block : object
+        A block instance or class.
+    """
     return dict(getattr(block, "feedthrough", {}) or {})
