@@ -109,11 +109,13 @@ def small_gain_table(G0: Any, G: Any, K: Any, omegas: Any = None,
     G0, G
         Nominal and full-order 2 x 2 plants (callable w -> (len(w), 2, 2), 2 x 2 LTI or nested list).
     K
-        The controller (see :func:`controller_freqresp`).
+        The controller (see ``controller.mimo_robustness.controller_freqresp``).
     omegas
         Disturbance frequencies (optional): a list (on both axes) or ``{"x": [...], "y": [...]}``.
-        The row is max |S(j w_i) e_a|, the residue of a unit sinusoid at w_i entering axis a
+        The row is ``max |S(j w_i) e_a|``, the residue of a unit sinusoid at w_i entering axis a
         (the column of S for that axis: the loop need not reject w_i in the other direction).
+    w
+        Frequency grid (rad/s); default 6000 points, 1e-1 to 1e5.
     """
     c = small_gain_curve(G0, G, K, w)
     wv, sg = c["w"].to_numpy(), c["sigma_max_DmG0K"].to_numpy()

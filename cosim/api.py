@@ -138,7 +138,8 @@ def simulate(
         a folder holding another scenario's run (without ``overwrite``).
     """
     from cosim.engine.output.runfolder import refuse_other_scenario, run_folder
-    from cosim.engine.run import run_scenario, run_scenario_isolated
+    from cosim.engine.process.isolate import run_scenario_isolated
+    from cosim.engine.run import run_scenario
 
     sc = _as_scenario(scenario)
     if not overwrite:
@@ -268,7 +269,7 @@ def sweep(
     out_dir : str or path-like, optional
         The study's folder; default: the sweep's ``output``.
     workers : int, optional
-        Worker processes of the local Dask cluster (default: one per core).
+        Runs at a time on this machine (default: one per core); each run is a process of its own.
     scheduler : str, optional
         Address of a running Dask scheduler, e.g. ``"tcp://10.0.0.5:8786"``
         (its workers must share the output folder's file system).

@@ -8,6 +8,8 @@ the generator and the plant definitions in ``fmus/plants.py``).
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -16,6 +18,7 @@ from .controller2x2_fmu import controller2x2_spec
 from .controller_fmu import controller_spec
 from .disturbance import disturbance_spec
 from .lti import MixingParameter, lti_spec
+from .names import NAMES, VARIANTS
 from .package import FmuSpec
 from .plants import AXES, COUPLING, COUPLING_PATTERN, MIMO_PLANTS, PLANTS
 from .sum import sum_spec
@@ -29,25 +32,19 @@ _PLANT_DESCRIPTIONS = {
     "BeamPlant2x2": ("Two-axis (tip/tilt) beam-steering plant y = diag(G_x, G_y) [[1, c], [c, 1]] u: "
                      "each axis BeamPlant19 (y-axis modes 3 % higher), input cross-coupling c, order 38"),
 }
-NAMES = ("BeamPlant19", "NominalPlant3", "Disturbance", "BeamPlant2x2", "Sum2", "AdaptiveController",
-         "AdaptiveController2x2")
-#: (fmi_version, kind) variants built for each name.
-VARIANTS = {
-    "BeamPlant19": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
-    "NominalPlant3": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
-    "Disturbance": ((2, "cs"), (3, "cs")),
-    "BeamPlant2x2": ((2, "cs"), (3, "cs"), (2, "me"), (3, "me")),
-    "Sum2": ((2, "cs"), (3, "cs")),
-    "AdaptiveController": ((2, "cs"), (3, "cs")),
-    "AdaptiveController2x2": ((2, "cs"), (3, "cs")),
-}
 #: the coupling c of BeamPlant2x2: a fixed parameter, set like any start value before initialization
 _COUPLING = MixingParameter("c", COUPLING_PATTERN, COUPLING, "input cross-coupling of the axes: "
                             "u_eff = [[1, c], [c, 1]] u (mirror geometry and actuator crosstalk)")
 
 
+@functools.cache
 def spec(name: str, fmi_version: int = 2, kind: str = "cs") -> FmuSpec:
-    """The build specification of one of our FMUs."""
+    """The build specification of one of our FMUs (made once per process: do not modify it).
+
+    Made from the plant definitions, which do not change while a process runs; making it
+    (realizations, state nominals) costs more than checking that the built FMU is current,
+    which every run naming a built-in FMU does.
+    """
     if name not in VARIANTS:
         raise ValueError(f"unknown FMU {name!r}: choose one of {', '.join(NAMES)}")
     if (fmi_version, kind) not in VARIANTS[name]:
@@ -96,12 +93,30 @@ def targets() -> list[tuple[str, int, str]]:
     return [(n, v, k) for n in NAMES for v, k in VARIANTS[n]]
 
 
-def build_all(force: bool = False, jobs: int = 2) -> list[tuple[Path, bool]]:
-    """Build every FMU (in parallel); returns (path, compiled?) per FMU."""
+def build_all(
+    force: bool = False, jobs: int = 2, progress: Callable[[Path, bool], None] | None = None
+) -> list[tuple[Path, bool]]:
+    """Build every FMU (in parallel); returns (path, compiled?) per FMU, in ``targets()`` order.
+
+    ``progress(path, compiled)`` is called as each FMU is done (in the order they finish), so a
+    first build that takes minutes says what it is doing.
+
+    Parameters
+    ----------
+    force : bool
+        Recompile even FMUs whose sources did not change.
+    jobs : int
+        Parallel compilations.
+    progress : callable, optional
+        Called with (path, compiled?) as each FMU is done.
+    """
 
     def one(t: tuple[str, int, str]) -> tuple[Path, bool]:
         out = target_path(*t)
-        return out, package.build(spec(*t), out, force=force)
+        done = out, package.build(spec(*t), out, force=force)
+        if progress is not None:
+            progress(*done)
+        return done
 
     with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
         return list(pool.map(one, targets()))

@@ -183,6 +183,7 @@ def test_inspect_shows_types_missing_starts_and_the_verdict(fmu):
     assert lines[-1].strip() == verdict
 
 
+@pytest.mark.slow
 def test_typed_runs_are_read_and_reported(fmu, tmp_path):
     """read_signals gives the typed columns; cosim report takes a run with them."""
     import cosim
@@ -275,6 +276,7 @@ def test_inspect_counts_array_states_and_shows_shapes(tmp_path):
     assert [r[0] for r in system.records] == ["y[1]", "y[2]"]
 
 
+@pytest.mark.process
 def test_validate_lists_only_the_ports_a_step_reads(fmu, tmp_path):
     import subprocess
     import sys

@@ -18,13 +18,16 @@ import pytest
 
 from cosim.engine.errors import UserError
 from cosim.engine.model.scenario import Scenario, load_scenario
-from cosim.engine.run import run_scenario, run_scenario_isolated
+from cosim.engine.process.isolate import run_scenario_isolated
+from cosim.engine.run import run_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 BAD = Path(__file__).resolve().parent / "bad_scenarios"
 
 FULL = ("paper_fig3", "paper_fig4", "paper_fig5", "nonadaptive_known", "nominal_plant")
+#: shipped scenarios that keep the Python engine, and why (run.json's engine_note must say so)
+NOT_NATIVE: dict[str, str] = {}  # two_axis_coupled is native since its block offers native_block()
 SHIPPED = sorted(p.stem for p in SCENARIOS.glob("*.toml") if not p.stem.startswith("sweep"))
 
 
@@ -57,6 +60,7 @@ def vendor_fmu_built() -> None:
     subprocess.run([sys.executable, "-c", code], check=True, timeout=300)
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("name", SHIPPED)
 def test_native_equals_python_bit_for_bit(name, tmp_path, request):
     if name.startswith("thirdparty"):
@@ -65,9 +69,10 @@ def test_native_equals_python_bit_for_bit(name, tmp_path, request):
     if name not in FULL:
         scenario.data["run"]["stop"] = min(scenario.data["run"]["stop"], scenario.data["run"]["start"] + 0.5)
     a, b, (ra, rb), why = both(scenario, tmp_path, isolated=name.startswith("thirdparty"))
-    if why:   # the coupled two-axis block: its native_block() (issue 27) awaits the native loop
-        assert name.startswith("two_axis") and "no native form" in why, f"{name} should run natively: {why}"
+    if name in NOT_NATIVE:
+        assert why and NOT_NATIVE[name] in why, f"{name}: expected {NOT_NATIVE[name]!r}, got {why!r}"
         pytest.skip(f"no native form: {why}")
+    assert not why, f"{name} should run natively: {why}"
     assert ra.status == rb.status == "ok", (ra.message, rb.message)
     assert ra.steps == rb.steps
     assert len(a) == int(round((scenario.run["stop"] - scenario.run["start"]) / scenario.run["step"])) + 1
@@ -86,6 +91,7 @@ def faulty(tmp_path_factory) -> Path:
     return d / "faulty.fmu"
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("mode", [1, 2])  # an error status, a NaN output
 def test_failures_have_the_same_message_and_rows(mode, faulty, tmp_path):
     d = {

@@ -5,8 +5,9 @@ and ``<!--pytest.mark.skip(reason=...)-->`` comments above a block); each runs a
 run it: a shell block through ``bash -e`` with this environment's ``cosim`` and ``python`` first on
 PATH, a Python block as a script.  The working folder is made once per page and holds only a copy
 of ``scenarios/`` (what a checkout gives to the README's commands); the blocks of one page share it,
-in page order, as a reader's terminal does.  A stale example fails here.  A block too long for the
-suite carries a skip mark with its reason in the Markdown itself (``make paper``: minutes).
+in page order, as a reader's terminal does: a ``cd`` in a shell block holds for the page's next
+blocks.  A stale example fails here.  A block too long for the suite carries a skip mark with its
+reason in the Markdown itself (``make paper``: minutes).
 """
 
 from __future__ import annotations
@@ -54,13 +55,18 @@ def folders(tmp_path_factory):
     return get
 
 
+@pytest.mark.process
+@pytest.mark.slow
 @pytest.mark.parametrize(("page", "kind", "code"), _blocks())
 def test_block_runs(page, kind, code, folders):
     work = folders(page)
+    pwd = work / ".pwd"  # the folder the page's last shell block ended in
+    if pwd.is_file():
+        work = Path(pwd.read_text().strip())
     env = dict(os.environ, MPLBACKEND="Agg",
                PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
     if kind == "shell":
-        cmd = ["bash", "-e", "-o", "pipefail", "-c", code]
+        cmd = ["bash", "-e", "-o", "pipefail", "-c", f"trap 'pwd > {str(pwd)!r}' EXIT\n{code}"]
     else:
         cmd = [sys.executable, "-c", code]
     p = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, timeout=1200,

@@ -22,6 +22,9 @@ import pytest
 from cosim.study.metrics import COLUMNS, RUN_WINDOW, load_run, run_metrics
 from cosim.study.report import write_report
 
+#: tier: seconds of designs, long simulations or fits each (not in `make test-fast`)
+pytestmark = pytest.mark.slow
+
 H = 5e-4
 W = [37.3, 75.6, 111.9, 303.5]
 W_NEW = [53.0, 203.0, 507.0]
@@ -213,6 +216,7 @@ def test_summary_links_existing_figures_and_lists_failures(report):
         assert "crashed" in text and "doStep failed" in text
 
 
+@pytest.mark.process
 def test_cli_report_and_its_bad_input(report, tmp_path):
     _, _, runs = report
     out = str(tmp_path / "r")

@@ -132,6 +132,7 @@ def test_refused_with_element_and_line(tmp_path, capsys, case):
         assert f"line {line}:" in err, err
 
 
+@pytest.mark.process
 def test_the_refused_cases_differ_from_a_valid_ssp(tmp_path, capsys):
     """The unchanged SSP validates, so each case above fails for the change it makes."""
     rc, err = _validate(capsys, hand.write_ssp(tmp_path / "ok.ssp"))
@@ -177,6 +178,7 @@ def test_not_a_zip_refused(tmp_path, capsys):
     assert rc == 2 and "not a zip archive" in err, err
 
 
+@pytest.mark.process
 def test_cosim_run_process_refuses_with_exit_2(tmp_path):
     """Through a real ``cosim run`` process: exit 2, the message, no traceback, no run folder."""
     ssp = hand.write_ssp(tmp_path / "sig.ssp", ssd=SIGDICT)

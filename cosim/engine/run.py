@@ -39,7 +39,6 @@ from cosim.engine.output.runfolder import (  # noqa: F401 - re-exported: the old
     run_folder,
     versions,
 )
-from cosim.engine.process.isolate import run_isolated
 from cosim.engine.step.native_loop import make_plan
 from cosim.engine.step.plan import Plan, StepFailure, describe_failure
 
@@ -165,7 +164,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
             _write_run_json(out, system, "failed", str(exc), 0.0, 0, started, context)
         return RunResult("failed", out, str(exc), time.perf_counter() - tic, 0)
     plan, not_native = make_plan(system, recorder)   # the C loop where every part has a native form
-    context.setdefault("run_json", {}).update(engine=plan.engine if hasattr(plan, "engine") else "python",
+    context.setdefault("run_json", {}).update(engine=plan.engine,
                                               **({"engine_note": not_native} if not_native else {}))
     events = manipulator.schedule(scenario.data["events"], t0, h)
     status, message, n_done = "ok", "", 0
@@ -261,8 +260,7 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
             if status != "failed":
                 status, message = "failed", str(exc)
         finally:
-            if hasattr(plan, "close"):
-                plan.close()
+            plan.close()
         system.free()
     wall = time.perf_counter() - tic
     try:
@@ -303,6 +301,11 @@ def _write_run_json(
             "sha256": c.info.sha256,
             "fmi_version": c.info.fmi_version,
             "kind": c.kind,
+            # what was given to fmi2SetupExperiment / fmi3EnterInitializationMode (None: toleranceDefined
+            # false) and from where; Model Exchange: CVode's relative tolerance
+            "tolerance": c.tolerance,
+            "tolerance_from": c.tolerance_from,
+            **({"cvode_rtol": c.me_rtol} if c.kind == "me" else {}),
         }
         for n, c in system.fmus().items()
     }
@@ -329,22 +332,3 @@ def _write_run_json(
         if err is None:
             raise
         raise err from None
-
-
-# --- the isolated run (cosim.engine.process.isolate) ----------------------------------------------
-
-
-def run_scenario_isolated(
-    scenario: Scenario | str | Path,
-    out_dir: str | Path | None = None,
-    progress: bool = False,
-    timeout: float | None = None,
-) -> RunResult:
-    """:func:`run_scenario` in a supervised child process (:func:`cosim.engine.process.isolate.run_isolated`).
-
-    Native code crashing, hanging or being interrupted ends the run, never
-    the caller: status ``crashed``, ``interrupted`` or ``timed out``, the
-    results up to then in ``signals.parquet``.  ``UserError`` and
-    ``SimulationError`` are raised here as they would be in process.
-    """
-    return run_isolated(scenario, out_dir, progress=progress, timeout=timeout)

@@ -24,12 +24,14 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from cosim.engine.errors import UserError
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where a table is made: `cosim run`'s summary line needs none
 
 #: Width of the sliding RMS window used for the convergence time (s).
 CONVERGENCE_WIDTH = 0.5
@@ -217,22 +219,27 @@ class Run:
 
     @property
     def status(self) -> str:
+        """The run's status from run.json (``ok``, ``failed``, ...)."""
         return str(self.info.get("status", "unknown"))
 
     @property
     def t(self) -> np.ndarray:
+        """The recorded time column (s)."""
         return self.signals["time"].to_numpy()
 
     @property
     def start(self) -> float:
+        """First recorded time (s), 0 for an empty run."""
         return float(self.t[0]) if len(self.signals) else 0.0
 
     @property
     def stop(self) -> float:
+        """Last recorded time (s), 0 for an empty run."""
         return float(self.t[-1]) if len(self.signals) else 0.0
 
     @property
     def scenario(self) -> dict:
+        """The resolved scenario from run.json."""
         return self.info.get("scenario", {}) or {}
 
     def has(self, alias: str) -> bool:
@@ -247,6 +254,13 @@ class Run:
         return name
 
     def col(self, alias: str) -> np.ndarray:
+        """A recorded signal by its role or alias, as float64.
+
+        Parameters
+        ----------
+        alias : str
+            A role (``signal``, ``reference``, ...) or a record alias.
+        """
         return self.signals[self.alias(alias)].to_numpy(dtype=float)
 
     def unit(self, alias: str) -> str:
@@ -444,8 +458,19 @@ def load_run(
         raise UserError(f"{sig}: cannot be read as Parquet ({exc})") from None
     if "time" not in signals.columns:
         raise UserError(f"{sig}: has no 'time' column (columns: {', '.join(signals.columns)})")
+    roles, markers, wins, freqs = _layout(info, signals["time"].to_numpy(), signal, windows, reference)
+    run = Run(path.name, path, signals, info, wins, freqs, markers, roles)
+    warning = _missing_warning(run)
+    if warning:
+        run.warnings.append(warning)
+    return run
+
+
+def _layout(
+    info: dict, t: np.ndarray, signal: str | None, windows: Any, reference: str | None
+) -> tuple[dict[str, str], dict[str, float], dict[str, tuple[float, float]], list[float]]:
+    """A run's roles, markers, windows and frequencies from its run.json and time column."""
     scenario = info.get("scenario", {}) or {}
-    t = signals["time"].to_numpy()
     start = float(t[0]) if t.size else 0.0
     stop = float(t[-1]) if t.size else 0.0
     hints = scenario.get("report", {}) or {}
@@ -468,11 +493,39 @@ def load_run(
         wins = _default_windows(start, stop, markers)
     wins = clip_windows(wins, start, stop)  # [a, b): a window cut at the run's end leaves its last point
     freqs = [float(w) for w in hints.get("frequencies", [])] or _find_frequencies(scenario)
-    run = Run(path.name, path, signals, info, wins, freqs, markers, roles)
-    warning = _missing_warning(run)
-    if warning:
-        run.warnings.append(warning)
-    return run
+    return roles, markers, wins, freqs
+
+
+def last_window_rms(run_dir: str | Path) -> tuple[str, str, float, float, float] | None:
+    """(signal alias, window name, a, b, RMS) of the run's output over its last window, or None.
+
+    What ``cosim run`` prints after a run: read with pyarrow alone (two columns, no pandas), with
+    the windows :func:`load_run` would find.
+    """
+    import pyarrow.parquet as pq  # noqa: PLC0415
+
+    from cosim.engine.output.recorder import column_values  # noqa: PLC0415
+
+    path = Path(run_dir)
+    try:
+        info = json.loads((path / "run.json").read_text())
+        roles = _layout(info, np.zeros(0), None, None, None)[0]
+        alias = roles["signal"]
+        with pq.ParquetFile(path / "signals.parquet") as f:  # not read_table: its dataset layer loads pandas
+            table = f.read(columns=["time", alias])
+    except (OSError, ValueError, KeyError):
+        return None
+    except Exception:  # noqa: BLE001 - pyarrow raises several types for a missing column or damaged file
+        return None
+    t = column_values(table.column("time"))
+    _, _, wins, _ = _layout(info, t, None, None, None)
+    if not wins or not t.size:
+        return None
+    name, (a, b) = list(wins.items())[-1]
+    sel = (t >= a) & (t < b)
+    if not sel.any():
+        return None
+    return alias, name, a, b, rms(np.asarray(column_values(table.column(alias)), float)[sel])
 
 
 def _window_slice(run: Run, a: float, b: float) -> np.ndarray:
@@ -567,6 +620,8 @@ def metrics_of(run: Run, extra: dict[str, float] | None = None) -> pd.DataFrame:
              for m, v in (extra or {}).items()]
     for wname, (a, b) in run.windows.items():
         rows += [(run.name, wname, a, b, m, f, v, _unit(run, m)) for m, f, v in window_metrics(run, a, b)]
+    import pandas as pd  # noqa: PLC0415
+
     return pd.DataFrame(rows, columns=COLUMNS)
 
 

@@ -25,7 +25,6 @@ import numpy as np
 
 from cosim.controller.mimo import CommonFactor, CoupledAdaptiveController
 from cosim.engine.errors import UserError
-from cosim.engine.model import plugins
 from cosim.engine.model.blocks import EVENT_METHODS, call_with_params
 from cosim.fmus import plants
 from cosim.study.controllers import resolve_G0
@@ -47,9 +46,27 @@ class CoupledControllerBlock:
         self.signal_values = ctrl.signal_values
 
     def output(self, t: float, u: list[float]) -> np.ndarray:
+        """u_x, u_y of the coupled law at t.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        u : list of float
+            y_x, y_y (not needed: no feedthrough).
+        """
         return self.ctrl.output(t)
 
     def update(self, t: float, u: list[float]) -> None:
+        """One step of the coupled law with the measured y_x, y_y.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        u : list of float
+            y_x, y_y.
+        """
         self.ctrl.update(t, u)
 
     def native_block(self) -> tuple[int, int, int, int, int]:
@@ -119,7 +136,3 @@ def _signature():
     sig = inspect.signature(CoupledAdaptiveController)
     return sig.replace(parameters=[p for n, p in sig.parameters.items() if n != "G0"])
 
-
-def register() -> None:
-    """Register the block kind with the engine (called from ``cosim.study.plugin``)."""
-    plugins.register_block(KIND, make_coupled_controller, signature=scenario_parameters)

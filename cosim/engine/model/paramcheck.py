@@ -22,7 +22,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cosim import fmus
 from cosim.engine.errors import UserError, missing_input
 from cosim.engine.model import blocks, plugins
 from cosim.engine.model.suggest import did_you_mean
@@ -31,16 +30,20 @@ if TYPE_CHECKING:
     from cosim.engine.fmi.archive import ArchiveInfo
 
 def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) -> Path:
-    """A built-in FMU name (``fmus.fmu_path``) or a file path relative to the scenario's folder."""
+    """A built-in FMU name (registered by a study, :func:`plugins.register_fmus`) or a file path
+    relative to the scenario's folder (an input: relative to the file that names it)."""
     if not spec.lower().endswith(".fmu"):
+        builtin = plugins.builtin_fmus()
         try:
+            if spec not in builtin:
+                raise KeyError(spec)
             version, kind = comp.get("fmi_version", 2), comp.get("kind", "cs")
-            return Path(fmus.fmu_path(spec, fmi_version=version, kind=kind))
+            return builtin[spec].path(spec, version, kind)
         except (KeyError, ValueError) as exc:
-            # the names once: did_you_mean lists them when none is close (the KeyError lists them too)
+            # the names once: did_you_mean lists them when none is close
+            why = did_you_mean(spec, builtin) if spec not in builtin else f" ({exc})."
             raise UserError(
-                f"{where} key 'fmu': {spec!r} is not a built-in FMU"
-                f"{did_you_mean(spec, fmus.NAMES) if spec not in fmus.NAMES else f' ({exc}).'} "
+                f"{where} key 'fmu': {spec!r} is not a built-in FMU{why} "
                 "For a file, give a path ending in .fmu."
             ) from None
     p = Path(spec)

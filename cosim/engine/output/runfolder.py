@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import fcntl
+import functools
 import json
 import math
 import os
@@ -76,12 +77,20 @@ CRASH_SIGNALS = (signal.SIGSEGV, signal.SIGABRT, signal.SIGBUS, signal.SIGFPE, s
 _PACKAGES = ("fmpy", "numpy", "scipy", "control", "pandas", "pyarrow", "pythonfmu")
 _PLAN_LINES = "cosim plan lines: "
 _COMPONENT = "cosim component: "
-_PLAN_CALL = re.compile(r"\b(?:set|get|do|ex|cout|cupd|bout|bupd)(\d+)\(")
 _PLAN_FRAME = re.compile(r'File "<cosim step plan>", line (\d+)')
 
 
 def versions() -> dict[str, str]:
-    """Python, platform and the versions of the packages a run depends on (for run.json)."""
+    """Python, platform and the versions of the packages a run depends on (for run.json).
+
+    Read once per process (each lookup parses a package's METADATA: tens of ms in all) and
+    inherited by forked children when the parent read them first (``isolate.warm_up``).
+    """
+    return dict(_versions())
+
+
+@functools.lru_cache(maxsize=1)
+def _versions() -> dict[str, str]:
     out = {"python": sys.version.split()[0], "platform": platform.platform()}
     for p in _PACKAGES:
         try:
@@ -210,6 +219,7 @@ def write_run_json(run_dir: str | os.PathLike, doc: dict[str, Any]) -> None:
 
 
 def now() -> str:
+    """The current UTC time, ISO 8601 to the second (run.json's time stamps)."""
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
@@ -243,6 +253,7 @@ class FolderLock:
         self.fd: int | None = None
 
     def acquire(self) -> FolderLock:
+        """Take the folder's lock (``flock``), or raise UserError naming the folder and the holder's PID."""
         for _ in range(100):
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             try:
@@ -272,6 +283,7 @@ class FolderLock:
         raise UserError(f"{self.what} {self.folder}: cannot take the lock {self.path}")
 
     def release(self) -> None:
+        """Give the lock back and remove the lock file (idempotent)."""
         fd, self.fd = self.fd, None
         if fd is None:
             return
@@ -343,13 +355,12 @@ def locked(folder: str | os.PathLike, what: str = "run folder") -> Iterator[Path
 
 
 def plan_owners(plan: Any) -> dict[int, str]:
-    """Line number of the compiled step plan -> the component whose function that line calls."""
-    owners = {}
-    for no, line in enumerate(plan.source.splitlines(), 1):
-        m = _PLAN_CALL.search(line)
-        if m:
-            owners[no] = plan.names[int(m.group(1))]
-    return owners
+    """Line number of the compiled Python step plan -> the component that line calls.
+
+    From the plan's own map of lines to instructions (``Plan.owners``); the native backend runs no
+    generated lines (it names the component in ``signals.where``) and has none.
+    """
+    return {no: plan.names[ins.comp] for no, ins in plan.owners.items()}
 
 
 def plan_line(plan: Any) -> str:
@@ -385,6 +396,13 @@ def crashed_component(log: Path) -> str | None:
 
 
 def signal_name(signum: int) -> str:
+    """A signal's name (``SIGSEGV``), or ``signal N`` for an unknown number.
+
+    Parameters
+    ----------
+    signum : int
+        The signal number.
+    """
     try:
         return signal.Signals(signum).name
     except ValueError:
@@ -526,7 +544,8 @@ def _last_time(signals: Path) -> float | None:
     import pyarrow.parquet as pq  # noqa: PLC0415
 
     try:
-        times = pq.read_table(signals, columns=["time"]).column(0)
+        with pq.ParquetFile(signals) as f:  # not read_table: its dataset layer loads pandas
+            times = f.read(columns=["time"]).column(0)
     except (OSError, ValueError):
         return None
     return float(times[-1].as_py()) if len(times) else None

@@ -6,12 +6,15 @@ through :func:`run_isolated` / :func:`validate_isolated`, so they share every
 behaviour below.
 
 The child
-    ``spawn`` (default): a fresh ``python -m cosim.engine.process.child``.  ``fork``:
-    a *fork server* (one per calling thread) that imports the simulation stack
-    once and forks a child per run; for sweeps of short runs, where the
-    imports (about 1.7 s) would cost more than the run.  Either way the child
-    dies with its parent (``PR_SET_PDEATHSIG`` on Linux, plus a pipe watch for
-    a spawned child): no orphan is possible.
+    ``direct`` (default where the OS forks and the caller runs no other
+    thread): this process imports the engine (:func:`warm_up`) and forks the
+    child, which starts warm: no second interpreter start or import chain.
+    ``fork``: a *fork server* (one per calling thread) that imports the
+    simulation stack once and forks a child per run (the default in a
+    process with threads, where forking the caller itself is unsafe; sweeps).
+    ``spawn``: a fresh ``python -m cosim.engine.process.child`` (``COSIM_ISOLATION=spawn``).
+    Either way the child dies with its parent (``PR_SET_PDEATHSIG`` on
+    Linux, plus a pipe watch for a spawned child): no orphan is possible.
 Supervision
     SIGINT/SIGTERM to the parent (or :func:`request_stop` from another
     thread) asks the child to stop (SIGINT); a child that has not ended
@@ -30,9 +33,11 @@ Leftovers
 from __future__ import annotations
 
 import contextlib
+import importlib
 import json
 import os
 import pickle
+import queue
 import select
 import shutil
 import signal
@@ -41,6 +46,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +71,7 @@ def request_stop() -> None:
 
 
 def clear_stop() -> None:
+    """Forget a Ctrl-C seen earlier, before the next supervised run."""
     _STOP.clear()
 
 
@@ -149,11 +156,78 @@ class _Spawned:
             self.proc.stdin.close()
 
 
-class _Server:
-    """A fork server: a Python process that imports ``preload`` once and forks one child per request."""
+def _flush_std() -> None:
+    """Before a fork: or the child would write this process's buffered output again."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
 
-    def __init__(self, preload: tuple[str, ...], threads: int | None) -> None:
+
+class _Pid:
+    """A process by its id and, once known, its exit code (``rc``)."""
+
+    pid: int
+    rc: int | None = None
+
+    def _reap(self) -> int | None:
+        """The exit code if our child ``pid`` has ended (without waiting)."""
+        if self.rc is None:
+            with contextlib.suppress(ChildProcessError):
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+                if pid:
+                    self.rc = os.waitstatus_to_exitcode(status)
+        return self.rc
+
+    def signal(self, signum: int) -> None:
+        if self.rc is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, signum)
+
+
+class _ForkedServerProcess(_Pid):
+    """The ``Popen`` face (stdin, stdout, poll, wait) of a fork server forked from this process."""
+
+    def __init__(self, pid: int, stdin: Any, stdout: Any) -> None:
+        self.pid, self.stdin, self.stdout = pid, stdin, stdout
+        self.rc = None
+
+    def poll(self) -> int | None:
+        return self._reap()
+
+    def wait(self, timeout: float) -> int:
+        deadline = time.monotonic() + timeout
+        while self.poll() is None:
+            if time.monotonic() > deadline:
+                raise subprocess.TimeoutExpired(f"fork server {self.pid}", timeout)
+            time.sleep(0.005)
+        return self.rc  # type: ignore[return-value]
+
+
+class _Server:
+    """A fork server: a Python process that imports ``preload`` once and forks one child per request.
+
+    ``fork=True``: the server is forked from this process (which must run one thread and has
+    imported ``preload`` itself, :func:`server_pool`): no interpreter start, no imports.
+    """
+
+    def __init__(self, preload: tuple[str, ...], threads: int | None, fork: bool = False) -> None:
         self.tmp = Path(tempfile.mkdtemp(prefix=f"cosim_run_{os.getpid()}_server_"))
+        self.buf = b""
+        if fork:
+            from cosim.engine.process import child  # noqa: PLC0415
+
+            r_req, w_req = os.pipe()
+            r_rep, w_rep = os.pipe()
+            parent = os.getpid()
+            _flush_std()
+            pid = os.fork()
+            if pid == 0:
+                child.forked_server(r_req, w_rep, parent, str(self.tmp))  # never returns
+            os.close(r_req)
+            os.close(w_rep)
+            self.proc: Any = _ForkedServerProcess(pid, os.fdopen(w_req, "wb", buffering=0),
+                                                  os.fdopen(r_rep, "rb", buffering=0))
+            return
         env = child_env(self.tmp)
         if threads:
             for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
@@ -165,7 +239,6 @@ class _Server:
             env=env,
             bufsize=0,
         )
-        self.buf = b""
 
     def alive(self) -> bool:
         return self.proc.poll() is None
@@ -194,7 +267,7 @@ class _Server:
         shutil.rmtree(self.tmp, ignore_errors=True)
 
 
-class _Forked:
+class _Forked(_Pid):
     """A child forked by a :class:`_Server`."""
 
     def __init__(self, server: _Server, request: Path, result: Path, tmp: Path, log: Path | None) -> None:
@@ -216,23 +289,133 @@ class _Forked:
                 self.rc = int(reply["rc"])
         return self.rc
 
-    def signal(self, signum: int) -> None:
-        if self.rc is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(self.pid, signum)
-
     def close(self) -> None:
         pass
+
+
+class _Direct(_Pid):
+    """A child forked from this process itself (:func:`default_mode` says when that is safe)."""
+
+    def __init__(self, request: Path, result: Path, tmp: Path, log: Path | None) -> None:
+        from cosim.engine.process import child  # noqa: PLC0415
+
+        req = {"request": str(request), "result": str(result), "tmp": str(tmp), "log": str(log or "")}
+        parent = os.getpid()
+        _flush_std()
+        self.pid = os.fork()
+        if self.pid == 0:
+            child.run_forked(req, parent)  # never returns
+        self.rc = None
+        try:  # a descriptor that becomes readable when the child ends (Linux 5.3+)
+            self._fd: int | None = os.pidfd_open(self.pid)
+        except (AttributeError, OSError):
+            self._fd = None
+
+    def wait(self, timeout: float) -> int | None:
+        if self.rc is not None:
+            return self.rc
+        if self._fd is not None:
+            select.select([self._fd], [], [], timeout)
+            return self._reap()
+        deadline = time.monotonic() + timeout
+        while self._reap() is None and time.monotonic() < deadline:
+            time.sleep(0.002)
+        return self.rc
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 _SERVERS = threading.local()
 
 
+#: servers made ahead by :func:`server_pool`, taken by the first threads that need one
+_POOL: queue.SimpleQueue | None = None
+
+
 def _server(preload: tuple[str, ...], threads: int | None) -> _Server:
     server = getattr(_SERVERS, "server", None)
     if server is None or not server.alive():
-        server = _SERVERS.server = _Server(preload, threads)
+        server = None
+        pool = _POOL
+        while pool is not None and server is None:
+            try:
+                server = pool.get_nowait()
+            except queue.Empty:
+                break
+            if not server.alive():
+                server = None
+        _SERVERS.server = server = server or _Server(preload, threads)
     return server
+
+
+@contextlib.contextmanager
+def server_pool(n: int, preload: tuple[str, ...], threads: int | None = None) -> Iterator[None]:
+    """``n`` fork servers for the threads of a local executor, ready before its threads start.
+
+    In a process that runs one thread (a ``cosim sweep``), this process imports ``preload`` and
+    forks the servers: no interpreter start and no import chain per server; elsewhere they are
+    spawned as without a pool.  The servers are stopped when the block ends.
+    """
+    global _POOL
+    fork = hasattr(os, "fork") and threading.active_count() == 1 and isolation_mode() == "fork"
+    if fork:
+        warm_up()
+        for name in preload:
+            with contextlib.suppress(Exception):
+                importlib.import_module(name)
+    servers = [_Server(preload, threads, fork=fork) for _ in range(max(0, n))]
+    pool: queue.SimpleQueue = queue.SimpleQueue()
+    for server in servers:
+        pool.put(server)
+    _POOL = pool
+    try:
+        yield
+    finally:
+        _POOL = None
+        for server in servers:
+            server.stop()
+
+
+def default_mode() -> str:
+    """How a run or validation is isolated unless the caller says (``COSIM_ISOLATION`` overrides).
+
+    ``direct`` where it is safe: the OS forks and this process runs one thread (a thread
+    holding a lock at the fork would leave it locked in the child for good); ``fork``
+    (a fork server) in a process with threads; ``spawn`` where the OS cannot fork.
+    """
+    mode = os.environ.get("COSIM_ISOLATION")
+    if mode:
+        if mode not in ("direct", "fork", "spawn"):
+            raise UserError(f"COSIM_ISOLATION={mode!r}: use 'direct', 'fork' or 'spawn'")
+        return mode
+    if not hasattr(os, "fork"):
+        return "spawn"
+    return "direct" if threading.active_count() == 1 else "fork"
+
+
+def warm_up(scenario: Any = None) -> None:
+    """Import here what a child needs, before it is forked: the engine and the scenario's block kinds.
+
+    Only installed studies' registered kinds are imported (their import paths); a user's
+    ``"module:Class"`` block is imported in the child alone, as user code never runs here.
+    A module that fails to import fails in the child, with its message.
+    """
+    from cosim.engine.model import plugins  # noqa: PLC0415
+
+    with contextlib.suppress(Exception):
+        import cosim.engine.run  # noqa: F401, PLC0415
+    runfolder.versions()  # read once here, inherited by every child
+    if scenario is None:
+        return
+    kinds = plugins.block_kinds()
+    for comp in scenario.components.values():
+        kind = kinds.get(comp.get("block")) if isinstance(comp, dict) else None
+        if kind is not None:
+            with contextlib.suppress(Exception):
+                kind.factory, kind.signature  # noqa: B018 - resolving imports them
 
 
 def isolation_mode() -> str:
@@ -298,9 +481,11 @@ def _supervise(
         flag = threading.Event()
         tic = time.perf_counter()
         with _stop_on_signals(flag):
-            if mode == "fork":
+            if mode == "direct":
+                child: _Spawned | _Forked | _Direct = _Direct(request, result, tmp, log)
+            elif mode == "fork":
                 try:
-                    child: _Spawned | _Forked = _Forked(_server(preload, threads), request, result, tmp, log)
+                    child = _Forked(_server(preload, threads), request, result, tmp, log)
                 except (EOFError, BrokenPipeError, OSError):
                     _SERVERS.server = None  # a dead server: start a new one, once
                     child = _Forked(_server(preload, threads), request, result, tmp, log)
@@ -357,7 +542,7 @@ def run_isolated(
     progress: bool = False,
     timeout: float | None = None,
     log: str | Path | None = None,
-    mode: str = "spawn",
+    mode: str | None = None,
     preload: tuple[str, ...] = (),
     threads: int | None = None,
     lock: bool = True,
@@ -378,7 +563,8 @@ def run_isolated(
     log
         File for the child's stdout/stderr (default: inherited).
     mode
-        ``"spawn"`` or ``"fork"`` (a fork server per calling thread, see the module doc).
+        ``"direct"``, ``"fork"`` (a fork server per calling thread) or ``"spawn"``, see the
+        module doc; default :func:`default_mode`.
     preload
         Modules the fork server imports once.
     threads
@@ -404,8 +590,28 @@ def run_isolated(
     out = runfolder.prepare_folder(runfolder.run_folder(scenario, out_dir))
     runfolder.remove_working_files(out)
     op = {"op": "run", "scenario": scenario, "out": str(out), "progress": progress}
+    if mode is None:
+        mode = default_mode()
+    if mode == "direct":
+        warm_up(scenario)
     res = _supervise(op, timeout, Path(log) if log else None, mode, preload, threads)
     return _run_result(scenario, out, res, timeout)
+
+
+def run_scenario_isolated(
+    scenario: Any,
+    out_dir: str | Path | None = None,
+    progress: bool = False,
+    timeout: float | None = None,
+) -> RunResult:
+    """:func:`cosim.engine.run.run_scenario` in a supervised child process (:func:`run_isolated`).
+
+    Native code crashing, hanging or being interrupted ends the run, never
+    the caller: status ``crashed``, ``interrupted`` or ``timed out``, the
+    results up to then in ``signals.parquet``.  ``UserError`` and
+    ``SimulationError`` are raised here as they would be in process.
+    """
+    return run_isolated(scenario, out_dir, progress=progress, timeout=timeout)
 
 
 def _run_result(scenario: Any, out: Path, res: Outcome, timeout: float | None) -> RunResult:
@@ -504,7 +710,10 @@ def validate_isolated(scenario: Any, timeout: float | None = None) -> dict[str, 
     ``SimulationError`` naming the component (exit 1); Ctrl-C raises
     ``KeyboardInterrupt`` (exit 130), also when an FMU hangs in its first step.
     """
-    res = _supervise({"op": "validate", "scenario": scenario}, timeout, None, "spawn", (), None)
+    mode = default_mode()
+    if mode == "direct":
+        warm_up(scenario)
+    res = _supervise({"op": "validate", "scenario": scenario}, timeout, None, mode, (), None)
     kind, value = res.reply if res.reply is not None else (None, None)
     if res.stopped == "interrupted":
         raise KeyboardInterrupt("validation interrupted")

@@ -80,6 +80,7 @@ class Element:
 
     @property
     def flat(self) -> str:
+        """The element's dotted name (``sub.plant``)."""
         return ".".join(self.path)
 
 
@@ -111,6 +112,7 @@ class Imported:
     unmatched: list[str]  # parameter values that matched no variable (ignored, as the standard says)
     variant: str
     report: dict[str, Any] = field(default_factory=dict)  # [report] hints of our annotation
+    notes: list[str] = field(default_factory=list)  # what was read leniently (one line each, for run.json)
 
 
 def _bool(text: str | None, node: Node, what: str) -> bool:
@@ -140,16 +142,32 @@ class Reader:
         self.components: list[Component] = []
         self.assignments: list[tuple[tuple[int, int], Component, str, Any, Node]] = []
         self.unmatched: list[str] = []
+        self.notes: list[str] = []
         self._seq = 0
+
+    def note(self, node: Node, what: str) -> None:
+        """Record one leniency (first occurrence per kind, with its file and line)."""
+        if not any(n.endswith(what) for n in self.notes):
+            self.notes.append(f"{node.where()} {what}")
 
     # --- files -------------------------------------------------------------------------
     def xml(self, name: str, where: str) -> Node:
+        """Parse one XML file of the package (expat, no DOCTYPE or entities).
+
+        Parameters
+        ----------
+        name : str
+            Its path in the package.
+        where : str
+            Who asks, for the message when it is missing.
+        """
         if not self.pkg.exists(name):
             raise UserError(f"{where}: the package has no file {name!r}.")
         return parse(self.pkg.read(name, MAX_XML_BYTES), self.pkg.label(name))
 
     # --- SSD ---------------------------------------------------------------------------
     def read(self) -> Imported:
+        """Read the SSD (and its SSV/SSM files) into an :class:`Imported`."""
         root = self.xml(self.ssd_name, self.pkg.label(""))
         if root.tag != "ssd:SystemStructureDescription":
             raise root.refuse("is not an SSD: the root element must be ssd:SystemStructureDescription.")
@@ -194,6 +212,7 @@ class Reader:
             unmatched=self.unmatched,
             variant=self.ssd_name,
             report=report,
+            notes=self.notes,
         )
 
     def report_hints(self, node: Node | None) -> dict[str, Any]:
@@ -218,6 +237,13 @@ class Reader:
     def experiment(
         self, node: Node | None
     ) -> tuple[dict[str, Any], dict[str, str] | None, list[dict[str, Any]]]:
+        """The DefaultExperiment: ``[run]`` keys, and records and events from our annotation.
+
+        Parameters
+        ----------
+        node : Node or None
+            The ssd:DefaultExperiment element, if any.
+        """
         run: dict[str, Any] = {}
         record = None
         events: list[dict[str, Any]] = []
@@ -250,6 +276,15 @@ class Reader:
         return run, record, events
 
     def connector(self, c: Node, owner: Element) -> Connector:
+        """One connector: name, kind, type and unit, checked.
+
+        Parameters
+        ----------
+        c : Node
+            The ssd:Connector element.
+        owner : Element
+            The system or component that declares it.
+        """
         name, kind = c.get("name"), c.get("kind")
         if not name:
             raise c.refuse("has no name.")
@@ -260,7 +295,9 @@ class Reader:
                 typ = local
                 if local == "Clock":
                     raise child.refuse(f"clock connector {name!r}: clocks are not supported.")
-                if child.get("unit") is not None:
+                if child.get("unit") == "":  # other tools write unit="" for "no unit" (the XSD: omit it)
+                    self.note(child, 'unit="" read as no unit (the standard omits the attribute)')
+                elif child.get("unit") is not None:
                     if child.get("unit") not in self.units:
                         raise child.refuse(
                             f"connector {name!r}: unit {child.get('unit')!r} is not defined in the SSD's "
@@ -276,6 +313,15 @@ class Reader:
         return Connector(name, kind, typ, unit, c, owner)
 
     def connectors(self, node: Node, owner: Element) -> None:
+        """Read every connector of an element into ``owner.connectors`` (a duplicate is refused).
+
+        Parameters
+        ----------
+        node : Node
+            The element.
+        owner : Element
+            The system or component.
+        """
         for cs in node.findall("ssd:Connectors"):
             for c in cs.findall("ssd:Connector"):
                 con = self.connector(c, owner)
@@ -284,6 +330,15 @@ class Reader:
                 owner.connectors[con.name] = con
 
     def system(self, node: Node, path: tuple[str, ...]) -> System:
+        """Read a system and everything in it, recursively.
+
+        Parameters
+        ----------
+        node : Node
+            The ssd:System element.
+        path : tuple of str
+            Names of the enclosing systems.
+        """
         s = System(node.get("name") or "", path, node)
         self.connectors(node, s)
         for child in node.children:
@@ -320,6 +375,15 @@ class Reader:
         return s
 
     def component(self, node: Node, path: tuple[str, ...]) -> Component:
+        """Read one FMU component (other component types are refused).
+
+        Parameters
+        ----------
+        node : Node
+            The ssd:Component element.
+        path : tuple of str
+            Its dotted name as parts.
+        """
         name = path[-1]
         comp = Component(name, path, node)
         typ = node.get("type", FMU_TYPE)
@@ -365,6 +429,15 @@ class Reader:
         return comp
 
     def check_fmu_connector(self, comp: Component, con: Connector) -> None:
+        """Check a component's connector against the FMU's variable (name, causality, type).
+
+        Parameters
+        ----------
+        comp : Component
+            The component.
+        con : Connector
+            One of its connectors.
+        """
         var = comp.variables.get(con.name)
         if var is None:
             raise con.node.refuse(
@@ -393,8 +466,26 @@ class Reader:
 
     # --- connections -------------------------------------------------------------------
     def endpoint(self, s: System, elem: str | None, conn: str | None, node: Node, side: str) -> Connector:
+        """Resolve one end of a connection to its connector.
+
+        Parameters
+        ----------
+        s : System
+            The system holding the connection.
+        elem : str or None
+            The element's name (None: the system itself).
+        conn : str or None
+            The connector's name.
+        node : Node
+            The connection element, for messages.
+        side : str
+            ``start`` or ``end``.
+        """
         if conn is None:
             raise node.refuse(f"has no {side}Connector.")
+        if elem == "":  # OMSimulator writes startElement="" for the system's own connector
+            self.note(node, f'{side}Element="" read as the system itself (the standard omits the attribute)')
+            elem = None
         if elem is None:
             owner: Element = s
         else:
@@ -413,6 +504,15 @@ class Reader:
         return owner.connectors[conn]
 
     def connection(self, c: Node, s: System) -> tuple[Connector, Connector, Any, Node]:
+        """Read one connection: its two connectors, its transformation and the node.
+
+        Parameters
+        ----------
+        c : Node
+            The ssd:Connection element.
+        s : System
+            The system holding it.
+        """
         for key in ("startIndices", "endIndices"):
             if c.get(key) is not None:
                 raise c.refuse(f"{key}: connections of array elements are not supported.")
@@ -437,23 +537,26 @@ class Reader:
                 "connections from calculated parameters are not supported (they need a propagation "
                 "at initialization)."
             )
-        for x in (src, dst):
-            if x.type is not None and x.type not in REAL:
-                raise c.refuse(
-                    f"{_label(x, s)} is {x.type}: cosim exchanges only Real signals between components."
-                )
+        # every FMI type flows (Integer, Boolean, Enumeration, String too): the leaf-to-leaf connection
+        # gets the scenario connections' type rules and casts (cosim.engine.model.system.check_types)
         suppress = _bool(c.get("suppressUnitConversion", "false"), c, "suppressUnitConversion")
         lt = U.IDENTITY
         for t in c.children:
             if t.tag in ("ssc:LinearTransformation", "ssd:LinearTransformation"):
+                typed = [x for x in (src, dst) if x.type is not None and x.type not in REAL]
+                if typed:  # SSC: "valid for ... a continuous type"
+                    raise t.refuse(
+                        f"a linear transformation applies to Real signals; {_label(typed[0], s)} is "
+                        f"{typed[0].type}."
+                    )
                 lt = (
                     _float(t.get("factor", "1.0"), t, "factor"),
                     _float(t.get("offset", "0.0"), t, "offset"),
                 )
             elif t.tag.endswith("MappingTransformation"):
                 raise t.refuse(
-                    "mapping transformations apply to Boolean/Integer/Enumeration signals, which cosim "
-                    "does not exchange between components."
+                    "mapping transformations of connections (value tables of Integer, Boolean or "
+                    "Enumeration signals) are not supported; connect the signals directly."
                 )
             elif t.tag not in _IGNORED:
                 raise t.refuse("is not supported by cosim's SSP import.")
@@ -552,6 +655,15 @@ class Reader:
                     self.assign(e, name, value, node, (depth, self._seq))
 
     def binding(self, b: Node, e: Element) -> list[tuple[str, tuple[str, Any, U.Unit | None], Node]]:
+        """Read one parameter binding (inline or an SSV file, with its SSM mapping).
+
+        Parameters
+        ----------
+        b : Node
+            The ssd:ParameterBinding element.
+        e : Element
+            The element it binds.
+        """
         typ = b.get("type", "application/x-ssp-parameter-set")
         if typ != "application/x-ssp-parameter-set":
             raise b.refuse(

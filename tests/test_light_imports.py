@@ -1,0 +1,128 @@
+"""Importing the engine, parsing, validating and running paper_fig5 load no heavy library (issue 22).
+
+Plotting (matplotlib), the theta* design's solver (cvxpy), the JIT (numba),
+tables (pandas), sweeps (dask), scipy.signal/scipy.stats and python-control
+cost seconds to import and are needed by reports, figures, sweeps and the
+design only.  Each check runs in a fresh interpreter (this test process has
+imported them all long ago); the run's child lists its modules through
+``COSIM_TRACE_IMPORTS``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "paper_fig5.toml"
+#: what none of those steps may load
+HEAVY = ("matplotlib", "cvxpy", "numba", "pandas", "dask", "scipy.signal", "scipy.stats", "control")
+
+_STEPS = f"""
+import json, sys
+HEAVY = {HEAVY!r}
+def heavy():
+    return sorted(m for m in HEAVY if m in sys.modules)
+out = {{}}
+import cosim
+out["import cosim"] = heavy()
+sc = cosim.load_scenario({str(SCENARIO)!r})
+out["load_scenario"] = heavy()
+cosim.validate(sc)
+out["validate"] = heavy()
+import cosim.engine.run
+out["import cosim.engine.run"] = heavy()
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.process
+def test_import_parse_and_validate_load_no_heavy_module():
+    res = subprocess.run([sys.executable, "-c", _STEPS], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    found = json.loads(res.stdout.strip().splitlines()[-1])
+    assert found == {step: [] for step in found}, found
+    assert len(found) == 4
+
+
+@pytest.mark.process
+def test_the_child_of_a_paper_fig5_run_loads_no_heavy_module(tmp_path):
+    trace = tmp_path / "modules.txt"
+    env = {**_env(), "COSIM_TRACE_IMPORTS": str(trace)}
+    res = subprocess.run(
+        [sys.executable, "-m", "cosim.cli", "run", str(SCENARIO), "--set", "run.stop=0.05",
+         "--out", str(tmp_path / "run"), "--no-progress"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    loaded = set(trace.read_text().split())
+    # the trace is the child's: it holds what only the run loads (fmpy, the C law's wrapper)
+    assert {"fmpy", "cosim.controller.adaptive", "cosim.engine.run", "pyarrow"} <= loaded
+    assert sorted(m for m in HEAVY if m in loaded) == []
+    assert "RMS(y)" in res.stdout  # the summary line, computed in the parent without pandas
+
+
+@pytest.mark.process
+def test_the_summary_line_rms_equals_the_pandas_reading(tmp_path):
+    """``cosim run``'s RMS over the last window (pyarrow alone) is that of ``load_run`` (pandas)."""
+    import numpy as np
+
+    from cosim.engine.model.scenario import load_scenario
+    from cosim.engine.process.isolate import run_isolated
+    from cosim.study.metrics import last_window_rms, load_run, rms
+
+    res = run_isolated(load_scenario(SCENARIO).set("run.stop", 0.3), tmp_path / "r")
+    assert res.status == "ok", res.message
+    alias, name, a, b, value = last_window_rms(res.out_dir)
+    run = load_run(res.out_dir)
+    assert (name, (a, b)) == list(run.windows.items())[-1]
+    sel = (run.t >= a) & (run.t < b)
+    assert value == rms(run.col("y")[sel]) and alias == "y"
+    assert np.isfinite(value)
+
+
+def _env() -> dict[str, str]:
+    import os
+
+    return {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+def test_the_numpy_realization_builds_the_controller_python_control_built():
+    """G0 as (A, B, C, D) arrays (the run-time path) gives the controller bit for bit that the
+    python-control StateSpace gave before, for the plants and a model file's sections."""
+    import numpy as np
+    from cosim.controller.adaptive import AdaptiveController
+    from cosim.controller.sections import cascade, cascade_abcd
+    from cosim.fmus import plants
+
+    for sections in (plants.nominal_sections(), plants.beam_sections()):
+        arrays = cascade_abcd(sections)
+        ss = cascade(sections)
+        for a, m in zip(arrays, (ss.A, ss.B, ss.C, ss.D), strict=True):
+            assert np.array_equal(a, np.asarray(m, float))
+    a = AdaptiveController(cascade_abcd(plants.nominal_sections()), 1e-4, N=20)
+    b = AdaptiveController(cascade(plants.nominal_sections()), 1e-4, N=20)
+    for x, y in zip(a.G0, b.G0, strict=True):
+        assert np.array_equal(x, y)
+    for t in range(50):
+        ua, ub = a.output(t * 1e-4), b.output(t * 1e-4)
+        assert ua == ub
+        y = np.sin(37.3 * t * 1e-4)
+        a.update(t * 1e-4, y)
+        b.update(t * 1e-4, y)
+    assert np.array_equal(a.signal_values, b.signal_values, equal_nan=True)
+
+
+def test_pade_denominator_equals_python_control():
+    import control
+    import numpy as np
+    from cosim.fmus.plants import pade_denominator
+
+    for n in (2, 4, 6, 8):
+        den = np.asarray(control.pade(1.0, n)[1])
+        assert np.array_equal(den / den[0], np.asarray(pade_denominator(n)))
