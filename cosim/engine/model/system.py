@@ -267,7 +267,13 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
 
 
 def check_whole_steps(scenario: Scenario) -> None:
-    """``stop - start`` must be a whole number of communication steps (t_n = start + n h)."""
+    """``stop - start`` must be a whole number of communication steps (t_n = start + n h).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario; its ``[run]`` start, stop and step are checked (``UserError`` if not whole).
+    """
     run = scenario.run
     h = run["step"]
     n_steps = (run["stop"] - run["start"]) / h
@@ -281,7 +287,19 @@ def check_whole_steps(scenario: Scenario) -> None:
 def load_component(
     scenario: Scenario, name: str, comp: dict[str, Any], context: dict[str, Any] | None
 ) -> Any:
-    """``[components.<name>]`` loaded: an FMU (archive checked, its step resolved) or a block."""
+    """``[components.<name>]`` loaded: an FMU (archive checked, its step resolved) or a block.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (its ``[run]`` step, stop and tolerance, its folder for relative paths).
+    name : str
+        The component's name.
+    comp : dict
+        The component's table (``fmu`` or ``block``, ``parameters`` and the FMU keys).
+    context : dict or None
+        What the scenario's extra tables prepared, handed to the block factory.
+    """
     where = f"{scenario.source}: [components.{name}]"
     run = scenario.run
     h = run["step"]
@@ -307,7 +325,21 @@ def load_component(
 
 
 def port_ref(components: dict[str, Any], ref: str, where: str, key: str, want: str) -> tuple[str, str]:
-    """``ref`` as (component, port), checked to be an ``want`` ("input" / "output") port."""
+    """``ref`` as (component, port), checked to be an ``want`` ("input" / "output") port.
+
+    Parameters
+    ----------
+    components : dict of str to FMUComponent or block
+        The loaded components by name.
+    ref : str
+        ``"component.port"`` (an FMU variable name is replaced by its port alias).
+    where : str
+        The file and entry, for messages.
+    key : str
+        The entry's key that holds ``ref`` (``"from"``, ``"to"``), for messages.
+    want : str
+        ``"input"`` or ``"output"``.
+    """
     cname, port = canonical(components, ref)
     if cname not in components:
         raise UserError(f"{where} key {key!r}: no component {cname!r}{did_you_mean(cname, components)}")
@@ -327,7 +359,15 @@ def port_ref(components: dict[str, Any], ref: str, where: str, key: str, want: s
 
 
 def type_of(components: dict[str, Any], ref: tuple[str, str]) -> str:
-    """The FMI 3 type name of a port (blocks exchange Float64)."""
+    """The FMI 3 type name of a port (blocks exchange Float64).
+
+    Parameters
+    ----------
+    components : dict of str to FMUComponent or block
+        The loaded components by name.
+    ref : tuple of (str, str)
+        The (component, port), already checked.
+    """
     c = components[ref[0]]
     return c.port_type(ref[1]) if isinstance(c, FMUComponent) else "Float64"
 
@@ -335,7 +375,15 @@ def type_of(components: dict[str, Any], ref: tuple[str, str]) -> str:
 def connection_pairs(
     scenario: Scenario, components: dict[str, Any]
 ) -> list[tuple[int, dict[str, Any], tuple[str, str], tuple[str, str]]]:
-    """Every ``[[connections]]`` entry expanded to (index, entry, source element, destination element)."""
+    """Every ``[[connections]]`` entry expanded to (index, entry, source element, destination element).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario whose ``[[connections]]`` are expanded.
+    components : dict of str to FMUComponent or block
+        The loaded components by name.
+    """
     pairs = []
     for i, con in enumerate(scenario.data["connections"]):
         where = f"{scenario.source}: [[connections]] #{i + 1}"
@@ -351,7 +399,15 @@ def connection_pairs(
 
 
 def make_connections(scenario: Scenario, components: dict[str, Any]) -> list[Connection]:
-    """The checked connections: ports, one connection per input, types, the schedule's rules."""
+    """The checked connections: ports, one connection per input, types, the schedule's rules.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (its ``[[connections]]`` and ``[run] schedule``).
+    components : dict of str to FMUComponent or block
+        The loaded components by name.
+    """
     # Jacobi: every connection exchanges at the communication points (cosim.engine.step.plan), so none
     # feeds through within a step: the plan treats each as a one-step delay slot, no algebraic loops
     jacobi = scenario.run.get("schedule") == "jacobi"
@@ -377,7 +433,17 @@ def make_connections(scenario: Scenario, components: dict[str, Any]) -> list[Con
 
 
 def check_jacobi(con: dict[str, Any], st: str, dt: str, where: str) -> None:
-    """Under the Jacobi schedule a connection is Float64 -> Float64 and takes no ``delay``."""
+    """Under the Jacobi schedule a connection is Float64 -> Float64 and takes no ``delay``.
+
+    Parameters
+    ----------
+    con : dict
+        The ``[[connections]]`` entry.
+    st, dt : str
+        The FMI 3 type names of its source and destination ports.
+    where : str
+        The file and entry, for messages.
+    """
     if con.get("delay") or st != "Float64" or dt != "Float64":
         why = (
             'delay = true has no meaning of its own there: remove it, or use schedule = "gauss-seidel".'
@@ -393,7 +459,19 @@ def check_jacobi(con: dict[str, Any], st: str, dt: str, where: str) -> None:
 def check_event(
     components: dict[str, Any], ev: dict[str, Any], driven: set[tuple[str, str]], where: str
 ) -> None:
-    """One ``[[events]]`` entry against the components: its target exists and can take the action."""
+    """One ``[[events]]`` entry against the components: its target exists and can take the action.
+
+    Parameters
+    ----------
+    components : dict of str to FMUComponent or block
+        The loaded components by name.
+    ev : dict
+        The event (``action``, ``target``, and ``value`` for a ``set``).
+    driven : set of (str, str)
+        The (component, port) inputs a connection drives.
+    where : str
+        The file and entry, for messages.
+    """
     if ev["action"] == "set":
         cname, var = split_ref(ev["target"], components)
         if cname not in components:
@@ -428,7 +506,21 @@ def check_event(
 
 def check_record(components: dict[str, Any], alias: str, ref: str, driven: set[tuple[str, str]],
                  where: str) -> None:
-    """One ``[record]`` entry: a port or signal of a component; an array input element only if driven."""
+    """One ``[record]`` entry: a port or signal of a component; an array input element only if driven.
+
+    Parameters
+    ----------
+    components : dict of str to FMUComponent or block
+        The loaded components by name.
+    alias : str
+        The column name (the entry's key).
+    ref : str
+        ``"component.port"`` or ``"component.signal"`` recorded.
+    driven : set of (str, str)
+        The (component, port) inputs a connection drives.
+    where : str
+        The file and table of the entry, for messages.
+    """
     cname, port = canonical(components, ref)
     if cname not in components:
         raise UserError(f"{where} key {alias!r}: no component {cname!r}{did_you_mean(cname, components)}")

@@ -28,7 +28,13 @@ from typing import ClassVar, Protocol, runtime_checkable
 # --- operands ---------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Bus:
-    """Slot ``k`` of the signal bus (one double per Float64 output, delay and extra input slot)."""
+    """Slot ``k`` of the signal bus (one double per Float64 output, delay and extra input slot).
+
+    Parameters
+    ----------
+    k : int
+        Index of the slot in the bus (``bus[k]``).
+    """
 
     k: int
 
@@ -39,7 +45,15 @@ class Bus:
 
 @dataclass(frozen=True)
 class BlockIn:
-    """Element ``j`` of block ``comp``'s input vector ``u`` (what ``output(t, u)`` / ``update(t, u)`` get)."""
+    """Element ``j`` of block ``comp``'s input vector ``u`` (what ``output(t, u)`` / ``update(t, u)`` get).
+
+    Parameters
+    ----------
+    comp : int
+        Index of the block among the system's components (the plan's ``names`` order).
+    j : int
+        Index into the block's input vector (the order of its ``inputs``).
+    """
 
     comp: int
     j: int
@@ -51,7 +65,15 @@ class BlockIn:
 
 @dataclass(frozen=True)
 class Buf:
-    """Element ``j`` of the planned buffer ``name`` (an FMU's input buffer, a typed output buffer)."""
+    """Element ``j`` of the planned buffer ``name`` (an FMU's input buffer, a typed output buffer).
+
+    Parameters
+    ----------
+    name : str
+        The buffer's name in the plan's namespace (e.g. ``ui0_a``, a ctypes array or a list).
+    j : int
+        Index of the element in the buffer.
+    """
 
     name: str
     j: int = 0
@@ -63,7 +85,15 @@ class Buf:
 
 @dataclass(frozen=True)
 class Sig:
-    """Signal ``m`` of controller block ``comp`` (``signal_values``, updated in place by its law)."""
+    """Signal ``m`` of controller block ``comp`` (``signal_values``, updated in place by its law).
+
+    Parameters
+    ----------
+    comp : int
+        Index of the block among the system's components.
+    m : int
+        Index of the signal in the block's ``signal_names`` / ``signal_values``.
+    """
 
     comp: int
     m: int
@@ -75,7 +105,13 @@ class Sig:
 
 @dataclass(frozen=True)
 class Const:
-    """A constant (an unconnected input reads 0.0)."""
+    """A constant (an unconnected input reads 0.0).
+
+    Parameters
+    ----------
+    x : float
+        The value (default 0.0).
+    """
 
     x: float = 0.0
 
@@ -93,6 +129,20 @@ class Value:
 
     ``cast`` is ``(name, lo, hi)``: the connection's rounding into an integer input of range [lo, hi]
     (``cosim.engine.step.plan._CASTS``).  A String or Binary value is passed as it is (``plain``).
+
+    Parameters
+    ----------
+    src : Bus, BlockIn, Buf, Sig or Const
+        Where the source value lives.
+    factor : float
+        The connection's SSP factor (1.0: none).
+    offset : float
+        The connection's SSP offset (0.0: none).
+    to_float : bool
+        Convert the source to a double first (a non-Float64 source into a Float64 input: exact).
+    cast : tuple of (str, int, int) or None
+        ``(name, lo, hi)``: round with the connection's ``cast`` (``"round"``, ``"floor"``,
+        ``"ceil"``, ``"trunc"``) into the integer range [lo, hi]; None: no cast.
     """
 
     src: Operand
@@ -138,7 +188,15 @@ class Instruction:
 
 @dataclass(frozen=True)
 class Move(Instruction):
-    """``dst = value``: an input set from its source, a delay slot copied, a block output unpacked."""
+    """``dst = value``: an input set from its source, a delay slot copied, a block output unpacked.
+
+    Parameters
+    ----------
+    dst : Bus, BlockIn, Buf, Sig or Const
+        Where the value is stored (in practice a bus slot, a block input or a buffer element).
+    value : Value
+        The value stored.
+    """
 
     dst: Operand
     value: Value
@@ -154,6 +212,15 @@ class Exec(Instruction):
 
     ``via`` is the plan's name of the run function: ``"do"`` (a Co-Simulation FMU, every call) or
     ``"ex"`` (a Model-Exchange FMU's calls of the non-Float64 types).
+
+    Parameters
+    ----------
+    run : int
+        Index of the executor run in the plan's ``runs`` (the FMI calls made by one call).
+    component : int
+        Index of the FMU among the system's components.
+    via : str
+        ``"do"`` or ``"ex"``, as above.
     """
 
     run: int
@@ -173,7 +240,15 @@ class Exec(Instruction):
 
 @dataclass(frozen=True)
 class MeCall(Instruction):
-    """A Model-Exchange FMU's Float64 call or integration step, as ctypes/Python lines (Python only)."""
+    """A Model-Exchange FMU's Float64 call or integration step, as ctypes/Python lines (Python only).
+
+    Parameters
+    ----------
+    component : int
+        Index of the FMU among the system's components.
+    lines : tuple of str
+        The lines of the generated Python loop, unindented.
+    """
 
     component: int
     lines: tuple[str, ...]
@@ -190,7 +265,13 @@ class MeCall(Instruction):
 
 @dataclass(frozen=True)
 class BlockCall(Instruction):
-    """Base of the calls of block ``block``: names it (``comp``) and the method called (``method``)."""
+    """Base of the calls of block ``block``: names it (``comp``) and the method called (``method``).
+
+    Parameters
+    ----------
+    block : int
+        Index of the block among the system's components.
+    """
 
     block: int
     called: ClassVar[str] = ""
@@ -208,7 +289,15 @@ class BlockCall(Instruction):
 
 @dataclass(frozen=True)
 class ScalarOut(BlockCall):
-    """``bus[slot] = output_scalar(t)`` of a one-input one-output block (``ScalarBlock``)."""
+    """``bus[slot] = output_scalar(t)`` of a one-input one-output block (``ScalarBlock``).
+
+    Parameters
+    ----------
+    block : int
+        Index of the block among the system's components.
+    slot : int
+        The bus slot of the block's output.
+    """
 
     slot: int
     called: ClassVar[str] = "output(t)"
@@ -220,7 +309,15 @@ class ScalarOut(BlockCall):
 
 @dataclass(frozen=True)
 class ScalarUpdate(BlockCall):
-    """``update_scalar(t, value)`` of a ``ScalarBlock`` (e.g. the adaptive law, eqs. (16)-(18))."""
+    """``update_scalar(t, value)`` of a ``ScalarBlock`` (e.g. the adaptive law, eqs. (16)-(18)).
+
+    Parameters
+    ----------
+    block : int
+        Index of the block among the system's components.
+    value : Value
+        The block's one input, as it receives it.
+    """
 
     value: Value
     called: ClassVar[str] = "update(t, y)"
@@ -232,7 +329,15 @@ class ScalarUpdate(BlockCall):
 
 @dataclass(frozen=True)
 class BlockOut(BlockCall):
-    """``y = output(t, u)`` of block ``block``; ``outs`` lists (bus slot, index into y) to keep."""
+    """``y = output(t, u)`` of block ``block``; ``outs`` lists (bus slot, index into y) to keep.
+
+    Parameters
+    ----------
+    block : int
+        Index of the block among the system's components.
+    outs : tuple of (int, int)
+        ``(k, m)`` for each output used: ``bus[k] = y[m]``.
+    """
 
     outs: tuple[tuple[int, int], ...]
     called: ClassVar[str] = "output(t, u)"
@@ -245,7 +350,13 @@ class BlockOut(BlockCall):
 
 @dataclass(frozen=True)
 class BlockUpdate(BlockCall):
-    """``update(t, u)`` of block ``block`` at the end of the communication step."""
+    """``update(t, u)`` of block ``block`` at the end of the communication step.
+
+    Parameters
+    ----------
+    block : int
+        Index of the block among the system's components.
+    """
 
     called: ClassVar[str] = "update(t, u)"
 
@@ -256,7 +367,15 @@ class BlockUpdate(BlockCall):
 
 @dataclass(frozen=True)
 class Every(Instruction):
-    """``body`` only at every ``m``-th master step (a component with its own, longer step)."""
+    """``body`` only at every ``m``-th master step (a component with its own, longer step).
+
+    Parameters
+    ----------
+    m : int
+        The component's step in master steps (``n % m == 0`` runs the body).
+    body : tuple of Instruction
+        The component's instructions.
+    """
 
     m: int
     body: tuple[Instruction, ...]
@@ -273,7 +392,13 @@ class Every(Instruction):
 
 @dataclass(frozen=True)
 class Exchange(Instruction):
-    """The Jacobi exchange (``[run] schedule = "jacobi"``): ``moves`` at every step but the first."""
+    """The Jacobi exchange (``[run] schedule = "jacobi"``): ``moves`` at every step but the first.
+
+    Parameters
+    ----------
+    moves : tuple of Move
+        Each connection's source copied into its delay slot.
+    """
 
     moves: tuple[Move, ...]
 
@@ -284,7 +409,19 @@ class Exchange(Instruction):
 
 @dataclass(frozen=True)
 class BinaryFill(Instruction):
-    """Element ``j`` of an fmi3SetBinary buffer: the value's bytes and size (Python only)."""
+    """Element ``j`` of an fmi3SetBinary buffer: the value's bytes and size (Python only).
+
+    Parameters
+    ----------
+    buf : str
+        Name of the value buffer (``c_char_p`` array) in the plan's namespace.
+    sizes : str
+        Name of the size buffer (``c_size_t`` array) in the plan's namespace.
+    j : int
+        Index of the element in both buffers.
+    value : Value
+        The bytes set.
+    """
 
     buf: str
     sizes: str
@@ -299,7 +436,19 @@ class BinaryFill(Instruction):
 
 @dataclass(frozen=True)
 class BinaryCopy(Instruction):
-    """Element ``j`` of an fmi3GetBinary result copied into a bytes object at once (Python only)."""
+    """Element ``j`` of an fmi3GetBinary result copied into a bytes object at once (Python only).
+
+    Parameters
+    ----------
+    got : str
+        Name of the list of bytes objects that receives the copy (the value read by the plan).
+    buf : str
+        Name of the pointer buffer fmi3GetBinary filled.
+    sizes : str
+        Name of the size buffer fmi3GetBinary filled.
+    j : int
+        Index of the element in the three.
+    """
 
     got: str
     buf: str
@@ -327,6 +476,17 @@ class Record(Instruction):
 
     ``store`` is the recorder's storage of the column: ``"f"`` float64, ``"i"`` int64, ``"u"``
     uint64, ``"s"`` / ``"b"`` a code of its string / binary table.
+
+    Parameters
+    ----------
+    column : int
+        Index of the column (from 1; column 0 is the time).
+    offset : int
+        Where the column starts in the recorder's buffer (``column * cap``, cap rows per column).
+    value : Value
+        The value recorded.
+    store : str
+        ``"f"``, ``"i"``, ``"u"``, ``"s"`` or ``"b"``, as above.
     """
 
     column: int
@@ -360,6 +520,17 @@ class StepProgram:
 
     ``record`` runs at every ``k``-th step (``[run] record_every``) and at the final point, which runs
     ``body`` and ``record`` only.
+
+    Parameters
+    ----------
+    body : list of Instruction
+        Outputs, exchange, inputs and block updates, in evaluation order.
+    record : list of Instruction
+        The writes of one row.
+    delays : list of Instruction
+        Each delayed connection's source copied into its slot, for the next step.
+    steps : list of Instruction
+        The doStep of every FMU.
     """
 
     body: list[Instruction] = field(default_factory=list)
@@ -379,6 +550,19 @@ class Backend(Protocol):
     ``engine`` is ``"python"`` or ``"native"`` (run.json); after ``bind()``, ``run_steps(n0, n1, r)``
     runs steps n0 .. n1 - 1 and returns the rows recorded, ``final_point(n, r)`` evaluates and
     records the last point; ``close()`` is called once when the run ends normally.
+
+    Parameters
+    ----------
+    self, *args, **kwargs
+        The signature ``typing.Protocol`` gives every protocol's ``__init__``: a protocol is not
+        instantiated (``Backend()`` raises TypeError), each backend has its own constructor.
+
+    Attributes
+    ----------
+    engine : str
+        ``"python"`` or ``"native"``.
+    names : list of str
+        The component names; an instruction's ``comp`` indexes this list.
     """
 
     engine: str
@@ -388,10 +572,26 @@ class Backend(Protocol):
         """Bind the instantiated FMUs and compile."""
 
     def run_steps(self, n0: int, n1: int, r: int) -> int:
-        """Steps ``n0 .. n1 - 1``; the rows after them."""
+        """Steps ``n0 .. n1 - 1``; the rows after them.
+
+        Parameters
+        ----------
+        n0, n1 : int
+            The first step and the one after the last (step n starts at t = t0 + n h).
+        r : int
+            The rows recorded so far (the next row's index).
+        """
 
     def final_point(self, n: int, r: int) -> int:
-        """Outputs and record of the final point ``n``; the rows after it."""
+        """Outputs and record of the final point ``n``; the rows after it.
+
+        Parameters
+        ----------
+        n : int
+            The number of steps run: the final point is t = t0 + n h.
+        r : int
+            The rows recorded so far (the next row's index).
+        """
 
     def close(self) -> None:
         """The run ended: release what the backend holds outside the process (files)."""

@@ -139,6 +139,11 @@ def native_form(block: Any) -> str:
     The capabilities (documented in ``cosim.engine.model.blocks``): the built-in Sum, Gain and Delay; a
     block offering ``native_scalar()`` (one input, one output) or ``native_block()``.  Raises
     :class:`NotNative` with the reason for any other block.
+
+    Parameters
+    ----------
+    block : object
+        A block component (an instance of a ``[components.<name>] block`` class).
     """
     name = type(block).__name__
     if type(block) in _BUILTIN:
