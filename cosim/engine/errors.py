@@ -60,6 +60,17 @@ def missing_input(what: str, value: str, base: os.PathLike | str, named_by: str 
     ``[run] output``) is relative to the folder the command runs in.  When the
     value would name an existing file from the current folder, the message
     says how to write it relative to ``base`` instead.
+
+    Parameters
+    ----------
+    what : str
+        What the file is (``"FMU file"``, ``"model JSON file"``).
+    value : str
+        The path as written.
+    base : path-like
+        The folder a relative path is resolved against.
+    named_by : str
+        The file that names it, for the message.
     """
     base = os.path.abspath(base)
     tried = os.path.normpath(os.path.join(base, value))

@@ -118,7 +118,17 @@ def resolve_G0_abcd(value: Any, base: Path, where: str, identified: Path | None 
 
 
 def resolve_G0_sections(value: str, base: Path, where: str) -> list[Section]:
-    """G0 as its sections: a plant name of ``fmus.plants`` or a model JSON path (relative to ``base``)."""
+    """G0 as its sections: a plant name of ``fmus.plants`` or a model JSON path (relative to ``base``).
+
+    Parameters
+    ----------
+    value : str
+        A plant name or a model JSON path.
+    base : Path
+        The folder a relative path is resolved against.
+    where : str
+        Start of the message.
+    """
     if value in plants.PLANTS:
         return list(plants.PLANTS[value]())
     path = Path(value)
@@ -157,6 +167,17 @@ def adaptive_fmu_form(params: dict[str, Any], h: float, base: Path, where: str):
 
     The FMU runs the same C law (``controller/c/adaptive_law.c``); G0 (a plant name or a model JSON)
     becomes its section parameters (``cosim.fmus.controller_fmu.g0_parameters``), ``h`` the run's step.
+
+    Parameters
+    ----------
+    params : dict
+        The block's parameters (consumed).
+    h : float
+        The run's communication step.
+    base : Path
+        The scenario's folder (a relative model JSON).
+    where : str
+        Start of the message.
     """
     from cosim.controller._kernel import SIGNAL_NAMES  # noqa: PLC0415
     from cosim.fmus.controller_fmu import NMAX, g0_parameters  # noqa: PLC0415

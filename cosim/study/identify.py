@@ -246,7 +246,19 @@ def check_plant(frf: ci.FRF, rms_per_period: np.ndarray, output: str, source: st
 def plant_component(fmu: str, fmi_version: int = 2, kind: str | None = None,
                     parameters: dict[str, Any] | None = None) -> dict[str, Any]:
     """The scenario component of a plant named on the command line or in Python: a built-in name, or a
-    ``.fmu`` file relative to the current folder (made absolute; ``UserError`` naming the path tried)."""
+    ``.fmu`` file relative to the current folder (made absolute; ``UserError`` naming the path tried).
+
+    Parameters
+    ----------
+    fmu : str
+        A built-in FMU name or a ``.fmu`` path.
+    fmi_version : int
+        2 or 3 (built-in names only).
+    kind : str, optional
+        ``"cs"`` or ``"me"``.
+    parameters : dict, optional
+        Start values for the FMU's parameters.
+    """
     comp: dict[str, Any] = {"fmu": fmu}
     if not fmu.lower().endswith(".fmu"):
         comp["fmi_version"] = fmi_version

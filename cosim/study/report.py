@@ -307,7 +307,13 @@ def write_report(
 
 
 def report_header(runs: list[Run]) -> tuple[str, str]:
-    """The report's title (the runs it compares) and a line naming their plants, G0 and the date."""
+    """The report's title (the runs it compares) and a line naming their plants, G0 and the date.
+
+    Parameters
+    ----------
+    runs : list of Run
+        The runs the report describes.
+    """
     names = [r.name for r in runs]
     shown = ", ".join(names[:6]) + (f" and {len(names) - 6} more" if len(names) > 6 else "")
     fmus_: dict[str, None] = {}

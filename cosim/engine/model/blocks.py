@@ -226,6 +226,13 @@ def value_type_problem(param: inspect.Parameter, value: Any) -> str | None:
 
     Only plain annotations are judged (``int``, ``float``, ``str``, ``bool``, ``list[...]`` and unions of
     them with ``None``); anything else (``Any``, arrays, a model) is left to the constructor.
+
+    Parameters
+    ----------
+    param : inspect.Parameter
+        The constructor parameter, with its annotation.
+    value : Any
+        The value a scenario gives it.
     """
     ann = param.annotation
     text = ann if isinstance(ann, str) else getattr(ann, "__name__", None)

@@ -31,7 +31,19 @@ if TYPE_CHECKING:
 
 def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) -> Path:
     """A built-in FMU name (registered by a study, :func:`plugins.register_fmus`) or a file path
-    relative to the scenario's folder (an input: relative to the file that names it)."""
+    relative to the scenario's folder (an input: relative to the file that names it).
+
+    Parameters
+    ----------
+    spec : str
+        The ``fmu`` value.
+    comp : dict
+        The component's table (``fmi_version``, ``kind``).
+    base : Path
+        The folder of the scenario file.
+    where : str
+        Start of the message.
+    """
     if not spec.lower().endswith(".fmu"):
         builtin = plugins.builtin_fmus()
         try:
@@ -74,6 +86,25 @@ def check_parameter(
     one value of each Python type in ``values`` (``cosim.engine.fmi.fmu.FMUComponent``'s
     own check).  Block: a constructor parameter, unless it takes ``**kwargs``.
     ``where`` starts the message (the sweep file, table and key).
+
+    Parameters
+    ----------
+    comp : str
+        The component's name.
+    spec : dict
+        Its ``[components.<comp>]`` table.
+    name : str
+        The parameter (an FMU variable or a constructor parameter).
+    values : sequence
+        The values it will take (one of each type is checked).
+    base_dir : Path
+        The scenario's folder (relative FMU paths).
+    where : str
+        Start of the message.
+    archives : dict, optional
+        Checked archives by path, shared between calls.
+    search : sequence of path
+        Folders looked in for a user block's module.
     """
     archives = {} if archives is None else archives
     if "fmu" in spec:
@@ -138,6 +169,13 @@ def block_parameters(block: str, search: Sequence[str | Path] = ()) -> tuple[str
     python_path``).  A block that cannot be looked at here (an unknown name, a
     module not found, a class whose constructor it cannot see) gives None: the
     run reports it with its own message.
+
+    Parameters
+    ----------
+    block : str
+        The scenario's ``block`` value (a kind or ``"module:Class"``).
+    search : sequence of path
+        Folders looked in for a user module before ``sys.path``.
     """
     if block in blocks.BUILTIN:
         return f"block {block}", _signature_names(blocks.BUILTIN[block])
@@ -206,6 +244,19 @@ def fmu_archive(
     variables are those of the built-in it varies, since both come from the
     same generator (``fmus.lti``), whose variable names do not depend on the
     section coefficients.
+
+    Parameters
+    ----------
+    ref : str
+        The ``fmu`` value, a built-in name (with ``@`` variant) or a path.
+    spec : dict
+        The component's table (``fmi_version``, ``kind``).
+    base_dir : Path
+        The scenario's folder.
+    where : str
+        Start of the message.
+    archives : dict
+        Checked archives by path, filled here.
     """
     from cosim.engine.fmi.archive import check_fmu_archive
 

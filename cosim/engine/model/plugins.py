@@ -132,7 +132,15 @@ def register_table(
 
 
 def register_fmu_form(name: str, form: Hook) -> None:
-    """Let ``cosim export-ssp`` write ``block = "name"`` as one of the built-in FMUs (see FMU_FORMS)."""
+    """Let ``cosim export-ssp`` write ``block = "name"`` as one of the built-in FMUs (see FMU_FORMS).
+
+    Parameters
+    ----------
+    name : str
+        The block kind.
+    form : callable or str
+        ``form(params, h, base, where)``, or its import path ``"module:name"``.
+    """
     FMU_FORMS[name] = form
 
 

@@ -532,6 +532,13 @@ def record_everything(scenario: Scenario, components: dict[str, Any]) -> Scenari
     What fmpy's ``simulate_fmu`` does without an output list: a scenario that names nothing to
     record still leaves its signals on disk (run.json shows the table it got).  The aliases keep
     the component's name, so ``plant.y`` (G[u]) is never mistaken for the measured y of eq. (1).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario without ``[record]``.
+    components : dict
+        Its loaded components, name -> component.
     """
     d = scenario.to_dict()
     for cname, c in components.items():

@@ -109,7 +109,13 @@ def run_folder(scenario: Any, out_dir: str | os.PathLike | None = None) -> Path:
 
 
 def scenario_identity(source: str) -> str:
-    """What makes two runs "the same scenario": its file, as an absolute path (``<dict>`` as is)."""
+    """What makes two runs "the same scenario": its file, as an absolute path (``<dict>`` as is).
+
+    Parameters
+    ----------
+    source : str
+        A scenario's source: a file path, or ``<...>`` when built in Python.
+    """
     return source if source.startswith("<") else str(Path(source).resolve())
 
 
@@ -119,6 +125,15 @@ def refuse_other_scenario(folder: str | os.PathLike, source: str, name: str) -> 
     The same scenario file (or, built in Python, the same ``[run] name``) may rerun into its own
     folder: that is the quick iteration of ``--set`` changes.  The caller skips this check to
     overwrite (``cosim run --overwrite``, ``cosim.simulate(..., overwrite=True)``).
+
+    Parameters
+    ----------
+    folder : path-like
+        The run folder about to be written.
+    source : str
+        The scenario's source (file path or ``<dict>``).
+    name : str
+        The scenario's ``[run] name``.
     """
     meta = Path(folder) / RUN_JSON
     if not meta.is_file():

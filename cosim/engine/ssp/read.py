@@ -216,7 +216,13 @@ class Reader:
         )
 
     def report_hints(self, node: Node | None) -> dict[str, Any]:
-        """The ``[report]`` table an export kept in our annotation (``cosim:Report json=...``)."""
+        """The ``[report]`` table an export kept in our annotation (``cosim:Report json=...``).
+
+        Parameters
+        ----------
+        node : Node or None
+            The SSD's ``System`` element.
+        """
         if node is None:
             return {}
         for anns in node.findall("ssd:Annotations") + node.findall("ssc:Annotations"):
