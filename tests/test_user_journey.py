@@ -26,6 +26,7 @@ def _cosim(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
 
 # --- item 1: one rule for relative paths; `cosim examples` gives the templates -------------------------
 
+@pytest.mark.process
 def test_1_examples_copy_the_bring_your_own_plant_templates_first(tmp_path):
     p = _cosim("examples", "ex", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
@@ -37,6 +38,7 @@ def test_1_examples_copy_the_bring_your_own_plant_templates_first(tmp_path):
     assert "thirdparty_plant.toml" in p.stdout.splitlines()[-1]
 
 
+@pytest.mark.process
 def test_1_a_model_json_path_is_relative_to_the_scenario_and_the_message_says_so(tmp_path):
     """The README recipe's mistake (G0 written relative to the shell's folder) gets the fix in the message."""
     model = tmp_path / "runs" / "id" / "model.json"
@@ -57,6 +59,7 @@ def test_1_a_model_json_path_is_relative_to_the_scenario_and_the_message_says_so
     assert p.returncode == 0, p.stderr
 
 
+@pytest.mark.process
 def test_1_a_missing_fmu_file_names_the_absolute_path_tried(tmp_path):
     text = (ROOT / "scenarios/thirdparty_plant.toml").read_text()
     (tmp_path / "sub").mkdir()
@@ -108,6 +111,7 @@ def test_4_set_returns_a_new_scenario_and_leaves_the_first_unchanged():
     assert len(frozen.data["events"]) == len(n30.data["events"]) + 1
 
 
+@pytest.mark.process
 def test_4_a_wrong_type_in_the_toml_is_a_message_not_a_conversion_error(tmp_path):
     text = (ROOT / "scenarios/paper_fig5.toml").read_text().replace("N = 50 ", 'N = "ten" ', 1)
     assert 'N = "ten"' in text
@@ -138,6 +142,7 @@ def short_runs(tmp_path_factory):
     return out
 
 
+@pytest.mark.process
 def test_3_compare_raises_when_the_signal_is_in_no_run(short_runs):
     with pytest.raises(cosim.UserError, match=r"signal 'los' was recorded by none of the runs.*recorded: "):
         cosim.compare([short_runs[10], short_runs[25]], signal="los")
@@ -147,6 +152,7 @@ def test_3_compare_raises_when_the_signal_is_in_no_run(short_runs):
     assert "Traceback" not in p.stderr
 
 
+@pytest.mark.process
 def test_3_compare_warnings_point_at_the_callers_line_and_speak_python(short_runs):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -160,6 +166,8 @@ def test_3_compare_warnings_point_at_the_callers_line_and_speak_python(short_run
 
 # --- item 2: identify writes the whole check by default; cosim.identify exists ------------------------
 
+@pytest.mark.slow
+@pytest.mark.process
 def test_2_identify_writes_the_full_check_by_default_and_eq9_is_a_number(tmp_path):
     p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "1:600",
                "--out", "id", cwd=tmp_path)
@@ -174,6 +182,7 @@ def test_2_identify_writes_the_full_check_by_default_and_eq9_is_a_number(tmp_pat
     assert 0 < value < 1.0  # ||S||_1 v0 with v0 = 0.05: a bound near the noise level, not inf or nan
 
 
+@pytest.mark.slow
 def test_2_cosim_identify_in_python(tmp_path):
     ident = cosim.identify("NominalPlant3", "u", "y", out_dir=tmp_path / "id", band=(1.0, 600.0),
                            frequencies=[37.3, 111.9], N=20, lam=200.0)
@@ -201,6 +210,8 @@ def _short(tmp_path: Path, name: str, drop_record: bool = False) -> Path:
     return path
 
 
+@pytest.mark.slow
+@pytest.mark.process
 def test_5_without_record_every_output_is_recorded_and_the_report_claims_no_figure(tmp_path):
     sc = _short(tmp_path, "paper_fig5", drop_record=True)
     p = _cosim("run", str(sc), "--set", "run.stop=0.3", "--out", "runs/all", "--no-progress", cwd=tmp_path)
@@ -218,6 +229,8 @@ def test_5_without_record_every_output_is_recorded_and_the_report_claims_no_figu
     assert "no figures of the output: no run recorded it" in (out / "summary.md").read_text()
 
 
+@pytest.mark.slow
+@pytest.mark.process
 def test_5_every_figure_the_report_announces_is_on_disk(short_runs, tmp_path):
     p = _cosim("report", str(short_runs[10]), str(short_runs["no_y"]), "--out", str(tmp_path / "r"))
     assert p.returncode == 0, p.stderr
@@ -231,6 +244,8 @@ def test_5_every_figure_the_report_announces_is_on_disk(short_runs, tmp_path):
 
 # --- item 6: no silent overwrite of another scenario's run; reports next to the runs -------------------
 
+@pytest.mark.slow
+@pytest.mark.process
 def test_6_a_run_of_another_scenario_is_not_overwritten_without_overwrite(tmp_path):
     a, b = _short(tmp_path, "paper_fig5"), _short(tmp_path, "nominal_plant")
     args = ("--set", "run.stop=0.2", "--out", "runs/x", "--no-progress")
@@ -253,6 +268,7 @@ def test_6_a_run_of_another_scenario_is_not_overwritten_without_overwrite(tmp_pa
     assert p.returncode == 2 and "another scenario" in p.stderr, p.stderr
 
 
+@pytest.mark.process
 def test_6_report_defaults_to_a_folder_next_to_the_runs(short_runs, tmp_path):
     p = _cosim("report", str(short_runs[10]), str(short_runs[25]), "--no-robustness", "--no-figures",
                cwd=tmp_path)
@@ -263,6 +279,7 @@ def test_6_report_defaults_to_a_folder_next_to_the_runs(short_runs, tmp_path):
 
 # --- item 7: export-ssp keeps the [report] hints ---------------------------------------------------------
 
+@pytest.mark.process
 def test_7_exported_ssp_keeps_the_report_hints(tmp_path):
     src = ROOT / "scenarios/paper_fig5_fmu.toml"
     p = _cosim("export-ssp", str(src), str(tmp_path / "f.ssp"))
@@ -274,6 +291,7 @@ def test_7_exported_ssp_keeps_the_report_hints(tmp_path):
 
 # --- item 9: the small things -------------------------------------------------------------------------
 
+@pytest.mark.process
 def test_9_inspect_messages_name_no_scenario_and_list_the_builtins_once(tmp_path):
     p = _cosim("inspect", "nosuch.fmu", cwd=tmp_path)
     assert p.returncode == 2 and "scenario" not in p.stderr and str(tmp_path / "nosuch.fmu") in p.stderr
@@ -281,6 +299,7 @@ def test_9_inspect_messages_name_no_scenario_and_list_the_builtins_once(tmp_path
     assert p.returncode == 2 and p.stderr.count("BeamPlant19") == 1, p.stderr
 
 
+@pytest.mark.process
 def test_9_run_help_names_what_runs():
     p = _cosim("run", "--help")
     assert ".ssp" in p.stdout and "--overwrite" in p.stdout
@@ -301,12 +320,15 @@ def test_8_decimation_keeps_the_windows_end_and_every_extreme():
     assert tt.max() == t[-1] and xx.max() == x.max() == x[-1] and xx.min() == x.min()
 
 
+@pytest.mark.process
 def test_8_a_window_outside_every_run_is_an_error(short_runs, tmp_path):
     p = _cosim("plot", str(short_runs[10]), "--window", "50:60", "--out", str(tmp_path / "p.png"))
     assert p.returncode == 2 and "holds no sample of any run" in p.stderr, p.stderr
     assert not (tmp_path / "p.png").exists()
 
 
+@pytest.mark.slow
+@pytest.mark.process
 def test_7_export_writes_the_adaptive_controller_block_as_its_fmu_with_g0_from_the_model(tmp_path):
     import numpy as np
     import pandas as pd
@@ -341,6 +363,7 @@ def test_7_export_writes_the_adaptive_controller_block_as_its_fmu_with_g0_from_t
     np.testing.assert_allclose(b["u"], a["u"], rtol=0, atol=1e-9 * np.abs(a["u"]).max())
 
 
+@pytest.mark.process
 def test_8_report_header_names_runs_plant_g0_and_date(short_runs, tmp_path):
     html_path = cosim.report([short_runs[10], short_runs[25]], tmp_path / "r", robustness=False,
                              figures=False)
@@ -350,6 +373,7 @@ def test_8_report_header_names_runs_plant_g0_and_date(short_runs, tmp_path):
     assert "<title>Report: n10, n25</title>" in html_path.read_text()
 
 
+@pytest.mark.process
 def test_9_help_shows_no_rest_markup():
     for cmd in ("examples", "report", "run", "compare"):
         p = _cosim(cmd, "--help")
@@ -364,6 +388,7 @@ def test_9_the_public_api_lists_compare_plot_export_csv_identify_and_not_sys():
     assert not hasattr(cosim, "sys")
 
 
+@pytest.mark.process
 def test_6_an_ssp_in_another_folder_runs_from_here(tmp_path):
     (tmp_path / "out").mkdir()
     src = str(ROOT / "scenarios/paper_fig5_fmu.toml")
