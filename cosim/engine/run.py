@@ -140,19 +140,61 @@ def probe_steps(system: System, model_exchange: bool = False) -> None:
         c.probe(run["start"], run["stop"], run["step"], ports)
 
 
+class _Loop:
+    """Where the chunk loop is: the step reached, the rows in the recorder's buffer, the loop's time."""
+
+    def __init__(self) -> None:
+        self.n_done = 0
+        self.r = 0  # rows in the recorder's buffer, not yet flushed
+        self.loop_time = 0.0  # inside the compiled loop only: the per-step cost, without loading or compiling
+        self.c0: float | None = None  # when the running chunk of steps started
+
+
 def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]) -> RunResult:
-    scenario = system.scenario
-    run = scenario.run
-    t0, h, k = run["start"], run["step"], run["record_every"]
-    n_total = int(round((run["stop"] - t0) / h))
-    aliases = [a for a, _, _ in system.records]  # an array records a column per element
+    """The run proper: open the recorder, drive the plan, record how it ended (never raises for a failure)."""
     started = runfolder.now()
     tic = time.perf_counter()
+    opened = _open_recorder(system, out, started, context)
+    if isinstance(opened, RunResult):
+        return opened
+    recorder = opened
+    plan, not_native = make_plan(system, recorder)   # the C loop where every part has a native form
+    context.setdefault("run_json", {}).update(engine=plan.engine,
+                                              **({"engine_note": not_native} if not_native else {}))
+    loop = _Loop()
+    status, message = "ok", ""
+    old_term = _trap_sigterm()
+    try:
+        _run_loop(system, plan, recorder, loop, progress)
+    except BaseException as exc:  # every way the loop can end early keeps the rows it recorded
+        status, message = _ended_by(exc, system, plan, loop)
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+        status, message = _close(system, plan, recorder, loop.r, status, message)
+    wall = time.perf_counter() - tic
+    try:
+        extra = {"loop_time": loop.loop_time}
+        _write_run_json(out, system, status, message, wall, loop.n_done, started, context, extra)
+    except SimulationError as exc:
+        if status != "failed":
+            status, message = "failed", str(exc)
+    return RunResult(status, out, message, wall, loop.n_done)
+
+
+def _open_recorder(system: System, out: Path, started: str, context: dict[str, Any]) -> Recorder | RunResult:
+    """Write the "running" run.json, drop the previous run's signals, open the recorder.
+
+    A full disk here ends the run "failed" before the first step (the returned RunResult).
+    """
+    aliases = [a for a, _, _ in system.records]  # an array records a column per element
     try:
         # run.json first: a process that dies from here on leaves a folder recover_run understands
         _write_run_json(out, system, "running", "", 0.0, 0, started, context)
+        # the previous run's signals are not this run's: a run that records nothing must not show them
+        runfolder.remove_results(out, run_json=False)
         columns = system.record_columns()  # each recorded port's type and unit
-        recorder = Recorder(
+        return Recorder(
             out / runfolder.SIGNALS,
             aliases,
             types=[t for _, t, _ in columns],
@@ -162,27 +204,29 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
         system.free()
         with contextlib.suppress(OSError):
             _write_run_json(out, system, "failed", str(exc), 0.0, 0, started, context)
-        return RunResult("failed", out, str(exc), time.perf_counter() - tic, 0)
-    plan, not_native = make_plan(system, recorder)   # the C loop where every part has a native form
-    context.setdefault("run_json", {}).update(engine=plan.engine,
-                                              **({"engine_note": not_native} if not_native else {}))
+        return RunResult("failed", out, str(exc), 0.0, 0)
+
+
+def _run_loop(system: System, plan: Plan, recorder: Recorder, loop: _Loop, progress: bool) -> None:
+    """Instantiate the FMUs, bind the plan and step it in chunks from the first step to the last.
+
+    Chunk boundaries do not change results (the compiled loop is the same), only how often the
+    events, the progress bar and the time-based flush are looked at.
+    """
+    scenario = system.scenario
+    run = scenario.run
+    t0, h, k = run["start"], run["step"], run["record_every"]
+    n_total = int(round((run["stop"] - t0) / h))
     events = manipulator.schedule(scenario.data["events"], t0, h)
-    status, message, n_done = "ok", "", 0
-    bar = None
-    loop_time = 0.0  # inside the compiled loop only: the per-step cost, without loading or compiling
-    r = 0
-    c0 = None  # when the running chunk of steps started
-    old_term = _trap_sigterm()
+    for name, c in system.fmus().items():
+        if _component_hook is not None:
+            _component_hook(name)
+        c.instantiate(t0, run["stop"])
+    plan.bind()
+    if _plan_hook is not None:
+        _plan_hook(plan)
+    bar = SimProgress(t0, run["stop"], scenario.name) if progress else None
     try:
-        for name, c in system.fmus().items():
-            if _component_hook is not None:
-                _component_hook(name)
-            c.instantiate(t0, run["stop"])
-        plan.bind()
-        if _plan_hook is not None:
-            _plan_hook(plan)
-        if progress:
-            bar = SimProgress(t0, run["stop"], scenario.name)
         cap = recorder.capacity
         chunk = 1000  # grows to _CHUNK within a few calls when the FMUs are fast
         n = 0
@@ -191,64 +235,72 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
             for ev in events.get(n, ()):
                 manipulator.apply(system, ev)
             if n == n_total:
-                if r >= cap:
-                    recorder.flush(r)
-                    r = 0
+                if loop.r >= cap:
+                    recorder.flush(loop.r)
+                    loop.r = 0
                 if n_total % k == 0:
-                    r = plan.final_point(n, r)
-                n_done = n
-                break
+                    loop.r = plan.final_point(n, loop.r)
+                loop.n_done = n
+                return
             nxt = min(s for s in stops if s > n)
             first_rec = -(-n // k)  # ceil(n / k): index of the next recorded point
-            n1 = min(nxt, n + chunk, (first_rec + cap - r) * k)
+            n1 = min(nxt, n + chunk, (first_rec + cap - loop.r) * k)
             if n1 <= n:
-                recorder.flush(r)
-                r = 0
+                recorder.flush(loop.r)
+                loop.r = 0
                 continue
-            c0 = time.perf_counter()
-            r = plan.run_steps(n, n1, r)
-            dt = time.perf_counter() - c0
-            loop_time += dt
-            # chunk boundaries do not change results (the loop is the same), only how often we look up
+            loop.c0 = time.perf_counter()
+            loop.r = plan.run_steps(n, n1, loop.r)
+            dt = time.perf_counter() - loop.c0
+            loop.c0 = None
+            loop.loop_time += dt
             if dt > _CHUNK_WALL and chunk > 64:
                 chunk //= 2
             elif dt < 0.2 * _CHUNK_WALL and chunk < _CHUNK and n1 - n == chunk:
                 chunk = min(_CHUNK, 2 * chunk)
             if bar is not None:
                 bar.update(t0 + n1 * h)
-            n = n1
-            n_done = n
-            if r >= cap or (r and recorder.due()):
-                recorder.flush(r)
-                r = 0
-    except Terminated as exc:  # the model ended the run (terminateSimulation): a normal end, rows kept
-        r = getattr(exc, "cosim_rows", r)
-        n_done = getattr(exc, "cosim_step", n_done)
-        status = "terminated"
-        if c0 is not None:  # the chunk the model ended counts as loop time
-            loop_time += time.perf_counter() - c0
-        when = "in its step from" if exc.in_step else "at"
-        message = (f"component {exc.component!r} requested terminateSimulation {when} t = {exc.t:.9g} s; "
-                   f"recorded up to t = {t0 + n_done * h:.9g} s")
-    except StepFailure as exc:
-        r = getattr(exc, "cosim_rows", r)
-        n_done = getattr(exc, "cosim_step", n_done)
-        status, message = "failed", describe_failure(system, plan.names, exc)
-    except SimulationError as exc:
-        status, message = "failed", str(exc)
-    except KeyboardInterrupt as exc:
-        r = getattr(exc, "cosim_rows", r)
-        n_done = getattr(exc, "cosim_step", n_done)
-        status, message = "interrupted", f"interrupted at t = {t0 + n_done * h:.9g} s"
-    except Exception as exc:  # a block raising, a solver error: the run failed, results so far are kept
-        r = getattr(exc, "cosim_rows", r)
-        n_done = getattr(exc, "cosim_step", n_done)
-        status, message = "failed", f"{type(exc).__name__} at t = {t0 + n_done * h:.9g} s: {exc}"
+            n = loop.n_done = n1
+            if loop.r >= cap or (loop.r and recorder.due()):
+                recorder.flush(loop.r)
+                loop.r = 0
     finally:
-        if old_term is not None:
-            signal.signal(signal.SIGTERM, old_term)
         if bar is not None:
             bar.close()
+
+
+def _ended_by(exc: BaseException, system: System, plan: Plan, loop: _Loop) -> tuple[str, str]:
+    """The run's status and message for the exception that ended the loop; ``loop`` gets its rows.
+
+    The plan attaches the rows in the buffer and the step reached to whatever it raises
+    (``cosim_rows``, ``cosim_step``): with them no recorded row is lost, whatever the exception,
+    also ``SystemExit`` from a block or a ``BaseException`` of its own.
+    """
+    run = system.scenario.run
+    loop.r = getattr(exc, "cosim_rows", loop.r)
+    loop.n_done = getattr(exc, "cosim_step", loop.n_done)
+    t = run["start"] + loop.n_done * run["step"]
+    if isinstance(exc, Terminated):  # the model ended the run (terminateSimulation): a normal end, rows kept
+        if loop.c0 is not None:  # the chunk the model ended counts as loop time
+            loop.loop_time += time.perf_counter() - loop.c0
+        when = "in its step from" if exc.in_step else "at"
+        return "terminated", (f"component {exc.component!r} requested terminateSimulation {when} "
+                              f"t = {exc.t:.9g} s; recorded up to t = {t:.9g} s")
+    if isinstance(exc, StepFailure):
+        return "failed", describe_failure(system, plan.names, exc)
+    if isinstance(exc, SimulationError):
+        return "failed", str(exc)
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted", f"interrupted at t = {t:.9g} s"
+    # a block raising (also SystemExit or its own BaseException), a solver error: failed, rows kept
+    detail = f": {exc}" if str(exc) else ""
+    return "failed", f"{type(exc).__name__} at t = {t:.9g} s{detail}"
+
+
+def _close(system: System, plan: Plan, recorder: Recorder, r: int, status: str,
+           message: str) -> tuple[str, str]:
+    """Flush the last rows, close the recorder, the plan and the FMUs; a full disk fails the run."""
+    try:
         try:
             recorder.flush(r)  # idempotent: rows a flush interrupted by a signal wrote are not written twice
         except SimulationError as exc:  # the disk is full: the loop's own failure comes first
@@ -259,17 +311,10 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
         except SimulationError as exc:
             if status != "failed":
                 status, message = "failed", str(exc)
-        finally:
-            plan.close()
+    finally:
+        plan.close()
         system.free()
-    wall = time.perf_counter() - tic
-    try:
-        extra = {"loop_time": loop_time}
-        _write_run_json(out, system, status, message, wall, n_done, started, context, extra)
-    except SimulationError as exc:
-        if status != "failed":
-            status, message = "failed", str(exc)
-    return RunResult(status, out, message, wall, n_done)
+    return status, message
 
 
 def _trap_sigterm():

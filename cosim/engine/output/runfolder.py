@@ -193,15 +193,54 @@ def now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
+#: the temporary files of this package's atomic writes in a run folder (``.run.json.<pid>.tmp``, ...)
+_OUR_TMP = re.compile(r"\.(?:run\.json|signals\.parquet)\.\d+\.tmp")
+
+
 def remove_working_files(run_dir: str | os.PathLike) -> None:
-    """Remove what a previous run left in the folder (the caller holds its lock)."""
+    """Remove what a previous run left in the folder (the caller holds its lock).
+
+    Only this package's own files: the recorder's working files, ``crash.log`` and the atomic
+    writes' temporary files (``.run.json.<pid>.tmp``; a user's ``.notes.tmp`` stays).  A folder
+    without ``run.json`` that holds a file of a run folder's names (``signals.parquet``,
+    ``crash.log``, ...) is not a run folder: ``UserError`` (exit 2) instead of overwriting it.
+    """
     d = Path(run_dir)
+    if not (d / RUN_JSON).is_file():  # not a run folder (yet): files with our names are the user's
+        theirs = [n for n in (SIGNALS, CRASH_LOG, STREAM, TAIL, STRINGS) if os.path.lexists(d / n)]
+        if theirs:
+            raise UserError(
+                f"--out {d}: the folder holds {theirs[0]} but no {RUN_JSON}, so it is not a run folder "
+                f"and a run would overwrite that file; move it or choose another --out."
+            )
     for name in (STREAM, TAIL, STRINGS, CRASH_LOG):
         with contextlib.suppress(OSError):
             (d / name).unlink()
     for p in d.glob(".*.tmp"):
+        if _OUR_TMP.fullmatch(p.name):
+            with contextlib.suppress(OSError):
+                p.unlink()
+
+
+def remove_results(run_dir: str | os.PathLike, run_json: bool = True) -> None:
+    """Remove the previous run's results (``signals.parquet``, and ``run.json`` unless told not to).
+
+    A new run into the folder calls this as it starts: what the folder then holds is the new run's,
+    also when the new run ends before it recorded anything.
+    """
+    d = Path(run_dir)
+    for name in (SIGNALS, *((RUN_JSON,) if run_json else ())):
         with contextlib.suppress(OSError):
-            p.unlink()
+            (d / name).unlink()
+
+
+def file_id(path: str | os.PathLike) -> tuple[int, int, int] | None:
+    """Which file ``path`` is (device, inode, mtime), or None: an atomic rewrite gives a new one."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino, st.st_mtime_ns)
 
 
 # --- the lock --------------------------------------------------------------------------------------

@@ -589,13 +589,14 @@ def run_isolated(
             return run_isolated(scenario, out, progress, timeout, log, mode, preload, threads, lock=False)
     out = runfolder.prepare_folder(runfolder.run_folder(scenario, out_dir))
     runfolder.remove_working_files(out)
+    previous = runfolder.file_id(out / runfolder.RUN_JSON)  # a previous run's, if any
     op = {"op": "run", "scenario": scenario, "out": str(out), "progress": progress}
     if mode is None:
         mode = default_mode()
     if mode == "direct":
         warm_up(scenario)
     res = _supervise(op, timeout, Path(log) if log else None, mode, preload, threads)
-    return _run_result(scenario, out, res, timeout)
+    return _run_result(scenario, out, res, timeout, previous)
 
 
 def run_scenario_isolated(
@@ -614,8 +615,14 @@ def run_scenario_isolated(
     return run_isolated(scenario, out_dir, progress=progress, timeout=timeout)
 
 
-def _run_result(scenario: Any, out: Path, res: Outcome, timeout: float | None) -> RunResult:
-    """The run's result from how its child ended; the folder always ends up saying the same."""
+def _run_result(
+    scenario: Any, out: Path, res: Outcome, timeout: float | None, previous: tuple | None = None
+) -> RunResult:
+    """The run's result from how its child ended; the folder always ends up saying the same.
+
+    ``previous`` identifies the run.json a previous run left (:func:`runfolder.file_id`): a child
+    that died before it wrote its own must not be reported by the previous run's record.
+    """
     kind, value = res.reply if res.reply is not None else (None, None)
     if res.stopped is not None:
         why = "interrupted" if res.stopped == "interrupted" else f"timed out after {timeout:g} s"
@@ -643,7 +650,7 @@ def _run_result(scenario: Any, out: Path, res: Outcome, timeout: float | None) -
     rec = runfolder.recover_run(out, -rc if rc < 0 else None, rc if rc >= 0 else None, res.wall)
     if rec is not None:
         return rec
-    doc = runfolder.read_run_json(out)
+    doc = runfolder.read_run_json(out) if runfolder.file_id(out / runfolder.RUN_JSON) != previous else {}
     if doc.get("status") not in (None, "running"):  # died after its folder was complete: that is the result
         return RunResult(doc["status"], out, doc.get("message", ""), doc.get("wall_time", res.wall),
                          doc.get("steps", 0))
@@ -682,7 +689,8 @@ def _restate(out: Path, value: RunResult, status: str, why: str) -> RunResult:
 
 
 def _early_end(scenario: Any, out: Path, status: str, message: str, wall: float) -> RunResult:
-    """run.json of a run whose child ended before it wrote one."""
+    """run.json of a run whose child ended before it wrote one (a previous run's results go)."""
+    runfolder.remove_results(out)
     doc = {
         "scenario": scenario.to_dict(),
         "status": status,

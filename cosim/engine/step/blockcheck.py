@@ -11,7 +11,8 @@ cost microseconds per step, so :func:`guard` checks in three cheap places:
 2. after every chunk of steps, one vectorized ``isfinite`` over the recorded
    rows of block outputs and over the bus slots of every block output (a NaN
    that is not recorded also reaches the bus, and from there the FMUs);
-3. an exception raised in a block's code becomes a failure naming the
+3. an exception raised in a block's code (also ``SystemExit``: a block does not end the run's
+   process) becomes a failure naming the
    component, the method, and the last frames of the user's own file.
 
 Each becomes a :class:`cosim.engine.errors.StepFailure`, which the run reports
@@ -108,7 +109,9 @@ class _Guard:
                 n0 += 1
             if n1 > n0:
                 r = self.fast_steps(n0, n1, r)
-        except Exception as exc:
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:  # also a block's sys.exit() or its own BaseException: a failure
             raise self._from_exception(exc) from exc
         self._check(r0, r, n1)
         return r
@@ -117,7 +120,9 @@ class _Guard:
         r0 = r
         try:
             r = self.fast_final(n, r)
-        except Exception as exc:
+        except KeyboardInterrupt:
+            raise
+        except BaseException as exc:
             raise self._from_exception(exc) from exc
         self._check(r0, r, n)
         return r
@@ -166,7 +171,7 @@ class _Guard:
         return f"non-finite output {port} ({x}) from {type(c).__name__}.{meth}; a block must return finite " \
                f"floats ({PROTOCOL})"
 
-    def _from_exception(self, exc: Exception) -> BaseException:
+    def _from_exception(self, exc: BaseException) -> BaseException:
         """An exception raised in a block's code -> StepFailure naming the component and its frames."""
         if isinstance(exc, StepFailure):
             return self._blame_block(exc)
