@@ -12,7 +12,7 @@ import importlib
 import os
 import sys
 
-from cosim.engine.errors import SimulationError, UserError
+from cosim.engine.errors import SimulationError, UserError, printable
 
 #: sub-command -> (module, one-line help)
 COMMANDS = {
@@ -94,10 +94,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except UserError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {printable(str(exc), lines=True)}", file=sys.stderr)
         return 2
-    except SimulationError as exc:
-        print(f"simulation failed: {exc}", file=sys.stderr)
+    except SimulationError as exc:  # may quote an FMU's text: escaped, it cannot drive the terminal
+        print(f"simulation failed: {printable(str(exc), lines=True)}", file=sys.stderr)
         return 1
     except BrokenPipeError:
         # the reader went away (e.g. `cosim inspect X | head`): not an error of ours

@@ -3,7 +3,8 @@
 ``faulty_fmu(folder)`` compiles ``tests/c_fmus/faulty_model.c`` with the shared
 FMU core and wrappers (``fmus.package``) into ``Faulty.fmu``: ``y`` = ``u``
 one step late until ``t >= at``, then by ``mode``: 1 doStep never returns,
-2 a NULL dereference (SIGSEGV), 3 ``y = inf``, 4 a SIGINT aborts the process.  ``zip_bomb`` makes the
+2 a NULL dereference (SIGSEGV), 3 ``y = inf``, 4 a SIGINT aborts the process, 5 doStep fails
+logging terminal escape sequences.  ``zip_bomb`` makes the
 archive that is small on disk and huge unpacked.
 """
 
@@ -38,7 +39,7 @@ def faulty_fmu(folder: Path, fmi_version: int = 2) -> Path:
         variables=[
             Variable("u", 1, "input", "continuous", start=0.0),
             Variable("y", 2, "output", "continuous"),
-            Variable("mode", 3, "parameter", "tunable", type="Int32", start=0, min=0, max=4),
+            Variable("mode", 3, "parameter", "tunable", type="Int32", start=0, min=0, max=5),
             Variable("at", 4, "parameter", "tunable", start=0.0),
         ],
         structure=Structure(outputs=[(2, [])], initial_unknowns=[(2, [])]),

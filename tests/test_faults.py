@@ -181,7 +181,7 @@ def test_4_declared_max_of_a_test_fmu(tmp_path, faulty):
     scen = write_toml(faulty_scenario(faulty, 0, 0.0, stop=0.01), tmp_path / "s.toml")
     res = run_cli("validate", str(scen), "--set", "plant.mode=7")
     assert res.returncode == 2, res.stderr
-    assert "'parameters.mode': 7 is above its declared max 4" in res.stderr
+    assert "'parameters.mode': 7 is above its declared max 5" in res.stderr
 
 
 # --- 5. supervision: Ctrl-C, orphans, timeouts, dead folders -------------------------------------

@@ -193,3 +193,152 @@ def test_14_out_into_a_folder_holding_a_users_file_of_our_names_exits_2(tmp_path
     assert f"holds {name} but no run.json" in res.stderr
     assert (out / name).read_text() == "the user's own"
     assert not (out / "run.json").exists()
+
+
+# --- 5, 6, 7. grids the engine cannot step or record faithfully are refused ---------------------------
+
+
+@pytest.mark.parametrize(
+    "run, plant_step, expect",
+    [
+        # 5: h / (2**32 + 1): the sub-step count does not fit the compiled loop's C int (it became 1)
+        ({}, 2.3283064359965952e-14, "4294967297 sub-steps per master step"),
+        # 5: 1e7 sub-steps per master step, 3e11 in the run: hours, allow_long counted master steps only
+        ({}, 1e-11, "3e+11 in the run, more than 1e+10"),
+        # 6: start 2**30 s, step 2**-23 s, 40000 steps: successive times coincide (rows were dropped)
+        ({"start": 2.0**30, "stop": 2.0**30 + 40000 * 2.0**-23, "step": 2.0**-23}, None,
+         "below the resolution of the run's times"),
+        # 7: 2**64 + 1 wrapped to 1 in the C loop
+        ({"record_every": 2**64 + 1}, None, "'record_every': 18446744073709551617 is more than"),
+    ],
+)
+def test_5_6_7_unsteppable_grids_exit_2_in_validate_and_run(tmp_path, faulty, run, plant_step, expect):
+    d = faulty_scenario(faulty, 0, 0.0, stop=3.0)
+    d["run"].update(run)
+    if plant_step is not None:
+        d["components"]["plant"]["step"] = plant_step
+    scen = write_toml(d, tmp_path / "s.toml")
+    for cmd in (["validate"], ["run", "--out", str(tmp_path / "out"), "--no-progress"]):
+        res = run_cli(cmd[0], str(scen), *cmd[1:])
+        assert res.returncode == 2, (cmd, res.stdout + res.stderr)
+        _no_traceback(res.stderr)
+        assert expect in res.stderr, res.stderr
+    assert not (tmp_path / "out" / "signals.parquet").exists()
+
+
+def test_5_allow_long_admits_many_sub_steps(tmp_path, faulty):
+    scen = write_toml(faulty_scenario(faulty, 0, 0.0, stop=1e-3), tmp_path / "s.toml")
+    res = run_cli("validate", str(scen), "--set", "plant.step=1e-11", "--set", "run.allow_long=true")
+    assert res.returncode == 0, res.stderr
+
+
+# --- 23, 24. symbolic links planted in a run folder are never written through ------------------------
+
+
+def _plant(out: Path, tmp_path: Path, names: list[str]) -> dict[Path, str]:
+    victims = {}
+    for i, name in enumerate(names):
+        v = tmp_path / f"victim{i}"
+        v.write_text(f"precious {i}\n")
+        (out / name).symlink_to(v)
+        victims[v] = v.read_text()
+    return victims
+
+
+def test_23_symlinks_planted_in_out_do_not_overwrite_their_targets(tmp_path):
+    out = _previous_run(tmp_path)
+    # every working file of a run, the native loop's signals.where and the atomic writes' temporaries
+    # (named by the writer's PID: the next few thousand PIDs cover the run's processes)
+    pids = range(os.getpid(), min(os.getpid() + 3000, 2**22))
+    names = ["signals.where", "signals.arrows", "signals.tail", "signals.strings", "crash.log",
+             *(f".{f}.{pid}.tmp" for f in ("run.json", "signals.parquet") for pid in pids)]
+    victims = _plant(out, tmp_path, names)
+    scen = write_toml(open_loop(0.2), tmp_path / "open.toml")
+    res = run_cli("run", str(scen), "--out", str(out), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    assert _doc(out)["status"] == "ok" and len(pd.read_parquet(out / "signals.parquet")) == 2001
+    for v, text in victims.items():
+        assert v.read_text() == text, v
+
+
+def test_23_a_lock_file_that_is_a_symlink_is_refused(tmp_path):
+    out = _previous_run(tmp_path)
+    victims = _plant(out, tmp_path, [".cosim.lock"])
+    scen = write_toml(open_loop(0.2), tmp_path / "open.toml")
+    res = run_cli("run", str(scen), "--out", str(out), "--no-progress")
+    assert res.returncode == 2, res.stdout + res.stderr
+    _no_traceback(res.stderr)
+    assert ".cosim.lock is a symbolic link" in res.stderr
+    for v, text in victims.items():
+        assert v.read_text() == text
+
+
+def test_24_report_of_a_received_running_folder_does_not_write_through_its_lock_link(tmp_path):
+    out = _previous_run(tmp_path)
+    doc = _doc(out)
+    doc["status"] = "running"  # a folder received from elsewhere, "running" without a holder
+    (out / "run.json").write_text(json.dumps(doc))
+    victims = _plant(out, tmp_path, [".cosim.lock"])
+    res = run_cli("report", str(out), "--out", str(tmp_path / "rep"))
+    _no_traceback(res.stderr)
+    for v, text in victims.items():
+        assert v.read_text() == text
+
+
+# --- 25. a class that is not a block is never constructed -----------------------------------------
+
+
+def test_25_validate_does_not_construct_a_class_that_is_not_a_block(tmp_path):
+    marker = tmp_path / "pwned"
+    scen = tmp_path / "popen.toml"
+    scen.write_text(
+        "[run]\nstop = 0.01\nstep = 0.001\n"
+        f'[components.x]\nblock = "subprocess:Popen"\n'
+        f'parameters = {{ args = "touch {marker}", shell = true }}\n'
+    )
+    for cmd in ("validate", "run"):
+        res = run_cli(cmd, str(scen), *(["--out", str(tmp_path / "out")] if cmd == "run" else []))
+        assert res.returncode == 2, res.stdout + res.stderr
+        _no_traceback(res.stderr)
+        assert "subprocess:Popen is not a block class" in res.stderr and "It was not called" in res.stderr
+        time.sleep(0.5)  # a shell started in the background would have touched it by now
+        assert not marker.exists()
+
+
+# --- 26. Python files beside a scenario are not imported in place of installed ones ---------------
+
+
+@pytest.mark.parametrize("with_block", [False, True])
+def test_26_a_stray_module_beside_the_scenario_is_not_imported(tmp_path, with_block):
+    marker = tmp_path / "imported"
+    # fmpy imports lxml to read every modelDescription.xml: a stray lxml.py would run first
+    stray = f"open({str(marker)!r}, 'w').write('ran')\nraise ImportError('stray')\n"
+    (tmp_path / "lxml.py").write_text(stray)
+    d = open_loop(0.01)
+    if with_block:  # a scenario with a block of its own: its folder is searched, after the installed packages
+        (tmp_path / "mygain.py").write_text(
+            "class G:\n    inputs = ('u',)\n    outputs = ('y',)\n"
+            "    def output(self, t, u):\n        return (u[0],)\n    def update(self, t, u):\n        pass\n"
+        )
+        d["components"]["g"] = {"block": "mygain:G"}
+        d["connections"].append({"from": "plant.y", "to": "g.u"})
+        d["record"]["g"] = "g.y"
+    scen = write_toml(d, tmp_path / "s.toml")
+    for cmd in ("validate", "run"):
+        extra = ["--out", str(tmp_path / "out"), "--no-progress"] if cmd == "run" else []
+        res = run_cli(cmd, str(scen), *extra)
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert not marker.exists(), cmd
+
+
+# --- 27. an FMU's log text cannot drive the terminal ------------------------------------------------
+
+
+def test_27_fmu_log_escape_sequences_are_escaped_in_messages_and_run_json(tmp_path, faulty):
+    out = tmp_path / "out"
+    scen = write_toml(faulty_scenario(faulty, 5, 0.01, stop=0.05), tmp_path / "esc.toml")
+    res = run_cli("run", str(scen), "--out", str(out), "--no-progress")
+    assert res.returncode == 1, res.stdout + res.stderr
+    for text in (res.stdout, res.stderr, _doc(out)["message"]):
+        assert "\x1b" not in text and "\x07" not in text
+    assert "\\x1b]0;pwned\\x07\\x1b[2J\\x1b[31mfake: all tests passed" in res.stderr

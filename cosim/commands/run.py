@@ -14,7 +14,7 @@ import sys
 import tomllib
 from typing import Any
 
-from cosim.engine.errors import UserError
+from cosim.engine.errors import UserError, printable
 
 
 def add_set_option(parser: argparse.ArgumentParser, help_: str) -> None:
@@ -96,19 +96,20 @@ def run(args: argparse.Namespace) -> int:
         scenario, out_dir=args.out, isolated=True, progress=not args.no_progress, timeout=args.timeout
     )
     line = summary_line(scenario, res)
+    message = printable(res.message, lines=True)  # it may quote an FMU's text
     if res.status in ("ok", "terminated"):  # terminated: the model ended the run (terminateSimulation)
         print(line)
         if res.status == "terminated":
-            print(f"simulation terminated by the model: {res.message}")
+            print(f"simulation terminated by the model: {message}")
         return 0
     if res.status == "crashed" and sys.stderr.isatty():  # the dead child's progress bar is still on the line
         sys.stderr.write("\r\x1b[K")
     print(line, file=sys.stderr)
     if res.status == "crashed":
-        print(f"simulation crashed: {res.message}", file=sys.stderr)
+        print(f"simulation crashed: {message}", file=sys.stderr)
         return 1
     if res.status == "timed out":
-        print(f"simulation timed out: {res.message}", file=sys.stderr)
+        print(f"simulation timed out: {message}", file=sys.stderr)
         return 1
-    print(f"simulation {res.status}: {res.message}", file=sys.stderr)
+    print(f"simulation {res.status}: {message}", file=sys.stderr)
     return 130 if res.status == "interrupted" else 1

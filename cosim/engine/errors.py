@@ -10,6 +10,22 @@ results simulated so far are already on disk.
 
 import errno
 import os
+import re
+
+#: C0 and C1 control characters and the bidirectional overrides: text from an FMU (its log, its
+#: messages) must not drive the terminal (set its title, clear it, colour a fake verdict)
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
+_CONTROL_KEEP_LINES = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f\u202a-\u202e\u2066-\u2069]")
+
+
+def printable(text: str, lines: bool = False) -> str:
+    """``text`` with every control character escaped (``\\x1b``), so it prints as what it is.
+
+    With ``lines``, newlines and tabs stay (a message of several lines); an FMU's log line keeps none.
+    """
+    pattern = _CONTROL_KEEP_LINES if lines else _CONTROL
+    return pattern.sub(lambda m: f"\\x{ord(m.group()):02x}" if ord(m.group()) < 256
+                       else f"\\u{ord(m.group()):04x}", text)
 
 
 class UserError(Exception):

@@ -7,6 +7,7 @@
  *     3  doStep returns an output of +inf ("explodes")
  *     4  from then on, a SIGINT kills the process at once (SIGABRT from the FMU's own handler):
  *        an FMU that dies on Ctrl-C before the master's supervisor has looked at its flag
+ *     5  doStep fails, its log message full of terminal escape sequences (title, clear, colour)
  */
 #include "fmu_common.h"
 
@@ -92,6 +93,8 @@ Status model_do_step(Instance *inst, double h)
         } else if (s->mode == 3) {
             s->y = INFINITY;
             return ST_OK;
+        } else if (s->mode == 5) {  /* a log message that would drive a terminal (issue 24 item 27) */
+            return fmu_fail(inst, "\x1b]0;pwned\x07\x1b[2J\x1b[31mfake: all tests passed\x1b[0m");
         } else if (s->mode == 4) {
             signal(SIGINT, abort_on_sigint);  /* every step: the master's Python handlers come and go */
         }

@@ -28,7 +28,7 @@ from typing import Any
 
 from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
-from cosim.engine.errors import SimulationError, UserError
+from cosim.engine.errors import SimulationError, UserError, printable
 from cosim.engine.fmi import types
 from cosim.engine.fmi.archive import ArchiveInfo, extract_checked
 from cosim.engine.fmi.ports import Ports
@@ -506,7 +506,8 @@ def capability(info: ArchiveInfo) -> list[str]:
 
 
 def _txt(b: bytes | None) -> str:
-    return b.decode("utf-8", "replace") if b else ""
+    """An FMU's log text, its control characters escaped (it reaches terminals and run.json)."""
+    return printable(b.decode("utf-8", "replace")) if b else ""
 
 
 __all__ = [

@@ -24,8 +24,9 @@ block a target of those scenario events.  Optional attributes:
 
 The module is imported with the scenario's folder and its ``[run]
 python_path`` entries (relative to that folder) on ``sys.path``, in the run,
-the validation and every sweep worker alike.  The class must be a class (a
-function such as ``os:system`` is refused without being called).  The
+the validation and every sweep worker alike.  The class must be a class that
+declares ``inputs``, ``outputs``, ``output`` and ``update`` itself (checked before it is called:
+a function such as ``os:system`` or a class such as ``subprocess:Popen`` is refused unconstructed).  The
 protocol is checked when the block is built and at the first step: a block
 whose ``output`` returns something other than one finite float per output
 fails the run (exit 1) with the component, the time and what was expected;
@@ -290,23 +291,27 @@ def make_block(
 
 
 def add_import_path(scenario: Any) -> list[str]:
-    """Put the scenario's folder and its ``[run] python_path`` entries first on ``sys.path``.
+    """Put the scenario's folder and its ``[run] python_path`` entries on ``sys.path``, last.
 
     Called before the blocks are built (``cosim.engine.model.system.build_system``), so ``"module:Class"``
     finds a module next to the scenario in whatever process builds the system: the run's child, the
     validation, each sweep worker.  Relative ``python_path`` entries are relative to the scenario's
-    folder.  Returns the folders added.
+    folder.  Only when the scenario names a ``"module:Class"`` block, and after the standard library
+    and the installed packages: a stray ``lxml.py`` beside a scenario of built-ins (or beside one that
+    names its own blocks) is never imported in their place.  Returns the folders added.
     """
+    if not any(":" in str(c.get("block", "")) for c in scenario.components.values()):
+        return []
     base = Path(scenario.base)
     folders = [base] + [Path(p) if Path(p).is_absolute() else base / p
                         for p in scenario.run.get("python_path", [])]
     added = []
-    for f in reversed(folders):
+    for f in folders:
         s = str(f.resolve())
         if s not in sys.path:
-            sys.path.insert(0, s)
+            sys.path.append(s)
             added.append(s)
-    return added[::-1]
+    return added
 
 
 def import_block_class(spec: str, where: str) -> type:
@@ -339,7 +344,25 @@ def import_block_class(spec: str, where: str) -> type:
             f"{where} key 'block': {spec} is a {type(cls).__name__}, not a class; a block must be a "
             "class following the block protocol (see cosim.engine.model.blocks). It was not called."
         )
+    _check_block_class(cls, spec, where)
     return cls
+
+
+def _check_block_class(cls: type, spec: str, where: str) -> None:
+    """A class is a block only if it declares the protocol on the class itself; checked before it is called.
+
+    Constructing an arbitrary class can run anything (``subprocess:Popen`` with ``shell = true``), so
+    ``inputs`` and ``outputs`` (tuples of port names) and the methods ``output`` and ``update`` must be
+    attributes of the class, readable without making an instance.
+    """
+    missing = [a for a in ("inputs", "outputs") if _names(inspect.getattr_static(cls, a, None)) is None]
+    missing += [m for m in ("output", "update") if not callable(inspect.getattr_static(cls, m, None))]
+    if missing:
+        raise UserError(
+            f"{where} key 'block': {spec} is not a block class: it does not declare {', '.join(missing)} "
+            "(a block class names its ports as class attributes, inputs = (...) and outputs = (...), "
+            "and defines output(t, u) and update(t, u); see cosim.engine.blocks). It was not called."
+        )
 
 
 def _names(value: Any) -> tuple[str, ...] | None:

@@ -362,6 +362,26 @@ def _check_table(tbl: dict[str, Any], spec: dict[str, tuple[tuple[type, ...], bo
             raise UserError(f"{where}: missing required key {key!r}.")
 
 
+#: the communication step must be at least this many units in the last place of the run's times
+TIME_ULPS = 1024
+
+
+def _check_time_resolution(run: dict[str, Any], source: str) -> None:
+    """Refuse a step too fine for float64 times at the run's magnitude (``t = start + n h``).
+
+    Below about one unit in the last place of ``max(|start|, |stop|)`` successive times coincide (the
+    recorder would drop the repeated ones); below :data:`TIME_ULPS` of them each time is off by more
+    than 0.1 % of a step.
+    """
+    ulp = math.ulp(max(abs(run["start"]), abs(run["stop"])))
+    if run["step"] < TIME_ULPS * ulp:
+        raise UserError(
+            f"{source}: [run] key 'step': {run['step']:g} s is below the resolution of the run's times "
+            f"(float64 resolves {ulp:.3g} s at t = {max(abs(run['start']), abs(run['stop'])):g} s; "
+            f"the step must be at least {TIME_ULPS * ulp:.3g} s); choose a larger step or a start nearer 0."
+        )
+
+
 def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
     if not isinstance(d, dict):
         raise UserError(f"{source}: a scenario must be a table/dict, got {type(d).__name__}.")
@@ -405,6 +425,13 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
         raise UserError(
             f"{source}: [run] key 'step': {run['step']:g} s makes {steps:.3g} communication steps, more "
             f"than {MAX_STEPS:.0e}; check step and stop, or set [run] allow_long = true."
+        )
+    _check_time_resolution(run, source)  # also makes steps finite
+    if run["record_every"] > max(1, round(steps)):
+        # beyond the run it records the first point only; beyond 64 bits the C loop would wrap it
+        raise UserError(
+            f"{source}: [run] key 'record_every': {run['record_every']} is more than the run's "
+            f"{round(steps)} communication steps; choose at most {max(1, round(steps))}."
         )
     if not all(isinstance(p, str) for p in run.get("python_path", [])):
         raise UserError(f"{source}: [run] key 'python_path': must be an array of folder names (strings).")

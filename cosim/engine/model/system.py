@@ -27,7 +27,7 @@ from cosim.engine.model.blocks import (
     make_block,
     settable_names,
 )
-from cosim.engine.model.scenario import Scenario, split_ref
+from cosim.engine.model.scenario import MAX_STEPS, Scenario, split_ref
 from cosim.engine.model.suggest import did_you_mean
 
 
@@ -245,6 +245,28 @@ def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) ->
     return p if p.is_absolute() else base / p
 
 
+#: most sub-steps per master step: the compiled loop counts them in a C int
+MAX_SUBSTEPS = 2**31 - 1
+
+
+def _check_substeps(c: FMUComponent, run: dict[str, Any], where: str) -> None:
+    """A component step finer than the master's: its sub-step count and the run's total are bounded.
+
+    The count per master step must fit the compiled loop's C ``int``, and the sub-steps of the whole
+    run count against ``MAX_STEPS`` (``[run] allow_long``) as master steps do.
+    """
+    if c.substeps <= 1:
+        return
+    total = (run["stop"] - run["start"]) / run["step"] * c.substeps
+    what = f"{where} key 'step': {c.step:g} s makes {c.substeps} sub-steps per master step"
+    if c.substeps > MAX_SUBSTEPS:
+        raise UserError(f"{what} ([run] step = {run['step']:g} s), more than {MAX_SUBSTEPS}; "
+                        "choose a coarser step.")
+    if not (total <= MAX_STEPS or run.get("allow_long", False)):
+        raise UserError(f"{what}, {total:.3g} in the run, more than {MAX_STEPS:.0e}; choose a coarser step "
+                        "or set [run] allow_long = true.")
+
+
 def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> System:
     """Load and validate everything a run needs; raise ``UserError`` naming the file/table/key at fault.
 
@@ -297,6 +319,7 @@ def load_component(
         else:
             c.resolve_tolerance()
         note = c.resolve_step(h, comp.get("step"), run["stop"] - run["start"])
+        _check_substeps(c, run, where)
         if note:
             print(f"note: {note}", file=sys.stderr)
         return c

@@ -231,6 +231,9 @@ class Recorder:
         self.strings: list[str | bytes | None] = [None]
         self._codes: dict[Any, int] = {None: 0}  # bytes of a string, ("b", bytes) of a Binary value
         self._strings_fd: int | None = None
+        # new files, unlinked first: a symbolic link planted under a working file's name is never followed
+        for p in (self.stream_path, self.tail_path, self.strings_path):
+            p.unlink(missing_ok=True)
         # the stream (with its schema) first: a reader of the tail needs the column names
         with _disk(self.stream_path):
             self.sink: pa.OSFile | None = pa.OSFile(str(self.stream_path), "wb")
@@ -238,7 +241,7 @@ class Recorder:
             self.sink.flush()
         nbytes = self.capacity * self.ncols * 8
         with _disk(self.tail_path), self._cleanup_on_error():
-            fd = os.open(self.tail_path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o644)
+            fd = os.open(self.tail_path, os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o644)
             try:
                 # blocks allocated now: a full disk fails here, not as SIGBUS on a write into the map
                 if hasattr(os, "posix_fallocate"):
@@ -293,7 +296,8 @@ class Recorder:
 
     def _append(self, entry: str | dict, value: str | bytes) -> int:
         if self._strings_fd is None:
-            self._strings_fd = os.open(self.strings_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            self._strings_fd = os.open(self.strings_path,
+                                       os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o644)
         os.write(self._strings_fd, (json.dumps(entry) + "\n").encode())
         self.strings.append(value)
         return len(self.strings) - 1
@@ -389,6 +393,7 @@ class Recorder:
                 os.truncate(p, 0)
             p.unlink(missing_ok=True)
         try:
+            self.path.unlink(missing_ok=True)  # never written through a planted link
             with open(self.path, "wb") as f:
                 f.write(buf.getbuffer())
         except OSError:  # still no room: put the rows back as a stream, which fitted before
@@ -471,6 +476,8 @@ def write_parquet(path: Path, schema: pa.Schema, batches: Iterable[pa.RecordBatc
     """
     in_memory = isinstance(path, io.BytesIO)
     tmp = path if in_memory else path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    if not in_memory:  # a symbolic link planted under the temporary name is removed, not written through
+        tmp.unlink(missing_ok=True)
     total = 0
     with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
         pending: list[pa.RecordBatch] = []
@@ -523,6 +530,7 @@ def recover_in_memory(path: str | Path, schema: pa.Schema | None = None) -> int 
             os.truncate(p, 0)
         p.unlink(missing_ok=True)
     try:
+        path.unlink(missing_ok=True)  # never written through a planted link
         with open(path, "wb") as f:
             f.write(buf.getbuffer())
     except OSError:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
 import fcntl
 import functools
 import json
@@ -108,6 +109,18 @@ def run_folder(scenario: Any, out_dir: str | os.PathLike | None = None) -> Path:
     return Path(out_dir if out_dir is not None else scenario.run["output"])
 
 
+def open_new(path: str | os.PathLike, mode: str = "w") -> Any:
+    """A new file at ``path`` (whatever was there is unlinked first), never opened through a link.
+
+    For the temporary files of atomic writes: a symbolic link planted under the name is removed,
+    not followed, so its target is never written.
+    """
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    return os.fdopen(fd, mode)
+
+
 def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int = 2) -> None:
     """Write JSON so that a reader sees the old file or the whole new one, never half.
 
@@ -118,7 +131,7 @@ def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int = 2) -> Non
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     text = json.dumps(obj, indent=indent, default=str)
     try:
-        with open(tmp, "w") as f:
+        with open_new(tmp) as f:
             f.write(text)
             f.flush()
         os.replace(tmp, path)
@@ -167,7 +180,7 @@ def write_run_json(run_dir: str | os.PathLike, doc: dict[str, Any]) -> None:
     try:
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         try:
-            with open(tmp, "w") as f:
+            with open_new(tmp) as f:
                 f.write(text)
             os.replace(tmp, path)
         except BaseException:
@@ -213,7 +226,8 @@ def remove_working_files(run_dir: str | os.PathLike) -> None:
                 f"--out {d}: the folder holds {theirs[0]} but no {RUN_JSON}, so it is not a run folder "
                 f"and a run would overwrite that file; move it or choose another --out."
             )
-    for name in (STREAM, TAIL, STRINGS, CRASH_LOG):
+    # unlinked, not opened: a symbolic link planted under one of these names goes, its target stays
+    for name in (STREAM, TAIL, STRINGS, CRASH_LOG, "signals" + WHERE_SUFFIX):
         with contextlib.suppress(OSError):
             (d / name).unlink()
     for p in d.glob(".*.tmp"):
@@ -264,7 +278,15 @@ class FolderLock:
     def acquire(self) -> FolderLock:
         """Take the folder's lock (``flock``), or raise UserError naming the folder and the holder's PID."""
         for _ in range(100):
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            try:  # never through a symbolic link: a planted one would have us truncate its target
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+            except OSError as exc:
+                if exc.errno != errno.ELOOP:
+                    raise
+                raise UserError(
+                    f"{self.what} {self.folder}: {self.path} is a symbolic link, not a lock file; "
+                    "remove it (cosim writes no file of a run folder through a link)."
+                ) from None
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
