@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from faults import H, cosim, faulty_fmu, faulty_scenario, open_loop, run_cli, wait_for, write_toml
+from faults import H, cosim, env, faulty_fmu, faulty_scenario, open_loop, run_cli, wait_for, write_toml
 
 
 @pytest.fixture(scope="module")
@@ -342,3 +342,44 @@ def test_27_fmu_log_escape_sequences_are_escaped_in_messages_and_run_json(tmp_pa
     for text in (res.stdout, res.stderr, _doc(out)["message"]):
         assert "\x1b" not in text and "\x07" not in text
     assert "\\x1b]0;pwned\\x07\\x1b[2J\\x1b[31mfake: all tests passed" in res.stderr
+
+
+# --- 21, 22. FMU files that are not files, and bombs of many small entries ------------------------
+
+
+def test_21_a_fifo_named_as_fmu_is_refused_at_once(tmp_path):
+    fifo = tmp_path / "fifo.fmu"
+    os.mkfifo(fifo)
+    d = open_loop(0.01)
+    d["components"]["plant"]["fmu"] = str(fifo)
+    scen = write_toml(d, tmp_path / "s.toml")
+    res = run_cli("validate", str(scen), timeout=120)  # it blocked until interrupted
+    assert res.returncode == 2, res.stdout + res.stderr
+    _no_traceback(res.stderr)
+    assert "is not a regular file" in res.stderr and "fifo.fmu" in res.stderr
+
+
+def test_22_many_entries_just_under_the_ratio_limit_are_refused_as_a_whole(tmp_path):
+    import zipfile
+
+    from cosim import fmus
+
+    src = fmus.fmu_path("BeamPlant19")
+    bomb = tmp_path / "Bomb.fmu"
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            zout.writestr(info, zin.read(info.filename))
+        for i in range(150):  # 150 MiB unpacked from about 150 kB: each entry alone is not checked
+            zout.writestr(f"resources/z{i}.bin", bytes(1 << 20))
+    assert bomb.stat().st_size < 1 << 20
+    d = open_loop(0.01)
+    d["components"]["plant"]["fmu"] = str(bomb)
+    scen = write_toml(d, tmp_path / "s.toml")
+    tmpdir = tmp_path / "TMPDIR"
+    tmpdir.mkdir()
+    res = run_cli("run", str(scen), "--out", str(tmp_path / "out"), "--no-progress",
+                  env={**env(), "TMPDIR": str(tmpdir)})
+    assert res.returncode == 2, res.stdout + res.stderr
+    _no_traceback(res.stderr)
+    assert "compressed over 200:1 as a whole" in res.stderr
+    assert not any(tmpdir.rglob("*.bin"))

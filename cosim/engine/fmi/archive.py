@@ -14,7 +14,7 @@ variable                         default    refuses
 ``COSIM_ARCHIVE_MAX_ENTRIES``    10000      more entries than this
 ``COSIM_ARCHIVE_MAX_BYTES``      4 GiB      more unpacked bytes in all (declared sizes)
 ``COSIM_ARCHIVE_MAX_ENTRY``      2 GiB      an entry unpacking to more than this
-``COSIM_ARCHIVE_MAX_RATIO``      200        an entry over 1 MiB compressed more than this
+``COSIM_ARCHIVE_MAX_RATIO``      200        an entry over 1 MiB, or the archive, packed tighter
 ===============================  =========  ==========================================
 
 The declared sizes are checked before anything is written; while extracting,
@@ -130,6 +130,12 @@ def check_zip_entries(path: Path, infos: list[zipfile.ZipInfo], what: str = "FMU
         total += info.file_size
     if total > max_total:
         raise UserError(f"{head}: it unpacks to {total} bytes (limit {max_total}, COSIM_ARCHIVE_MAX_BYTES).")
+    packed = sum(i.compress_size for i in infos)
+    if total > (1 << 20) and total > max_ratio * max(1, packed):  # many entries just under 1 MiB each
+        raise UserError(
+            f"{head}: its {len(infos)} entries are compressed over {max_ratio}:1 as a whole "
+            f"({packed} -> {total} bytes), as zip bombs are (limit COSIM_ARCHIVE_MAX_RATIO)."
+        )
 
 
 def sha256_of(path: Path) -> str:
@@ -168,6 +174,11 @@ def check_fmu_archive(path: str | os.PathLike, where: str = "") -> ArchiveInfo:
         raise UserError(
             f"{pre}FMU file {str(path)!r} does not exist; check the path (relative paths are "
             "resolved against the scenario file's folder) or build it first."
+        )
+    if not path.is_file():  # a FIFO would block the open below until someone writes to it
+        raise UserError(
+            f"{pre}FMU file {str(path)!r} is not a regular file (a FIFO, socket or device); "
+            "give the .fmu file itself."
         )
     try:
         with open(path, "rb") as f:
