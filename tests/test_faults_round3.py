@@ -383,3 +383,29 @@ def test_22_many_entries_just_under_the_ratio_limit_are_refused_as_a_whole(tmp_p
     _no_traceback(res.stderr)
     assert "compressed over 200:1 as a whole" in res.stderr
     assert not any(tmpdir.rglob("*.bin"))
+
+
+# --- 36, 37. messages instead of a false success or a false crash -----------------------------------
+
+
+def test_36_compare_with_every_window_outside_the_runs_exits_2(tmp_path):
+    out = _previous_run(tmp_path)  # 0.2 s
+    res = run_cli("compare", str(out), "--window", "5:6", "--out", str(tmp_path / "cmp"), "--no-figures")
+    assert res.returncode == 2, res.stdout + res.stderr
+    _no_traceback(res.stderr)
+    assert "nothing to compare" in res.stderr and "0 runs, 0 rows" not in res.stdout
+
+
+def test_37_block_init_calling_sys_exit_is_bad_input_not_a_crash(tmp_path):
+    (tmp_path / "quitter.py").write_text(
+        "import sys\n\n\nclass Q:\n    inputs = ('u',)\n    outputs = ('y',)\n\n"
+        "    def __init__(self):\n        sys.exit(4)\n\n"
+        "    def output(self, t, u):\n        return (0.0,)\n\n    def update(self, t, u):\n        pass\n"
+    )
+    d = open_loop(0.01)
+    d["components"]["q"] = {"block": "quitter:Q"}
+    scen = write_toml(d, tmp_path / "s.toml")
+    res = run_cli("validate", str(scen))
+    assert res.returncode == 2, res.stdout + res.stderr
+    _no_traceback(res.stderr)
+    assert "building quitter:Q failed: SystemExit: 4" in res.stderr and "crashed" not in res.stderr

@@ -53,6 +53,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"warning: {w}", file=sys.stderr)
     keys = df.attrs["parameters"]
     n_runs = df["run"].nunique() if not df.empty else 0
+    if not n_runs:  # every window outside every run: nothing was compared, which is not a success
+        raise UserError(
+            f"nothing to compare: no window {', '.join(map(str, args.windows or [])) or '(default)'} "
+            "holds samples of these runs; choose windows inside the runs' [start, stop] (--window A:B)."
+        )
     print(f"{n_runs} runs, {len(df)} rows" + (f"; parameters that differ: {', '.join(keys)}" if keys else "")
           + "; " + ", ".join(str(p) for p in files.values()))
     return 0

@@ -257,7 +257,7 @@ def call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, lab
         raise
     except (TypeError, ValueError) as exc:
         raise UserError(f"{where} parameters: {label} rejected them: {exc}") from None
-    except Exception as exc:  # any other error of the user's constructor is still bad input, said where
+    except (Exception, SystemExit) as exc:  # any other error of the constructor (also sys.exit): bad input
         raise UserError(
             f"{where} parameters: building {label} failed: {type(exc).__name__}: {exc}"
             f"{user_frames(exc.__traceback__)}"
