@@ -18,28 +18,13 @@ import numpy as np
 import pandas as pd
 import pytest
 from faults import H, cosim, env, faulty_fmu, faulty_scenario, open_loop, run_cli, wait_for, write_toml
+from test_faults import _no_traceback, _stop  # the campaign's own helpers (issue 13)
+from test_faults import _status as _doc
 
 
 @pytest.fixture(scope="module")
 def faulty(tmp_path_factory) -> Path:
     return faulty_fmu(tmp_path_factory.mktemp("faulty"))
-
-
-def _doc(out: Path) -> dict:
-    return json.loads((out / "run.json").read_text())
-
-
-def _no_traceback(err: str) -> None:
-    assert "Traceback" not in err and "Fatal Python error" not in err, err
-
-
-def _stop(proc) -> None:
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait()
 
 
 def _previous_run(tmp_path: Path) -> Path:
