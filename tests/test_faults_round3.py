@@ -394,3 +394,44 @@ def test_37_block_init_calling_sys_exit_is_bad_input_not_a_crash(tmp_path):
     assert res.returncode == 2, res.stdout + res.stderr
     _no_traceback(res.stderr)
     assert "building quitter:Q failed: SystemExit: 4" in res.stderr and "crashed" not in res.stderr
+
+
+# --- 14, 28, 39. cosim export: the run's own files, an unwritable --out, Binary values -------------
+
+
+@pytest.mark.parametrize("name", ["signals.parquet", "run.json"])
+def test_14_export_csv_over_the_runs_own_file_exits_2(tmp_path, name):
+    out = _previous_run(tmp_path)
+    before = (out / name).read_bytes()
+    res = run_cli("export", str(out), "--csv", "--out", str(out / name))
+    assert res.returncode == 2, res.stdout + res.stderr
+    _no_traceback(res.stderr)
+    assert "that is the run's own" in res.stderr
+    assert (out / name).read_bytes() == before
+
+
+def test_28_export_csv_to_an_unwritable_destination_exits_2(tmp_path):
+    out = _previous_run(tmp_path)
+    res = run_cli("export", str(out), "--csv", "--out", str(out / "run.json" / "x.csv"))  # under a file
+    assert res.returncode == 2, res.stdout + res.stderr
+    _no_traceback(res.stderr)
+    assert "cannot write the CSV" in res.stderr
+
+
+def test_39_export_csv_writes_binary_values_as_hex(tmp_path):
+    import testfmus
+
+    path = str(testfmus.types_fmu(3))
+    scen = tmp_path / "bin.toml"
+    scen.write_text(
+        f'[run]\nstop = 0.003\nstep = 0.001\n[components.a]\nfmu = "{path}"\n'
+        'parameters = { bin_in = "cafe00" }\n[record]\nain = "a.bin_in"\n'
+    )
+    out = tmp_path / "run"
+    res = run_cli("run", str(scen), "--out", str(out), "--no-progress")
+    assert res.returncode == 0, res.stdout + res.stderr
+    res = run_cli("export", str(out), "--csv", "--out", str(tmp_path / "s.csv"))
+    assert res.returncode == 0, res.stderr
+    text = (tmp_path / "s.csv").read_text()
+    assert "cafe00" in text and "b'" not in text
+    assert list(pd.read_csv(tmp_path / "s.csv", dtype={"ain": str})["ain"]) == ["cafe00"] * 4

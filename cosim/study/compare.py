@@ -25,6 +25,7 @@ from typing import Any
 import pandas as pd
 
 from cosim.engine.errors import UserError
+from cosim.engine.output.names import RUN_JSON, SIGNALS
 from cosim.study.metrics import COLUMNS, Run, load_run, metrics_of
 
 
@@ -187,7 +188,17 @@ def export_csv(run: Any, out: str | Path | None = None, signals: Iterable[str] |
     path = Path(out) if out is not None else r.path / "signals.csv"
     if path.is_dir():
         path = path / "signals.csv"
-    df.to_csv(path, index=False, float_format="%.17g")
+    own = {(r.path / n).resolve() for n in (RUN_JSON, SIGNALS)}
+    if path.resolve() in own:  # the run's own record: a CSV over it destroys the run
+        raise UserError(f"--out {path}: that is the run's own {path.name}; choose another file for the CSV.")
+    for col in df.columns:  # Binary values as hex, as FMI and the scenario's parameters write them
+        if df[col].dtype == object and df[col].map(lambda v: isinstance(v, bytes | bytearray)).any():
+            df[col] = df[col].map(lambda v: v.hex() if isinstance(v, bytes | bytearray) else v)
+    try:
+        df.to_csv(path, index=False, float_format="%.17g")
+    except OSError as exc:
+        why = f"cannot write the CSV ({exc.strerror})"
+        raise UserError(f"--out {path}: {why}; choose a writable file.") from None
     return path
 
 
