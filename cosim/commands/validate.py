@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tomllib
 from pathlib import Path
 
 
@@ -67,10 +66,13 @@ def schema_violations(path: Path) -> list[str]:
 
 def _system_of(path: Path) -> tuple[Path | None, list[Path]]:
     """A TOML scenario's ``[system] ssp`` and ``ssv`` files, resolved as the import resolves them."""
+    from cosim.engine.errors import UserError
+    from cosim.engine.model.scenario import read_toml
+
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return None, []  # the scenario loader reports it
+        data = read_toml(path, "scenario file")
+    except UserError:
+        return None, []  # the scenario loader reports it (a deep nesting included: no RecursionError here)
     sysd = data.get("system")
     if not isinstance(sysd, dict) or not isinstance(sysd.get("ssp"), str):
         return None, []
