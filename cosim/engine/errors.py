@@ -22,6 +22,13 @@ def printable(text: str, lines: bool = False) -> str:
     """``text`` with every control character escaped (``\\x1b``), so it prints as what it is.
 
     With ``lines``, newlines and tabs stay (a message of several lines); an FMU's log line keeps none.
+
+    Parameters
+    ----------
+    text : str
+        Text from outside (an FMU's log, a file name).
+    lines : bool
+        Keep newlines and tabs.
     """
     pattern = _CONTROL_KEEP_LINES if lines else _CONTROL
     return pattern.sub(lambda m: f"\\x{ord(m.group()):02x}" if ord(m.group()) < 256

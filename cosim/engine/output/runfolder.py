@@ -159,6 +159,13 @@ def open_new(path: str | os.PathLike, mode: str = "w") -> Any:
 
     For the temporary files of atomic writes: a symbolic link planted under the name is removed,
     not followed, so its target is never written.
+
+    Parameters
+    ----------
+    path : path-like
+        The file to create.
+    mode : str
+        The mode for ``os.fdopen`` (``"w"``, ``"wb"``).
     """
     with contextlib.suppress(FileNotFoundError):
         os.unlink(path)
@@ -286,6 +293,13 @@ def remove_results(run_dir: str | os.PathLike, run_json: bool = True) -> None:
 
     A new run into the folder calls this as it starts: what the folder then holds is the new run's,
     also when the new run ends before it recorded anything.
+
+    Parameters
+    ----------
+    run_dir : path-like
+        The run folder.
+    run_json : bool
+        Remove ``run.json`` too.
     """
     d = Path(run_dir)
     for name in (SIGNALS, *((RUN_JSON,) if run_json else ())):
@@ -294,7 +308,13 @@ def remove_results(run_dir: str | os.PathLike, run_json: bool = True) -> None:
 
 
 def file_id(path: str | os.PathLike) -> tuple[int, int, int] | None:
-    """Which file ``path`` is (device, inode, mtime), or None: an atomic rewrite gives a new one."""
+    """Which file ``path`` is (device, inode, mtime), or None: an atomic rewrite gives a new one.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    """
     try:
         st = os.stat(path)
     except OSError:
