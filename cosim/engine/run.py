@@ -174,7 +174,9 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
         status, message = _close(system, plan, recorder, loop.r, status, message)
     wall = time.perf_counter() - tic
     try:
-        extra = {"loop_time": loop.loop_time}
+        extra: dict[str, Any] = {"loop_time": loop.loop_time}
+        if plan.pacer is not None:   # [run] realtime: lateness, overruns, achieved factor, compute per step
+            extra["timing"] = plan.pacer.stats()
         _write_run_json(out, system, status, message, wall, loop.n_done, started, context, extra)
     except SimulationError as exc:
         if status != "failed":

@@ -39,7 +39,15 @@ RUN_KEYS = {
     "allow_long": ((bool,), False),
     # relative tolerance of every FMU (over their DefaultExperiment's; FMUComponent.resolve_tolerance)
     "tolerance": (NUM, False),
+    # pace the loop: simulated time at this factor x wall time (true: 1.0); cosim.engine.step.pacing
+    "realtime": ((int, float, bool), False),
+    # a step that starts after its deadline: "catch-up" (keep the schedule) | "slip" (move it)
+    "overrun": ((str,), False),
+    # ask for SCHED_FIFO and locked memory in the run's child process (one warning where refused)
+    "rt_priority": ((bool,), False),
 }
+#: the values of ``[run] overrun`` (cosim.engine.step.pacing)
+OVERRUN_POLICIES = ("catch-up", "slip")
 SCHEDULES = ("gauss-seidel", "jacobi")
 #: a run of more steps than this needs ``[run] allow_long = true`` (a typo such as step = 1e-300)
 MAX_STEPS = 10**10
@@ -443,6 +451,15 @@ def _validate(d: dict[str, Any], source: str) -> dict[str, Any]:
         raise UserError(
             f"{source}: [run] key 'schedule': must be \"gauss-seidel\" or \"jacobi\", got {run['schedule']!r}"
             f"{did_you_mean(str(run['schedule']), SCHEDULES)}"
+        )
+    rt = run.get("realtime", False)
+    if not isinstance(rt, bool) and not (math.isfinite(rt) and rt > 0):
+        raise UserError(f"{source}: [run] key 'realtime': must be a positive factor (1.0: simulated time at "
+                        f"wall-clock speed) or true/false, got {rt!r}.")
+    if run.get("overrun", OVERRUN_POLICIES[0]) not in OVERRUN_POLICIES:
+        raise UserError(
+            f"{source}: [run] key 'overrun': must be \"catch-up\" or \"slip\", got {run['overrun']!r}"
+            f"{did_you_mean(str(run['overrun']), OVERRUN_POLICIES)}"
         )
     comps = d.setdefault("components", {})
     if not comps:

@@ -462,6 +462,19 @@ class BinaryCopy(Instruction):
 
 
 @dataclass(frozen=True)
+class Pace(Instruction):
+    """Wait for step ``n``'s wall-clock deadline (``[run] realtime``, :mod:`cosim.engine.step.pacing`).
+
+    The first instruction of every step of a paced run (and of the final point); a run that is not
+    paced has none.  Both backends call ``cosim_pace(state, n)`` of ``c/pace.c``.
+    """
+
+    def python(self) -> list[str]:
+        """The pacer's call through ctypes."""
+        return ["pace_fn_(pace_, n)"]
+
+
+@dataclass(frozen=True)
 class RecordTime(Instruction):
     """Column 0 of the row: ``t``."""
 
@@ -547,7 +560,8 @@ class StepProgram:
 class Backend(Protocol):
     """What the run loop (``cosim.engine.run``) needs of a compiled plan, Python or native.
 
-    ``engine`` is ``"python"`` or ``"native"`` (run.json); after ``bind()``, ``run_steps(n0, n1, r)``
+    ``engine`` is ``"python"`` or ``"native"`` (run.json); ``pacer`` the real-time pacer (None: not
+    paced; its statistics go to run.json); after ``bind()``, ``run_steps(n0, n1, r)``
     runs steps n0 .. n1 - 1 and returns the rows recorded, ``final_point(n, r)`` evaluates and
     records the last point; ``close()`` is called once when the run ends normally.
 
@@ -567,6 +581,7 @@ class Backend(Protocol):
 
     engine: str
     names: list[str]
+    pacer: object   # the run's cosim.engine.step.pacing.Pacer ([run] realtime), or None
 
     def bind(self) -> None:
         """Bind the instantiated FMUs and compile."""

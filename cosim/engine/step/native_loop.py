@@ -61,6 +61,7 @@ from cosim.engine.step.instructions import (
     MeCall,
     Move,
     Operand,
+    Pace,
     Record,
     RecordTime,
     RowDone,
@@ -75,7 +76,7 @@ SOURCE = Path(__file__).resolve().parent / "c" / "loop.c"
 ENGINES = ("native", "python")
 
 (I_MOVE, I_REC, I_REC_T, I_RINC, I_EXEC, I_COUT, I_CUPD, I_SUM, I_GAIN, I_NOP, I_IF_N,
- I_VOUT, I_VUPD) = range(13)
+ I_VOUT, I_VUPD, I_PACE) = range(14)
 HAS_FACTOR, HAS_OFFSET, IS_CONST = 1, 2, 4
 
 
@@ -175,6 +176,7 @@ class NativePlan:
     def __init__(self, system: System, recorder: Recorder) -> None:
         self.py = Plan(system, recorder)
         self.system, self.names = system, self.py.names
+        self.pacer = self.py.pacer
         self.owners: dict[int, Any] = {}   # no generated Python lines run: crashes are named by signals.where
         self.recorder = recorder
         self._blocks: dict[int, Any] = {}
@@ -366,6 +368,12 @@ class NativePlan:
     def _row_done(self, ins: RowDone) -> list[Ins]:
         return [self._new(I_RINC)]
 
+    def _pace(self, ins: Pace) -> list[Ins]:
+        x = self._new(I_PACE)   # cosim_pace(state, n) of c/pace.c through its address, as the Python loop calls it
+        x.p = ctypes.cast(self.pacer.ptr, c_void_p)
+        x.q = self.pacer.address
+        return [x]
+
     def bind(self) -> None:
         """Bind the Python plan (FMU handles, executor runs), then lower the instructions with addresses."""
         self.py.bind()
@@ -469,6 +477,7 @@ _LOWER = {
     ScalarUpdate: NativePlan._scalar_update, BlockOut: NativePlan._block_out,
     BlockUpdate: NativePlan._block_update, Exchange: NativePlan._exchange,
     RecordTime: NativePlan._record_time, Record: NativePlan._record, RowDone: NativePlan._row_done,
+    Pace: NativePlan._pace,
 }
 #: why the instructions without a native form have none
 _WHY_NOT = {

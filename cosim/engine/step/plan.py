@@ -61,7 +61,7 @@ from cosim.engine.fmi.fmu import INT_RANGE, STATUS, FMUComponent
 from cosim.engine.model.blocks import ScalarBlock
 from cosim.engine.model.system import System, ports
 from cosim.engine.output.recorder import Recorder
-from cosim.engine.step import native
+from cosim.engine.step import native, pacing
 from cosim.engine.step.blockcheck import guard
 from cosim.engine.step.instructions import (
     BinaryCopy,
@@ -79,6 +79,7 @@ from cosim.engine.step.instructions import (
     MeCall,
     Move,
     Operand,
+    Pace,
     Record,
     RecordTime,
     RowDone,
@@ -137,6 +138,11 @@ class Plan:
             body.append(Exchange(tuple(b.delays())))
             b.pushed = {n: set() for n in self.names}
         body += b.inputs_and_updates() + b.input_reads()
+        paced = pacing.settings(run)   # [run] realtime: every step waits for its deadline first
+        self.pacer = pacing.Pacer(self.h, *paced) if paced else None
+        if self.pacer is not None:
+            body.insert(0, Pace())
+            self.ns["pace_fn_"], self.ns["pace_"] = self.pacer.fn, self.pacer.ptr
         rec, delays = b.record(recorder.capacity), [] if jacobi else b.delays()
         self.program = StepProgram(b.lower(body), rec, list(delays), b.lower(b.do_steps()))
         self.owners: dict[int, Instruction] = {}

@@ -29,7 +29,8 @@ enum {
     I_NOP = 9,
     I_IF_N = 10,   /* at step 0, skip the next a instructions (the Jacobi exchange of plan.py) */
     I_VOUT = 11,   /* vout(handle, t, dst): a vector block's outputs */
-    I_VUPD = 12    /* vupd(handle, src): a vector block's update from its inputs */
+    I_VUPD = 12,   /* vupd(handle, src): a vector block's update from its inputs */
+    I_PACE = 13    /* pace(p, n): wait for step n's wall-clock deadline (c/pace.c, [run] realtime) */
 };
 enum { HAS_FACTOR = 1, HAS_OFFSET = 2, IS_CONST = 4 };
 
@@ -49,6 +50,7 @@ typedef double (*out_t)(void *handle, double t);
 typedef void (*upd_t)(void *handle, double x);
 typedef void (*vout_t)(void *handle, double t, double *y);
 typedef void (*vupd_t)(void *handle, const double *u);
+typedef void (*pace_fn_t)(void *state, int64_t n);
 
 typedef struct {
     const ins_t *part[4];   /* body, record, delays, doSteps */
@@ -96,6 +98,7 @@ static int part(loop_t *L, int which, int64_t n, double t, int64_t *r)
         case I_CUPD: *L->where = x->comp; ((upd_t)x->p)(x->q, value(x)); break;
         case I_VOUT: *L->where = x->comp; ((vout_t)x->p)(x->q, t, x->dst); break;
         case I_VUPD: *L->where = x->comp; ((vupd_t)x->p)(x->q, x->src); break;
+        case I_PACE: ((pace_fn_t)x->q)(x->p, n); break;
         case I_SUM: {
             const double *signs = x->p;
             double acc = 0.0;
