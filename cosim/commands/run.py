@@ -1,4 +1,4 @@
-"""``cosim run SCENARIO [--out DIR] [--set component.name=value ...]``: run one scenario.
+"""``cosim run SCENARIO [--out DIR] [--set comp.name=value ...] [--realtime [FACTOR]]``: run one scenario.
 
 A thin wrapper over :func:`cosim.simulate` (isolated): the simulation runs in a child process:
 an FMU that crashes the process (a segfault in native code) ends the run with
@@ -29,6 +29,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", help="run folder (default: the scenario's [run] output)")
     add_set_option(parser, "change a parameter (TOML value syntax; repeatable), e.g. --set ctrl.N=30")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--realtime",
+        type=float,
+        nargs="?",
+        const=1.0,
+        default=None,
+        metavar="FACTOR",
+        help="pace the run: simulated time at FACTOR x wall time (default 1.0; sets [run] realtime)",
+    )
     parser.add_argument(
         "--timeout",
         type=float,
@@ -65,14 +74,21 @@ def summary_line(scenario, res) -> str:
 
     total = time.perf_counter() - STARTED
     try:
-        loop = float(json.loads((res.out_dir / "run.json").read_text()).get("loop_time", res.wall_time))
+        doc = json.loads((res.out_dir / "run.json").read_text())
+        loop = float(doc.get("loop_time", res.wall_time))
     except (OSError, ValueError):
-        loop = res.wall_time
+        doc, loop = {}, res.wall_time
     simulated = res.steps * scenario.run["step"]
     per = loop / res.steps * 1e6 if res.steps else float("nan")
     rtf = simulated / total if total > 0 else float("nan")
     text = (f"{res.status}: {scenario.name}, {res.steps} steps ({simulated:.4g} s simulated) in "
             f"{total:.2f} s (loop {loop:.2f} s, {per:.2f} us/step, real-time factor {rtf:.3g})")
+    timing = doc.get("timing")
+    if timing and "lateness_us" in timing:   # a paced run ([run] realtime): its timing, not the loop's cost
+        late = timing["lateness_us"]
+        text += (f"; paced at {timing['realtime']:g}x: achieved {timing.get('achieved_factor') or 0:.4g}x, "
+                 f"lateness p50 {late['p50']:.3g} / p99 {late['p99']:.3g} / max {late['max']:.3g} us, "
+                 f"{timing['overruns']} overruns ({timing['overrun_policy']})")
     try:
         from cosim.study.metrics import last_window_rms  # noqa: PLC0415 - pyarrow, no pandas
 
@@ -90,6 +106,10 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = cosim.load_scenario(args.scenario)
     apply_sets(scenario, args.sets)
+    if args.realtime is not None:
+        if not (args.realtime > 0 and math.isfinite(args.realtime)):
+            raise UserError(f"--realtime {args.realtime}: must be a positive factor (1.0: wall-clock speed).")
+        scenario.set("run.realtime", args.realtime)
     if args.timeout is not None and not (args.timeout > 0 and math.isfinite(args.timeout)):
         raise UserError(f"--timeout {args.timeout}: must be a positive number of seconds.")
     res = cosim.simulate(

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -48,6 +49,9 @@ _CHUNK = 20000
 _CHUNK_WALL = 0.25
 #: called with the bound Plan before the loop starts (the isolated child records the plan's lines)
 _plan_hook: Callable[[Plan], None] | None = None
+#: asks for SCHED_FIFO and locked memory, returns what was refused (the isolated child sets it:
+#: cosim.engine.process.priority.request); None in any other process, which keeps its scheduling
+_priority_hook: Callable[[], list[str]] | None = None
 #: called with a component's name before it is loaded or probed outside the plan (the child's crash log)
 _component_hook: Callable[[str], None] | None = None
 
@@ -146,6 +150,7 @@ class _Loop:
     def __init__(self) -> None:
         self.n_done = 0
         self.r = 0  # rows in the recorder's buffer, not yet flushed
+        self.rt_priority = ""  # [run] rt_priority: what the OS granted or refused
         self.loop_time = 0.0  # inside the compiled loop only: the per-step cost, without loading or compiling
         self.c0: float | None = None  # when the running chunk of steps started
 
@@ -175,6 +180,8 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
     wall = time.perf_counter() - tic
     try:
         extra: dict[str, Any] = {"loop_time": loop.loop_time}
+        if loop.rt_priority:
+            extra["rt_priority"] = loop.rt_priority
         if plan.pacer is not None:   # [run] realtime: lateness, overruns, achieved factor, compute per step
             extra["timing"] = plan.pacer.stats()
         _write_run_json(out, system, status, message, wall, loop.n_done, started, context, extra)
@@ -227,6 +234,8 @@ def _run_loop(system: System, plan: Plan, recorder: Recorder, loop: _Loop, progr
     plan.bind()
     if _plan_hook is not None:
         _plan_hook(plan)
+    if run.get("rt_priority", False):   # after loading and compiling, just before the first step
+        loop.rt_priority = _rt_priority()
     bar = SimProgress(t0, run["stop"], scenario.name) if progress else None
     try:
         cap = recorder.capacity
@@ -317,6 +326,19 @@ def _close(system: System, plan: Plan, recorder: Recorder, r: int, status: str,
         plan.close()
         system.free()
     return status, message
+
+
+def _rt_priority() -> str:
+    """``[run] rt_priority``: ask (in the isolated child only); one warning on stderr where refused."""
+    if _priority_hook is None:
+        refused = ["not asked: the run is not in its own process (cosim run, or simulate(isolated=True))"]
+    else:
+        refused = _priority_hook()
+    if not refused:
+        return "granted: SCHED_FIFO, mlockall"
+    note = "refused: " + "; ".join(refused)
+    print(f"warning: [run] rt_priority {note}; the run goes on at normal priority", file=sys.stderr)
+    return note
 
 
 def _trap_sigterm():

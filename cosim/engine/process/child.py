@@ -119,6 +119,10 @@ def _outcome(req: dict[str, Any], tmp: Path) -> tuple[str, Any]:
 
         cosim_run._plan_hook = lambda plan: note(runfolder.plan_line(plan))
         cosim_run._component_hook = lambda name: note(runfolder.component_line(name))
+    if req["op"] == "run":
+        from cosim.engine.process import priority  # noqa: PLC0415
+
+        cosim_run._priority_hook = priority.request   # [run] rt_priority: asked here, in the child only
     try:
         if req["op"] == "run":
             return "result", cosim_run.run_scenario(

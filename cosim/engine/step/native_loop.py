@@ -369,7 +369,7 @@ class NativePlan:
         return [self._new(I_RINC)]
 
     def _pace(self, ins: Pace) -> list[Ins]:
-        x = self._new(I_PACE)   # cosim_pace(state, n) of c/pace.c through its address, as the Python loop calls it
+        x = self._new(I_PACE)   # cosim_pace(state, n) of c/pace.c through its address (Python: ctypes)
         x.p = ctypes.cast(self.pacer.ptr, c_void_p)
         x.q = self.pacer.address
         return [x]

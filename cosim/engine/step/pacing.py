@@ -63,12 +63,15 @@ def library() -> ctypes.CDLL:
             try:
                 so = _cbuild.shared_library("pace", [SOURCE], [SOURCE.parent], native.build_dir())
             except _cbuild.BuildError as exc:
-                raise SimulationError(f"cosim's real-time pacer ({SOURCE.name}) cannot be built: {exc}") from None
+                msg = f"cosim's real-time pacer ({SOURCE.name}) cannot be built: {exc}"
+                raise SimulationError(msg) from None
             lib = ctypes.CDLL(str(so))
             lib.cosim_pace.restype = None
             lib.cosim_pace_bin_lo.restype = c_int64
             lib.cosim_pace_bin_lo.argtypes = [c_int]
             lib.cosim_pace_bins.restype = c_int
+            lib.cosim_pace_bin.restype = c_int
+            lib.cosim_pace_bin.argtypes = [c_int64]
             if lib.cosim_pace_bins() != _NBINS:
                 raise SimulationError(f"{SOURCE.name}: NBINS is not {_NBINS} (pacing.py)")
             _lib = lib
@@ -76,7 +79,7 @@ def library() -> ctypes.CDLL:
 
 
 def settings(run: dict[str, Any]) -> tuple[float, str] | None:
-    """``(factor, policy)`` of a ``[run]`` table (checked by ``cosim.engine.model.scenario``); None: not paced."""
+    """``(factor, policy)`` of a ``[run]`` table (checked by ``cosim.engine.model.scenario``); None: unpaced."""
     factor = run.get("realtime", False)
     if factor is False:
         return None

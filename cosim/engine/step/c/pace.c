@@ -56,6 +56,9 @@ static inline int bin(int64_t v)
 
 EXPORT int cosim_pace_bins(void) { return NBINS; }
 
+/* The histogram bin of v ns (the reader's tests check it against the edges). */
+EXPORT int cosim_pace_bin(int64_t v) { return bin(v); }
+
 /* Lower edge (ns) of histogram bin b, for the reader's percentiles. */
 EXPORT int64_t cosim_pace_bin_lo(int b)
 {
