@@ -79,7 +79,7 @@ def library() -> ctypes.CDLL:
 
 
 def settings(run: dict[str, Any]) -> tuple[float, str] | None:
-    """``(factor, policy)`` of a ``[run]`` table (checked by ``cosim.engine.model.scenario``); None: unpaced."""
+    """``(factor, policy)`` of a ``[run]`` table (checked by the scenario loader), None if unpaced."""
     factor = run.get("realtime", False)
     if factor is False:
         return None
