@@ -231,3 +231,18 @@ def test_percentiles_of_a_histogram_against_numpy() -> None:
     got = pacing._percentiles(counts, lo)
     for p in pacing.PERCENTILES:
         assert got[f"p{p:g}"] == pytest.approx(np.percentile(x, p, method="inverted_cdf"), abs=1e-9)
+
+
+def test_report_of_a_paced_run_has_the_timing_table_and_histogram(tmp_path: Path) -> None:
+    from cosim.study.report import write_report
+
+    assert run_scenario(fig5(0.05, realtime=4.0), tmp_path / "rt").status == "ok"
+    assert run_scenario(fig5(0.05), tmp_path / "plain").status == "ok"
+    html_path = write_report([tmp_path / "rt", tmp_path / "plain"], tmp_path / "report", robustness=False)
+    md = (tmp_path / "report" / "summary.md").read_text()
+    assert "## Real-time timing (paced runs)" in md
+    table = md.split("## Real-time timing (paced runs)")[1].split("##")[0]
+    assert "| rt " in table and "plain" not in table   # only the paced run has a row
+    assert (tmp_path / "report" / "figures" / "timing_rt.png").stat().st_size > 1000
+    assert not (tmp_path / "report" / "figures" / "timing_plain.png").exists()
+    assert "lateness of each step" in html_path.read_text()

@@ -221,6 +221,40 @@ def uses_fig2_models(run) -> bool:
     return plant and g0
 
 
+def plot_timing(run, path: Path) -> Figure | None:
+    """A paced run's step lateness (start minus deadline, ``[run] realtime``): histogram, percentiles marked.
+
+    The histogram is run.json's ``timing.lateness_hist`` (pace.c's log-linear bins, lower edge in us),
+    drawn on a log axis; None for a run that was not paced.
+    """
+    timing = run.info.get("timing") or {}
+    hist = timing.get("lateness_hist")
+    if not hist:
+        return None
+    lo = np.array([b for b, _ in hist], dtype=float)
+    counts = np.array([c for _, c in hist], dtype=float)
+    x = np.maximum(lo, 1e-3)   # a lateness of 0 us (the first step) on the log axis
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    ax.bar(x, counts, width=np.maximum(x / 64, 1e-3), align="edge", color="tab:blue", lw=0)
+    late = timing["lateness_us"]
+    for key, style in (("p50", "--"), ("p99", "-."), ("p99.9", ":"), ("max", "-")):
+        ax.axvline(max(late[key], 1e-3), ls=style, color="tab:red", lw=0.8, label=f"{key} {late[key]:.3g} us")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("lateness of the step start (us)")
+    ax.set_ylabel("steps")
+    ax.set_title(f"{run.name}: paced at {timing['realtime']:g}x, achieved "
+                 f"{timing.get('achieved_factor') or 0:.4g}x, {timing['overruns']} overruns "
+                 f"({timing['overrun_policy']})")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Figure(path, f"{run.name}: lateness of each step's start against its real-time deadline "
+                  f"({timing['paced_steps']} steps; p50 {late['p50']:.3g} us, p99 {late['p99']:.3g} us).")
+
+
 def make_figures(runs, fig_dir: Path, progress=None) -> list[Figure]:
     """Write every figure of the report into ``fig_dir``; return them in report order.
 
@@ -237,6 +271,8 @@ def make_figures(runs, fig_dir: Path, progress=None) -> list[Figure]:
         todo.append(("outputs together", lambda: plot_outputs_together(with_y, fig_dir / "y_all.png")))
     todo += [("adaptation", lambda: plot_adaptation(with_y, fig_dir / "adaptation.png")),
              ("spectra", lambda: plot_spectra(with_y, fig_dir / "spectra.png"))]
+    todo += [(f"timing of {r.name}", lambda r=r: plot_timing(r, fig_dir / f"timing_{_safe(r.name)}.png"))
+             for r in runs if (r.info.get("timing") or {}).get("lateness_hist")]
     if any(uses_fig2_models(r) for r in runs):
         todo.append(("Fig. 2 Bode plot", lambda: plot_bode(fig_dir / "bode_fig2.png")))
     for k, (what, draw) in enumerate(todo, 1):

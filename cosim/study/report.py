@@ -283,6 +283,7 @@ def write_report(
         ]
     )
     headline = headline_table(metrics, statuses)
+    timing = timing_table(runs)
     windows_seen = [w for w in dict.fromkeys(metrics["window"]) if w != RUN_WINDOW]
 
     fig_dir = out / "figures"
@@ -293,7 +294,7 @@ def write_report(
         fig_dir.mkdir(exist_ok=True)
         figs = fig_mod.make_figures(runs, fig_dir, progress=progress)
     _say(progress, "writing metrics.csv, summary.md and report.html")
-    parts = (runs_table, headline, metrics, windows_seen, figs, robust, notes, warnings)
+    parts = (runs_table, headline, metrics, windows_seen, figs, robust, notes, warnings, timing)
     (out / "summary.md").write_text(_summary_md(out, *parts))
     html_path = out / "report.html"
     html_path.write_text(_report_html(*parts))
@@ -309,9 +310,27 @@ def _robustness_frame(rob: Robustness) -> pd.DataFrame:
     return t
 
 
-def _summary_md(out: Path, runs_table, headline, metrics, windows, figs, robust, notes, warnings) -> str:
+def timing_table(runs: list[Run]) -> pd.DataFrame:
+    """One row per paced run (``[run] realtime``): factors, overruns, lateness, compute per step (us)."""
+    rows = []
+    for r in runs:
+        t = r.info.get("timing") or {}
+        if "lateness_us" not in t:
+            continue
+        late, comp = t["lateness_us"], t.get("compute_us", {})
+        rows.append({"run": r.name, "realtime": t["realtime"], "achieved": t.get("achieved_factor"),
+                     "overruns": t["overruns"], "policy": t["overrun_policy"],
+                     **{f"late {k} (us)": late[k] for k in ("p50", "p90", "p99", "p99.9", "max")},
+                     "compute p50 (us)": comp.get("p50"), "compute max (us)": comp.get("max")})
+    return pd.DataFrame(rows)
+
+
+def _summary_md(out: Path, runs_table, headline, metrics, windows, figs, robust, notes, warnings,
+                timing) -> str:
     parts = ["# Run report\n", "## Headline metrics\n", markdown_table(headline, index=False)]
     parts += ["\n## Runs\n", markdown_table(runs_table, index=False)]
+    if len(timing):
+        parts += ["\n## Real-time timing (paced runs)\n", markdown_table(timing, index=False)]
     parts += [f"\n- warning: {w}\n" for w in warnings]
     parts += ["\n## Whole run\n", markdown_table(pivot_window(metrics, RUN_WINDOW))]
     for w in windows:
@@ -348,11 +367,13 @@ def _embed_png(path: Path) -> str:
     return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
-def _report_html(runs_table, headline, metrics, windows, figs, robust, notes, warnings) -> str:
+def _report_html(runs_table, headline, metrics, windows, figs, robust, notes, warnings, timing) -> str:
     esc = html.escape
     body = ["<h1>Run report</h1>", "<h2>Headline metrics</h2>", _html_table(headline, index=False)]
     runs_html = _html_table(runs_table, index=False)
     body.append(runs_html.replace("<td>failed</td>", '<td class="failed">failed</td>'))
+    if len(timing):
+        body += ["<h2>Real-time timing (paced runs)</h2>", _html_table(timing, index=False)]
     if warnings:
         body.append("<ul>" + "".join(f'<li class="warn">{esc(w)}</li>' for w in warnings) + "</ul>")
     if figs:
