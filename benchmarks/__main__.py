@@ -30,6 +30,7 @@ SUITES = (
     ("master", "benchmarks.bench_master"),
     ("sweep", "benchmarks.bench_sweep"),
     ("startup", "benchmarks.bench_startup"),
+    ("realtime", "benchmarks.bench_realtime"),
 )
 
 

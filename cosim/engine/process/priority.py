@@ -1,8 +1,12 @@
 """Real-time priority for a run's child process (``[run] rt_priority = true``).
 
 :func:`request` asks the OS for ``SCHED_FIFO`` (a low real-time priority, so the kernel's RT
-throttling and any higher-priority work keep the machine usable) and for all memory to stay
-resident (``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the paced loop).  Either can be
+throttling and any higher-priority work keep the machine usable) and for its memory to stay
+resident (``mlockall(MCL_CURRENT | MCL_FUTURE | MCL_ONFAULT)``: no page of the loop is swapped out).
+``MCL_ONFAULT`` locks pages as they are first touched: without it, every later mapping (a
+library's large virtual reservations, a thread stack) is populated whole when it is made, which
+stalled a paced paper_fig5 run for 2 s at its first recorder flush; where the kernel lacks it
+(before Linux 4.4) only the current pages are locked.  Either can be
 refused (not root, no ``CAP_SYS_NICE`` / ``CAP_IPC_LOCK``, a container); the caller warns once and
 the run goes on at normal priority.  Only the isolated child calls it (``cosim.engine.process.child``
 sets ``cosim.engine.run._priority_hook``): the CLI's own process never changes its scheduling.
@@ -11,12 +15,13 @@ sets ``cosim.engine.run._priority_hook``): the CLI's own process never changes i
 from __future__ import annotations
 
 import ctypes
+import errno
 import os
 import resource
 
 #: SCHED_FIFO priority asked for (1..99; low: above every normal process, below the kernel's RT threads)
 FIFO_PRIORITY = 10
-_MCL_CURRENT, _MCL_FUTURE = 1, 2
+_MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 
 
 def request(priority: int = FIFO_PRIORITY) -> list[str]:
@@ -32,6 +37,7 @@ def request(priority: int = FIFO_PRIORITY) -> list[str]:
         refused.append(f"mlockall: RLIMIT_MEMLOCK is {soft} bytes (ulimit -l unlimited, or run as root)")
     else:
         libc = ctypes.CDLL(None, use_errno=True)
-        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE | _MCL_ONFAULT) != 0 and (
+                ctypes.get_errno() != errno.EINVAL or libc.mlockall(_MCL_CURRENT) != 0):
             refused.append(f"mlockall: {os.strerror(ctypes.get_errno())}")
     return refused

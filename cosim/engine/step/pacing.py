@@ -45,7 +45,7 @@ class PaceState(ctypes.Structure):
         ("n_base", c_int64), ("base", c_int64), ("first", c_int64), ("n_first", c_int64),
         ("last", c_int64), ("n_last", c_int64),
         ("steps", c_int64), ("overruns", c_int64), ("slipped_ns", c_int64),
-        ("late_max", c_int64), ("comp_max", c_int64),
+        ("late_max", c_int64), ("comp_max", c_int64), ("late_max_n", c_int64), ("comp_max_n", c_int64),
         ("late_sum", c_double), ("comp_sum", c_double),
         ("late_hist", c_int64 * _NBINS), ("comp_hist", c_int64 * _NBINS),
     ]
@@ -89,8 +89,8 @@ def settings(run: dict[str, Any]) -> tuple[float, str] | None:
 class Pacer:
     """The pacer of one run: its ``pace_t`` and the function both loops call (``fn(state, n)``)."""
 
-    def __init__(self, h: float, factor: float, policy: str) -> None:
-        self.h, self.factor, self.policy = h, factor, policy
+    def __init__(self, t0: float, h: float, factor: float, policy: str) -> None:
+        self.t0, self.h, self.factor, self.policy = t0, h, factor, policy
         self.state = PaceState()
         self.state.period = h / factor * 1e9
         self.state.policy = POLICIES.index(policy)
@@ -109,11 +109,13 @@ class Pacer:
             late = np.frombuffer(s.late_hist, dtype=np.int64)
             out["lateness_us"] = {**_percentiles(late, lo), "max": s.late_max * 1e-3,
                                   "mean": s.late_sum / s.steps * 1e-3}
+            out["lateness_max_at"] = self.t0 + s.late_max_n * self.h   # simulated time of the worst step
             out["lateness_hist"] = _sparse(late, lo)
         if s.steps > 1:
             comp = np.frombuffer(s.comp_hist, dtype=np.int64)
             out["compute_us"] = {**_percentiles(comp, lo), "max": s.comp_max * 1e-3,
                                  "mean": s.comp_sum / (s.steps - 1) * 1e-3}
+            out["compute_max_at"] = self.t0 + s.comp_max_n * self.h
             wall = (s.last - s.first) * 1e-9
             out["achieved_factor"] = (s.n_last - s.n_first) * self.h / wall if wall > 0 else None
         return out

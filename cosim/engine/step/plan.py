@@ -139,7 +139,7 @@ class Plan:
             b.pushed = {n: set() for n in self.names}
         body += b.inputs_and_updates() + b.input_reads()
         paced = pacing.settings(run)   # [run] realtime: every step waits for its deadline first
-        self.pacer = pacing.Pacer(self.h, *paced) if paced else None
+        self.pacer = pacing.Pacer(self.t0, self.h, *paced) if paced else None
         if self.pacer is not None:
             body.insert(0, Pace())
             self.ns["pace_fn_"], self.ns["pace_"] = self.pacer.fn, self.pacer.ptr

@@ -36,6 +36,7 @@ typedef struct {
     int64_t last, n_last;   /* the latest step's start and index */
     int64_t steps, overruns, slipped_ns;
     int64_t late_max, comp_max;
+    int64_t late_max_n, comp_max_n; /* the steps of the maxima */
     double late_sum, comp_sum;
     int64_t late_hist[NBINS], comp_hist[NBINS];
 } pace_t;
@@ -78,7 +79,10 @@ EXPORT void cosim_pace(pace_t *P, int64_t n)
     } else {
         const int64_t comp = arrive - P->last;
         P->comp_sum += (double)comp;
-        if (comp > P->comp_max) P->comp_max = comp;
+        if (comp > P->comp_max) {
+            P->comp_max = comp;
+            P->comp_max_n = n - 1;
+        }
         P->comp_hist[bin(comp)]++;
         deadline = P->base + (int64_t)((double)(n - P->n_base) * P->period);
         if (arrive > deadline) {
@@ -97,7 +101,10 @@ EXPORT void cosim_pace(pace_t *P, int64_t n)
     }
     const int64_t late = start - deadline;
     P->late_sum += (double)late;
-    if (late > P->late_max) P->late_max = late;
+    if (late > P->late_max) {
+        P->late_max = late;
+        P->late_max_n = n;
+    }
     P->late_hist[bin(late)]++;
     P->steps++;
     P->last = start;
