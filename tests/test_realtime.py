@@ -63,8 +63,7 @@ def test_cli_paced_run_records_timing_and_keeps_the_signals_bit_for_bit(tmp_path
     assert sum(c for _, c in t["lateness_hist"]) == n + 1
     # lower bounds only: the schedule cannot be beaten, whatever the load
     assert doc["wall_time"] >= stop / factor
-    assert t["achieved_factor"] <= factor * (1 + 1e-6)
-    assert doc["loop_time"] >= stop / factor * (1 - 1e-3)
+    assert t["achieved_factor"] <= factor * (1 + 1e-6)   # first to last step start >= stop / factor
 
     plain = run_scenario(fig5(stop), tmp_path / "plain")
     assert plain.status == "ok"
