@@ -79,6 +79,21 @@ def library_path() -> Path:
     return _cbuild.shared_library("exec", [SOURCE], [SOURCE.parent], build_dir())
 
 
+def load_built(name: str, source: Path, what: str) -> ctypes.CDLL:
+    """``source`` built into ``<name>-<hash>.so`` next to the executor (unless current) and loaded.
+
+    ``what`` names the part in the error: a compiler failure is a SimulationError
+    ("cosim's <what> (<file>) cannot be built: ...").  The native loop and the pacer load theirs so.
+    """
+    from cosim import _cbuild
+
+    try:
+        so = _cbuild.shared_library(name, [source], [source.parent], build_dir())
+    except _cbuild.BuildError as exc:
+        raise SimulationError(f"cosim's {what} ({source.name}) cannot be built: {exc}") from None
+    return ctypes.CDLL(str(so))
+
+
 def run_ops() -> ctypes._CFuncPtr:
     """``cosim_run_ops(const run_t* run) -> int`` (loaded once).
 

@@ -35,7 +35,6 @@ from ctypes import POINTER, c_double, c_int32, c_int64, c_void_p
 from pathlib import Path
 from typing import Any
 
-from cosim import _cbuild
 from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.fmi.fmu import FMUComponent
 from cosim.engine.model.blocks import Delay, Gain, Sum
@@ -117,12 +116,7 @@ def library() -> ctypes.CDLL:
     global _lib
     with _lock:
         if _lib is None:
-            try:
-                so = _cbuild.shared_library("loop", [SOURCE], [SOURCE.parent], native.build_dir())
-            except _cbuild.BuildError as exc:
-                msg = f"cosim's native run loop ({SOURCE.name}) cannot be built: {exc}"
-                raise SimulationError(msg) from None
-            lib = ctypes.CDLL(str(so))
+            lib = native.load_built("loop", SOURCE, "native run loop")
             lib.cosim_native_steps.restype = ctypes.c_int
             lib.cosim_native_final.restype = ctypes.c_int
             _lib = lib

@@ -19,14 +19,13 @@ overruns, the achieved real-time factor and the loop's compute time per step (ru
 from __future__ import annotations
 
 import ctypes
-import threading
+import functools
 from ctypes import c_double, c_int, c_int32, c_int64
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cosim import _cbuild
 from cosim.engine.errors import SimulationError
 from cosim.engine.model.scenario import OVERRUN_POLICIES
 from cosim.engine.step import native
@@ -51,31 +50,17 @@ class PaceState(ctypes.Structure):
     ]
 
 
-_lock = threading.Lock()
-_lib: ctypes.CDLL | None = None
-
-
+@functools.cache
 def library() -> ctypes.CDLL:
     """pace.c, built with the project's compile helper next to the step executor (loaded once)."""
-    global _lib
-    with _lock:
-        if _lib is None:
-            try:
-                so = _cbuild.shared_library("pace", [SOURCE], [SOURCE.parent], native.build_dir())
-            except _cbuild.BuildError as exc:
-                msg = f"cosim's real-time pacer ({SOURCE.name}) cannot be built: {exc}"
-                raise SimulationError(msg) from None
-            lib = ctypes.CDLL(str(so))
-            lib.cosim_pace.restype = None
-            lib.cosim_pace_bin_lo.restype = c_int64
-            lib.cosim_pace_bin_lo.argtypes = [c_int]
-            lib.cosim_pace_bins.restype = c_int
-            lib.cosim_pace_bin.restype = c_int
-            lib.cosim_pace_bin.argtypes = [c_int64]
-            if lib.cosim_pace_bins() != _NBINS:
-                raise SimulationError(f"{SOURCE.name}: NBINS is not {_NBINS} (pacing.py)")
-            _lib = lib
-    return _lib
+    lib = native.load_built("pace", SOURCE, "real-time pacer")
+    lib.cosim_pace.restype = None
+    for fn, res, args in (("cosim_pace_bin_lo", c_int64, [c_int]), ("cosim_pace_bins", c_int, []),
+                          ("cosim_pace_bin", c_int, [c_int64])):
+        getattr(lib, fn).restype, getattr(lib, fn).argtypes = res, args
+    if lib.cosim_pace_bins() != _NBINS:
+        raise SimulationError(f"{SOURCE.name}: NBINS is not {_NBINS} (pacing.py)")
+    return lib
 
 
 def settings(run: dict[str, Any]) -> tuple[float, str] | None:
@@ -121,16 +106,11 @@ class Pacer:
         return out
 
 
-_edges: np.ndarray | None = None
-
-
+@functools.cache
 def _bin_edges() -> np.ndarray:
     """The lower edge (ns) of every histogram bin of pace.c."""
-    global _edges
-    if _edges is None:
-        lib = library()
-        _edges = np.array([lib.cosim_pace_bin_lo(b) for b in range(_NBINS)], dtype=np.float64)
-    return _edges
+    lib = library()
+    return np.array([lib.cosim_pace_bin_lo(b) for b in range(_NBINS)], dtype=np.float64)
 
 
 def _percentiles(counts: np.ndarray, lo: np.ndarray) -> dict[str, float]:
