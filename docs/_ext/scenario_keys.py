@@ -44,6 +44,12 @@ DESCRIBE: dict[str, dict[str, str]] = {
                      "`fmi3EnterInitializationMode`; CVode's for Model Exchange); default none.",
         "allow_long": "Needed for more than 1e10 communication steps "
                       "(guards against a typo like step = 1e-300).",
+        "realtime": "Pace the loop: simulated time at this factor x wall time (`true`: 1.0; `cosim run "
+                    "--realtime [FACTOR]`); default off, the run as fast as it goes. See [Speed](speed.md).",
+        "overrun": "A paced step that starts after its deadline is counted and run at once: `\"catch-up\"` "
+                   "(default) keeps the schedule, `\"slip\"` moves it by the overrun.",
+        "rt_priority": "Ask for `SCHED_FIFO` and `mlockall` in the run's child process; where refused, one "
+                       "warning and the run goes on (run.json `rt_priority`).",
     },
     "components": {
         "fmu": "A built-in FMU name (BeamPlant19, NominalPlant3, Disturbance, ...) or a path to a .fmu "
