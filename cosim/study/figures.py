@@ -226,6 +226,13 @@ def plot_timing(run, path: Path) -> Figure | None:
 
     The histogram is run.json's ``timing.lateness_hist`` (pace.c's log-linear bins, lower edge in us),
     drawn on a log axis; None for a run that was not paced.
+
+    Parameters
+    ----------
+    run : cosim.study.metrics.Run
+        A loaded run (its run.json in ``run.info``).
+    path : Path
+        The PNG to write.
     """
     timing = run.info.get("timing") or {}
     hist = timing.get("lateness_hist")

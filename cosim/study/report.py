@@ -311,7 +311,13 @@ def _robustness_frame(rob: Robustness) -> pd.DataFrame:
 
 
 def timing_table(runs: list[Run]) -> pd.DataFrame:
-    """One row per paced run (``[run] realtime``): factors, overruns, lateness, compute per step (us)."""
+    """One row per paced run (``[run] realtime``): factors, overruns, lateness, compute per step (us).
+
+    Parameters
+    ----------
+    runs : list of Run
+        Loaded runs; those without run.json ``timing`` have no row.
+    """
     rows = []
     for r in runs:
         t = r.info.get("timing") or {}

@@ -25,7 +25,18 @@ _MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 
 
 def request(priority: int = FIFO_PRIORITY) -> list[str]:
-    """Ask for SCHED_FIFO and locked memory for this process; what was refused (empty: all granted)."""
+    """Ask for SCHED_FIFO and locked memory for this process; what was refused (empty: all granted).
+
+    Parameters
+    ----------
+    priority : int
+        The SCHED_FIFO priority (1..99) asked for.
+
+    Returns
+    -------
+    list of str
+        One line per refused request (``"SCHED_FIFO priority 10: ..."``, ``"mlockall: ..."``).
+    """
     refused = []
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))

@@ -82,8 +82,22 @@ def library_path() -> Path:
 def load_built(name: str, source: Path, what: str) -> ctypes.CDLL:
     """``source`` built into ``<name>-<hash>.so`` next to the executor (unless current) and loaded.
 
-    ``what`` names the part in the error: a compiler failure is a SimulationError
-    ("cosim's <what> (<file>) cannot be built: ...").  The native loop and the pacer load theirs so.
+    The native loop and the pacer load theirs so.
+
+    Parameters
+    ----------
+    name : str
+        The library's name (``loop``, ``pace``).
+    source : Path
+        The C file; its folder is on the include path.
+    what : str
+        The part in the error: a compiler failure is a SimulationError
+        ("cosim's <what> (<file>) cannot be built: ...").
+
+    Returns
+    -------
+    ctypes.CDLL
+        The loaded library.
     """
     from cosim import _cbuild
 

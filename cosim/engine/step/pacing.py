@@ -64,7 +64,13 @@ def library() -> ctypes.CDLL:
 
 
 def settings(run: dict[str, Any]) -> tuple[float, str] | None:
-    """``(factor, policy)`` of a ``[run]`` table (checked by the scenario loader), None if unpaced."""
+    """``(factor, policy)`` of a ``[run]`` table (checked by the scenario loader), None if unpaced.
+
+    Parameters
+    ----------
+    run : dict
+        The scenario's ``[run]`` table (``realtime``, ``overrun``).
+    """
     factor = run.get("realtime", False)
     if factor is False:
         return None
@@ -72,7 +78,19 @@ def settings(run: dict[str, Any]) -> tuple[float, str] | None:
 
 
 class Pacer:
-    """The pacer of one run: its ``pace_t`` and the function both loops call (``fn(state, n)``)."""
+    """The pacer of one run: its ``pace_t`` and the function both loops call (``fn(state, n)``).
+
+    Parameters
+    ----------
+    t0 : float
+        The run's start time (s): the simulated time of step 0.
+    h : float
+        The communication step (s).
+    factor : float
+        Simulated time per wall time (``[run] realtime``): a step lasts ``h / factor`` of wall time.
+    policy : str
+        ``"catch-up"`` or ``"slip"`` (``[run] overrun``).
+    """
 
     def __init__(self, t0: float, h: float, factor: float, policy: str) -> None:
         self.t0, self.h, self.factor, self.policy = t0, h, factor, policy
