@@ -225,7 +225,8 @@ def test_help_shows_the_api_and_nothing_internal():
     # the rooms and the front end (a wheel also lists controller, fmus and scenarios, installed
     # under cosim; an editable install maps them from the checkout's top-level folders)
     rooms = [c for c in contents if c not in ("(package)", "controller", "fmus", "scenarios")]
-    assert rooms == ["_cbuild", "api", "cli", "commands", "engine", "study"]
+    # peer: the reference peer of the UdpPeer block (python -m cosim.peer), a front end like cli
+    assert rooms == ["_cbuild", "api", "cli", "commands", "engine", "peer", "study"]
     for internal in ("run_child", "native", "suggest", "plan", "recorder"):
         assert not re.search(rf"^    {internal}\b", text, re.M), internal
 

@@ -27,7 +27,9 @@ BAD = Path(__file__).resolve().parent / "bad_scenarios"
 
 FULL = ("paper_fig3", "paper_fig4", "paper_fig5", "nonadaptive_known", "nominal_plant")
 #: shipped scenarios that keep the Python engine, and why (run.json's engine_note must say so)
-NOT_NATIVE: dict[str, str] = {}  # two_axis_coupled is native since its block offers native_block()
+# two_axis_coupled is native since its block offers native_block(); paper_fig5_udp's controller is in
+# another process (a UdpPeer block in Python; without its peer here the run fails on the first reply)
+NOT_NATIVE: dict[str, str] = {"paper_fig5_udp": "UdpPeer has no native form"}
 SHIPPED = sorted(p.stem for p in SCENARIOS.glob("*.toml") if not p.stem.startswith("sweep"))
 
 

@@ -66,6 +66,7 @@ import numpy as np
 from cosim.engine.errors import UserError
 from cosim.engine.model import plugins
 from cosim.engine.model.suggest import did_you_mean
+from cosim.engine.model.udp import UdpPeer
 
 
 class Sum:
@@ -212,7 +213,7 @@ class ScalarBlock:
         self.update_scalar(t, u[0])
 
 
-BUILTIN = {"Sum": Sum, "Gain": Gain, "Delay": Delay}
+BUILTIN = {"Sum": Sum, "Gain": Gain, "Delay": Delay, "UdpPeer": UdpPeer}
 EVENT_METHODS = ("freeze", "unfreeze", "enable", "disable")
 
 
