@@ -22,6 +22,18 @@ def printable(text: str, lines: bool = False) -> str:
     """``text`` with every control character escaped (``\\x1b``), so it prints as what it is.
 
     With ``lines``, newlines and tabs stay (a message of several lines); an FMU's log line keeps none.
+
+    Parameters
+    ----------
+    text : str
+        Text from outside (an FMU's log, a name from a file) about to be printed or stored.
+    lines : bool, optional
+        Keep newlines and tabs (default False: escape them too).
+
+    Returns
+    -------
+    str
+        The text with each other control character written as ``\\xNN`` (or ``\\uNNNN``).
     """
     pattern = _CONTROL_KEEP_LINES if lines else _CONTROL
     return pattern.sub(lambda m: f"\\x{ord(m.group()):02x}" if ord(m.group()) < 256

@@ -114,6 +114,18 @@ def open_new(path: str | os.PathLike, mode: str = "w") -> Any:
 
     For the temporary files of atomic writes: a symbolic link planted under the name is removed,
     not followed, so its target is never written.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to create.
+    mode : str, optional
+        The mode of the returned file object (``"w"`` or ``"wb"``).
+
+    Returns
+    -------
+    file object
+        Open for writing; created exclusively with ``O_NOFOLLOW``.
     """
     with contextlib.suppress(FileNotFoundError):
         os.unlink(path)
@@ -241,6 +253,13 @@ def remove_results(run_dir: str | os.PathLike, run_json: bool = True) -> None:
 
     A new run into the folder calls this as it starts: what the folder then holds is the new run's,
     also when the new run ends before it recorded anything.
+
+    Parameters
+    ----------
+    run_dir : str or os.PathLike
+        The run folder.
+    run_json : bool, optional
+        Remove ``run.json`` too (default True).
     """
     d = Path(run_dir)
     for name in (SIGNALS, *((RUN_JSON,) if run_json else ())):
@@ -249,7 +268,13 @@ def remove_results(run_dir: str | os.PathLike, run_json: bool = True) -> None:
 
 
 def file_id(path: str | os.PathLike) -> tuple[int, int, int] | None:
-    """Which file ``path`` is (device, inode, mtime), or None: an atomic rewrite gives a new one."""
+    """Which file ``path`` is (device, inode, mtime), or None: an atomic rewrite gives a new one.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (typically a run folder's ``run.json``).
+    """
     try:
         st = os.stat(path)
     except OSError:
