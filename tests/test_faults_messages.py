@@ -1,0 +1,59 @@
+"""The fault campaign, round 3 (issue 24, items 28-39): one short message and the right exit code.
+
+Real processes (``python -m cosim.cli``), real files, real FMUs built from the project's C sources.
+Each test names the item of issue 24 it holds.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import testfmus
+from faults import ROOT, open_loop, run_cli, write_toml
+
+SCEN = ROOT / "scenarios"
+
+
+def _no_traceback(err: str) -> None:
+    assert "Traceback" not in err and "Fatal Python error" not in err, err
+
+
+def _one_error(r, code: int = 2) -> str:
+    """The process exited ``code`` with one ``error:`` line and no traceback; returns stderr."""
+    _no_traceback(r.stderr)
+    assert r.returncode == code, (r.returncode, r.stdout, r.stderr)
+    assert r.stderr.startswith("error: ") or code != 2, r.stderr
+    return r.stderr
+
+
+@pytest.fixture(scope="module")
+def open_run(tmp_path_factory) -> Path:
+    """A finished run of Disturbance into BeamPlant19 (0.2 s, y and d recorded)."""
+    d = tmp_path_factory.mktemp("open")
+    scen = write_toml(open_loop(0.2), d / "open.toml")
+    r = run_cli("run", str(scen), "--out", str(d / "run"), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    return d / "run"
+
+
+# --- 39. Binary values in CSV are hex -----------------------------------------------------------
+
+
+def test_39_export_csv_writes_binary_as_hex(tmp_path):
+    path = str(testfmus.types_fmu(3))
+    scen = {
+        "run": {"name": "bin", "stop": 0.3, "step": 0.1},
+        "components": {"a": {"fmu": path, "parameters": {"bin_in": "0xcafe"}}},
+        "record": {"aout": "a.bin_out", "count": "a.count"},
+    }
+    toml = write_toml(scen, tmp_path / "bin.toml")
+    r = run_cli("run", str(toml), "--out", str(tmp_path / "run"), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("export", str(tmp_path / "run"), "--csv", "--out", str(tmp_path / "s.csv"))
+    assert r.returncode == 0, r.stderr
+    csv = pd.read_csv(tmp_path / "s.csv", dtype={"aout": str})
+    want = [(b"\xca\xfe" + bytes([c % 256])).hex() for c in csv["count"]]
+    assert list(csv["aout"]) == want and want[0] == "cafe00"
