@@ -57,3 +57,25 @@ def test_39_export_csv_writes_binary_as_hex(tmp_path):
     csv = pd.read_csv(tmp_path / "s.csv", dtype={"aout": str})
     want = [(b"\xca\xfe" + bytes([c % 256])).hex() for c in csv["count"]]
     assert list(csv["aout"]) == want and want[0] == "cafe00"
+
+
+# --- 38. an archive with a file and a folder of the same name --------------------------------------
+
+
+def test_38_archive_with_a_file_and_a_folder_of_one_name_is_refused_by_name(tmp_path):
+    import zipfile
+
+    from cosim import fmus
+
+    bad = tmp_path / "clash.fmu"
+    with zipfile.ZipFile(fmus.fmu_path("NominalPlant3")) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for info in zin.infolist():
+            zout.writestr(info, zin.read(info.filename))
+        zout.writestr("resources/data", b"a file")
+        zout.writestr("resources/data/table.txt", b"and a folder")
+    scen = tmp_path / "clash.toml"
+    scen.write_text(f'[run]\nstop = 0.01\nstep = 0.001\n[components.p]\nfmu = "{bad}"\n')
+    for cmd in (["validate", str(scen)], ["run", str(scen), "--out", str(tmp_path / "run"), "--no-progress"]):
+        err = _one_error(run_cli(*cmd))
+        assert "'resources/data' is both a file and a folder" in err and str(bad) in err, err
+        assert "Is a directory" not in err and "cannot be initialized" not in err

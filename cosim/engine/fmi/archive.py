@@ -136,6 +136,21 @@ def check_zip_entries(path: Path, infos: list[zipfile.ZipInfo], what: str = "FMU
             f"{head}: its {len(infos)} entries are compressed over {max_ratio}:1 as a whole "
             f"({packed} -> {total} bytes), as zip bombs are (limit COSIM_ARCHIVE_MAX_RATIO)."
         )
+    clash = _file_and_folder(infos)
+    if clash:
+        raise UserError(f"{head}: {clash!r} is both a file and a folder in it, so it cannot be unpacked. "
+                        "Ask the vendor for a clean archive.")
+
+
+def _file_and_folder(infos: list[zipfile.ZipInfo]) -> str | None:
+    """A path that the archive holds both as a file and as a folder (of another entry), if any."""
+    files, folders = set(), set()
+    for info in infos:
+        parts = PurePosixPath(info.filename.replace("\\", "/")).parts
+        (folders if info.is_dir() else files).add(parts)
+        folders.update(parts[:i] for i in range(1, len(parts)))
+    both = files & folders
+    return "/".join(min(both)) if both else None
 
 
 def sha256_of(path: Path) -> str:
