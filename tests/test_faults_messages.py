@@ -7,12 +7,15 @@ Each test names the item of issue 24 it holds.
 from __future__ import annotations
 
 import json
+import os
+import signal
+import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
 import testfmus
-from faults import ROOT, open_loop, run_cli, write_toml
+from faults import ROOT, H, cosim, faulty_fmu, faulty_scenario, open_loop, run_cli, wait_for, write_toml
 
 SCEN = ROOT / "scenarios"
 
@@ -22,11 +25,27 @@ def _no_traceback(err: str) -> None:
 
 
 def _one_error(r, code: int = 2) -> str:
-    """The process exited ``code`` with one ``error:`` line and no traceback; returns stderr."""
+    """The process exited ``code`` with one ``error:`` line (after any progress lines), no traceback."""
     _no_traceback(r.stderr)
     assert r.returncode == code, (r.returncode, r.stdout, r.stderr)
-    assert r.stderr.startswith("error: ") or code != 2, r.stderr
+    if code == 2:
+        lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("cosim ")]
+        assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
     return r.stderr
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory) -> Path:
+    return faulty_fmu(tmp_path_factory.mktemp("faulty"))
+
+
+def _kill_group(proc) -> None:
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +98,40 @@ def test_38_archive_with_a_file_and_a_folder_of_one_name_is_refused_by_name(tmp_
         err = _one_error(run_cli(*cmd))
         assert "'resources/data' is both a file and a folder" in err and str(bad) in err, err
         assert "Is a directory" not in err and "cannot be initialized" not in err
+
+
+# --- 35. compare, plot and export recover a dead "running" folder and refuse a live one ---------------
+
+
+def _reader(cmd: str, run: Path, tmp_path: Path) -> list[str]:
+    return {
+        "compare": ["compare", str(run), "--out", str(tmp_path / "cmp"), "--no-figures"],
+        "plot": ["plot", str(run), "--out", str(tmp_path / "plot.png")],
+        "export": ["export", str(run), "--csv", "--out", str(tmp_path / "s.csv")],
+    }[cmd]
+
+
+@pytest.mark.parametrize("cmd", ["compare", "plot", "export"])
+def test_35_readers_refuse_a_live_running_folder_and_recover_a_dead_one(tmp_path, faulty, cmd):
+    out = tmp_path / "out"
+    scen = write_toml(faulty_scenario(faulty, 1, 0.2), tmp_path / "hang.toml")  # hangs at t = 0.2 s
+    proc = cosim("run", str(scen), "--out", str(out), "--no-progress", start_new_session=True)
+    try:
+        wait_for(lambda: out.joinpath("run.json").exists(), 120, proc)
+        time.sleep(1.0)
+        live = run_cli(*_reader(cmd, out, tmp_path))
+        err = _one_error(live)
+        assert "still writing this folder" in err and str(out) in err, err
+        assert json.loads((out / "run.json").read_text())["status"] == "running"  # left alone
+    finally:
+        _kill_group(proc)  # the run and its child die: the folder stays "running"
+    assert json.loads((out / "run.json").read_text())["status"] == "running"
+    dead = run_cli(*_reader(cmd, out, tmp_path))
+    _no_traceback(dead.stderr)
+    assert dead.returncode == 0, dead.stderr
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["status"] == "crashed" and "died" in doc["message"]
+    t = pd.read_parquet(out / "signals.parquet")["time"].to_numpy()
+    assert len(t) == round(0.2 / H) + 1
+    if cmd == "export":
+        assert len(pd.read_csv(tmp_path / "s.csv")) == len(t)

@@ -25,14 +25,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import cosim
     from cosim.commands.compare import say  # noqa: PLC0415
-    from cosim.engine.output.runfolder import recover_if_dead  # noqa: PLC0415
     from cosim.study.report import format_headline, load_run, read_headline  # noqa: PLC0415
 
-    for d in args.run_dirs:
-        recover_if_dead(d)  # a folder left "running" by a dead process becomes a readable one first
     html = cosim.report(args.run_dirs, args.out, signal=args.signal, windows=args.windows,
                         robustness=not args.no_robustness, figures=not args.no_figures,
-                        progress=say("report"))  # checks every folder before drawing anything
+                        progress=say("report"))  # checks (and recovers) every folder before drawing anything
     statuses = {Path(d).name: load_run(d).status for d in args.run_dirs}
     print(format_headline(read_headline(args.out, statuses)))
     for line in (Path(args.out) / "summary.md").read_text().splitlines():

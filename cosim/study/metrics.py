@@ -412,6 +412,16 @@ def _missing_warning(run: Run) -> str | None:
     return f"{run.name}: " + "; ".join(missing) + f"; recorded: {', '.join(cols) or 'nothing'}"
 
 
+def _recover_or_refuse_running(path: Path) -> None:
+    """A folder left "running" by a dead process becomes a readable one; a live run's is refused."""
+    from cosim.engine.output.runfolder import is_locked, read_run_json, recover_if_dead  # noqa: PLC0415
+
+    recover_if_dead(path)
+    if read_run_json(path).get("status") == "running" and is_locked(path):
+        raise UserError(f"{path}: a `cosim run` is still writing this folder; read it when that run has "
+                        "ended (or stop it with Ctrl-C: what it simulated is kept)")
+
+
 def load_run(
     run_dir: str | Path,
     signal: str | None = None,
@@ -436,6 +446,7 @@ def load_run(
     meta = path / "run.json"
     if not path.is_dir():
         raise UserError(f"{path}: no such run folder (give a folder written by `cosim run`)")
+    _recover_or_refuse_running(path)
     if not sig.is_file():
         raise UserError(f"{path}: no signals.parquet here; give a run folder written by `cosim run`")
     info: dict = {}
