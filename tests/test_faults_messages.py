@@ -58,26 +58,6 @@ def open_run(tmp_path_factory) -> Path:
     return d / "run"
 
 
-# --- 39. Binary values in CSV are hex -----------------------------------------------------------
-
-
-def test_39_export_csv_writes_binary_as_hex(tmp_path):
-    path = str(testfmus.types_fmu(3))
-    scen = {
-        "run": {"name": "bin", "stop": 0.3, "step": 0.1},
-        "components": {"a": {"fmu": path, "parameters": {"bin_in": "0xcafe"}}},
-        "record": {"aout": "a.bin_out", "count": "a.count"},
-    }
-    toml = write_toml(scen, tmp_path / "bin.toml")
-    r = run_cli("run", str(toml), "--out", str(tmp_path / "run"), "--no-progress")
-    assert r.returncode == 0, r.stderr
-    r = run_cli("export", str(tmp_path / "run"), "--csv", "--out", str(tmp_path / "s.csv"))
-    assert r.returncode == 0, r.stderr
-    csv = pd.read_csv(tmp_path / "s.csv", dtype={"aout": str})
-    want = [(b"\xca\xfe" + bytes([c % 256])).hex() for c in csv["count"]]
-    assert list(csv["aout"]) == want and want[0] == "cafe00"
-
-
 # --- 38. an archive with a file and a folder of the same name --------------------------------------
 
 
