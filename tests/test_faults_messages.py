@@ -115,3 +115,22 @@ def test_35_readers_refuse_a_live_running_folder_and_recover_a_dead_one(tmp_path
     assert len(t) == round(0.2 / H) + 1
     if cmd == "export":
         assert len(pd.read_csv(tmp_path / "s.csv")) == len(t)
+
+
+# --- 34. Ctrl-C during cosim identify -------------------------------------------------------------
+
+
+def test_34_ctrl_c_during_identify_exits_130(tmp_path):
+    out = tmp_path / "id"
+    proc = cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "1:3000",
+                 "--periods", "100000", "--out", str(out), start_new_session=True)
+    try:
+        wait_for(lambda: (out / "experiment" / "run.json").exists(), 120, proc)  # the experiment runs
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        _kill_group(proc)
+    _no_traceback(err)
+    assert proc.returncode == 130, err
+    assert "simulation failed" not in err and "interrupted" in err, err

@@ -204,6 +204,8 @@ def run_experiment(component: dict[str, Any], input: str, output: str, *, h: flo
     sig_path = Path(result.out_dir) / "signals.parquet"
     df = pd.read_parquet(sig_path) if sig_path.is_file() else pd.DataFrame({"time": [], "u": [], "y": []})
     y_all = df["y"].to_numpy(float)
+    if result.status == "interrupted":  # Ctrl-C: exit 130 as every command, not a failed experiment
+        raise KeyboardInterrupt(f"{source}: identification interrupted")
     if result.status != "ok":
         if y_all.size and (not np.all(np.isfinite(y_all)) or np.abs(y_all).max() > 1e100):
             raise UserError(f"{source}: the output {output!r} of the plant grew without bound during the "
