@@ -134,3 +134,23 @@ def test_34_ctrl_c_during_identify_exits_130(tmp_path):
     _no_traceback(err)
     assert proc.returncode == 130, err
     assert "simulation failed" not in err and "interrupted" in err, err
+
+
+# --- 33. cosim plot of a String column ------------------------------------------------------------
+
+
+def test_33_plot_of_a_string_signal_exits_2_naming_it(tmp_path):
+    scen = {
+        "run": {"name": "typed", "stop": 0.3, "step": 0.1},
+        "components": {"a": {"fmu": str(testfmus.types_fmu(3))}},
+        "record": {"label": "a.label", "count": "a.count"},
+    }
+    toml = write_toml(scen, tmp_path / "typed.toml")
+    r = run_cli("run", str(toml), "--out", str(tmp_path / "run"), "--no-progress")
+    assert r.returncode == 0, r.stderr
+    err = _one_error(run_cli("plot", str(tmp_path / "run"), "--signals", "count,label",
+                             "--out", str(tmp_path / "p.png")))
+    assert "'label' of run run holds text" in err, err
+    assert not (tmp_path / "p.png").exists()
+    ok = run_cli("plot", str(tmp_path / "run"), "--signals", "count", "--out", str(tmp_path / "p.png"))
+    assert ok.returncode == 0 and (tmp_path / "p.png").is_file(), ok.stderr

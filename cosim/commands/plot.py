@@ -18,6 +18,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pandas.api.types import is_numeric_dtype  # noqa: PLC0415
+
     from cosim.study.compare import load_runs, parse_window  # noqa: PLC0415
     from cosim.study.figures import plot_overlay  # noqa: PLC0415
 
@@ -30,6 +32,10 @@ def run(args: argparse.Namespace) -> int:
         if not any(r.has(s) for r in runs):
             have = sorted({c for r in runs for c in r.signals.columns if c != "time"})
             raise UserError(f"--signals: no run recorded {s!r} (recorded: {', '.join(have)})")
+        for r in runs:  # String and Binary columns have no axis to be drawn on
+            if r.has(s) and not is_numeric_dtype(r.signals[r.alias(s)]):
+                raise UserError(f"--signals: {s!r} of run {r.name} holds text or bytes, not numbers; plot "
+                                "draws Float, Integer and Boolean signals (`cosim export --csv` shows any)")
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise UserError(f"--out {out}: give a .png file")
