@@ -154,3 +154,23 @@ def test_33_plot_of_a_string_signal_exits_2_naming_it(tmp_path):
     assert not (tmp_path / "p.png").exists()
     ok = run_cli("plot", str(tmp_path / "run"), "--signals", "count", "--out", str(tmp_path / "p.png"))
     assert ok.returncode == 0 and (tmp_path / "p.png").is_file(), ok.stderr
+
+
+# --- 32. sweep plant variants that cannot be built ------------------------------------------------
+
+
+@pytest.mark.parametrize(("variant", "why"), [
+    ("mode_scale=0", "cannot be built (float division by zero)"),
+    ("mode_scale=nan", "mode_scale must be a finite number"),
+    ("mode_scale=1e308", "cannot be built (its state-space matrices are not finite)"),
+    ("delay=1e300", "cannot be built (section 'P4_1'"),
+])
+def test_32_sweep_plant_variant_that_cannot_be_built_exits_2(tmp_path, variant, why):
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'base = "{SCEN / "paper_fig5.toml"}"\nname = "v"\n[fixed]\n"run.stop" = 0.05\n'
+                     f'[grid]\n"plant.fmu" = ["BeamPlant19@{variant}"]\n')
+    r = run_cli("sweep", str(sweep), "--workers", "1", "--out", str(tmp_path / "out"), "--no-progress",
+                "--no-report")
+    err = _one_error(r)
+    assert f"BeamPlant19@{variant}" in err and why in err, err
+    assert not (tmp_path / "out").exists()  # refused before any folder is made

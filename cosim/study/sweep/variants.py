@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import inspect
+import math
+
+import numpy as np
 
 from cosim.engine.errors import UserError
 from cosim.engine.model.suggest import did_you_mean
@@ -23,6 +26,8 @@ def _parse_variant(value: str, where: str) -> tuple[str, dict[str, float]]:
             eq = ""
         if not eq:
             raise UserError(f"{where}: write variants as Name@arg=number[,arg=number]")
+        if not math.isfinite(kwargs[k.strip()]):
+            raise UserError(f"{where}: {k.strip()} must be a finite number, got {v.strip()!r}")
     return name, kwargs
 
 
@@ -33,11 +38,21 @@ def variant_sections(value: str, where: str) -> tuple[str, dict[str, float], lis
     calls it for every variant before the first run.  ``where`` starts the
     messages (sweep file, table, key).
     """
+    from cosim.controller.sections import cascade  # noqa: PLC0415
+
     name, kwargs = _parse_variant(value, where)
     try:
-        return name, kwargs, plants.PLANTS[name](**kwargs)
+        sections = plants.PLANTS[name](**kwargs)
+        model = cascade(sections)  # the realization the FMU is built from: refuse what it cannot be
+        if not all(np.all(np.isfinite(m)) for m in (model.A, model.B, model.C, model.D)):
+            raise ValueError("its state-space matrices are not finite")
     except TypeError as exc:
         params = list(inspect.signature(plants.PLANTS[name]).parameters)
         raise UserError(f"{where}: {exc}; {name} takes {params}") from None
+    except (ArithmeticError, ValueError) as exc:  # mode_scale = 0, delay = 1e300, ...
+        near = f"mode_scale = 1, delay = {plants.DELAY:g} s"
+        raise UserError(f"{where}: this plant variant cannot be built ({exc}); choose arguments "
+                        f"nearer those of {name} itself ({near})") from None
+    return name, kwargs, sections
 
 
