@@ -174,3 +174,46 @@ def test_32_sweep_plant_variant_that_cannot_be_built_exits_2(tmp_path, variant, 
     err = _one_error(r)
     assert f"BeamPlant19@{variant}" in err and why in err, err
     assert not (tmp_path / "out").exists()  # refused before any folder is made
+
+
+# --- 31. SSP annotation recordEvery that is not a whole number ----------------------------------------
+
+
+@pytest.fixture(scope="module")
+def open_ssp(tmp_path_factory) -> Path:
+    """open.toml exported as an SSP by `cosim export-ssp` (FMUs, connections, the cosim:Run annotation)."""
+    d = tmp_path_factory.mktemp("ssp")
+    scen = write_toml(open_loop(0.2), d / "open.toml")
+    r = run_cli("export-ssp", str(scen), str(d / "open.ssp"))
+    assert r.returncode == 0, r.stderr
+    return d / "open.ssp"
+
+
+def _edit_ssd(src: Path, dst: Path, edit) -> Path:
+    import zipfile
+
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info.filename)
+            if info.filename == "SystemStructure.ssd":
+                data = edit(data.decode()).encode()
+            zout.writestr(info, data)
+    return dst
+
+
+@pytest.mark.parametrize("value", ["1e400", "nan", "inf", "2.5"])
+def test_31_ssp_record_every_not_a_whole_number_exits_2(tmp_path, open_ssp, value):
+    import re
+
+    def edit(text: str) -> str:
+        new, n = re.subn(r'recordEvery="[^"]*"', f'recordEvery="{value}"', text)
+        assert n == 1
+        return new
+
+    bad = _edit_ssd(open_ssp, tmp_path / "bad.ssp", edit)
+    err = _one_error(run_cli("validate", str(bad)))
+    assert f"recordEvery must be a whole number of steps, got '{value}'" in err, err
+    ok = _edit_ssd(open_ssp, tmp_path / "ok.ssp", lambda t: re.sub(r'recordEvery="[^"]*"',
+                                                                   'recordEvery="1e1"', t))
+    r = run_cli("validate", str(ok))
+    assert r.returncode == 0, r.stderr

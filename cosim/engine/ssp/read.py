@@ -15,6 +15,7 @@ and its line; geometry, notes and foreign annotations are ignored.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -128,6 +129,17 @@ def _float(text: str | None, node: Node, what: str) -> float:
         raise node.refuse(f"{what} must be a number, got {text!r}.") from None
 
 
+def _count(text: str | None, node: Node, what: str) -> int:
+    """A whole number of steps: ``"10"``, also ``"1e3"``; never inf, nan or a fraction."""
+    try:
+        return int(text.strip())  # type: ignore[union-attr]  # exact, however large
+    except (AttributeError, ValueError):
+        x = _float(text, node, what)
+    if not math.isfinite(x) or x != int(x):
+        raise node.refuse(f"{what} must be a whole number of steps, got {text!r}.")
+    return int(x)
+
+
 class Reader:
     """One import: the package, the SSD's units and the flattened result."""
 
@@ -237,7 +249,7 @@ class Reader:
                     if r.get("step") is not None:
                         run["step"] = _float(r.get("step"), r, "step")
                     if r.get("recordEvery") is not None:
-                        run["record_every"] = int(_float(r.get("recordEvery"), r, "recordEvery"))
+                        run["record_every"] = _count(r.get("recordEvery"), r, "recordEvery")
                     recs = r.findall("cosim:Record")
                     if recs:
                         record = {x.get("alias"): x.get("ref") for x in recs}
