@@ -217,3 +217,30 @@ def test_31_ssp_record_every_not_a_whole_number_exits_2(tmp_path, open_ssp, valu
                                                                    'recordEvery="1e1"', t))
     r = run_cli("validate", str(ok))
     assert r.returncode == 0, r.stderr
+
+
+# --- 30. an SSD nested thousands of systems deep ----------------------------------------------------
+
+
+def _nest(n: int):
+    def edit(text: str) -> str:
+        chain = "".join(f'<ssd:System name="s{k}"><ssd:Elements>' for k in range(n))
+        chain += "".join("</ssd:Elements></ssd:System>" for _ in range(n))
+        assert text.count("<ssd:Elements>") == 1
+        return text.replace("<ssd:Elements>", "<ssd:Elements>" + chain, 1)
+    return edit
+
+
+@pytest.mark.parametrize("depth", [1200, 5000])
+def test_30_ssd_nested_thousands_of_systems_deep_exits_2(tmp_path, open_ssp, depth):
+    bad = _edit_ssd(open_ssp, tmp_path / "deep.ssp", _nest(depth))
+    for cmd in (["validate", str(bad)], ["run", str(bad), "--out", str(tmp_path / "run"), "--no-progress"]):
+        err = _one_error(run_cli(*cmd))
+        assert "SystemStructure.ssd" in err and "nested over 200 deep" in err, err
+
+
+def test_30_ssd_nested_within_the_limit_is_read(tmp_path, open_ssp):
+    ok = _edit_ssd(open_ssp, tmp_path / "nested.ssp", _nest(90))  # 2 * 90 + a few levels: under 200
+    r = run_cli("validate", str(ok))
+    _no_traceback(r.stderr)
+    assert r.returncode == 0, r.stderr

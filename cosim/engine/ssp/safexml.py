@@ -26,6 +26,9 @@ NS = {
 _PREFIX = {uri: p for p, uri in NS.items()}
 #: largest XML file we read (an SSD with thousands of connectors is a few MB)
 MAX_XML_BYTES = 64 << 20
+#: deepest element nesting accepted: a system nested in a system is 2 levels, so this allows ~100 levels
+#: of systems, and the readers (recursive over systems) stay far from Python's recursion limit
+MAX_XML_DEPTH = 200
 
 
 @dataclass
@@ -90,7 +93,7 @@ def parse(data: bytes, file: str) -> Node:
     """Parse ``data`` (the bytes of ``file``, for messages) into a :class:`Node` tree.
 
     Raises ``UserError`` for malformed XML (with the line), any DOCTYPE or
-    entity declaration, and files over ``MAX_XML_BYTES``.
+    entity declaration, files over ``MAX_XML_BYTES`` and elements nested over ``MAX_XML_DEPTH``.
     """
     if len(data) > MAX_XML_BYTES:
         raise UserError(
@@ -108,6 +111,9 @@ def parse(data: bytes, file: str) -> Node:
         )
 
     def start(name: str, attrs: dict[str, str]) -> None:
+        if len(stack) >= MAX_XML_DEPTH:
+            raise UserError(f"{file}, line {p.CurrentLineNumber}: elements nested over {MAX_XML_DEPTH} deep "
+                            "(systems inside systems); flatten the system hierarchy.")
         node = Node(_tag(name), {_tag(k): v for k, v in attrs.items()}, p.CurrentLineNumber, file)
         if stack:
             stack[-1].children.append(node)
@@ -132,4 +138,4 @@ def parse(data: bytes, file: str) -> Node:
     return root[0]
 
 
-__all__ = ["MAX_XML_BYTES", "NS", "Node", "parse"]
+__all__ = ["MAX_XML_BYTES", "MAX_XML_DEPTH", "NS", "Node", "parse"]
