@@ -244,3 +244,28 @@ def test_30_ssd_nested_within_the_limit_is_read(tmp_path, open_ssp):
     r = run_cli("validate", str(ok))
     _no_traceback(r.stderr)
     assert r.returncode == 0, r.stderr
+
+
+# --- 29. a run.json with wrong types ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("edit", "key"), [
+    (lambda d: d.update(scenario=5), '"scenario" must be an object'),
+    (lambda d: d["scenario"].update(report={"windows": {"steady": "6.5:15"}}), '"scenario.report.windows"'),
+    (lambda d: d["scenario"]["components"].update(plant="BeamPlant19"), '"scenario.components.plant"'),
+    (lambda d: d["scenario"].update(events={"time": 1}), '"scenario.events" must be a list'),
+], ids=["scenario5", "string-window", "component-string", "events-object"])
+def test_29_run_json_with_wrong_types_exits_2_in_every_reader(tmp_path, open_run, edit, key):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(open_run, run)
+    doc = json.loads((run / "run.json").read_text())
+    edit(doc)
+    (run / "run.json").write_text(json.dumps(doc))
+    for cmd in (["compare", str(run), "--out", str(tmp_path / "cmp"), "--no-figures"],
+                ["plot", str(run), "--out", str(tmp_path / "p.png")],
+                ["export", str(run), "--csv", "--out", str(tmp_path / "s.csv")],
+                ["report", str(run), "--out", str(tmp_path / "rep"), "--no-figures", "--no-robustness"]):
+        err = _one_error(run_cli(*cmd))
+        assert f"{run / 'run.json'}: {key}" in err, (cmd, err)

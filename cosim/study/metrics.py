@@ -412,6 +412,53 @@ def _missing_warning(run: Run) -> str | None:
     return f"{run.name}: " + "; ".join(missing) + f"; recorded: {', '.join(cols) or 'nothing'}"
 
 
+def _is_number(v: Any) -> bool:
+    """A JSON number, or a string of one (run.json writes inf and nan as strings)."""
+    if isinstance(v, bool):
+        return False
+    if isinstance(v, int | float):
+        return True
+    try:
+        float(v)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def _check_run_json(meta: Path, info: Any) -> None:
+    """Refuse a run.json whose parts the readers use have the wrong types (``UserError`` naming the key)."""
+    def bad(key: str, want: str) -> UserError:
+        return UserError(f"{meta}: {key} must be {want}; this is not a run.json written by `cosim run`")
+
+    if not isinstance(info, dict):
+        raise bad("the document", "a JSON object")
+    if not isinstance(info.get("units", {}) or {}, dict):
+        raise bad('"units"', "an object")
+    sc = info.get("scenario", {}) or {}
+    if not isinstance(sc, dict):
+        raise bad('"scenario"', "an object")
+    for key in ("run", "components", "report"):
+        if not isinstance(sc.get(key, {}) or {}, dict):
+            raise bad(f'"scenario.{key}"', "an object")
+    for name, comp in (sc.get("components", {}) or {}).items():
+        if not isinstance(comp, dict) or not isinstance(comp.get("parameters", {}) or {}, dict):
+            raise bad(f'"scenario.components.{name}"', "an object with an object of parameters")
+    if not isinstance(sc.get("events", []) or [], list) or not all(
+            isinstance(e, dict) for e in sc.get("events", []) or []):
+        raise bad('"scenario.events"', "a list of objects")
+    rep = sc.get("report", {}) or {}
+    wins = rep.get("windows", {})
+    if not isinstance(wins, dict) or not all(
+            isinstance(w, list) and len(w) == 2 and all(map(_is_number, w)) for w in wins.values()):
+        raise bad('"scenario.report.windows"', 'an object of [start, end] pairs of seconds')
+    marks = rep.get("markers", {}) or {}
+    if not isinstance(marks, dict) or not all(map(_is_number, marks.values())):
+        raise bad('"scenario.report.markers"', "an object of times in seconds")
+    freqs = rep.get("frequencies", []) or []
+    if not isinstance(freqs, list) or not all(map(_is_number, freqs)):
+        raise bad('"scenario.report.frequencies"', "a list of numbers (rad/s)")
+
+
 def _recover_or_refuse_running(path: Path) -> None:
     """A folder left "running" by a dead process becomes a readable one; a live run's is refused."""
     from cosim.engine.output.runfolder import is_locked, read_run_json, recover_if_dead  # noqa: PLC0415
@@ -455,6 +502,7 @@ def load_run(
             info = json.loads(meta.read_text())
         except json.JSONDecodeError as exc:
             raise UserError(f"{meta}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        _check_run_json(meta, info)
     try:
         import pyarrow.parquet as pq  # noqa: PLC0415
 
