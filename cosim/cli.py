@@ -2,7 +2,8 @@
 
 Each command module exposes ``configure(parser)`` and ``run(args) -> int``.
 Errors are turned into exit codes here, once: ``UserError`` -> 2,
-``SimulationError`` -> 1, both as a short message without traceback.
+``SimulationError`` -> 1, both as a short message without traceback; an
+``OSError`` naming a file (a read-only ``--out``) -> 2 as well.
 """
 
 from __future__ import annotations
@@ -103,6 +104,13 @@ def main(argv: list[str] | None = None) -> int:
         # the reader went away (e.g. `cosim inspect X | head`): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as exc:
+        if exc.filename is None:  # not about a named file: a defect of ours, keep its traceback
+            raise
+        # a read-only or full destination, a path under a file, an unreadable input: bad input
+        print(f"error: {printable(str(exc.filename))}: {exc.strerror}; give a destination you can write "
+              "(e.g. another --out) and inputs you can read", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("interrupted; results simulated so far are on disk", file=sys.stderr)
         return 130

@@ -269,3 +269,35 @@ def test_29_run_json_with_wrong_types_exits_2_in_every_reader(tmp_path, open_run
                 ["report", str(run), "--out", str(tmp_path / "rep"), "--no-figures", "--no-robustness"]):
         err = _one_error(run_cli(*cmd))
         assert f"{run / 'run.json'}: {key}" in err, (cmd, err)
+
+
+# --- 28. a read-only destination ------------------------------------------------------------------------
+
+
+@pytest.fixture
+def read_only(tmp_path):
+    """A read-only tmpfs (root only; CI runs as root on this kind of machine): EROFS for every write."""
+    import subprocess
+
+    d = tmp_path / "ro"
+    d.mkdir()
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=1m", "tmpfs", str(d)],
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here (needs root): {res.stderr.strip()}")
+    yield d
+    subprocess.run(["umount", "-l", str(d)], capture_output=True)
+
+
+def test_28_read_only_destination_exits_2_naming_it(tmp_path, open_run, read_only):
+    scen = write_toml(open_loop(0.2), tmp_path / "open.toml")
+    for cmd, dest in (
+        (["compare", str(open_run), "--no-figures", "--out"], read_only / "cmp"),
+        (["plot", str(open_run), "--out"], read_only / "p.png"),
+        (["export", str(open_run), "--csv", "--out"], read_only / "s.csv"),
+        (["report", str(open_run), "--no-figures", "--no-robustness", "--out"], read_only / "rep"),
+        (["export-ssp", str(scen)], read_only / "o.ssp"),
+        (["examples"], read_only / "ex"),
+    ):
+        err = _one_error(run_cli(*cmd, str(dest)))
+        assert str(dest) in err and "Read-only file system" in err, (cmd, err)
