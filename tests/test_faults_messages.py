@@ -7,7 +7,6 @@ Each test names the item of issue 24 it holds.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import time
 from pathlib import Path
@@ -16,12 +15,9 @@ import pandas as pd
 import pytest
 import testfmus
 from faults import ROOT, H, cosim, faulty_fmu, faulty_scenario, open_loop, run_cli, wait_for, write_toml
+from test_faults import _no_traceback, _stop  # the campaign's own helpers (issue 13)
 
 SCEN = ROOT / "scenarios"
-
-
-def _no_traceback(err: str) -> None:
-    assert "Traceback" not in err and "Fatal Python error" not in err, err
 
 
 def _one_error(r, code: int = 2) -> str:
@@ -37,15 +33,6 @@ def _one_error(r, code: int = 2) -> str:
 @pytest.fixture(scope="module")
 def faulty(tmp_path_factory) -> Path:
     return faulty_fmu(tmp_path_factory.mktemp("faulty"))
-
-
-def _kill_group(proc) -> None:
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait()
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +91,7 @@ def test_35_readers_refuse_a_live_running_folder_and_recover_a_dead_one(tmp_path
         assert "still writing this folder" in err and str(out) in err, err
         assert json.loads((out / "run.json").read_text())["status"] == "running"  # left alone
     finally:
-        _kill_group(proc)  # the run and its child die: the folder stays "running"
+        _stop(proc)  # the run and its child die: the folder stays "running"
     assert json.loads((out / "run.json").read_text())["status"] == "running"
     dead = run_cli(*_reader(cmd, out, tmp_path))
     _no_traceback(dead.stderr)
@@ -130,7 +117,7 @@ def test_34_ctrl_c_during_identify_exits_130(tmp_path):
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
     finally:
-        _kill_group(proc)
+        _stop(proc)
     _no_traceback(err)
     assert proc.returncode == 130, err
     assert "simulation failed" not in err and "interrupted" in err, err
