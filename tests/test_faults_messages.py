@@ -48,7 +48,8 @@ def open_run(tmp_path_factory) -> Path:
 # --- 38. an archive with a file and a folder of the same name --------------------------------------
 
 
-def test_38_archive_with_a_file_and_a_folder_of_one_name_is_refused_by_name(tmp_path):
+@pytest.mark.parametrize("folder_first", [False, True])  # "File exists" / "Is a directory" before
+def test_38_archive_with_a_file_and_a_folder_of_one_name_is_refused_by_name(tmp_path, folder_first):
     import zipfile
 
     from cosim import fmus
@@ -57,8 +58,9 @@ def test_38_archive_with_a_file_and_a_folder_of_one_name_is_refused_by_name(tmp_
     with zipfile.ZipFile(fmus.fmu_path("NominalPlant3")) as zin, zipfile.ZipFile(bad, "w") as zout:
         for info in zin.infolist():
             zout.writestr(info, zin.read(info.filename))
-        zout.writestr("resources/data", b"a file")
-        zout.writestr("resources/data/table.txt", b"and a folder")
+        entries = [("resources/data", b"a file"), ("resources/data/table.txt", b"and a folder")]
+        for name, data in reversed(entries) if folder_first else entries:
+            zout.writestr(name, data)
     scen = tmp_path / "clash.toml"
     scen.write_text(f'[run]\nstop = 0.01\nstep = 0.001\n[components.p]\nfmu = "{bad}"\n')
     for cmd in (["validate", str(scen)], ["run", str(scen), "--out", str(tmp_path / "run"), "--no-progress"]):
