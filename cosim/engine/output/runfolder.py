@@ -162,10 +162,15 @@ def open_new(path: str | os.PathLike, mode: str = "w") -> Any:
 
     Parameters
     ----------
-    path : path-like
+    path : str or os.PathLike
         The file to create.
-    mode : str
-        The mode for ``os.fdopen`` (``"w"``, ``"wb"``).
+    mode : str, optional
+        The mode of the returned file object (``"w"`` or ``"wb"``).
+
+    Returns
+    -------
+    file object
+        Open for writing; created exclusively with ``O_NOFOLLOW``.
     """
     with contextlib.suppress(FileNotFoundError):
         os.unlink(path)
@@ -296,10 +301,10 @@ def remove_results(run_dir: str | os.PathLike, run_json: bool = True) -> None:
 
     Parameters
     ----------
-    run_dir : path-like
+    run_dir : str or os.PathLike
         The run folder.
-    run_json : bool
-        Remove ``run.json`` too.
+    run_json : bool, optional
+        Remove ``run.json`` too (default True).
     """
     d = Path(run_dir)
     for name in (SIGNALS, *((RUN_JSON,) if run_json else ())):
@@ -312,8 +317,8 @@ def file_id(path: str | os.PathLike) -> tuple[int, int, int] | None:
 
     Parameters
     ----------
-    path : path-like
-        The file.
+    path : str or os.PathLike
+        The file (typically a run folder's ``run.json``).
     """
     try:
         st = os.stat(path)

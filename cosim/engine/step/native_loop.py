@@ -35,7 +35,6 @@ from ctypes import POINTER, c_double, c_int32, c_int64, c_void_p
 from pathlib import Path
 from typing import Any
 
-from cosim import _cbuild
 from cosim.engine.errors import SimulationError, UserError
 from cosim.engine.fmi.fmu import FMUComponent
 from cosim.engine.model.blocks import Delay, Gain, Sum
@@ -61,6 +60,7 @@ from cosim.engine.step.instructions import (
     MeCall,
     Move,
     Operand,
+    Pace,
     Record,
     RecordTime,
     RowDone,
@@ -75,7 +75,7 @@ SOURCE = Path(__file__).resolve().parent / "c" / "loop.c"
 ENGINES = ("native", "python")
 
 (I_MOVE, I_REC, I_REC_T, I_RINC, I_EXEC, I_COUT, I_CUPD, I_SUM, I_GAIN, I_NOP, I_IF_N,
- I_VOUT, I_VUPD) = range(13)
+ I_VOUT, I_VUPD, I_PACE) = range(14)
 HAS_FACTOR, HAS_OFFSET, IS_CONST = 1, 2, 4
 
 
@@ -116,12 +116,7 @@ def library() -> ctypes.CDLL:
     global _lib
     with _lock:
         if _lib is None:
-            try:
-                so = _cbuild.shared_library("loop", [SOURCE], [SOURCE.parent], native.build_dir())
-            except _cbuild.BuildError as exc:
-                msg = f"cosim's native run loop ({SOURCE.name}) cannot be built: {exc}"
-                raise SimulationError(msg) from None
-            lib = ctypes.CDLL(str(so))
+            lib = native.load_built("loop", SOURCE, "native run loop")
             lib.cosim_native_steps.restype = ctypes.c_int
             lib.cosim_native_final.restype = ctypes.c_int
             _lib = lib
@@ -175,6 +170,7 @@ class NativePlan:
     def __init__(self, system: System, recorder: Recorder) -> None:
         self.py = Plan(system, recorder)
         self.system, self.names = system, self.py.names
+        self.pacer = self.py.pacer
         self.owners: dict[int, Any] = {}   # no generated Python lines run: crashes are named by signals.where
         self.recorder = recorder
         self._blocks: dict[int, Any] = {}
@@ -366,6 +362,12 @@ class NativePlan:
     def _row_done(self, ins: RowDone) -> list[Ins]:
         return [self._new(I_RINC)]
 
+    def _pace(self, ins: Pace) -> list[Ins]:
+        x = self._new(I_PACE)   # cosim_pace(state, n) of c/pace.c through its address (Python: ctypes)
+        x.p = ctypes.cast(self.pacer.ptr, c_void_p)
+        x.q = self.pacer.address
+        return [x]
+
     def bind(self) -> None:
         """Bind the Python plan (FMU handles, executor runs), then lower the instructions with addresses."""
         self.py.bind()
@@ -469,6 +471,7 @@ _LOWER = {
     ScalarUpdate: NativePlan._scalar_update, BlockOut: NativePlan._block_out,
     BlockUpdate: NativePlan._block_update, Exchange: NativePlan._exchange,
     RecordTime: NativePlan._record_time, Record: NativePlan._record, RowDone: NativePlan._row_done,
+    Pace: NativePlan._pace,
 }
 #: why the instructions without a native form have none
 _WHY_NOT = {
