@@ -225,7 +225,10 @@ def test_cli_report_and_its_bad_input(report, tmp_path):
     assert done.returncode == 0, done.stderr
     assert "adaptive" in done.stdout and "report.html" in done.stdout
     assert (tmp_path / "r" / "report.html").is_file()
-    assert "cosim report: robustness figures 1/2" in done.stderr and "cosim report: figure" in done.stderr
+    assert "cosim report: figure" in done.stderr
+    # robustness progress is said for a run only when its figures were computed (issue 25 item 5)
+    has_section = "## Robustness figures" in (tmp_path / "r" / "summary.md").read_text()
+    assert ("cosim report: robustness figures of " in done.stderr) == has_section
     quick = subprocess.run(cmd[:-1] + [str(tmp_path / "q"), "--no-figures", "--no-robustness"],
                            capture_output=True, text=True, cwd=REPO, timeout=300)
     assert quick.returncode == 0, quick.stderr
