@@ -125,13 +125,19 @@ def test_export_is_deterministic(tmp_path, capsys):
 
 
 def test_blocks_without_fmu_form_are_named(tmp_path, capsys):
-    """paper_fig5 with the Python controller: exported without it, and the command says so."""
-    assert main(["export-ssp", str(ROOT / "scenarios" / "paper_fig5.toml"), str(tmp_path / "f5.ssp")]) == 0
+    """The fixed controller (no FMU form): exported without it, and the command says so; the adaptive
+    controller block has one (issue 25 item 7), so paper_fig5 keeps all four components."""
+    sk = ROOT / "scenarios" / "nonadaptive_known.toml"
+    assert main(["export-ssp", str(sk), str(tmp_path / "nk.ssp")]) == 0
     cap = capsys.readouterr()
-    assert "left out (no FMU form): ctrl (block 'AdaptiveController'" in cap.err
+    assert "left out (no FMU form): ctrl (block 'FixedController'" in cap.err
     assert "dropped [[connections]] #1 (ctrl.u -> plant.u)" in cap.err
-    ssd = read_ssd(str(tmp_path / "f5.ssp"), validate=True)
+    ssd = read_ssd(str(tmp_path / "nk.ssp"), validate=True)
     assert [e.name for e in ssd.system.elements] == ["plant", "dist", "meas"]
+    assert main(["export-ssp", str(ROOT / "scenarios" / "paper_fig5.toml"), str(tmp_path / "f5.ssp")]) == 0
+    assert "left out" not in capsys.readouterr().err
+    ssd = read_ssd(str(tmp_path / "f5.ssp"), validate=True)
+    assert [e.name for e in ssd.system.elements] == ["plant", "dist", "meas", "ctrl"]
 
 
 def test_delay_connection_is_refused(tmp_path, capsys):
