@@ -43,7 +43,8 @@ def _previous_run(tmp_path: Path) -> Path:
 def test_1_crash_before_the_first_step_is_not_reported_as_the_previous_runs_success(tmp_path, faulty):
     out = _previous_run(tmp_path)
     scen = write_toml(faulty_scenario(faulty, 2, 0.0, stop=0.2), tmp_path / "segv.toml")  # SIGSEGV in step 1
-    res = run_cli("run", str(scen), "--out", str(out), "--no-progress")
+    # another scenario's run is replaced only when asked (issue 25 item 6)
+    res = run_cli("run", str(scen), "--out", str(out), "--no-progress", "--overwrite")
     assert res.returncode == 1, res.stdout + res.stderr
     assert "ok:" not in res.stdout and "crashed" in res.stdout + res.stderr
     doc = _doc(out)
@@ -54,7 +55,7 @@ def test_1_crash_before_the_first_step_is_not_reported_as_the_previous_runs_succ
 def test_2_rerun_interrupted_before_it_starts_leaves_no_old_signals(tmp_path, faulty):
     out = _previous_run(tmp_path)
     scen = write_toml(faulty_scenario(faulty, 1, 0.0, stop=0.2), tmp_path / "hang.toml")  # hangs in step 1
-    proc = cosim("run", str(scen), "--out", str(out), "--no-progress", start_new_session=True)
+    proc = cosim("run", str(scen), "--out", str(out), "--no-progress", "--overwrite", start_new_session=True)
     try:
         # the child notes the component it probes in crash.log: it is in the hung first step
         wait_for(lambda: "cosim component: plant" in _text(out / "crash.log"), 120, proc)
