@@ -612,7 +612,7 @@ def _cases(tmp_path: Path, faulty: Path) -> list[tuple[list[str], str]]:
          "'step': must be a finite number"),
         (["validate", FIG5, "--set", "run.start=-inf"], "'start': must be a finite number"),
         (["validate", FIG5, "--set", "run.step=nan"], "'step': must be a finite number"),
-        (["validate", FIG5, "--set", "ctrl.N=1e400"], "[components.ctrl]"),
+        (["validate", FIG5, "--set", "ctrl.N=1e400"], "cannot set 'ctrl.N'"),  # Scenario.set checks it
         (["validate", FIG5, "--set", "run.name=" + "n" * 300], "too long for a folder name"),
         (["validate", FIG5, "--set", "run.name=a/b"], "must be a plain name"),
         (["validate", FIG5, "--set", "run.name=.."], "must be a plain name"),
