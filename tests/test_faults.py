@@ -535,6 +535,10 @@ def test_9_recovery_on_a_full_disk_does_not_crash(tmp_path, small_disk):
 
     disk = small_disk("3m")
     out = disk / "run"
+    # made before the run: on a loaded machine the run can fill the disk before it is killed, and a
+    # new file could then not even be created (ENOSPC on open)
+    filler = disk / "filler"
+    filler.touch()
     code = ("import sys, json; from cosim.engine.run import run_scenario; "
             "from cosim.engine.model.scenario import Scenario; "
             "run_scenario(Scenario.from_dict(json.loads(sys.argv[1])), out_dir=sys.argv[2])")
@@ -548,16 +552,15 @@ def test_9_recovery_on_a_full_disk_does_not_crash(tmp_path, small_disk):
     finally:
         if proc.poll() is None:
             proc.kill()
-    filler = disk / "filler"
-    with open(filler, "wb") as f:  # the disk is full now
-        try:
+    try:
+        with open(filler, "r+b") as f:  # the disk is full now
             while True:
                 f.write(bytes(1 << 16))
-        except OSError:
-            pass
+    except OSError:  # ENOSPC
+        pass
     res = recover_run(out, signal.SIGKILL)  # converts through memory when it can, says so when not
     assert res is not None and res.status == "crashed"
-    filler.unlink()  # room again: the next reader converts what is there
+    filler.unlink(missing_ok=True)  # room again: the next reader converts what is there
     from cosim.engine.output.runfolder import recover_if_dead
 
     recover_if_dead(out)
