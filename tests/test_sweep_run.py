@@ -20,6 +20,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from cosim.engine.errors import UserError
 from cosim.study.sweep import MARKER, Sweep, load_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,9 +147,10 @@ def test_killed_sweep_resumes_only_what_was_missing(reference, tmp_path):
 
 @pytest.mark.process
 def test_fmu_error_and_segfault_fail_only_their_runs(tmp_path):
-    """One run's Disturbance FMU refuses v0 < 0; another's plant FMU (pythonfmu) dereferences NULL at
-    t = 0.05 s and kills its run process.  Both are reported failed with their messages; the others
-    finish, among them one on a plant variant built for the sweep."""
+    """One run's plant FMU (pythonfmu) dereferences NULL at t = 0.05 s and kills its run process: it is
+    reported failed with its message; the others finish, among them one on a plant variant built for
+    the sweep.  A value outside an FMU's declared range (Disturbance v0 < 0) is bad input now, refused
+    for the whole study before any run starts (issue 25 item 4: values are checked when set)."""
     src = tmp_path / "CrashPlant.py"
     src.write_text(CRASH_PLANT)
     subprocess.run(
@@ -164,13 +166,17 @@ def test_fmu_error_and_segfault_fail_only_their_runs(tmp_path):
         "fixed": {"run.stop": 0.2, "ctrl.t_on": 0.1},
         "zip": [{"plant.fmu": plants, "dist.v0": [0.05, -0.1, 0.05, 0.02, 0.05]}],
     }
+    with pytest.raises(UserError, match=r"dist\.v0.*below its declared min"):
+        run_sweep(Sweep.from_dict(d, source="failures.toml", root=SCEN), tmp_path / "refused",
+                  workers=2, progress=False)
+    assert not (tmp_path / "refused").exists()
+    d["zip"][0]["dist.v0"][1] = 0.03
     sweep = Sweep.from_dict(d, source="failures.toml", root=SCEN)
     table = run_sweep(sweep, tmp_path / "out", workers=2, progress=False)
-    assert list(table["status"]) == ["ok", "failed", "failed", "ok", "ok"], table[["status", "message"]]
-    assert "v0" in table.loc[1, "message"]
+    assert list(table["status"]) == ["ok", "ok", "failed", "ok", "ok"], table[["status", "message"]]
     assert "SIGSEGV" in table.loc[2, "message"]
     assert table.loc[0, "y_rms@before"] > 0 and table.loc[3, "y_rms@before"] > 0
-    for i in (1, 2):
+    for i in (2,):
         marker = json.loads((tmp_path / "out" / table.loc[i, "run_dir"] / MARKER).read_text())
         assert marker["status"] == "failed" and marker["message"] == table.loc[i, "message"]
     # the crashed run's folder keeps what it simulated before the segfault (cosim.engine.run.recover_run)
