@@ -367,8 +367,10 @@ def identify(
     ----------
     fmu : str or path-like
         A ``.fmu`` file (relative to the current folder) or a built-in name (``BeamPlant19``).
-    input, output : str
-        The FMU's input the excitation drives and the output that is measured.
+    input : str
+        The FMU's input the excitation drives.
+    output : str
+        The FMU's output that is measured.
     out_dir : str or path-like, optional
         Where the files go (default ``runs/identify_<FMU name>``, relative to the current folder).
     order : int, default 3

@@ -167,4 +167,5 @@ def test_every_public_name_has_an_api_entry_with_its_parameters(site):
             assert "Parameters" in entry or "Attributes" in entry, f"cosim.{name}: no Parameters on its entry"
         for p in params:
             # numpydoc renders each documented parameter as <dt><strong>name</strong>
-            assert f"<strong>{p}</strong>" in entry, f"cosim.{name}: parameter {p!r} not shown"
+            shown = any(f"<strong>{star}{p}</strong>" in entry for star in ("", "*", "**"))  # **options
+            assert shown, f"cosim.{name}: parameter {p!r} not shown"
