@@ -360,7 +360,12 @@ def test_7_export_writes_the_adaptive_controller_block_as_its_fmu_with_g0_from_t
     a = pd.read_parquet(tmp_path / "toml/signals.parquet")
     b = pd.read_parquet(tmp_path / "ssp/signals.parquet")
     assert len(a) == len(b)
-    np.testing.assert_allclose(b["u"], a["u"], rtol=0, atol=1e-9 * np.abs(a["u"]).max())
+    # Not bit for bit: the block discretizes G0 and the Laguerre bank with scipy.linalg.expm, the FMU
+    # with its own Pade-13 expm (fmus/c/expm.c); the coefficients differ in the last bits and the same
+    # C law (adaptive_law.c) then gives |du| <= 1.7e-10 (3e-14 of max |u| = 5738) and |dy| <= 4.3e-14
+    # over these 0.3 s (measured).  The bound below is 30x that.
+    np.testing.assert_allclose(b["u"], a["u"], rtol=0, atol=1e-12 * np.abs(a["u"]).max())
+    np.testing.assert_allclose(b["y"], a["y"], rtol=0, atol=1e-12 * np.abs(a["y"]).max())
 
 
 @pytest.mark.process
@@ -395,3 +400,100 @@ def test_6_an_ssp_in_another_folder_runs_from_here(tmp_path):
     assert _cosim("export-ssp", src, "out/f.ssp", cwd=tmp_path).returncode == 0
     p = _cosim("validate", "out/f.ssp", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
+
+
+# --- item 7: the controller FMU takes G0 = "<model JSON>" (or a plant name), as the block does ---------
+
+def _fig5_fmu_with_g0(folder: Path, g0: str) -> Path:
+    """paper_fig5_fmu.toml (the controller as its FMU) with ``G0 = g0``."""
+    text = (ROOT / "scenarios/paper_fig5_fmu.toml").read_text()
+    assert 'G0 = "NominalPlant3"' in text
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "s.toml"
+    path.write_text(text.replace('G0 = "NominalPlant3"', f'G0 = "{g0}"'))
+    return path
+
+
+def _nominal_model_json(path: Path) -> None:
+    from cosim.fmus.plants import nominal_sections
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"sections": [{"num": list(s.num), "den": list(s.den)}
+                                             for s in nominal_sections()]}))
+
+
+def _short(sc: cosim.Scenario) -> cosim.Scenario:
+    return sc.set("run.stop", 0.2).set("ctrl.t_on", 0.05)
+
+
+@pytest.fixture(scope="module")
+def fmu_g0_runs(tmp_path_factory):
+    """The controller FMU with G0 from a model JSON beside the scenario, and with the 13 parameters."""
+    import pandas as pd
+    from cosim.fmus.controller_fmu import g0_parameters
+    from cosim.fmus.plants import nominal_sections
+
+    from cosim.engine.run import run_scenario
+
+    root = tmp_path_factory.mktemp("fmu_g0")
+    _nominal_model_json(root / "scen" / "id" / "model.json")
+    src = _fig5_fmu_with_g0(root / "scen", "id/model.json")  # relative to the scenario file
+    d = cosim.load_scenario(src).to_dict()
+    del d["components"]["ctrl"]["parameters"]["G0"]
+    d["components"]["ctrl"]["parameters"].update(g0_parameters(nominal_sections()))  # by hand, as before
+    out = {}
+    by_hand = cosim.Scenario.from_dict(d, base=src.parent)
+    for key, sc in (("json", cosim.load_scenario(src)), ("params", by_hand)):
+        res = run_scenario(_short(sc), out_dir=root / key)
+        assert res.status == "ok", res.message
+        out[key] = pd.read_parquet(root / key / "signals.parquet")
+    out["src"], out["root"] = src, root
+    return out
+
+
+def test_7_controller_fmu_takes_g0_as_a_model_json_relative_to_the_scenario(fmu_g0_runs):
+    import pandas as pd
+
+    a, b = fmu_g0_runs["json"], fmu_g0_runs["params"]
+    pd.testing.assert_frame_equal(a, b, check_exact=True)  # the same 13 parameters, bit for bit
+    assert a["u"].abs().max() > 1.0  # the controller acted
+
+
+def test_7_controller_fmu_g0_errors_name_the_absolute_path_and_the_conflict(tmp_path):
+    src = _fig5_fmu_with_g0(tmp_path / "scen", "id/model.json")
+    sc = cosim.load_scenario(src)
+    with pytest.raises(cosim.UserError, match="tried " + str(tmp_path / "scen" / "nope.json")):
+        sc.set("ctrl.G0", "nope.json")
+    with pytest.raises(cosim.UserError, match="neither a plant name"):
+        sc.set("ctrl.G0", "NominalPlant")
+    assert sc.set("ctrl.G0", "NominalPlant3").components["ctrl"]["parameters"]["G0"] == "NominalPlant3"
+    from cosim.engine.model.system import build_system
+
+    tried = str(tmp_path / "scen" / "id" / "model.json")
+    with pytest.raises(cosim.UserError, match=r"parameters.G0': model JSON file 'id/model.json' does not "
+                                              r"exist: tried " + tried):
+        build_system(sc)  # the scenario's own value, when the system is built (validate, run)
+    _nominal_model_json(tmp_path / "scen" / "id" / "model.json")
+    with pytest.raises(cosim.UserError, match="give G0 or its section parameters, not both"):
+        build_system(cosim.load_scenario(src).set("ctrl.G0_num_1_0", 1.0))
+
+
+def test_7_export_ssp_of_the_controller_fmu_with_g0_runs_bit_identical(fmu_g0_runs, capsys):
+    import pandas as pd
+    from cosim.fmus.controller_fmu import g0_parameters
+    from cosim.fmus.plants import nominal_sections
+
+    from cosim.cli import main
+    from cosim.engine.run import run_scenario
+
+    root = fmu_g0_runs["root"]
+    assert main(["export-ssp", str(fmu_g0_runs["src"]), str(root / "f.ssp"), "--set", "run.stop=0.2",
+                 "--set", "ctrl.t_on=0.05"]) == 0
+    assert "left out" not in capsys.readouterr().err
+    sc = cosim.load_scenario(root / "f.ssp")
+    params = sc.components["ctrl"]["parameters"]
+    assert "G0" not in params and all(params[k] == v for k, v in g0_parameters(nominal_sections()).items())
+    res = run_scenario(sc, out_dir=root / "ssp")
+    assert res.status == "ok", res.message
+    pd.testing.assert_frame_equal(pd.read_parquet(root / "ssp/signals.parquet"), fmu_g0_runs["json"],
+                                  check_exact=True)

@@ -162,6 +162,68 @@ _FMU_SCALARS = ("N", "lam", "delta0", "P0", "p_min", "theta_max", "sigma", "u_ma
                 "tau0", "monitor_every", "reset_below")
 
 
+def g0_fmu_parameters(G0: Any, base: Path, where: str, identified: Path | None) -> dict[str, Any]:
+    """G0 (a plant name, a model JSON relative to ``base``, or ``"identified"``) as the controller FMU's
+    section parameters ``G0_sections``, ``G0_order_k``, ``G0_num_k_j``, ``G0_den_k_j``.
+
+    Parameters
+    ----------
+    G0 : str
+        The scenario's value.
+    base : Path
+        The folder of the scenario file (a relative model JSON).
+    where : str
+        Start of the message.
+    identified : Path or None
+        The model ``[identify]`` wrote, if the scenario has one.
+    """
+    from cosim.fmus.controller_fmu import g0_parameters  # noqa: PLC0415
+
+    if G0 == "identified":
+        if identified is None:
+            raise UserError(f"{where} key 'parameters.G0': G0 = \"identified\" needs an [identify] table "
+                            "in the scenario.")
+        G0 = str(identified)
+    if not isinstance(G0, str):
+        raise UserError(f"{where} key 'parameters.G0': a plant name or a model JSON path, got {G0!r}.")
+    try:
+        return dict(g0_parameters(resolve_G0_sections(G0, base, where)))
+    except ValueError as exc:
+        raise UserError(f"{where} key 'parameters.G0': {exc}") from None
+
+
+def adaptive_fmu_parameters(params: dict[str, Any], base: Path, where: str,
+                            context: dict[str, Any] | None) -> dict[str, Any]:
+    """``fmu = "AdaptiveController"`` with ``G0 = "<model JSON>"`` or a plant name: the FMU's parameters.
+
+    ``G0`` is replaced by the section parameters of ``cosim.fmus.controller_fmu`` (the FMU's G0 of
+    eq. (10)), so a user writes one line instead of 13 coefficients.  Registered with the engine
+    (``plugins.register_fmu_parameters``), called when the system is built.
+
+    Parameters
+    ----------
+    params : dict
+        The component's parameters (not changed).
+    base : Path
+        The folder of the scenario file.
+    where : str
+        Start of the message.
+    context : dict or None
+        What the scenario's tables prepared (``identified``); None: only check the value.
+    """
+    params = dict(params)
+    G0 = params.pop("G0")
+    given = sorted(k for k in params if k.startswith("G0_"))
+    if given:
+        raise UserError(f"{where} key 'parameters.G0': give G0 or its section parameters, not both "
+                        f"(also given: {', '.join(given[:3])}{', ...' if len(given) > 3 else ''}).")
+    if context is None and G0 == "identified":
+        return params  # a check: the model exists once the run's [identify] has run
+    ident = None if context is None else context.get("identified")
+    params.update(g0_fmu_parameters(G0, base, where, ident))
+    return params
+
+
 def adaptive_fmu_form(params: dict[str, Any], h: float, base: Path, where: str):
     """``block = "AdaptiveController"`` as the AdaptiveController FMU, for ``cosim export-ssp``.
 
@@ -180,18 +242,12 @@ def adaptive_fmu_form(params: dict[str, Any], h: float, base: Path, where: str):
         Start of the message.
     """
     from cosim.controller._kernel import SIGNAL_NAMES  # noqa: PLC0415
-    from cosim.fmus.controller_fmu import NMAX, g0_parameters  # noqa: PLC0415
+    from cosim.fmus.controller_fmu import NMAX  # noqa: PLC0415
 
-    G0 = params.pop("G0", "NominalPlant3")
-    if G0 == "identified":
+    if params.get("G0") == "identified":
         raise UserError('G0 = "identified" is made by a run; export the scenario with G0 = the model '
                         "JSON that run wrote (<run>/identify/model.json)")
-    if not isinstance(G0, str):
-        raise UserError(f"parameters.G0: a plant name or a model JSON path, got {G0!r}")
-    try:
-        out: dict[str, Any] = dict(g0_parameters(resolve_G0_sections(G0, base, where)))
-    except ValueError as exc:
-        raise UserError(f"parameters.G0: {exc}") from None
+    out = g0_fmu_parameters(params.pop("G0", "NominalPlant3"), base, where, None)
     out["h"] = float(h)
     theta0 = params.pop("theta0", None)
     if theta0 is not None:

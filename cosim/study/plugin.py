@@ -79,6 +79,9 @@ def register() -> None:
         plugins.register_block(kind, factory, signature=signature)
     plugins.register_fmus(FMU_NAMES, "cosim.fmus.build:fmu_path")
     plugins.register_fmu_form("AdaptiveController", "cosim.study.controllers:adaptive_fmu_form")
+    # fmu = "AdaptiveController" takes G0 = "<model JSON>" or a plant name, as the block does
+    plugins.register_fmu_parameters("AdaptiveController", ("G0",),
+                                    "cosim.study.controllers:adaptive_fmu_parameters")
     plugins.register_table(
         "identify", check=check_identify, prepare=prepare_identify, for_validation=identify_for_validation
     )

@@ -66,6 +66,32 @@ def resolve_fmu_path(spec: str, comp: dict[str, Any], base: Path, where: str) ->
     return p
 
 
+def expand_fmu_parameters(
+    comp: dict[str, Any], base: Path, where: str, context: dict[str, Any] | None
+) -> dict[str, Any]:
+    """An FMU component's parameters with the names its built-in FMU takes beyond its variables
+    expanded into variables (``plugins.register_fmu_parameters``: the controller FMU's ``G0``).
+
+    Inputs such as a model JSON are relative to ``base`` (the folder of the file that names them).
+
+    Parameters
+    ----------
+    comp : dict
+        The component's table (``fmu``, ``parameters``).
+    base : Path
+        The folder of the scenario file.
+    where : str
+        Start of the message.
+    context : dict or None
+        What the scenario's tables prepared (a run); None: only check the values.
+    """
+    params = dict(comp.get("parameters", {}))
+    names, expand = plugins.fmu_parameters(str(comp.get("fmu", "")))
+    if expand is None or not any(n in params for n in names):
+        return params
+    return expand(params, base, where, context)
+
+
 #: checked archives by (path, size, mtime): a sweep sets the same FMU's parameters in every run
 _ARCHIVES: dict[tuple[Path, int, int], ArchiveInfo] = {}
 
@@ -110,6 +136,11 @@ def check_parameter(
     if "fmu" in spec:
         from cosim.engine.fmi.fmu import FMUComponent
 
+        extra, _ = plugins.fmu_parameters(str(spec["fmu"]))
+        if name in extra:  # not a variable: its expansion checks the value (a model JSON exists, ...)
+            for value in values:
+                expand_fmu_parameters({**spec, "parameters": {name: value}}, base_dir, where, None)
+            return
         info = fmu_archive(str(spec["fmu"]), spec, base_dir, where, archives)
         variables = info.model_description.modelVariables
         if name not in {v.name for v in variables}:

@@ -22,6 +22,12 @@ the object: it is imported the first time it is called.  Registering is then
 free, and a scenario that uses no controller never imports the controller's
 libraries (what ``register()`` runs in every process must stay light).
 
+*FMU parameters*: a built-in FMU may take parameters that are not variables of its
+model description (the controller FMU's ``G0 = "model.json"``): ``expand(params, base,
+where, context) -> params`` replaces them by the FMU's own variables when the system is
+built (and when ``cosim export-ssp`` writes the FMU).  ``context`` is what table hooks
+prepared, or None when a value is only being checked (``Scenario.set``).
+
 A *table* is an extra top-level scenario table (``[identify]``): ``check(d,
 source)`` validates it when the scenario is parsed, and ``prepare(scenario,
 run_dir) -> dict`` runs before a run builds its system and returns context
@@ -116,6 +122,8 @@ TABLES: dict[str, Table] = {}
 #: why this block cannot be written as that FMU
 FMU_FORMS: dict[str, Hook] = {}
 FMUS: dict[str, BuiltinFMUs] = {}
+#: built-in FMU name -> (the parameter names it takes beyond its variables, their ``expand`` hook)
+FMU_PARAMETERS: dict[str, tuple[tuple[str, ...], Hook]] = {}
 _loaded = False
 
 
@@ -158,6 +166,40 @@ def register_fmus(names: Sequence[str], resolve_path: Hook) -> None:
     entry = BuiltinFMUs(names, resolve_path)
     for name in entry.names:
         FMUS[name] = entry
+
+
+def register_fmu_parameters(fmu: str, names: Sequence[str], expand: Hook) -> None:
+    """Let ``fmu = "<fmu>"`` components take ``names`` as parameters, expanded by ``expand``.
+
+    Parameters
+    ----------
+    fmu : str
+        The built-in FMU's name.
+    names : sequence of str
+        Parameter names that are not variables of the FMU (``"G0"``).
+    expand : callable or str
+        ``expand(params, base, where, context) -> params`` (see the module docstring), or its
+        import path ``"module:name"``.
+    """
+    FMU_PARAMETERS[fmu] = (tuple(names), expand)
+
+
+def fmu_parameters(fmu: str) -> tuple[tuple[str, ...], Callable[..., dict[str, Any]] | None]:
+    """(extra parameter names, their ``expand``) of ``fmu = "<fmu>"``; ``((), None)`` for any other FMU.
+
+    The hook is imported only when called (a scenario that does not use the names imports nothing).
+
+    Parameters
+    ----------
+    fmu : str
+        The component's ``fmu`` value (a built-in name, a variant ``name@...`` or a path).
+    """
+    load()
+    entry = FMU_PARAMETERS.get(str(fmu).partition("@")[0])
+    if entry is None:
+        return (), None
+    hook = entry[1]
+    return entry[0], lambda *args: resolve(hook)(*args)
 
 
 def load() -> None:

@@ -25,7 +25,7 @@ from cosim.engine.model.blocks import (
     make_block,
     settable_names,
 )
-from cosim.engine.model.paramcheck import resolve_fmu_path
+from cosim.engine.model.paramcheck import expand_fmu_parameters, resolve_fmu_path
 from cosim.engine.model.scenario import MAX_STEPS, Scenario, split_ref
 from cosim.engine.model.suggest import did_you_mean
 
@@ -309,8 +309,8 @@ def load_component(
     if "fmu" in comp:
         path = resolve_fmu_path(comp["fmu"], comp, scenario.base, where)
         info = check_fmu_archive(path, where)
-        c = FMUComponent(name, info, comp.get("kind"), comp.get("inputs"), comp.get("outputs"),
-                         comp["parameters"], where)
+        params = expand_fmu_parameters(comp, scenario.base, where, {} if context is None else context)
+        c = FMUComponent(name, info, comp.get("kind"), comp.get("inputs"), comp.get("outputs"), params, where)
         if "tolerance" in comp:
             c.resolve_tolerance(comp["tolerance"], f"{where} key 'tolerance'")
         elif "tolerance" in run:

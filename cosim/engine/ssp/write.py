@@ -29,7 +29,7 @@ from xml.sax.saxutils import quoteattr
 from cosim.engine.errors import UserError
 from cosim.engine.fmi.archive import ArchiveInfo, check_fmu_archive
 from cosim.engine.model import plugins
-from cosim.engine.model.paramcheck import resolve_fmu_path
+from cosim.engine.model.paramcheck import expand_fmu_parameters, resolve_fmu_path
 from cosim.engine.model.scenario import Scenario, split_ref
 from cosim.engine.ssp.read import ANNOTATION, COSIM_NS, INTEGER, REAL
 from cosim.engine.ssp.safexml import NS
@@ -101,7 +101,14 @@ def export_ssp(scenario: Scenario, out: str | Path) -> ExportReport:
                     "export-ssp writes scalar connectors and parameters only (SSP 1.0): run this "
                     "scenario from its TOML file instead."
                 )
-            entries[name] = _Entry(info, comp.get("kind"), _port_map(comp, info), dict(comp["parameters"]))
+            params = expand_fmu_parameters(comp, scenario.base, where, None)
+            unresolved = [k for k in plugins.fmu_parameters(comp["fmu"])[0] if k in params]
+            if unresolved:  # a value only a run makes (G0 = "identified")
+                raise UserError(
+                    f"{where} key 'parameters.{unresolved[0]}' = {params[unresolved[0]]!r} is made by a "
+                    "run; export the scenario with the value that run wrote (a model JSON)."
+                )
+            entries[name] = _Entry(info, comp.get("kind"), _port_map(comp, info), params)
             continue
         form = _fmu_form(comp["block"], comp["parameters"])
         study_form = plugins.fmu_forms().get(comp["block"])
