@@ -12,6 +12,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import cosim
@@ -497,3 +498,129 @@ def test_7_export_ssp_of_the_controller_fmu_with_g0_runs_bit_identical(fmu_g0_ru
     assert res.status == "ok", res.message
     pd.testing.assert_frame_equal(pd.read_parquet(root / "ssp/signals.parquet"), fmu_g0_runs["json"],
                                   check_exact=True)
+
+
+# --- item 8: the sweep figure, the paper criteria, the steady-state residual, one number format per column
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every matplotlib figure saved while the test runs (inspected after the code under test closed it)."""
+    from matplotlib.figure import Figure
+
+    saved = []
+    original = Figure.savefig
+
+    def record(self, *args, **kwargs):
+        saved.append(self)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    return saved
+
+
+def test_8_sweep_figure_keeps_coinciding_curves_visible_delta0_on_log_and_every_panel_labelled(
+        tmp_path, saved_figures):
+    import pandas as pd
+
+    from cosim.study.sweep.plots import make_sweep_figures
+
+    rows = [{"run": f"r{n}_{d}_{s}", "status": "ok", "ctrl.N": n, "ctrl.delta0": d, "dist.seed": s,
+             "y_rms@before": 0.8 + 0.01 * n + 0.001 * s}  # before control: delta0 has no effect at all
+            for n in (10, 20) for d in (0.01, 0.1) for s in (1, 2)]
+    table = pd.DataFrame(rows)
+    figs = make_sweep_figures(table, ["ctrl.N", "ctrl.delta0", "dist.seed"], tmp_path, ["y_rms@before"],
+                              seed_key="dist.seed")
+    assert len(figs) == 1 and len(saved_figures) == 1
+    by_x = {ax.get_xlabel().split(" ")[0]: ax for ax in saved_figures[0].axes}
+    assert set(by_x) == {"ctrl.N", "ctrl.delta0"}
+    for ax in by_x.values():
+        assert ax.get_ylabel(), "every panel has a y label"
+    assert by_x["ctrl.delta0"].get_xscale() == "log"
+    lines = [ln for ln in by_x["ctrl.N"].get_lines() if not ln.get_label().startswith("_")]
+    assert len(lines) == 2  # delta0 = 0.01 and 0.1, on the same points
+    np.testing.assert_array_equal(lines[0].get_ydata(), lines[1].get_ydata())
+    styles = {(ln.get_marker(), ln.get_linestyle(), ln.get_markersize()) for ln in lines}
+    assert len(styles) == 2, styles  # each its own marker, dash and size: the second does not hide the first
+    assert "same as" in lines[1].get_label()
+
+
+@pytest.fixture(scope="module")
+def short_paper_run(tmp_path_factory):
+    """paper_fig5 compressed into 1.2 s: control on at 0.1 s, steady [0.4, 0.8), change at 0.8 s."""
+    root = tmp_path_factory.mktemp("crit")
+    sc = cosim.load_scenario(ROOT / "scenarios/paper_fig5.toml")
+    d = sc.to_dict()
+    d["run"]["stop"] = 1.2
+    d["components"]["ctrl"]["parameters"]["t_on"] = 0.1
+    d["report"]["windows"] = {"before": [0.0, 0.1], "transient": [0.1, 0.4], "steady": [0.4, 0.8],
+                              "after": [0.9, 1.2]}
+    d["report"]["markers"] = {"control_on": 0.1, "change": 0.8}
+    for k in (5, 6, 7):
+        d["components"]["dist"]["parameters"][f"t_on_{k}"] = 0.8
+    res = cosim.simulate(cosim.Scenario.from_dict(d, base=sc.base), out_dir=root / "fig5_short")
+    assert res.status == "ok", res.message
+    return res.out_dir
+
+
+@pytest.mark.process
+def test_8_report_has_a_pass_fail_table_against_the_papers_criteria(short_paper_run, tmp_path):
+    import pandas as pd
+
+    from cosim.study.criteria import criteria_table
+
+    cosim.report([short_paper_run], tmp_path / "r", robustness=False, figures=False)
+    md = (tmp_path / "r" / "summary.md").read_text()
+    assert "## Paper criteria (pass/fail)" in md
+    section = md.split("## Paper criteria (pass/fail)")[1].split("\n## ")[0]
+    # recomputed from the report's own metrics.csv: the table says what the numbers say
+    m = pd.read_csv(tmp_path / "r" / "metrics.csv")
+    ratio = float(m[(m.window == "steady") & (m.metric == "y_rms_over_noise")]["value"].iloc[0])
+    row = next(ln for ln in section.splitlines() if "y_rms_over_noise @steady" in ln)
+    assert ("| pass |" in row) == (ratio <= 1.15) and f"{ratio:.4g}" in row and "Theorem 2" in row
+    assert "eq. (19)" in section and "not in this run" in section  # robustness figures off: said, not faked
+    assert "<h2>Paper criteria (pass/fail)</h2>" in (tmp_path / "r" / "report.html").read_text()
+    # eq. (9) and eq. (8) of Theorem 1 for the theta* run, with the paper's bound and number
+    fake = pd.DataFrame([
+        {"run": "nk", "window": "steady", "metric": "y_peak", "value": 0.15},
+        {"run": "nk", "window": "run", "metric": "bound9", "value": 0.195},
+        {"run": "nk", "window": "run", "metric": "G0KDm_inf", "value": 1.2},
+    ])
+    t = criteria_table(fake, {"nk": "nonadaptive_known"}).set_index("source")
+    assert t.loc["Theorem 1, eq. (9)", "verdict"] == "pass" and "bound9 = 0.195" in t.loc[
+        "Theorem 1, eq. (9)", "threshold"]
+    assert t.loc["Theorem 1, eq. (8)", "verdict"] == "FAIL"
+
+
+@pytest.mark.process
+def test_8_steady_state_residual_is_drawn_where_the_noise_floor_shows(short_paper_run, tmp_path,
+                                                                      saved_figures):
+    import pandas as pd
+
+    from cosim.study.figures import make_figures
+    from cosim.study.metrics import load_run
+
+    run = load_run(short_paper_run)
+    make_figures([run], tmp_path)
+    s = pd.read_parquet(short_paper_run / "signals.parquet")
+    steady = s[(s.time >= 0.4) & (s.time < 0.8)]
+    y_top, noise = steady["y"].abs().max(), float(np.sqrt((steady["v"] ** 2).mean()))
+    assert s["y"].abs().max() > 20 * noise  # the whole run spans the disturbance before control
+    zoomed = [ax for f in saved_figures for ax in f.axes
+              if ax.get_xlim() == (0.4, 0.8) and np.ptp(ax.get_ylim()) <= 3 * y_top]
+    assert zoomed, [(ax.get_xlim(), ax.get_ylim()) for f in saved_figures for ax in f.axes]
+    floor = [ln for ln in zoomed[0].get_lines() if np.allclose(ln.get_ydata(), noise)]
+    assert floor, "the noise RMS is drawn"
+
+
+def test_8_report_tables_use_one_number_format_per_column():
+    import pandas as pd
+
+    from cosim.study.report import format_headline, markdown_table
+
+    df = pd.DataFrame({"run": ["a", "b", "c"], "min atten. steady (dB)": [60.61, 60.6, 86.5],
+                       "conv. (s)": [0.098, float("nan"), 0.579], "peak u": [5321.3, 5433.0, 7254.9]})
+    md = markdown_table(df, index=False)
+    assert "| 60.61 |" in md and "| 60.60 |" in md and "| 86.50 |" in md
+    assert "| 0.0980 |" in md and "| 0.5790 |" in md and "| 5321 |" in md and "| 7255 |" in md
+    text = format_headline(df)
+    assert "60.60" in text and "60.61" in text

@@ -111,6 +111,52 @@ def plot_outputs_together(runs, path: Path) -> Figure:
     return Figure(path, "Output of every run on the same scale, one panel per run with its markers.")
 
 
+def plot_steady_residual(runs, path: Path, window: str = "steady") -> Figure | None:
+    """y over the steady-state window on its own scale, against the noise floor of eq. (2).
+
+    The whole-run plots span the disturbance before control (|y| up to ~2.5), where the residual
+    after rejection is a flat line.  Here each run has its own axis, sized to the window's data:
+    y (light), its RMS over a sliding 1/20 of the window (dark) and the RMS of the noise v over
+    the window (dashed), so "y at the noise level" can be seen.  Runs without the window or
+    without y have no panel; None when no run has one.
+    """
+    from cosim.study.metrics import sliding_rms  # noqa: PLC0415
+
+    runs = [r for r in runs if r.has("y") and window in r.windows]
+    if not runs:
+        return None
+    fig, axes = plt.subplots(len(runs), 1, figsize=(9, 1.9 * len(runs) + 0.7), squeeze=False)
+    ratios = []
+    for ax, run in zip(axes[:, 0], runs, strict=True):
+        a, b = run.windows[window]
+        sel = (run.t >= a) & (run.t < b)
+        t, y = run.t[sel], run.col("y")[sel]
+        ty, yy = envelope(t, y)
+        ax.plot(ty, yy, lw=0.4, color="tab:blue", alpha=0.35, label=f"{run.name}: {run.alias('y')}")
+        ts, rs = sliding_rms(t, y, (b - a) / 20)
+        ax.plot(ts + (b - a) / 40, rs, lw=1.6, color="tab:blue", label=f"RMS of {run.alias('y')}, "
+                f"{(b - a) / 20:.3g} s windows")
+        if run.has("v") and sel.any():
+            floor = float(np.sqrt(np.mean(run.col("v")[sel] ** 2)))
+            ax.axhline(floor, color="tab:red", ls="--", lw=1.1, label=f"RMS of the noise {run.alias('v')}")
+            if floor > 0:
+                ratios.append(f"{run.name} {np.sqrt(np.mean(y**2)) / floor:.3f}")
+        top = float(np.max(np.abs(y))) if y.size else 1.0
+        ax.set_ylim(-1.15 * top, 1.15 * top if top > 0 else 1.0)
+        ax.set_xlim(a, b)
+        ax.set_ylabel(_ylabel(run), fontsize=8)
+        ax.legend(loc="lower right", fontsize=7, ncol=3)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(f"residual in the {window} window, each run on its own scale", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    said = f" RMS(y)/RMS(v): {', '.join(ratios)}." if ratios else ""
+    return Figure(path, f"Output in the {window} window on a scale where the noise floor shows: y, its "
+                  f"sliding RMS and the RMS of the noise v over the window (dashed).{said}")
+
+
 def plot_adaptation(runs, path: Path) -> Figure | None:
     """|theta| and lambda_min(P) of the adaptive law, eqs. (16)-(18), for runs that record them."""
     runs = [r for r in runs if r.has("theta_norm") or r.has("lambda_min_P")]
@@ -278,6 +324,7 @@ def make_figures(runs, fig_dir: Path, progress=None) -> list[Figure]:
     if len(with_y) > 1:
         todo.append(("outputs together", lambda: plot_outputs_together(with_y, fig_dir / "y_all.png")))
     if with_y:  # both need the output: without it there is nothing to draw (or to announce)
+        todo.append(("steady-state residual", lambda: plot_steady_residual(with_y, fig_dir / "y_steady.png")))
         todo += [("adaptation", lambda: plot_adaptation(with_y, fig_dir / "adaptation.png")),
                  ("spectra", lambda: plot_spectra(with_y, fig_dir / "spectra.png"))]
     todo += [(f"timing of {r.name}", lambda r=r: plot_timing(r, fig_dir / f"timing_{_safe(r.name)}.png"))

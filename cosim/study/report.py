@@ -95,7 +95,9 @@ def read_headline(report_dir: str | Path, statuses: dict[str, str] | None = None
 
 def format_headline(table: pd.DataFrame) -> str:
     """The headline table as fixed-width text for the terminal."""
-    return table.to_string(index=False, na_rep="-", float_format=lambda v: f"{v:.4g}")
+    fmts = {c: (lambda v, f=f: "-" if isinstance(v, float) and math.isnan(v) else f(v))
+            for c, f in _column_formats(table).items()}
+    return table.to_string(index=False, na_rep="-", formatters=fmts)
 
 
 def metric_label(metric: str, frequency: float) -> str:
@@ -125,6 +127,7 @@ def window_spans(metrics: pd.DataFrame, window: str) -> str:
 
 
 def _fmt(v: object) -> str:
+    """One value alone (a cell outside any column): 4 significant digits, scientific when tiny or huge."""
     if isinstance(v, float | np.floating):
         if not np.isfinite(v):
             return "—" if math.isnan(v) else str(v)
@@ -133,14 +136,55 @@ def _fmt(v: object) -> str:
     return str(v)
 
 
+def column_format(values: Any) -> Callable[[object], str]:
+    """One format for a whole column, so a column never mixes ``60.61`` and ``60.6``.
+
+    Fixed decimals that give the column's largest value 4 significant digits (and its smallest
+    nonzero value at least 2, up to 6 decimals); scientific notation with 3 decimals for the whole
+    column when it holds values of 1e5 or more or nonzero values below 1e-3.  Non-numbers and
+    missing values are written as by :func:`_fmt`.
+
+    Parameters
+    ----------
+    values : iterable
+        The column's values.
+    """
+    nums = np.array([float(v) for v in values if isinstance(v, float | np.floating) and np.isfinite(v)])
+    nz = np.abs(nums[nums != 0])
+    if nz.size == 0:
+        spec = ".4g"
+    elif nz.max() >= 1e5 or nz.min() < 1e-3:
+        spec = ".3e"
+    elif np.all(nums == np.round(nums)) and nz.max() >= 1:
+        spec = ".0f"
+    else:
+        dec = max(0, 3 - math.floor(math.log10(nz.max())))
+        dec = max(dec, 1 - math.floor(math.log10(nz.min())))
+        spec = f".{min(dec, 6)}f"
+
+    def fmt(v: object) -> str:
+        if isinstance(v, float | np.floating) and np.isfinite(v):
+            return format(float(v), spec)
+        return _fmt(v)
+
+    return fmt
+
+
+def _column_formats(df: pd.DataFrame) -> dict[Any, Callable[[object], str]]:
+    return {c: column_format(df[c].to_numpy()) for c in df.columns}
+
+
 def markdown_table(df: pd.DataFrame, index: bool = True) -> str:
-    """A GitHub-flavoured Markdown table (pandas' to_markdown needs tabulate, which we do not ship)."""
+    """A GitHub-flavoured Markdown table (pandas' to_markdown needs tabulate, which we do not ship);
+    every column in one number format (:func:`column_format`)."""
     if df.empty:
         return "_(no data)_\n"
     cols = ([df.index.name or ""] if index else []) + [str(c) for c in df.columns]
     lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    fmts = [column_format(df.iloc[:, k].to_numpy()) for k in range(df.shape[1])]
     for idx, row in df.iterrows():
-        cells = ([str(idx)] if index else []) + [_fmt(v).replace("|", "\\|") for v in row.to_numpy()]
+        cells = ([str(idx)] if index else []) + [f(v).replace("|", "\\|")
+                                                 for f, v in zip(fmts, row.to_numpy(), strict=True)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -153,7 +197,7 @@ def _html_table(df: pd.DataFrame, index: bool = True) -> str:
         df = df.reset_index().rename(columns={"index": df.index.name or "run"})
     df = df.copy()
     df.columns.name = None
-    table = df.to_html(index=False, na_rep="—", float_format=_fmt, border=0, classes="metrics")
+    table = df.to_html(index=False, na_rep="—", formatters=_column_formats(df), border=0, classes="metrics")
     return f'<div class="scroll">{table}</div>'
 
 
@@ -285,6 +329,7 @@ def write_report(
         ]
     )
     headline = headline_table(metrics, statuses)
+    criteria = paper_criteria(runs, metrics)
     timing = timing_table(runs)
     windows_seen = [w for w in dict.fromkeys(metrics["window"]) if w != RUN_WINDOW]
 
@@ -301,9 +346,9 @@ def write_report(
     _say(progress, "writing metrics.csv, summary.md and report.html")
     parts = (runs_table, headline, metrics, windows_seen, figs, robust, notes, warnings, timing)
     title, about = report_header(runs)
-    (out / "summary.md").write_text(_summary_md(out, *parts, title=title, about=about))
+    (out / "summary.md").write_text(_summary_md(out, *parts, title=title, about=about, criteria=criteria))
     html_path = out / "report.html"
-    html_path.write_text(_report_html(*parts, title=title, about=about))
+    html_path.write_text(_report_html(*parts, title=title, about=about, criteria=criteria))
     return html_path
 
 
@@ -332,6 +377,29 @@ def report_header(runs: list[Run]) -> tuple[str, str]:
     about = "; ".join(x for x in (
         f"FMUs: {', '.join(fmus_)}" if fmus_ else "", ", ".join(g0s), f"written {when}") if x)
     return f"Report: {shown or 'no runs'}", about + "."
+
+
+def paper_criteria(runs: list[Run], metrics: pd.DataFrame) -> pd.DataFrame:
+    """The pass/fail table (:func:`cosim.study.criteria.criteria_table`) of the runs of the paper's
+    scenarios (by their ``[run] name``); empty when no run was measured against any criterion.
+
+    Parameters
+    ----------
+    runs : list of Run
+        The report's runs.
+    metrics : DataFrame
+        Their tidy metrics.
+    """
+    from cosim.study.criteria import CRITERIA, criteria_table  # noqa: PLC0415
+
+    known = {name for c in CRITERIA for name in c.runs}
+    names = {}
+    for r in runs:
+        scen = str((r.scenario.get("run", {}) or {}).get("name", ""))
+        if scen in known:
+            names[r.name] = scen
+    table = criteria_table(metrics, names)
+    return table if (table["verdict"] != "—").any() else table.iloc[0:0]
 
 
 def _robustness_frame(rob: Robustness) -> pd.DataFrame:
@@ -364,10 +432,17 @@ def timing_table(runs: list[Run]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+_CRITERIA_NOTE = ("Each paper run against what the paper states: its conditions and bounds with "
+                  "its numbers, the claims of Section IV's figures with thresholds of ours (marked).")
+
+
 def _summary_md(out: Path, runs_table, headline, metrics, windows, figs, robust, notes, warnings,
-                timing, *, title: str = "Run report", about: str = "") -> str:
+                timing, *, title: str = "Run report", about: str = "", criteria: Any = None) -> str:
     parts = [f"# {title}\n", f"\n{about}\n\n" if about else "", "## Headline metrics\n",
              markdown_table(headline, index=False)]
+    if criteria is not None and len(criteria):
+        parts += ["\n## Paper criteria (pass/fail)\n\n", _CRITERIA_NOTE + "\n\n",
+                  markdown_table(criteria, index=False)]
     parts += ["\n## Runs\n", markdown_table(runs_table, index=False)]
     if len(timing):
         parts += ["\n## Real-time timing (paced runs)\n", markdown_table(timing, index=False)]
@@ -408,10 +483,13 @@ def _embed_png(path: Path) -> str:
 
 
 def _report_html(runs_table, headline, metrics, windows, figs, robust, notes, warnings, timing, *,
-                 title: str = "Run report", about: str = "") -> str:
+                 title: str = "Run report", about: str = "", criteria: Any = None) -> str:
     esc = html.escape
     body = [f"<h1>{esc(title)}</h1>", f"<p>{esc(about)}</p>" if about else "", "<h2>Headline metrics</h2>",
             _html_table(headline, index=False)]
+    if criteria is not None and len(criteria):
+        body += ["<h2>Paper criteria (pass/fail)</h2>", f"<p>{esc(_CRITERIA_NOTE)}</p>",
+                 _html_table(criteria, index=False).replace("<td>FAIL</td>", '<td class="failed">FAIL</td>')]
     runs_html = _html_table(runs_table, index=False)
     body.append(runs_html.replace("<td>failed</td>", '<td class="failed">failed</td>'))
     if len(timing):

@@ -48,6 +48,10 @@ TITLES = {
 }
 #: At most this many lines per panel (values of the hue parameter).
 MAX_LINES = 8
+#: (marker, line style, marker size) of the lines of a panel, in order: open markers of decreasing
+#: size and different dashes, so lines that coincide (a parameter without effect) all stay visible
+LINE_STYLES = (("o", "-", 9), ("s", "--", 7), ("^", "-.", 5.5), ("D", ":", 4), ("v", "-", 3.5),
+               ("P", "--", 3), ("X", "-.", 2.5), ("*", ":", 2))
 
 
 def _numeric(s: pd.Series) -> bool:
@@ -79,20 +83,41 @@ def _is_num(v: Any) -> bool:
     return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
 
 
+def log_axis(values: Any) -> bool:
+    """A swept parameter goes on a log axis when it is positive and spans a decade or more
+    (``delta0 = [0.01, 0.1]``, ``P0``, ``v0``): such grids are geometric."""
+    xs = np.asarray(values, float)
+    xs = xs[np.isfinite(xs)]
+    return bool(xs.size and (xs > 0).all() and xs.max() / xs.min() >= 10)
+
+
+def _short(name: str) -> str:
+    """``ctrl.delta0`` -> ``delta0`` (the component is clear from the sweep file)."""
+    return name.split(".", 1)[-1]
+
+
 def _panel(ax: Any, ok: pd.DataFrame, x: str, metric: str, others: list[str]) -> None:
     """One line per value of the first other swept parameter (the hue); each point the median over
     all remaining parameters and seeds, the band their min-max: main effects, readable at any size."""
     hue = others[0] if others else None
     xs = ok[x].astype(float)
-    log_x = bool((xs > 0).all() and xs.max() / xs.min() > 20)
+    log_x = log_axis(xs)
     groups = [(None, ok)] if hue is None else list(ok.groupby(hue, sort=True))
-    for value, part in groups[:MAX_LINES]:
+    drawn: list[tuple[str | None, np.ndarray]] = []
+    for k, (value, part) in enumerate(groups[:MAX_LINES]):
         g = part.groupby(x)[metric]
         med, lo, hi = g.median(), g.min(), g.max()
         label = (
-            None if hue is None else f"{hue.split('.', 1)[-1]}={value:g}" if _is_num(value) else f"{value}"
+            None if hue is None else f"{_short(hue)} = {value:g}" if _is_num(value) else f"{value}"
         )
-        line = ax.plot(med.index.astype(float), med.to_numpy(), "o-", ms=4, label=label)[0]
+        same = next((lab for lab, m in drawn
+                     if m.shape == med.shape and np.array_equal(m, med.to_numpy(), equal_nan=True)), None)
+        if label is not None and same is not None:
+            label += f" (same as {same})"  # said in words too: coinciding lines are one result
+        drawn.append((label, med.to_numpy()))
+        marker, ls, ms = LINE_STYLES[k % len(LINE_STYLES)]
+        line = ax.plot(med.index.astype(float), med.to_numpy(), marker=marker, ls=ls, ms=ms, mfc="none",
+                       mew=1.2, lw=1.3, label=label, zorder=3 + k)[0]
         if (hi > lo).any():
             ax.fill_between(
                 med.index.astype(float), lo.to_numpy(), hi.to_numpy(), alpha=0.15, color=line.get_color()
@@ -107,7 +132,8 @@ def _panel(ax: Any, ok: pd.DataFrame, x: str, metric: str, others: list[str]) ->
         ax.set_yscale("log")
     if is_condition19(metric):
         ax.axhline(1.0, color="tab:red", ls="--", lw=1, label="(19) holds below 1")
-    ax.set_xlabel(x)
+    ax.set_xlabel(x + (" (log scale)" if log_x else ""))
+    ax.set_ylabel(metric)  # every panel: a panel cut out of the figure still says what it shows
     ax.grid(True, alpha=0.3)
 
 
@@ -132,7 +158,7 @@ def make_sweep_figures(
         for ax, x in zip(axes[0], xs, strict=True):
             others = [p for p in parameters if p not in (x, seed_key) and table[p].nunique() > 1]
             _panel(ax, ok, x, metric, others)
-        axes[0][0].set_ylabel(metric)
+            ax.tick_params(labelleft=True)  # sharey hides the inner panels' tick labels otherwise
         title = TITLES.get(metric, metric)
         fig.suptitle(title, fontsize=10)
         fig.tight_layout()
@@ -143,8 +169,9 @@ def make_sweep_figures(
             (
                 path,
                 f"{title} against {', '.join(xs)}: lines for the values of the next swept "
-                "parameter, each point the median over the other parameters (and seeds), the band "
-                "their min-max; runs that finished only.",
+                "parameter (each its own marker and dash; lines that coincide say so in the legend), "
+                "each point the median over the other parameters (and seeds), the band their min-max; "
+                "runs that finished only.",
             )
         )
     return figs
