@@ -20,6 +20,7 @@ that touch them; :class:`ExportReport` says which.  A connection with
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -207,6 +208,8 @@ def export_ssp(scenario: Scenario, out: str | Path) -> ExportReport:
                 )
             parameters.append((f"{name}.{var.name}", var.type, value))
 
+    fmu_files = {f"the FMU of [components.{n}]": e.info.path for n, e in entries.items()}
+    _refuse_own_input(out, scenario, fmu_files)  # before anything is written
     ssd = _ssd(scenario, entries, connectors, conns, bool(parameters), records, events)
     ssv = _ssv(scenario.name, parameters)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -220,6 +223,56 @@ def export_ssp(scenario: Scenario, out: str | Path) -> ExportReport:
             _add(z, fname, info.path.read_bytes())
     tmp.replace(out)
     return ExportReport(out, list(entries), len(conns), len(parameters), left_out, dropped)
+
+
+def _files_read(scenario: Scenario) -> dict[str, Path]:
+    """What the scenario reads, by what it is: its own file and every string of its tables that names
+    an existing file (a model JSON, an SSP or SSV of ``[system]``, a user block's module)."""
+    from cosim.engine.model.paramcheck import _module_file  # noqa: PLC0415 - the lookup blocks use
+
+    found: dict[str, Path] = {}
+    if scenario.source != "<dict>":
+        found["the scenario itself"] = Path(scenario.source)
+    search = [scenario.base, *(scenario.base / q for q in scenario.run.get("python_path", []))]
+
+    def walk(value: Any, key: str) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(v, f"{key}.{k}" if key else str(k))
+        elif isinstance(value, list):
+            for i, v in enumerate(value):
+                walk(v, f"{key}[{i}]")
+        elif isinstance(value, str) and value and "\0" not in value and len(value) < 4096:
+            p = Path(value) if Path(value).is_absolute() else scenario.base / value
+            if p.is_file():
+                found.setdefault(f"a file the scenario reads ({key} = {value!r})", p)
+            mod, colon, cls = value.partition(":")
+            if key.endswith(".block") and colon and cls:
+                f = _module_file(mod, search)
+                if f is not None:
+                    found.setdefault(f"the module of {key} = {value!r}", f)
+
+    walk(scenario.data, "")
+    return found
+
+
+def _refuse_own_input(out: Path, scenario: Scenario, fmus: dict[str, Path]) -> None:
+    """``UserError`` when ``out`` is a folder, or the scenario itself or a file it reads: writing the
+    package there would replace the input with a zip (``cosim export-ssp s.toml s.toml``)."""
+    if out.is_dir():
+        raise UserError(f"cosim export-ssp: {out.resolve()} is a folder; give the .ssp file to write.")
+    if not out.exists():
+        return
+    for what, path in {**fmus, **_files_read(scenario)}.items():  # the most specific name first
+        try:
+            same = os.path.samefile(out, path)
+        except OSError:
+            continue
+        if same:
+            raise UserError(
+                f"cosim export-ssp: the output {out.resolve()} is {what}; writing the package there "
+                "would replace it. Give another output file (e.g. one ending in .ssp)."
+            )
 
 
 def _add(z: zipfile.ZipFile, name: str, data: bytes) -> None:
