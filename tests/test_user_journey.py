@@ -423,7 +423,7 @@ def _nominal_model_json(path: Path) -> None:
                                              for s in nominal_sections()]}))
 
 
-def _short(sc: cosim.Scenario) -> cosim.Scenario:
+def _first_fifth_second(sc: cosim.Scenario) -> cosim.Scenario:
     return sc.set("run.stop", 0.2).set("ctrl.t_on", 0.05)
 
 
@@ -445,7 +445,7 @@ def fmu_g0_runs(tmp_path_factory):
     out = {}
     by_hand = cosim.Scenario.from_dict(d, base=src.parent)
     for key, sc in (("json", cosim.load_scenario(src)), ("params", by_hand)):
-        res = run_scenario(_short(sc), out_dir=root / key)
+        res = run_scenario(_first_fifth_second(sc), out_dir=root / key)
         assert res.status == "ok", res.message
         out[key] = pd.read_parquet(root / key / "signals.parquet")
     out["src"], out["root"] = src, root
