@@ -24,16 +24,36 @@ _ADAPTIVE = ("paper_fig3", "paper_fig4", "paper_fig5")
 
 @dataclass(frozen=True)
 class Criterion:
-    """One statement of the paper, as a comparison of a metric with a number or another metric."""
+    """One statement of the paper, as a comparison of a metric with a number or another metric.
 
-    runs: tuple[str, ...]  # the paper scenarios (``[run] name``) it applies to
-    source: str  # where the paper states it (eq. / Theorem / Fig.)
-    claim: str  # what it states, briefly
+    Parameters
+    ----------
+    runs : tuple of str
+        The paper scenarios (their ``[run] name``) it applies to.
+    source : str
+        Where the paper states it (eq. / Theorem / Fig.).
+    claim : str
+        What it states, briefly.
+    window : str
+        The metric's window (``"steady"``, ``"after"``, ``"run"`` for whole-run figures).
+    metric : str
+        The metric of :mod:`cosim.study.metrics` or :mod:`cosim.study.robustness`.
+    op : str
+        ``"<"``, ``"<="``, ``">="``, or ``"never"`` (no value: the event never happened).
+    threshold : float or str
+        A number, or the name of a whole-run metric (the bound of eq. (9)).
+    ours : bool
+        True where the paper states the claim in words and the number is our reading.
+    """
+
+    runs: tuple[str, ...]
+    source: str
+    claim: str
     window: str
     metric: str
-    op: str  # "<", "<=", ">=", or "never" (the metric has no value: the event never happened)
-    threshold: float | str = math.nan  # a number, or a metric name (window RUN_WINDOW): eq. (9)'s bound
-    ours: bool = False  # the paper states the claim in words: the number is our reading
+    op: str
+    threshold: float | str = math.nan
+    ours: bool = False
 
 
 CRITERIA = (

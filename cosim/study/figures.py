@@ -119,6 +119,15 @@ def plot_steady_residual(runs, path: Path, window: str = "steady") -> Figure | N
     y (light), its RMS over a sliding 1/20 of the window (dark) and the RMS of the noise v over
     the window (dashed), so "y at the noise level" can be seen.  Runs without the window or
     without y have no panel; None when no run has one.
+
+    Parameters
+    ----------
+    runs : list of Run
+        The loaded runs.
+    path : Path
+        The PNG to write.
+    window : str
+        The window drawn (a ``[report] windows`` name).
     """
     from cosim.study.metrics import sliding_rms  # noqa: PLC0415
 

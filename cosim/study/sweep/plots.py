@@ -85,7 +85,13 @@ def _is_num(v: Any) -> bool:
 
 def log_axis(values: Any) -> bool:
     """A swept parameter goes on a log axis when it is positive and spans a decade or more
-    (``delta0 = [0.01, 0.1]``, ``P0``, ``v0``): such grids are geometric."""
+    (``delta0 = [0.01, 0.1]``, ``P0``, ``v0``): such grids are geometric.
+
+    Parameters
+    ----------
+    values : array_like
+        The parameter's values in the table.
+    """
     xs = np.asarray(values, float)
     xs = xs[np.isfinite(xs)]
     return bool(xs.size and (xs > 0).all() and xs.max() / xs.min() >= 10)
