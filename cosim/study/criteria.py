@@ -1,7 +1,7 @@
 """Pass/fail of the paper's runs against what the paper states (the report's "Paper criteria" table).
 
-One job: for runs of the paper's scenarios (``paper_fig3``, ``paper_fig4``, ``paper_fig5``,
-``nonadaptive_known``), compare the report's metrics (:mod:`cosim.study.metrics`, and the
+One job: for runs of the paper's scenarios (``paper_fig3``, ``paper_fig4``, ``paper_fig5`` and
+``paper_fig5_fmu``, ``nonadaptive_known``), compare the report's metrics (:mod:`cosim.study.metrics`, and the
 robustness figures of :mod:`cosim.study.robustness`) with the criteria of Jafari, Ioannou,
 Fitzpatrick and Wang.  Only what the paper states is checked: its numbered conditions and bounds
 (eq. (8) < 1, eq. (9) as a bound on the output, eq. (19) < 1) with the paper's own numbers, and the
@@ -19,7 +19,8 @@ import pandas as pd
 
 from cosim.study.metrics import RUN_WINDOW
 
-_ADAPTIVE = ("paper_fig3", "paper_fig4", "paper_fig5")
+_FIG5 = ("paper_fig5", "paper_fig5_fmu")  # the controller as a block, and as its FMU
+_ADAPTIVE = ("paper_fig3", "paper_fig4", *_FIG5)
 
 
 @dataclass(frozen=True)
@@ -67,9 +68,9 @@ CRITERIA = (
               "after", "y_rms_over_noise", ">=", 10.0, ours=True),
     Criterion(("paper_fig4",), "Sec. IV, Fig. 4", "the frozen (LTI) loop does not recover after the change",
               RUN_WINDOW, "convergence_after_change", "never", ours=True),
-    Criterion(("paper_fig5",), "Sec. IV, Fig. 5", "the new sinusoids are identified and rejected quickly",
+    Criterion(_FIG5, "Sec. IV, Fig. 5", "the new sinusoids are identified and rejected quickly",
               "after", "y_rms_over_noise", "<=", 1.2, ours=True),
-    Criterion(("paper_fig5",), "Sec. IV, Fig. 5", "after a short transient the output is small again",
+    Criterion(_FIG5, "Sec. IV, Fig. 5", "after a short transient the output is small again",
               RUN_WINDOW, "convergence_after_change", "<=", 2.0, ours=True),
     Criterion(("nonadaptive_known",), "Theorem 1, eq. (8)", "||G0 K(theta*) Delta_m||_inf < 1",
               RUN_WINDOW, "G0KDm_inf", "<", 1.0),
