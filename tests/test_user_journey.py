@@ -621,6 +621,6 @@ def test_8_report_tables_use_one_number_format_per_column():
                        "conv. (s)": [0.098, float("nan"), 0.579], "peak u": [5321.3, 5433.0, 7254.9]})
     md = markdown_table(df, index=False)
     assert "| 60.61 |" in md and "| 60.60 |" in md and "| 86.50 |" in md
-    assert "| 0.0980 |" in md and "| 0.5790 |" in md and "| 5321 |" in md and "| 7255 |" in md
+    assert "| 0.09800 |" in md and "| 0.57900 |" in md and "| 5321 |" in md and "| 7255 |" in md
     text = format_headline(df)
     assert "60.60" in text and "60.61" in text

@@ -139,10 +139,10 @@ def _fmt(v: object) -> str:
 def column_format(values: Any) -> Callable[[object], str]:
     """One format for a whole column, so a column never mixes ``60.61`` and ``60.6``.
 
-    Fixed decimals that give the column's largest value 4 significant digits (and its smallest
-    nonzero value at least 2, up to 6 decimals); scientific notation with 3 decimals for the whole
-    column when it holds values of 1e5 or more or nonzero values below 1e-3.  Non-numbers and
-    missing values are written as by :func:`_fmt`.
+    Fixed decimals that give the column's smallest nonzero value 4 significant digits (so every
+    value has at least 4); scientific notation with 3 decimals for the whole column when it holds
+    values of 1e5 or more, nonzero values below 1e-3, or spans 4 decades.  Whole numbers stay whole.
+    Non-numbers and missing values are written as by :func:`_fmt`.
 
     Parameters
     ----------
@@ -153,14 +153,12 @@ def column_format(values: Any) -> Callable[[object], str]:
     nz = np.abs(nums[nums != 0])
     if nz.size == 0:
         spec = ".4g"
-    elif nz.max() >= 1e5 or nz.min() < 1e-3:
+    elif nz.max() >= 1e5 or nz.min() < 1e-3 or nz.max() / nz.min() >= 1e4:
         spec = ".3e"
     elif np.all(nums == np.round(nums)) and nz.max() >= 1:
         spec = ".0f"
     else:
-        dec = max(0, 3 - math.floor(math.log10(nz.max())))
-        dec = max(dec, 1 - math.floor(math.log10(nz.min())))
-        spec = f".{min(dec, 6)}f"
+        spec = f".{max(0, 3 - math.floor(math.log10(nz.min())))}f"
 
     def fmt(v: object) -> str:
         if isinstance(v, float | np.floating) and np.isfinite(v):
