@@ -500,6 +500,28 @@ def test_7_export_ssp_of_the_controller_fmu_with_g0_runs_bit_identical(fmu_g0_ru
                                   check_exact=True)
 
 
+
+@pytest.mark.slow
+@pytest.mark.process
+def test_7_controller_fmu_takes_g0_identified_into_a_run_folder_relative_to_here(tmp_path, monkeypatch):
+    """[identify] then G0 = "identified" on the controller FMU, the run folder given relative to the
+    current folder (not the scenario's): the identified model is found (its path is made absolute)."""
+    monkeypatch.chdir(tmp_path)
+    sc = cosim.load_scenario(ROOT / "scenarios/paper_fig5_fmu.toml")
+    d = sc.to_dict()
+    d["identify"] = {"plant": "plant", "input": "u", "output": "y", "order": 3, "band": [1.0, 600.0],
+                     "periods": 2}
+    d["components"]["ctrl"]["parameters"]["G0"] = "identified"
+    d["run"]["stop"] = 0.2
+    d["components"]["ctrl"]["parameters"]["t_on"] = 0.05
+    res = cosim.simulate(cosim.Scenario.from_dict(d, base=sc.base), out_dir="runs/ident")
+    assert res.status == "ok", res.message
+    model = Path(json.loads((tmp_path / "runs/ident/run.json").read_text())["identified_model"])
+    assert model.is_absolute() and model.is_file()
+    import pandas as pd
+
+    assert pd.read_parquet(tmp_path / "runs/ident/signals.parquet")["u"].abs().max() > 1.0
+
 # --- item 8: the sweep figure, the paper criteria, the steady-state residual, one number format per column
 
 @pytest.fixture

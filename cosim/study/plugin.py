@@ -59,7 +59,9 @@ def prepare_identify(scenario: Any, run_dir: Path) -> dict[str, Any]:
     """Identify the plant into ``run_dir/identify``; the model is the context's ``identified``."""
     from cosim.study.identify import identify_for_scenario  # scipy fits: only when a scenario asks
 
-    model = Path(identify_for_scenario(scenario, run_dir))
+    # absolute: the run folder is relative to where the user runs the command, but a model path in
+    # G0 is resolved against the scenario's folder (an input names files relative to its own file)
+    model = Path(identify_for_scenario(scenario, run_dir)).resolve()
     return {"identified": model, "run_json": {"identified_model": str(model)}}
 
 
