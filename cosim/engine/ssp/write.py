@@ -244,7 +244,11 @@ def _files_read(scenario: Scenario) -> dict[str, Path]:
                 walk(v, f"{key}[{i}]")
         elif isinstance(value, str) and value and "\0" not in value and len(value) < 4096:
             p = Path(value) if Path(value).is_absolute() else scenario.base / value
-            if p.is_file():
+            try:
+                is_file = p.is_file()
+            except OSError:  # a name too long to be a path, ...: not a file it reads
+                is_file = False
+            if is_file:
                 found.setdefault(f"a file the scenario reads ({key} = {value!r})", p)
             mod, colon, cls = value.partition(":")
             if key.endswith(".block") and colon and cls:
