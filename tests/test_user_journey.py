@@ -12,6 +12,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import cosim
@@ -360,7 +361,12 @@ def test_7_export_writes_the_adaptive_controller_block_as_its_fmu_with_g0_from_t
     a = pd.read_parquet(tmp_path / "toml/signals.parquet")
     b = pd.read_parquet(tmp_path / "ssp/signals.parquet")
     assert len(a) == len(b)
-    np.testing.assert_allclose(b["u"], a["u"], rtol=0, atol=1e-9 * np.abs(a["u"]).max())
+    # Not bit for bit: the block discretizes G0 and the Laguerre bank with scipy.linalg.expm, the FMU
+    # with its own Pade-13 expm (fmus/c/expm.c); the coefficients differ in the last bits and the same
+    # C law (adaptive_law.c) then gives |du| <= 1.7e-10 (3e-14 of max |u| = 5738) and |dy| <= 4.3e-14
+    # over these 0.3 s (measured).  The bound below is 30x that.
+    np.testing.assert_allclose(b["u"], a["u"], rtol=0, atol=1e-12 * np.abs(a["u"]).max())
+    np.testing.assert_allclose(b["y"], a["y"], rtol=0, atol=1e-12 * np.abs(a["y"]).max())
 
 
 @pytest.mark.process
@@ -395,3 +401,248 @@ def test_6_an_ssp_in_another_folder_runs_from_here(tmp_path):
     assert _cosim("export-ssp", src, "out/f.ssp", cwd=tmp_path).returncode == 0
     p = _cosim("validate", "out/f.ssp", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
+
+
+# --- item 7: the controller FMU takes G0 = "<model JSON>" (or a plant name), as the block does ---------
+
+def _fig5_fmu_with_g0(folder: Path, g0: str) -> Path:
+    """paper_fig5_fmu.toml (the controller as its FMU) with ``G0 = g0``."""
+    text = (ROOT / "scenarios/paper_fig5_fmu.toml").read_text()
+    assert 'G0 = "NominalPlant3"' in text
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "s.toml"
+    path.write_text(text.replace('G0 = "NominalPlant3"', f'G0 = "{g0}"'))
+    return path
+
+
+def _nominal_model_json(path: Path) -> None:
+    from cosim.fmus.plants import nominal_sections
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"sections": [{"num": list(s.num), "den": list(s.den)}
+                                             for s in nominal_sections()]}))
+
+
+def _first_fifth_second(sc: cosim.Scenario) -> cosim.Scenario:
+    return sc.set("run.stop", 0.2).set("ctrl.t_on", 0.05)
+
+
+@pytest.fixture(scope="module")
+def fmu_g0_runs(tmp_path_factory):
+    """The controller FMU with G0 from a model JSON beside the scenario, and with the 13 parameters."""
+    import pandas as pd
+    from cosim.fmus.controller_fmu import g0_parameters
+    from cosim.fmus.plants import nominal_sections
+
+    from cosim.engine.run import run_scenario
+
+    root = tmp_path_factory.mktemp("fmu_g0")
+    _nominal_model_json(root / "scen" / "id" / "model.json")
+    src = _fig5_fmu_with_g0(root / "scen", "id/model.json")  # relative to the scenario file
+    d = cosim.load_scenario(src).to_dict()
+    del d["components"]["ctrl"]["parameters"]["G0"]
+    d["components"]["ctrl"]["parameters"].update(g0_parameters(nominal_sections()))  # by hand, as before
+    out = {}
+    by_hand = cosim.Scenario.from_dict(d, base=src.parent)
+    for key, sc in (("json", cosim.load_scenario(src)), ("params", by_hand)):
+        res = run_scenario(_first_fifth_second(sc), out_dir=root / key)
+        assert res.status == "ok", res.message
+        out[key] = pd.read_parquet(root / key / "signals.parquet")
+    out["src"], out["root"] = src, root
+    return out
+
+
+def test_7_controller_fmu_takes_g0_as_a_model_json_relative_to_the_scenario(fmu_g0_runs):
+    import pandas as pd
+
+    a, b = fmu_g0_runs["json"], fmu_g0_runs["params"]
+    pd.testing.assert_frame_equal(a, b, check_exact=True)  # the same 13 parameters, bit for bit
+    assert a["u"].abs().max() > 1.0  # the controller acted
+
+
+def test_7_controller_fmu_g0_errors_name_the_absolute_path_and_the_conflict(tmp_path):
+    src = _fig5_fmu_with_g0(tmp_path / "scen", "id/model.json")
+    sc = cosim.load_scenario(src)
+    with pytest.raises(cosim.UserError, match="tried " + str(tmp_path / "scen" / "nope.json")):
+        sc.set("ctrl.G0", "nope.json")
+    with pytest.raises(cosim.UserError, match="neither a plant name"):
+        sc.set("ctrl.G0", "NominalPlant")
+    assert sc.set("ctrl.G0", "NominalPlant3").components["ctrl"]["parameters"]["G0"] == "NominalPlant3"
+    from cosim.engine.model.system import build_system
+
+    tried = str(tmp_path / "scen" / "id" / "model.json")
+    with pytest.raises(cosim.UserError, match=r"parameters.G0': model JSON file 'id/model.json' does not "
+                                              r"exist: tried " + tried):
+        build_system(sc)  # the scenario's own value, when the system is built (validate, run)
+    _nominal_model_json(tmp_path / "scen" / "id" / "model.json")
+    with pytest.raises(cosim.UserError, match="give G0 or its section parameters, not both"):
+        build_system(cosim.load_scenario(src).set("ctrl.G0_num_1_0", 1.0))
+
+
+def test_7_export_ssp_of_the_controller_fmu_with_g0_runs_bit_identical(fmu_g0_runs, capsys):
+    import pandas as pd
+    from cosim.fmus.controller_fmu import g0_parameters
+    from cosim.fmus.plants import nominal_sections
+
+    from cosim.cli import main
+    from cosim.engine.run import run_scenario
+
+    root = fmu_g0_runs["root"]
+    assert main(["export-ssp", str(fmu_g0_runs["src"]), str(root / "f.ssp"), "--set", "run.stop=0.2",
+                 "--set", "ctrl.t_on=0.05"]) == 0
+    assert "left out" not in capsys.readouterr().err
+    sc = cosim.load_scenario(root / "f.ssp")
+    params = sc.components["ctrl"]["parameters"]
+    assert "G0" not in params and all(params[k] == v for k, v in g0_parameters(nominal_sections()).items())
+    res = run_scenario(sc, out_dir=root / "ssp")
+    assert res.status == "ok", res.message
+    pd.testing.assert_frame_equal(pd.read_parquet(root / "ssp/signals.parquet"), fmu_g0_runs["json"],
+                                  check_exact=True)
+
+
+
+@pytest.mark.slow
+@pytest.mark.process
+def test_7_controller_fmu_takes_g0_identified_into_a_run_folder_relative_to_here(tmp_path, monkeypatch):
+    """[identify] then G0 = "identified" on the controller FMU, the run folder given relative to the
+    current folder (not the scenario's): the identified model is found (its path is made absolute)."""
+    monkeypatch.chdir(tmp_path)
+    sc = cosim.load_scenario(ROOT / "scenarios/paper_fig5_fmu.toml")
+    d = sc.to_dict()
+    d["identify"] = {"plant": "plant", "input": "u", "output": "y", "order": 3, "band": [1.0, 600.0],
+                     "periods": 2}
+    d["components"]["ctrl"]["parameters"]["G0"] = "identified"
+    d["run"]["stop"] = 0.2
+    d["components"]["ctrl"]["parameters"]["t_on"] = 0.05
+    res = cosim.simulate(cosim.Scenario.from_dict(d, base=sc.base), out_dir="runs/ident")
+    assert res.status == "ok", res.message
+    model = Path(json.loads((tmp_path / "runs/ident/run.json").read_text())["identified_model"])
+    assert model.is_absolute() and model.is_file()
+    import pandas as pd
+
+    assert pd.read_parquet(tmp_path / "runs/ident/signals.parquet")["u"].abs().max() > 1.0
+
+# --- item 8: the sweep figure, the paper criteria, the steady-state residual, one number format per column
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every matplotlib figure saved while the test runs (inspected after the code under test closed it)."""
+    from matplotlib.figure import Figure
+
+    saved = []
+    original = Figure.savefig
+
+    def record(self, *args, **kwargs):
+        saved.append(self)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", record)
+    return saved
+
+
+def test_8_sweep_figure_keeps_coinciding_curves_visible_delta0_on_log_and_every_panel_labelled(
+        tmp_path, saved_figures):
+    import pandas as pd
+
+    from cosim.study.sweep.plots import make_sweep_figures
+
+    rows = [{"run": f"r{n}_{d}_{s}", "status": "ok", "ctrl.N": n, "ctrl.delta0": d, "dist.seed": s,
+             "y_rms@before": 0.8 + 0.01 * n + 0.001 * s}  # before control: delta0 has no effect at all
+            for n in (10, 20) for d in (0.01, 0.1) for s in (1, 2)]
+    table = pd.DataFrame(rows)
+    figs = make_sweep_figures(table, ["ctrl.N", "ctrl.delta0", "dist.seed"], tmp_path, ["y_rms@before"],
+                              seed_key="dist.seed")
+    assert len(figs) == 1 and len(saved_figures) == 1
+    by_x = {ax.get_xlabel().split(" ")[0]: ax for ax in saved_figures[0].axes}
+    assert set(by_x) == {"ctrl.N", "ctrl.delta0"}
+    for ax in by_x.values():
+        assert ax.get_ylabel(), "every panel has a y label"
+    assert by_x["ctrl.delta0"].get_xscale() == "log"
+    lines = [ln for ln in by_x["ctrl.N"].get_lines() if not ln.get_label().startswith("_")]
+    assert len(lines) == 2  # delta0 = 0.01 and 0.1, on the same points
+    np.testing.assert_array_equal(lines[0].get_ydata(), lines[1].get_ydata())
+    styles = {(ln.get_marker(), ln.get_linestyle(), ln.get_markersize()) for ln in lines}
+    assert len(styles) == 2, styles  # each its own marker, dash and size: the second does not hide the first
+    assert "same as" in lines[1].get_label()
+
+
+@pytest.fixture(scope="module")
+def short_paper_run(tmp_path_factory):
+    """paper_fig5 compressed into 1.2 s: control on at 0.1 s, steady [0.4, 0.8), change at 0.8 s."""
+    root = tmp_path_factory.mktemp("crit")
+    sc = cosim.load_scenario(ROOT / "scenarios/paper_fig5.toml")
+    d = sc.to_dict()
+    d["run"]["stop"] = 1.2
+    d["components"]["ctrl"]["parameters"]["t_on"] = 0.1
+    d["report"]["windows"] = {"before": [0.0, 0.1], "transient": [0.1, 0.4], "steady": [0.4, 0.8],
+                              "after": [0.9, 1.2]}
+    d["report"]["markers"] = {"control_on": 0.1, "change": 0.8}
+    for k in (5, 6, 7):
+        d["components"]["dist"]["parameters"][f"t_on_{k}"] = 0.8
+    res = cosim.simulate(cosim.Scenario.from_dict(d, base=sc.base), out_dir=root / "fig5_short")
+    assert res.status == "ok", res.message
+    return res.out_dir
+
+
+@pytest.mark.process
+def test_8_report_has_a_pass_fail_table_against_the_papers_criteria(short_paper_run, tmp_path):
+    import pandas as pd
+
+    from cosim.study.criteria import criteria_table
+
+    cosim.report([short_paper_run], tmp_path / "r", robustness=False, figures=False)
+    md = (tmp_path / "r" / "summary.md").read_text()
+    assert "## Paper criteria (pass/fail)" in md
+    section = md.split("## Paper criteria (pass/fail)")[1].split("\n## ")[0]
+    # recomputed from the report's own metrics.csv: the table says what the numbers say
+    m = pd.read_csv(tmp_path / "r" / "metrics.csv")
+    ratio = float(m[(m.window == "steady") & (m.metric == "y_rms_over_noise")]["value"].iloc[0])
+    row = next(ln for ln in section.splitlines() if "y_rms_over_noise @steady" in ln)
+    assert ("| pass |" in row) == (ratio <= 1.15) and f"{ratio:.4g}" in row and "Theorem 2" in row
+    assert "eq. (19)" in section and "not in this run" in section  # robustness figures off: said, not faked
+    assert "<h2>Paper criteria (pass/fail)</h2>" in (tmp_path / "r" / "report.html").read_text()
+    # eq. (9) and eq. (8) of Theorem 1 for the theta* run, with the paper's bound and number
+    fake = pd.DataFrame([
+        {"run": "nk", "window": "steady", "metric": "y_peak", "value": 0.15},
+        {"run": "nk", "window": "run", "metric": "bound9", "value": 0.195},
+        {"run": "nk", "window": "run", "metric": "G0KDm_inf", "value": 1.2},
+    ])
+    t = criteria_table(fake, {"nk": "nonadaptive_known"}).set_index("source")
+    assert t.loc["Theorem 1, eq. (9)", "verdict"] == "pass" and "bound9 = 0.195" in t.loc[
+        "Theorem 1, eq. (9)", "threshold"]
+    assert t.loc["Theorem 1, eq. (8)", "verdict"] == "FAIL"
+
+
+@pytest.mark.process
+def test_8_steady_state_residual_is_drawn_where_the_noise_floor_shows(short_paper_run, tmp_path,
+                                                                      saved_figures):
+    import pandas as pd
+
+    from cosim.study.figures import make_figures
+    from cosim.study.metrics import load_run
+
+    run = load_run(short_paper_run)
+    make_figures([run], tmp_path)
+    s = pd.read_parquet(short_paper_run / "signals.parquet")
+    steady = s[(s.time >= 0.4) & (s.time < 0.8)]
+    y_top, noise = steady["y"].abs().max(), float(np.sqrt((steady["v"] ** 2).mean()))
+    assert s["y"].abs().max() > 20 * noise  # the whole run spans the disturbance before control
+    zoomed = [ax for f in saved_figures for ax in f.axes
+              if ax.get_xlim() == (0.4, 0.8) and np.ptp(ax.get_ylim()) <= 3 * y_top]
+    assert zoomed, [(ax.get_xlim(), ax.get_ylim()) for f in saved_figures for ax in f.axes]
+    floor = [ln for ln in zoomed[0].get_lines() if np.allclose(ln.get_ydata(), noise)]
+    assert floor, "the noise RMS is drawn"
+
+
+def test_8_report_tables_use_one_number_format_per_column():
+    import pandas as pd
+
+    from cosim.study.report import format_headline, markdown_table
+
+    df = pd.DataFrame({"run": ["a", "b", "c"], "min atten. steady (dB)": [60.61, 60.6, 86.5],
+                       "conv. (s)": [0.098, float("nan"), 0.579], "peak u": [5321.3, 5433.0, 7254.9]})
+    md = markdown_table(df, index=False)
+    assert "| 60.61 |" in md and "| 60.60 |" in md and "| 86.50 |" in md
+    assert "| 0.09800 |" in md and "| 0.57900 |" in md and "| 5321 |" in md and "| 7255 |" in md
+    text = format_headline(df)
+    assert "60.60" in text and "60.61" in text
