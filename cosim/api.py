@@ -158,7 +158,9 @@ def read_signals(path: PathLike, columns: list[str] | None = None) -> pd.DataFra
     ----------
     path : str or path-like
         A run folder (as written by ``simulate`` or ``cosim run``) or its
-        ``signals.parquet`` file.
+        ``signals.parquet`` file.  While the folder's run is going (a paced run,
+        ``[run] realtime``): the rows it has written so far, about once a second,
+        always a prefix of what the finished run holds.
     columns : list of str, optional
         Only these columns (``"time"`` and the ``[record]`` aliases); default all.
 
@@ -172,7 +174,7 @@ def read_signals(path: PathLike, columns: list[str] | None = None) -> pd.DataFra
     UserError
         No signals file there, or it cannot be read.
     """
-    from cosim.engine.output.recorder import read_signals as _read
+    from cosim.engine.output.live import read_signals as _read
 
     return _read(path, columns)
 

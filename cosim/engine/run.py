@@ -240,6 +240,11 @@ def _run_loop(system: System, plan: Plan, recorder: Recorder, loop: _Loop, progr
     try:
         cap = recorder.capacity
         chunk = 1000  # grows to _CHUNK within a few calls when the FMUs are fast
+        # a paced run's chunk lasts its steps' wall time, known in advance: at most _CHUNK_WALL, so the
+        # time-based flush (the rows a live reader sees, about once a second) keeps up at any step size
+        paced = run.get("realtime", False)
+        most = _CHUNK if paced is False else max(1, min(_CHUNK, int(_CHUNK_WALL * float(paced) / h)))
+        chunk = min(chunk, most)
         n = 0
         stops = sorted(set(events) | {n_total})
         while n <= n_total:
@@ -267,8 +272,8 @@ def _run_loop(system: System, plan: Plan, recorder: Recorder, loop: _Loop, progr
             loop.loop_time += dt
             if dt > _CHUNK_WALL and chunk > 64:
                 chunk //= 2
-            elif dt < 0.2 * _CHUNK_WALL and chunk < _CHUNK and n1 - n == chunk:
-                chunk = min(_CHUNK, 2 * chunk)
+            elif dt < 0.2 * _CHUNK_WALL and chunk < most and n1 - n == chunk:
+                chunk = min(most, 2 * chunk)
             if bar is not None:
                 bar.update(t0 + n1 * h)
             n = loop.n_done = n1

@@ -359,6 +359,20 @@ def plot_overlay(runs, signals, path: Path, window: tuple[float, float] | None =
     markers (control on, a change) are drawn as vertical lines.  A ``window`` that holds no sample
     of any run is a ``UserError`` naming the runs' spans.
     """
+    signals = list(signals)
+    fig = draw_overlay(runs, signals, window, labels)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    names = ", ".join(r.name for r in runs)
+    return Figure(Path(path), f"{', '.join(signals)} of {names} against time.")
+
+
+def draw_overlay(runs, signals, window: tuple[float, float] | None = None,
+                 labels: dict[str, str] | None = None, fig=None):
+    """:func:`plot_overlay`'s drawing, into ``fig`` (cleared; a new figure when None); returns the figure.
+
+    ``cosim plot --follow`` redraws the same window's figure each second with it.
+    """
     from cosim.engine.errors import UserError  # noqa: PLC0415
 
     signals = list(signals)
@@ -367,8 +381,12 @@ def plot_overlay(runs, signals, path: Path, window: tuple[float, float] | None =
         spans = ", ".join(f"{r.name} [{r.t[0]:g}, {r.t[-1]:g}] s" if r.t.size else f"{r.name} (empty)"
                           for r in runs)
         raise UserError(f"window {window[0]:g}:{window[1]:g} holds no sample of any run ({spans}).")
-    fig, axes = plt.subplots(len(signals), 1, figsize=(9, 2.6 * len(signals) + 0.6), sharex=True,
-                             squeeze=False)
+    size = (9, 2.6 * len(signals) + 0.6)
+    if fig is None:
+        fig = plt.figure(figsize=size)
+    else:
+        fig.clf()
+    axes = fig.subplots(len(signals), 1, sharex=True, squeeze=False)
     styles = ("-", "--", ":", "-.")
     for ax, sig in zip(axes[:, 0], signals, strict=True):
         units = set()
@@ -399,7 +417,4 @@ def plot_overlay(runs, signals, path: Path, window: tuple[float, float] | None =
     if window is not None:
         axes[-1, 0].set_xlim(*window)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    names = ", ".join(r.name for r in runs)
-    return Figure(Path(path), f"{', '.join(signals)} of {names} against time.")
+    return fig

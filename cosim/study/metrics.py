@@ -475,6 +475,7 @@ def load_run(
     signal: str | None = None,
     windows: Any = None,
     reference: str | None = None,
+    live: bool = False,
 ) -> Run:
     """Read a run folder; raise ``UserError`` naming the folder when it is not one.
 
@@ -488,15 +489,21 @@ def load_run(
     windows
         Time windows (see :func:`parse_windows`); default: the scenario's ``[report] windows``, else
         derived from its markers and events.  Clipped to the run either way.
+    live
+        A run still going is read as far as it has written (``cosim plot --follow``), not refused.
     """
+    from cosim.engine.output.live import is_live, read_table  # noqa: PLC0415
+
     path = Path(run_dir)
     sig = path / "signals.parquet"
     meta = path / "run.json"
     if not path.is_dir():
         raise UserError(f"{path}: no such run folder (give a folder written by `cosim run`)")
-    _recover_or_refuse_running(path)
-    if not sig.is_file():
-        raise UserError(f"{path}: no signals.parquet here; give a run folder written by `cosim run`")
+    running = live and is_live(path)
+    if not running:
+        _recover_or_refuse_running(path)
+        if not sig.is_file():
+            raise UserError(f"{path}: no signals.parquet here; give a run folder written by `cosim run`")
     info: dict = {}
     if meta.is_file():
         try:
@@ -505,9 +512,27 @@ def load_run(
             raise UserError(f"{meta}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
         _check_run_json(meta, info)
     try:
-        import pyarrow.parquet as pq  # noqa: PLC0415
+        if running:
+            table = read_table(path)[0]
+        else:
+            import pyarrow.parquet as pq  # noqa: PLC0415
 
-        table = pq.read_table(sig)
+            table = pq.read_table(sig)
+    except UserError:
+        raise
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        raise UserError(f"{sig}: cannot be read as Parquet ({exc})") from None
+    return run_of(path, table, info, signal, windows, reference)
+
+
+def run_of(path: Path, table: Any, info: dict, signal: str | None = None, windows: Any = None,
+           reference: str | None = None) -> Run:
+    """A :class:`Run` from a run folder's signals as an Arrow table and its run.json (``load_run``'s end).
+
+    Also what ``cosim plot --follow`` builds each second from the rows a live run has written.
+    """
+    sig = path / "signals.parquet"
+    try:
         signals = table.to_pandas()
         units = {f.name: f.metadata[b"unit"].decode() for f in table.schema
                  if f.metadata and b"unit" in f.metadata}

@@ -38,7 +38,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cosim.engine.errors import SimulationError, disk_error
-from cosim.engine.output.names import SIGNALS, STREAM_SUFFIX, STRINGS_SUFFIX, TAIL_SUFFIX
+from cosim.engine.output.names import STREAM_SUFFIX, STRINGS_SUFFIX, TAIL_SUFFIX
 
 #: above this many bytes of stream, a full disk leaves the working files as they are (see close())
 _IN_MEMORY_MAX = 1 << 30
@@ -578,37 +578,3 @@ def recover_signals(path: str | Path, schema: pa.Schema | None = None) -> int | 
         p.unlink(missing_ok=True)
     return rows
 
-
-def read_signals(path: str | os.PathLike, columns: list[str] | None = None):
-    """The recorded signals of a run folder (or of a ``signals.parquet`` file) as a pandas DataFrame.
-
-    Parameters
-    ----------
-    path
-        A run folder or its ``signals.parquet``.
-    columns
-        Only these columns (``time`` and the recorded aliases); default all.
-
-    Returns
-    -------
-    pandas.DataFrame
-        ``time`` and one column per recorded alias, one row per recorded point.
-    """
-    from cosim.engine.errors import UserError
-    from cosim.engine.model.suggest import did_you_mean
-
-    p = Path(path)
-    f = p / SIGNALS if p.is_dir() else p
-    if not f.is_file():
-        what = "no signals.parquet in this folder" if p.is_dir() else "no such file or run folder"
-        raise UserError(f"{p}: {what} (give a run folder written by `cosim run` or cosim.simulate)")
-    try:
-        names = pq.read_schema(f).names
-        missing = [c for c in columns or () if c not in names]
-        if missing:
-            raise UserError(f"{f}: no column {missing[0]!r}{did_you_mean(missing[0], names)}")
-        return pq.read_table(f, columns=columns).to_pandas()
-    except UserError:
-        raise
-    except Exception as exc:  # pyarrow raises several types for a damaged file
-        raise UserError(f"{f}: cannot be read as Parquet ({exc})") from None
