@@ -372,6 +372,19 @@ def draw_overlay(runs, signals, window: tuple[float, float] | None = None,
     """:func:`plot_overlay`'s drawing, into ``fig`` (cleared; a new figure when None); returns the figure.
 
     ``cosim plot --follow`` redraws the same window's figure each second with it.
+
+    Parameters
+    ----------
+    runs : list of cosim.study.metrics.Run
+        The loaded runs, overlaid in each panel.
+    signals : iterable of str
+        Aliases, one panel each.
+    window : (float, float), optional
+        Only this time span (s).
+    labels : dict, optional
+        Run name -> legend text.
+    fig : matplotlib.figure.Figure, optional
+        Draw into this figure (cleared first) instead of a new one.
     """
     from cosim.engine.errors import UserError  # noqa: PLC0415
 

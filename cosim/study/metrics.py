@@ -475,7 +475,6 @@ def load_run(
     signal: str | None = None,
     windows: Any = None,
     reference: str | None = None,
-    live: bool = False,
 ) -> Run:
     """Read a run folder; raise ``UserError`` naming the folder when it is not one.
 
@@ -489,21 +488,15 @@ def load_run(
     windows
         Time windows (see :func:`parse_windows`); default: the scenario's ``[report] windows``, else
         derived from its markers and events.  Clipped to the run either way.
-    live
-        A run still going is read as far as it has written (``cosim plot --follow``), not refused.
     """
-    from cosim.engine.output.live import is_live, read_table  # noqa: PLC0415
-
     path = Path(run_dir)
     sig = path / "signals.parquet"
     meta = path / "run.json"
     if not path.is_dir():
         raise UserError(f"{path}: no such run folder (give a folder written by `cosim run`)")
-    running = live and is_live(path)
-    if not running:
-        _recover_or_refuse_running(path)
-        if not sig.is_file():
-            raise UserError(f"{path}: no signals.parquet here; give a run folder written by `cosim run`")
+    _recover_or_refuse_running(path)
+    if not sig.is_file():
+        raise UserError(f"{path}: no signals.parquet here; give a run folder written by `cosim run`")
     info: dict = {}
     if meta.is_file():
         try:
@@ -512,14 +505,9 @@ def load_run(
             raise UserError(f"{meta}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
         _check_run_json(meta, info)
     try:
-        if running:
-            table = read_table(path)[0]
-        else:
-            import pyarrow.parquet as pq  # noqa: PLC0415
+        import pyarrow.parquet as pq  # noqa: PLC0415
 
-            table = pq.read_table(sig)
-    except UserError:
-        raise
+        table = pq.read_table(sig)
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise UserError(f"{sig}: cannot be read as Parquet ({exc})") from None
     return run_of(path, table, info, signal, windows, reference)
@@ -530,6 +518,17 @@ def run_of(path: Path, table: Any, info: dict, signal: str | None = None, window
     """A :class:`Run` from a run folder's signals as an Arrow table and its run.json (``load_run``'s end).
 
     Also what ``cosim plot --follow`` builds each second from the rows a live run has written.
+
+    Parameters
+    ----------
+    path : Path
+        The run folder (named in messages).
+    table : pyarrow.Table
+        Its signals: ``time`` and the recorded aliases (units in the fields' metadata).
+    info : dict
+        Its run.json.
+    signal, windows, reference
+        As for :func:`load_run`.
     """
     sig = path / "signals.parquet"
     try:

@@ -20,11 +20,10 @@ from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
-import pyarrow.parquet as pq
 
-from cosim.engine.errors import UserError
 from cosim.engine.output import runfolder
 from cosim.engine.output.names import RUN_JSON, SIGNALS, STREAM
+from cosim.engine.output.recorder import read_parquet, select
 
 
 class StreamFollower:
@@ -148,41 +147,18 @@ def read_table(path: str | os.PathLike, columns: list[str] | None = None) -> tup
     folder = p if p.is_dir() else (p.parent if in_folder else None)
     f = p / SIGNALS if p.is_dir() else p
     if p.is_dir() and not (p / RUN_JSON).is_file() and not f.is_file() and runfolder.is_locked(p):
-        return _select(pa.table({"time": pa.array([], pa.float64())}), columns, f), True  # a run starting
+        return select(pa.table({"time": pa.array([], pa.float64())}), columns, f), True  # a run starting
     if folder is not None:
         if is_live(folder):
             table = live_table(folder)
             if table is None and not f.is_file():  # the recorder is not open yet (the run is setting up)
                 table = _empty(folder)
             if table is not None:
-                return _select(table, columns, f), True
+                return select(table, columns, f), True
             # else the run has just ended: the stream is gone and signals.parquet is whole
         else:
             runfolder.recover_if_dead(folder)
-    if not f.is_file():
-        what = "no signals.parquet in this folder" if p.is_dir() else "no such file or run folder"
-        raise UserError(f"{p}: {what} (give a run folder written by `cosim run` or cosim.simulate)")
-    try:
-        with pq.ParquetFile(f) as pf:  # not read_table: its dataset layer loads pandas
-            _select(pf.schema_arrow.empty_table(), columns, f)
-            return pf.read(columns=columns), False
-    except UserError:
-        raise
-    except Exception as exc:  # pyarrow raises several types for a damaged file
-        raise UserError(f"{f}: cannot be read as Parquet ({exc})") from None
-
-
-def _select(table: pa.Table, columns: list[str] | None, where: Path) -> pa.Table:
-    """``table`` with only ``columns`` (all when None); ``UserError`` naming an unknown one."""
-    from cosim.engine.model.suggest import did_you_mean  # noqa: PLC0415
-
-    if columns is None:
-        return table
-    names = table.schema.names
-    missing = [c for c in columns if c not in names]
-    if missing:
-        raise UserError(f"{where}: no column {missing[0]!r}{did_you_mean(missing[0], names)}")
-    return table.select(list(columns))
+    return read_parquet(p, columns), False
 
 
 def read_signals(path: str | os.PathLike, columns: list[str] | None = None) -> Any:

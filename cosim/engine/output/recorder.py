@@ -38,7 +38,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from cosim.engine.errors import SimulationError, disk_error
-from cosim.engine.output.names import STREAM_SUFFIX, STRINGS_SUFFIX, TAIL_SUFFIX
+from cosim.engine.output.names import SIGNALS, STREAM_SUFFIX, STRINGS_SUFFIX, TAIL_SUFFIX
 
 #: above this many bytes of stream, a full disk leaves the working files as they are (see close())
 _IN_MEMORY_MAX = 1 << 30
@@ -578,3 +578,59 @@ def recover_signals(path: str | Path, schema: pa.Schema | None = None) -> int | 
         p.unlink(missing_ok=True)
     return rows
 
+
+
+def read_parquet(path: str | os.PathLike, columns: list[str] | None = None) -> pa.Table:
+    """A finished run's ``signals.parquet`` (``path``: the file or its run folder) as an Arrow table.
+
+    Parameters
+    ----------
+    path : path-like
+        A run folder or its ``signals.parquet``.
+    columns : list of str, optional
+        Only these columns (``time`` and the recorded aliases); default all.
+
+    Raises
+    ------
+    UserError
+        No such file, a column not recorded, or the file cannot be read as Parquet.
+    """
+    from cosim.engine.errors import UserError  # noqa: PLC0415
+
+    p = Path(path)
+    f = p / SIGNALS if p.is_dir() else p
+    if not f.is_file():
+        what = "no signals.parquet in this folder" if p.is_dir() else "no such file or run folder"
+        raise UserError(f"{p}: {what} (give a run folder written by `cosim run` or cosim.simulate)")
+    try:
+        with pq.ParquetFile(f) as pf:  # not read_table: its dataset layer loads pandas
+            select(pf.schema_arrow.empty_table(), columns, f)
+            return pf.read(columns=columns)
+    except UserError:
+        raise
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        raise UserError(f"{f}: cannot be read as Parquet ({exc})") from None
+
+
+def select(table: pa.Table, columns: list[str] | None, where: Path) -> pa.Table:
+    """``table`` with only ``columns`` (all when None); ``UserError`` naming an unknown one.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        Recorded signals.
+    columns : list of str or None
+        The columns wanted, in this order.
+    where : Path
+        The file named in the message.
+    """
+    from cosim.engine.errors import UserError  # noqa: PLC0415
+    from cosim.engine.model.suggest import did_you_mean  # noqa: PLC0415
+
+    if columns is None:
+        return table
+    names = table.schema.names
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise UserError(f"{where}: no column {missing[0]!r}{did_you_mean(missing[0], names)}")
+    return table.select(list(columns))

@@ -49,6 +49,6 @@ class RunResult:
         pandas.DataFrame
             What the run recorded, up to its end or failure.
         """
-        from cosim.engine.output.live import read_signals
+        from cosim.engine.output.recorder import read_parquet  # a finished run: its signals.parquet
 
-        return read_signals(self.out_dir, columns)
+        return read_parquet(self.out_dir, columns).to_pandas()
