@@ -91,12 +91,13 @@ def run_scenario(
         with runfolder.locked(run_folder(scenario, out_dir)) as out:
             runfolder.remove_working_files(out)
             return run_scenario(scenario, out, progress, lock=False)
+    began = time.perf_counter()   # the set-up phase starts (run.json "phases")
     out = runfolder.prepare_folder(runfolder.run_folder(scenario, out_dir))
     context = _prepare(scenario, out)
     system = build_system(scenario, context)
     try:
         probe_steps(system)
-        return _simulate(system, out, progress, context)
+        return _simulate(system, out, progress, context, began)
     finally:
         system.free()
 
@@ -153,12 +154,19 @@ class _Loop:
         self.rt_priority = ""  # [run] rt_priority: what the OS granted or refused
         self.loop_time = 0.0  # inside the compiled loop only: the per-step cost, without loading or compiling
         self.c0: float | None = None  # when the running chunk of steps started
+        self.first: float | None = None  # when the first step started (perf_counter): set-up ends
+        self.last: float | None = None  # when the loop ended: the teardown starts
 
 
-def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]) -> RunResult:
-    """The run proper: open the recorder, drive the plan, record how it ended (never raises for a failure)."""
+def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any],
+              began: float | None = None) -> RunResult:
+    """The run proper: open the recorder, drive the plan, record how it ended (never raises for a failure).
+
+    ``began``: when the set-up started (``perf_counter``; default now), for run.json's ``phases``.
+    """
     started = runfolder.now()
     tic = time.perf_counter()
+    began = tic if began is None else began
     opened = _open_recorder(system, out, started, context)
     if isinstance(opened, RunResult):
         return opened
@@ -176,10 +184,11 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+        loop.last = loop.last or time.perf_counter()
         status, message = _close(system, plan, recorder, loop.r, status, message)
     wall = time.perf_counter() - tic
     try:
-        extra: dict[str, Any] = {"loop_time": loop.loop_time}
+        extra: dict[str, Any] = {"loop_time": loop.loop_time, "phases": _phases(began, loop)}
         if loop.rt_priority:
             extra["rt_priority"] = loop.rt_priority
         if plan.pacer is not None:   # [run] realtime: lateness, overruns, achieved factor, compute per step
@@ -189,6 +198,16 @@ def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any]
         if status != "failed":
             status, message = "failed", str(exc)
     return RunResult(status, out, message, wall, loop.n_done)
+
+
+def _phases(began: float, loop: _Loop) -> dict[str, float]:
+    """run.json ``phases``: seconds of set-up (building, probing, loading, compiling: up to the first step),
+    of the loop (first step to the last, a paced run's schedule) and of the teardown (last flush, the
+    Parquet file, closing the FMUs: up to this record)."""
+    end = time.perf_counter()
+    first = loop.first if loop.first is not None else (loop.last or end)
+    last = loop.last or end
+    return {"setup_s": first - began, "loop_s": last - first, "teardown_s": end - last}
 
 
 def _open_recorder(system: System, out: Path, started: str, context: dict[str, Any]) -> Recorder | RunResult:
@@ -208,6 +227,8 @@ def _open_recorder(system: System, out: Path, started: str, context: dict[str, A
             aliases,
             types=[t for _, t, _ in columns],
             units=[u for _, _, u in columns],
+            # a paced run encodes its Parquet row groups while it sleeps between steps: a short end
+            in_advance=system.scenario.run.get("realtime", False) is not False,
         )
     except SimulationError as exc:  # a full disk before the first step
         system.free()
@@ -257,6 +278,7 @@ def _run_loop(system: System, plan: Plan, recorder: Recorder, loop: _Loop, progr
                 if n_total % k == 0:
                     loop.r = plan.final_point(n, loop.r)
                 loop.n_done = n
+                loop.last = time.perf_counter()
                 return
             nxt = min(s for s in stops if s > n)
             first_rec = -(-n // k)  # ceil(n / k): index of the next recorded point
@@ -266,6 +288,8 @@ def _run_loop(system: System, plan: Plan, recorder: Recorder, loop: _Loop, progr
                 loop.r = 0
                 continue
             loop.c0 = time.perf_counter()
+            if loop.first is None:
+                loop.first = loop.c0
             loop.r = plan.run_steps(n, n1, loop.r)
             dt = time.perf_counter() - loop.c0
             loop.c0 = None
