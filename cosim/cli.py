@@ -123,5 +123,33 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> None:
+    """The ``cosim`` program (console script and ``python -m cosim.cli``): :func:`main`, then leave.
+
+    Tearing the interpreter down (every module of numpy, pyarrow, scipy and fmpy, their
+    allocators and thread pools) costs 0.1-0.5 s after the command's work is done, on every
+    command: measured as the end of a paced ``cosim run`` (issue 28).  Nothing of ours needs it:
+    every file is written and closed inside the command.  So the program waits for its other
+    non-daemon threads, runs the exit hooks (``atexit``: logging, temporary folders, weakref
+    finalizers), flushes its output and ends with ``os._exit``.
+    """
+    code = main()
+    import atexit  # noqa: PLC0415
+    import threading  # noqa: PLC0415
+
+    for t in threading.enumerate():
+        if t is not threading.current_thread() and not t.daemon:
+            t.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except BrokenPipeError:  # the reader went away (`cosim inspect X | head`)
+            pass
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()
