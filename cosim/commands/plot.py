@@ -120,6 +120,10 @@ def follow(folder: Path, signals: list[str], window, out: Path, window_ok: bool 
     return 0 if status in ("ok", "terminated") else 1
 
 
+#: the interactive matplotlib backends --follow tries, in order, when there is a display
+_GUI_BACKENDS = ("QtAgg", "GTK4Agg", "GTK3Agg", "TkAgg", "WXAgg", "MacOSX")
+
+
 class _Display:
     """Where a followed run is drawn: a PNG rewritten atomically, or a window when there is a display."""
 
@@ -130,12 +134,17 @@ class _Display:
         self.tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp.png")
         self.window = False
         if window_ok and (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-            try:
-                figures.plt.switch_backend("TkAgg")
+            for backend in _GUI_BACKENDS:   # the first toolkit that opens a window here
+                try:
+                    figures.plt.switch_backend(backend)
+                    figures.plt.close(figures.plt.figure())
+                except Exception:  # noqa: BLE001 - not installed, or no display after all
+                    continue
                 figures.plt.ion()
                 self.window = True
-            except Exception:  # noqa: BLE001 - no GUI toolkit: the PNG it is
-                figures.plt.switch_backend("Agg")
+                break
+            else:
+                figures.plt.switch_backend("Agg")   # no GUI toolkit: the PNG it is
 
     def draw(self, runs, signals: list[str], window, final: bool = False) -> None:
         """Draw ``runs``; the PNG (every time headless, at the end in a window) replaces the old one whole."""
