@@ -664,7 +664,6 @@ def recover_signals(path: str | Path, schema: pa.Schema | None = None) -> int | 
     return rows
 
 
-
 def read_parquet(path: str | os.PathLike, columns: list[str] | None = None) -> pa.Table:
     """A finished run's ``signals.parquet`` (``path``: the file or its run folder) as an Arrow table.
 
