@@ -272,3 +272,15 @@ def test_a_failing_parquet_worker_falls_back_to_converting_the_stream(tmp_path: 
     rec._advance.tmp.rmdir()   # room again for the conversion at the end
     rec.close()
     assert pq.read_table(path).column("y").to_pylist() == [-r for r in range(8)]
+
+
+def test_run_json_phases_split_setup_the_paced_loop_and_teardown(tmp_path: Path) -> None:
+    stop = 0.05
+    res = run_scenario(load_scenario(FIG5).set("run.stop", stop).set("run.realtime", 1.0), tmp_path / "r")
+    assert res.status == "ok", res.message
+    doc = json.loads((tmp_path / "r" / "run.json").read_text())
+    ph = doc["phases"]
+    assert set(ph) == {"setup_s", "loop_s", "teardown_s"} and min(ph.values()) > 0
+    assert ph["loop_s"] >= stop                       # first to last step: at least the schedule
+    assert ph["loop_s"] >= doc["loop_time"] - 1e-9    # the loop phase holds every chunk of steps
+    assert sum(ph.values()) >= doc["wall_time"]       # the phases cover the run (set-up from its start)
