@@ -108,7 +108,7 @@ def follow(folder: Path, signals: list[str], window, out: Path, window_ok: bool 
                     if not checked:
                         check_signals([run], signals)
                         checked = True
-                    show.draw([run], signals, window)
+                    show.draw([run], signals, window or _whole_run(run.info))
                 show.wait(max(0.0, PERIOD - (time.monotonic() - tick)))
         run = load_runs([folder])[0]   # ended: the finished (or recovered) folder
         check_signals([run], signals)
@@ -118,6 +118,15 @@ def follow(folder: Path, signals: list[str], window, out: Path, window_ok: bool 
     status = runfolder.read_run_json(folder).get("status", "unknown")
     print(f"{out}: {', '.join(signals)} of {folder.name} (run {status})")
     return 0 if status in ("ok", "terminated") else 1
+
+
+def _whole_run(info: dict) -> tuple[float, float] | None:
+    """The run's [start, stop] (from its run.json): a live figure's time axis, which the curves fill."""
+    run = (info.get("scenario", {}) or {}).get("run", {}) or {}
+    try:
+        return float(run.get("start", 0.0)), float(run["stop"])
+    except (KeyError, TypeError, ValueError):
+        return None
 
 
 #: the interactive matplotlib backends --follow tries, in order, when there is a display
