@@ -110,7 +110,15 @@ def follow(folder: Path, signals: list[str], window, out: Path, window_ok: bool 
                         checked = True
                     show.draw([run], signals, window or _whole_run(run.info))
                 show.wait(max(0.0, PERIOD - (time.monotonic() - tick)))
-        run = load_runs([folder])[0]   # ended: the finished (or recovered) folder
+        try:
+            run = load_runs([folder])[0]   # ended: the finished (or recovered) folder
+        except UserError:
+            doc = runfolder.read_run_json(folder)
+            if doc.get("status") in (None, "ok", "terminated"):
+                raise
+            print(f"{folder}: the run ended {doc['status']} with nothing to draw: {doc.get('message', '')}",
+                  file=sys.stderr)   # e.g. failed before its first step
+            return 1
         check_signals([run], signals)
         show.draw([run], signals, window, final=True)
     finally:
