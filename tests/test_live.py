@@ -180,11 +180,6 @@ def test_read_signals_and_plot_follow_during_a_paced_run(tmp_path: Path) -> None
         pd.testing.assert_frame_equal(d, final.iloc[:len(d)])
     assert png.stat().st_size > 0 and not list(tmp_path.glob(".live.*.tmp.png"))
     assert not [p for p in pids if alive(p)]
-    # its Parquet file, encoded while it went (a full row group, then the rest), is the unpaced run's
-    plain = run_scenario(load_scenario(FIG5).set("run.stop", 2.5), tmp_path / "plain")
-    assert plain.status == "ok"
-    assert pq.ParquetFile(out / "signals.parquet").metadata.num_row_groups == 2
-    assert (out / "signals.parquet").read_bytes() == (tmp_path / "plain" / "signals.parquet").read_bytes()
 
 
 @pytest.mark.process
@@ -231,47 +226,6 @@ def test_a_live_run_still_setting_up_reads_as_no_rows_yet(tmp_path: Path) -> Non
         df = cosim.read_signals(tmp_path)
         assert df.columns.tolist() == ["time", "y", "u"] and len(df) == 0
     assert not is_live(tmp_path)
-
-
-# --- a paced run's Parquet file, encoded while it goes --------------------------------------------
-
-
-def _record(path: Path, in_advance: bool, flushes: list[int]) -> None:
-    rec = Recorder(path, ["y", "k"], capacity=50, types=["Float64", "Int32"], in_advance=in_advance)
-    t = 0
-    for rows in flushes:
-        for r in range(rows):
-            rec.view[0, r], rec.view[1, r] = (t + r) * 1e-3, np.cos(0.1 * (t + r))
-            rec.buf_i64[2 * rec.capacity + r] = 3 * (t + r)
-        rec.flush(rows)
-        t += rows
-    rec.close()
-
-
-@pytest.mark.parametrize("flushes", [[50, 7, 43, 50, 12], [3], [], [50, 50]])
-def test_row_groups_encoded_in_advance_give_the_same_file_byte_for_byte(tmp_path: Path, flushes) -> None:
-    (tmp_path / "a").mkdir()
-    (tmp_path / "b").mkdir()
-    _record(tmp_path / "a" / "signals.parquet", False, flushes)
-    _record(tmp_path / "b" / "signals.parquet", True, flushes)
-    a, b = (tmp_path / x / "signals.parquet" for x in "ab")
-    assert a.read_bytes() == b.read_bytes()
-    assert pq.ParquetFile(b).metadata.num_rows == sum(flushes)
-    assert sorted(p.name for p in (tmp_path / "b").iterdir()) == ["signals.parquet"]   # no working files left
-
-
-def test_a_failing_parquet_worker_falls_back_to_converting_the_stream(tmp_path: Path) -> None:
-    """The temporary name is taken by a folder: the worker cannot write; close() converts the stream."""
-    path = tmp_path / "signals.parquet"
-    rec = Recorder(path, ["y"], capacity=8, in_advance=True)
-    rec._advance.tmp.mkdir()   # ParquetWriter cannot open a folder (and unlink cannot remove one)
-    for r in range(8):
-        rec.view[0, r], rec.view[1, r] = r, -r
-    rec.flush(8)   # a full row group: the worker tries, and fails
-    wait_until(lambda: rec._advance.failed, 30, "the worker's failure")
-    rec._advance.tmp.rmdir()   # room again for the conversion at the end
-    rec.close()
-    assert pq.read_table(path).column("y").to_pylist() == [-r for r in range(8)]
 
 
 def test_run_json_phases_split_setup_the_paced_loop_and_teardown(tmp_path: Path) -> None:

@@ -227,8 +227,6 @@ def _open_recorder(system: System, out: Path, started: str, context: dict[str, A
             aliases,
             types=[t for _, t, _ in columns],
             units=[u for _, _, u in columns],
-            # a paced run encodes its Parquet row groups while it sleeps between steps: a short end
-            in_advance=system.scenario.run.get("realtime", False) is not False,
         )
     except SimulationError as exc:  # a full disk before the first step
         system.free()

@@ -13,11 +13,7 @@ whatever happens to the writer.
 At a normal end (ok, failed, interrupted) :meth:`Recorder.close` converts the
 stream into ``signals.parquet`` (row groups of ``capacity`` rows, zstd,
 written to a temporary name and renamed, so a ``signals.parquet`` is always
-whole) and removes the two working files.  A paced run (``in_advance``)
-encodes each full row group while it goes, in one worker thread (the loop
-sleeps most of each step, and the GIL is released in both), so its end only
-writes the last row group and renames: the same file, byte for byte; if the
-worker fails (a full disk) the end converts the stream as any run does.  After a crash,
+whole) and removes the two working files.  After a crash,
 :func:`recover_signals` does the same from what is on disk: the complete
 batches of the stream, then the rows of the tail that come after them.
 """
@@ -30,7 +26,6 @@ import io
 import json
 import mmap
 import os
-import queue
 import signal
 import threading
 import time
@@ -205,8 +200,6 @@ class Recorder:
     flush_every
         Wall-clock seconds after which :meth:`due` asks for a flush of a
         partly filled buffer.
-    in_advance
-        Encode the Parquet row groups while the run goes (:class:`_InAdvance`; a paced run).
     """
 
     def __init__(
@@ -217,7 +210,6 @@ class Recorder:
         flush_every: float = 1.0,
         types: list[str] | None = None,
         units: list[str | None] | None = None,
-        in_advance: bool = False,
     ) -> None:
         self.path = Path(path)
         self.stream_path = self.path.with_suffix(STREAM_SUFFIX)
@@ -269,7 +261,6 @@ class Recorder:
         self.rows = 0  # rows written to the stream so far
         self.last_time = float("-inf")  # time of the last row in the stream
         self.last_flush = time.perf_counter()
-        self._advance = _InAdvance(self.path, self.schema, self.capacity) if in_advance else None
 
     @contextlib.contextmanager
     def _cleanup_on_error(self) -> Iterator[None]:
@@ -334,17 +325,11 @@ class Recorder:
                 first = int(np.searchsorted(times, self.last_time, side="right"))
             if first >= nrows:
                 return
-            # no copies: the batch is serialized into the file before write_batch returns (the Parquet
-            # worker keeps its batch past this call, hence copies from the buffer for it)
-            keep = self._advance is not None
-            arrays = [_column(view[j, first:nrows].copy() if keep else view[j, first:nrows], schema.field(j),
-                              self.strings) for j in range(self.ncols)]
-            batch = pa.RecordBatch.from_arrays(arrays, schema=self.schema)
+            # no copies: the batch is serialized into the file before write_batch returns
+            arrays = [_column(view[j, first:nrows], schema.field(j), self.strings) for j in range(self.ncols)]
             with _disk(self.stream_path):
-                self.writer.write_batch(batch)
+                self.writer.write_batch(pa.RecordBatch.from_arrays(arrays, schema=self.schema))
                 self.sink.flush()
-            if keep:
-                self._advance.add(batch)
             self.rows += nrows - first
             self.last_time = float(times[nrows - 1])
 
@@ -364,12 +349,10 @@ class Recorder:
         if self._strings_fd is not None:
             os.close(self._strings_fd)
             self._strings_fd = None
-        advance, self._advance = self._advance, None
         try:
-            if advance is None or not advance.finish():   # else signals.parquet is in place already
-                _, batches = read_stream(self.stream_path)
-                with _disk(self.path):
-                    write_parquet(self.path, self.schema, batches, self.capacity)
+            _, batches = read_stream(self.stream_path)
+            with _disk(self.path):
+                write_parquet(self.path, self.schema, batches, self.capacity)
         except SimulationError as exc:
             full = full or exc
             self._close_on_full_disk()
@@ -421,74 +404,6 @@ class Recorder:
                         w.write_batch(b)
             return
         self.strings_path.unlink(missing_ok=True)
-
-
-class _InAdvance:
-    """``signals.parquet`` written while the run goes: each full row group encoded by one worker thread.
-
-    The row groups are those :func:`write_parquet` makes of the same rows (``capacity`` rows each,
-    the same calls of the same writer), so the file is the same byte for byte.  It is written to
-    the temporary name ``write_parquet`` uses (a crash leaves it where recovery removes it) and
-    renamed by :meth:`finish`.  Any failure of the worker (a full disk) makes :meth:`finish` return
-    False, and the recorder converts its stream as usual.
-    """
-
-    def __init__(self, path: Path, schema: pa.Schema, capacity: int) -> None:
-        self.path, self.schema, self.capacity = path, schema, capacity
-        self.tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        self.pending: list[pa.RecordBatch] = []
-        self.npend = 0
-        self.failed = False
-        self._jobs: queue.SimpleQueue[pa.Table | None] = queue.SimpleQueue()
-        self._writer: pq.ParquetWriter | None = None
-        # a daemon: a run that never reaches close() (its process dies) is not held up by it
-        self._thread = threading.Thread(target=self._work, name="cosim-parquet", daemon=True)
-        self._thread.start()
-
-    def add(self, batch: pa.RecordBatch) -> None:
-        """Rows appended to the stream; every full row group goes to the worker."""
-        if batch.num_rows == 0:
-            return
-        self.pending.append(batch)
-        self.npend += batch.num_rows
-        while self.npend >= self.capacity:
-            self._emit(self.capacity)
-
-    def _emit(self, n: int) -> None:
-        table = pa.Table.from_batches(self.pending, schema=self.schema)
-        self._jobs.put(table.slice(0, n).combine_chunks())
-        self.pending, self.npend = table.slice(n).to_batches(), self.npend - n
-
-    def _work(self) -> None:
-        while (table := self._jobs.get()) is not None:
-            if self.failed:
-                continue
-            try:
-                if self._writer is None:
-                    self.tmp.unlink(missing_ok=True)   # a link planted under the name goes, unfollowed
-                    self._writer = pq.ParquetWriter(self.tmp, self.schema, compression="zstd")
-                self._writer.write_table(table, row_group_size=table.num_rows)
-            except Exception:  # noqa: BLE001 - the stream still holds every row: close() converts it
-                self.failed = True
-
-    def finish(self) -> bool:
-        """Write the last rows, wait for the worker and rename the file into place; False if it failed."""
-        if self.npend:
-            self._emit(self.npend)
-        self._jobs.put(None)
-        self._thread.join()
-        try:
-            if self._writer is None:   # no rows at all: the file of an empty run, as write_parquet makes it
-                self.tmp.unlink(missing_ok=True)
-                self._writer = pq.ParquetWriter(self.tmp, self.schema, compression="zstd")
-            self._writer.close()
-            if self.failed:
-                raise OSError("the Parquet worker failed")
-            os.replace(self.tmp, self.path)
-        except Exception:  # noqa: BLE001 - the caller converts the stream instead
-            self.tmp.unlink(missing_ok=True)
-            return False
-        return True
 
 
 def read_stream(path: Path) -> tuple[pa.Schema | None, Iterator[pa.RecordBatch]]:
