@@ -238,3 +238,24 @@ def test_run_json_phases_split_setup_the_paced_loop_and_teardown(tmp_path: Path)
     assert ph["loop_s"] >= stop                       # first to last step: at least the schedule
     assert ph["loop_s"] >= doc["loop_time"] - 1e-9    # the loop phase holds every chunk of steps
     assert sum(ph.values()) >= doc["wall_time"]       # the phases cover the run (set-up from its start)
+
+
+def test_finished_file_dictionary_encodes_text_and_integers_not_floats(tmp_path: Path) -> None:
+    """Floats are stored plain (the dictionary was built and thrown away for every row group: most of a
+    run's end); strings and integers keep their dictionary; every value is read back as written."""
+    rec = Recorder(tmp_path / "signals.parquet", ["y", "k", "s"], capacity=64,
+                   types=["Float64", "Int32", "String"])
+    codes = [rec.string_code(b"on"), rec.string_code(b"off")]
+    for r in range(64):
+        rec.view[0, r], rec.view[1, r] = r * 1e-3, np.sin(r)
+        rec.buf_i64[2 * rec.capacity + r] = r % 3
+        rec.buf_i64[3 * rec.capacity + r] = codes[r % 2]
+    rec.flush(64)
+    rec.close()
+    f = pq.ParquetFile(tmp_path / "signals.parquet")
+    enc = {f.schema_arrow.names[j]: f.metadata.row_group(0).column(j).encodings for j in range(4)}
+    assert not any("DICTIONARY" in e for e in enc["time"] + enc["y"]), enc
+    assert any("DICTIONARY" in e for e in enc["k"]) and any("DICTIONARY" in e for e in enc["s"]), enc
+    df = cosim.read_signals(tmp_path / "signals.parquet")
+    assert df["y"].tolist() == [np.sin(r) for r in range(64)]
+    assert df["k"].tolist() == [r % 3 for r in range(64)] and df["s"].tolist() == ["on", "off"] * 32
