@@ -508,6 +508,30 @@ def load_run(
         import pyarrow.parquet as pq  # noqa: PLC0415
 
         table = pq.read_table(sig)
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        raise UserError(f"{sig}: cannot be read as Parquet ({exc})") from None
+    return run_of(path, table, info, signal, windows, reference)
+
+
+def run_of(path: Path, table: Any, info: dict, signal: str | None = None, windows: Any = None,
+           reference: str | None = None) -> Run:
+    """A :class:`Run` from a run folder's signals as an Arrow table and its run.json (``load_run``'s end).
+
+    Also what ``cosim plot --follow`` builds each second from the rows a live run has written.
+
+    Parameters
+    ----------
+    path : Path
+        The run folder (named in messages).
+    table : pyarrow.Table
+        Its signals: ``time`` and the recorded aliases (units in the fields' metadata).
+    info : dict
+        Its run.json.
+    signal, windows, reference
+        As for :func:`load_run`.
+    """
+    sig = path / "signals.parquet"
+    try:
         signals = table.to_pandas()
         units = {f.name: f.metadata[b"unit"].decode() for f in table.schema
                  if f.metadata and b"unit" in f.metadata}

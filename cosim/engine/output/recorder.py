@@ -468,6 +468,17 @@ def read_tail(
     return pa.RecordBatch.from_arrays(cols, schema=schema)
 
 
+def _dictionary_columns(schema: pa.Schema) -> list[str]:
+    """The columns Parquet dictionary-encodes: text, bytes and integers, which repeat few values.
+
+    Not floats: a recorded signal rarely repeats a value, so the writer built a hash table of every
+    row group's values only to fall back to plain encoding; that was three quarters of the end of a
+    run (paper_fig5, 100,001 rows x 11 columns: 0.25 s -> 0.07 s, and a 20 % smaller file).
+    """
+    return [f.name for f in schema if pa.types.is_string(f.type) or pa.types.is_binary(f.type)
+            or pa.types.is_integer(f.type)]
+
+
 def write_parquet(path: Path, schema: pa.Schema, batches: Iterable[pa.RecordBatch], capacity: int) -> int:
     """Write ``batches`` to ``path`` in row groups of ``capacity`` rows; return the row count.
 
@@ -479,7 +490,8 @@ def write_parquet(path: Path, schema: pa.Schema, batches: Iterable[pa.RecordBatc
     if not in_memory:  # a symbolic link planted under the temporary name is removed, not written through
         tmp.unlink(missing_ok=True)
     total = 0
-    with pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
+    dictionary = _dictionary_columns(schema)
+    with pq.ParquetWriter(tmp, schema, compression="zstd", use_dictionary=dictionary) as writer:
         pending: list[pa.RecordBatch] = []
         npend = 0
 
@@ -579,23 +591,22 @@ def recover_signals(path: str | Path, schema: pa.Schema | None = None) -> int | 
     return rows
 
 
-def read_signals(path: str | os.PathLike, columns: list[str] | None = None):
-    """The recorded signals of a run folder (or of a ``signals.parquet`` file) as a pandas DataFrame.
+def read_parquet(path: str | os.PathLike, columns: list[str] | None = None) -> pa.Table:
+    """A finished run's ``signals.parquet`` (``path``: the file or its run folder) as an Arrow table.
 
     Parameters
     ----------
-    path
+    path : path-like
         A run folder or its ``signals.parquet``.
-    columns
+    columns : list of str, optional
         Only these columns (``time`` and the recorded aliases); default all.
 
-    Returns
-    -------
-    pandas.DataFrame
-        ``time`` and one column per recorded alias, one row per recorded point.
+    Raises
+    ------
+    UserError
+        No such file, a column not recorded, or the file cannot be read as Parquet.
     """
-    from cosim.engine.errors import UserError
-    from cosim.engine.model.suggest import did_you_mean
+    from cosim.engine.errors import UserError  # noqa: PLC0415
 
     p = Path(path)
     f = p / SIGNALS if p.is_dir() else p
@@ -603,12 +614,34 @@ def read_signals(path: str | os.PathLike, columns: list[str] | None = None):
         what = "no signals.parquet in this folder" if p.is_dir() else "no such file or run folder"
         raise UserError(f"{p}: {what} (give a run folder written by `cosim run` or cosim.simulate)")
     try:
-        names = pq.read_schema(f).names
-        missing = [c for c in columns or () if c not in names]
-        if missing:
-            raise UserError(f"{f}: no column {missing[0]!r}{did_you_mean(missing[0], names)}")
-        return pq.read_table(f, columns=columns).to_pandas()
+        with pq.ParquetFile(f) as pf:  # not read_table: its dataset layer loads pandas
+            select(pf.schema_arrow.empty_table(), columns, f)
+            return pf.read(columns=columns)
     except UserError:
         raise
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise UserError(f"{f}: cannot be read as Parquet ({exc})") from None
+
+
+def select(table: pa.Table, columns: list[str] | None, where: Path) -> pa.Table:
+    """``table`` with only ``columns`` (all when None); ``UserError`` naming an unknown one.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        Recorded signals.
+    columns : list of str or None
+        The columns wanted, in this order.
+    where : Path
+        The file named in the message.
+    """
+    from cosim.engine.errors import UserError  # noqa: PLC0415
+    from cosim.engine.model.suggest import did_you_mean  # noqa: PLC0415
+
+    if columns is None:
+        return table
+    names = table.schema.names
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise UserError(f"{where}: no column {missing[0]!r}{did_you_mean(missing[0], names)}")
+    return table.select(list(columns))
