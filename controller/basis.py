@@ -32,7 +32,8 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import scipy.linalg
+
+from .expm import expm
 
 
 def _check(N: int, lam: float) -> None:
@@ -129,7 +130,7 @@ class LaguerreBasis:
         aug = np.zeros((n + 1, n + 1))
         aug[:n, :n] = self.A() * h
         aug[:n, n] = self.b() * h
-        E = scipy.linalg.expm(aug)
+        E = expm(aug)
         return E[:n, 0].copy(), E[:n, n].copy()
 
     # --- map to the paper's coordinates ------------------------------------------

@@ -12,7 +12,8 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-import scipy.linalg
+
+from .expm import expm
 
 SS = tuple[np.ndarray, np.ndarray, np.ndarray, float]
 
@@ -32,9 +33,9 @@ def as_ss(sys: Any) -> SS:
     """A python-control LTI (TF or SS), a list of sections (objects with ``ss()``)
     or an (A, B, C, D) tuple, as balanced SISO arrays (A, B (n,), C (n,), D).
 
-    Balancing: a diagonal similarity (LAPACK gebal via scipy) equalizes the row
-    and column norms of A, then the input/output gain is split evenly between B
-    and C.  The transfer function is unchanged.
+    Balancing: a diagonal similarity (:func:`balance_scaling`, LAPACK gebal's
+    scaling) equalizes the row and column norms of A, then the input/output gain
+    is split evenly between B and C.  The transfer function is unchanged.
     """
     if isinstance(sys, tuple) and len(sys) == 4:
         A, B, C, D = (np.asarray(m, float) for m in sys)
@@ -63,7 +64,7 @@ def as_ss(sys: Any) -> SS:
     D = float(np.asarray(D).reshape(-1)[0]) if np.size(D) else 0.0
     if n == 0:
         return A.reshape(0, 0), B, C, D
-    _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
+    scale = balance_scaling(A)
     A = A * scale[None, :] / scale[:, None]
     B = B / scale
     C = C * scale
@@ -72,6 +73,52 @@ def as_ss(sys: Any) -> SS:
         r = np.sqrt(nc / nb)
         B, C = B * r, C / r
     return A, B, C, D
+
+
+def balance_scaling(A: np.ndarray) -> np.ndarray:
+    """The diagonal D (powers of 2) that balances ``D^-1 A D``: LAPACK gebal's scaling, job 'S'.
+
+    What ``scipy.linalg.matrix_balance(A, permute=False, separate=True)`` returns as its scale
+    (``tests/test_expm.py`` checks they are equal), without importing ``scipy.linalg``.
+    Parlett and Reinsch's iteration as LAPACK 3.5+ does it: for each index, the power of 2 that
+    brings the 2-norms of its column and row closest, applied when it reduces their sum by 5 %,
+    until a sweep changes nothing.  Powers of 2 keep the balanced matrix exact.
+    """
+    A = np.array(A, dtype=float)
+    n = A.shape[0]
+    scale = np.ones(n)
+    sfmin1 = np.finfo(float).tiny / (np.finfo(float).eps / 2)  # LAPACK dlamch('S') / dlamch('P')
+    sfmax1 = 1.0 / sfmin1
+    sfmin2, sfmax2 = sfmin1 * 2.0, 1.0 / (sfmin1 * 2.0)
+    converged = False
+    while not converged:
+        converged = True
+        for i in range(n):
+            c = float(np.linalg.norm(A[:, i]))
+            r = float(np.linalg.norm(A[i, :]))
+            ca = float(np.abs(A[:, i]).max())
+            ra = float(np.abs(A[i, :]).max())
+            if c == 0.0 or r == 0.0:
+                continue
+            if not np.isfinite(c + ca + ra + r):
+                raise ValueError("balance_scaling: the matrix holds NaN or inf")
+            g, f, s = r / 2.0, 1.0, c + r
+            while c < g and max(f, c, ca) < sfmax2 and min(r, g, ra) > sfmin2:
+                f, c, ca, r, g, ra = f * 2.0, c * 2.0, ca * 2.0, r / 2.0, g / 2.0, ra / 2.0
+            g = c / 2.0
+            while g >= r and max(r, ra) < sfmax2 and min(f, c, g, ca) > sfmin2:
+                f, c, g, ca, r, ra = f / 2.0, c / 2.0, g / 2.0, ca / 2.0, r * 2.0, ra * 2.0
+            if c + r >= 0.95 * s:
+                continue
+            if f < 1.0 and scale[i] < 1.0 and f * scale[i] <= sfmin1:
+                continue
+            if f > 1.0 and scale[i] > 1.0 and scale[i] >= sfmax1 / f:
+                continue
+            scale[i] *= f
+            A[i, :] /= f
+            A[:, i] *= f
+            converged = False
+    return scale
 
 
 def poles(ss: SS) -> np.ndarray:
@@ -93,6 +140,8 @@ def freqresp(ss: SS, w: np.ndarray) -> np.ndarray:
     n = A.shape[0]
     if n == 0:
         return np.full(w.shape, D, complex)
+    import scipy.linalg  # noqa: PLC0415 - not on a run's path (its import costs ~0.25 s)
+
     H, Z = scipy.linalg.hessenberg(A, calc_q=True)
     Bh, Ch = Z.T @ B, C @ Z
     eye = np.eye(n)
@@ -109,7 +158,7 @@ def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]
     aug = np.zeros((n + B2.shape[1], n + B2.shape[1]))
     aug[:n, :n] = A * h
     aug[:n, n:] = B2 * h
-    E = scipy.linalg.expm(aug)
+    E = expm(aug)
     return E[:n, :n], E[:n, n:].reshape(B.shape)
 
 
@@ -157,7 +206,7 @@ def impulse_l1(ss: Any, t_fast: float | None = None, rtol: float = 1e-6, t_max: 
     for dt, t_stop in ((dt1, min(t1, t_end)), (dt2, t_end)):
         if t >= t_stop:
             continue
-        Phi = scipy.linalg.expm(A * dt)
+        Phi = expm(A * dt)
         steps = int(np.ceil((t_stop - t) / dt))
         # propagate in blocks: Phi^k x for a block of k by matrix products
         block = 256

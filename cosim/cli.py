@@ -91,7 +91,18 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+#: OpenBLAS's thread pool in the CLI process and its children: one thread (a user's own setting wins).
+#: The CLI's linear algebra is small (metrics' least squares of a few thousand rows, ZOH of small
+#: sections), and its parallelism is across runs: OpenBLAS's default pool of one thread per core
+#: spins against the runs on a shared 2-core machine (a 5000 x 9 lstsq took 50 ms instead of 0.5 ms)
+#: and is copied into every forked child.  Set before numpy is first imported, which is here.
+SINGLE_THREADED = ("OPENBLAS_NUM_THREADS",)
+
+
 def main(argv: list[str] | None = None) -> int:
+    if "numpy" not in sys.modules:  # numpy reads them once, when it loads OpenBLAS
+        for var in SINGLE_THREADED:
+            os.environ.setdefault(var, "1")
     words = sys.argv[1:] if argv is None else argv
     first = next((w for w in words if not w.startswith("-")), None)
     parser = build_parser(first if first in COMMANDS else None)

@@ -480,7 +480,17 @@ def set_parameter(block: Any, name: str, value: Any) -> None:
 
 @functools.cache
 def provenance() -> dict[str, str]:
-    """For run.json: this project's version and, when run from a git checkout, its commit."""
+    """For run.json: this project's version and, when run from a git checkout, its commit.
+
+    Read once per process (two ``git`` processes) and inherited by forked children, like
+    ``runfolder.versions``: ``cosim.engine.process.isolate.warm_up`` reads it afresh in the
+    supervising process before it forks, so a run's child starts no ``git`` of its own.
+    """
+    return dict(_provenance())
+
+
+@functools.lru_cache(maxsize=1)
+def _provenance() -> dict[str, str]:
     import subprocess  # noqa: PLC0415
     from importlib import metadata  # noqa: PLC0415
 

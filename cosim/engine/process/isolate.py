@@ -403,19 +403,30 @@ def warm_up(scenario: Any = None) -> None:
     ``"module:Class"`` block is imported in the child alone, as user code never runs here.
     A module that fails to import fails in the child, with its message.
     """
-    from cosim.engine.model import plugins  # noqa: PLC0415
+    from cosim.engine.model import blocks, paramcheck, plugins  # noqa: PLC0415
 
     with contextlib.suppress(Exception):
         import cosim.engine.run  # noqa: F401, PLC0415
     runfolder.versions()  # read once here, inherited by every child
+    blocks._provenance.cache_clear()  # afresh for this call (the checkout may have changed since)
+    blocks.provenance()
     if scenario is None:
         return
     kinds = plugins.block_kinds()
-    for comp in scenario.components.values():
-        kind = kinds.get(comp.get("block")) if isinstance(comp, dict) else None
+    for name, comp in scenario.components.items():
+        if not isinstance(comp, dict):
+            continue
+        kind = kinds.get(comp.get("block"))
         if kind is not None:
             with contextlib.suppress(Exception):
                 kind.factory, kind.signature  # noqa: B018 - resolving imports them
+        fmu = comp.get("fmu")
+        if isinstance(fmu, str) and not fmu.lower().endswith(".fmu"):
+            # a built-in FMU: its build specification (realizations, state nominals; tens of ms)
+            # is made here once, and every child finds it checked current (a build runs the
+            # compiler in its own process; nothing of the FMU is loaded here)
+            with contextlib.suppress(Exception):
+                paramcheck.resolve_fmu_path(fmu, comp, scenario.base, name)
 
 
 def isolation_mode() -> str:
