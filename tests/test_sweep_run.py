@@ -95,7 +95,7 @@ def test_sweep_table_one_row_per_run_with_metrics(reference):
     assert table.loc[0, "y_rms@before"] != table.loc[1, "y_rms@before"]
     assert_same_table(pd.read_parquet(out / "results.parquet"), table)
     assert len(pd.read_csv(out / "results.csv")) == 8
-    assert (out / "report.html").is_file() and list((out / "figures").glob("*.png"))
+    assert (out / "report.html").is_file() and list((out / "figures").glob("*.svg"))
 
 
 @pytest.mark.process

@@ -1,7 +1,9 @@
 """Figures and the HTML page of a sweep: metric against parameter.
 
-One job: turn a sweep's result table (``cosim.study.sweep.run_sweep``) into PNG
-figures and one standalone HTML page in the style of ``cosim.study.report``.  For
+One job: turn a sweep's result table (``cosim.study.sweep.run_sweep``) into SVG
+figures (``cosim.study.sweep.svg``: no matplotlib, whose import and rasterizing
+cost more than the runs of a small sweep) and one standalone HTML page in the
+style of ``cosim.study.report``, the figures inline.  For
 each metric, one figure with a panel per swept numeric parameter; the other
 swept parameters (except the seed) tell the lines apart, and repetitions over
 seeds are shown as their mean with the min-max range.  Robustness figures of
@@ -17,13 +19,10 @@ import html
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
+import pandas as pd
 
-matplotlib.use("Agg")  # sweeps run headless, often on a cluster
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+from cosim.study.sweep import svg
 
 #: Metrics plotted when the sweep's [report] names none (those present are used, in this order).
 DEFAULT_METRICS = (
@@ -48,12 +47,6 @@ TITLES = {
 }
 #: At most this many lines per panel (values of the hue parameter).
 MAX_LINES = 8
-#: (marker, line style, marker size) of the lines of a panel, in order: open markers of decreasing
-#: size and different dashes, so lines that coincide (a parameter without effect) all stay visible
-LINE_STYLES = (("o", "-", 9), ("s", "--", 7), ("^", "-.", 5.5), ("D", ":", 4), ("v", "-", 3.5),
-               ("P", "--", 3), ("X", "-.", 2.5), ("*", ":", 2))
-
-
 def _numeric(s: pd.Series) -> bool:
     return pd.api.types.is_numeric_dtype(s) and not pd.api.types.is_bool_dtype(s)
 
@@ -102,15 +95,18 @@ def _short(name: str) -> str:
     return name.split(".", 1)[-1]
 
 
-def _panel(ax: Any, ok: pd.DataFrame, x: str, metric: str, others: list[str]) -> None:
+def _panel(ok: pd.DataFrame, x: str, metric: str, others: list[str]) -> svg.Panel:
     """One line per value of the first other swept parameter (the hue); each point the median over
-    all remaining parameters and seeds, the band their min-max: main effects, readable at any size."""
+    all remaining parameters and seeds, the band their min-max: main effects, readable at any size.
+    Each line has its own marker, dash and size (:data:`svg.LINE_STYLES`), so lines that coincide
+    (a parameter without effect) all stay visible, and the legend says which coincide."""
     hue = others[0] if others else None
     xs = ok[x].astype(float)
     log_x = log_axis(xs)
     groups = [(None, ok)] if hue is None else list(ok.groupby(hue, sort=True))
     drawn: list[tuple[str | None, np.ndarray]] = []
-    for k, (value, part) in enumerate(groups[:MAX_LINES]):
+    series = []
+    for value, part in groups[:MAX_LINES]:
         g = part.groupby(x)[metric]
         med, lo, hi = g.median(), g.min(), g.max()
         label = (
@@ -121,26 +117,11 @@ def _panel(ax: Any, ok: pd.DataFrame, x: str, metric: str, others: list[str]) ->
         if label is not None and same is not None:
             label += f" (same as {same})"  # said in words too: coinciding lines are one result
         drawn.append((label, med.to_numpy()))
-        marker, ls, ms = LINE_STYLES[k % len(LINE_STYLES)]
-        line = ax.plot(med.index.astype(float), med.to_numpy(), marker=marker, ls=ls, ms=ms, mfc="none",
-                       mew=1.2, lw=1.3, label=label, zorder=3 + k)[0]
-        if (hi > lo).any():
-            ax.fill_between(
-                med.index.astype(float), lo.to_numpy(), hi.to_numpy(), alpha=0.15, color=line.get_color()
-            )
-    if hue is not None:
-        ax.legend(fontsize=7)
-    if log_x:
-        ax.set_xscale("log")
-    vals = ok[metric].to_numpy(float)
-    vals = vals[np.isfinite(vals)]
-    if vals.size and (vals > 0).all() and vals.max() / vals.min() > 50:
-        ax.set_yscale("log")
-    if is_condition19(metric):
-        ax.axhline(1.0, color="tab:red", ls="--", lw=1, label="(19) holds below 1")
-    ax.set_xlabel(x + (" (log scale)" if log_x else ""))
-    ax.set_ylabel(metric)  # every panel: a panel cut out of the figure still says what it shows
-    ax.grid(True, alpha=0.3)
+        series.append(svg.Series(label, [float(v) for v in med.index], med.to_numpy(float).tolist(),
+                                 lo.to_numpy(float).tolist(), hi.to_numpy(float).tolist()))
+    hline = (1.0, "(19) holds below 1") if is_condition19(metric) else None
+    return svg.Panel(x + (" (log scale)" if log_x else ""), series, log_x=log_x, hline=hline,
+                     legend=hue is not None or hline is not None)
 
 
 def make_sweep_figures(
@@ -150,7 +131,7 @@ def make_sweep_figures(
     metrics: list[str] | None = None,
     seed_key: str | None = None,
 ) -> list[tuple[Path, str]]:
-    """Write one PNG per metric (a panel per numeric swept parameter); return (path, caption) pairs."""
+    """Write one SVG per metric (a panel per numeric swept parameter); return (path, caption) pairs."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ok = table[table["status"] == "ok"].replace([np.inf, -np.inf], np.nan)
@@ -159,18 +140,15 @@ def make_sweep_figures(
     if ok.empty or not xs:
         return figs
     for metric in plotted_metrics(table, metrics):
-        n = len(xs)
-        fig, axes = plt.subplots(1, n, figsize=(4.2 * n, 3.4), squeeze=False, sharey=True)
-        for ax, x in zip(axes[0], xs, strict=True):
-            others = [p for p in parameters if p not in (x, seed_key) and table[p].nunique() > 1]
-            _panel(ax, ok, x, metric, others)
-            ax.tick_params(labelleft=True)  # sharey hides the inner panels' tick labels otherwise
+        panels = [_panel(ok, x, metric, [p for p in parameters if p not in (x, seed_key)
+                                         and table[p].nunique() > 1]) for x in xs]
+        vals = ok[metric].to_numpy(float)
+        vals = vals[np.isfinite(vals)]
+        log_y = bool(vals.size and (vals > 0).all() and vals.max() / vals.min() > 50)
         title = TITLES.get(metric, metric)
-        fig.suptitle(title, fontsize=10)
-        fig.tight_layout()
-        path = out_dir / f"sweep_{_slug(metric)}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        path = out_dir / f"sweep_{_slug(metric)}.svg"
+        # every panel has its y label and tick labels: a panel cut out of the figure still says what it shows
+        path.write_text(svg.figure(panels, title, metric, log_y=log_y))
         figs.append(
             (
                 path,
@@ -189,7 +167,7 @@ def _slug(name: str) -> str:
 
 def write_sweep_report(table: pd.DataFrame, sweep: Any, out_dir: Path) -> Path:
     """Figures into ``out_dir/figures/`` and ``out_dir/report.html`` (figures embedded); return its path."""
-    from cosim.study.report import _CSS, _embed_png, _html_table  # the report's look, one definition
+    from cosim.study.report import _CSS, _html_table  # the report's look, one definition
 
     out = Path(out_dir)
     seed_key = next((a.keys[0] for a in sweep.axes if a.table == "seeds"), None)
@@ -213,10 +191,7 @@ def write_sweep_report(table: pd.DataFrame, sweep: Any, out_dir: Path) -> Path:
         ]
     body.append("<h2>Figures</h2>")
     for path, caption in figs:
-        body.append(
-            f'<figure><img alt="{esc(caption)}" src="{_embed_png(path)}">'
-            f"<figcaption>{esc(caption)}</figcaption></figure>"
-        )
+        body.append(f"<figure>{path.read_text()}<figcaption>{esc(caption)}</figcaption></figure>")
     if not figs:
         body.append("<p><em>(no numeric parameter with two or more values, or no finished run)</em></p>")
     shown = [
