@@ -21,7 +21,6 @@ from cosim.fmus.names import NAMES as FMU_NAMES
 #: what a run of the study's scenarios imports: fork servers import it once (sweeps, cosim paper)
 RUN_STACK = (
     "numpy",
-    "scipy.linalg",
     "pyarrow.parquet",
     "fmpy",
     "cosim.controller.adaptive",

@@ -7,9 +7,7 @@ import hashlib
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 from cosim.engine.errors import UserError
 from cosim.engine.output import runfolder
@@ -17,6 +15,9 @@ from cosim.engine.process import isolate
 from cosim.study.sweep.execute import PRELOAD, execute_run, read_result, robustness_task
 from cosim.study.sweep.expand import RunSpec, expand
 from cosim.study.sweep.spec import Sweep, load_sweep
+
+if TYPE_CHECKING:
+    import pandas as pd  # imported where the table is made: after the fork servers, not before them
 
 
 class _LocalFuture:
@@ -221,7 +222,7 @@ def _dispatch(
     progress: bool,
 ) -> None:
     """Submit the pending runs to Dask; fill ``results`` (key -> marker dict) as they finish."""
-    from tqdm.auto import tqdm
+    tqdm = _bar_class(progress)
 
     if pending:
         tasks = [
@@ -250,6 +251,12 @@ def _dispatch(
                 client.submit(execute_run, t, key=f"sweep-run-{t['key']}-{tag}", pure=False) for t in tasks
             ]
             by_future = {f.key: t for f, t in zip(futures, tasks, strict=True)}
+            # the metrics and the table need pandas (a third of a second): imported here, while the
+            # first runs run, not before the fork servers (they never need it) nor by the first
+            # metrics, which would wait for it with no run going
+            import pandas  # noqa: F401, PLC0415
+
+            import cosim.study.metrics  # noqa: F401, PLC0415
             for fut in _as_completed(client, futures):
                 t = by_future[fut.key]
                 if fut.status == "error":
@@ -300,8 +307,34 @@ def _add_robustness(
             bar.update(1)
 
 
+class _NoBar:
+    """tqdm's face where no bar is shown (``tqdm.auto`` costs tens of ms to import)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+    def __enter__(self) -> _NoBar:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        pass
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+
+def _bar_class(progress: bool) -> Any:
+    if not progress:
+        return _NoBar
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    return tqdm
+
+
 def _column(values: list[Any]) -> pd.Series:
     """A column Parquet can hold: numbers stay numbers, anything mixed becomes text."""
+    import pandas as pd  # noqa: PLC0415
+
     s = pd.Series(values)
     if s.dtype == object and not all(isinstance(v, str) for v in values):
         s = s.map(str)
@@ -330,6 +363,8 @@ def _table(sweep: Sweep, specs: list[RunSpec], results: dict[str, dict[str, Any]
         cols[m] = [
             float({**r.get("metrics", {}), **r.get("robustness", {})}.get(m, float("nan"))) for r in res
         ]
+    import pandas as pd  # noqa: PLC0415
+
     return pd.DataFrame({k: _column(v) for k, v in cols.items()})
 
 
