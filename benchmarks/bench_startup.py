@@ -97,6 +97,7 @@ def main(quick: bool = False) -> list[Row]:
     cpu: dict[str, list[float]] = {k: [] for k in cases}
     loop: list[float] = []
     sweep_wall: list[float] = []
+    sweep_cpu: list[float] = []
     sweep_loops: list[float] = []
     try:
         timed(cases["run"][0])  # builds and caches (C law, loop, bytecode) outside the measurement
@@ -110,9 +111,10 @@ def main(quick: bool = False) -> list[Row]:
                 cpu[name].append(c)
             loop.append(float(json.loads((tmp / "run" / "run.json").read_text())["loop_time"]))
             out = tmp / f"sweep{i}"
-            w, _, _ = timed([cosim, "sweep", str(SWEEP), "--workers", "2", "--out", str(out),
+            w, c, _ = timed([cosim, "sweep", str(SWEEP), "--workers", "2", "--out", str(out),
                              "--no-progress"])
             sweep_wall.append(w)
+            sweep_cpu.append(c)
             sweep_loops.append(sum(_loop_times(out)))
     finally:
         bad.unlink(missing_ok=True)
@@ -136,7 +138,8 @@ def main(quick: bool = False) -> list[Row]:
                     ratio=sw / budget, ratio_to="sum of loop_time + one start",
                     target=f"<= {SWEEP_TARGET:g}x", met=sw / budget <= SWEEP_TARGET,
                     how=f"median of {repeats}; sum of loop_time {statistics.median(sweep_loops):.2f} s, "
-                        f"one start {start:.2f} s (cosim run wall - its loop time)"))
+                        f"one start {start:.2f} s (cosim run wall - its loop time); CPU "
+                        f"{statistics.median(sweep_cpu):.2f} s (all processes)"))
     return rows
 
 

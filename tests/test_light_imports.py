@@ -1,7 +1,7 @@
 """Importing the engine, parsing, validating and running paper_fig5 load no heavy library (issue 22).
 
 Plotting (matplotlib), the theta* design's solver (cvxpy), the JIT (numba),
-tables (pandas), sweeps (dask), scipy.signal/scipy.stats and python-control
+tables (pandas), sweeps (dask), scipy and python-control
 cost seconds to import and are needed by reports, figures, sweeps and the
 design only.  Each check runs in a fresh interpreter (this test process has
 imported them all long ago); the run's child lists its modules through
@@ -20,7 +20,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "paper_fig5.toml"
 #: what none of those steps may load
-HEAVY = ("matplotlib", "cvxpy", "numba", "pandas", "dask", "scipy.signal", "scipy.stats", "control")
+#: (scipy itself too: the run's ZOH is numpy's, controller.expm; importing scipy.linalg cost a
+#: quarter of a run's start)
+HEAVY = ("matplotlib", "cvxpy", "numba", "pandas", "dask", "scipy", "control")
 
 _STEPS = f"""
 import json, sys
@@ -36,6 +38,8 @@ cosim.validate(sc)
 out["validate"] = heavy()
 import cosim.engine.run
 out["import cosim.engine.run"] = heavy()
+import cosim.study.sweep  # a sweep forks its servers before it needs pandas (the table, the metrics)
+out["import cosim.study.sweep"] = heavy()
 print(json.dumps(out))
 """
 
@@ -47,7 +51,7 @@ def test_import_parse_and_validate_load_no_heavy_module():
     assert res.returncode == 0, res.stderr
     found = json.loads(res.stdout.strip().splitlines()[-1])
     assert found == {step: [] for step in found}, found
-    assert len(found) == 4
+    assert len(found) == 5
 
 
 @pytest.mark.process
