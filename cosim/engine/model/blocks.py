@@ -51,6 +51,7 @@ own (``cosim.engine.model.plugins``); the jitter study adds ``AdaptiveController
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib
@@ -484,34 +485,69 @@ def provenance() -> dict[str, str]:
 
     Read once per process (two ``git`` processes) and inherited by forked children, like
     ``runfolder.versions``: ``cosim.engine.process.isolate.warm_up`` reads it afresh in the
-    supervising process before it forks, so a run's child starts no ``git`` of its own.
+    supervising process before it forks (:func:`start_provenance` first, so that ``git`` runs
+    while that process imports the engine), and a run's child starts no ``git`` of its own.
     """
-    return dict(_provenance())
+    global _PROVENANCE, _GIT
+    if _PROVENANCE is None:
+        if _GIT is None:
+            start_provenance()
+        out: dict[str, str] = {}
+        with contextlib.suppress(Exception):
+            from importlib import metadata  # noqa: PLC0415
+
+            out["version"] = metadata.version("jitter-cosim")
+        head, status = _GIT or (None, None)
+        _GIT = None
+        commit, dirty = _git_output(head), _git_output(status)
+        if commit:
+            out["git_commit"] = commit.strip()
+            if dirty is not None:
+                out["git_dirty"] = bool(dirty.strip())
+        _PROVENANCE = out
+    return dict(_PROVENANCE)
 
 
-@functools.lru_cache(maxsize=1)
-def _provenance() -> dict[str, str]:
+#: what provenance() read, once per process (None: not yet, or asked afresh by start_provenance)
+_PROVENANCE: dict[str, str] | None = None
+#: the two git processes start_provenance() started and provenance() has not read yet
+_GIT: tuple[Any, Any] | None = None
+
+
+def start_provenance() -> None:
+    """Forget what :func:`provenance` read and start its ``git`` processes, which run meanwhile."""
     import subprocess  # noqa: PLC0415
-    from importlib import metadata  # noqa: PLC0415
 
-    out = {}
-    try:
-        out["version"] = metadata.version("jitter-cosim")
-    except metadata.PackageNotFoundError:
-        pass
+    global _PROVENANCE, _GIT
+    _PROVENANCE = None
     root = Path(__file__).resolve().parents[3]
-    if (root / ".git").exists():
+    if not (root / ".git").exists():
+        _GIT = (None, None)
+        return
+
+    def git(*args: str) -> Any:
         try:
-            res = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
-                                 text=True, timeout=5)
-            if res.returncode == 0:
-                out["git_commit"] = res.stdout.strip()
-                dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "-uno"],
-                                       capture_output=True, text=True, timeout=5).stdout.strip()
-                out["git_dirty"] = bool(dirty)
-        except (OSError, subprocess.TimeoutExpired):
-            pass
-    return out
+            return subprocess.Popen(["git", "-C", str(root), *args], stdout=subprocess.PIPE,
+                                    stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, text=True)
+        except OSError:
+            return None
+
+    _GIT = (git("rev-parse", "HEAD"), git("status", "--porcelain", "-uno"))
+
+
+def _git_output(proc: Any) -> str | None:
+    """A started git's output, or None when it failed, could not start or took over 5 s."""
+    import subprocess  # noqa: PLC0415
+
+    if proc is None:
+        return None
+    try:
+        out, _ = proc.communicate(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        return None
+    return out if proc.returncode == 0 else None
 
 
 def _describe(x: Any) -> str:

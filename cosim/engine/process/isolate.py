@@ -405,15 +405,12 @@ def warm_up(scenario: Any = None) -> None:
     """
     from cosim.engine.model import blocks, paramcheck, plugins  # noqa: PLC0415
 
+    blocks.start_provenance()  # afresh for this call (the checkout may have changed); git runs meanwhile
     with contextlib.suppress(Exception):
         import cosim.engine.run  # noqa: F401, PLC0415
     runfolder.versions()  # read once here, inherited by every child
-    blocks._provenance.cache_clear()  # afresh for this call (the checkout may have changed since)
-    blocks.provenance()
-    if scenario is None:
-        return
     kinds = plugins.block_kinds()
-    for name, comp in scenario.components.items():
+    for name, comp in (scenario.components if scenario is not None else {}).items():
         if not isinstance(comp, dict):
             continue
         kind = kinds.get(comp.get("block"))
@@ -427,6 +424,7 @@ def warm_up(scenario: Any = None) -> None:
             # compiler in its own process; nothing of the FMU is loaded here)
             with contextlib.suppress(Exception):
                 paramcheck.resolve_fmu_path(fmu, comp, scenario.base, name)
+    blocks.provenance()  # the git processes have run meanwhile
 
 
 def isolation_mode() -> str:
