@@ -123,8 +123,9 @@ def test_bad_g0_is_refused_at_initialization_with_a_message(tmp_path, capfd):
 @pytest.mark.slow
 def test_controller_fmu_in_the_fig5_loop_matches_the_python_controller(tmp_path):
     """Same loop, the controller once as the Python block and once as the FMU: u agrees to rounding
-    (the G0 realization and the matrix exponentials of the set-up are computed by scipy in Python,
-    by C in the FMU), the RMS figures to 4 digits and more."""
+    (the G0 realization and the matrix exponentials of the set-up are computed by numpy in Python,
+    controller.expm, and by C in the FMU, fmus/c/expm.c: one algorithm, other rounding), the RMS
+    figures to 4 digits and more."""
     py = run_scenario(load_scenario(REPO / "scenarios" / "paper_fig5.toml"), tmp_path / "py")
     fm = run_scenario(load_scenario(REPO / "scenarios" / "paper_fig5_fmu.toml"), tmp_path / "fmu")
     assert py.status == "ok" and fm.status == "ok", (py.message, fm.message)
