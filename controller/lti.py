@@ -83,6 +83,16 @@ def balance_scaling(A: np.ndarray) -> np.ndarray:
     Parlett and Reinsch's iteration as LAPACK 3.5+ does it: for each index, the power of 2 that
     brings the 2-norms of its column and row closest, applied when it reduces their sum by 5 %,
     until a sweep changes nothing.  Powers of 2 keep the balanced matrix exact.
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+        Real, finite.
+
+    Returns
+    -------
+    (n,) ndarray
+        The diagonal of D.
     """
     A = np.array(A, dtype=float)
     n = A.shape[0]

@@ -47,7 +47,17 @@ def _marker(shape: str, x: float, y: float, r: float, color: str) -> str:
 
 @dataclass
 class Series:
-    """One line: ``y`` (the median) at ``x``, and the band ``lo``..``hi`` when they differ."""
+    """One line: ``y`` (the median) at ``x``, and the band ``lo``..``hi`` when they differ.
+
+    Attributes
+    ----------
+    label : str or None
+        The legend's entry (None: no entry).
+    x, y : list of float
+        The points, x ascending.
+    lo, hi : list of float, optional
+        The band's lower and upper edges at each x.
+    """
 
     label: str | None
     x: list[float]
@@ -58,7 +68,21 @@ class Series:
 
 @dataclass
 class Panel:
-    """One panel: its x label and scale, its lines, an optional horizontal reference line."""
+    """One panel: its x label and scale, its lines, an optional horizontal reference line.
+
+    Attributes
+    ----------
+    xlabel : str
+        Below the x axis.
+    series : list of Series
+        The lines, drawn in the colours of :data:`COLORS` in this order.
+    log_x : bool
+        A logarithmic x axis (positive x only).
+    hline : (float, str), optional
+        A dashed horizontal line at y and its legend label (the limit 1 of condition (19)).
+    legend : bool
+        Draw the legend box (of the labelled lines and the hline).
+    """
 
     xlabel: str
     series: list[Series]
@@ -238,6 +262,12 @@ def _panel(p: Panel, x0: float, yax: _Axis, ylabel: str) -> list[str]:
 
 def data_points(svg: str) -> list[list[tuple[float, float]]]:
     """The (x, y) data of every drawn line of an SVG :func:`figure`, in drawing order (panel by
-    panel, then line by line)."""
+    panel, then line by line).
+
+    Parameters
+    ----------
+    svg : str
+        What :func:`figure` returned (or a file of it, read).
+    """
     return [[tuple(float(v) for v in pair.split(",")) for pair in m.split()]  # type: ignore[misc]
             for m in re.findall(r'class="series"[^>]*? data-points="([^"]*)"', svg)]
