@@ -540,8 +540,10 @@ def saved_figures(monkeypatch):
     return saved
 
 
-def test_8_sweep_figure_keeps_coinciding_curves_visible_delta0_on_log_and_every_panel_labelled(
-        tmp_path, saved_figures):
+def test_8_sweep_figure_keeps_coinciding_curves_visible_delta0_on_log_and_every_panel_labelled(tmp_path):
+    """The sweep's figure is SVG (cosim.study.sweep.svg): its panels and lines are read back from it."""
+    import xml.etree.ElementTree as ET
+
     import pandas as pd
 
     from cosim.study.sweep.plots import make_sweep_figures
@@ -552,18 +554,21 @@ def test_8_sweep_figure_keeps_coinciding_curves_visible_delta0_on_log_and_every_
     table = pd.DataFrame(rows)
     figs = make_sweep_figures(table, ["ctrl.N", "ctrl.delta0", "dist.seed"], tmp_path, ["y_rms@before"],
                               seed_key="dist.seed")
-    assert len(figs) == 1 and len(saved_figures) == 1
-    by_x = {ax.get_xlabel().split(" ")[0]: ax for ax in saved_figures[0].axes}
+    assert len(figs) == 1
+    root = ET.fromstring(figs[0][0].read_text())
+    panels = [g for g in root.iter("{http://www.w3.org/2000/svg}g") if g.get("class") == "panel"]
+    by_x = {g.get("data-xlabel").split(" ")[0]: g for g in panels}
     assert set(by_x) == {"ctrl.N", "ctrl.delta0"}
-    for ax in by_x.values():
-        assert ax.get_ylabel(), "every panel has a y label"
-    assert by_x["ctrl.delta0"].get_xscale() == "log"
-    lines = [ln for ln in by_x["ctrl.N"].get_lines() if not ln.get_label().startswith("_")]
+    for g in by_x.values():
+        assert g.get("data-ylabel") == "y_rms@before", "every panel has a y label"
+        assert "y_rms@before" in [t.text for t in g.iter("{http://www.w3.org/2000/svg}text")]
+    assert by_x["ctrl.delta0"].get("data-xscale") == "log"
+    lines = [e for e in by_x["ctrl.N"].iter("{http://www.w3.org/2000/svg}polyline") if e.get("data-label")]
     assert len(lines) == 2  # delta0 = 0.01 and 0.1, on the same points
-    np.testing.assert_array_equal(lines[0].get_ydata(), lines[1].get_ydata())
-    styles = {(ln.get_marker(), ln.get_linestyle(), ln.get_markersize()) for ln in lines}
+    assert lines[0].get("data-points") == lines[1].get("data-points")
+    styles = {e.get("data-style") for e in lines}
     assert len(styles) == 2, styles  # each its own marker, dash and size: the second does not hide the first
-    assert "same as" in lines[1].get_label()
+    assert "same as" in lines[1].get("data-label")
 
 
 @pytest.fixture(scope="module")
