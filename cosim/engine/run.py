@@ -18,7 +18,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -93,13 +93,30 @@ def run_scenario(
             return run_scenario(scenario, out, progress, lock=False)
     began = time.perf_counter()   # the set-up phase starts (run.json "phases")
     out = runfolder.prepare_folder(runfolder.run_folder(scenario, out_dir))
-    context = _prepare(scenario, out)
-    system = build_system(scenario, context)
-    try:
-        probe_steps(system)
-        return _simulate(system, out, progress, context, began)
-    finally:
-        system.free()
+    with one_blas_thread():
+        context = _prepare(scenario, out)
+        system = build_system(scenario, context)
+        try:
+            probe_steps(system)
+            return _simulate(system, out, progress, context, began)
+        finally:
+            system.free()
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Run the block with the BLAS library (OpenBLAS, MKL, ...) on one thread, whatever the caller set.
+
+    Determinism: a multi-threaded BLAS splits the products of larger matrices (the N = 20 filter
+    banks of eq. (5) set up by the controller) across threads, and the partial sums round
+    differently, so the same scenario and seed gave different bits under ``OPENBLAS_NUM_THREADS=1``
+    and under the default pool (a forked child inherits its parent's pool).  One thread also costs
+    nothing here: the run's matrices are small and a sweep already runs one process per core.
+    """
+    from threadpoolctl import threadpool_limits  # noqa: PLC0415 - 10 ms, only where a run starts
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
 
 
 def validate_scenario(scenario: Scenario | str | Path) -> System:
