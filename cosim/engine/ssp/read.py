@@ -404,6 +404,15 @@ class Reader:
         """
         name = path[-1]
         comp = Component(name, path, node)
+        # the engine knows components by their dotted names: a top-level "sub.plant" and the
+        # "plant" of system "sub" would be one component, and one of them lost (issue 24 item 9)
+        twin = next((c for c in self.components if c.flat == comp.flat), None)
+        if twin is not None:
+            raise node.refuse(
+                f"component {_dotted(path)} and the component {_dotted(twin.path)} at line "
+                f"{twin.node.line} both have the name {comp.flat!r} once systems are flattened; "
+                "rename one of them."
+            )
         typ = node.get("type", FMU_TYPE)
         if typ != FMU_TYPE:
             raise node.refuse(
@@ -790,6 +799,13 @@ class Reader:
                 if con.kind == "output" and c.variables[con.name].type in REAL:
                     rec[f"{c.flat}.{con.name}"] = f"{c.flat}.{con.name}"
         return rec
+
+
+def _dotted(path: tuple[str, ...]) -> str:
+    """An element's place for messages: ``'plant' of system 'sub'`` or ``'sub.plant'`` at the top."""
+    if len(path) == 1:
+        return repr(path[0])
+    return f"{path[-1]!r} of system {'.'.join(path[:-1])!r}"
 
 
 def _family(t: str) -> str:
