@@ -51,3 +51,56 @@ def test_9_ssp_components_whose_flattened_names_collide_exit_2_naming_both(tmp_p
         assert f"at line {line}" in err, err
         assert "rename one of them" in err
     assert not (tmp_path / "run" / "signals.parquet").exists()
+
+
+# --- 17. a structural parameter sizing an array beyond any use ------------------------------------
+
+
+def _limit_memory(gib: float):
+    """preexec_fn: the process may map at most ``gib`` GiB (the old code took 15 GB; fail, not swap)."""
+    import resource
+
+    def limit() -> None:
+        n = int(gib * (1 << 30))
+        resource.setrlimit(resource.RLIMIT_AS, (n, n))
+    return limit
+
+
+@pytest.fixture(scope="module")
+def array_scenario(tmp_path_factory) -> Path:
+    import testfmus
+
+    d = tmp_path_factory.mktemp("arrays")
+    scen = d / "arr.toml"
+    scen.write_text(f'[run]\nstop = 0.01\nstep = 0.01\n[components.p]\nfmu = "{testfmus.array_ss_fmu()}"\n'
+                    '[record]\ny = "p.y"\n')
+    return scen
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("key, value, var, shape", [
+    ("m", 100000000, "u", "[100000000], 1e+08 elements (m = 100000000)"),  # 15.4 GB and still running
+    ("r", 4294967296, "y", "[4294967296], 4.29e+09 elements (r = 4294967296)"),  # MemoryError traceback
+    ("n", 5000, "A", "[5000x5000], 2.5e+07 elements (n = 5000)"),  # a parameter matrix, n x n
+])
+def test_17_structural_parameter_sizing_a_huge_array_exits_2_naming_it(array_scenario, key, value, var,
+                                                                        shape):
+    for cmd in ("validate", "run"):
+        extra = ["--out", str(array_scenario.parent / "run"), "--no-progress"] if cmd == "run" else []
+        r = run_cli(cmd, str(array_scenario), "--set", f"p.{key}={value}", *extra, timeout=120,
+                    preexec_fn=_limit_memory(3))
+        err = _one_error(r)
+        assert f"key 'parameters.{key}': array variable {var!r} would have shape {shape}" in err, err
+        assert "more than 1000000 (environment COSIM_ARRAY_MAX_ELEMENTS lifts the limit)" in err
+
+
+@pytest.mark.process
+def test_17_the_array_limit_is_an_environment_setting(array_scenario):
+    from faults import env
+
+    r = run_cli("validate", str(array_scenario), "--set", "p.n=4")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("validate", str(array_scenario), "--set", "p.n=4",
+                env={**env(), "COSIM_ARRAY_MAX_ELEMENTS": "15"})
+    err = _one_error(r)
+    assert "array variable 'A' would have shape [4x4], 16 elements (n = 4): more than 15" in err, err

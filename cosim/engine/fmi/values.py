@@ -7,12 +7,25 @@ binary is loaded, so bad input is a ``UserError`` (exit 2) naming the key.
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 from cosim.engine.errors import UserError
 from cosim.engine.fmi.shapes import flatten, shape_of, shape_str
 from cosim.engine.fmi.types import CANON, INT_RANGE, INT_TYPES, REAL_TYPES
 from cosim.engine.model.suggest import did_you_mean
+
+#: the environment variable of the largest array the master sets up, and its default
+MAX_ELEMENTS_ENV, MAX_ELEMENTS = "COSIM_ARRAY_MAX_ELEMENTS", 1_000_000
+
+
+def max_elements() -> int:
+    """The most elements an FMI 3 array variable may have (``COSIM_ARRAY_MAX_ELEMENTS``, default 1e6)."""
+    text = os.environ.get(MAX_ELEMENTS_ENV, "")
+    try:
+        return int(text) if text.strip() else MAX_ELEMENTS
+    except ValueError:
+        raise UserError(f"environment {MAX_ELEMENTS_ENV}={text!r}: give a whole number.") from None
 
 
 class Values:
@@ -41,17 +54,30 @@ class Values:
         return {self.variables[n].valueReference: v for n, v in given if n in self.structural}
 
     def shape(self, var: Any) -> tuple[int, ...]:
-        """``shape_of`` with the scenario's structural parameter values."""
+        """``shape_of`` with the scenario's structural parameter values; every dimension at least 1,
+        at most :func:`max_elements` elements in all (the master names every element of an
+        input or output before the FMU could refuse a size: 1e8 took 15 GB, issue 24 item 17)."""
         shape = shape_of(self.md, var, self.structural_values())
+        refs = []
         for d, k in zip(var.dimensions, shape, strict=True):
+            ref = None if d.start is not None else next(
+                (v.name for v in self.md.modelVariables if v.valueReference == d.valueReference), None)
+            key = f" key 'parameters.{ref}'" if ref in self.parameters else ""
             if k < 1:
-                ref = self.md.modelVariables and next(
-                    (v.name for v in self.md.modelVariables if v.valueReference == d.valueReference), None)
-                key = f" key 'parameters.{ref}'" if d.start is None and ref in self.parameters else ""
                 raise UserError(
                     f"{self.where}{key}: array variable {var.name!r} would have shape {shape_str(shape)}; "
-                    f"every dimension must be at least 1{f' ({ref} = {k})' if d.start is None else ''}."
+                    f"every dimension must be at least 1{f' ({ref} = {k})' if ref else ''}."
                 )
+            refs.append((ref, k, key))
+        limit = max_elements()
+        if math.prod(shape) > limit:
+            given = [(ref, k, key) for ref, k, key in refs if key] or refs
+            ref, k, key = max(given, key=lambda r: r[1])
+            raise UserError(
+                f"{self.where}{key}: array variable {var.name!r} would have shape {shape_str(shape)}, "
+                f"{math.prod(shape):.3g} elements{f' ({ref} = {k})' if ref else ''}: more than "
+                f"{limit} (environment {MAX_ELEMENTS_ENV} lifts the limit)."
+            )
         return shape
 
     def check_settable(self, vname: str, value: Any, key: str, initial: bool, where: str = "") -> None:
