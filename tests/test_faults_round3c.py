@@ -104,3 +104,49 @@ def test_17_the_array_limit_is_an_environment_setting(array_scenario):
                 env={**env(), "COSIM_ARRAY_MAX_ELEMENTS": "15"})
     err = _one_error(r)
     assert "array variable 'A' would have shape [4x4], 16 elements (n = 4): more than 15" in err, err
+
+
+# --- 18. a study too large to expand is refused, unless it says so ----------------------------------
+
+
+def _sweep_file(folder: Path, body: str) -> Path:
+    from faults import ROOT
+
+    p = folder / "big.toml"
+    p.write_text(f'base = "{ROOT / "scenarios" / "paper_fig5.toml"}"\nname = "big"\n{body}')
+    return p
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("body, expect", [
+    # 9.1 GB in 120 s before any run started
+    ('[[random]]\nsamples = 1000000000\nseed = 1\n"dist.v0" = { uniform = [0.0, 0.1] }\n',
+     "[random #1] 'samples' = 1000000000: more than max_runs = 10000"),
+    ('[seeds]\nkey = "dist.seed"\nrepetitions = 1000000000\n',
+     "[seeds] 'repetitions' = 1000000000: more than max_runs = 10000"),
+    # each axis is small, their product is not
+    ('[grid]\n"ctrl.N" = [' + ", ".join(str(k) for k in range(1, 101)) + ']\n'
+     '"dist.seed" = [' + ", ".join(str(k) for k in range(1, 201)) + ']\n',
+     "the study would have 2e+04 runs ([grid] 100 x [grid] 200), more than max_runs = 10000"),
+])
+def test_18_a_sweep_of_more_than_max_runs_exits_2_naming_the_key(tmp_path, body, expect):
+    sweep = _sweep_file(tmp_path, body)
+    out = tmp_path / "out"
+    r = run_cli("sweep", str(sweep), "--workers", "1", "--out", str(out), "--no-progress", timeout=120,
+                preexec_fn=_limit_memory(3))
+    err = _one_error(r)
+    assert expect in err and "set the top-level key max_runs to allow a study this large" in err, err
+    assert not out.exists()  # refused before any folder is made
+
+
+def test_18_max_runs_admits_a_larger_study(tmp_path):
+    from cosim.engine.errors import UserError
+    from cosim.study.sweep.spec import load_sweep
+
+    body = '[[random]]\nsamples = 12000\nseed = 1\n"dist.v0" = { uniform = [0.0, 0.1] }\n'
+    with pytest.raises(UserError, match="'samples' = 12000: more than max_runs = 10000"):
+        load_sweep(_sweep_file(tmp_path, body))
+    sweep = load_sweep(_sweep_file(tmp_path, "max_runs = 12000\n" + body))
+    assert len(sweep.points()) == 12000
+    with pytest.raises(UserError, match="'max_runs' must be a positive integer"):
+        load_sweep(_sweep_file(tmp_path, "max_runs = true\n" + body))

@@ -15,6 +15,7 @@ Sweep file (TOML)
     name = "my_study"             # optional, default: the file's stem
     output = "runs/my_study"      # optional, relative to the current directory; --out overrides
     timeout = 600.0               # optional, seconds per run (a run over it fails)
+    max_runs = 50000              # optional: a study of more than 10000 runs must say so (as allow_long)
 
     [fixed]                       # set in every run, before the axes
     "run.stop" = 10.0
@@ -103,7 +104,11 @@ from cosim.engine.errors import UserError
 from cosim.engine.model.suggest import did_you_mean
 
 #: Top-level keys of a sweep file.
-SWEEP_KEYS = ("base", "name", "output", "timeout", "fixed", "grid", "zip", "random", "seeds", "report")
+SWEEP_KEYS = ("base", "name", "output", "timeout", "max_runs", "fixed", "grid", "zip", "random", "seeds",
+              "report")
+#: The most runs a study may have without ``max_runs``: a typo such as ``samples = 1000000000`` took
+#: 9 GB before any run started (issue 24 item 18), so a larger study says so, as ``allow_long`` does.
+MAX_RUNS = 10_000
 #: Distributions of a [[random]] axis.
 DISTRIBUTIONS = ("uniform", "log_uniform", "int_uniform", "choice")
 #: Columns of the result table besides parameters and metrics.
@@ -229,6 +234,9 @@ def _parse(d: dict[str, Any], src: str, root: Path) -> Sweep:
         isinstance(timeout, bool) or not isinstance(timeout, int | float) or timeout <= 0
     ):
         raise UserError(f"{src}: key 'timeout' must be a positive number of seconds")
+    cap = d.get("max_runs", MAX_RUNS)
+    if isinstance(cap, bool) or not isinstance(cap, int) or cap < 1:
+        raise UserError(f"{src}: key 'max_runs' must be a positive integer (the most runs of this study)")
 
     fixed = d.get("fixed", {})
     if not isinstance(fixed, dict):
@@ -267,11 +275,15 @@ def _parse(d: dict[str, Any], src: str, root: Path) -> Sweep:
     if not isinstance(randoms, list):
         raise UserError(f"{src}: [[random]] must be an array of tables")
     for i, r in enumerate(randoms, 1):
-        axes.append(_random_axis(src, f"random #{i}", r))
+        axes.append(_random_axis(src, f"random #{i}", r, cap))
 
     seeds = d.get("seeds")
     if seeds is not None:
-        axes.append(_seeds_axis(src, seeds))
+        axes.append(_seeds_axis(src, seeds, cap))
+    n_runs = math.prod(len(a.points) for a in axes)
+    if n_runs > cap:
+        sizes = " x ".join(f"[{a.table}] {len(a.points)}" for a in axes)
+        raise UserError(f"{src}: the study would have {n_runs:.4g} runs ({sizes}), {_over(cap)}")
 
     seen: dict[str, str] = {}
     for axis in axes:
@@ -294,13 +306,20 @@ def _parse(d: dict[str, Any], src: str, root: Path) -> Sweep:
     return Sweep(base, name, Path(output), axes, dict(fixed), timeout, dict(report), src)
 
 
-def _random_axis(src: str, table: str, r: Any) -> Axis:
+def _over(cap: int) -> str:
+    """The end of a too-large-study message: the limit and the key that lifts it."""
+    return f"more than max_runs = {cap}; set the top-level key max_runs to allow a study this large."
+
+
+def _random_axis(src: str, table: str, r: Any, cap: int = MAX_RUNS) -> Axis:
     """Seeded random samples: each key drawn independently, sample by sample, in file order."""
     if not isinstance(r, dict):
         raise UserError(f"{src}: [[random]] entries must be tables")
     samples, seed = r.get("samples"), r.get("seed")
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise UserError(f"{src}: [{table}] 'samples' must be a positive integer")
+    if samples > cap:  # refused before drawing: each sample is a tuple in memory
+        raise UserError(f"{src}: [{table}] 'samples' = {samples}: {_over(cap)}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise UserError(
             f"{src}: [{table}] 'seed' must be a non-negative integer (it makes the draw repeatable)"
@@ -358,7 +377,7 @@ def _draw(rng: np.random.Generator, kind: str, arg: list) -> Scalar:
     return arg[min(int(u * len(arg)), len(arg) - 1)]  # choice
 
 
-def _seeds_axis(src: str, s: Any) -> Axis:
+def _seeds_axis(src: str, s: Any, cap: int = MAX_RUNS) -> Axis:
     if not isinstance(s, dict):
         raise UserError(
             f'{src}: [seeds] must be a table: key = "dist.seed" and values = [...] or repetitions = n'
@@ -378,6 +397,8 @@ def _seeds_axis(src: str, s: Any) -> Axis:
         n, first = s["repetitions"], s.get("first", 1)
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise UserError(f"{src}: [seeds] repetitions must be a positive integer")
+        if n > cap:
+            raise UserError(f"{src}: [seeds] 'repetitions' = {n}: {_over(cap)}")
         if isinstance(first, bool) or not isinstance(first, int):
             raise UserError(f"{src}: [seeds] first must be an integer")
         values = list(range(first, first + n))
