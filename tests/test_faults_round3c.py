@@ -150,3 +150,39 @@ def test_18_max_runs_admits_a_larger_study(tmp_path):
     assert len(sweep.points()) == 12000
     with pytest.raises(UserError, match="'max_runs' must be a positive integer"):
         load_sweep(_sweep_file(tmp_path, "max_runs = true\n" + body))
+
+
+# --- 13. a Zeno model in Model Exchange fails instead of passing as ok ---------------------------------
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_13_zeno_bouncing_mass_fails_naming_component_and_time_with_rows_kept(tmp_path, fmi):
+    import json
+    import math
+
+    import numpy as np
+    import pandas as pd
+    import testfmus
+
+    g, e, h0 = 9.81, 0.7, 1.0  # BouncingMass defaults; v_min = 0: it never comes to rest
+    scen = tmp_path / "zeno.toml"
+    scen.write_text(f'[run]\nname = "zeno"\nstop = 3.0\nstep = 0.01\n[components.ball]\n'
+                    f'fmu = "{testfmus.bounce_fmu(fmi)}"\nparameters = {{ v_min = 0.0 }}\n'
+                    '[record]\nh = "ball.h"\nn = "ball.bounces"\n')
+    out = tmp_path / "out"
+    r = run_cli("run", str(scen), "--out", str(out), "--no-progress")
+    _no_traceback(r.stderr)
+    assert r.returncode == 1, r.stdout + r.stderr  # it exited 0, "ok", the mass 0.96 m below the floor
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["status"] == "failed"
+    msg = doc["message"]
+    assert "component 'ball' at t = 2.55 s" in msg and "events accumulate (Zeno behaviour)" in msg, msg
+    # the bounces accumulate at t_inf = sqrt(2 h0 / g) (1 + e) / (1 - e) (the geometric series of the
+    # flight times 2 e^k sqrt(2 h0 / g)): the message's estimate is within the last gap of it
+    t_inf = math.sqrt(2 * h0 / g) * (1 + e) / (1 - e)
+    meet = float(msg.split("would meet near t = ")[1].split(" s")[0])
+    assert abs(meet - t_inf) < 1e-5, (meet, t_inf)
+    df = pd.read_parquet(out / "signals.parquet")  # every row before the failing step, on disk
+    np.testing.assert_allclose(df["time"], np.arange(256) * 0.01, rtol=0, atol=1e-12)
+    assert (df["h"] >= -1e-9).all() and df["n"].iloc[-1] < 33

@@ -38,6 +38,7 @@ ends with status ``"terminated"``, its rows up to t kept.
 
 from __future__ import annotations
 
+import math
 from ctypes import byref, c_bool, c_double
 from typing import Any
 
@@ -55,6 +56,12 @@ ME_MAX_EVENT_ITERATIONS = 100
 #: events (time events, integration pieces) this close to a communication point are at it, relative
 #: to max(1 s, |t|): CVode cannot step across a gap of rounding size
 ME_TIME_TOL = 1e-12
+#: Zeno behaviour (events accumulating at a point, as a bouncing mass without a resting condition):
+#: this many events in a row, each gap at most ME_ZENO_RATIO of the one before (a geometric
+#: approach, not a chirp's slowly shrinking gaps), the last under ME_ZENO_GAP of the step. The
+#: bouncing mass with v_min = 0 passed as ok, falling through the floor after 45 bounces, when its
+#: gaps fell below the integrator's resolution (issue 24 item 13); it is caught at bounce ~33.
+ME_ZENO_EVENTS, ME_ZENO_RATIO, ME_ZENO_GAP = 10, 0.99, 1e-3
 
 
 
@@ -234,6 +241,8 @@ class ModelExchange:
             maxNumSteps=100000,
         )
         self.t_now = start  # the FMU's time between steps (``set`` events happen there)
+        # the last event's time, the gap before it, and how many gaps in a row shrank (Zeno check)
+        self._event_t, self._gap, self._shrinking = -math.inf, math.inf, 0
         if self.nz:  # the indicators at the end of the last step: their signs, to see input events
             self._z = (c_double * self.nz)()
             fmu.getEventIndicators(self._z, self.nz)
@@ -309,6 +318,29 @@ class ModelExchange:
             signs = [z > 0 for z in self._z]
         self._z_end = signs
 
+    def _zeno_check(self, t: float) -> None:
+        """After an event at t: fail when events accumulate at a point (see ``ME_ZENO_EVENTS``).
+
+        Past the accumulation point no integrator can go (the gaps fall below its resolution and
+        the model then runs on wrongly, as the bouncing mass falling through its floor).
+        """
+        gap = t - self._event_t
+        if gap <= ME_ZENO_RATIO * self._gap:
+            self._shrinking += 1
+        else:
+            self._shrinking = 0
+        ratio = gap / self._gap if self._gap > 0 else 0.0
+        self._event_t, self._gap = t, gap
+        if self._shrinking >= ME_ZENO_EVENTS and gap < ME_ZENO_GAP * self._step:
+            meet = t + gap * ratio / (1.0 - ratio) if ratio < 1.0 else t
+            raise RuntimeError(
+                f"events accumulate (Zeno behaviour): {self._shrinking} events in a row, each gap at most "
+                f"{ME_ZENO_RATIO:g} of the one before, the last {gap:.3g} s apart at t = {t:.9g} s (under "
+                f"{ME_ZENO_GAP:g} of the step {self._step:g} s); they would meet near t = {meet:.9g} s, "
+                "where the model cannot be integrated past. Give the model a condition that ends the "
+                "events there (a bouncing mass: a resting velocity v_min > 0)."
+            )
+
     def _integrate(self, t: float, end: float) -> None:
         fmu, solver = self.c.fmu, self.solver
         if self.nz:  # inputs set since the plan's check (typed ports through the executor)
@@ -316,6 +348,7 @@ class ModelExchange:
         # the inputs jumped at t: restart the multistep method instead of extrapolating across the jump
         solver.reset(t)
         at_t = 0  # events in a row without time moving on
+        self._step = end - t  # the step the Zeno check's gaps are measured against
         tol = ME_TIME_TOL * max(1.0, abs(end))  # relative for long runs: a double's spacing grows with t
         while True:
             te = self.next_event
@@ -337,6 +370,7 @@ class ModelExchange:
                 raise Terminated(self.c.name, t)
             if state_event or step_event or (timed and t >= stop - tol):
                 self._handle_event(t)
+                self._zeno_check(t)
             if t >= end - tol:
                 break
         if t != end:
