@@ -186,3 +186,53 @@ def test_13_zeno_bouncing_mass_fails_naming_component_and_time_with_rows_kept(tm
     df = pd.read_parquet(out / "signals.parquet")  # every row before the failing step, on disk
     np.testing.assert_allclose(df["time"], np.arange(256) * 0.01, rtol=0, atol=1e-12)
     assert (df["h"] >= -1e-9).all() and df["n"].iloc[-1] < 33
+
+
+# --- 16. the parent of a long run stays small: the summary reads the rows in bounded memory ----------
+
+_PEAK = """
+import resource, sys
+from cosim.cli import main
+rc = main(sys.argv[1:])
+print(f"PARENT_PEAK_KB {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}", file=sys.stderr)
+sys.exit(rc)
+"""
+
+
+def _parent_peak_kb(tmp_path: Path, scen: Path, stop: float) -> tuple[int, str]:
+    """The peak RSS of the ``cosim run`` process itself (its forked child not counted), and its stdout."""
+    import subprocess
+
+    from faults import ROOT, env
+
+    r = subprocess.run([sys.executable, "-c", _PEAK, "run", str(scen), "--set", f"run.stop={stop}",
+                        "--out", str(tmp_path / f"run{stop:g}"), "--no-progress"],
+                       cwd=ROOT, env=env(), capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return int(r.stderr.split("PARENT_PEAK_KB ")[1].split()[0]), r.stdout
+
+
+@pytest.mark.process
+@pytest.mark.slow
+def test_16_the_parent_of_a_1e7_step_run_reads_its_summary_in_bounded_memory(tmp_path):
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    scen = tmp_path / "long.toml"  # one Disturbance FMU: 0.2 us per step in the native loop
+    scen.write_text('[run]\nname = "long"\nstop = 10.0\nstep = 1e-6\nallow_long = true\n'
+                    '[components.dist]\nfmu = "Disturbance"\nparameters = { a_1 = 1.0, omega_1 = 37.3 }\n'
+                    '[record]\ny = "dist.d"\n')
+    short, _ = _parent_peak_kb(tmp_path, scen, 0.001)
+    long, out = _parent_peak_kb(tmp_path, scen, 10.0)  # 1e7 steps, 1e7 rows
+    # reading time and y whole took the parent from 86 MB to 617 MB here (8.7 GB for 1e8 steps)
+    assert long - short < 64 * 1024, (short, long)
+    assert "10000000 steps" in out and "RMS(y) 0.7071 over steady [1.5, 10) s" in out, out
+    # the streamed RMS against the whole column, read here
+    table = pq.read_table(tmp_path / "run10" / "signals.parquet")
+    t, y = table.column("time").to_numpy(), table.column("y").to_numpy()
+    sel = (t >= 1.5) & (t < 10.0)
+    from cosim.study.metrics import last_window_rms
+
+    alias, name, a, b, value = last_window_rms(tmp_path / "run10")
+    assert (alias, name, a, b) == ("y", "steady", 1.5, 10.0)
+    assert value == pytest.approx(np.sqrt(np.mean(y[sel] ** 2)), rel=1e-12)

@@ -582,8 +582,10 @@ def _layout(
 def last_window_rms(run_dir: str | Path) -> tuple[str, str, float, float, float] | None:
     """(signal alias, window name, a, b, RMS) of the run's output over its last window, or None.
 
-    What ``cosim run`` prints after a run: read with pyarrow alone (two columns, no pandas), with
-    the windows :func:`load_run` would find.
+    What ``cosim run`` prints after a run: read with pyarrow alone (no pandas), with the windows
+    :func:`load_run` would find, in bounded memory: the run's first and last times from the first
+    and last row groups, then the window's rows one row group at a time (reading the two columns
+    whole took the parent of a 1e8-step run to 8.7 GB, issue 24 item 16).
     """
     import pyarrow.parquet as pq  # noqa: PLC0415
 
@@ -595,20 +597,36 @@ def last_window_rms(run_dir: str | Path) -> tuple[str, str, float, float, float]
         roles = _layout(info, np.zeros(0), None, None, None)[0]
         alias = roles["signal"]
         with pq.ParquetFile(path / "signals.parquet") as f:  # not read_table: its dataset layer loads pandas
-            table = f.read(columns=["time", alias])
+            groups = f.metadata.num_row_groups
+            if alias not in f.schema_arrow.names or not f.metadata.num_rows:
+                return None
+
+            def times(i: int) -> np.ndarray:
+                return column_values(f.read_row_group(i, columns=["time"]).column("time"))
+
+            ends = np.array([times(0)[0], times(groups - 1)[-1]])
+            _, _, wins, _ = _layout(info, ends, None, None, None)
+            if not wins:
+                return None
+            name, (a, b) = list(wins.items())[-1]
+            total, count = 0.0, 0  # sum of squares and count of the rows in [a, b)
+            for i in range(groups):
+                stats = f.metadata.row_group(i).column(0).statistics  # the time column's min and max
+                if stats is not None and stats.has_min_max and (stats.max < a or stats.min >= b):
+                    continue
+                table = f.read_row_group(i, columns=["time", alias])
+                t = column_values(table.column("time"))
+                sel = (t >= a) & (t < b)
+                if sel.any():
+                    x = np.asarray(column_values(table.column(alias)), float)[sel]
+                    total, count = total + float(np.sum(x * x)), count + x.size  # one group: rms(x) exactly
     except (OSError, ValueError, KeyError):
         return None
     except Exception:  # noqa: BLE001 - pyarrow raises several types for a missing column or damaged file
         return None
-    t = column_values(table.column("time"))
-    _, _, wins, _ = _layout(info, t, None, None, None)
-    if not wins or not t.size:
+    if not count:
         return None
-    name, (a, b) = list(wins.items())[-1]
-    sel = (t >= a) & (t < b)
-    if not sel.any():
-        return None
-    return alias, name, a, b, rms(np.asarray(column_values(table.column(alias)), float)[sel])
+    return alias, name, a, b, float(np.sqrt(total / count))
 
 
 def _window_slice(run: Run, a: float, b: float) -> np.ndarray:
