@@ -174,7 +174,7 @@ def run_experiment(component: dict[str, Any], input: str, output: str, *, h: flo
     seeded white measurement noise to the recorded output.
     """
     from cosim.engine.model.scenario import Scenario
-    from cosim.engine.run import run_scenario
+    from cosim.engine.process.isolate import run_isolated
 
     if periods < 1 or settle_periods < 0:
         raise UserError(f"{source}: need periods >= 1 and settle_periods >= 0, "
@@ -200,12 +200,16 @@ def run_experiment(component: dict[str, Any], input: str, output: str, *, h: flo
         "record": {"u": "exc.out", "y": f"plant.{output}"},
     }
     scenario = Scenario.from_dict(scen, source=source, base=base)
-    result = run_scenario(scenario, out_dir=out_dir)
+    # the plant's native code runs in the supervised child of every run (issue 24 item 19: in this
+    # process a hung FMU ignored Ctrl-C, a segfault killed `cosim identify` without a word)
+    result = run_isolated(scenario, out_dir=out_dir)
     sig_path = Path(result.out_dir) / "signals.parquet"
     df = pd.read_parquet(sig_path) if sig_path.is_file() else pd.DataFrame({"time": [], "u": [], "y": []})
     y_all = df["y"].to_numpy(float)
     if result.status == "interrupted":  # Ctrl-C: exit 130 as every command, not a failed experiment
         raise KeyboardInterrupt(f"{source}: identification interrupted")
+    if result.status == "crashed":
+        raise SimulationError(f"{source}: the identification experiment crashed: {result.message}")
     if result.status != "ok":
         if y_all.size and (not np.all(np.isfinite(y_all)) or np.abs(y_all).max() > 1e100):
             raise UserError(f"{source}: the output {output!r} of the plant grew without bound during the "
