@@ -7,14 +7,39 @@ is the bouncing mass, ``fmus/c/test_array_ss.c`` the array FMU).
 
 from __future__ import annotations
 
+import json
+import math
+import os
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
 import pytest
-from faults import run_cli
-from test_faults import _no_traceback  # the campaign's own helper (issue 13)
+import ssp_handmade
+import testfmus
+from faults import (
+    ROOT,
+    alive,
+    cosim,
+    descendants,
+    env,
+    faulty_fmu,
+    faulty_scenario,
+    open_loop,
+    run_cli,
+    wait_for,
+    write_toml,
+)
+from test_faults import _no_traceback, _stop  # the campaign's own helpers (issue 13)
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cosim.engine.errors import UserError
+from cosim.study.metrics import last_window_rms
+from cosim.study.sweep.spec import load_sweep
 
 
 def _one_error(r, code: int = 2) -> str:
@@ -32,8 +57,6 @@ def _one_error(r, code: int = 2) -> str:
 
 @pytest.mark.process
 def test_9_ssp_components_whose_flattened_names_collide_exit_2_naming_both(tmp_path):
-    import ssp_handmade
-
     # the hand-made SSP's system `sub` holds `plant`; a top-level component `sub.plant` beside it
     twin = (
         '      <ssd:Component name="sub.plant" source="resources/NominalPlant3.fmu">\n'
@@ -68,8 +91,6 @@ def _limit_memory(gib: float):
 
 @pytest.fixture(scope="module")
 def array_scenario(tmp_path_factory) -> Path:
-    import testfmus
-
     d = tmp_path_factory.mktemp("arrays")
     scen = d / "arr.toml"
     scen.write_text(f'[run]\nstop = 0.01\nstep = 0.01\n[components.p]\nfmu = "{testfmus.array_ss_fmu()}"\n'
@@ -96,8 +117,6 @@ def test_17_structural_parameter_sizing_a_huge_array_exits_2_naming_it(array_sce
 
 @pytest.mark.process
 def test_17_the_array_limit_is_an_environment_setting(array_scenario):
-    from faults import env
-
     r = run_cli("validate", str(array_scenario), "--set", "p.n=4")
     assert r.returncode == 0, r.stderr
     r = run_cli("validate", str(array_scenario), "--set", "p.n=4",
@@ -110,8 +129,6 @@ def test_17_the_array_limit_is_an_environment_setting(array_scenario):
 
 
 def _sweep_file(folder: Path, body: str) -> Path:
-    from faults import ROOT
-
     p = folder / "big.toml"
     p.write_text(f'base = "{ROOT / "scenarios" / "paper_fig5.toml"}"\nname = "big"\n{body}')
     return p
@@ -140,9 +157,6 @@ def test_18_a_sweep_of_more_than_max_runs_exits_2_naming_the_key(tmp_path, body,
 
 
 def test_18_max_runs_admits_a_larger_study(tmp_path):
-    from cosim.engine.errors import UserError
-    from cosim.study.sweep.spec import load_sweep
-
     body = '[[random]]\nsamples = 12000\nseed = 1\n"dist.v0" = { uniform = [0.0, 0.1] }\n'
     with pytest.raises(UserError, match="'samples' = 12000: more than max_runs = 10000"):
         load_sweep(_sweep_file(tmp_path, body))
@@ -158,13 +172,6 @@ def test_18_max_runs_admits_a_larger_study(tmp_path):
 @pytest.mark.process
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_13_zeno_bouncing_mass_fails_naming_component_and_time_with_rows_kept(tmp_path, fmi):
-    import json
-    import math
-
-    import numpy as np
-    import pandas as pd
-    import testfmus
-
     g, e, h0 = 9.81, 0.7, 1.0  # BouncingMass defaults; v_min = 0: it never comes to rest
     scen = tmp_path / "zeno.toml"
     scen.write_text(f'[run]\nname = "zeno"\nstop = 3.0\nstep = 0.01\n[components.ball]\n'
@@ -201,9 +208,7 @@ sys.exit(rc)
 
 def _parent_peak_kb(tmp_path: Path, scen: Path, stop: float) -> tuple[int, str]:
     """The peak RSS of the ``cosim run`` process itself (its forked child not counted), and its stdout."""
-    import subprocess
 
-    from faults import ROOT, env
 
     r = subprocess.run([sys.executable, "-c", _PEAK, "run", str(scen), "--set", f"run.stop={stop}",
                         "--out", str(tmp_path / f"run{stop:g}"), "--no-progress"],
@@ -215,9 +220,6 @@ def _parent_peak_kb(tmp_path: Path, scen: Path, stop: float) -> tuple[int, str]:
 @pytest.mark.process
 @pytest.mark.slow
 def test_16_the_parent_of_a_1e7_step_run_reads_its_summary_in_bounded_memory(tmp_path):
-    import numpy as np
-    import pyarrow.parquet as pq
-
     scen = tmp_path / "long.toml"  # one Disturbance FMU: 0.2 us per step in the native loop
     scen.write_text('[run]\nname = "long"\nstop = 10.0\nstep = 1e-6\nallow_long = true\n'
                     '[components.dist]\nfmu = "Disturbance"\nparameters = { a_1 = 1.0, omega_1 = 37.3 }\n'
@@ -231,8 +233,114 @@ def test_16_the_parent_of_a_1e7_step_run_reads_its_summary_in_bounded_memory(tmp
     table = pq.read_table(tmp_path / "run10" / "signals.parquet")
     t, y = table.column("time").to_numpy(), table.column("y").to_numpy()
     sel = (t >= 1.5) & (t < 10.0)
-    from cosim.study.metrics import last_window_rms
 
     alias, name, a, b, value = last_window_rms(tmp_path / "run10")
     assert (alias, name, a, b) == ("y", "steady", 1.5, 10.0)
     assert value == pytest.approx(np.sqrt(np.mean(y[sel] ** 2)), rel=1e-12)
+
+
+# --- 19. cosim identify runs the plant in the supervised child, as run and validate do -----------------
+
+
+@pytest.fixture(scope="module")
+def faulty(tmp_path_factory) -> Path:
+    return faulty_fmu(tmp_path_factory.mktemp("faulty"))
+
+
+def _identify(fmu: Path, mode: int, out: Path) -> list[str]:
+    return ["identify", str(fmu), "--input", "u", "--output", "y", "--param", f"mode={mode}",
+            "--param", "at=0.01", "--out", str(out)]
+
+
+@pytest.mark.process
+def test_19_identify_of_a_segfaulting_fmu_exits_1_naming_the_component_and_leaves_no_files(tmp_path, faulty):
+    tmp = tmp_path / "TMP"
+    tmp.mkdir()
+    r = run_cli(*_identify(faulty, 2, tmp_path / "id"), env={**env(), "TMPDIR": str(tmp)}, timeout=120)
+    _no_traceback(r.stderr)
+    assert r.returncode == 1, (r.returncode, r.stdout, r.stderr)  # it died by SIGSEGV (139), no output
+    assert "the identification experiment crashed" in r.stderr, r.stderr
+    assert "the FMU of component 'plant' crashed the process (SIGSEGV) at t ≈ 0.01 s" in r.stderr, r.stderr
+    assert not any(tmp.iterdir())  # the extracted FMU went with the child's folder
+
+
+@pytest.mark.process
+def test_19_ctrl_c_stops_identify_of_an_fmu_hung_in_native_code(tmp_path, faulty):
+    out = tmp_path / "id"
+    proc = cosim(*_identify(faulty, 1, out), start_new_session=True)
+    try:
+        wait_for(lambda: (out / "experiment" / "run.json").exists(), 120, proc)  # the experiment runs
+        time.sleep(1.5)  # t = 0.01 s is 100 steps in: the FMU is hung in doStep by now
+        kids = descendants(proc.pid)
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C in a terminal: the whole process group
+        tic = time.monotonic()
+        _, err = proc.communicate(timeout=30)  # three Ctrl-Cs were ignored
+        took = time.monotonic() - tic
+    finally:
+        _stop(proc)
+    _no_traceback(err)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and took < 10, (took, err)
+    time.sleep(0.2)
+    assert kids and not [k for k in kids if alive(k)]  # the child that ran the FMU is gone too
+
+
+# --- 20. cosim.simulate() in a thread: Ctrl-C in the main thread ends the script and its child -----------
+
+_THREADED = """
+import sys, threading, time
+from pathlib import Path
+import cosim
+
+out = Path(sys.argv[2])
+
+def work():
+    res = cosim.simulate(cosim.load_scenario(sys.argv[1]), out_dir=out)
+    print("RESULT", res.status, flush=True)
+
+t = threading.Thread(target=work)
+t.start()
+while not (out / "run.json").exists():
+    time.sleep(0.05)
+time.sleep(1.5)  # t = 0.01 s is 100 steps in: the FMU is hung in doStep by now
+print("READY", flush=True)
+while t.is_alive():  # not t.join(): Python 3.11 marks a thread whose join() Ctrl-C interrupted as ended
+    time.sleep(0.05)
+"""
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("group", [False, True])  # SIGINT to the script; Ctrl-C in a terminal (the group)
+def test_20_ctrl_c_ends_a_script_running_simulate_in_a_thread_and_its_child(tmp_path, faulty, group):
+    scen = write_toml(faulty_scenario(faulty, 1, 0.01, stop=1.0), tmp_path / "hang.toml")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-c", _THREADED, str(scen), str(out)], cwd=ROOT, env=env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        assert proc.stdout.readline().strip() == "READY", proc.stderr.read()
+        kids = descendants(proc.pid)  # the fork server and the run's child
+        if group:
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGINT)
+        tic = time.monotonic()
+        stdout, _ = proc.communicate(timeout=30)  # it hung at exit, waiting for the thread
+        took = time.monotonic() - tic
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+    assert took < 10, took  # the child is asked to stop, and killed 2 s later (isolate.GRACE)
+    assert "RESULT interrupted" in stdout
+    time.sleep(0.2)
+    assert len(kids) >= 2 and not [k for k in kids if alive(k)]
+    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
+
+
+@pytest.mark.process
+def test_20_a_thread_outliving_a_main_thread_that_ended_normally_runs_to_its_end(tmp_path):
+    scen = write_toml(open_loop(0.05), tmp_path / "open.toml")
+    script = _THREADED.split("t.start()")[0] + "t.start()\n"  # the main thread ends at once
+    r = subprocess.run([sys.executable, "-c", script, str(scen), str(tmp_path / "out")], cwd=ROOT, env=env(),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "RESULT ok" in r.stdout, r.stdout + r.stderr

@@ -447,6 +447,20 @@ def _stop_on_signals(flag: threading.Event):
             signal.signal(s, h)
 
 
+def _caller_interrupted() -> bool:
+    """Whether the main thread ended by Ctrl-C (an uncaught ``KeyboardInterrupt``) while this thread
+    supervises a child.
+
+    Only the main thread sees SIGINT; the interpreter then waits for this (non-daemon) thread before
+    it exits, so a child hung in native code kept the script alive for good (issue 24 item 20).
+    A main thread that ended normally is waited for, as Python waits for every thread.
+    """
+    main = threading.main_thread()
+    if main.is_alive() or threading.current_thread() is main:
+        return False
+    return isinstance(getattr(sys, "last_exc", None) or getattr(sys, "last_value", None), KeyboardInterrupt)
+
+
 class Outcome:
     """How a supervised child ended: its reply (if any), its exit code and why it was stopped."""
 
@@ -500,7 +514,7 @@ def _supervise(
                         break
                     t = time.monotonic()
                     if stopped is None:
-                        if flag.is_set() or _STOP.is_set():
+                        if flag.is_set() or _STOP.is_set() or _caller_interrupted():
                             stopped = "interrupted"
                         elif deadline is not None and t > deadline:
                             stopped = "timed out"
