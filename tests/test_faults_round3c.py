@@ -36,21 +36,11 @@ from faults import (
     write_toml,
 )
 from test_faults import _no_traceback, _stop  # the campaign's own helpers (issue 13)
+from test_faults_messages import _one_error  # one error: line, the exit code, no traceback
 
 from cosim.engine.errors import UserError
 from cosim.study.metrics import last_window_rms
 from cosim.study.sweep.spec import load_sweep
-
-
-def _one_error(r, code: int = 2) -> str:
-    """The process exited ``code`` with one ``error:`` line (after any progress lines), no traceback."""
-    _no_traceback(r.stderr)
-    assert r.returncode == code, (r.returncode, r.stdout, r.stderr)
-    if code == 2:
-        lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("cosim ")]
-        assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
-    return r.stderr
-
 
 # --- 9. SSP components whose flattened names collide ---------------------------------------------------
 
