@@ -7,7 +7,10 @@ cost microseconds per step, so :func:`guard` checks in three cheap places:
 
 1. the first step runs through a copy of the plan whose block methods are
    wrapped: ``output`` must return one finite float per output port
-   (:func:`cosim.engine.model.blocks.check_output`);
+   (:func:`cosim.engine.model.blocks.check_output`); at every later step the plan
+   unpacks what ``output`` returned into exactly as many targets as the block has
+   outputs (``BlockOut``), so a wrong count fails at the step it happens, for no
+   more than the indexing it replaces;
 2. after every chunk of steps, one vectorized ``isfinite`` over the recorded
    rows of block outputs and over the bus slots of every block output (a NaN
    that is not recorded also reaches the bus, and from there the FMUs);
@@ -28,6 +31,7 @@ import numpy as np
 
 from cosim.engine.errors import StepFailure
 from cosim.engine.model.blocks import ScalarBlock, check_output, user_frames
+from cosim.engine.step.instructions import BlockOut
 
 #: the compiled step plan (cosim.engine.step.plan.Plan), which calls this module: not imported, so the two
 #: modules form no cycle (tests/test_layers.py)
@@ -189,14 +193,26 @@ class _Guard:
         i = call.comp
         c = self.blocks[i]
         n = getattr(exc, "cosim_step", 0)
-        what = (f"{type(c).__name__}.{call.method} raised {type(exc).__name__}: {exc}"
-                f"{user_frames(exc.__traceback__)}")
-        if type(exc) is TypeError and "subscriptable" in str(exc) or isinstance(exc, IndexError):
-            what += f" (the master indexes what output returns: one float per output; {PROTOCOL})"
+        if _unpacking(exc) and isinstance(call, BlockOut):  # the plan's own check of what output returned
+            outs = tuple(c.outputs)
+            what = (f"{type(c).__name__}.{call.method} must return {len(outs)} value(s), one per output "
+                    f"(outputs: {', '.join(outs)}): {exc} ({PROTOCOL})")
+        else:
+            what = (f"{type(c).__name__}.{call.method} raised {type(exc).__name__}: {exc}"
+                    f"{user_frames(exc.__traceback__)}")
         failure = StepFailure(i, what, 0, self.plan.t0 + n * self.plan.h)
         failure.cosim_rows = getattr(exc, "cosim_rows", 0)
         failure.cosim_step = n
         return failure
+
+
+def _unpacking(exc: BaseException) -> bool:
+    """Whether ``exc`` is the step plan's unpacking of an output's result failing (not the block's code)."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    in_plan = tb is not None and tb.tb_frame.f_code.co_filename == "<cosim step plan>"
+    return in_plan and isinstance(exc, ValueError | TypeError) and "unpack" in str(exc)
 
 
 def guard(plan: Plan, fast_steps: Callable, fast_final: Callable) -> tuple[Callable, Callable]:

@@ -337,15 +337,24 @@ class BlockOut(BlockCall):
         Index of the block among the system's components.
     outs : tuple of (int, int)
         ``(k, m)`` for each output used: ``bus[k] = y[m]``.
+    n : int
+        The block's number of outputs: ``y`` must hold exactly ``n`` values at every step.
     """
 
     outs: tuple[tuple[int, int], ...]
+    n: int
     called: ClassVar[str] = "output(t, u)"
 
     def python(self) -> list[str]:
-        """The call, then each used output into its slot."""
+        """The call unpacked into the used outputs' slots (``o_`` for the others).
+
+        Unpacking checks the count at every step for no more than indexing costs (a ``ValueError``
+        "too many values to unpack" becomes the block's failure in ``cosim.engine.step.blockcheck``).
+        """
         i = self.block
-        return [f"r_ = bout{i}(t, bu{i})", *(f"bus[{k}] = r_[{m}]" for k, m in self.outs)]
+        slot = dict((m, k) for k, m in self.outs)
+        targets = [f"bus[{slot[m]}]" if m in slot else "o_" for m in range(self.n)]
+        return [f"{', '.join(targets)}, = bout{i}(t, bu{i})"]
 
 
 @dataclass(frozen=True)

@@ -280,27 +280,16 @@ class Plan:
             src.append("            th_[0] = t")
         src += indent(prog.body, 12)
         src += indent(prog.record, 12, "" if k == 1 else f"if n % {k} == 0:")
+        # any exception leaving a function says where it happened: rows recorded, step (blockcheck, run)
+        tail = ["    except BaseException as e_:", "        e_.cosim_rows = r", "        e_.cosim_step = n",
+                "        raise", "    return r", ""]
         src += indent(prog.delays + prog.steps, 12)
-        src += [
-            "    except BaseException as e_:",
-            "        e_.cosim_rows = r",
-            "        e_.cosim_step = n",
-            "        raise",
-            "    return r",
-            "",
-        ]
+        src += tail
         src += [f"def final_point(n, r, {head}):", "    t = t0 + n * h", "    try:"]
         if self.runs:
             src.append("        th_[0] = t")
         src += indent(prog.body + prog.record, 8)
-        src += [
-            "    except BaseException as e_:",
-            "        e_.cosim_rows = r",
-            "        e_.cosim_step = n",
-            "        raise",
-            "    return r",
-            "",
-        ]
+        src += tail
         return "\n".join(src)
 
 
@@ -514,7 +503,8 @@ class _Builder:
                         body.append(Move(BlockIn(i, j), self.src_value((cname, p))))
                         self.pushed[cname].add(p)
                 outs = list(c.outputs)
-                body.append(BlockOut(i, tuple((self.slot[(cname, p)], outs.index(p)) for p in plist)))
+                used = tuple((self.slot[(cname, p)], outs.index(p)) for p in plist)
+                body.append(BlockOut(i, used, len(outs)))
             self.computed.update((cname, p) for p in plist)
         return body
 
