@@ -53,7 +53,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import importlib
 import inspect
 import math
 import numbers
@@ -68,6 +67,7 @@ from cosim.engine.errors import UserError
 from cosim.engine.model import plugins
 from cosim.engine.model.suggest import did_you_mean
 from cosim.engine.model.udp import UdpPeer
+from cosim.engine.model.usermodules import import_user_module, plain, user_folders, user_name
 
 
 class Sum:
@@ -314,12 +314,15 @@ def call_with_params(cls: Any, params: dict[str, Any], h: float, where: str, lab
 
 
 def make_block(
-    spec: str, params: dict[str, Any], h: float, base: Path, where: str, context: dict[str, Any] | None = None
+    spec: str, params: dict[str, Any], h: float, base: Path, where: str,
+    context: dict[str, Any] | None = None, folders: Sequence[Path] = (),
 ) -> Any:
     """Build a block object from a scenario ``block = ...`` and its ``parameters``.
 
     ``spec`` is a built-in (``Sum``, ``Gain``, ``Delay``), a kind an installed
-    study registered (``cosim.engine.model.plugins``), or ``"module:Class"``.
+    study registered (``cosim.engine.model.plugins``), or ``"module:Class"``, whose module is
+    loaded from the first of ``folders`` holding it (default: ``base``; see
+    ``cosim.engine.model.usermodules``).
     """
     kinds = plugins.block_kinds()
     if spec in BUILTIN:
@@ -327,7 +330,7 @@ def make_block(
     elif spec in kinds:
         block = kinds[spec].factory(dict(params), h, base, where, context or {})
     elif ":" in spec:
-        cls = import_block_class(spec, where)
+        cls = import_block_class(spec, where, folders or [Path(base).resolve()])
         block = call_with_params(cls, params, h, where, spec)
     else:
         raise UserError(
@@ -351,36 +354,35 @@ def add_import_path(scenario: Any) -> list[str]:
     """
     if not any(":" in str(c.get("block", "")) for c in scenario.components.values()):
         return []
-    base = Path(scenario.base)
-    folders = [base] + [Path(p) if Path(p).is_absolute() else base / p
-                        for p in scenario.run.get("python_path", [])]
     added = []
-    for f in folders:
-        s = str(f.resolve())
+    for f in user_folders(scenario):
+        s = str(f)
         if s not in sys.path:
             sys.path.append(s)
             added.append(s)
     return added
 
 
-def import_block_class(spec: str, where: str) -> type:
+def import_block_class(spec: str, where: str, folders: Sequence[Path] = ()) -> type:
     """The class of ``"module:Class"``; ``UserError`` when it cannot be imported or is not a class.
 
-    Only classes are accepted, and nothing is called here: ``"os:system"`` is refused as a function
-    before its "parameters" could reach it.
+    The module is loaded from the first of ``folders`` holding it, by path under a name of its
+    own (``cosim.engine.model.usermodules``), else imported by name.  Only classes are accepted,
+    and nothing is called here: ``"os:system"`` is refused as a function before its "parameters"
+    could reach it.
     """
     mod_name, _, cls_name = spec.partition(":")
     try:
-        mod = importlib.import_module(mod_name)
+        mod = import_user_module(mod_name, folders)
     except ImportError as exc:
         raise UserError(
-            f"{where} key 'block': cannot import module {mod_name!r} ({exc}). The scenario's folder and "
-            "[run] python_path = [...] (relative to it) are on the import path."
+            f"{where} key 'block': cannot import module {mod_name!r} ({plain(str(exc))}). The scenario's "
+            "folder and [run] python_path = [...] (relative to it) are on the import path."
         ) from None
     except Exception as exc:  # the module's own code failed while importing: say where
         raise UserError(
-            f"{where} key 'block': importing module {mod_name!r} failed: {type(exc).__name__}: {exc}"
-            f"{user_frames(exc.__traceback__)}"
+            f"{where} key 'block': importing module {mod_name!r} failed: {type(exc).__name__}: "
+            f"{plain(str(exc))}{user_frames(exc.__traceback__)}"
         ) from None
     cls = getattr(mod, cls_name, None)
     if cls is None:
@@ -562,8 +564,8 @@ def source_hashes(components: dict[str, Any]) -> dict[str, dict[str, str]]:
         if not path or not Path(path).is_file() or str(Path(path).resolve()).startswith(ours):
             continue
         digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-        out[name] = {"class": f"{cls.__module__}:{cls.__qualname__}", "file": str(Path(path).resolve()),
-                     "sha256": digest}
+        out[name] = {"class": f"{user_name(cls.__module__)}:{cls.__qualname__}",
+                     "file": str(Path(path).resolve()), "sha256": digest}
     return out
 
 

@@ -28,6 +28,7 @@ from cosim.engine.model.blocks import (
 from cosim.engine.model.paramcheck import expand_fmu_parameters, resolve_fmu_path
 from cosim.engine.model.scenario import MAX_STEPS, Scenario, split_ref
 from cosim.engine.model.suggest import did_you_mean
+from cosim.engine.model.usermodules import user_folders
 
 
 @dataclass(frozen=True)
@@ -325,7 +326,8 @@ def load_component(
     for key in ("inputs", "outputs", "fmi_version", "kind", "step", "tolerance"):
         if key in comp:
             raise UserError(f"{where} key {key!r}: only FMU components take {key!r}.")
-    return make_block(comp["block"], comp["parameters"], h, scenario.base, where, context)
+    return make_block(comp["block"], comp["parameters"], h, scenario.base, where, context,
+                      user_folders(scenario))
 
 
 def port_ref(components: dict[str, Any], ref: str, where: str, key: str, want: str) -> tuple[str, str]:
