@@ -142,3 +142,39 @@ def test_8_in_process_runs_of_two_folders_each_run_their_own_block(tmp_path, pac
     blocks = _doc(tmp_path / "B" / "run")["blocks"]["blk"]
     assert blocks["file"] == str((tmp_path / "B" / ("mypkg" if package else "") / "myblk.py").resolve())
     assert blocks["class"] == ("mypkg.myblk:G" if package else "myblk:G")
+
+
+# --- 10. a record alias equal to another entry's element column ------------------------------------
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("record", [
+    {"y": "p.y", "y[1]": "p.y[2]"},  # an array's element column, and an alias of that name
+    {"y[2]": "p.y[1]", "y": "p.y"},  # the other way round
+    {"a": "p.y", "b": "p.y"},  # two arrays: no column twice, nothing to refuse
+], ids=["alias-after", "alias-before", "distinct"])
+def test_10_record_alias_equal_to_an_element_column_exits_2_naming_both(tmp_path, record):
+    import testfmus
+
+    d = {
+        "run": {"name": "columns", "stop": 0.05, "step": 0.01},
+        "components": {"p": {"fmu": str(testfmus.array_ss_fmu()), "parameters": {"u": [1.0, -0.5]}}},
+    }
+    scen = write_toml(d, tmp_path / "s.toml")  # [record] last, its keys quoted (they hold brackets)
+    scen.write_text(scen.read_text() + "".join(f'{json.dumps(a)} = "{r}"\n' for a, r in record.items()))
+    out = tmp_path / "out"
+    for cmd in (["validate"], ["run", "--out", str(out), "--no-progress"]):
+        res = run_cli(cmd[0], str(scen), *cmd[1:])
+        if "a" in record:
+            assert res.returncode == 0, res.stdout + res.stderr
+            continue
+        assert res.returncode == 2, (cmd, res.stdout + res.stderr)
+        _no_traceback(res.stderr)
+        first, second = record  # in the table's order
+        assert f"[record] keys '{first}' and '{second}' both make column '{max(record, key=len)}'" \
+            in res.stderr, res.stderr
+    if "a" in record:
+        columns = list(pd.read_parquet(out / "signals.parquet").columns)
+        assert columns == ["time", "a[1]", "a[2]", "b[1]", "b[2]"]
+    else:
+        assert not (out / "signals.parquet").exists()

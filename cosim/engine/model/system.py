@@ -266,6 +266,7 @@ def build_system(scenario: Scenario, context: dict[str, Any] | None = None) -> S
         scenario = record_everything(scenario, components)
     for alias, ref in scenario.data["record"].items():
         check_record(components, alias, ref, driven, f"{scenario.source}: [record]")
+    check_columns(components, scenario.data["record"], f"{scenario.source}: [record]")
     order = evaluation_order(components, connections, scenario.source)
     return System(scenario, components, connections, order)
 
@@ -549,6 +550,30 @@ def check_record(components: dict[str, Any], alias: str, ref: str, driven: set[t
                     f"{where} key {alias!r}: {ref} is an element of an array input that no connection "
                     "drives; record array inputs that are connected (or record their source)."
                 )
+
+
+def check_columns(components: dict[str, Any], record: dict[str, str], where: str) -> None:
+    """No two ``[record]`` entries make one column: an array's element columns (``y[1]``, ...)
+    and an alias of that name would be two Parquet columns of one name, which no reader opens.
+
+    Parameters
+    ----------
+    components : dict of str to FMUComponent or block
+        The loaded components by name.
+    record : dict of str to str
+        The ``[record]`` table, alias -> ``"component.port"`` (each entry already checked).
+    where : str
+        The file and table, for the message.
+    """
+    made: dict[str, str] = {}
+    for alias, ref in record.items():
+        for column, _, _ in record_columns_of(components, alias, ref):
+            if column in made:
+                raise UserError(
+                    f"{where} keys {made[column]!r} and {alias!r} both make column {column!r} (an array is "
+                    "recorded as a column per element, alias[1], alias[2], ...); rename one."
+                )
+            made[column] = alias
 
 
 def record_everything(scenario: Scenario, components: dict[str, Any]) -> Scenario:
