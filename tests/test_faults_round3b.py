@@ -178,3 +178,43 @@ def test_10_record_alias_equal_to_an_element_column_exits_2_naming_both(tmp_path
         assert columns == ["time", "a[1]", "a[2]", "b[1]", "b[2]"]
     else:
         assert not (out / "signals.parquet").exists()
+
+
+# --- 11. a String value holding NUL (FMI strings are C strings) --------------------------------------
+
+
+def _types_scenario(path: Path, params: str) -> Path:
+    import testfmus
+
+    path.write_text(
+        f'[run]\nstop = 0.003\nstep = 0.001\n[components.a]\nfmu = "{testfmus.types_fmu(3)}"\n'
+        f"parameters = {{ {params} }}\n"
+        '[record]\nlabel = "a.label"\n'
+    )
+    return path
+
+
+@pytest.mark.process
+def test_11_string_parameter_with_an_embedded_nul_exits_2_naming_it(tmp_path):
+    scen = _types_scenario(tmp_path / "s.toml", 'tag = "a\\u0000b"')
+    out = tmp_path / "out"
+    for cmd in (["validate"], ["run", "--out", str(out), "--no-progress"]):
+        res = run_cli(cmd[0], str(scen), *cmd[1:])
+        assert res.returncode == 2, (cmd, res.stdout + res.stderr)
+        _no_traceback(res.stderr)
+        assert "key 'parameters.tag'" in res.stderr and "NUL" in res.stderr, res.stderr
+        assert "'a\\x00b'" in res.stderr, res.stderr
+    assert not (out / "signals.parquet").exists()
+    # the same string without the NUL runs, and its every character reaches the FMU
+    res = run_cli("run", str(scen), "--out", str(out), "--no-progress", "--set", "a.tag=a-b")
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert pd.read_parquet(out / "signals.parquet")["label"].iloc[0].startswith("a-b")
+
+
+def test_11_string_with_nul_set_from_python_is_refused_naming_it(tmp_path):
+    import cosim
+    from cosim.engine.errors import UserError
+
+    sc = cosim.load_scenario(_types_scenario(tmp_path / "s.toml", ""))
+    with pytest.raises(UserError, match=r"a\.tag.*NUL"):
+        sc.set("a.tag", "x\x00y")

@@ -143,6 +143,11 @@ class Values:
                 f"{where} key {key!r}: variable {vname!r} is {var.type}, so the value must be "
                 f"{want}, got {value!r}."
             )
+        if var.type == "String" and "\x00" in value:  # the FMU would see the text up to the NUL only
+            raise UserError(
+                f"{where} key {key!r}: variable {vname!r} is String, a C string to the FMU, which ends at "
+                f"the NUL character at position {value.index(chr(0))} of {value!r}; remove it."
+            )
         ct = CANON.get(var.type, var.type)
         if ct in INT_RANGE and ct != "Enumeration":
             lo, hi = INT_RANGE[ct]
