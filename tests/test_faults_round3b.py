@@ -218,3 +218,34 @@ def test_11_string_with_nul_set_from_python_is_refused_naming_it(tmp_path):
     sc = cosim.load_scenario(_types_scenario(tmp_path / "s.toml", ""))
     with pytest.raises(UserError, match=r"a\.tag.*NUL"):
         sc.set("a.tag", "x\x00y")
+
+
+# --- 15. two `cosim paper --out R` at once ------------------------------------------------------------
+
+
+@pytest.mark.process
+def test_15_second_paper_into_one_out_exits_2_naming_the_holder(tmp_path):
+    import os
+    import signal
+
+    from faults import cosim, descendants, wait_for
+    from test_faults import _stop
+
+    out = tmp_path / "R"
+    first = cosim("paper", "--out", str(out), "--workers", "1", "--no-thirdparty", start_new_session=True)
+    try:
+        # the first is running its first scenario (a 40 s run: minutes on this machine)
+        wait_for(lambda: any((out / "runs").glob("*/run.json")), 180, first)
+        second = run_cli("paper", "--out", str(out), "--workers", "1", "--no-thirdparty", timeout=120)
+        assert second.returncode == 2, second.stdout + second.stderr
+        _no_traceback(second.stderr)
+        held = f"paper folder {out} is in use by another cosim run (process {first.pid} holds"
+        assert held in second.stderr, second.stderr
+        assert first.poll() is None  # the first runs on
+        os.killpg(first.pid, signal.SIGINT)
+        first.communicate(timeout=60)
+        assert first.returncode == 130
+        assert not descendants(first.pid)
+    finally:
+        _stop(first)
+    assert not (out / ".cosim.lock").exists()

@@ -162,10 +162,21 @@ def run_paper(
     missing = [n for n in names if not (sdir / f"{n}.toml").is_file()]
     if missing:
         raise UserError(f"{sdir}: no scenario file for {', '.join(missing)} (expected <name>.toml)")
+    from cosim.engine.output import runfolder  # noqa: PLC0415
+
+    # a second `cosim paper --out` the same folder exits 2 naming the holder, as run and sweep do (its
+    # runs failed one by one "in use by another cosim run" while the first's succeeded: issue 24 item 15)
+    with runfolder.locked(out, "paper folder"):
+        return _run_paper_locked(out, sdir, workers, names, progress, scenario_dir is None)
+
+
+def _run_paper_locked(out: Path, sdir: Path, workers: int, names: tuple[str, ...] | list[str],
+                      progress: Callable[[str], None] | None, shipped: bool) -> tuple[list[PaperRun], Path]:
+    """:func:`run_paper` once ``out`` is locked."""
     (out / "runs").mkdir(parents=True, exist_ok=True)
     results: dict[str, PaperRun] = {}
     for n in names:
-        if n in PREPARE and scenario_dir is None:
+        if n in PREPARE and shipped:
             try:
                 PREPARE[n]()
             except Exception as exc:  # its run will fail with a clear "missing FMU"; say why here
