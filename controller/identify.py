@@ -55,7 +55,8 @@ the answer depend on the BLAS kernel: issue 29.)
 Reproducibility: a fit without warnings moves by at most ``FIT_RTOL`` = 1e-6
 (relative, poles, zeros and gain) for a relative change ``DATA_RTOL`` = 1e-12 of
 the data; the measured condition (:func:`_diagnose`), a rival local optimum with a
-similar misfit, or a fit error above 10 % put a warning into ``FitResult.warnings``.
+similar misfit, a pole or zero over 100 times above the band's top (which the data in the
+band cannot place), or a fit error above 10 % put a warning into ``FitResult.warnings``.
 
 For a plant with dynamics beyond the Nyquist frequency (BeamPlant19: a 40 us read-out
 delay, 0.4 h, and modes up to 2.3 kHz) the sampled response is *not* the
@@ -730,6 +731,7 @@ DATA_RTOL = 1e-12
 _PROBE = 1e-9          # relative size of the seeded data perturbation that measures the sensitivity
 _RIVAL_RATIO = 2.0     # another local optimum with a misfit within this factor of the best: not unique
 _ERROR_WARN = 0.1      # max relative fit error above which the order does not represent the data
+_FAR = 100.0           # a pole or zero this many times above the band's top: the data do not place it
 
 
 def _root_distance(est: np.ndarray, ref: np.ndarray, floor: float) -> float:
@@ -790,6 +792,14 @@ def _diagnose(fit: FitResult, Gd: np.ndarray, refit, score: float,
                 f"with a misfit {s_ / score if score > 0 else np.inf:.3g} x the best; the answer may differ "
                 "between machines: lower the order, or add lines / periods")
             break
+    far = [(kind, r) for kind, roots in (("pole", fit.poles), ("zero", fit.zeros)) for r in roots
+           if abs(r) > _FAR * fit.band[1]]
+    if far:  # over the band such a root is a constant factor: any other far one fits as well (issue 24)
+        where = ", ".join(f"{kind} {r:.5g}" for kind, r in far)
+        fit.warnings.append(
+            f"beyond the band: {where} rad/s, over {_FAR:g} x the top of {band}, where the data say nothing "
+            "about them (any other such value fits as well): the order or relative degree is too high for "
+            "this band; lower them, or give a --band that covers the plant's dynamics")
     if fit.fit_error > _ERROR_WARN:
         fit.warnings.append(
             f"order {fit.order} does not represent the data: max relative fit error {fit.fit_error:.3g} "

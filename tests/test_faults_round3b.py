@@ -249,3 +249,24 @@ def test_15_second_paper_into_one_out_exits_2_naming_the_holder(tmp_path):
     finally:
         _stop(first)
     assert not (out / ".cosim.lock").exists()
+
+
+# --- 12. cosim identify of BeamPlant19 over the default band ----------------------------------------
+
+
+@pytest.mark.process
+@pytest.mark.slow
+def test_12_identify_beamplant19_without_band_warns_of_the_undetermined_fit(tmp_path):
+    res = run_cli("identify", "BeamPlant19", "--input", "u", "--output", "y", "--out", str(tmp_path / "id"),
+                  cwd=tmp_path, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr  # the fit is still written, with the warning
+    model = json.loads((tmp_path / "id" / "model.json").read_text())
+    assert model["band"] == [1.0, 1000.0]
+    # the fit places a pole (and a zero) far above the band: whatever the optimizer's path, it says so
+    top = model["band"][1]
+    far = [complex(*r) for r in model["poles"] + model["zeros"] if abs(complex(*r)) > 100 * top]
+    assert far, model["poles"]
+    warning = next(line for line in res.stdout.splitlines() if line.startswith("warning: beyond the band"))
+    assert "over 100 x the top of 1-1000 rad/s" in warning and "--band" in warning, warning
+    assert any(w.startswith("beyond the band") for w in model["warnings"])
+    assert "beyond the band" in (tmp_path / "id" / "check.md").read_text()
