@@ -29,8 +29,14 @@ _USER_NAMES: dict[str, str] = {}
 
 
 def user_folders(scenario: Any) -> list[Path]:
-    """The folders a scenario's user blocks are looked up in: its own folder, then ``[run] python_path``
-    (relative entries relative to the scenario's folder), resolved."""
+    """The folders a scenario's user blocks are looked up in, resolved.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario: its own folder first, then its ``[run] python_path`` entries (relative
+        ones relative to that folder).
+    """
     base = Path(scenario.base)
     folders = [base] + [Path(p) if Path(p).is_absolute() else base / p
                         for p in scenario.run.get("python_path", [])]
@@ -52,6 +58,13 @@ def import_user_module(mod_name: str, folders: Sequence[Path]) -> ModuleType:
     """``mod_name`` from the first of ``folders`` that holds it, under a unique name; else by name.
 
     Raises what importing raises (``ImportError``, or the module's own exception).
+
+    Parameters
+    ----------
+    mod_name : str
+        The module as the scenario names it (``myblk``, ``mypkg.blocks``).
+    folders : sequence of path
+        Where to look for its file (:func:`user_folders`), in order.
     """
     parts = mod_name.split(".")
     found = next(((f, *hit) for f in folders if (hit := _top_file(Path(f), parts[0]))), None)
@@ -76,11 +89,23 @@ def import_user_module(mod_name: str, folders: Sequence[Path]) -> ModuleType:
 
 
 def user_name(module_name: str) -> str:
-    """The name the scenario gave a module loaded here (``myblk``), for any other module its own."""
+    """The name the scenario gave a module loaded here (``myblk``), for any other module its own.
+
+    Parameters
+    ----------
+    module_name : str
+        A module's ``__name__`` (a class's ``__module__``).
+    """
     top, dot, rest = module_name.partition(".")
     return _USER_NAMES.get(top, top) + dot + rest
 
 
 def plain(text: str) -> str:
-    """``text`` (an import error's message) with the unique names given back as the user's."""
+    """``text`` (an import error's message) with the unique names given back as the user's.
+
+    Parameters
+    ----------
+    text : str
+        The message.
+    """
     return re.sub(rf"{PREFIX}[0-9a-f]{{16}}_", "", text)
