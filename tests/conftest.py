@@ -1,15 +1,11 @@
 """Fixtures about our FMUs: built once per session, opened through fmpy with the log captured.
 
-And the guard of the fast tier: with ``COSIM_TEST_TIER=fast`` (``make test-fast``) a test not
-marked ``process`` that starts a Python process or forks fails at once and says to mark it, so the
-tier stays in-process and fast (the C compiler, for a build the cache lacks, may still run).
+And the guard of the fast tier (tests/tier_guard.py): with ``COSIM_TEST_TIER=fast`` (``make
+test-fast``) a test not marked ``process`` that starts a Python process or forks fails and says to
+mark it, so the tier stays in-process and fast.
 """
 
 from __future__ import annotations
-
-import os
-import subprocess
-import sys
 
 import pytest
 from fmpy import extract, read_model_description
@@ -17,31 +13,17 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi2 import defaultCallbacks as _fmi2_defaults
 from fmpy.fmi3 import FMU3Slave
 
+# the guard of the fast tier: its hooks, registered by being names of this conftest
+from tier_guard import (  # noqa: F401
+    pytest_runtest_call,
+    pytest_runtest_makereport,
+    pytest_runtest_setup,
+    pytest_runtest_teardown,
+)
+
 from cosim import fmus
 
 _UNZIPPED: dict[str, str] = {}
-
-
-@pytest.fixture(autouse=True)
-def _fast_tier_in_process(request, monkeypatch):
-    """In ``make test-fast``, refuse process starts in tests not marked ``process``."""
-    if os.environ.get("COSIM_TEST_TIER") != "fast" or request.node.get_closest_marker("process"):
-        return
-    popen = subprocess.Popen
-
-    def refuse(what: str) -> None:
-        raise RuntimeError(f"{request.node.nodeid} starts {what}: mark it @pytest.mark.process "
-                           "(`make test-fast` runs in process only)")
-
-    class Guarded(popen):
-        def __init__(self, args, *a, **kw):
-            argv0 = str(args[0] if isinstance(args, (list, tuple)) else args).split()[0]
-            if "python" in os.path.basename(argv0) or argv0 == sys.executable or "cosim" in argv0:
-                refuse(f"a Python process ({argv0})")
-            super().__init__(args, *a, **kw)
-
-    monkeypatch.setattr(subprocess, "Popen", Guarded)
-    monkeypatch.setattr(os, "fork", lambda: refuse("a forked process"))
 
 
 class FmuInstance:

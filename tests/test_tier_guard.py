@@ -1,0 +1,100 @@
+"""The fast tier's guard (tests/tier_guard.py): every way a test can start a Python process is caught.
+
+A small test file runs under ``COSIM_TEST_TIER=fast`` in pytest's own ``pytester`` (in this
+process). This test is marked ``process`` because its allowed cases do start processes: under the
+guard of an outer fast tier they would be refused too.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+pytest_plugins = ["pytester"]
+
+CASES = '''
+import multiprocessing
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.fixture(scope="module")
+def server():
+    # a module-scoped fixture is set up before any function-scoped fixture could patch anything
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    yield p
+    p.wait()
+
+
+def test_run_python():
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+
+
+def test_module_fixture(server):
+    pass
+
+
+def test_swallowed():
+    try:
+        subprocess.run([sys.executable, "-c", "pass"], check=True)
+    except Exception:
+        pass  # code under test that reports a failed start instead of raising
+
+
+def test_multiprocessing_spawn():
+    p = multiprocessing.get_context("spawn").Process(target=print)
+    p.start()
+    p.join()
+
+
+def test_fork():
+    import os
+    pid = os.fork()
+    if pid == 0:
+        os._exit(0)
+    os.waitpid(pid, 0)
+
+
+def test_a_compiler_may_run():
+    subprocess.run(["true"], check=True)
+
+
+@pytest.mark.process
+def test_marked_may_start_python():
+    subprocess.run([sys.executable, "-c", "pass"], check=True)
+'''
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("tier", ["fast", "full"])
+def test_every_process_start_of_an_unmarked_test_fails_in_the_fast_tier(pytester, monkeypatch, tier):
+    pytester.makeconftest("from tier_guard import *  # noqa: F403\n")
+    pytester.makeini("[pytest]\nmarkers =\n    process: starts processes\n")
+    pytester.makepyfile(test_cases=CASES)
+    if tier == "fast":
+        monkeypatch.setenv("COSIM_TEST_TIER", "fast")
+    else:
+        monkeypatch.delenv("COSIM_TEST_TIER", raising=False)
+    res = pytester.runpytest_inprocess("-q", "-rA", "-p", "no:cacheprovider")
+    outcomes = _outcomes(res.outlines)
+    refused = {"test_run_python", "test_module_fixture", "test_swallowed", "test_multiprocessing_spawn",
+               "test_fork"}
+    allowed = {"test_a_compiler_may_run", "test_marked_may_start_python"}
+    assert set(outcomes) == refused | allowed, outcomes
+    want = "failed" if tier == "fast" else "passed"
+    assert {k for k, v in outcomes.items() if v == want} >= refused, outcomes
+    assert all(outcomes[k] == "passed" for k in allowed), outcomes
+    if tier == "fast":
+        assert "mark it @pytest.mark.process" in res.stdout.str()
+
+
+def _outcomes(lines: list[str]) -> dict[str, str]:
+    """{test name: "passed" | "failed"} from the -rA summary lines (an ERROR in setup is a failure)."""
+    out: dict[str, str] = {}
+    for line in lines:
+        word, _, rest = line.partition(" ")
+        if word in ("PASSED", "FAILED", "ERROR") and "::" in rest:
+            name = rest.split(" ")[0].split("::")[-1]
+            out[name] = "passed" if word == "PASSED" and out.get(name) != "failed" else "failed"
+    return out
