@@ -19,6 +19,9 @@ from test_faults import _no_traceback, _stop  # the campaign's own helpers (issu
 
 SCEN = ROOT / "scenarios"
 
+# every test here runs the CLI as a user would (exit codes, messages, signals)
+pytestmark = pytest.mark.process
+
 
 def _one_error(r, code: int = 2) -> str:
     """The process exited ``code`` with one ``error:`` line (after any progress lines), no traceback."""

@@ -11,6 +11,7 @@ with a forbidden import (and a cycle) injected, to show that it fails.
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import shutil
 from pathlib import Path
@@ -64,6 +65,22 @@ def _resolve(name: str, known: dict[str, Path]) -> str | None:
     return None
 
 
+@functools.cache
+def _import_nodes(text: str) -> tuple[tuple[int, tuple[str, ...], int, str | None], ...]:
+    """(line, names, level, module) of every import statement in ``text``; level -1: ``import a.b``.
+
+    Keyed by the file's text: the checker tests below copy the tree and change two files, so the
+    other files are read once per session instead of once per call (the parse is most of its time).
+    """
+    out = []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            out.append((node.lineno, tuple(a.name for a in node.names), -1, None))
+        elif isinstance(node, ast.ImportFrom):
+            out.append((node.lineno, tuple(a.name for a in node.names), node.level, node.module))
+    return tuple(out)
+
+
 def imports(root: Path) -> dict[str, list[tuple[str, int]]]:
     """Module -> [(imported module of ours, line)], counting every import statement in the file."""
     known = modules(root)
@@ -71,23 +88,29 @@ def imports(root: Path) -> dict[str, list[tuple[str, int]]]:
     for mod, path in known.items():
         package = mod if path.name == "__init__.py" else mod.rpartition(".")[0]
         edges = []
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        text = path.read_text()
+        try:
+            nodes = _import_nodes(text)
+        except SyntaxError:
+            ast.parse(text, str(path))  # the same error, naming the file
+            raise
+        for lineno, names, level, module in nodes:
             targets: list[str] = []
-            if isinstance(node, ast.Import):
-                targets = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                if node.level:
+            if level < 0:  # import a.b
+                targets = list(names)
+            else:
+                if level:
                     base = package.split(".")
-                    base = base[: len(base) - node.level + 1]
-                    src = ".".join(base + ([node.module] if node.module else []))
+                    base = base[: len(base) - level + 1]
+                    src = ".".join(base + ([module] if module else []))
                 else:
-                    src = node.module or ""
+                    src = module or ""
                 # `from pkg import mod` imports the module pkg.mod; `from mod import name` imports mod
-                targets = [f"{src}.{a.name}" if f"{src}.{a.name}" in known else src for a in node.names]
+                targets = [f"{src}.{a}" if f"{src}.{a}" in known else src for a in names]
             for t in targets:
                 r = _resolve(t, known)
                 if r is not None and r != mod:
-                    edges.append((r, node.lineno))
+                    edges.append((r, lineno))
         graph[mod] = edges
     return graph
 

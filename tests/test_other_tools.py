@@ -128,6 +128,7 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
+@pytest.mark.process
 def test_fmi2_termination_through_the_cli_exits_0_with_the_reason(tmp_path):
     fmu = testfmus.steps_fmu(2)
     (tmp_path / "t.toml").write_text(
@@ -151,6 +152,7 @@ def test_fmi2_discard_without_terminated_fails_saying_the_step_was_refused(tmp_p
     np.testing.assert_allclose(res.signals()["time"].to_numpy(), [0.0, 0.01, 0.02], atol=1e-15)
 
 
+@pytest.mark.process
 def test_pythonfmu_do_step_false_still_fails_with_a_clear_message(tmp_path):
     """pythonfmu answers fmi2Terminated true after a do_step that returned False: still a failure."""
     sys.path.insert(0, str(ROOT / "scenarios" / "thirdparty"))

@@ -43,6 +43,7 @@ def run_json(folder: Path) -> dict:
     return json.loads((folder / "run.json").read_text())
 
 
+@pytest.mark.process
 def test_cli_paced_run_records_timing_and_keeps_the_signals_bit_for_bit(tmp_path: Path) -> None:
     stop, factor = 0.4, 2.0
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
@@ -184,6 +185,7 @@ def test_bad_realtime_settings_are_user_errors() -> None:
         fig5(0.1, rt_priority="yes")
 
 
+@pytest.mark.process
 def test_cli_realtime_factor_must_be_positive(tmp_path: Path) -> None:
     p = subprocess.run([sys.executable, "-m", "cosim.cli", "run", str(FIG5), "--realtime", "0",
                         "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=120)
@@ -200,6 +202,7 @@ def test_rt_priority_outside_a_child_warns_once_and_the_run_goes_on(tmp_path: Pa
     assert run_json(tmp_path / "rt")["rt_priority"].startswith("refused: not asked")
 
 
+@pytest.mark.process
 def test_priority_request_refused_without_privileges_says_what() -> None:
     # as an unprivileged user both requests are refused; the function says so and raises nothing
     drop = "os.setgid(65534); os.setuid(65534)\n" if os.geteuid() == 0 else ""   # root: become nobody

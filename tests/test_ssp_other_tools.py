@@ -192,6 +192,7 @@ def test_missing_default_experiment_uses_fmpy_defaults_with_a_note(tmp_path):
     assert len(res.signals()) == 101
 
 
+@pytest.mark.process
 def test_validate_reports_schema_violations_as_warnings_when_the_system_runs(tmp_path):
     """An attribute the SSD schema does not allow (the import ignores it): exit 0, a warning naming
     the file and line (before: no word)."""
@@ -206,6 +207,7 @@ def test_validate_reports_schema_violations_as_warnings_when_the_system_runs(tmp
     assert p.stdout.startswith("ok: warn.ssp")
 
 
+@pytest.mark.process
 def test_validate_reports_schema_violations_of_ssv_files_and_of_a_toml_system(tmp_path):
     """An attribute the SSV schema does not allow, through a scenario's [system]: a warning with the file."""
     bad_ssv = hand.SSV_TEXT.replace('name="not_a_variable">', 'name="not_a_variable" colour="red">')
@@ -219,6 +221,7 @@ def test_validate_reports_schema_violations_of_ssv_files_and_of_a_toml_system(tm
     assert p.stderr.startswith("warning: ")
 
 
+@pytest.mark.process
 def test_validate_reports_schema_violations_as_errors_when_it_cannot_run(tmp_path):
     """A connection without its required startConnector: exit 2, the schema's error then the import's."""
     ssd = hand.SSD_TEXT.replace('startElement="plant" startConnector="y" endConnector="y_out"/>',

@@ -69,6 +69,7 @@ def test_bad_parameters_are_user_errors() -> None:
         UdpPeer("127.0.0.1:5", on_timeout="skip")
 
 
+@pytest.mark.process
 def test_controller_in_another_process_gives_paper_fig5_bit_for_bit(tmp_path: Path) -> None:
     peer, address = start_peer(f"ctrl.t_on={T_ON}")
     try:
@@ -96,6 +97,7 @@ def scenario_with_missed(tmp_path: Path, address: str, on_timeout: str) -> Path:
     return p
 
 
+@pytest.mark.process
 @pytest.mark.parametrize("on_timeout", ["fail", "hold"])
 def test_peer_killed_mid_run_ends_the_run_as_on_timeout_says(tmp_path: Path, on_timeout: str) -> None:
     peer, address = start_peer(f"ctrl.t_on={T_ON}")
