@@ -32,12 +32,22 @@ def test_controller2x2_fmu_validates(version):
     assert validate_fmu(str(fmus.fmu_path("AdaptiveController2x2", version))) == []
 
 
+#: the control starts here in the short runs (the scenario's 5 s of open loop show nothing more)
+T_ON = 0.3
+
+
+def _short(text: str, stop: float) -> str:
+    """The two-axis scenario's text with control from ``T_ON`` and the run ending at ``stop``."""
+    assert "stop = 40.0" in text and "t_on = 5.0" in text
+    return text.replace("stop = 40.0", f"stop = {stop}").replace("t_on = 5.0", f"t_on = {T_ON}")
+
+
 def test_fmi2_and_fmi3_controllers_agree_bit_for_bit(tmp_path):
     frames = []
     for v in (2, 3):
         d = tmp_path / f"v{v}"
         d.mkdir()
-        text = (SCEN / "two_axis_coupled_fmu.toml").read_text().replace("stop = 40.0", "stop = 5.5")
+        text = _short((SCEN / "two_axis_coupled_fmu.toml").read_text(), stop=0.8)
         old = ('fmu = "AdaptiveController2x2"   # the coupled law as an FMI 2.0 Co-Simulation FMU\n'
                "fmi_version = 2")
         assert old in text
@@ -47,7 +57,7 @@ def test_fmi2_and_fmi3_controllers_agree_bit_for_bit(tmp_path):
         res = run_scenario(load_scenario(toml), d / "run")
         assert res.status == "ok", res.message
         frames.append(pd.read_parquet(d / "run" / "signals.parquet"))
-    assert frames[0]["u_x"].abs().max() > 1.0          # control is on from 5 s
+    assert frames[0]["u_x"].abs().max() > 1.0          # control is on from T_ON
     pd.testing.assert_frame_equal(frames[0], frames[1], check_exact=True)
 
 
@@ -91,7 +101,7 @@ def test_controller2x2_fmu_in_the_two_axis_loop_matches_the_python_block(tmp_pat
 
 def test_two_axis_fmu_loop_exports_to_ssp_and_runs_back_bit_for_bit(tmp_path, capsys):
     toml = tmp_path / "loop.toml"
-    toml.write_text((SCEN / "two_axis_coupled_fmu.toml").read_text().replace("stop = 40.0", "stop = 5.3"))
+    toml.write_text(_short((SCEN / "two_axis_coupled_fmu.toml").read_text(), stop=0.6))
     assert main(["export-ssp", str(toml), str(tmp_path / "loop.ssp")]) == 0
     out = capsys.readouterr()
     assert "left out" not in out.err, out.err

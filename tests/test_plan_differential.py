@@ -163,7 +163,12 @@ def test_generator_covers_every_feature():
     assert want <= seen, want - seen
 
 
-@pytest.mark.parametrize("first", range(0, SEEDS, BATCH))
+#: the fast tier runs the first FAST_SEEDS systems; `make test` all SEEDS
+FAST_SEEDS = 50
+
+
+@pytest.mark.parametrize("first", [pytest.param(f, marks=[pytest.mark.slow] if f >= FAST_SEEDS else [])
+                                   for f in range(0, SEEDS, BATCH)])
 def test_python_and_native_backends_agree_bit_for_bit(first, tmp_path):
     failures = []
     for seed in range(first, first + BATCH):
