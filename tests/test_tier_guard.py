@@ -1,4 +1,6 @@
-"""The fast tier's guard (tests/tier_guard.py): every way a test can start a Python process is caught.
+"""The test process itself: the fast tier's guard (tests/tier_guard.py) catches every way a test can
+start a Python process, and an in-process sweep leaves no thread and no fork server behind
+(tests/conftest.py).
 
 A small test file runs under ``COSIM_TEST_TIER=fast`` in pytest's own ``pytester`` (in this
 process). This test is marked ``process`` because its allowed cases do start processes: under the
@@ -7,7 +9,10 @@ guard of an outer fast tier they would be refused too.
 
 from __future__ import annotations
 
+import threading
+
 import pytest
+from faults import open_loop, write_toml
 
 pytest_plugins = ["pytester"]
 
@@ -98,3 +103,28 @@ def _outcomes(lines: list[str]) -> dict[str, str]:
             name = rest.split(" ")[0].split("::")[-1]
             out[name] = "passed" if word == "PASSED" and out.get(name) != "failed" else "failed"
     return out
+
+
+@pytest.mark.process
+def test_an_in_process_sweep_leaves_one_thread_and_later_runs_fork_no_server(tmp_path):
+    """tqdm starts a monitor thread for every bar, even a disabled one (the sweep's, progress=False).
+
+    A second thread makes the engine isolate later runs through a fork server, which then lives in
+    this thread until the interpreter exits (CI's "ResourceWarning: subprocess ... is still
+    running").  tests/conftest.py turns the monitor off: after the sweep this process runs one
+    thread, and a run forks directly and leaves nothing.
+    """
+    import cosim
+    from cosim.engine.process import isolate
+    from cosim.study.sweep import Sweep, run_sweep
+
+    write_toml(open_loop(0.01), tmp_path / "base.toml")
+    d = {"base": "base.toml", "name": "tiny", "grid": {"dist.a_1": [1.0]}}
+    table = run_sweep(Sweep.from_dict(d, source=str(tmp_path / "tiny.toml"), root=tmp_path), tmp_path / "out",
+                      workers=1, progress=False, report=False)
+    assert list(table["status"]) == ["ok"], table
+    assert threading.active_count() == 1, [t.name for t in threading.enumerate()]
+    assert isolate.default_mode() == "direct"
+    res = cosim.simulate(cosim.load_scenario(tmp_path / "base.toml"), out_dir=tmp_path / "run")
+    assert res.status == "ok", res.message
+    assert getattr(isolate._SERVERS, "server", None) is None
