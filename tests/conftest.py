@@ -165,14 +165,11 @@ def _live_children() -> list[str]:
     return out
 
 
-@pytest.hookimpl(trylast=True)
-def pytest_sessionfinish(session, exitstatus):
-    """Stop the fork server a run may have left in this thread; fail the session on any other leftover.
-
-    (In a pytest-xdist controller the children are the workers, which run no test: not checked.)
-    """
-    if getattr(session.config.option, "numprocesses", None) and not hasattr(session.config, "workerinput"):
-        return
+@pytest.fixture(scope="session", autouse=True)
+def _no_process_left_behind():
+    """After the session's last test: stop the fork server a run may have left in this thread, and
+    fail (an error at that test's teardown, also under pytest-xdist) on any other live child."""
+    yield
     isolate = sys.modules.get("cosim.engine.process.isolate")
     server = getattr(getattr(isolate, "_SERVERS", None), "server", None)
     if server is not None:
@@ -180,7 +177,5 @@ def pytest_sessionfinish(session, exitstatus):
         isolate._SERVERS.server = None
     left = _live_children()
     if left:
-        session.config.get_terminal_writer().line(
-            "\nprocesses left behind by the tests (no process may outlive its test):\n  " + "\n  ".join(left),
-            red=True)
-        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+        pytest.fail("processes left behind by the tests (no process may outlive its test):\n  "
+                    + "\n  ".join(left), pytrace=False)
