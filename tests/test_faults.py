@@ -242,11 +242,12 @@ def test_5_child_dies_with_its_parent_and_the_folder_is_recovered_by_report(tmp_
 def test_5_timeout_ends_a_hung_run_with_its_rows(tmp_path, faulty):
     out = tmp_path / "out"
     scen = write_toml(faulty_scenario(faulty, 1, 0.3), tmp_path / "hang.toml")
-    # the timeout counts the child's start too (imports: seconds, tens of seconds on a loaded machine)
-    res = run_cli("run", str(scen), "--out", str(out), "--no-progress", "--timeout", "90")
+    # the timeout counts the child's start too: the child is forked warm (issue 22) and reaches the
+    # hang at t = 0.3 s within about 3 s at load 4 here; 20 s leaves margin (it was 90 s, all waited)
+    res = run_cli("run", str(scen), "--out", str(out), "--no-progress", "--timeout", "20")
     assert res.returncode == 1, res.stderr
     _no_traceback(res.stderr)
-    assert "simulation timed out: timed out after 90 s at t ≈ 0.3 s" in res.stderr
+    assert "simulation timed out: timed out after 20 s at t ≈ 0.3 s" in res.stderr
     doc = _status(out)
     assert doc["status"] == "timed out"
     assert len(_times(out)) == round(0.3 / H) + 1
@@ -282,11 +283,12 @@ def test_sweep_hanging_and_crashing_runs_fail_only_themselves(tmp_path, faulty):
 
     base = faulty_scenario(faulty, 0, 0.05, stop=0.2)
     write_toml(base, tmp_path / "base.toml")
-    d = {"base": "base.toml", "name": "faults", "timeout": 40, "grid": {"plant.mode": [0, 1, 2]}}
+    # the runs are forked from a warm server: the hang is reached within seconds even when loaded
+    d = {"base": "base.toml", "name": "faults", "timeout": 20, "grid": {"plant.mode": [0, 1, 2]}}
     sweep = Sweep.from_dict(d, source=str(tmp_path / "faults.toml"), root=tmp_path)
     table = run_sweep(sweep, tmp_path / "out", workers=2, progress=False, report=False)
     assert list(table["status"]) == ["ok", "failed", "failed"], table[["status", "message"]]
-    assert "timed out after 40 s" in table.loc[1, "message"]
+    assert "timed out after 20 s" in table.loc[1, "message"]
     assert "SIGSEGV" in table.loc[2, "message"] and "'plant'" in table.loc[2, "message"]
     run = tmp_path / "out" / table.loc[1, "run_dir"]
     assert _status(run)["status"] == "timed out"
@@ -309,14 +311,14 @@ def test_paper_hanging_and_crashing_runs_fail_only_themselves(tmp_path, faulty):
     sdir = tmp_path / "scenarios"
     sdir.mkdir()
     hang = faulty_scenario(faulty, 1, 0.05, stop=0.2)
-    hang["run"]["timeout"] = 120  # counts the child's start (tens of seconds on a loaded machine)
+    hang["run"]["timeout"] = 30  # counts the child's start (forked warm: seconds even when loaded)
     write_toml(hang, sdir / "hangs.toml")
     write_toml(faulty_scenario(faulty, 2, 0.05, stop=0.2), sdir / "crashes.toml")
     write_toml(open_loop(0.05), sdir / "fine.toml")
     runs, _ = run_paper(tmp_path / "out", workers=2, names=["hangs", "crashes", "fine"], scenario_dir=sdir)
     by = {r.name: r for r in runs}
     assert by["fine"].status == "ok"
-    assert by["hangs"].status == "timed out" and "timed out after 120 s" in by["hangs"].message
+    assert by["hangs"].status == "timed out" and "timed out after 30 s" in by["hangs"].message
     assert by["crashes"].status == "crashed" and "SIGSEGV" in by["crashes"].message
     assert len(_times(tmp_path / "out" / "runs" / "hangs")) == round(0.05 / H) + 1
 
