@@ -7,18 +7,17 @@ mark it, so the tier stays in-process and fast.
 
 from __future__ import annotations
 
-import os
-import sys
-from pathlib import Path
-
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.fmi2 import defaultCallbacks as _fmi2_defaults
 from fmpy.fmi3 import FMU3Slave
 
-# the guard of the fast tier: its hooks, registered by being names of this conftest
+# the guard of the fast tier and the session's hygiene: hooks and a fixture, registered by being
+# names of this conftest
 from tier_guard import (  # noqa: F401
+    _no_process_left_behind,
+    pytest_configure,
     pytest_runtest_call,
     pytest_runtest_makereport,
     pytest_runtest_setup,
@@ -125,57 +124,3 @@ def built_fmus():
     from cosim.fmus.build import target_path, targets
 
     return {t: target_path(*t) for t in targets()}
-
-
-# --- one thread, and no process left behind ----------------------------------------------------------
-
-
-def pytest_configure(config):
-    """No tqdm monitor thread in the test process (tqdm starts one for every bar, even a disabled one).
-
-    With a second thread alive, ``cosim.engine.process.isolate.default_mode`` isolates runs through
-    a fork server instead of forking directly (a thread could hold a lock at the fork): after the
-    first in-process sweep every later in-process run would take the other path, and the server
-    of the main thread would live until the interpreter exits (CI's ``ResourceWarning: subprocess
-    ... is still running`` and unclosed FileIO).  Tests then run as one-threaded user code does.
-    """
-    import tqdm
-
-    tqdm.tqdm.monitor_interval = 0
-
-
-#: helpers that live as long as this process by design (multiprocessing's, ended by our exit)
-_HELPERS = ("multiprocessing.resource_tracker", "multiprocessing.forkserver")
-
-
-def _live_children() -> list[str]:
-    """``pid cmdline`` of each running (not zombie) child of this process, from /proc (helpers not)."""
-    me, out = os.getpid(), []
-    for p in Path("/proc").iterdir():
-        if not p.name.isdigit():
-            continue
-        try:
-            stat = (p / "stat").read_text().rsplit(")", 1)[1].split()
-            if int(stat[1]) == me and stat[0] != "Z":
-                cmd = (p / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-                if not any(h in cmd for h in _HELPERS):
-                    out.append(f"{p.name} {cmd}")
-        except (OSError, ValueError, IndexError):
-            continue  # ended while we looked
-    return out
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _no_process_left_behind():
-    """After the session's last test: stop the fork server a run may have left in this thread, and
-    fail (an error at that test's teardown, also under pytest-xdist) on any other live child."""
-    yield
-    isolate = sys.modules.get("cosim.engine.process.isolate")
-    server = getattr(getattr(isolate, "_SERVERS", None), "server", None)
-    if server is not None:
-        server.stop()
-        isolate._SERVERS.server = None
-    left = _live_children()
-    if left:
-        pytest.fail("processes left behind by the tests (no process may outlive its test):\n  "
-                    + "\n  ".join(left), pytrace=False)

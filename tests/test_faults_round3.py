@@ -18,7 +18,6 @@ import numpy as np
 import pandas as pd
 import pytest
 from faults import H, cosim, env, faulty_fmu, faulty_scenario, open_loop, run_cli, wait_for, write_toml
-
 from test_faults import _no_traceback, _stop  # the campaign's own helpers (issue 13)
 from test_faults import _status as _doc
 

@@ -235,7 +235,7 @@ def test_percentiles_of_a_histogram_against_numpy() -> None:
         assert got[f"p{p:g}"] == pytest.approx(np.percentile(x, p, method="inverted_cdf"), abs=1e-9)
 
 
-@pytest.mark.slow  # the report (pandas tables, matplotlib figures) is tested in the slow tier, as test_report.py
+@pytest.mark.slow  # the report (pandas, matplotlib figures) is in the slow tier, as in test_report.py
 def test_report_of_a_paced_run_has_the_timing_table_and_histogram(tmp_path: Path) -> None:
     from cosim.study.report import write_report
 

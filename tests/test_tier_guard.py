@@ -9,7 +9,10 @@ guard of an outer fast tier they would be refused too.
 
 from __future__ import annotations
 
+import os
+import signal
 import threading
+from pathlib import Path
 
 import pytest
 from faults import open_loop, write_toml
@@ -106,25 +109,77 @@ def _outcomes(lines: list[str]) -> dict[str, str]:
 
 
 @pytest.mark.process
-def test_an_in_process_sweep_leaves_one_thread_and_later_runs_fork_no_server(tmp_path):
+def test_an_in_process_sweep_starts_no_thread(tmp_path):
     """tqdm starts a monitor thread for every bar, even a disabled one (the sweep's, progress=False).
 
-    A second thread makes the engine isolate later runs through a fork server, which then lives in
-    this thread until the interpreter exits (CI's "ResourceWarning: subprocess ... is still
-    running").  tests/conftest.py turns the monitor off: after the sweep this process runs one
-    thread, and a run forks directly and leaves nothing.
+    A second thread makes the engine isolate every later run of this process through a fork server
+    (``isolate.default_mode``): the suite's runs would depend on the order of its tests.  The
+    session turns the monitor off (tests/tier_guard.py, ``pytest_configure``).
     """
-    import cosim
-    from cosim.engine.process import isolate
     from cosim.study.sweep import Sweep, run_sweep
 
+    before = {t.name for t in threading.enumerate()}
     write_toml(open_loop(0.01), tmp_path / "base.toml")
     d = {"base": "base.toml", "name": "tiny", "grid": {"dist.a_1": [1.0]}}
     table = run_sweep(Sweep.from_dict(d, source=str(tmp_path / "tiny.toml"), root=tmp_path), tmp_path / "out",
                       workers=1, progress=False, report=False)
     assert list(table["status"]) == ["ok"], table
-    assert threading.active_count() == 1, [t.name for t in threading.enumerate()]
-    assert isolate.default_mode() == "direct"
-    res = cosim.simulate(cosim.load_scenario(tmp_path / "base.toml"), out_dir=tmp_path / "run")
+    assert {t.name for t in threading.enumerate()} - before == set()
+
+
+LEFTOVERS = '''
+import os
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import cosim
+from faults import open_loop, write_toml
+
+
+def test_a_run_beside_a_thread_uses_a_fork_server(tmp_path):
+    # as after a Dask client: another thread is alive, so the run goes through a fork server that
+    # this thread keeps (CI's "ResourceWarning: subprocess ... is still running" at exit)
+    stop = threading.Event()
+    threading.Thread(target=stop.wait, daemon=True).start()
+    write_toml(open_loop(0.01), tmp_path / "s.toml")
+    res = cosim.simulate(cosim.load_scenario(tmp_path / "s.toml"), out_dir=tmp_path / "run")
+    stop.set()
     assert res.status == "ok", res.message
-    assert getattr(isolate._SERVERS, "server", None) is None
+    from cosim.engine.process import isolate
+    Path(os.environ["SERVER_PID"]).write_text(str(isolate._SERVERS.server.proc.pid))
+
+
+def test_leaves_a_process():
+    p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    Path(os.environ["LEFT_PID"]).write_text(str(p.pid))
+'''
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return (Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]) != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.process
+def test_the_session_stops_the_fork_server_and_fails_on_a_leftover(pytester, monkeypatch, tmp_path):
+    pytester.makeconftest("from tier_guard import *  # noqa: F403\n")
+    pytester.makepyfile(test_left=LEFTOVERS)
+    monkeypatch.setenv("SERVER_PID", str(tmp_path / "server"))
+    monkeypatch.setenv("LEFT_PID", str(tmp_path / "left"))
+    here = str(Path(__file__).resolve().parent)  # tier_guard and faults, for the session in a subprocess
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(p for p in (here, os.environ.get("PYTHONPATH")) if p))
+    res = pytester.runpytest_subprocess("-q", "-p", "no:cacheprovider", "-p", "no:xdist")
+    left = int((tmp_path / "left").read_text())
+    try:
+        out = res.stdout.str()
+        assert "2 passed, 1 error" in out, out
+        assert "processes left behind by the tests" in out and f"{left} " in out, out
+        server = int((tmp_path / "server").read_text())
+        assert not _alive(server), "the fork server outlived the session"
+        assert "--server" not in out.split("processes left behind")[1]  # stopped, not reported
+    finally:
+        os.kill(left, signal.SIGKILL)
