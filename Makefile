@@ -35,12 +35,15 @@ browser:
 	  && apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver \
 	  >/dev/null; } || echo "make: chromium/chromium-driver not installed; the headless-browser test will skip"
 
+# pytest-xdist: TEST_JOBS workers (auto: one per core), each test file on one worker (its module
+# fixtures run once); TEST_JOBS=0 runs in this process.  Measured in pyproject.toml's test extra.
+TEST_JOBS ?= auto
 test: fmus browser
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
-# every module's unit tests, in this process (tests/conftest.py refuses process starts here)
+# every module's unit tests, in process (tests/tier_guard.py refuses process starts here)
 test-fast: fmus
-	COSIM_TEST_TIER=fast $(BIN)/python -m pytest -q -m "not slow and not process and not browser"
+	COSIM_TEST_TIER=fast $(BIN)/python -m pytest -q -n $(TEST_JOBS) -m "not slow and not process and not browser"
 
 DOCS_STAMP := $(VENV)/.docs-installed
 $(DOCS_STAMP): $(STAMP)
