@@ -183,9 +183,14 @@ def test_algebraic_loop_broken_by_delay(tmp_path):
     np.testing.assert_array_equal(x, 1.0 - 0.5 ** np.arange(1, len(x) + 1))
 
 
-def test_archive_refused_before_extraction(bad_dir):
+def test_archive_refused_before_extraction(bad_dir, tmp_path, monkeypatch):
     """Nothing is unpacked or loaded from an unsafe archive: no cosim_fmu_* folder appears."""
-    tmp = Path(tempfile.gettempdir())
+    # a temporary folder of this test's own: other tests' runs (pytest-xdist) come and go in /tmp
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    assert Path(tempfile.gettempdir()) == tmp
     before = set(tmp.glob("cosim_fmu_*"))
     for name, text in (
         ("traversal.fmu", "'../evil.txt' is a path leaving the archive"),
