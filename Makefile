@@ -41,9 +41,10 @@ TEST_JOBS ?= auto
 test: fmus browser
 	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
-# every module's unit tests, in process (tests/tier_guard.py refuses process starts here)
+# every module's unit tests, in this one process (tests/tier_guard.py refuses process starts here;
+# 2 workers gave no gain: 24-29 s against 28-30 s, at 1.3-1.6x the CPU)
 test-fast: fmus
-	COSIM_TEST_TIER=fast $(BIN)/python -m pytest -q -n $(TEST_JOBS) -m "not slow and not process and not browser"
+	COSIM_TEST_TIER=fast $(BIN)/python -m pytest -q -m "not slow and not process and not browser"
 
 DOCS_STAMP := $(VENV)/.docs-installed
 $(DOCS_STAMP): $(STAMP)
