@@ -84,32 +84,29 @@ def _in_process_only(item: pytest.Item):
 _REFUSED = pytest.StashKey[list]()
 
 
-def _guarded(item: pytest.Item) -> bool:
-    return os.environ.get("COSIM_TEST_TIER") == "fast" and not item.get_closest_marker("process")
+def _guarded(item: pytest.Item):
+    """The guard for a phase of ``item``: in the fast tier unless it is marked ``process``."""
+    if os.environ.get("COSIM_TEST_TIER") == "fast" and not item.get_closest_marker("process"):
+        return _in_process_only(item)
+    return contextlib.nullcontext()
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_setup(item):
     """In ``make test-fast``, a test not marked ``process`` may start no Python process (fixtures too)."""
-    if not _guarded(item):
-        return (yield)
-    with _in_process_only(item):
+    with _guarded(item):
         return (yield)
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_call(item):
-    if not _guarded(item):
-        return (yield)
-    with _in_process_only(item):
+    with _guarded(item):
         return (yield)
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_teardown(item, nextitem):
-    if not _guarded(item):
-        return (yield)
-    with _in_process_only(item):
+    with _guarded(item):
         return (yield)
 
 
