@@ -35,10 +35,14 @@ browser:
 	  && apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver \
 	  >/dev/null; } || echo "make: chromium/chromium-driver not installed; the headless-browser test will skip"
 
+# pytest-xdist: TEST_JOBS workers (auto: one per core), each test file on one worker (its module
+# fixtures run once); TEST_JOBS=0 runs in this process.  Measured in pyproject.toml's test extra.
+TEST_JOBS ?= auto
 test: fmus browser
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_JOBS) --dist loadfile
 
-# every module's unit tests, in this process (tests/conftest.py refuses process starts here)
+# every module's unit tests, in this one process (tests/tier_guard.py refuses process starts here;
+# 2 workers gave no gain: 24-29 s against 28-30 s, at 1.3-1.6x the CPU)
 test-fast: fmus
 	COSIM_TEST_TIER=fast $(BIN)/python -m pytest -q -m "not slow and not process and not browser"
 

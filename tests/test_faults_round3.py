@@ -21,6 +21,9 @@ from faults import H, cosim, env, faulty_fmu, faulty_scenario, open_loop, run_cl
 from test_faults import _no_traceback, _stop  # the campaign's own helpers (issue 13)
 from test_faults import _status as _doc
 
+# every test here runs the CLI as a user would (exit codes, messages, signals)
+pytestmark = pytest.mark.process
+
 
 @pytest.fixture(scope="module")
 def faulty(tmp_path_factory) -> Path:
