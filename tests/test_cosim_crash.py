@@ -301,3 +301,57 @@ def test_paper_run_that_crashes_is_recovered_and_the_others_complete(tmp_path, c
     df = pd.read_parquet(tmp_path / "out" / "runs" / "crashes" / "signals.parquet")
     assert len(df) == round(0.02 / H) + 1
     assert "crashes" in html.read_text()
+
+
+def test_an_interrupt_landing_after_a_chunk_keeps_steps_and_rows_together(tmp_path, monkeypatch):
+    """Ctrl-C landing right after a chunk of steps returned (before the loop counted its steps).
+
+    Seen under load in test_sigint_keeps_results_status_interrupted[group]: run.json said 16384
+    steps over 32384 recorded rows, because the chunk's rows and its steps were two attributes and
+    the interrupt fell between them.  Here the interrupt is raised at that exact point (the clock
+    read that follows every chunk), in a real run of real FMUs; the C loop and the recorder are real.
+    """
+    from cosim.engine import run as engine_run
+
+    real_time = time
+    state = {"chunks": 0, "armed": False}
+    real_make_plan = engine_run.make_plan
+
+    def make_plan(system, recorder):
+        plan, note = real_make_plan(system, recorder)
+        bind = plan.bind
+
+        def bind_and_count():
+            bind()
+            steps = plan.run_steps
+
+            def run_steps(n0, n1, r):
+                r = steps(n0, n1, r)
+                state["chunks"] += 1
+                state["armed"] = state["chunks"] == 6   # after the first flush: rows 16000, steps 16384
+                return r
+
+            plan.run_steps = run_steps
+
+        plan.bind = bind_and_count
+        return plan, note
+
+    class Clock:
+        def perf_counter(self):
+            if state["armed"]:
+                state["armed"] = False
+                raise KeyboardInterrupt
+            return real_time.perf_counter()
+
+        def __getattr__(self, name):
+            return getattr(real_time, name)
+
+    monkeypatch.setattr(engine_run, "make_plan", make_plan)
+    monkeypatch.setattr(engine_run, "time", Clock())
+    res = engine_run.run_scenario(Scenario.from_dict(open_loop(5.0)), out_dir=tmp_path / "out")
+    assert state["chunks"] == 6 and res.status == "interrupted", (state, res.message)
+    doc = json.loads((tmp_path / "out" / "run.json").read_text())
+    df = pd.read_parquet(tmp_path / "out" / "signals.parquet")
+    assert len(df) > 16384   # the interrupted chunk's rows are kept
+    assert len(df) in (doc["steps"], doc["steps"] + 1), (len(df), doc["steps"])
+    np.testing.assert_allclose(df.time.values, np.arange(len(df)) * H, rtol=0, atol=1e-9)

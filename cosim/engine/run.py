@@ -166,13 +166,31 @@ class _Loop:
     """Where the chunk loop is: the step reached, the rows in the recorder's buffer, the loop's time."""
 
     def __init__(self) -> None:
-        self.n_done = 0
-        self.r = 0  # rows in the recorder's buffer, not yet flushed
+        # (steps done, rows in the recorder's buffer not yet flushed) in ONE attribute: a Ctrl-C lands
+        # between two bytecodes, and with two attributes it could land after a chunk's rows were counted
+        # and before its steps were (run.json said 16384 steps over 32384 rows)
+        self.at = (0, 0)
         self.rt_priority = ""  # [run] rt_priority: what the OS granted or refused
         self.loop_time = 0.0  # inside the compiled loop only: the per-step cost, without loading or compiling
         self.c0: float | None = None  # when the running chunk of steps started
         self.first: float | None = None  # when the first step started (perf_counter): set-up ends
         self.last: float | None = None  # when the loop ended: the teardown starts
+
+    @property
+    def n_done(self) -> int:
+        return self.at[0]
+
+    @n_done.setter
+    def n_done(self, n: int) -> None:
+        self.at = (n, self.at[1])
+
+    @property
+    def r(self) -> int:
+        return self.at[1]
+
+    @r.setter
+    def r(self, r: int) -> None:
+        self.at = (self.at[0], r)
 
 
 def _simulate(system: System, out: Path, progress: bool, context: dict[str, Any],
@@ -305,7 +323,7 @@ def _run_loop(system: System, plan: Plan, recorder: Recorder, loop: _Loop, progr
             loop.c0 = time.perf_counter()
             if loop.first is None:
                 loop.first = loop.c0
-            loop.r = plan.run_steps(n, n1, loop.r)
+            loop.at = (n1, plan.run_steps(n, n1, loop.r))   # rows and steps of the chunk at once
             dt = time.perf_counter() - loop.c0
             loop.c0 = None
             loop.loop_time += dt
@@ -315,7 +333,7 @@ def _run_loop(system: System, plan: Plan, recorder: Recorder, loop: _Loop, progr
                 chunk = min(most, 2 * chunk)
             if bar is not None:
                 bar.update(t0 + n1 * h)
-            n = loop.n_done = n1
+            n = n1
             if loop.r >= cap or (loop.r and recorder.due()):
                 recorder.flush(loop.r)
                 loop.r = 0
@@ -332,8 +350,7 @@ def _ended_by(exc: BaseException, system: System, plan: Plan, loop: _Loop) -> tu
     also ``SystemExit`` from a block or a ``BaseException`` of its own.
     """
     run = system.scenario.run
-    loop.r = getattr(exc, "cosim_rows", loop.r)
-    loop.n_done = getattr(exc, "cosim_step", loop.n_done)
+    loop.at = (getattr(exc, "cosim_step", loop.n_done), getattr(exc, "cosim_rows", loop.r))
     t = run["start"] + loop.n_done * run["step"]
     if isinstance(exc, Terminated):  # the model ended the run (terminateSimulation): a normal end, rows kept
         if loop.c0 is not None:  # the chunk the model ended counts as loop time
