@@ -109,20 +109,26 @@ def _outcomes(lines: list[str]) -> dict[str, str]:
 
 
 @pytest.mark.process
-def test_an_in_process_sweep_starts_no_thread(tmp_path):
+@pytest.mark.parametrize("progress", [False, True])
+def test_an_in_process_sweep_starts_no_thread(tmp_path, monkeypatch, progress):
     """tqdm starts a monitor thread for every bar, even a disabled one (the sweep's, progress=False).
 
     A second thread makes the engine isolate every later run of this process through a fork server
-    (``isolate.default_mode``): the suite's runs would depend on the order of its tests.  The
-    session turns the monitor off (tests/tier_guard.py, ``pytest_configure``).
+    (``isolate.default_mode``): the suite's runs, and a user's notebook, would depend on whether a
+    sweep ran first.  The engine's bars turn the monitor off (``progress.tqdm_class``); the test
+    puts tqdm's default back first (the session turns it off too, tests/tier_guard.py).
     """
+    import tqdm
+
     from cosim.study.sweep import Sweep, run_sweep
+
+    monkeypatch.setattr(tqdm.tqdm, "monitor_interval", 10)
 
     before = {t.name for t in threading.enumerate()}
     write_toml(open_loop(0.01), tmp_path / "base.toml")
     d = {"base": "base.toml", "name": "tiny", "grid": {"dist.a_1": [1.0]}}
     table = run_sweep(Sweep.from_dict(d, source=str(tmp_path / "tiny.toml"), root=tmp_path), tmp_path / "out",
-                      workers=1, progress=False, report=False)
+                      workers=1, progress=progress, report=False)
     assert list(table["status"]) == ["ok"], table
     assert {t.name for t in threading.enumerate()} - before == set()
 

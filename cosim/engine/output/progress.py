@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import IO
+from typing import IO, Any
 
 
 class SimProgress:
@@ -22,9 +22,7 @@ class SimProgress:
         self.next_tenth = 1
         self.bar = None
         if self.stream.isatty():
-            from tqdm import tqdm  # noqa: PLC0415
-
-            self.bar = tqdm(total=t1 - t0, unit="s", unit_scale=False, leave=False, file=self.stream,
+            self.bar = tqdm_class()(total=t1 - t0, unit="s", unit_scale=False, leave=False, file=self.stream,
                             bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s simulated "
                             "[{elapsed}<{remaining}, {rate_fmt}]", desc=name)
 
@@ -47,3 +45,20 @@ class SimProgress:
         """Close the progress bar (if one is shown)."""
         if self.bar is not None:
             self.bar.close()
+
+
+def tqdm_class(auto: bool = False) -> Any:
+    """tqdm's bar class (``tqdm.auto``'s with ``auto``: a widget in a notebook), without its monitor thread.
+
+    tqdm starts a monitor thread with its first bar, even a disabled one, and that thread outlives the
+    bar: a process with a second thread isolates its later runs through a fork server instead of a
+    direct fork (:func:`cosim.engine.process.isolate.default_mode`), which then lives until exit.
+    """
+    import tqdm  # noqa: PLC0415 - only where a bar is drawn
+
+    tqdm.tqdm.monitor_interval = 0
+    if auto:
+        from tqdm.auto import tqdm as bar  # noqa: PLC0415
+
+        return bar
+    return tqdm.tqdm

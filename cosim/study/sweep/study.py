@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from cosim.engine.errors import UserError
 from cosim.engine.output import runfolder
+from cosim.engine.output.progress import tqdm_class
 from cosim.engine.process import isolate
 from cosim.study.sweep.execute import PRELOAD, execute_run, read_result, robustness_task
 from cosim.study.sweep.expand import RunSpec, expand
@@ -289,7 +290,8 @@ def _add_robustness(
 ) -> None:
     """Robustness figures for the finished runs whose markers do not hold them yet (Dask tasks)."""
     from dask.distributed import as_completed
-    from tqdm.auto import tqdm
+
+    tqdm = tqdm_class(auto=True)
 
     todo = sorted(k for k, r in results.items() if r.get("status") == "ok" and "robustness" not in r)
     if not todo:
@@ -326,9 +328,7 @@ class _NoBar:
 def _bar_class(progress: bool) -> Any:
     if not progress:
         return _NoBar
-    from tqdm.auto import tqdm  # noqa: PLC0415
-
-    return tqdm
+    return tqdm_class(auto=True)
 
 
 def _column(values: list[Any]) -> pd.Series:
