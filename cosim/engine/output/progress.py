@@ -53,6 +53,11 @@ def tqdm_class(auto: bool = False) -> Any:
     tqdm starts a monitor thread with its first bar, even a disabled one, and that thread outlives the
     bar: a process with a second thread isolates its later runs through a fork server instead of a
     direct fork (:func:`cosim.engine.process.isolate.default_mode`), which then lives until exit.
+
+    Parameters
+    ----------
+    auto
+        ``tqdm.auto``'s class (a notebook widget where one can be drawn) instead of the terminal's.
     """
     import tqdm  # noqa: PLC0415 - only where a bar is drawn
 
