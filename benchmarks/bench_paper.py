@@ -118,7 +118,9 @@ def master_us_per_step(d: dict[str, Any], steps: int, repeats: int = 3) -> float
     """
     h = float(d["run"]["step"])
     start = float(d["run"].get("start", 0.0))
-    run_dict(variant(d, stop=start + min(steps, 100) * h))
+    # at least one recording interval: a run shorter than its record_every is refused
+    warm = min(steps, max(100, int(d["run"].get("record_every", 1))))
+    run_dict(variant(d, stop=start + warm * h))
     short = variant(d, stop=start + steps * h)
     long = variant(d, stop=start + 2 * steps * h)
     diffs = []
