@@ -155,9 +155,7 @@ def entry() -> None:
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
-        except BrokenPipeError:  # the reader went away (`cosim inspect X | head`)
-            pass
-        except (OSError, ValueError):
+        except (OSError, ValueError):  # e.g. the reader went away (`cosim inspect X | head`)
             pass
     os._exit(code)
 
