@@ -25,7 +25,7 @@ from faults import alive, descendants
 import cosim
 from cosim.engine.model.scenario import Scenario, load_scenario
 from cosim.engine.output import runfolder
-from cosim.engine.output.live import StreamFollower, is_live, live_table
+from cosim.engine.output.live import StreamFollower, is_live, read_table
 from cosim.engine.output.recorder import Recorder
 from cosim.engine.run import run_scenario
 
@@ -111,7 +111,9 @@ def test_read_signals_recovers_a_folder_a_dead_run_left_running(tmp_path: Path) 
 
 def test_paced_run_with_a_long_step_flushes_while_it_goes(tmp_path: Path) -> None:
     """h = 10 ms, paced: without a wall-time bound on its chunks the loop ran all 250 steps in one call and
-    flushed only at the end, so a reader saw nothing until then."""
+    flushed only at the end, so a reader saw nothing until then.  The rows a reader sees never go back:
+    reading the stream directly (``live_table``) at the instant the run hands over to signals.parquet
+    found no stream and gave 0 rows (a CI run saw ``[..., 125, 125, 0]``)."""
     sc = Scenario.from_dict({
         "run": {"name": "slow_steps", "stop": 2.5, "step": 0.01, "realtime": 1.0},
         "components": {"dist": {"fmu": "Disturbance", "parameters": {"a_1": 1.0, "omega_1": 3.0}}},
@@ -123,9 +125,8 @@ def test_paced_run_with_a_long_step_flushes_while_it_goes(tmp_path: Path) -> Non
 
     def watch() -> None:
         while not done.is_set():
-            if is_live(out):
-                table = live_table(out)
-                seen.append(table.num_rows if table is not None else 0)
+            if is_live(out):   # read as cosim.read_signals does: the stream, or the finished file
+                seen.append(read_table(out)[0].num_rows)
             time.sleep(0.1)
 
     reader = threading.Thread(target=watch)
