@@ -74,3 +74,31 @@ def test_a_run_asks_git_once_in_the_parent_not_in_its_child(tmp_path):
     assert {int(c.split()[0]) for c in calls} == {proc.pid}  # the CLI's own, none of the child's
     doc = json.loads((tmp_path / "run" / "run.json").read_text())
     assert len(doc["project"]["git_commit"]) == 40 and isinstance(doc["project"]["git_dirty"], bool)
+
+
+_TWO_RUNS = f"""
+import os, sys, pathlib, cosim
+sc = cosim.load_scenario({str(SCENARIO)!r}).set("run.stop", 0.01)
+for k in range(2):
+    cosim.simulate(sc, out_dir=os.path.join(sys.argv[1], str(k)), progress=False)
+# a child this script has not reaped (a zombie included) shows in /proc with this PPid
+mine = [p for p in os.listdir("/proc") if p.isdigit() and p != str(os.getpid())
+        and pathlib.Path(f"/proc/{{p}}/stat").read_text().rsplit(")", 1)[1].split()[1] == str(os.getpid())]
+print(len(mine))
+"""
+
+
+@pytest.mark.process
+@pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(),
+                    reason="needs a git checkout")
+def test_a_second_run_in_one_script_rereads_git_and_reaps_it(tmp_path):
+    """Each ``cosim.simulate`` reads the commit afresh (the checkout may have changed between two runs
+    of a notebook).  ``provenance`` was also cached by ``functools.cache``: from the second run on, the two
+    ``git`` processes started for it were never read nor reaped (zombies, and ``ResourceWarning:
+    subprocess ... is still running`` at exit), and run.json kept the first run's commit."""
+    res = subprocess.run([sys.executable, "-W", "error::ResourceWarning", "-c", _TWO_RUNS,
+                          str(tmp_path)], cwd=ROOT, env=_env(),
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split()[-1] == "0", res.stdout
+    assert "ResourceWarning" not in res.stderr, res.stderr

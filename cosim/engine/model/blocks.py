@@ -52,7 +52,6 @@ own (``cosim.engine.model.plugins``); the jitter study adds ``AdaptiveController
 from __future__ import annotations
 
 import contextlib
-import functools
 import hashlib
 import inspect
 import math
@@ -481,7 +480,6 @@ def set_parameter(block: Any, name: str, value: Any) -> None:
         setattr(block, name, value)
 
 
-@functools.cache
 def provenance() -> dict[str, str]:
     """For run.json: this project's version and, when run from a git checkout, its commit.
 
