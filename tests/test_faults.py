@@ -243,11 +243,11 @@ def test_5_timeout_ends_a_hung_run_with_its_rows(tmp_path, faulty):
     out = tmp_path / "out"
     scen = write_toml(faulty_scenario(faulty, 1, 0.3), tmp_path / "hang.toml")
     # the timeout counts the child's start too: the child is forked warm (issue 22) and reaches the
-    # hang at t = 0.3 s within about 3 s at load 4 here; 20 s leaves margin (it was 90 s, all waited)
-    res = run_cli("run", str(scen), "--out", str(out), "--no-progress", "--timeout", "20")
+    # hang at t = 0.3 s within about 3 s at load 4 here; 10 s leaves 3x that (it was 90 s, all waited)
+    res = run_cli("run", str(scen), "--out", str(out), "--no-progress", "--timeout", "10")
     assert res.returncode == 1, res.stderr
     _no_traceback(res.stderr)
-    assert "simulation timed out: timed out after 20 s at t ≈ 0.3 s" in res.stderr
+    assert "simulation timed out: timed out after 10 s at t ≈ 0.3 s" in res.stderr
     doc = _status(out)
     assert doc["status"] == "timed out"
     assert len(_times(out)) == round(0.3 / H) + 1
@@ -283,12 +283,12 @@ def test_sweep_hanging_and_crashing_runs_fail_only_themselves(tmp_path, faulty):
 
     base = faulty_scenario(faulty, 0, 0.05, stop=0.2)
     write_toml(base, tmp_path / "base.toml")
-    # the runs are forked from a warm server: the hang is reached within seconds even when loaded
-    d = {"base": "base.toml", "name": "faults", "timeout": 20, "grid": {"plant.mode": [0, 1, 2]}}
+    # the runs are forked from a warm server: the hang is reached within 3 s even at load 4 (10 s: 3x)
+    d = {"base": "base.toml", "name": "faults", "timeout": 10, "grid": {"plant.mode": [0, 1, 2]}}
     sweep = Sweep.from_dict(d, source=str(tmp_path / "faults.toml"), root=tmp_path)
     table = run_sweep(sweep, tmp_path / "out", workers=2, progress=False, report=False)
     assert list(table["status"]) == ["ok", "failed", "failed"], table[["status", "message"]]
-    assert "timed out after 20 s" in table.loc[1, "message"]
+    assert "timed out after 10 s" in table.loc[1, "message"]
     assert "SIGSEGV" in table.loc[2, "message"] and "'plant'" in table.loc[2, "message"]
     run = tmp_path / "out" / table.loc[1, "run_dir"]
     assert _status(run)["status"] == "timed out"
@@ -311,14 +311,14 @@ def test_paper_hanging_and_crashing_runs_fail_only_themselves(tmp_path, faulty):
     sdir = tmp_path / "scenarios"
     sdir.mkdir()
     hang = faulty_scenario(faulty, 1, 0.05, stop=0.2)
-    hang["run"]["timeout"] = 30  # counts the child's start (forked warm: seconds even when loaded)
+    hang["run"]["timeout"] = 10  # counts the child's start (forked warm: within 3 s even at load 4)
     write_toml(hang, sdir / "hangs.toml")
     write_toml(faulty_scenario(faulty, 2, 0.05, stop=0.2), sdir / "crashes.toml")
     write_toml(open_loop(0.05), sdir / "fine.toml")
     runs, _ = run_paper(tmp_path / "out", workers=2, names=["hangs", "crashes", "fine"], scenario_dir=sdir)
     by = {r.name: r for r in runs}
     assert by["fine"].status == "ok"
-    assert by["hangs"].status == "timed out" and "timed out after 30 s" in by["hangs"].message
+    assert by["hangs"].status == "timed out" and "timed out after 10 s" in by["hangs"].message
     assert by["crashes"].status == "crashed" and "SIGSEGV" in by["crashes"].message
     assert len(_times(tmp_path / "out" / "runs" / "hangs")) == round(0.05 / H) + 1
 
@@ -456,7 +456,7 @@ def test_7_crashed_killed_and_timed_out_runs_leave_no_extracted_fmus(tmp_path, f
     res = run_cli("run", str(crash), "--out", str(tmp_path / "c"), "--no-progress", env=e)
     assert res.returncode == 1 and "SIGSEGV" in res.stderr, res.stderr
     hang = write_toml(faulty_scenario(faulty, 1, 0.05, stop=1.0), tmp_path / "hang.toml")
-    res = run_cli("run", str(hang), "--out", str(tmp_path / "h"), "--no-progress", "--timeout", "20", env=e)
+    res = run_cli("run", str(hang), "--out", str(tmp_path / "h"), "--no-progress", "--timeout", "10", env=e)
     assert res.returncode == 1 and "timed out" in res.stderr, res.stderr
     assert list(tmp.iterdir()) == []
 
