@@ -143,8 +143,15 @@ def poles(ss: SS) -> np.ndarray:
 
 
 def freqresp(ss: SS, w: np.ndarray) -> np.ndarray:
-    """C (j w I - A)^-1 B + D at each w, by a Hessenberg reduction and one
-    triangular-ish solve per frequency (orders here are small)."""
+    """C (j w I - A)^-1 B + D at each w.
+
+    A is reduced once to upper Hessenberg form H = Z^T A Z (orthogonal Z); then
+    (j w I - H) x = Z^T B is solved for all frequencies at once by Gaussian
+    elimination with partial pivoting between adjacent rows (backward stable, growth
+    at most n) and back substitution, vectorized over w: O(n^2) per frequency in a
+    few array operations, where one LAPACK solve per frequency cost ~35 us each (a
+    robustness table's 20,000-point grid took 0.7 s for the 19th-order plant).
+    """
     A, B, C, D = ss
     w = np.atleast_1d(np.asarray(w, float))
     n = A.shape[0]
@@ -154,11 +161,38 @@ def freqresp(ss: SS, w: np.ndarray) -> np.ndarray:
 
     H, Z = scipy.linalg.hessenberg(A, calc_q=True)
     Bh, Ch = Z.T @ B, C @ Z
-    eye = np.eye(n)
-    out = np.empty(w.shape, complex)
-    for i, wi in enumerate(w):
-        out[i] = Ch @ np.linalg.solve(1j * wi * eye - H, Bh) + D
-    return out
+    flat = w.reshape(-1)
+    out = np.empty(flat.shape, complex)
+    chunk = max(1, 2**20 // (n * n))  # frequencies per pass: ~16 MB of work arrays
+    for k in range(0, flat.size, chunk):
+        x = _hessenberg_solve(H, Bh, 1j * flat[k:k + chunk])
+        out[k:k + chunk] = x @ Ch + D
+    return out.reshape(w.shape)
+
+
+def _hessenberg_solve(H: np.ndarray, b: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """x with (s_k I - H) x_k = b for each s_k, H upper Hessenberg; rows of the result are the x_k."""
+    n = H.shape[0]
+    # frequencies last: every row operation below is one contiguous array operation over all s_k
+    M = np.repeat(-H.astype(complex)[:, :, None], s.size, axis=2)
+    M[np.arange(n), np.arange(n)] += s
+    r = np.repeat(b.astype(complex)[:, None], s.size, axis=1)
+    for k in range(n - 1):
+        # pivot: the larger of the two candidates in column k (rows k and k + 1)
+        swap = np.abs(M[k + 1, k]) > np.abs(M[k, k])
+        if swap.any():
+            upper = M[k, k:, swap].copy()
+            M[k, k:, swap] = M[k + 1, k:, swap]
+            M[k + 1, k:, swap] = upper
+            r[k, swap], r[k + 1, swap] = r[k + 1, swap], r[k, swap].copy()
+        piv = np.where(M[k, k] == 0, np.finfo(float).tiny, M[k, k])  # s on an eigenvalue: a huge x
+        m = M[k + 1, k] / piv
+        M[k + 1, k:] -= m * M[k, k:]
+        r[k + 1] -= m * r[k]
+    x = np.empty_like(r)
+    for k in range(n - 1, -1, -1):
+        x[k] = (r[k] - np.einsum("ij,ij->j", M[k, k + 1:], x[k + 1:])) / M[k, k]
+    return x.T
 
 
 def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -218,21 +252,23 @@ def impulse_l1(ss: Any, t_fast: float | None = None, rtol: float = 1e-6, t_max: 
             continue
         Phi = expm(A * dt)
         steps = int(np.ceil((t_stop - t) / dt))
-        # propagate in blocks: Phi^k x for a block of k by matrix products
-        block = 256
-        Pk = [np.eye(A.shape[0])]
-        for _ in range(block):
-            Pk.append(Phi @ Pk[-1])
-        Pstack = np.stack(Pk[1:])  # Phi^1..Phi^block
+        # in blocks of k steps: y = (C Phi^j)_{j=1..k} x is one (k, n) product and x moves on by
+        # Phi^k, O(k n) per block instead of the O(k n^2) of forming every Phi^j x
+        block = 1024
+        CP = np.empty((block, A.shape[0]))
+        row = C.astype(float)
+        for j in range(block):
+            row = row @ Phi
+            CP[j] = row
+        Pblock = np.linalg.matrix_power(Phi, block)
         y_prev = float(C @ x)
         done = 0
         while done < steps:
             k = min(block, steps - done)
-            xs = Pstack[:k] @ x
-            ys = xs @ C
+            ys = CP[:k] @ x
             total += dt * (0.5 * abs(y_prev) + np.abs(ys[:-1]).sum() + 0.5 * abs(ys[-1]))
             y_prev = float(ys[-1])
-            x = xs[-1]
+            x = Pblock @ x if k == block else np.linalg.matrix_power(Phi, k) @ x
             done += k
         t += steps * dt
     return total

@@ -72,3 +72,26 @@ def test_G0_accepted_as_tf_ss_or_sections_with_the_same_response():
         assert np.max(np.abs(freqresp((A, B, C, D), w) / ref - 1)) < 1e-9
         # balanced: no entry of A dwarfs the others by more than the pole spread
         assert np.abs(A).max() / np.abs(A[A != 0]).min() < 1e7
+
+
+def test_freqresp_matches_a_dense_solve_per_frequency_and_the_sections():
+    """The vectorized Hessenberg elimination against two independent computations: LAPACK's dense
+    solve at each frequency, and the product of the 19th-order plant's second-order sections."""
+    from cosim.controller.lti import as_ss, freqresp
+    from cosim.fmus import plants
+
+    def dense(ss, w):
+        A, B, C, D = ss
+        return np.array([C @ np.linalg.solve(1j * wi * np.eye(len(A)) - A, B) + D for wi in w])
+
+    rng = np.random.default_rng(7)
+    w = np.linspace(0.0, 20.0, 97)
+    for n in (1, 2, 5, 13):   # random A: row swaps in the elimination on many frequencies
+        ss = (rng.normal(size=(n, n)), rng.normal(size=n), rng.normal(size=n), 0.3)
+        ref = dense(ss, w)
+        assert np.max(np.abs(freqresp(ss, w) - ref) / np.abs(ref)) < 1e-10
+    beam = as_ss(plants.cascade(plants.PLANTS["BeamPlant19"]()))
+    wl = np.logspace(-2, 5, 3000)
+    sections = plants.freqresp(plants.beam_sections(), wl)
+    assert np.max(np.abs(freqresp(beam, wl) / sections - 1)) < 1e-9
+    assert freqresp(beam, 3.0).shape == (1,) and freqresp(beam, wl.reshape(3, -1)).shape == (3, 1000)
