@@ -102,3 +102,24 @@ def test_a_second_run_in_one_script_rereads_git_and_reaps_it(tmp_path):
     assert res.returncode == 0, res.stderr
     assert res.stdout.split()[-1] == "0", res.stdout
     assert "ResourceWarning" not in res.stderr, res.stderr
+
+
+_THREADED_RUN = f"""
+import os, sys, threading, cosim
+threading.Thread(target=threading.Event().wait, daemon=True).start()  # a thread: runs go to a fork server
+cosim.simulate(cosim.load_scenario({str(SCENARIO)!r}).set("run.stop", 0.01), out_dir=sys.argv[1],
+               progress=False)
+"""
+
+
+@pytest.mark.process
+def test_a_script_with_threads_stops_its_fork_server_at_exit(tmp_path):
+    """A script running threads gets its runs from a per-thread fork server.  Nothing stopped that server:
+    at exit Python warned ``ResourceWarning: subprocess ... is still running`` and of its two open pipes,
+    and the server outlived the script until it read the end of its input."""
+    res = subprocess.run([sys.executable, "-W", "error::ResourceWarning", "-c", _THREADED_RUN,
+                          str(tmp_path / "run")], cwd=ROOT, env=_env(), capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["status"] == "ok"
+    assert "ResourceWarning" not in res.stderr, res.stderr

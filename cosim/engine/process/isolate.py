@@ -32,6 +32,7 @@ Leftovers
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import importlib
 import json
@@ -264,6 +265,8 @@ class _Server:
             self.proc.stdin.close()
         with contextlib.suppress(subprocess.TimeoutExpired):
             self.proc.wait(timeout=5)
+        with contextlib.suppress(OSError):
+            self.proc.stdout.close()
         shutil.rmtree(self.tmp, ignore_errors=True)
 
 
@@ -329,6 +332,15 @@ class _Direct(_Pid):
 
 
 _SERVERS = threading.local()
+#: every per-thread server started here, stopped at this process's exit (a thread's server outlives
+#: the thread: a later thread may be given it from no pool, but nothing else would stop it)
+_STARTED: list[_Server] = []
+
+
+def _stop_started() -> None:
+    for server in _STARTED:
+        server.stop()
+    _STARTED.clear()
 
 
 #: servers made ahead by :func:`server_pool`, taken by the first threads that need one
@@ -347,7 +359,12 @@ def _server(preload: tuple[str, ...], threads: int | None) -> _Server:
                 break
             if not server.alive():
                 server = None
-        _SERVERS.server = server = server or _Server(preload, threads)
+        if server is None:
+            server = _Server(preload, threads)
+            if not _STARTED:  # the first server of this process (the list is emptied only at exit)
+                atexit.register(_stop_started)
+            _STARTED.append(server)
+        _SERVERS.server = server
     return server
 
 
