@@ -108,12 +108,15 @@ def sweep_stale_tmp(tmp: str | None = None) -> list[Path]:
     return removed
 
 
-def child_env(tmp: Path) -> dict[str, str]:
-    """Environment of a child: this package importable, its own TMPDIR, one thread per run."""
+def child_env(tmp: Path, threads: int | None = None) -> dict[str, str]:
+    """Environment of a child: this package importable, its own TMPDIR, ``threads`` per thread pool."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(_ROOT), env.get("PYTHONPATH")) if p)
     env["TMPDIR"] = str(tmp)
     env["COSIM_PARENT_PID"] = str(os.getpid())
+    if threads:
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+            env[var] = str(threads)
     return env
 
 
@@ -124,10 +127,7 @@ class _Spawned:
     """A ``python -m cosim.engine.process.child`` process."""
 
     def __init__(self, request: Path, result: Path, tmp: Path, log: Path | None, threads: int | None) -> None:
-        env = child_env(tmp)
-        if threads:
-            for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-                env[var] = str(threads)
+        env = child_env(tmp, threads)
         out = open(log, "w") if log is not None else None  # noqa: SIM115 - closed in wait()
         try:
             self.proc = subprocess.Popen(
@@ -229,10 +229,7 @@ class _Server:
             self.proc: Any = _ForkedServerProcess(pid, os.fdopen(w_req, "wb", buffering=0),
                                                   os.fdopen(r_rep, "rb", buffering=0))
             return
-        env = child_env(self.tmp)
-        if threads:
-            for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-                env[var] = str(threads)
+        env = child_env(self.tmp, threads)
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "cosim.engine.process.child", "--server", *preload],
             stdin=subprocess.PIPE,
