@@ -12,6 +12,8 @@ For w h -> 0, G_d -> G(j w) (the hold adds a lag of w h / 2).
 from __future__ import annotations
 
 import ctypes
+import hashlib
+import os
 from pathlib import Path
 
 import numpy as np
@@ -236,12 +238,41 @@ def zoh_response(sections_or_ss, w: np.ndarray, h: float) -> np.ndarray:
                      for wi in np.atleast_1d(w)])
 
 
+def measured_once(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ramp: float) -> np.ndarray:
+    """:func:`measure_frequency_response` of a built FMU, kept beside the build for the next report.
+
+    The key is the FMU archive's bytes, this module's source and the arguments: the same binary
+    measured by the same code at the same points gives the same numbers (the measurement is
+    deterministic), so every report after the first draws Fig. 2 without stepping the FMUs again
+    (2.4 s of each report of the Fig. 5 plant pair here).  An unwritable build folder only means
+    no reuse.
+    """
+    digest = hashlib.sha256(fmu.read_bytes())
+    digest.update(Path(__file__).read_bytes())
+    for x in (w, h, settle, ramp):
+        digest.update(np.ascontiguousarray(x, float).tobytes())
+    path = fmu.parent.parent / "measured" / f"{fmu.stem}_{digest.hexdigest()[:24]}.npy"
+    try:
+        return np.load(path)
+    except (OSError, ValueError):
+        pass
+    m = measure_frequency_response(fmu, w, h, settle=settle, ramp=ramp)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.npy")
+        np.save(tmp, m)
+        os.replace(tmp, path)  # whole or absent: a reader never loads a half-written file
+    except OSError:
+        pass
+    return m
+
+
 def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
     """Fig. 2: Bode plot of G (BeamPlant19) and G0 (NominalPlant3, eq. (20)).
 
     Lines: analytic responses (``fmus.plants.freqresp``).  Markers: measured from
     the FMUs with a sampled sine, h = min(1e-4, 0.05 / w) so the hold lag stays
-    below 1.5 degrees.  Takes a few seconds.
+    below 1.5 degrees.  Takes a few seconds the first time (:func:`measured_once`).
 
     Parameters
     ----------
@@ -264,7 +295,7 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
     ax_m, ax_p = fig.subplots(2, 1, sharex=True)
     for label, sections, name, settle, color in curves:
         g = freqresp(sections, w_line)
-        m = measure_frequency_response(fmu_path(name), w_meas, h, settle=settle, ramp=settle * 2 / 3)
+        m = measured_once(fmu_path(name), w_meas, h, settle, settle * 2 / 3)
         ax_m.semilogx(w_line, 20 * np.log10(np.abs(g)), color=color, label=f"{label}, analytic")
         ax_m.semilogx(w_meas, 20 * np.log10(np.abs(m)), "o", color=color, mfc="none",
                       label=f"{name} FMU, measured")

@@ -76,3 +76,28 @@ def test_sampling_effects_at_the_paper_step_are_real(measured_1e4):
 def test_plot_fig2_writes_a_png(tmp_path):
     out = plot_fig2(tmp_path / "fig2.png", n_freq=12)
     assert out.is_file() and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_measurement_kept_beside_the_build_is_the_measurement(tmp_path):
+    """Fig. 2's markers are measured once per FMU binary: the kept numbers equal a fresh measurement bit
+    for bit, a second call reads them (one file, not two), and a changed FMU or argument is measured anew."""
+    from cosim.fmus.bode import measured_once
+    from cosim.fmus.build import fmu_path
+
+    src = fmu_path("NominalPlant3")
+    build = tmp_path / "build" / "fmi2_cs"
+    build.mkdir(parents=True)
+    fmu = build / src.name
+    fmu.write_bytes(src.read_bytes())
+    w = np.logspace(1, 3, 4)
+    h = np.minimum(1e-4, 0.05 / w)
+    first = measured_once(fmu, w, h, 0.1, 0.05)
+    kept = list((tmp_path / "build" / "measured").iterdir())
+    assert len(kept) == 1 and np.array_equal(np.load(kept[0]), first)
+    assert np.array_equal(first, measure_frequency_response(fmu, w, h, settle=0.1, ramp=0.05))
+    assert np.array_equal(measured_once(fmu, w, h, 0.1, 0.05), first)
+    assert len(list(kept[0].parent.iterdir())) == 1
+    measured_once(fmu, w, h, 0.2, 0.05)  # another settle: another measurement
+    assert len(list(kept[0].parent.iterdir())) == 2
+    kept[0].write_bytes(b"not an array")  # a damaged file is measured again, not trusted
+    assert np.array_equal(measured_once(fmu, w, h, 0.1, 0.05), first)
