@@ -22,18 +22,17 @@ from __future__ import annotations
 
 from typing import Any
 
-import control
 import numpy as np
 import pandas as pd
 
 from .basis import LaguerreBasis
-from .lti import as_freq_callable, as_ss, freqresp, impulse_l1
+from .lti import as_freq_callable, as_ss, freqresp, impulse_l1, is_lti
 
 COLUMNS = ["equation", "quantity", "value", "threshold", "holds"]
 
 
 def _is_lti(G: Any) -> bool:
-    if isinstance(G, control.LTI) or (isinstance(G, tuple) and len(G) == 4):
+    if is_lti(G) or (isinstance(G, tuple) and len(G) == 4):
         return True
     return isinstance(G, list | tuple) and bool(G) and all(hasattr(s, "ss") for s in G)
 

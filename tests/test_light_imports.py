@@ -130,3 +130,23 @@ def test_pade_denominator_equals_python_control():
     for n in (2, 4, 6, 8):
         den = np.asarray(control.pade(1.0, n)[1])
         assert np.array_equal(den / den[0], np.asarray(pade_denominator(n)))
+
+
+_ROBUSTNESS = """
+import json, sys
+from cosim.study.robustness import _robustness_table
+table, _ = _robustness_table("BeamPlant19", "NominalPlant3", 10, None, None, (314.159,), 0.01, 1e-4)
+print(json.dumps({"rows": len(table), "loaded": sorted(m for m in ("control", "scipy.signal", "matplotlib")
+                                                       if m in sys.modules)}))
+"""
+
+
+@pytest.mark.process
+def test_a_reports_robustness_figures_need_no_python_control():
+    """The theta* design and the robustness table of a report work from the plants' section matrices:
+    importing python-control (with scipy.signal and matplotlib: 1.9 s at load 4) was the largest part of a
+    report's start, for one isinstance check and the cascades it built."""
+    res = subprocess.run([sys.executable, "-c", _ROBUSTNESS], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout.strip().splitlines()[-1]) == {"rows": 7, "loaded": []}

@@ -104,10 +104,12 @@ def _robustness_table(plant, g0, N, lam, rho, freqs, v0, h) -> tuple[pd.DataFram
 
     from cosim.controller.design import FixedController  # noqa: PLC0415
     from cosim.controller.robustness import robustness_table  # noqa: PLC0415
+    from cosim.controller.sections import cascade_abcd  # noqa: PLC0415
     from cosim.fmus import plants  # noqa: PLC0415
 
-    G0 = plants.cascade(plants.PLANTS[g0]())
-    G = plants.cascade(plants.PLANTS[plant]())
+    # the cascades as arrays (the matrices plants.cascade wraps): no python-control in a report
+    G0 = cascade_abcd(plants.PLANTS[g0]())
+    G = cascade_abcd(plants.PLANTS[plant]())
     kw = {} if lam is None else {"lam": lam}
     if rho is not None:
         kw.update(G=G, rho=rho)
