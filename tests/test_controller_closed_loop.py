@@ -154,15 +154,28 @@ def test_stable_at_h_1e_3():
     assert rms(r, "y", 10.0, 20.0) < 2.0 * noise
 
 
-def test_fixed_theta_star_settles_within_bound_9():
+@pytest.fixture(scope="module")
+def theta_star_50():
+    """theta* of eq. (7) for the four frequencies of Sec. IV, N = 50 (a convex program: designed once)."""
+    return design.theta_star(plants.G0(), W1, N=50)
+
+
+@pytest.fixture(scope="module")
+def fixed_continuous():
+    """FixedController designing theta* itself, not moved onto the sampled constraints (never stepped
+    here: each test that runs it resets it first)."""
+    return FixedController(plants.G0(), H, omegas=W1, N=50, sampled=False)
+
+
+def test_fixed_theta_star_settles_within_bound_9(theta_star_50, fixed_continuous):
     W = W1
-    d = design.theta_star(plants.G0(), W, N=50)
+    d = theta_star_50
     table = robustness_table(plants.G0(), plants.G(), d, omegas=W, v0=0.05)
     bound = float(table.loc[table.equation == "(9)", "value"].iloc[0])
     assert bool(table.loc[table.equation == "(3)/(8)", "holds"].iloc[0])
     ctrl = FixedController.from_design(d, plants.G0(), H, t_on=0.0)
     assert ctrl.signal_names == AdaptiveController.signal_names
-    assert np.array_equal(FixedController(plants.G0(), H, omegas=W, N=50, sampled=False).theta, d.theta)
+    assert np.array_equal(fixed_continuous.theta, d.theta)
     r = run(ctrl, plants.G(), 8.0, change=None)
     tail = np.abs(r["y"][r["t"] >= 6.0]).max()
     print(f"\nfixed theta*: max|y| over [6,8] = {tail:.4f}, bound (9) = {bound:.4f}, "
@@ -297,13 +310,17 @@ def test_regressor_consistent_with_the_sampled_loop(regressor, lo, hi):
     assert lo <= ratio <= hi
 
 
-def test_sampled_theta_rejects_exactly_in_the_sampled_loop():
+def test_sampled_theta_rejects_exactly_in_the_sampled_loop(theta_star_50, fixed_continuous):
     """theta* (continuous interpolation) leaves O(w h) of each sinusoid in the sampled loop;
     moved onto the sampled constraints it rejects to rounding level (G = G0, no noise)."""
-    d = design.theta_star(plants.G0(), W1, N=50)
+    d = theta_star_50
     res = {}
     for sampled in (False, True):
-        ctrl = FixedController(plants.G0(), H, omegas=W1, N=50, sampled=sampled)
+        if sampled:
+            ctrl = FixedController(plants.G0(), H, omegas=W1, N=50, sampled=True)
+        else:
+            ctrl = fixed_continuous
+            ctrl.reset()
         r = run(ctrl, plants.G0(), 4.0, noise=False, change=None)
         res[sampled] = np.abs(r["y"][r["t"] >= 3.0]).max()
         # the theta moved by O(w h) only
