@@ -30,21 +30,34 @@ def faulty(tmp_path_factory) -> Path:
     return faulty_fmu(tmp_path_factory.mktemp("faulty"))
 
 
-def _previous_run(tmp_path: Path) -> Path:
-    """A finished open-loop run in ``X`` (status ok, 2001 rows)."""
-    out = tmp_path / "X"
-    scen = write_toml(open_loop(0.2), tmp_path / "open.toml")
-    res = run_cli("run", str(scen), "--out", str(out), "--no-progress")
+@pytest.fixture(scope="module")
+def previous(tmp_path_factory) -> Path:
+    """A finished open-loop run of ``open.toml`` beside it (status ok, 2001 rows), made once by
+    ``cosim run``; each test works on its own copy (:func:`_previous_run`)."""
+    d = tmp_path_factory.mktemp("previous")
+    scen = write_toml(open_loop(0.2), d / "open.toml")
+    res = run_cli("run", str(scen), "--out", str(d / "X"), "--no-progress")
     assert res.returncode == 0, res.stderr
-    assert len(pd.read_parquet(out / "signals.parquet")) == 2001
+    assert len(pd.read_parquet(d / "X" / "signals.parquet")) == 2001
+    return d / "X"
+
+
+def _previous_run(tmp_path: Path, previous: Path) -> Path:
+    """A copy of the finished run in ``tmp_path / "X"`` (its scenario: ``previous.parent / "open.toml"``)."""
+    import shutil
+
+    out = tmp_path / "X"
+    shutil.copytree(previous, out, symlinks=True)
+    assert _doc(out)["status"] == "ok" and len(pd.read_parquet(out / "signals.parquet")) == 2001
     return out
 
 
 # --- 1, 2. a rerun that ends before its first step is not the previous run -------------------------
 
 
-def test_1_crash_before_the_first_step_is_not_reported_as_the_previous_runs_success(tmp_path, faulty):
-    out = _previous_run(tmp_path)
+def test_1_crash_before_the_first_step_is_not_reported_as_the_previous_runs_success(tmp_path, faulty,
+                                                                                    previous):
+    out = _previous_run(tmp_path, previous)
     scen = write_toml(faulty_scenario(faulty, 2, 0.0, stop=0.2), tmp_path / "segv.toml")  # SIGSEGV in step 1
     # another scenario's run is replaced only when asked (issue 25 item 6)
     res = run_cli("run", str(scen), "--out", str(out), "--no-progress", "--overwrite")
@@ -55,8 +68,8 @@ def test_1_crash_before_the_first_step_is_not_reported_as_the_previous_runs_succ
     assert not (out / "signals.parquet").exists()  # the old run's rows are not this run's
 
 
-def test_2_rerun_interrupted_before_it_starts_leaves_no_old_signals(tmp_path, faulty):
-    out = _previous_run(tmp_path)
+def test_2_rerun_interrupted_before_it_starts_leaves_no_old_signals(tmp_path, faulty, previous):
+    out = _previous_run(tmp_path, previous)
     scen = write_toml(faulty_scenario(faulty, 1, 0.0, stop=0.2), tmp_path / "hang.toml")  # hangs in step 1
     proc = cosim("run", str(scen), "--out", str(out), "--no-progress", "--overwrite", start_new_session=True)
     try:
@@ -234,15 +247,15 @@ def _plant(out: Path, tmp_path: Path, names: list[str]) -> dict[Path, str]:
     return victims
 
 
-def test_23_symlinks_planted_in_out_do_not_overwrite_their_targets(tmp_path):
-    out = _previous_run(tmp_path)
+def test_23_symlinks_planted_in_out_do_not_overwrite_their_targets(tmp_path, previous):
+    out = _previous_run(tmp_path, previous)
     # every working file of a run, the native loop's signals.where and the atomic writes' temporaries
     # (named by the writer's PID: the next few thousand PIDs cover the run's processes)
     pids = range(os.getpid(), min(os.getpid() + 3000, 2**22))
     names = ["signals.where", "signals.arrows", "signals.tail", "signals.strings", "crash.log",
              *(f".{f}.{pid}.tmp" for f in ("run.json", "signals.parquet") for pid in pids)]
     victims = _plant(out, tmp_path, names)
-    scen = write_toml(open_loop(0.2), tmp_path / "open.toml")
+    scen = previous.parent / "open.toml"  # the same scenario: it may rerun into its folder
     res = run_cli("run", str(scen), "--out", str(out), "--no-progress")
     assert res.returncode == 0, res.stderr
     assert _doc(out)["status"] == "ok" and len(pd.read_parquet(out / "signals.parquet")) == 2001
@@ -250,10 +263,10 @@ def test_23_symlinks_planted_in_out_do_not_overwrite_their_targets(tmp_path):
         assert v.read_text() == text, v
 
 
-def test_23_a_lock_file_that_is_a_symlink_is_refused(tmp_path):
-    out = _previous_run(tmp_path)
+def test_23_a_lock_file_that_is_a_symlink_is_refused(tmp_path, previous):
+    out = _previous_run(tmp_path, previous)
     victims = _plant(out, tmp_path, [".cosim.lock"])
-    scen = write_toml(open_loop(0.2), tmp_path / "open.toml")
+    scen = previous.parent / "open.toml"  # the same scenario: it may rerun into its folder
     res = run_cli("run", str(scen), "--out", str(out), "--no-progress")
     assert res.returncode == 2, res.stdout + res.stderr
     _no_traceback(res.stderr)
@@ -262,8 +275,8 @@ def test_23_a_lock_file_that_is_a_symlink_is_refused(tmp_path):
         assert v.read_text() == text
 
 
-def test_24_report_of_a_received_running_folder_does_not_write_through_its_lock_link(tmp_path):
-    out = _previous_run(tmp_path)
+def test_24_report_of_a_received_running_folder_does_not_write_through_its_lock_link(tmp_path, previous):
+    out = _previous_run(tmp_path, previous)
     doc = _doc(out)
     doc["status"] = "running"  # a folder received from elsewhere, "running" without a holder
     (out / "run.json").write_text(json.dumps(doc))
@@ -377,8 +390,8 @@ def test_22_many_entries_just_under_the_ratio_limit_are_refused_as_a_whole(tmp_p
 # --- 36, 37. messages instead of a false success or a false crash -----------------------------------
 
 
-def test_36_compare_with_every_window_outside_the_runs_exits_2(tmp_path):
-    out = _previous_run(tmp_path)  # 0.2 s
+def test_36_compare_with_every_window_outside_the_runs_exits_2(tmp_path, previous):
+    out = _previous_run(tmp_path, previous)  # 0.2 s
     res = run_cli("compare", str(out), "--window", "5:6", "--out", str(tmp_path / "cmp"), "--no-figures")
     assert res.returncode == 2, res.stdout + res.stderr
     _no_traceback(res.stderr)
@@ -404,8 +417,8 @@ def test_37_block_init_calling_sys_exit_is_bad_input_not_a_crash(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["signals.parquet", "run.json"])
-def test_14_export_csv_over_the_runs_own_file_exits_2(tmp_path, name):
-    out = _previous_run(tmp_path)
+def test_14_export_csv_over_the_runs_own_file_exits_2(tmp_path, name, previous):
+    out = _previous_run(tmp_path, previous)
     before = (out / name).read_bytes()
     res = run_cli("export", str(out), "--csv", "--out", str(out / name))
     assert res.returncode == 2, res.stdout + res.stderr
@@ -414,8 +427,8 @@ def test_14_export_csv_over_the_runs_own_file_exits_2(tmp_path, name):
     assert (out / name).read_bytes() == before
 
 
-def test_28_export_csv_to_an_unwritable_destination_exits_2(tmp_path):
-    out = _previous_run(tmp_path)
+def test_28_export_csv_to_an_unwritable_destination_exits_2(tmp_path, previous):
+    out = _previous_run(tmp_path, previous)
     res = run_cli("export", str(out), "--csv", "--out", str(out / "run.json" / "x.csv"))  # under a file
     assert res.returncode == 2, res.stdout + res.stderr
     _no_traceback(res.stderr)
