@@ -43,6 +43,7 @@ frequency-response callable) or a bound |Delta_m(j w)| (callable or array).
 
 from __future__ import annotations
 
+import copy
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -268,7 +269,28 @@ def theta_star(
     """
     ss, tau0 = _nominal(G0, tau0)
     w = _check_frequencies(ss, omegas, int(N))
-    basis = LaguerreBasis(int(N), lam)
+    if G is not None or delta_m is not None or rho is not None:
+        return _theta_star(ss, tau0, w, int(N), lam, grid, G, delta_m, rho)
+    # the nominal design is a function of these arrays and numbers alone: a program solved before in
+    # this process (a scenario's FixedController, a report, the tests) is not solved again
+    key = (tuple((m.shape, m.tobytes()) for m in map(np.asarray, ss)), tau0, w.tobytes(), int(N),
+           float(lam), None if grid is None else np.asarray(grid, float).tobytes())
+    if key not in _DESIGNS:
+        if len(_DESIGNS) >= _DESIGNS_KEPT:
+            _DESIGNS.pop(next(iter(_DESIGNS)))
+        _DESIGNS[key] = _theta_star(ss, tau0, w, int(N), lam, grid, None, None, None)
+    return copy.deepcopy(_DESIGNS[key])
+
+
+#: nominal designs of this process, by their inputs (oldest dropped first beyond _DESIGNS_KEPT)
+_DESIGNS: dict[tuple, Design] = {}
+_DESIGNS_KEPT = 32
+
+
+def _theta_star(ss: tuple, tau0: float, w: np.ndarray, N: int, lam: float, grid: np.ndarray | None,
+                G: Any, delta_m: Any, rho: float | None) -> Design:
+    """:func:`theta_star` once G0 is realized (``ss``, ``tau0``) and the frequencies checked."""
+    basis = LaguerreBasis(N, lam)
     dm = _delta_m_callable(ss, G, delta_m)
     if rho is not None:
         if dm is None:

@@ -114,3 +114,27 @@ def test_l1_norms_against_closed_forms():
     assert impulse_l1(sys) == pytest.approx(np.abs(hres).sum() * 1e-6, rel=1e-3)
     from cosim.controller.basis import LaguerreBasis
     assert laguerre_l1(LaguerreBasis(3, 300.0))[0] == pytest.approx(np.sqrt(2 / 300.0), rel=1e-4)
+
+
+def test_a_nominal_design_solved_again_is_the_same_design_not_a_shared_object():
+    """theta_star keeps the nominal designs of the process by their inputs: a second call gives a copy,
+    bit for bit the program solved afresh (controller.design._theta_star), which a caller may change."""
+    from dataclasses import fields
+
+    ss, tau0 = design._nominal(plants.G0(), None)
+    w = np.array(W)
+    fresh = design._theta_star(ss, tau0, w, 12, 300.0, None, None, None, None)
+    first, again = design.theta_star(plants.G0(), W, N=12), design.theta_star(plants.G0(), W, N=12)
+    for d in (first, again):
+        for f in fields(d):
+            a, b = getattr(d, f.name), getattr(fresh, f.name)
+            if isinstance(a, np.ndarray):
+                assert a.tobytes() == b.tobytes(), f.name
+            elif f.name == "basis":
+                assert (a.N, a.lam) == (b.N, b.lam)
+            else:
+                assert a == b or (a != a and b != b), f.name  # NaN where NaN
+    first.theta[:] = 0.0
+    assert design.theta_star(plants.G0(), W, N=12).theta.tobytes() == fresh.theta.tobytes()
+    other = design.theta_star(plants.G0(), W, N=12, lam=150.0)  # other inputs: another program
+    assert other.lam == 150.0 and other.theta.tobytes() != fresh.theta.tobytes()
