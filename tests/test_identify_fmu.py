@@ -55,9 +55,12 @@ def _fig5_identified(plant: dict, out: Path) -> Path:
 def test_nominal_plant3_recovers_G0(tmp_path):
     """Noise-free NominalPlant3 FMU, band 1-3000 rad/s: poles, zeros, gain of eq. (20) to 1 %.
 
-    Asserted much tighter (1e-6): the fit accounts for the zero-order hold exactly."""
+    Asserted much tighter (1e-6): the fit accounts for the zero-order hold exactly.  No theta* check
+    (``frequencies=[]``): the fit comes before it and does not depend on it; the default check is
+    tested by test_user_journey's test_2_*."""
     ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(1.0, 3000.0),
-                           measure_band=(1.0, 3000.0), periods=2, n_lines=100, out_dir=tmp_path)
+                           measure_band=(1.0, 3000.0), periods=2, n_lines=100, frequencies=[],
+                           out_dir=tmp_path)
     f = ident.fit
     print(f"NominalPlant3: pole dist {_match(f.poles, G0_P):.3g}, zero dist {_match(f.zeros, G0_Z):.3g}, "
           f"gain rel {abs(f.gain / plants.G0_GAIN - 1):.3g}, fit error {f.fit_error:.3g}")
@@ -216,17 +219,21 @@ def test_fmi3_chirp_recovers_G0(tmp_path):
     """The chirp option on the FMI 3.0 build: same recovery as the multisine on FMI 2.0."""
     ident = identify_plant({"fmu": "NominalPlant3", "fmi_version": 3}, "u", "y", h=H, band=(1.0, 3000.0),
                            measure_band=(1.0, 3000.0), periods=2, n_lines=100, excitation="chirp",
-                           out_dir=tmp_path)
+                           frequencies=[], out_dir=tmp_path)
     assert ident.excitation.kind == "chirp" and ident.excitation.lines.size > 50
     assert _match(ident.fit.poles, G0_P) < 1e-6 and _match(ident.fit.zeros, G0_Z) < 1e-6
 
 
 def test_measurement_noise_standard_error_is_honest(tmp_path):
     """With measurement noise the per-line standard error (from the spread over periods) predicts the
-    actual error against the exact ZOH response: mean |G_est - G_d|^2 / sigma^2 ~ 1."""
-    ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(1.0, 3000.0),
-                           measure_band=(1.0, 3000.0), periods=8, n_lines=100, noise_rms=1e-4, seed=3,
-                           out_dir=tmp_path)
+    actual error against the exact ZOH response: mean |G_est - G_d|^2 / sigma^2 ~ 1.
+
+    The band starts at 10 rad/s: a 0.63 s period instead of 6.3 s (9 periods simulated), and the
+    statistic does not depend on the period (measured over seeds 0-5: 0.99-1.21 here, 1.00-1.43
+    from 1 rad/s)."""
+    ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(10.0, 3000.0),
+                           measure_band=(10.0, 3000.0), periods=8, n_lines=100, noise_rms=1e-4, seed=3,
+                           frequencies=[], out_dir=tmp_path)
     frf = ident.frf
     true = ci.zoh_freqresp(plants.nominal_sections(), frf.w, H)
     ratio = float(np.mean(np.abs(frf.G - true) ** 2 / frf.sigma**2))
@@ -258,10 +265,14 @@ def test_identification_is_deterministic(tmp_path):
 
 def test_model_exchange_fmu_at_a_coarser_step(tmp_path):
     """The Model-Exchange NominalPlant3 (integrated by the master's solver), identified at h = 1e-3 s:
-    the continuous-time G0 comes back, independent of the step, because the hold is fitted exactly."""
-    ident = identify_plant({"fmu": "NominalPlant3", "kind": "me"}, "u", "y", h=1e-3, band=(1.0, 1000.0),
-                           measure_band=(1.0, 1500.0), periods=1, settle_periods=1, n_lines=60,
-                           out_dir=tmp_path)
+    the continuous-time G0 comes back, independent of the step, because the hold is fitted exactly.
+
+    From 10 rad/s: the ME FMU restarts its solver every step (~11 ms each), and a 1 rad/s band meant
+    2 x 6.3 s of it; from 10 rad/s the margins are as wide (pole/zero distance 5e-10 / 1.4e-8, gain
+    2.3e-10 against the 1e-5 asserted)."""
+    ident = identify_plant({"fmu": "NominalPlant3", "kind": "me"}, "u", "y", h=1e-3, band=(10.0, 1000.0),
+                           measure_band=(10.0, 1500.0), periods=1, settle_periods=1, n_lines=60,
+                           frequencies=[], out_dir=tmp_path)
     f = ident.fit
     print(f"ME, h = 1e-3: pole dist {_match(f.poles, G0_P):.3g}, zero dist {_match(f.zeros, G0_Z):.3g}, "
           f"gain rel {abs(f.gain / plants.G0_GAIN - 1):.3g}")
