@@ -173,9 +173,67 @@ def run_experiment(component: dict[str, Any], input: str, output: str, *, h: flo
     ``inputs``/``outputs`` mapping, or FMU variable names).  ``noise_rms`` adds
     seeded white measurement noise to the recorded output.
     """
+    exc, frfs = run_experiments(component, input, [output], h=h, band=band, measure_band=measure_band,
+                                periods=periods, settle_periods=settle_periods, n_lines=n_lines,
+                                excitation=excitation, rms=rms, noise_rms=noise_rms, seed=seed,
+                                out_dir=out_dir, base=base, sources=[source])
+    if isinstance(frfs[0], UserError):
+        raise frfs[0]
+    return exc, frfs[0]
+
+
+def run_experiments(component: dict[str, Any], input: str, outputs: list[str], *, h: float,
+                    band: tuple[float, float], measure_band: tuple[float, float] | None = None,
+                    periods: int = 4, settle_periods: int = 1, n_lines: int | None = 600,
+                    excitation: str = "multisine", rms: float = 1.0, noise_rms: float = 0.0, seed: int = 0,
+                    out_dir: Path, base: Path | None = None,
+                    sources: list[str] | None = None) -> tuple[ci.Excitation, list[ci.FRF | UserError]]:
+    """One experiment driving ``input``, every output in ``outputs`` recorded: their FRFs, in that order.
+
+    The same run as :func:`run_experiment` for each output alone (the plant does not know what is
+    recorded), so each FRF is bit-identical to that output's own experiment, and a p x m plant costs m
+    runs instead of p m.  ``sources[i]`` names output ``i`` in messages (default ``"identify"``).  An
+    output that cannot be identified (not finite, grows, does not respond) is its ``UserError`` in the
+    list, for the caller to raise or skip; a failed run raises as for the first output.
+
+    Parameters
+    ----------
+    component : dict
+        The scenario component table of the plant FMU.
+    input : str
+        The port the excitation drives.
+    outputs : list of str
+        The ports recorded (recorded as ``y`` if one, else ``y0``, ``y1``, ...).
+    h : float
+        Communication step of the experiment (s).
+    band : pair of float
+        Fit band (rad/s); its low end is the lowest line and sets the period.
+    measure_band : pair of float, optional
+        Excited band (rad/s); default ``band[0]`` up to ``0.5 pi / h``.
+    periods, settle_periods : int
+        Periods averaged, and discarded first.
+    n_lines : int, optional
+        Lines of the multisine.
+    excitation : str
+        ``multisine`` or ``chirp``.
+    rms : float
+        Excitation RMS.
+    noise_rms : float
+        RMS of the seeded white noise added to each recorded output.
+    seed : int
+        Seed of that noise.
+    out_dir : pathlib.Path
+        The experiment's run folder.
+    base : pathlib.Path, optional
+        Folder relative FMU paths are resolved against.
+    sources : list of str, optional
+        One name per output for messages.
+    """
     from cosim.engine.model.scenario import Scenario
     from cosim.engine.process.isolate import run_isolated
 
+    names = sources or ["identify"] * len(outputs)
+    source = names[0]
     if periods < 1 or settle_periods < 0:
         raise UserError(f"{source}: need periods >= 1 and settle_periods >= 0, "
                         f"got {periods}, {settle_periods}.")
@@ -187,6 +245,8 @@ def run_experiment(component: dict[str, Any], input: str, output: str, *, h: flo
     n_total = (settle_periods + periods) * exc.M
     plant = {k: v for k, v in component.items() if k != "parameters"}
     plant["parameters"] = dict(component.get("parameters", {}))
+    # one output records as "y" (the columns of a single-output experiment); several as y0, y1, ...
+    cols = ["y"] if len(outputs) == 1 else [f"y{i}" for i in range(len(outputs))]
     scen = {
         "run": {"name": "identify", "start": 0.0, "stop": n_total * h, "step": h, "record_every": 1,
                 "output": str(out_dir)},
@@ -197,41 +257,50 @@ def run_experiment(component: dict[str, Any], input: str, output: str, *, h: flo
                                    "n_lines": n_lines, "rms": rms}},
         },
         "connections": [{"from": "exc.out", "to": f"plant.{input}"}],
-        "record": {"u": "exc.out", "y": f"plant.{output}"},
+        "record": {"u": "exc.out", **{c: f"plant.{o}" for c, o in zip(cols, outputs, strict=True)}},
     }
     scenario = Scenario.from_dict(scen, source=source, base=base)
     # the plant's native code runs in the supervised child of every run (issue 24 item 19: in this
     # process a hung FMU ignored Ctrl-C, a segfault killed `cosim identify` without a word)
     result = run_isolated(scenario, out_dir=out_dir)
     sig_path = Path(result.out_dir) / "signals.parquet"
-    df = pd.read_parquet(sig_path) if sig_path.is_file() else pd.DataFrame({"time": [], "u": [], "y": []})
-    y_all = df["y"].to_numpy(float)
+    df = (pd.read_parquet(sig_path) if sig_path.is_file()
+          else pd.DataFrame({"time": [], "u": [], **{c: [] for c in cols}}))
     if result.status == "interrupted":  # Ctrl-C: exit 130 as every command, not a failed experiment
         raise KeyboardInterrupt(f"{source}: identification interrupted")
     if result.status == "crashed":
         raise SimulationError(f"{source}: the identification experiment crashed: {result.message}")
     if result.status != "ok":
+        y_all = df[cols[0]].to_numpy(float)
         if y_all.size and (not np.all(np.isfinite(y_all)) or np.abs(y_all).max() > 1e100):
-            raise UserError(f"{source}: the output {output!r} of the plant grew without bound during the "
-                            f"identification experiment (unstable plant?): {result.message}")
+            raise UserError(f"{source}: the output {outputs[0]!r} of the plant grew without bound during "
+                            f"the identification experiment (unstable plant?): {result.message}")
         raise SimulationError(f"{source}: the identification experiment failed: {result.message}")
     n = np.round(df["time"].to_numpy(float) / h).astype(np.int64)
     keep = (n >= 0) & (n < n_total)
     order_ = np.argsort(n[keep], kind="stable")
     u = df["u"].to_numpy(float)[keep][order_]
-    y = y_all[keep][order_]
     if u.size != n_total:
         raise SimulationError(f"{source}: expected {n_total} recorded samples, got {u.size}.")
-    if not np.all(np.isfinite(y)):
-        raise UserError(f"{source}: the output {output!r} is not finite during the experiment "
-                        "(unstable plant?).")
-    if noise_rms > 0:
-        y = y + noise_rms * np.random.default_rng(seed).standard_normal(y.size)
-    # growth over the whole record, settling included: an unstable mode shows up here first
-    rms_p = np.sqrt(np.mean(y.reshape(-1, exc.M) ** 2, axis=1))
-    frf = ci.estimate_frf(u, y, exc, periods)
-    check_plant(frf, rms_p, output, source)
-    return exc, frf
+    frfs: list[ci.FRF | UserError] = []
+    for col, output, where in zip(cols, outputs, names, strict=True):
+        y = df[col].to_numpy(float)[keep][order_]
+        if not np.all(np.isfinite(y)):
+            frfs.append(UserError(f"{where}: the output {output!r} is not finite during the experiment "
+                                  "(unstable plant?)."))
+            continue
+        if noise_rms > 0:  # the same seeded noise on each output, as in its own experiment
+            y = y + noise_rms * np.random.default_rng(seed).standard_normal(y.size)
+        # growth over the whole record, settling included: an unstable mode shows up here first
+        rms_p = np.sqrt(np.mean(y.reshape(-1, exc.M) ** 2, axis=1))
+        frf = ci.estimate_frf(u, y, exc, periods)
+        try:
+            check_plant(frf, rms_p, output, where)
+        except UserError as e:
+            frfs.append(e)
+            continue
+        frfs.append(frf)
+    return exc, frfs
 
 
 def check_plant(frf: ci.FRF, rms_per_period: np.ndarray, output: str, source: str) -> None:

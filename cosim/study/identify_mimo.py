@@ -1,8 +1,8 @@
 """Identify a p x m plant FMU (``cosim identify`` with several ``--input`` / ``--output``).
 
-Each input is excited in turn through ``cosim.study.identify.run_experiment`` (the same
+Each input is excited in turn through ``cosim.study.identify.run_experiments`` (the same
 experiment as for one channel: multisine or chirp through the master, any FMI version or
-kind), once per (input, output) pair; ``controller.mimo_identify`` fits every channel and
+kind), once per input with every output recorded; ``controller.mimo_identify`` fits every channel and
 measures the coupling.  Written into the output folder:
 
 ``model2x2.json`` (``model_mimo.json`` when not 2 x 2)
@@ -25,7 +25,7 @@ import pandas as pd
 
 from cosim.controller import mimo_identify as cmi
 from cosim.engine.errors import UserError
-from cosim.study.identify import run_experiment
+from cosim.study.identify import run_experiments
 
 
 def identify_plant_mimo(component: dict[str, Any], inputs: list[str], outputs: list[str], *, h: float = 1e-4,
@@ -34,7 +34,7 @@ def identify_plant_mimo(component: dict[str, Any], inputs: list[str], outputs: l
                         **experiment: Any) -> dict[str, Any]:
     """Experiments, per-channel fits and the coupling; returns the JSON document it wrote.
 
-    ``experiment`` takes the keyword arguments of ``run_experiment`` (measure_band, periods,
+    ``experiment`` takes the keyword arguments of ``run_experiments`` (measure_band, periods,
     settle_periods, n_lines, excitation, rms, noise_rms, seed, base).  A cross channel whose output
     does not respond to its input is recorded as a zero entry (no measurable coupling); a diagonal
     one is an error.
@@ -48,13 +48,13 @@ def identify_plant_mimo(component: dict[str, Any], inputs: list[str], outputs: l
     w = None
     G = sigma = None
     for j, u in enumerate(inputs):
-        for i, y in enumerate(outputs):
-            try:
-                _, frf = run_experiment(component, u, y, h=h, band=band, out_dir=out / f"experiment_{y}_{u}",
-                                        source=f"{source} ({u} -> {y})", **experiment)
-            except UserError as e:
-                if i == j or p != m or "does not respond" not in str(e):
-                    raise
+        # one run per input, every output recorded: the same FRFs as a run per (input, output) pair
+        _, frfs = run_experiments(component, u, outputs, h=h, band=band, out_dir=out / f"experiment_{u}",
+                                  sources=[f"{source} ({u} -> {y})" for y in outputs], **experiment)
+        for i, (y, frf) in enumerate(zip(outputs, frfs, strict=True)):
+            if isinstance(frf, UserError):
+                if i == j or p != m or "does not respond" not in str(frf):
+                    raise frf
                 continue                                    # no measurable coupling: a zero entry
             if w is None:
                 w = frf.w
