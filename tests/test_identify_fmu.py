@@ -39,12 +39,13 @@ def _rms_ratios(run_dir: Path) -> tuple[float, float]:
     return ratio(6.5, 15.0), ratio(22.0, 40.0)
 
 
-def _fig5_identified(plant: dict, out: Path) -> Path:
-    """The paper's Fig. 5 scenario (40 s, full length) with [identify] first and G0 = "identified"."""
+def _fig5_identified(plant: dict, out: Path, band: tuple[float, float] = (1.0, 600.0)) -> Path:
+    """The paper's Fig. 5 scenario (40 s, full length) with [identify] (over ``band``) first and
+    G0 = "identified"."""
     sc = load_scenario(ROOT / "scenarios" / "paper_fig5.toml")
     d = sc.to_dict()
     d["components"]["plant"] = plant
-    d["identify"] = {"plant": "plant", "input": "u", "output": "y", "order": 3, "band": [1.0, 600.0],
+    d["identify"] = {"plant": "plant", "input": "u", "output": "y", "order": 3, "band": list(band),
                      "periods": 2}
     d["components"]["ctrl"]["parameters"]["G0"] = "identified"
     res = run_scenario(Scenario.from_dict(d, source=sc.source, base=sc.base), out_dir=out)
@@ -108,7 +109,10 @@ def test_beam_plant19_order3_fit_and_closed_loop(tmp_path):
 
 @pytest.mark.process
 def test_thirdparty_plant_identified_then_controlled(tmp_path):
-    """The pythonfmu vendor plant (cmd -> los_x), identified and then controlled: within 1.2 x noise RMS."""
+    """The pythonfmu vendor plant (cmd -> los_x), identified and then controlled: within 1.2 x noise RMS.
+
+    Identified from 10 rad/s (the disturbances are at 37-507 rad/s): a 0.63 s period, 3 of them
+    simulated instead of 3 x 6.3 s of a plant that runs Python every step."""
     sys.path.insert(0, str(ROOT / "scenarios" / "thirdparty"))
     try:
         from build import build_vendor_fmu
@@ -116,7 +120,7 @@ def test_thirdparty_plant_identified_then_controlled(tmp_path):
         sys.path.pop(0)
     fmu = build_vendor_fmu()
     out = _fig5_identified({"fmu": str(fmu), "inputs": {"u": "cmd"}, "outputs": {"y": "los_x"}},
-                           tmp_path / "vendor")
+                           tmp_path / "vendor", band=(10.0, 600.0))
     model = json.loads((out / "identify" / "model.json").read_text())
     steady, after = _rms_ratios(out)
     print(f"vendor plant: fit error {model['fit_error']:.3g}; steady RMS/noise {steady:.4f}, "
