@@ -150,14 +150,15 @@ def _cosim(*args, cwd):
 
 @pytest.mark.process
 def test_cli_identify_writes_model_plot_and_check(tmp_path):
-    p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "1:3000",
+    # from 10 rad/s: 3 periods of 0.63 s, not of 6.3 s (the check still reaches 0.5 pi/h = 15708 rad/s)
+    p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "10:3000",
                "--periods", "2", "--lines", "80", "--out", str(tmp_path / "id"), cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     out = tmp_path / "id"
     model = json.loads((out / "model.json").read_text())
     for key in ("sections", "poles", "zeros", "gain", "band", "order", "fit_error", "source_fmu"):
         assert key in model
-    assert model["source_fmu"] == "NominalPlant3" and model["band"] == [1.0, 3000.0]
+    assert model["source_fmu"] == "NominalPlant3" and model["band"] == [10.0, 3000.0]
     assert _match([complex(*p) for p in model["poles"]], G0_P) < 1e-6
     check = pd.read_csv(out / "check.csv")
     assert check["w"].max() > 3000.0 * 0.99 and check["abs_Delta_m"].max() < 1e-6   # exact-order plant
@@ -169,10 +170,11 @@ def test_cli_identify_writes_model_plot_and_check(tmp_path):
 
 def test_cli_identify_warns_when_the_band_cannot_determine_the_model(tmp_path):
     """Issue 29: a band of 1-20 rad/s, far below NominalPlant3's poles (162, 890 rad/s), cannot determine an
-    order-3 model: the fit is still written (exit 0) but stdout, check.md and model.json say so."""
+    order-3 model: the fit is still written (exit 0) but stdout, check.md and model.json say so.
+    (``--frequencies none``: the warning is the fit's, written with or without the theta* check.)"""
     p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--step", "1e-3",
                "--band", "1:20", "--measure-band", "1:20", "--periods", "1", "--lines", "40",
-               "--out", str(tmp_path / "id"), cwd=tmp_path)
+               "--frequencies", "none", "--out", str(tmp_path / "id"), cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert "warning: ill-conditioned fit" in p.stdout
     model = json.loads((tmp_path / "id" / "model.json").read_text())
@@ -185,11 +187,12 @@ def test_cli_identify_warns_when_the_band_cannot_determine_the_model(tmp_path):
 def test_cli_identify_beam_check_with_theta_star(tmp_path):
     """The robustness check of a theta* controller on BeamPlant19's measured Delta_m, cross-checked against
     controller.robustness on the exact 19th-order model (the measurement must not overstate the margin much:
-    lines between resonance peaks can only under-estimate the H-infinity norm)."""
+    lines between resonance peaks can only under-estimate the H-infinity norm).  From 10 rad/s (a 0.63 s
+    period): measured/exact 0.953 (0.947 from 1 rad/s)."""
     from cosim.controller.design import theta_star
     from cosim.controller.robustness import robustness_table
 
-    p = _cosim("identify", "BeamPlant19", "--input", "u", "--output", "y", "--band", "1:600",
+    p = _cosim("identify", "BeamPlant19", "--input", "u", "--output", "y", "--band", "10:600",
                "--periods", "2", "--frequencies", "37.3,75.6,111.9,303.5", "--out", str(tmp_path / "b"),
                cwd=tmp_path)
     assert p.returncode == 0, p.stderr
@@ -214,7 +217,7 @@ def test_cli_identify_bad_input_exit_2(tmp_path):
     assert p.returncode == 2
     assert "nope" in p.stderr and "Traceback" not in p.stderr
     fmu = build_lti_fmu(control.tf([1.0], [1.0, -5.0]), name="Bad_unstable")
-    p = _cosim("identify", str(fmu), "--input", "u", "--output", "y", "--band", "1:600", "--periods", "2",
+    p = _cosim("identify", str(fmu), "--input", "u", "--output", "y", "--band", "10:600", "--periods", "2",
                "--out", str(tmp_path / "y"), cwd=tmp_path)
     assert p.returncode == 2 and "unstable" in p.stderr and "Traceback" not in p.stderr
 
@@ -258,10 +261,11 @@ def test_identify_table_bad_key_is_named(tmp_path):
 
 
 def test_identification_is_deterministic(tmp_path):
-    """Same plant, same options (noise seed included) -> byte-identical model JSON."""
+    """Same plant, same options (noise seed included) -> byte-identical model JSON (the theta* check in it
+    too).  From 10 rad/s: the property does not depend on the period's length."""
     docs = []
     for k in range(2):
-        ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(1.0, 600.0), periods=2,
+        ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(10.0, 600.0), periods=2,
                                n_lines=60, noise_rms=1e-5, seed=7, out_dir=tmp_path / str(k))
         docs.append(ident.paths["model"].read_bytes())
     assert docs[0] == docs[1]
