@@ -170,7 +170,8 @@ def test_3_compare_warnings_point_at_the_callers_line_and_speak_python(short_run
 @pytest.mark.slow
 @pytest.mark.process
 def test_2_identify_writes_the_full_check_by_default_and_eq9_is_a_number(tmp_path):
-    p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "1:600",
+    # the check's defaults are under test, not the experiment's: from 10 rad/s, 0.63 s periods, not 6.3 s
+    p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "10:600",
                "--out", "id", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     md = (tmp_path / "id" / "check.md").read_text()
@@ -185,7 +186,7 @@ def test_2_identify_writes_the_full_check_by_default_and_eq9_is_a_number(tmp_pat
 
 @pytest.mark.slow
 def test_2_cosim_identify_in_python(tmp_path):
-    ident = cosim.identify("NominalPlant3", "u", "y", out_dir=tmp_path / "id", band=(1.0, 600.0),
+    ident = cosim.identify("NominalPlant3", "u", "y", out_dir=tmp_path / "id", band=(10.0, 600.0),
                            frequencies=[37.3, 111.9], N=20, lam=200.0)
     assert ident.fit.order == 3 and ident.fit.fit_error < 1e-6  # NominalPlant3 is order 3: recovered
     v = ident.verdict.set_index("equation")
@@ -505,11 +506,12 @@ def test_7_export_ssp_of_the_controller_fmu_with_g0_runs_bit_identical(fmu_g0_ru
 @pytest.mark.process
 def test_7_controller_fmu_takes_g0_identified_into_a_run_folder_relative_to_here(tmp_path, monkeypatch):
     """[identify] then G0 = "identified" on the controller FMU, the run folder given relative to the
-    current folder (not the scenario's): the identified model is found (its path is made absolute)."""
+    current folder (not the scenario's): the identified model is found (its path is made absolute).
+    Identified from 10 rad/s: 0.63 s periods (the paths are under test, not the band)."""
     monkeypatch.chdir(tmp_path)
     sc = cosim.load_scenario(ROOT / "scenarios/paper_fig5_fmu.toml")
     d = sc.to_dict()
-    d["identify"] = {"plant": "plant", "input": "u", "output": "y", "order": 3, "band": [1.0, 600.0],
+    d["identify"] = {"plant": "plant", "input": "u", "output": "y", "order": 3, "band": [10.0, 600.0],
                      "periods": 2}
     d["components"]["ctrl"]["parameters"]["G0"] = "identified"
     d["run"]["stop"] = 0.2
