@@ -263,8 +263,11 @@ def test_identify_table_bad_key_is_named(tmp_path):
 def test_identification_is_deterministic(tmp_path):
     """Same plant, same options (noise seed included) -> byte-identical model JSON (the theta* check in it
     too).  From 10 rad/s: the property does not depend on the period's length."""
+    from cosim.controller import design
+
     docs = []
     for k in range(2):
+        design._DESIGNS.clear()  # each check solves its convex program afresh (theta_star keeps designs)
         ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(10.0, 600.0), periods=2,
                                n_lines=60, noise_rms=1e-5, seed=7, out_dir=tmp_path / str(k))
         docs.append(ident.paths["model"].read_bytes())
