@@ -39,12 +39,13 @@ def _rms_ratios(run_dir: Path) -> tuple[float, float]:
     return ratio(6.5, 15.0), ratio(22.0, 40.0)
 
 
-def _fig5_identified(plant: dict, out: Path) -> Path:
-    """The paper's Fig. 5 scenario (40 s, full length) with [identify] first and G0 = "identified"."""
+def _fig5_identified(plant: dict, out: Path, band: tuple[float, float] = (1.0, 600.0)) -> Path:
+    """The paper's Fig. 5 scenario (40 s, full length) with [identify] (over ``band``) first and
+    G0 = "identified"."""
     sc = load_scenario(ROOT / "scenarios" / "paper_fig5.toml")
     d = sc.to_dict()
     d["components"]["plant"] = plant
-    d["identify"] = {"plant": "plant", "input": "u", "output": "y", "order": 3, "band": [1.0, 600.0],
+    d["identify"] = {"plant": "plant", "input": "u", "output": "y", "order": 3, "band": list(band),
                      "periods": 2}
     d["components"]["ctrl"]["parameters"]["G0"] = "identified"
     res = run_scenario(Scenario.from_dict(d, source=sc.source, base=sc.base), out_dir=out)
@@ -55,9 +56,12 @@ def _fig5_identified(plant: dict, out: Path) -> Path:
 def test_nominal_plant3_recovers_G0(tmp_path):
     """Noise-free NominalPlant3 FMU, band 1-3000 rad/s: poles, zeros, gain of eq. (20) to 1 %.
 
-    Asserted much tighter (1e-6): the fit accounts for the zero-order hold exactly."""
+    Asserted much tighter (1e-6): the fit accounts for the zero-order hold exactly.  No theta* check
+    (``frequencies=[]``): the fit comes before it and does not depend on it; the default check is
+    tested by test_user_journey's test_2_*."""
     ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(1.0, 3000.0),
-                           measure_band=(1.0, 3000.0), periods=2, n_lines=100, out_dir=tmp_path)
+                           measure_band=(1.0, 3000.0), periods=2, n_lines=100, frequencies=[],
+                           out_dir=tmp_path)
     f = ident.fit
     print(f"NominalPlant3: pole dist {_match(f.poles, G0_P):.3g}, zero dist {_match(f.zeros, G0_Z):.3g}, "
           f"gain rel {abs(f.gain / plants.G0_GAIN - 1):.3g}, fit error {f.fit_error:.3g}")
@@ -105,7 +109,10 @@ def test_beam_plant19_order3_fit_and_closed_loop(tmp_path):
 
 @pytest.mark.process
 def test_thirdparty_plant_identified_then_controlled(tmp_path):
-    """The pythonfmu vendor plant (cmd -> los_x), identified and then controlled: within 1.2 x noise RMS."""
+    """The pythonfmu vendor plant (cmd -> los_x), identified and then controlled: within 1.2 x noise RMS.
+
+    Identified from 10 rad/s (the disturbances are at 37-507 rad/s): a 0.63 s period, 3 of them
+    simulated instead of 3 x 6.3 s of a plant that runs Python every step."""
     sys.path.insert(0, str(ROOT / "scenarios" / "thirdparty"))
     try:
         from build import build_vendor_fmu
@@ -113,7 +120,7 @@ def test_thirdparty_plant_identified_then_controlled(tmp_path):
         sys.path.pop(0)
     fmu = build_vendor_fmu()
     out = _fig5_identified({"fmu": str(fmu), "inputs": {"u": "cmd"}, "outputs": {"y": "los_x"}},
-                           tmp_path / "vendor")
+                           tmp_path / "vendor", band=(10.0, 600.0))
     model = json.loads((out / "identify" / "model.json").read_text())
     steady, after = _rms_ratios(out)
     print(f"vendor plant: fit error {model['fit_error']:.3g}; steady RMS/noise {steady:.4f}, "
@@ -143,14 +150,15 @@ def _cosim(*args, cwd):
 
 @pytest.mark.process
 def test_cli_identify_writes_model_plot_and_check(tmp_path):
-    p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "1:3000",
+    # from 10 rad/s: 3 periods of 0.63 s, not of 6.3 s (the check still reaches 0.5 pi/h = 15708 rad/s)
+    p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--band", "10:3000",
                "--periods", "2", "--lines", "80", "--out", str(tmp_path / "id"), cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     out = tmp_path / "id"
     model = json.loads((out / "model.json").read_text())
     for key in ("sections", "poles", "zeros", "gain", "band", "order", "fit_error", "source_fmu"):
         assert key in model
-    assert model["source_fmu"] == "NominalPlant3" and model["band"] == [1.0, 3000.0]
+    assert model["source_fmu"] == "NominalPlant3" and model["band"] == [10.0, 3000.0]
     assert _match([complex(*p) for p in model["poles"]], G0_P) < 1e-6
     check = pd.read_csv(out / "check.csv")
     assert check["w"].max() > 3000.0 * 0.99 and check["abs_Delta_m"].max() < 1e-6   # exact-order plant
@@ -162,10 +170,11 @@ def test_cli_identify_writes_model_plot_and_check(tmp_path):
 
 def test_cli_identify_warns_when_the_band_cannot_determine_the_model(tmp_path):
     """Issue 29: a band of 1-20 rad/s, far below NominalPlant3's poles (162, 890 rad/s), cannot determine an
-    order-3 model: the fit is still written (exit 0) but stdout, check.md and model.json say so."""
+    order-3 model: the fit is still written (exit 0) but stdout, check.md and model.json say so.
+    (``--frequencies none``: the warning is the fit's, written with or without the theta* check.)"""
     p = _cosim("identify", "NominalPlant3", "--input", "u", "--output", "y", "--step", "1e-3",
                "--band", "1:20", "--measure-band", "1:20", "--periods", "1", "--lines", "40",
-               "--out", str(tmp_path / "id"), cwd=tmp_path)
+               "--frequencies", "none", "--out", str(tmp_path / "id"), cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert "warning: ill-conditioned fit" in p.stdout
     model = json.loads((tmp_path / "id" / "model.json").read_text())
@@ -178,11 +187,12 @@ def test_cli_identify_warns_when_the_band_cannot_determine_the_model(tmp_path):
 def test_cli_identify_beam_check_with_theta_star(tmp_path):
     """The robustness check of a theta* controller on BeamPlant19's measured Delta_m, cross-checked against
     controller.robustness on the exact 19th-order model (the measurement must not overstate the margin much:
-    lines between resonance peaks can only under-estimate the H-infinity norm)."""
+    lines between resonance peaks can only under-estimate the H-infinity norm).  From 10 rad/s (a 0.63 s
+    period): measured/exact 0.953 (0.947 from 1 rad/s)."""
     from cosim.controller.design import theta_star
     from cosim.controller.robustness import robustness_table
 
-    p = _cosim("identify", "BeamPlant19", "--input", "u", "--output", "y", "--band", "1:600",
+    p = _cosim("identify", "BeamPlant19", "--input", "u", "--output", "y", "--band", "10:600",
                "--periods", "2", "--frequencies", "37.3,75.6,111.9,303.5", "--out", str(tmp_path / "b"),
                cwd=tmp_path)
     assert p.returncode == 0, p.stderr
@@ -207,7 +217,7 @@ def test_cli_identify_bad_input_exit_2(tmp_path):
     assert p.returncode == 2
     assert "nope" in p.stderr and "Traceback" not in p.stderr
     fmu = build_lti_fmu(control.tf([1.0], [1.0, -5.0]), name="Bad_unstable")
-    p = _cosim("identify", str(fmu), "--input", "u", "--output", "y", "--band", "1:600", "--periods", "2",
+    p = _cosim("identify", str(fmu), "--input", "u", "--output", "y", "--band", "10:600", "--periods", "2",
                "--out", str(tmp_path / "y"), cwd=tmp_path)
     assert p.returncode == 2 and "unstable" in p.stderr and "Traceback" not in p.stderr
 
@@ -216,17 +226,21 @@ def test_fmi3_chirp_recovers_G0(tmp_path):
     """The chirp option on the FMI 3.0 build: same recovery as the multisine on FMI 2.0."""
     ident = identify_plant({"fmu": "NominalPlant3", "fmi_version": 3}, "u", "y", h=H, band=(1.0, 3000.0),
                            measure_band=(1.0, 3000.0), periods=2, n_lines=100, excitation="chirp",
-                           out_dir=tmp_path)
+                           frequencies=[], out_dir=tmp_path)
     assert ident.excitation.kind == "chirp" and ident.excitation.lines.size > 50
     assert _match(ident.fit.poles, G0_P) < 1e-6 and _match(ident.fit.zeros, G0_Z) < 1e-6
 
 
 def test_measurement_noise_standard_error_is_honest(tmp_path):
     """With measurement noise the per-line standard error (from the spread over periods) predicts the
-    actual error against the exact ZOH response: mean |G_est - G_d|^2 / sigma^2 ~ 1."""
-    ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(1.0, 3000.0),
-                           measure_band=(1.0, 3000.0), periods=8, n_lines=100, noise_rms=1e-4, seed=3,
-                           out_dir=tmp_path)
+    actual error against the exact ZOH response: mean |G_est - G_d|^2 / sigma^2 ~ 1.
+
+    The band starts at 10 rad/s: a 0.63 s period instead of 6.3 s (9 periods simulated), and the
+    statistic does not depend on the period (measured over seeds 0-5: 0.99-1.21 here, 1.00-1.43
+    from 1 rad/s)."""
+    ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(10.0, 3000.0),
+                           measure_band=(10.0, 3000.0), periods=8, n_lines=100, noise_rms=1e-4, seed=3,
+                           frequencies=[], out_dir=tmp_path)
     frf = ident.frf
     true = ci.zoh_freqresp(plants.nominal_sections(), frf.w, H)
     ratio = float(np.mean(np.abs(frf.G - true) ** 2 / frf.sigma**2))
@@ -247,10 +261,14 @@ def test_identify_table_bad_key_is_named(tmp_path):
 
 
 def test_identification_is_deterministic(tmp_path):
-    """Same plant, same options (noise seed included) -> byte-identical model JSON."""
+    """Same plant, same options (noise seed included) -> byte-identical model JSON (the theta* check in it
+    too).  From 10 rad/s: the property does not depend on the period's length."""
+    from cosim.controller import design
+
     docs = []
     for k in range(2):
-        ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(1.0, 600.0), periods=2,
+        design._DESIGNS.clear()  # each check solves its convex program afresh (theta_star keeps designs)
+        ident = identify_plant({"fmu": "NominalPlant3"}, "u", "y", h=H, band=(10.0, 600.0), periods=2,
                                n_lines=60, noise_rms=1e-5, seed=7, out_dir=tmp_path / str(k))
         docs.append(ident.paths["model"].read_bytes())
     assert docs[0] == docs[1]
@@ -258,10 +276,14 @@ def test_identification_is_deterministic(tmp_path):
 
 def test_model_exchange_fmu_at_a_coarser_step(tmp_path):
     """The Model-Exchange NominalPlant3 (integrated by the master's solver), identified at h = 1e-3 s:
-    the continuous-time G0 comes back, independent of the step, because the hold is fitted exactly."""
-    ident = identify_plant({"fmu": "NominalPlant3", "kind": "me"}, "u", "y", h=1e-3, band=(1.0, 1000.0),
-                           measure_band=(1.0, 1500.0), periods=1, settle_periods=1, n_lines=60,
-                           out_dir=tmp_path)
+    the continuous-time G0 comes back, independent of the step, because the hold is fitted exactly.
+
+    From 10 rad/s: the ME FMU restarts its solver every step (~11 ms each), and a 1 rad/s band meant
+    2 x 6.3 s of it; from 10 rad/s the margins are as wide (pole/zero distance 5e-10 / 1.4e-8, gain
+    2.3e-10 against the 1e-5 asserted)."""
+    ident = identify_plant({"fmu": "NominalPlant3", "kind": "me"}, "u", "y", h=1e-3, band=(10.0, 1000.0),
+                           measure_band=(10.0, 1500.0), periods=1, settle_periods=1, n_lines=60,
+                           frequencies=[], out_dir=tmp_path)
     f = ident.fit
     print(f"ME, h = 1e-3: pole dist {_match(f.poles, G0_P):.3g}, zero dist {_match(f.zeros, G0_Z):.3g}, "
           f"gain rel {abs(f.gain / plants.G0_GAIN - 1):.3g}")
