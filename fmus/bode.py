@@ -272,7 +272,7 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
 
     Lines: analytic responses (``fmus.plants.freqresp``).  Markers: measured from
     the FMUs with a sampled sine, h = min(1e-4, 0.05 / w) so the hold lag stays
-    below 1.5 degrees.  Takes a few seconds the first time (:func:`measured_once`).
+    below 1.5 degrees.  Takes a few seconds the first time (``measured_once``).
 
     Parameters
     ----------
