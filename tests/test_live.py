@@ -194,7 +194,8 @@ def test_plot_follow_exits_130_on_ctrl_c_and_1_when_the_run_dies(tmp_path: Path)
     procs = [run, a, b]
     try:
         wait_until(lambda: is_live(out) and len(cosim.read_signals(out, ["time"])) > 0, 120, "live rows")
-        wait_until(lambda: (tmp_path / "b.png").exists(), 60, "the first drawing")
+        # both followers have drawn, so both are in their loops (b's drawing alone said nothing of a's)
+        wait_until(lambda: all((tmp_path / f).exists() for f in ("a.png", "b.png")), 60, "the first drawings")
         pids = family(procs)
         a.send_signal(signal.SIGINT)
         assert a.wait(timeout=30) == 130, a.stderr.read()
@@ -215,6 +216,27 @@ def test_plot_follow_exits_130_on_ctrl_c_and_1_when_the_run_dies(tmp_path: Path)
     t = cosim.read_signals(out, ["time"])["time"].to_numpy()
     assert len(t) > 0 and np.all(np.diff(t) > 0)
     wait_until(lambda: not [p for p in pids if alive(p)], 30, "no process left")
+
+
+@pytest.mark.process
+def test_plot_follow_interrupted_while_it_imports_says_the_run_goes_on(tmp_path: Path) -> None:
+    """Ctrl-C before the follower's loop (pandas still importing) is still "stopped following".
+
+    Before, only the loop was covered, and an interrupt during the imports printed the CLI's
+    "interrupted; results simulated so far are on disk", which is not true of a reader.
+    """
+    a = cli("plot", "--follow", str(tmp_path / "rt"), "--out", str(tmp_path / "a.png"))
+    try:
+        maps = Path(f"/proc/{a.pid}/maps")   # numpy loaded: the CLI is past its parsing, in `plot`
+        wait_until(lambda: "numpy" in maps.read_text(), 60, "the follower importing numpy")
+        a.send_signal(signal.SIGINT)
+        assert a.wait(timeout=30) == 130
+        err = a.stderr.read()
+        assert "stopped following" in err and "the run goes on" in err, err
+    finally:
+        if a.poll() is None:
+            a.kill()
+            a.wait()
 
 
 def test_a_live_run_still_setting_up_reads_as_no_rows_yet(tmp_path: Path) -> None:

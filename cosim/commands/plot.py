@@ -30,6 +30,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.follow:
+        out = Path(args.out or "plot.png")
+        try:   # from the first line: a Ctrl-C while this command still imports stops following too
+            return _run(args)
+        except KeyboardInterrupt:   # the run is not ours: it goes on
+            print(f"stopped following {args.runs[0]} (the run goes on; {out} holds the last drawing)",
+                  file=sys.stderr)
+            return 130
+    return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from cosim.study.compare import load_runs, parse_window  # noqa: PLC0415
     from cosim.study.figures import plot_overlay  # noqa: PLC0415
 
@@ -44,12 +56,7 @@ def run(args: argparse.Namespace) -> int:
         if len(args.runs) != 1:
             raise UserError(f"--follow: give one run folder to follow (got {len(args.runs)})")
         out.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            return follow(Path(args.runs[0]), signals, window, out, window_ok=args.out is None)
-        except KeyboardInterrupt:   # the run is not ours: it goes on
-            print(f"stopped following {args.runs[0]} (the run goes on; {out} holds the last drawing)",
-                  file=sys.stderr)
-            return 130
+        return follow(Path(args.runs[0]), signals, window, out, window_ok=args.out is None)
     runs = load_runs(args.runs)
     check_signals(runs, signals)
     out.parent.mkdir(parents=True, exist_ok=True)
