@@ -72,14 +72,17 @@ The robustness check compares like with like: the measured
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
-import pandas as pd
 import scipy.optimize
 from cosim.controller.lti import zoh
 from cosim.controller.sections import Section, cascade
 from cosim.controller.sections import freqresp as sections_freqresp
+
+if TYPE_CHECKING:   # python-control and pandas load where a model or a table is asked for (issue 22)
+    import control
+    import pandas as pd
 
 # ----------------------------------------------------------------------------------------------------
 # 1. Excitation
@@ -286,6 +289,8 @@ class FRF:
 
     def table(self) -> pd.DataFrame:
         """The measured response as a DataFrame: w, mag, phase_deg, sigma, snr."""
+        import pandas as pd  # noqa: PLC0415
+
         return pd.DataFrame({"w": self.w, "mag": np.abs(self.G), "phase_deg": np.degrees(np.angle(self.G)),
                              "sigma": self.sigma, "snr": self.snr})
 
@@ -406,6 +411,8 @@ class FitResult:
 
     def table(self) -> pd.DataFrame:
         """Fit quality per frequency."""
+        import pandas as pd  # noqa: PLC0415
+
         return pd.DataFrame({
             "w": self.w,
             "mag_target": np.abs(self.G_target), "mag_fit": np.abs(self.G_fit),
@@ -938,6 +945,13 @@ def delta_m_measured(frf: FRF, G0: control.StateSpace | list[Section]) -> np.nda
     return frf.G / zoh_freqresp(G0, frf.w, frf.h) - 1.0
 
 
+def _lti_freqresp(G0: control.LTI, w: np.ndarray) -> np.ndarray:
+    """A user's python-control G0 at ``w`` (that object exists only once python-control is loaded)."""
+    import control  # noqa: PLC0415
+
+    return np.asarray(control.frequency_response(G0, w).complex).reshape(-1)
+
+
 def measured_plant(frf: FRF, G0: control.StateSpace | list[Section]):
     """``w -> G0(j w) (1 + Delta_m(w))``: the measured plant as a frequency-response callable.
 
@@ -949,7 +963,7 @@ def measured_plant(frf: FRF, G0: control.StateSpace | list[Section]):
     dm = delta_m_measured(frf, G0)
     lw = np.log(frf.w)
     G0f = (lambda w: sections_freqresp(G0, w)) if isinstance(G0, list) else (
-        lambda w: np.asarray(control.frequency_response(G0, np.asarray(w, float)).complex).reshape(-1))
+        lambda w: _lti_freqresp(G0, np.asarray(w, float)))
 
     def G(w: np.ndarray) -> np.ndarray:
         w = np.atleast_1d(np.asarray(w, float))
@@ -994,6 +1008,8 @@ def robustness_check(
         response only, ``||G0 Delta_m||_1 >= max_w |G - G0|``, so (19) can be shown to
         fail from the data, never to hold.
     """
+    import pandas as pd  # noqa: PLC0415
+
     G0d = zoh_freqresp(G0, frf.w, frf.h)
     dm = frf.G / G0d - 1.0
     per = pd.DataFrame({"w": frf.w, "abs_Delta_m": np.abs(dm), "abs_G0_Delta_m": np.abs(frf.G - G0d),
@@ -1011,8 +1027,7 @@ def robustness_check(
     theta = np.asarray(ctrl.theta, float)
     K = ctrl.tau0 * (ctrl.basis.freqresp(frf.w) @ theta)
     # as robustness_table: the paper's G0(j w) K(j w) with the measured (hold-consistent) Delta_m
-    G0c = sections_freqresp(G0, frf.w) if isinstance(G0, list) else np.asarray(
-        control.frequency_response(G0, frf.w).complex).reshape(-1)
+    G0c = sections_freqresp(G0, frf.w) if isinstance(G0, list) else _lti_freqresp(G0, frf.w)
     loop = np.abs(G0c * K * dm)
     per["abs_G0_K_Delta_m"] = loop
     per["cond_8_holds"] = loop < 1.0

@@ -69,7 +69,6 @@ import ctypes
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
-import control
 import numpy as np
 import scipy.linalg
 
@@ -77,7 +76,7 @@ from . import mimo_kernel as K
 from ._kernel import pack_lower, unpack_lower
 from .adaptive import DEFAULT_LAM, DEFAULT_P0, DEFAULT_P_MIN, DEFAULT_THETA_MAX, _as_P0
 from .basis import LaguerreBasis
-from .lti import SS, as_ss, high_frequency_gain, poles, zoh
+from .lti import SS, as_ss, high_frequency_gain, is_lti, poles, zoh
 
 
 def _krylov(A: np.ndarray, b: np.ndarray, tol: float) -> np.ndarray:
@@ -129,7 +128,9 @@ def g0_entries(G0: Any) -> list[list[SS | None]]:
     list whose entries are anything ``controller.lti.as_ss`` takes (LTI, sections,
     (A, B, C, D)) or None / 0 for a zero entry.
     """
-    if isinstance(G0, control.LTI):
+    if is_lti(G0):   # python-control is loaded only when a user gives such an object (issue 22)
+        import control  # noqa: PLC0415
+
         if (G0.noutputs, G0.ninputs) != (2, 2):
             raise ValueError(f"G0 must be 2 x 2 (two axes), got {G0.noutputs} x {G0.ninputs}")
         if G0.isdtime(strict=True):

@@ -71,6 +71,35 @@ def test_the_child_of_a_paper_fig5_run_loads_no_heavy_module(tmp_path):
     assert "RMS(y)" in res.stdout  # the summary line, computed in the parent without pandas
 
 
+#: the issue's list for the two-axis coupled law (its C kernel's wrapper uses scipy.linalg)
+HEAVY_2X2 = ("matplotlib", "cvxpy", "numba", "pandas", "dask", "control", "scipy.signal", "scipy.stats",
+             "scipy.optimize")
+
+
+@pytest.mark.process
+def test_the_coupled_two_axis_law_validates_and_runs_without_python_control_or_pandas(tmp_path):
+    """two_axis_coupled: validate and the run's child load no heavy module (they loaded python-control
+    for G0's realization and pandas for the 2 x 2 model reader: 4.6 s to validate, now under 1 s)."""
+    scenario = ROOT / "scenarios" / "two_axis_coupled.toml"
+    trace = tmp_path / "modules.txt"
+    env = {**_env(), "COSIM_TRACE_IMPORTS": str(trace)}
+    check = ("import json, sys, cosim; cosim.validate(cosim.load_scenario(sys.argv[1])); "
+             f"print(json.dumps(sorted(m for m in {HEAVY_2X2!r} if m in sys.modules)))")
+    res = subprocess.run([sys.executable, "-c", check, str(scenario)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout.strip().splitlines()[-1]) == []
+    res = subprocess.run(
+        [sys.executable, "-m", "cosim.cli", "run", str(scenario), "--set", "run.stop=0.05",
+         "--out", str(tmp_path / "run"), "--no-progress"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    loaded = set(trace.read_text().split())
+    assert {"fmpy", "cosim.controller.mimo"} <= loaded
+    assert sorted(m for m in HEAVY_2X2 if m in loaded) == []
+
+
 @pytest.mark.process
 def test_the_summary_line_rms_equals_the_pandas_reading(tmp_path):
     """``cosim run``'s RMS over the last window (pyarrow alone) is that of ``load_run`` (pandas)."""

@@ -27,8 +27,7 @@ from cosim.controller.mimo import CommonFactor, CoupledAdaptiveController
 from cosim.engine.errors import UserError
 from cosim.engine.model.blocks import EVENT_METHODS, call_with_params
 from cosim.fmus import plants
-from cosim.study.controllers import resolve_G0
-from cosim.study.identify_mimo import entries_from_json
+from cosim.study.controllers import resolve_G0_abcd
 
 KIND = "CoupledAdaptiveController"
 
@@ -101,9 +100,11 @@ def make_coupled_controller(params: dict[str, Any], h: float, base: Path, where:
         if c is not None:
             raise UserError(f"{where} key 'parameters.coupling': G0 {value!r} is a 2 x 2 model (the coupling "
                             "is in its entries); remove 'coupling'.")
+        from cosim.study.identify_mimo import entries_from_json  # noqa: PLC0415 - pandas, the fit: not for a run
+
         G0 = entries_from_json(model, where)
     else:
-        g0 = resolve_G0(value, base, where, context.get("identified"))
+        g0 = resolve_G0_abcd(value, base, where, context.get("identified"))   # arrays: no python-control
         # G0_ki = M_ki g0: the common-factor form of the law (one realization of g0, as the SISO
         # controller and the AdaptiveController2x2 FMU realize it)
         G0 = CommonFactor(g0, plants.coupling_matrix(float(c or 0.0)))
@@ -126,7 +127,7 @@ def _two_by_two_json(value: Any, base: Path) -> dict[str, Any] | None:
     try:
         doc = json.loads(path.read_text())
     except (OSError, ValueError):
-        return None               # resolve_G0 reports a missing or malformed file
+        return None               # resolve_G0_abcd reports a missing or malformed file
     return doc if isinstance(doc, dict) and "entries" in doc else None
 
 
