@@ -179,3 +179,27 @@ def test_a_reports_robustness_figures_need_no_python_control():
                          timeout=300)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout.strip().splitlines()[-1]) == {"rows": 7, "loaded": []}
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("command", [
+    ["compare", "{run}", "--no-figures", "--out", "{tmp}/cmp"],
+    ["plot", "{run}", "--out", "{tmp}/p.png"],
+    ["export", "{run}", "--csv", "--out", "{tmp}/s.csv"],
+    ["report", "{run}", "--no-figures", "--out", "{tmp}/rep"],
+], ids=lambda c: c[0])
+def test_a_reader_reports_a_bad_run_folder_before_importing_pandas_or_matplotlib(tmp_path, command):
+    """A folder that is no run, or whose run.json is damaged, is exit 2 in the interpreter's start
+    (before, each reader imported pandas and matplotlib first: 1.5-2.7 s for the message)."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "signals.parquet").write_bytes(b"")     # never opened: run.json is wrong first
+    (run / "run.json").write_text(json.dumps({"scenario": 5}))
+    args = [a.format(run=run, tmp=tmp_path) for a in command]
+    code = ("import json, sys, cosim.cli; rc = cosim.cli.main(sys.argv[1:]); "
+            "heavy = ('pandas', 'matplotlib', "
+            "'pyarrow'); print(json.dumps([rc, sorted(m for m in heavy if m in sys.modules)]))")
+    res = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300, env=_env())
+    assert json.loads(res.stdout.strip().splitlines()[-1]) == [2, []], res.stderr
+    assert f"{run / 'run.json'}: " in res.stderr and '"scenario" must be an object' in res.stderr

@@ -42,6 +42,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cosim.study.metrics import read_run_info  # noqa: PLC0415
+
+    for r in args.runs:   # bad folders before pandas and matplotlib are imported
+        read_run_info(r)
     from cosim.study.compare import write_compare  # noqa: PLC0415
 
     if Path(args.out).exists() and not Path(args.out).is_dir():

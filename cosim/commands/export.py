@@ -17,6 +17,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cosim.study.metrics import read_run_info  # noqa: PLC0415
+
+    read_run_info(args.run)   # a bad folder before pandas is imported
     from cosim.study.compare import export_csv  # noqa: PLC0415
 
     signals = [s.strip() for s in args.signals.split(",") if s.strip()] if args.signals else None

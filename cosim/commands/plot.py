@@ -42,8 +42,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from cosim.study.metrics import read_run_info  # noqa: PLC0415
+
+    if not args.follow:   # bad folders before pandas and matplotlib are imported
+        for r in args.runs:
+            read_run_info(r)
     from cosim.study.compare import load_runs, parse_window  # noqa: PLC0415
-    from cosim.study.figures import plot_overlay  # noqa: PLC0415
 
     signals = [s.strip() for s in args.signals.split(",") if s.strip()]
     if not signals:
@@ -59,6 +63,8 @@ def _run(args: argparse.Namespace) -> int:
         return follow(Path(args.runs[0]), signals, window, out, window_ok=args.out is None)
     runs = load_runs(args.runs)
     check_signals(runs, signals)
+    from cosim.study.figures import plot_overlay  # noqa: PLC0415 - matplotlib once there is a figure to draw
+
     out.parent.mkdir(parents=True, exist_ok=True)
     fig = plot_overlay(runs, signals, out, window)
     print(f"{fig.path}: {fig.caption}")

@@ -24,6 +24,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cosim.study.metrics import read_run_info  # noqa: PLC0415
+
+    for d in args.run_dirs:   # bad folders before pandas and matplotlib are imported
+        read_run_info(d)
     import cosim
     from cosim.commands.compare import say  # noqa: PLC0415
     from cosim.study.report import format_headline, load_run, read_headline  # noqa: PLC0415

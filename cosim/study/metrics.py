@@ -470,6 +470,31 @@ def _recover_or_refuse_running(path: Path) -> None:
                         "ended (or stop it with Ctrl-C: what it simulated is kept)")
 
 
+def read_run_info(run_dir: str | Path) -> dict:
+    """A run folder's run.json, checked: what every reader does before it reads the signals.
+
+    Raises ``UserError`` naming the folder or the file: no such folder, a live run's folder (a dead
+    one's is recovered first), no ``signals.parquet``, run.json not JSON or with keys of the wrong
+    type.  Needs neither pandas nor pyarrow, so the readers' commands call it for every run before
+    they import those: bad input is reported in the time of the interpreter's start (issue 22).
+    """
+    path = Path(run_dir)
+    meta = path / "run.json"
+    if not path.is_dir():
+        raise UserError(f"{path}: no such run folder (give a folder written by `cosim run`)")
+    _recover_or_refuse_running(path)
+    if not (path / "signals.parquet").is_file():
+        raise UserError(f"{path}: no signals.parquet here; give a run folder written by `cosim run`")
+    info: dict = {}
+    if meta.is_file():
+        try:
+            info = json.loads(meta.read_text())
+        except json.JSONDecodeError as exc:
+            raise UserError(f"{meta}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+        _check_run_json(meta, info)
+    return info
+
+
 def load_run(
     run_dir: str | Path,
     signal: str | None = None,
@@ -491,19 +516,7 @@ def load_run(
     """
     path = Path(run_dir)
     sig = path / "signals.parquet"
-    meta = path / "run.json"
-    if not path.is_dir():
-        raise UserError(f"{path}: no such run folder (give a folder written by `cosim run`)")
-    _recover_or_refuse_running(path)
-    if not sig.is_file():
-        raise UserError(f"{path}: no signals.parquet here; give a run folder written by `cosim run`")
-    info: dict = {}
-    if meta.is_file():
-        try:
-            info = json.loads(meta.read_text())
-        except json.JSONDecodeError as exc:
-            raise UserError(f"{meta}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-        _check_run_json(meta, info)
+    info = read_run_info(path)
     try:
         import pyarrow.parquet as pq  # noqa: PLC0415
 
