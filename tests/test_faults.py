@@ -544,7 +544,11 @@ def test_9_recovery_on_a_full_disk_does_not_crash(tmp_path, small_disk):
     code = ("import sys, json; from cosim.engine.run import run_scenario; "
             "from cosim.engine.model.scenario import Scenario; "
             "run_scenario(Scenario.from_dict(json.loads(sys.argv[1])), out_dir=sys.argv[2])")
-    args = [sys.executable, "-c", code, json.dumps(open_loop(300.0)), str(out)]
+    # paced at 2x: 20,000 rows (~0.5 MB) a second, so the kill lands seconds before the 3 MB disk is
+    # full (at full speed a poll delayed by a loaded machine let the run fill it and end "failed" first)
+    scen = open_loop(300.0)
+    scen["run"]["realtime"] = 2.0
+    args = [sys.executable, "-c", code, json.dumps(scen), str(out)]
     proc = subprocess.Popen(args, env=env())
     try:
         arrows = out / "signals.arrows"
