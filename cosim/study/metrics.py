@@ -477,6 +477,16 @@ def read_run_info(run_dir: str | Path) -> dict:
     one's is recovered first), no ``signals.parquet``, run.json not JSON or with keys of the wrong
     type.  Needs neither pandas nor pyarrow, so the readers' commands call it for every run before
     they import those: bad input is reported in the time of the interpreter's start (issue 22).
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        A folder written by ``cosim run``.
+
+    Returns
+    -------
+    dict
+        Its run.json (empty when the folder has none).
     """
     path = Path(run_dir)
     meta = path / "run.json"
