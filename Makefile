@@ -14,7 +14,10 @@ STAMP  := $(VENV)/.installed
 # the packages in parallel, 11 s against pip's 82 s for the same 84 packages and versions on a fresh
 # clone here (no cache either way).  Where uv cannot be had, pip does the same install.  uv's lines
 # (Resolved, Prepared, Installed, + package==version) are the feedback of the first install.
-UV_INSTALL = $(BIN)/uv pip install --python $(BIN)/python
+# --compile-bytecode: uv, unlike pip, leaves the packages' .pyc to the first import, and where
+# PYTHONDONTWRITEBYTECODE is set (as on these CI machines) every process compiled pandas, scipy,
+# python-control and matplotlib from source again: importing those four took 4.4 s, 2.2 s compiled.
+UV_INSTALL = $(BIN)/uv pip install --compile-bytecode --python $(BIN)/python
 $(STAMP): pyproject.toml
 	@echo "make: creating the virtual environment $(VENV) and installing jitter-cosim with its test tools"
 	@echo "make: (a first install downloads numpy, scipy, fmpy, pyarrow, ...: under a minute; later runs skip this)"
@@ -28,6 +31,7 @@ setup: $(STAMP)
 fmus: setup
 	@echo "make: building the FMUs into fmus/_build (content-keyed: only what changed is compiled)"
 	@$(BIN)/python -m cosim.fmus build --quiet
+	@$(BIN)/python -m compileall -q -j 0 cosim controller fmus >/dev/null  # our own .pyc, as above (incremental)
 
 paper: fmus
 	$(BIN)/cosim paper --out report
