@@ -54,17 +54,22 @@ def test_import_parse_and_validate_load_no_heavy_module():
     assert len(found) == 5
 
 
-@pytest.mark.process
-def test_the_child_of_a_paper_fig5_run_loads_no_heavy_module(tmp_path):
+def _run_child_modules(scenario: Path, tmp_path: Path) -> tuple[set[str], subprocess.CompletedProcess]:
+    """The modules the child of a 0.05 s `cosim run` of ``scenario`` loaded, and the command's result."""
     trace = tmp_path / "modules.txt"
     env = {**_env(), "COSIM_TRACE_IMPORTS": str(trace)}
     res = subprocess.run(
-        [sys.executable, "-m", "cosim.cli", "run", str(SCENARIO), "--set", "run.stop=0.05",
+        [sys.executable, "-m", "cosim.cli", "run", str(scenario), "--set", "run.stop=0.05",
          "--out", str(tmp_path / "run"), "--no-progress"],
         cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
     )
     assert res.returncode == 0, res.stderr
-    loaded = set(trace.read_text().split())
+    return set(trace.read_text().split()), res
+
+
+@pytest.mark.process
+def test_the_child_of_a_paper_fig5_run_loads_no_heavy_module(tmp_path):
+    loaded, res = _run_child_modules(SCENARIO, tmp_path)
     # the trace is the child's: it holds what only the run loads (fmpy, the C law's wrapper)
     assert {"fmpy", "cosim.controller.adaptive", "cosim.engine.run", "pyarrow"} <= loaded
     assert sorted(m for m in HEAVY if m in loaded) == []
@@ -81,21 +86,13 @@ def test_the_coupled_two_axis_law_validates_and_runs_without_python_control_or_p
     """two_axis_coupled: validate and the run's child load no heavy module (they loaded python-control
     for G0's realization and pandas for the 2 x 2 model reader: 4.6 s to validate, now under 1 s)."""
     scenario = ROOT / "scenarios" / "two_axis_coupled.toml"
-    trace = tmp_path / "modules.txt"
-    env = {**_env(), "COSIM_TRACE_IMPORTS": str(trace)}
     check = ("import json, sys, cosim; cosim.validate(cosim.load_scenario(sys.argv[1])); "
              f"print(json.dumps(sorted(m for m in {HEAVY_2X2!r} if m in sys.modules)))")
     res = subprocess.run([sys.executable, "-c", check, str(scenario)], cwd=ROOT, capture_output=True,
                          text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout.strip().splitlines()[-1]) == []
-    res = subprocess.run(
-        [sys.executable, "-m", "cosim.cli", "run", str(scenario), "--set", "run.stop=0.05",
-         "--out", str(tmp_path / "run"), "--no-progress"],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
-    )
-    assert res.returncode == 0, res.stderr
-    loaded = set(trace.read_text().split())
+    loaded, _ = _run_child_modules(scenario, tmp_path)
     assert {"fmpy", "cosim.controller.mimo"} <= loaded
     assert sorted(m for m in HEAVY_2X2 if m in loaded) == []
 
