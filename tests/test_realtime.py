@@ -249,3 +249,29 @@ def test_report_of_a_paced_run_has_the_timing_table_and_histogram(tmp_path: Path
     assert (tmp_path / "report" / "figures" / "timing_rt.png").stat().st_size > 1000
     assert not (tmp_path / "report" / "figures" / "timing_plain.png").exists()
     assert "lateness of each step" in html_path.read_text()
+
+
+@pytest.mark.process
+@pytest.mark.parametrize("engine", ["native", "python"])
+def test_a_paced_run_sets_its_threads_timer_slack_to_1_ns(tmp_path: Path, engine: str) -> None:
+    """Linux wakes a normal thread up to its timer slack (50 us by default) after a deadline: half of
+    a 10 kHz step on every step.  The pacer sets the running thread's slack to 1 ns (quiet machine,
+    bench_realtime: lateness p50 55 us -> 6.6 us native, 56 us -> 6.3 us Python loop).  Checked as the
+    value the kernel reports for the thread that ran the loop, in a process of its own."""
+    code = textwrap.dedent(f"""
+        import ctypes, sys
+        from cosim.engine.model.scenario import load_scenario
+        from cosim.engine.run import run_scenario
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_GET_TIMERSLACK = 30
+        before = libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+        s = load_scenario({str(FIG5)!r}).set("run.stop", 0.01).set("run.realtime", 1.0)
+        s = s.set("run.engine", {engine!r})
+        run_scenario(s, out_dir=sys.argv[1])
+        print(before, libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0))
+    """)
+    res = subprocess.run([sys.executable, "-c", code, str(tmp_path / "run")], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert res.returncode == 0, res.stderr
+    before, after = map(int, res.stdout.split()[-2:])   # before: 50000 ns, Linux's default
+    assert after == 1, res.stdout

@@ -15,12 +15,20 @@
  * Per step: lateness (start minus deadline, >= 0) and the loop's own compute time (from the start of
  * the previous step to the arrival at this one, the wait excluded) go into log-linear histograms
  * (64 bins per octave: <= 1.6 % relative resolution; bins 0..63 are exact ns).
+ *
+ * The first paced step sets the calling thread's timer slack to 1 ns (Linux, PR_SET_TIMERSLACK):
+ * the default 50 us slack of a normal thread let every wake-up come up to 50 us after its deadline,
+ * half of a 10 kHz step (SCHED_FIFO threads have none, so rt_priority hid it).  It stays so for
+ * the rest of the thread: the run's own process, the isolated child, in the default case.
  */
 #define _POSIX_C_SOURCE 200809L   /* clock_nanosleep, CLOCK_MONOTONIC under -std=c99 */
 #include <errno.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <time.h>
+#ifdef __linux__
+#include <sys/prctl.h>
+#endif
 
 #define EXPORT __attribute__((visibility("default")))
 #define SUB 64
@@ -73,6 +81,9 @@ EXPORT void cosim_pace(pace_t *P, int64_t n)
     const int64_t arrive = now_ns();
     int64_t start = arrive, deadline = arrive;
     if (!P->started) {
+#ifdef __linux__
+        prctl(PR_SET_TIMERSLACK, 1UL, 0UL, 0UL, 0UL);   /* see the top of this file */
+#endif
         P->started = 1;
         P->base = P->first = arrive;
         P->n_base = P->n_first = n;
