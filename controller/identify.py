@@ -75,7 +75,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.optimize
 from cosim.controller.lti import zoh
 from cosim.controller.sections import Section, cascade
 from cosim.controller.sections import freqresp as sections_freqresp
@@ -549,6 +548,8 @@ def _fit_fixed(x: np.ndarray, G: np.ndarray, wt: np.ndarray, n: int, m: int, max
         _, r = _num_ls(x, A, G, wt, m)
         return np.concatenate([r.real, r.imag])
 
+    import scipy.optimize  # noqa: PLC0415 - the fit only: designing and checking an experiment needs none
+
     sol = scipy.optimize.least_squares(resid, p0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
                                        max_nfev=200 * (n + 1))
     p = sol.x if np.sum(sol.fun**2) <= np.sum(resid(p0) ** 2) else p0
@@ -681,6 +682,8 @@ def _fit_zoh_exact(wf: np.ndarray, Gd: np.ndarray, wt: np.ndarray, n: int, r: in
             return np.full(2 * wf.size, 1e10)
         res = wt * solve(p)[4]
         return np.concatenate([res.real, res.imag])
+
+    import scipy.optimize  # noqa: PLC0415 - the fit only: designing and checking an experiment needs none
 
     sol = scipy.optimize.least_squares(resid, p0, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15,
                                        max_nfev=200 * (n + 1))

@@ -200,3 +200,17 @@ def test_a_reader_reports_a_bad_run_folder_before_importing_pandas_or_matplotlib
                          timeout=300, env=_env())
     assert json.loads(res.stdout.strip().splitlines()[-1]) == [2, []], res.stderr
     assert f"{run / 'run.json'}: " in res.stderr and '"scenario" must be an object' in res.stderr
+
+
+@pytest.mark.process
+def test_identify_reports_a_bad_port_before_importing_pandas_or_the_fit(tmp_path):
+    """``cosim identify PLANT --input nope`` is exit 2 before pandas (the experiment's signals) and
+    scipy.optimize (the fit) are imported: they are needed once an experiment has run."""
+    args = ["identify", "NominalPlant3", "--input", "nope", "--output", "y", "--out", str(tmp_path / "id")]
+    code = ("import json, sys, cosim.cli; rc = cosim.cli.main(sys.argv[1:]); "
+            "heavy = ('pandas', 'scipy.optimize', 'matplotlib'); "
+            "print(json.dumps([rc, sorted(m for m in heavy if m in sys.modules)]))")
+    res = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, capture_output=True, text=True,
+                         timeout=300, env=_env())
+    assert json.loads(res.stdout.strip().splitlines()[-1]) == [2, []], res.stderr
+    assert "has no input 'nope'" in res.stderr and "valid names: u" in res.stderr

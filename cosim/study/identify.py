@@ -33,13 +33,15 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from cosim.controller import identify as ci
 from cosim.engine.errors import SimulationError, UserError
+
+if TYPE_CHECKING:   # pandas once an experiment's signals are read: a bad port is reported before it
+    import pandas as pd
 
 #: Keys of a scenario's ``[identify]`` table -> (type, default).
 IDENTIFY_KEYS: dict[str, tuple[tuple[type, ...], Any]] = {
@@ -263,6 +265,8 @@ def run_experiments(component: dict[str, Any], input: str, outputs: list[str], *
     # the plant's native code runs in the supervised child of every run (issue 24 item 19: in this
     # process a hung FMU ignored Ctrl-C, a segfault killed `cosim identify` without a word)
     result = run_isolated(scenario, out_dir=out_dir)
+    import pandas as pd  # noqa: PLC0415
+
     sig_path = Path(result.out_dir) / "signals.parquet"
     df = (pd.read_parquet(sig_path) if sig_path.is_file()
           else pd.DataFrame({"time": [], "u": [], **{c: [] for c in cols}}))
