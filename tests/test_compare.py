@@ -156,3 +156,33 @@ def test_report_of_a_vendor_study_has_no_paper_only_parts(vendor_runs, tmp_path)
     assert "cosim report: figure" in done.stderr
     doc = json.loads((vendor_runs[0] / "run.json").read_text())
     assert doc["project"]["version"] and doc["blocks"] == {}  # provenance; no user blocks here
+
+
+@pytest.mark.process
+def test_8_overlay_labels_curves_by_what_differs_marks_events_and_hides_none(vendor_runs):
+    """Issue 25 item 8: the compare overlay named curves ``n10: y`` (the folder), drew no event
+    marker, and the last curve drawn hid the ones before it."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    from cosim.study.compare import differing_parameters, overlay_labels, run_parameters  # noqa: PLC0415
+    from cosim.study.figures import draw_overlay  # noqa: PLC0415
+    from cosim.study.metrics import load_run  # noqa: PLC0415
+
+    runs = [load_run(p, signal="los") for p in vendor_runs]   # as `cosim compare --signal los`
+    keys = differing_parameters([run_parameters(r) for r in runs])
+    assert keys == ["ctrl.N"]
+    labels = overlay_labels(runs, keys)
+    assert labels == {"n10": "ctrl.N = 10", "n20": "ctrl.N = 20"}   # run names are the folders
+    fig = draw_overlay(runs, ["y"], labels=labels)
+    ax = fig.axes[0]
+    curves = [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 2]
+    marks = [ln for ln in ax.get_lines()
+             if len(ln.get_xdata()) == 2 and ln.get_xdata()[0] == ln.get_xdata()[1]]
+    assert [c.get_label() for c in curves] == ["ctrl.N = 10: los", "ctrl.N = 20: los"]  # the output's alias
+    assert [float(m.get_xdata()[0]) for m in marks] == [1.0]      # control on at t_on = 1 s
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "ctrl.N = 10: los" in legend and "ctrl.N = 20: los" in legend and "control on" in legend
+    # the first curve is drawn on top and the later ones translucent and thinner, so none hides another
+    assert curves[0].get_zorder() > curves[1].get_zorder()
+    assert curves[1].get_alpha() < 1.0 and curves[1].get_linewidth() < curves[0].get_linewidth()

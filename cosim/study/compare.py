@@ -53,6 +53,25 @@ def run_parameters(run: Run) -> dict[str, Any]:
     return {k: v for k, v in out.items() if k not in _NOT_PARAMETERS}
 
 
+def overlay_labels(runs: list[Any], keys: list[str]) -> dict[str, str]:
+    """Legend text of each run in the overlay: what differs (``"ctrl.N = 10"``), not the folder.
+
+    Parameters
+    ----------
+    runs : list of cosim.study.metrics.Run
+        The loaded runs.
+    keys : list of str
+        The parameters that differ between them (:func:`differing_parameters`).
+
+    Returns
+    -------
+    dict
+        Run name -> label; the run's name where no parameter differs.
+    """
+    return {r.name: ", ".join(f"{k} = {_fmt(run_parameters(r).get(k))}" for k in keys) or r.name
+            for r in runs}
+
+
 def differing_parameters(params: list[dict[str, Any]]) -> list[str]:
     """Keys whose values are not the same in every run (a key missing in some runs counts as differing)."""
     keys = list(dict.fromkeys(k for p in params for k in p))
@@ -276,8 +295,6 @@ def write_compare(
         from cosim.study.figures import plot_overlay  # noqa: PLC0415 - matplotlib only when drawing
 
         say("drawing overlay.png")
-        # curves named by what differs (ctrl.N = 10), not by folder; the folder when nothing does
-        labels = {r.name: ", ".join(f"{k} = {_fmt(run_parameters(r).get(k))}" for k in keys) or r.name
-                  for r in loaded}
+        labels = overlay_labels(loaded, keys)
         files["png"] = plot_overlay(loaded, ["y"], out / "overlay.png", labels=labels).path
     return df, files
