@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -128,6 +129,12 @@ def test_run_folder_contract(run_dir):
     assert {"scenario", "status", "message", "wall_time", "steps", "fmus", "versions", "started"} <= set(doc)
     assert doc["status"] == "ok" and doc["steps"] == round(STOP / H)
     assert set(doc["fmus"]) == {"plant", "dist"}
+    # the BLAS kernels are part of what makes the bits (the controller's ZOH set-up goes through them)
+    from threadpoolctl import threadpool_info  # noqa: PLC0415
+
+    blas = [d for d in threadpool_info() if d["user_api"] == "blas"]
+    assert blas and doc["versions"]["blas"].split(", ")[0].split() == [
+        x for x in (blas[0]["internal_api"], blas[0]["version"], blas[0].get("architecture")) if x]
     for info in doc["fmus"].values():
         assert {"path", "guid", "sha256", "fmi_version"} <= set(info)
         assert hashlib.sha256(Path(info["path"]).read_bytes()).hexdigest() == info["sha256"]
@@ -157,7 +164,9 @@ def test_same_scenario_twice_is_bit_identical(scenario_file, run_dir):
         cwd=ROOT,
         capture_output=True,
         text=True,
-        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+        # this process's environment: OPENBLAS_CORETYPE (set on these machines) picks the BLAS kernels,
+        # and kernels for another CPU round the controller's set-up differently in the last bit
+        env={**os.environ, "PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
     )
     assert proc.returncode == 0, proc.stderr
     assert "ok: closed_loop" in proc.stdout and "steps" in proc.stdout

@@ -98,7 +98,27 @@ def _versions() -> dict[str, str]:
             out[p] = metadata.version(p)
         except metadata.PackageNotFoundError:
             pass
+    blas = _blas()
+    if blas:
+        out["blas"] = blas
     return out
+
+
+def _blas() -> str:
+    """The BLAS numpy calls and the kernels it chose (``openblas 0.3.31 Haswell``), or "".
+
+    Part of what makes a run's bits: the controller's set-up (the ZOH of its filters) goes through
+    BLAS, and kernels for another CPU (or ``OPENBLAS_CORETYPE``) round its products differently in
+    the last bit.  Two runs of one scenario that differ in this entry may differ in their bits.
+    """
+    try:
+        import numpy  # noqa: F401, PLC0415 - loads the BLAS whose kernels are asked for
+        from threadpoolctl import threadpool_info  # noqa: PLC0415
+    except ImportError:
+        return ""
+    libs = [" ".join(str(x) for x in (d.get("internal_api"), d.get("version"), d.get("architecture")) if x)
+            for d in threadpool_info() if d.get("user_api") == "blas"]
+    return ", ".join(libs)
 
 
 # --- writing ---------------------------------------------------------------------------------------
