@@ -14,6 +14,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -238,6 +239,30 @@ def zoh_response(sections_or_ss, w: np.ndarray, h: float) -> np.ndarray:
                      for wi in np.atleast_1d(w)])
 
 
+def measurement_file(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ramp: float) -> Path:
+    """Where :func:`measured_once` keeps this measurement: beside the build, keyed by what decides it.
+
+    Parameters
+    ----------
+    fmu : path-like
+        The built FMU archive.
+    w, h : ndarray
+        Frequencies (rad/s) and their sample steps (s).
+    settle, ramp : float
+        As :func:`measure_frequency_response`.
+
+    Returns
+    -------
+    Path
+        ``<build>/measured/<FMU>_<hash>.npy`` (it may not exist yet).
+    """
+    digest = hashlib.sha256(Path(fmu).read_bytes())
+    digest.update(Path(__file__).read_bytes())
+    for x in (w, h, settle, ramp):
+        digest.update(np.ascontiguousarray(x, float).tobytes())
+    return Path(fmu).parent.parent / "measured" / f"{Path(fmu).stem}_{digest.hexdigest()[:24]}.npy"
+
+
 def measured_once(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ramp: float) -> np.ndarray:
     """:func:`measure_frequency_response` of a built FMU, kept beside the build for the next report.
 
@@ -247,11 +272,7 @@ def measured_once(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ramp: 
     (2.4 s of each report of the Fig. 5 plant pair here).  An unwritable build folder only means
     no reuse.
     """
-    digest = hashlib.sha256(fmu.read_bytes())
-    digest.update(Path(__file__).read_bytes())
-    for x in (w, h, settle, ramp):
-        digest.update(np.ascontiguousarray(x, float).tobytes())
-    path = fmu.parent.parent / "measured" / f"{fmu.stem}_{digest.hexdigest()[:24]}.npy"
+    path = measurement_file(fmu, w, h, settle, ramp)
     try:
         return np.load(path)
     except (OSError, ValueError):
@@ -267,7 +288,8 @@ def measured_once(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ramp: 
     return m
 
 
-def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
+def plot_fig2(out_png: str | Path, n_freq: int = 25,
+              measure: Callable[..., np.ndarray] | None = None) -> Path:
     """Fig. 2: Bode plot of G (BeamPlant19) and G0 (NominalPlant3, eq. (20)).
 
     Lines: analytic responses (``fmus.plants.freqresp``).  Markers: measured from
@@ -280,7 +302,11 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
         The PNG to write (its path is returned).
     n_freq : int
         Number of measured frequencies.
+    measure : callable, optional
+        ``measure(fmu, w, h, settle, ramp)`` returning the measured responses; default
+        ``measured_once`` in this process (a study runs it in a supervised child instead).
     """
+    measure = measured_once if measure is None else measure
     from matplotlib.figure import Figure  # no pyplot: no global backend or figure state touched
 
     from .build import fmu_path
@@ -295,7 +321,7 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25) -> Path:
     ax_m, ax_p = fig.subplots(2, 1, sharex=True)
     for label, sections, name, settle, color in curves:
         g = freqresp(sections, w_line)
-        m = measured_once(fmu_path(name), w_meas, h, settle, settle * 2 / 3)
+        m = measure(fmu_path(name), w_meas, h, settle, settle * 2 / 3)
         ax_m.semilogx(w_line, 20 * np.log10(np.abs(g)), color=color, label=f"{label}, analytic")
         ax_m.semilogx(w_meas, 20 * np.log10(np.abs(m)), "o", color=color, mfc="none",
                       label=f"{name} FMU, measured")

@@ -7,6 +7,7 @@ signals simply contributes no adaptation panel.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -257,12 +258,24 @@ def plot_spectra(runs, path: Path) -> Figure | None:
 
 
 def plot_bode(path: Path) -> Figure | None:
-    """The Bode plot of Fig. 2 (G and G0), drawn by the FMU package's ``fmus.bode.plot_fig2``."""
+    """The Bode plot of Fig. 2 (G and G0), drawn by the FMU package's ``fmus.bode.plot_fig2``.
+
+    Its markers step the two FMUs: that native code runs in a supervised child (``call_isolated``),
+    never in the process that writes the report.
+    """
     try:
-        from cosim.fmus.bode import plot_fig2  # noqa: PLC0415 - owned by the FMU package
+        from cosim.fmus.bode import measurement_file, plot_fig2  # noqa: PLC0415 - owned by the FMU package
     except ImportError:
         return None
-    plot_fig2(path)
+    from cosim.engine.process.isolate import call_isolated  # noqa: PLC0415
+
+    def measure(fmu: Path, w, h, settle: float, ramp: float):
+        with contextlib.suppress(OSError, ValueError):   # kept by an earlier report: reading it runs no FMU
+            return np.load(measurement_file(fmu, w, h, settle, ramp))
+        return call_isolated("cosim.fmus.bode:measured_once", fmu, w, h, settle, ramp,
+                             what=f"measuring Fig. 2's markers from {fmu.name}")
+
+    plot_fig2(path, measure=measure)
     plt.close("all")
     return Figure(path, "Fig. 2: Bode plot of the full-order model G(s) and the nominal model G0(s), "
                   "eq. (20).")

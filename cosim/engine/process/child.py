@@ -2,9 +2,10 @@
 
 ``python -m cosim.engine.process.child REQUEST RESULT``
     Reads the pickled request (``{"op": "run" | "validate", "scenario", ...,
-    "sys_path", "cwd"}``), runs it and writes a pickled ``(kind, value)`` to
-    ``RESULT`` (atomically): ``("result", RunResult or a validation
-    summary)``, or the error to raise in the parent (``"UserError"``,
+    "sys_path", "cwd"}``, or ``{"op": "call", "target": "module:function", "args",
+    "kwargs", ...}``), runs it and writes a pickled ``(kind, value)`` to
+    ``RESULT`` (atomically): ``("result", RunResult, a validation
+    summary or the call's value)``, or the error to raise in the parent (``"UserError"``,
     ``"SimulationError"``, ``"KeyboardInterrupt"``, ``"error"`` with a
     traceback).  No result file means the process died; the parent then
     recovers the run folder.
@@ -16,7 +17,7 @@
 Every child dies with its parent (``PR_SET_PDEATHSIG``; a spawned child also
 watches its stdin pipe).  While it runs, ``faulthandler`` writes a native
 crash's Python traceback to ``crash.log`` (in the run folder; in the child's
-temporary folder when validating) after lines naming the component being
+temporary folder when validating or calling) after lines naming the component being
 called; the parent reads them to name the component whose FMU crashed.
 """
 
@@ -25,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import faulthandler
+import importlib
 import json
 import os
 import pickle
@@ -124,6 +126,9 @@ def _outcome(req: dict[str, Any], tmp: Path) -> tuple[str, Any]:
 
         cosim_run._priority_hook = priority.request   # [run] rt_priority: asked here, in the child only
     try:
+        if req["op"] == "call":
+            module, _, name = req["target"].partition(":")
+            return "result", getattr(importlib.import_module(module), name)(*req["args"], **req["kwargs"])
         if req["op"] == "run":
             return "result", cosim_run.run_scenario(
                 req["scenario"], out_dir=folder, progress=req["progress"], lock=False

@@ -2,8 +2,8 @@
 
 Native FMU code and user blocks never run in the caller's process.
 ``cosim run``, ``cosim validate``, ``cosim paper`` and every sweep run go
-through :func:`run_isolated` / :func:`validate_isolated`, so they share every
-behaviour below.
+through :func:`run_isolated` / :func:`validate_isolated` (a study's measurement outside a run
+through :func:`call_isolated`), so they share every behaviour below.
 
 The child
     ``direct`` (default where the OS forks and the caller runs no other
@@ -759,20 +759,57 @@ def validate_isolated(scenario: Any, timeout: float | None = None) -> dict[str, 
     if mode == "direct":
         warm_up(scenario)
     res = _supervise({"op": "validate", "scenario": scenario}, timeout, None, mode, (), None)
+    return _reply_value(res, timeout, f"validating {scenario.source}")
+
+
+def call_isolated(target: str, *args: Any, what: str, timeout: float | None = None, **kwargs: Any) -> Any:
+    """``target(*args, **kwargs)`` in a supervised child, for native code outside a run.
+
+    What a scenario's run is to :func:`run_isolated`, one call is here: a study's measurement that
+    steps an FMU outside any system (the FMU's native code must not run in the caller's process).
+
+    Parameters
+    ----------
+    target : str
+        ``"package.module:function"``, imported in the child.
+    *args, **kwargs
+        Its arguments (pickled; so is the value it returns).
+    what : str
+        What the call does, for messages: ``"measuring Fig. 2 from BeamPlant19.fmu"``.
+    timeout : float, optional
+        Seconds before the child is stopped.
+
+    Returns
+    -------
+    object
+        The function's value.  Its ``UserError`` / ``SimulationError`` are raised here; another
+        exception, a crash or a timeout raises ``SimulationError`` saying ``what``; Ctrl-C raises
+        ``KeyboardInterrupt``.
+    """
+    mode = default_mode()
+    if mode == "direct":
+        warm_up()
+    res = _supervise({"op": "call", "target": target, "args": args, "kwargs": kwargs}, timeout, None, mode,
+                     (), None)
+    return _reply_value(res, timeout, what)
+
+
+def _reply_value(res: Outcome, timeout: float | None, what: str) -> Any:
+    """The value a validating or calling child replied, or its ending raised as the caller's error."""
     kind, value = res.reply if res.reply is not None else (None, None)
     if res.stopped == "interrupted":
-        raise KeyboardInterrupt("validation interrupted")
+        raise KeyboardInterrupt(f"interrupted while {what}")
     if res.stopped == "timed out":
-        raise SimulationError(f"validation timed out after {timeout:g} s")
+        raise SimulationError(f"timed out after {timeout:g} s while {what}")
     if kind == "result":
         return value
     _raise_errors(kind, value)
     if kind == "KeyboardInterrupt":
         raise KeyboardInterrupt(value)
     if kind == "error":
-        raise SimulationError(f"the validation process failed: {value}")
+        raise SimulationError(f"failed while {what}: {value}")
     rc = res.rc
     comp = res.component
     how = runfolder.signal_name(-rc) if rc < 0 else f"exit code {rc}"
     who = f"the FMU of component {comp!r}" if comp else "native code"
-    raise SimulationError(f"{who} crashed the process ({how}) while validating {scenario.source}")
+    raise SimulationError(f"{who} crashed the process ({how}) while {what}")
