@@ -6,8 +6,9 @@ run it: a shell block through ``bash -e`` with this environment's ``cosim`` and 
 PATH, a Python block as a script.  The working folder is made once per page and holds only a copy
 of ``scenarios/`` (what a checkout gives to the README's commands); the blocks of one page share it,
 in page order, as a reader's terminal does: a ``cd`` in a shell block holds for the page's next
-blocks.  A stale example fails here.  A block too long for the suite carries a skip mark with its
-reason in the Markdown itself (``make paper``: minutes).
+blocks.  A stale example fails here.  The one block pytest cannot run, the checkout's own
+``make paper`` / ``make test``, carries a skip mark with its reason in the Markdown itself: ``.ci/run``
+runs both (the suite, then the paper reproduction).
 """
 
 from __future__ import annotations
