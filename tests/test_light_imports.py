@@ -178,6 +178,16 @@ def test_a_reports_robustness_figures_need_no_python_control():
     assert json.loads(res.stdout.strip().splitlines()[-1]) == {"rows": 7, "loaded": []}
 
 
+def _cli_in_a_child(args: list[str], heavy: tuple[str, ...]) -> tuple[int, list[str], str]:
+    """``cosim.cli.main(args)`` in a fresh interpreter: exit code, which of ``heavy`` it loaded, stderr."""
+    code = ("import json, sys, cosim.cli; rc = cosim.cli.main(sys.argv[2:]); heavy = sys.argv[1].split(','); "
+            "print(json.dumps([rc, sorted(m for m in heavy if m in sys.modules)]))")
+    res = subprocess.run([sys.executable, "-c", code, ",".join(heavy), *args], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300, env=_env())
+    rc, loaded = json.loads(res.stdout.strip().splitlines()[-1])
+    return rc, loaded, res.stderr
+
+
 @pytest.mark.process
 @pytest.mark.parametrize("command", [
     ["compare", "{run}", "--no-figures", "--out", "{tmp}/cmp"],
@@ -193,13 +203,9 @@ def test_a_reader_reports_a_bad_run_folder_before_importing_pandas_or_matplotlib
     (run / "signals.parquet").write_bytes(b"")     # never opened: run.json is wrong first
     (run / "run.json").write_text(json.dumps({"scenario": 5}))
     args = [a.format(run=run, tmp=tmp_path) for a in command]
-    code = ("import json, sys, cosim.cli; rc = cosim.cli.main(sys.argv[1:]); "
-            "heavy = ('pandas', 'matplotlib', "
-            "'pyarrow'); print(json.dumps([rc, sorted(m for m in heavy if m in sys.modules)]))")
-    res = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, capture_output=True, text=True,
-                         timeout=300, env=_env())
-    assert json.loads(res.stdout.strip().splitlines()[-1]) == [2, []], res.stderr
-    assert f"{run / 'run.json'}: " in res.stderr and '"scenario" must be an object' in res.stderr
+    rc, loaded, stderr = _cli_in_a_child(args, ("pandas", "matplotlib", "pyarrow"))
+    assert (rc, loaded) == (2, []), stderr
+    assert f"{run / 'run.json'}: " in stderr and '"scenario" must be an object' in stderr
 
 
 @pytest.mark.process
@@ -207,10 +213,6 @@ def test_identify_reports_a_bad_port_before_importing_pandas_or_the_fit(tmp_path
     """``cosim identify PLANT --input nope`` is exit 2 before pandas (the experiment's signals) and
     scipy.optimize (the fit) are imported: they are needed once an experiment has run."""
     args = ["identify", "NominalPlant3", "--input", "nope", "--output", "y", "--out", str(tmp_path / "id")]
-    code = ("import json, sys, cosim.cli; rc = cosim.cli.main(sys.argv[1:]); "
-            "heavy = ('pandas', 'scipy.optimize', 'matplotlib'); "
-            "print(json.dumps([rc, sorted(m for m in heavy if m in sys.modules)]))")
-    res = subprocess.run([sys.executable, "-c", code, *args], cwd=ROOT, capture_output=True, text=True,
-                         timeout=300, env=_env())
-    assert json.loads(res.stdout.strip().splitlines()[-1]) == [2, []], res.stderr
-    assert "has no input 'nope'" in res.stderr and "valid names: u" in res.stderr
+    rc, loaded, stderr = _cli_in_a_child(args, ("pandas", "scipy.optimize", "matplotlib"))
+    assert (rc, loaded) == (2, []), stderr
+    assert "has no input 'nope'" in stderr and "valid names: u" in stderr
