@@ -164,8 +164,8 @@ def test_same_scenario_twice_is_bit_identical(scenario_file, run_dir):
         cwd=ROOT,
         capture_output=True,
         text=True,
-        # this process's environment: OPENBLAS_CORETYPE (set on these machines) picks the BLAS kernels,
-        # and kernels for another CPU round the controller's set-up differently in the last bit
+        # this process's environment (OPENBLAS_CORETYPE is set on these machines; the other kernels
+        # give the same bits since controller/expm.py uses no BLAS: test_determinism_blas)
         env={**os.environ, "PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
     )
     assert proc.returncode == 0, proc.stderr

@@ -107,9 +107,10 @@ def _versions() -> dict[str, str]:
 def _blas() -> str:
     """The BLAS numpy calls and the kernels it chose (``openblas 0.3.31 Haswell``), or "".
 
-    Part of what makes a run's bits: the controller's set-up (the ZOH of its filters) goes through
-    BLAS, and kernels for another CPU (or ``OPENBLAS_CORETYPE``) round its products differently in
-    the last bit.  Two runs of one scenario that differ in this entry may differ in their bits.
+    Part of what can make a run's bits: the adaptive law's set-up uses no BLAS, but θ*'s convex
+    program and the identification of G0 do, and kernels for another CPU (or ``OPENBLAS_CORETYPE``)
+    round their products differently in the last bit.  Two runs of such a scenario that differ in
+    this entry may differ in their bits.
     """
     try:
         import numpy  # noqa: F401, PLC0415 - loads the BLAS whose kernels are asked for
