@@ -239,7 +239,7 @@ def zoh_response(sections_or_ss, w: np.ndarray, h: float) -> np.ndarray:
                      for wi in np.atleast_1d(w)])
 
 
-def measurement_file(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ramp: float) -> Path:
+def _measurement_file(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ramp: float) -> Path:
     """Where :func:`measured_once` keeps this measurement: beside the build, keyed by what decides it.
 
     Parameters
@@ -263,21 +263,23 @@ def measurement_file(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ram
     return Path(fmu).parent.parent / "measured" / f"{Path(fmu).stem}_{digest.hexdigest()[:24]}.npy"
 
 
-def measured_once(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ramp: float) -> np.ndarray:
+def measured_once(fmu: Path, w: np.ndarray, h: np.ndarray, settle: float, ramp: float,
+                  measure: Callable[..., np.ndarray] = measure_frequency_response) -> np.ndarray:
     """:func:`measure_frequency_response` of a built FMU, kept beside the build for the next report.
 
     The key is the FMU archive's bytes, this module's source and the arguments: the same binary
     measured by the same code at the same points gives the same numbers (the measurement is
     deterministic), so every report after the first draws Fig. 2 without stepping the FMUs again
     (2.4 s of each report of the Fig. 5 plant pair here).  An unwritable build folder only means
-    no reuse.
+    no reuse.  ``measure`` (same arguments as :func:`measure_frequency_response`) does a missing
+    measurement: a study passes one that runs it in a supervised child.
     """
-    path = measurement_file(fmu, w, h, settle, ramp)
+    path = _measurement_file(fmu, w, h, settle, ramp)
     try:
         return np.load(path)
     except (OSError, ValueError):
         pass
-    m = measure_frequency_response(fmu, w, h, settle=settle, ramp=ramp)
+    m = measure(fmu, w, h, settle=settle, ramp=ramp)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(f".{path.name}.{os.getpid()}.npy")
@@ -303,10 +305,10 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25,
     n_freq : int
         Number of measured frequencies.
     measure : callable, optional
-        ``measure(fmu, w, h, settle, ramp)`` returning the measured responses; default
-        ``measured_once`` in this process (a study runs it in a supervised child instead).
+        What ``measured_once`` calls for a measurement it has not kept (default
+        :func:`measure_frequency_response`, in this process; a study runs it in a supervised child).
     """
-    measure = measured_once if measure is None else measure
+    measure = measure_frequency_response if measure is None else measure
     from matplotlib.figure import Figure  # no pyplot: no global backend or figure state touched
 
     from .build import fmu_path
@@ -321,7 +323,7 @@ def plot_fig2(out_png: str | Path, n_freq: int = 25,
     ax_m, ax_p = fig.subplots(2, 1, sharex=True)
     for label, sections, name, settle, color in curves:
         g = freqresp(sections, w_line)
-        m = measure(fmu_path(name), w_meas, h, settle, settle * 2 / 3)
+        m = measured_once(fmu_path(name), w_meas, h, settle, settle * 2 / 3, measure=measure)
         ax_m.semilogx(w_line, 20 * np.log10(np.abs(g)), color=color, label=f"{label}, analytic")
         ax_m.semilogx(w_meas, 20 * np.log10(np.abs(m)), "o", color=color, mfc="none",
                       label=f"{name} FMU, measured")

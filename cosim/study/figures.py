@@ -7,7 +7,6 @@ signals simply contributes no adaptation panel.
 
 from __future__ import annotations
 
-import contextlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -264,15 +263,13 @@ def plot_bode(path: Path) -> Figure | None:
     never in the process that writes the report.
     """
     try:
-        from cosim.fmus.bode import measurement_file, plot_fig2  # noqa: PLC0415 - owned by the FMU package
+        from cosim.fmus.bode import plot_fig2  # noqa: PLC0415 - owned by the FMU package
     except ImportError:
         return None
     from cosim.engine.process.isolate import call_isolated  # noqa: PLC0415
 
-    def measure(fmu: Path, w, h, settle: float, ramp: float):
-        with contextlib.suppress(OSError, ValueError):   # kept by an earlier report: reading it runs no FMU
-            return np.load(measurement_file(fmu, w, h, settle, ramp))
-        return call_isolated("cosim.fmus.bode:measured_once", fmu, w, h, settle, ramp,
+    def measure(fmu: Path, w, h, **kw):   # only what no earlier report kept: reading those runs no FMU
+        return call_isolated("cosim.fmus.bode:measure_frequency_response", fmu, w, h, **kw,
                              what=f"measuring Fig. 2's markers from {fmu.name}")
 
     plot_fig2(path, measure=measure)
